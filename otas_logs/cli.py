@@ -1,0 +1,118 @@
+"""The ``otas-logs`` command line: parse, call the library, map errors to one line and an exit code.
+
+Only click and the error types are imported at start-up; every command imports what it needs
+when it runs, so ``--help`` and the log-inspection commands start fast.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import traceback
+from collections.abc import Sequence
+
+import click
+
+from otas_logs import __version__
+from otas_logs.errors import OtasError, UsageError
+
+__all__ = ["main"]
+
+
+def _parse_size(value: str) -> tuple[int, int]:
+    try:
+        width, height = (int(part) for part in value.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--size {value!r}: expected WIDTHxHEIGHT, e.g. 640x480") from None
+    if not (16 <= width <= 8192 and 16 <= height <= 8192):
+        raise UsageError(f"--size {value!r}: width and height must be between 16 and 8192 pixels")
+    return width, height
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="otas-logs")
+@click.option("--debug", is_flag=True, help="Show full tracebacks on errors.")
+@click.pass_context
+def cli(ctx: click.Context, debug: bool) -> None:
+    """Open-vocabulary semantic annotation of robot logs (MCAP, ROS 1 .bag, ROS 2 bags)."""
+    ctx.obj = {"debug": debug}
+
+
+@cli.command()
+@click.argument("bag", type=click.Path(path_type=str))
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON instead of a report.")
+def info(bag: str, as_json: bool) -> None:
+    """Summarise a log: format, time span, topics with counts and rates, likely camera topics.
+
+    Example: otas-logs info run.mcap
+    """
+    from otas_logs.sources.inspect import format_summary, inspect_log  # noqa: PLC0415
+
+    summary = inspect_log(bag)
+    if as_json:
+        click.echo(json.dumps(summary.to_json_dict(), indent=2))
+    else:
+        click.echo(format_summary(summary))
+    for warning in summary.warnings:
+        click.echo(f"warning: {warning}", err=True)
+
+
+@cli.command()
+@click.argument("out", type=click.Path(path_type=str))
+@click.option(
+    "--frames", type=click.IntRange(1, 100_000), default=60, show_default=True, help="Camera frames."
+)
+@click.option("--size", default="640x480", show_default=True, help="Image size WIDTHxHEIGHT.")
+@click.option("--compressed", is_flag=True, help="Write JPEG CompressedImage instead of raw rgb8.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world and the noise.")
+@click.option(
+    "--rate-hz", type=click.FloatRange(0.5, 120.0), default=10.0, show_default=True, help="Camera rate."
+)
+@click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
+def sample(
+    out: str, frames: int, size: str, compressed: bool, seed: int, rate_hz: float, overwrite: bool
+) -> None:
+    """Write the built-in sample recording: a rendered outdoor drive with ground truth.
+
+    Example: otas-logs sample sample.mcap --frames 60 --size 640x480
+    """
+    width, height = _parse_size(size)
+    from otas_logs.progress import frame_progress  # noqa: PLC0415
+    from otas_logs.sample import SampleOptions, write_sample_bag  # noqa: PLC0415
+
+    options = SampleOptions(
+        frames=frames, width=width, height=height, compressed=compressed, seed=seed, rate_hz=rate_hz
+    )
+    with frame_progress(frames, "rendering") as advance:
+        report = write_sample_bag(out, options, overwrite=overwrite, on_frame=lambda _i: advance())
+    click.echo(
+        f"wrote {report.path}: {report.frames} frames, {report.messages} messages, "
+        f"{(report.end_ns - report.start_ns) / 1e9:.2f} s of log time"
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code (0 ok, 1 runtime failure, 2 usage error)."""
+    args = list(sys.argv[1:] if argv is None else argv) or ["--help"]
+    try:
+        cli.main(args=args, prog_name="otas-logs", standalone_mode=False)
+    except click.exceptions.Exit as err:
+        return err.exit_code
+    except (Exception, KeyboardInterrupt, click.exceptions.Abort) as err:
+        code, message = _describe(err)
+        if "--debug" in args and not isinstance(err, click.ClickException):
+            traceback.print_exc()
+        click.echo(f"error: {message}", err=True)
+        return code
+    return 0
+
+
+def _describe(err: BaseException) -> tuple[int, str]:
+    """Exit code and one-line message for an error that ended a command."""
+    if isinstance(err, OtasError):
+        return err.exit_code, str(err)
+    if isinstance(err, click.ClickException):
+        return err.exit_code, err.format_message()
+    if isinstance(err, (KeyboardInterrupt, click.exceptions.Abort)):
+        return 130, "interrupted"
+    return 1, f"internal error: {type(err).__name__}: {err} (rerun with --debug for a traceback)"

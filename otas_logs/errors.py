@@ -1,0 +1,66 @@
+"""The one exception hierarchy of otas-logs.
+
+Every error a user can cause derives from :class:`OtasError`. The CLI prints ``error: <message>``
+and exits with :attr:`OtasError.exit_code`: 2 for usage errors (bad arguments, missing paths,
+refused overwrites), 1 for runtime failures (unreadable logs, failed decoding, model problems).
+Messages name the file, topic or value involved.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "InputLogError",
+    "InputNotFoundError",
+    "ModelLoadError",
+    "OtasError",
+    "OutputExistsError",
+    "PipelineConfigError",
+    "SchemaError",
+    "ShapeError",
+    "UsageError",
+]
+
+
+class OtasError(Exception):
+    """Base of every error otas-logs raises on purpose."""
+
+    exit_code: int = 1
+
+
+class UsageError(OtasError):
+    """A command was called with arguments that cannot work (exit code 2)."""
+
+    exit_code = 2
+
+
+class OutputExistsError(UsageError):
+    """An output path exists and ``--overwrite`` was not given."""
+
+
+class InputNotFoundError(UsageError):
+    """An input path given on the command line does not exist."""
+
+
+class InputLogError(OtasError):
+    """A log file or folder cannot be read: empty, corrupt or of an unknown format."""
+
+
+class SchemaError(OtasError):
+    """A message definition is missing or a message cannot be decoded or encoded with it."""
+
+
+class ShapeError(OtasError):
+    """An array does not have the shape a function expects."""
+
+    def __init__(self, name: str, expected: str, actual: tuple[int, ...]) -> None:
+        super().__init__(f"{name}: expected shape {expected}, got {tuple(actual)}")
+        self.expected = expected
+        self.actual = tuple(actual)
+
+
+class ModelLoadError(OtasError):
+    """Model weights or architectures cannot be loaded."""
+
+
+class PipelineConfigError(UsageError):
+    """A preset or classes file is invalid (unknown keys, bad values)."""

@@ -1,0 +1,277 @@
+"""``otas-logs sample``: write the procedurally rendered drive as a ROS 2 MCAP recording.
+
+Messages are produced lazily in log-time order (images are rendered when their turn comes), so
+memory stays flat however many frames are asked for.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from otas_logs import __version__
+from otas_logs.geometry.camera import CameraIntrinsics
+from otas_logs.geometry.series import TransformSeries
+from otas_logs.geometry.transforms import RigidTransform, quat_to_matrix
+from otas_logs.ros import messages as msgs
+from otas_logs.sample import topics as T
+from otas_logs.sample.render import RenderedView, render_view
+from otas_logs.sample.scene import SEMANTIC_CLASSES, Scene, build_scene
+from otas_logs.sample.trajectory import (
+    BASE_FRAME,
+    CAMERA_LINK_FRAME,
+    OPTICAL_FRAME,
+    WORLD_FRAME,
+    Drive,
+    camera_mount,
+)
+from otas_logs.sinks.atomic import atomic_output
+from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
+
+__all__ = ["SampleOptions", "SampleReport", "SampleRig", "write_sample_bag"]
+
+
+@dataclass(frozen=True)
+class SampleOptions:
+    frames: int = 60
+    width: int = 640
+    height: int = 480
+    compressed: bool = False
+    seed: int = 0
+    rate_hz: float = 10.0
+    tf_rate_hz: float = 50.0
+    max_depth_m: float = 20.0
+    speed_mps: float = 1.5
+
+
+@dataclass(frozen=True)
+class SampleReport:
+    path: Path
+    frames: int
+    messages: int
+    start_ns: int
+    end_ns: int
+
+
+def sample_intrinsics(width: int, height: int) -> CameraIntrinsics:
+    """A 70 degree horizontal field of view with the principal point slightly off centre."""
+    fx = width / (2.0 * np.tan(np.deg2rad(35.0)))
+    return CameraIntrinsics(
+        width, height, fx, fx, (width - 1) / 2 + 0.005 * width, (height - 1) / 2 - 0.005 * height
+    )
+
+
+@dataclass(frozen=True)
+class SampleRig:
+    """Everything that fixes the recording's geometry: the scene, camera, clock and published TF."""
+
+    options: SampleOptions
+    scene: Scene
+    intrinsics: CameraIntrinsics
+    drive: Drive
+    odom_from_base: TransformSeries
+    base_from_link: RigidTransform
+    link_from_optical: RigidTransform
+
+    @classmethod
+    def build(cls, options: SampleOptions) -> SampleRig:
+        duration_s = options.frames / options.rate_hz + 0.2
+        road_end = options.speed_mps * duration_s
+        scene = build_scene(options.seed, 0.0, road_end)
+        drive = Drive(scene.road, speed_mps=options.speed_mps)
+        last_ns = T.START_NS + T.FIRST_FRAME_OFFSET_NS + round(options.frames * 1e9 / options.rate_hz)
+        series = drive.sample(T.START_NS, last_ns + 100_000_000, options.tf_rate_hz)
+        base_from_link, link_from_optical = camera_mount()
+        intrinsics = sample_intrinsics(options.width, options.height)
+        return cls(options, scene, intrinsics, drive, series, base_from_link, link_from_optical)
+
+    def color_stamp_ns(self, index: int) -> int:
+        return T.START_NS + T.FIRST_FRAME_OFFSET_NS + round(index * 1e9 / self.options.rate_hz)
+
+    def depth_stamp_ns(self, index: int) -> int:
+        jitter = int(np.random.default_rng([self.options.seed, index, 1]).integers(-400_000, 400_000))
+        return self.color_stamp_ns(index) + T.DEPTH_OFFSET_NS + jitter
+
+    def world_from_camera(self, stamp_ns: int) -> np.ndarray:
+        """``odom <- optical`` at a stamp, interpolated from the published TF (4x4 float64)."""
+        pose = self.odom_from_base.at(stamp_ns).compose(self.base_from_link).compose(self.link_from_optical)
+        return pose.matrix()
+
+    def render(self, stamp_ns: int, *, with_color: bool, noise_seed: int | None = None) -> RenderedView:
+        return render_view(
+            self.scene,
+            self.world_from_camera(stamp_ns),
+            self.intrinsics,
+            with_color=with_color,
+            sensor_noise_seed=noise_seed,
+        )
+
+
+def write_sample_bag(
+    path: str | Path,
+    options: SampleOptions,
+    *,
+    overwrite: bool = False,
+    on_frame: Callable[[int], None] | None = None,
+) -> SampleReport:
+    """Render and write the sample recording to ``path`` (atomically)."""
+    rig = SampleRig.build(options)
+    color_topic = T.COLOR_COMPRESSED_TOPIC if options.compressed else T.COLOR_TOPIC
+    count, first, last = 0, None, 0
+    with atomic_output(path, overwrite=overwrite) as tmp, open(tmp, "wb") as stream:
+        writer = Ros2McapWriter(stream)
+        _declare_topics(writer, color_topic, compressed=options.compressed)
+        for log_ns, topic, message in _messages(rig, color_topic, on_frame):
+            writer.write(topic, message, log_time_ns=log_ns)
+            count += 1
+            first = log_ns if first is None else first
+            last = log_ns
+        _write_ground_truth(writer, rig, first or T.START_NS)
+        writer.finish()
+    return SampleReport(Path(path), options.frames, count, first or 0, last)
+
+
+def _declare_topics(writer: Ros2McapWriter, color_topic: str, *, compressed: bool) -> None:
+    image_type = "sensor_msgs/msg/Image"
+    writer.add_topic(T.TF_STATIC_TOPIC, "tf2_msgs/msg/TFMessage", qos=QOS_LATCHED)
+    writer.add_topic(T.TF_TOPIC, "tf2_msgs/msg/TFMessage")
+    writer.add_topic(T.ODOM_TOPIC, "nav_msgs/msg/Odometry")
+    writer.add_topic(color_topic, "sensor_msgs/msg/CompressedImage" if compressed else image_type)
+    writer.add_topic(T.DEPTH_TOPIC, image_type)
+    writer.add_topic(T.CAMERA_INFO_TOPIC, "sensor_msgs/msg/CameraInfo")
+    writer.add_topic(T.SEMANTIC_TOPIC, image_type)
+
+
+Event = tuple[int, int, str, int]  # (log_time_ns, tie-break order, kind, index)
+
+
+def _schedule(rig: SampleRig) -> list[Event]:
+    """Every message's log time: header stamp plus a seeded transport latency."""
+    rng = np.random.default_rng([rig.options.seed, 7])
+    events: list[Event] = [(T.START_NS + 200_000, 0, "tf_static", 0)]
+    for i, stamp in enumerate(rig.odom_from_base.stamps_ns):
+        events.append((stamp + int(rng.integers(400_000, 2_000_000)), 1, "tf", i))
+        events.append((stamp + int(rng.integers(600_000, 2_500_000)), 2, "odom", i))
+    for i in range(rig.options.frames):
+        color_log = rig.color_stamp_ns(i) + int(rng.integers(12_000_000, 20_000_000))
+        events.append((color_log, 3, "color", i))
+        events.append((color_log + 150_000, 4, "info", i))
+        events.append((color_log + 300_000, 5, "semantic", i))
+        events.append((rig.depth_stamp_ns(i) + int(rng.integers(10_000_000, 18_000_000)), 6, "depth", i))
+    heapq.heapify(events)
+    return [heapq.heappop(events) for _ in range(len(events))]
+
+
+def _messages(
+    rig: SampleRig, color_topic: str, on_frame: Callable[[int], None] | None
+) -> Iterator[tuple[int, str, object]]:
+    color_views: dict[int, RenderedView] = {}  # rendered once, shared by colour and semantic
+    for log_ns, _, kind, i in _schedule(rig):
+        if kind == "tf_static":
+            yield log_ns, T.TF_STATIC_TOPIC, _tf_static(rig)
+        elif kind == "tf":
+            stamp = rig.odom_from_base.stamps_ns[i]
+            tf = (stamp, WORLD_FRAME, BASE_FRAME, rig.odom_from_base.transforms[i])
+            yield log_ns, T.TF_TOPIC, msgs.tf_message_msg([tf])
+        elif kind == "odom":
+            yield log_ns, T.ODOM_TOPIC, _odometry(rig, i)
+        elif kind == "info":
+            yield (
+                log_ns,
+                T.CAMERA_INFO_TOPIC,
+                msgs.camera_info_msg(rig.color_stamp_ns(i), OPTICAL_FRAME, rig.intrinsics),
+            )
+        elif kind == "depth":
+            yield log_ns, T.DEPTH_TOPIC, _depth(rig, i)
+        else:
+            if i not in color_views:
+                color_views[i] = rig.render(
+                    rig.color_stamp_ns(i), with_color=True, noise_seed=rig.options.seed * 100_003 + i
+                )
+            view = color_views[i] if kind == "color" else color_views.pop(i)
+            if kind == "color":
+                yield log_ns, color_topic, _color(rig, i, view)
+                if on_frame is not None:
+                    on_frame(i)
+            else:
+                yield (
+                    log_ns,
+                    T.SEMANTIC_TOPIC,
+                    msgs.image_msg(rig.color_stamp_ns(i), OPTICAL_FRAME, view.class_id, "mono8"),
+                )
+
+
+def _tf_static(rig: SampleRig) -> object:
+    return msgs.tf_message_msg(
+        [
+            (T.START_NS, BASE_FRAME, CAMERA_LINK_FRAME, rig.base_from_link),
+            (T.START_NS, CAMERA_LINK_FRAME, OPTICAL_FRAME, rig.link_from_optical),
+        ]
+    )
+
+
+def _color(rig: SampleRig, i: int, view: RenderedView) -> object:
+    stamp = rig.color_stamp_ns(i)
+    if not rig.options.compressed:
+        return msgs.image_msg(stamp, OPTICAL_FRAME, view.rgb, "rgb8")
+    import cv2  # noqa: PLC0415 - only the compressed variant needs OpenCV
+
+    ok, jpeg = cv2.imencode(".jpg", view.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])
+    if not ok:
+        raise RuntimeError("OpenCV failed to encode a JPEG frame")
+    return msgs.compressed_image_msg(stamp, OPTICAL_FRAME, jpeg.tobytes(), T.JPEG_FORMAT)
+
+
+def _depth(rig: SampleRig, i: int) -> object:
+    stamp = rig.depth_stamp_ns(i)
+    depth_m = rig.render(stamp, with_color=False).depth_m
+    valid = np.isfinite(depth_m) & (depth_m <= rig.options.max_depth_m)
+    depth_mm = np.where(valid, np.round(np.where(valid, depth_m, 0.0) * 1000.0), 0).astype(np.uint16)
+    return msgs.image_msg(stamp, OPTICAL_FRAME, depth_mm, "16UC1")
+
+
+def _odometry(rig: SampleRig, i: int) -> object:
+    """Pose from the TF sample; twist in ``base_link`` by central differences of the drive."""
+    stamp = rig.odom_from_base.stamps_ns[i]
+    pose = rig.odom_from_base.transforms[i]
+    t_s, h = (stamp - T.START_NS) / 1e9, 1e-3
+    before, after = rig.drive.odom_from_base(t_s - h), rig.drive.odom_from_base(t_s + h)
+    rotation = quat_to_matrix(np.asarray(pose.rotation_xyzw))
+    velocity = (np.asarray(after.translation_m) - np.asarray(before.translation_m)) / (2 * h)
+    delta = (
+        quat_to_matrix(np.asarray(after.rotation_xyzw)) @ quat_to_matrix(np.asarray(before.rotation_xyzw)).T
+    )
+    omega_world = np.array(
+        [delta[2, 1] - delta[1, 2], delta[0, 2] - delta[2, 0], delta[1, 0] - delta[0, 1]]
+    ) / (4 * h)
+    return msgs.odometry_msg(
+        stamp,
+        WORLD_FRAME,
+        BASE_FRAME,
+        pose=pose,
+        linear_mps=rotation.T @ velocity,
+        angular_radps=rotation.T @ omega_world,
+    )
+
+
+def _write_ground_truth(writer: Ros2McapWriter, rig: SampleRig, log_ns: int) -> None:
+    writer.add_metadata("semantic_classes", {str(c.class_id): c.name for c in SEMANTIC_CLASSES})
+    writer.add_metadata(
+        "otas_sample",
+        {
+            "generator": "otas-logs sample",
+            "version": __version__,
+            "world_frame": WORLD_FRAME,
+            "camera_frame": OPTICAL_FRAME,
+            "semantic_topic": T.SEMANTIC_TOPIC,
+            "depth_encoding": "16UC1 millimetres, 0 = invalid",
+            **{k: json.dumps(v) for k, v in asdict(rig.options).items()},
+        },
+    )
+    scene = json.dumps(rig.scene.to_json_dict(), indent=1).encode()
+    writer.add_attachment("ground_truth/scene.json", "application/json", scene, log_time_ns=log_ns)

@@ -1,0 +1,39 @@
+"""Write outputs under a temporary name and rename them only once complete.
+
+An interrupted run (exception, Ctrl-C) leaves nothing under the final name, and an existing
+output is never touched unless overwriting was asked for.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+from otas_logs.errors import OutputExistsError, UsageError
+
+__all__ = ["atomic_output", "check_output_path"]
+
+
+def check_output_path(path: Path, *, overwrite: bool) -> None:
+    """Refuse an existing output (unless ``overwrite``) or one that is a directory."""
+    if path.is_dir():
+        raise UsageError(f"{path}: output path is a directory")
+    if path.exists() and not overwrite:
+        raise OutputExistsError(f"{path}: output exists (use --overwrite to replace it)")
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it to ``path`` when the block succeeds."""
+    final = Path(path)
+    check_output_path(final, overwrite=overwrite)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    temporary = final.with_name(f".{final.name}.partial-{os.getpid()}")
+    try:
+        yield temporary
+        os.replace(temporary, final)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            temporary.unlink()

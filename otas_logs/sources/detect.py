@@ -1,0 +1,47 @@
+"""Recognise a log's container format from its first bytes (never from its file name alone)."""
+
+from __future__ import annotations
+
+import enum
+from pathlib import Path
+
+from otas_logs.errors import InputLogError, InputNotFoundError
+
+__all__ = ["LogFormat", "detect_log_format"]
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+class LogFormat(str, enum.Enum):
+    MCAP = "mcap"
+    ROSBAG1 = "rosbag1"
+    ROSBAG2_SQLITE = "rosbag2-sqlite3"  # a bare .db3 file
+    ROSBAG2_FOLDER = "rosbag2"  # a bag folder with metadata.yaml (sqlite3 or mcap storage)
+
+
+def detect_log_format(path: Path) -> LogFormat:
+    """The format of ``path``, or a one-line error naming the path and what is wrong."""
+    if not path.exists():
+        raise InputNotFoundError(f"{path}: no such file or directory")
+    if path.is_dir():
+        if (path / "metadata.yaml").is_file():
+            return LogFormat.ROSBAG2_FOLDER
+        raise InputLogError(f"{path}: a folder, but not a rosbag2 bag (no metadata.yaml in it)")
+    try:
+        with open(path, "rb") as stream:
+            head = stream.read(len(SQLITE_MAGIC))
+    except OSError as err:
+        raise InputLogError(f"{path}: cannot be read ({err.strerror})") from err
+    if not head:
+        raise InputLogError(f"{path}: empty file")
+    if head.startswith(MCAP_MAGIC):
+        return LogFormat.MCAP
+    if head.startswith(ROSBAG1_MAGIC):
+        return LogFormat.ROSBAG1
+    if head.startswith(SQLITE_MAGIC):
+        return LogFormat.ROSBAG2_SQLITE
+    if MCAP_MAGIC.startswith(head):
+        raise InputLogError(f"{path}: truncated MCAP file ({len(head)} bytes, shorter than its header)")
+    raise InputLogError(f"{path}: not an MCAP file or ROS bag (unrecognised first bytes {head[:8]!r})")

@@ -1,0 +1,66 @@
+"""``otas-logs info``: summarise any log, as text or JSON."""
+
+from __future__ import annotations
+
+import datetime as dt
+from pathlib import Path
+
+from otas_logs.sources.detect import LogFormat, detect_log_format
+from otas_logs.sources.summary import LogSummary
+
+__all__ = ["format_summary", "inspect_log"]
+
+
+def inspect_log(path: str | Path) -> LogSummary:
+    """Summarise the log at ``path`` (MCAP, ROS 1 bag, ROS 2 bag folder or .db3)."""
+    log_path = Path(path)
+    fmt = detect_log_format(log_path)
+    if fmt is LogFormat.MCAP:
+        from otas_logs.sources.mcap_scan import scan_mcap  # noqa: PLC0415 - import only what is read
+
+        return scan_mcap(log_path)
+    from otas_logs.sources.rosbags_scan import scan_rosbags  # noqa: PLC0415
+
+    return scan_rosbags(log_path, fmt)
+
+
+def _utc(stamp_ns: int) -> str:
+    moment = dt.datetime.fromtimestamp(stamp_ns // 1_000_000_000, tz=dt.timezone.utc)
+    return f"{moment:%Y-%m-%d %H:%M:%S}.{stamp_ns % 1_000_000_000:09d} UTC"
+
+
+def format_summary(summary: LogSummary) -> str:
+    """A human-readable multi-line report."""
+    profile = f"profile {summary.profile or '(none)'}"
+    details = ", ".join(
+        x for x in (profile, summary.library, "indexed" if summary.indexed else "not indexed") if x
+    )
+    lines = [f"path:      {summary.path}", f"format:    {summary.format} ({details})"]
+    if summary.start_ns is not None and summary.end_ns is not None:
+        span = (summary.end_ns - summary.start_ns) / 1e9
+        lines.append(f"messages:  {summary.message_count} over {span:.3f} s")
+        lines.append(f"start:     {_utc(summary.start_ns)}  ({summary.start_ns} ns)")
+        lines.append(f"end:       {_utc(summary.end_ns)}  ({summary.end_ns} ns)")
+    else:
+        lines.append(f"messages:  {summary.message_count}")
+    lines.append(f"topics:    {len(summary.topics)}")
+    if summary.topics:
+        width = max(len(t.topic) for t in summary.topics)
+        type_width = max(len(t.type or "(no schema)") for t in summary.topics)
+        for t in summary.topics:
+            rate = f"{t.rate_hz:8.2f} Hz" if t.rate_hz is not None else "       - Hz"
+            lines.append(
+                f"  {t.topic:<{width}}  {t.type or '(no schema)':<{type_width}}  {t.count:>8}  {rate}"
+            )
+    if summary.attachments:
+        lines.append(f"attachments: {', '.join(summary.attachments)}")
+    if summary.metadata:
+        lines.append(f"metadata:  {', '.join(summary.metadata)}")
+    candidates = summary.candidates
+    lines.append("candidates:")
+    for role in ("rgb", "depth", "camera_info", "pose"):
+        names = getattr(candidates, role)
+        lines.append(f"  {role + ':':<13}{', '.join(names) if names else '(none found)'}")
+    for warning in summary.warnings:
+        lines.append(f"warning:   {warning}")
+    return "\n".join(lines)

@@ -1,0 +1,190 @@
+"""Summarise an MCAP file without loading it: from its index when it has one, else by streaming.
+
+Indexed files are summarised from the summary section and the message index records that follow
+each chunk (exact per-topic counts and time spans, no chunk is decompressed). Files without a
+usable summary (unindexed, or truncated by a crashed recorder) are read once from the start; what
+was recovered is stated in a warning.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO
+
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile, McapError
+from mcap.opcode import Opcode
+from mcap.reader import SeekingReader
+from mcap.records import (
+    Attachment,
+    Channel,
+    Header,
+    Message,
+    MessageIndex,
+    Metadata,
+    Schema,
+    Statistics,
+)
+from mcap.stream_reader import StreamReader
+from mcap.summary import Summary
+
+from otas_logs.errors import InputLogError
+from otas_logs.sources.summary import LogSummary, TopicStats, TopicSummary
+
+__all__ = ["scan_mcap"]
+
+
+def scan_mcap(path: Path) -> LogSummary:
+    with open(path, "rb") as stream:
+        try:
+            reader = SeekingReader(stream)
+            header = reader.get_header()
+        except (McapError, ValueError, struct.error) as err:
+            raise InputLogError(f"{path}: not a readable MCAP file ({err})") from err
+        summary, problem = _try_summary(reader)
+        if summary is not None and summary.statistics is not None:
+            stats = summary.statistics
+            if stats.message_count == 0 or (summary.chunk_indexes and _all_chunks_indexed(summary)):
+                return _from_index(path, stream, header, summary, stats)
+        stream.seek(0)
+        return _from_stream(path, stream, problem)
+
+
+def _try_summary(reader: SeekingReader) -> tuple[Summary | None, str]:
+    try:
+        summary = reader.get_summary()
+    except (McapError, ValueError, OSError, struct.error) as err:  # garbage where the footer should be
+        return None, f"summary unreadable ({type(err).__name__})"
+    if summary is None:
+        return None, "no summary section"
+    if summary.statistics is None:
+        return None, "no statistics in the summary"
+    if summary.statistics.message_count and not summary.chunk_indexes:
+        return None, "no chunk index"
+    return summary, "no message index"
+
+
+def _all_chunks_indexed(summary: Summary) -> bool:
+    return all(ci.message_index_offsets for ci in summary.chunk_indexes)
+
+
+def _from_index(
+    path: Path, stream: IO[bytes], header: Header, summary: Summary, stats: Statistics
+) -> LogSummary:
+    per_channel = {cid: TopicStats() for cid in summary.channels}
+    for chunk_index in summary.chunk_indexes:
+        stream.seek(chunk_index.chunk_start_offset + chunk_index.chunk_length)
+        for record in _message_indexes(stream.read(chunk_index.message_index_length)):
+            if record.records:
+                times = [t for t, _ in record.records]
+                entry = per_channel.setdefault(record.channel_id, TopicStats())
+                entry.add_span(min(times), max(times), len(times))
+    topics = tuple(
+        _topic(
+            summary.channels[cid], summary.schemas, per_channel[cid], stats.channel_message_counts.get(cid, 0)
+        )
+        for cid in sorted(summary.channels, key=lambda c: summary.channels[c].topic)
+    )
+    empty = stats.message_count == 0
+    return LogSummary(
+        path=str(path),
+        format="mcap",
+        profile=header.profile,
+        library=header.library,
+        indexed=True,
+        message_count=stats.message_count,
+        start_ns=None if empty else stats.message_start_time,
+        end_ns=None if empty else stats.message_end_time,
+        topics=topics,
+        attachments=tuple(a.name for a in summary.attachment_indexes),
+        metadata=tuple(m.name for m in summary.metadata_indexes),
+    )
+
+
+def _message_indexes(block: bytes) -> Iterator[MessageIndex]:
+    """The MessageIndex records of the block that follows a chunk (opcode, length, body each)."""
+    data = ReadDataStream(io.BytesIO(block))
+    while data.count < len(block):
+        opcode, length = data.read1(), data.read8()
+        if opcode == Opcode.MESSAGE_INDEX:
+            yield MessageIndex.read(data)
+        else:
+            data.read(length)
+
+
+def _topic(channel: Channel, schemas: dict[int, Schema], stats: TopicStats, count: int) -> TopicSummary:
+    schema = schemas.get(channel.schema_id)
+    return TopicSummary(
+        topic=channel.topic,
+        type=schema.name if schema is not None else "",
+        count=count,
+        first_ns=stats.first_ns,
+        last_ns=stats.last_ns,
+        message_encoding=channel.message_encoding,
+    )
+
+
+def _from_stream(path: Path, stream: IO[bytes], problem: str) -> LogSummary:
+    """One pass over the records; stops cleanly at a truncated or corrupt tail."""
+    header: Header | None = None
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    per_channel: dict[int, TopicStats] = {}
+    attachments: list[str] = []
+    metadata: list[str] = []
+    complete, stop_reason = True, ""
+    try:
+        for record in StreamReader(stream, validate_crcs=True).records:
+            if isinstance(record, Message):
+                per_channel.setdefault(record.channel_id, TopicStats()).add(record.log_time)
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Header):
+                header = record
+            elif isinstance(record, Attachment):
+                attachments.append(record.name)
+            elif isinstance(record, Metadata):
+                metadata.append(record.name)
+    except EndOfFile:
+        complete, stop_reason = False, "the file is truncated (it ends mid-record)"
+    except (McapError, struct.error) as err:
+        complete, stop_reason = False, f"a corrupt record stopped the read ({err})"
+    except ValueError as err:  # mcap's CRCValidationError is a ValueError
+        raise InputLogError(f"{path}: CRC check failed, the file is corrupt ({err})") from err
+    total = sum(s.count for s in per_channel.values())
+    if complete:
+        warning = f"{path.name}: {problem}; read by streaming the whole file ({total} messages)"
+    else:
+        warning = (
+            f"{path.name}: {problem}; read by streaming: {stop_reason}; {total} complete messages recovered"
+        )
+    topics = tuple(
+        _topic(
+            channels[cid],
+            schemas,
+            per_channel.get(cid, TopicStats()),
+            per_channel.get(cid, TopicStats()).count,
+        )
+        for cid in sorted(channels, key=lambda c: channels[c].topic)
+    )
+    firsts = [s.first_ns for s in per_channel.values() if s.first_ns is not None]
+    lasts = [s.last_ns for s in per_channel.values() if s.last_ns is not None]
+    return LogSummary(
+        path=str(path),
+        format="mcap",
+        profile=header.profile if header else None,
+        library=header.library if header else None,
+        indexed=False,
+        message_count=total,
+        start_ns=min(firsts) if firsts else None,
+        end_ns=max(lasts) if lasts else None,
+        topics=topics,
+        attachments=tuple(attachments),
+        metadata=tuple(metadata),
+        warnings=(warning,),
+    )

@@ -1,0 +1,147 @@
+"""What ``otas-logs info`` reports about a log: topics, counts, rates and likely camera topics."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+from otas_logs.ros.typestore import normalize_type_name
+
+__all__ = ["Candidates", "LogSummary", "TopicStats", "TopicSummary", "find_candidates"]
+
+IMAGE_TYPES = frozenset({"sensor_msgs/Image", "sensor_msgs/CompressedImage"})
+CAMERA_INFO_TYPES = frozenset({"sensor_msgs/CameraInfo"})
+POSE_TYPES = frozenset(
+    {
+        "tf2_msgs/TFMessage",
+        "nav_msgs/Odometry",
+        "geometry_msgs/PoseStamped",
+        "geometry_msgs/PoseWithCovarianceStamped",
+        "geometry_msgs/TransformStamped",
+    }
+)
+# image topics that carry something other than colour
+_NOT_COLOR = re.compile(
+    r"depth|disparity|semantic|label|mask|segment|class|instance|overlay|confidence|infra|/ir\b|thermal",
+    re.IGNORECASE,
+)
+_DEPTH = re.compile(r"depth", re.IGNORECASE)
+
+
+@dataclass
+class TopicStats:
+    """Running per-topic counts while scanning a log."""
+
+    count: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+
+    def add(self, log_time_ns: int) -> None:
+        self.add_span(log_time_ns, log_time_ns, 1)
+
+    def add_span(self, first_ns: int, last_ns: int, count: int) -> None:
+        """Account for ``count`` messages logged between ``first_ns`` and ``last_ns``."""
+        self.count += count
+        self.first_ns = first_ns if self.first_ns is None else min(self.first_ns, first_ns)
+        self.last_ns = last_ns if self.last_ns is None else max(self.last_ns, last_ns)
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    topic: str
+    type: str  # as stored in the log ("" for schemaless channels)
+    count: int
+    first_ns: int | None
+    last_ns: int | None
+    message_encoding: str = "cdr"
+
+    @property
+    def rate_hz(self) -> float | None:
+        """Mean rate from the first to the last message; None with fewer than two messages."""
+        if self.count < 2 or self.first_ns is None or self.last_ns is None or self.last_ns <= self.first_ns:
+            return None
+        return (self.count - 1) * 1e9 / (self.last_ns - self.first_ns)
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Topics that look like each input the pipeline needs, most likely first."""
+
+    rgb: tuple[str, ...] = ()
+    depth: tuple[str, ...] = ()
+    camera_info: tuple[str, ...] = ()
+    pose: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class LogSummary:
+    path: str
+    format: str
+    profile: str | None
+    library: str | None
+    indexed: bool
+    message_count: int
+    start_ns: int | None
+    end_ns: int | None
+    topics: tuple[TopicSummary, ...]
+    attachments: tuple[str, ...] = ()
+    metadata: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def candidates(self) -> Candidates:
+        return find_candidates(self.topics)
+
+    def to_json_dict(self) -> dict[str, object]:
+        c = self.candidates
+        return {
+            "path": self.path,
+            "format": self.format,
+            "profile": self.profile,
+            "library": self.library,
+            "indexed": self.indexed,
+            "message_count": self.message_count,
+            "start_ns": self.start_ns,
+            "end_ns": self.end_ns,
+            "duration_s": None
+            if self.start_ns is None or self.end_ns is None
+            else (self.end_ns - self.start_ns) / 1e9,
+            "topics": [
+                {
+                    "topic": t.topic,
+                    "type": t.type,
+                    "count": t.count,
+                    "rate_hz": t.rate_hz,
+                    "first_ns": t.first_ns,
+                    "last_ns": t.last_ns,
+                    "message_encoding": t.message_encoding,
+                }
+                for t in self.topics
+            ],
+            "candidates": {
+                "rgb": list(c.rgb),
+                "depth": list(c.depth),
+                "camera_info": list(c.camera_info),
+                "pose": list(c.pose),
+            },
+            "attachments": list(self.attachments),
+            "metadata": list(self.metadata),
+            "warnings": list(self.warnings),
+        }
+
+
+def find_candidates(topics: tuple[TopicSummary, ...]) -> Candidates:
+    """Guess the colour, depth, camera info and pose topics from types and names."""
+    images = [t.topic for t in topics if normalize_type_name(t.type) in IMAGE_TYPES]
+    depth = [name for name in images if _DEPTH.search(name)]
+    rgb = [name for name in images if not _NOT_COLOR.search(name)]
+    infos = [t.topic for t in topics if normalize_type_name(t.type) in CAMERA_INFO_TYPES]
+    poses = [t.topic for t in topics if normalize_type_name(t.type) in POSE_TYPES and t.topic != "/tf_static"]
+    return Candidates(
+        rgb=tuple(
+            sorted(rgb, key=lambda n: (not re.search("color|colour|rgb", n, re.I), "compressed" in n, n))
+        ),
+        depth=tuple(sorted(depth, key=lambda n: ("aligned" not in n and "registered" not in n, n))),
+        camera_info=tuple(sorted(infos, key=lambda n: (bool(_DEPTH.search(n)), n))),
+        pose=tuple(sorted(poses, key=lambda n: (n != "/tf", n))),
+    )

@@ -1,0 +1,44 @@
+"""The commands shown in the README and docs/ run as written."""
+
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from otas_logs.cli import cli, main
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+def _console_commands(path: Path) -> list[str]:
+    blocks = re.findall(r"```console\n(.*?)```", path.read_text(), re.DOTALL)
+    return [line[2:] for block in blocks for line in block.splitlines() if line.startswith("$ ")]
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: p.name)
+def test_documented_commands_run(doc, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    for command in _console_commands(doc):
+        argv = shlex.split(command)
+        assert argv[0] == "otas-logs", f"{doc.name}: only otas-logs commands belong in console blocks"
+        assert main(argv[1:]) == 0, f"{doc.name}: {command!r} failed: {capsys.readouterr().err}"
+
+
+def test_readme_lists_every_command():
+    readme = (ROOT / "README.md").read_text()
+    for name in cli.commands:
+        assert f"otas-logs {name}" in readme, f"README does not document {name!r}"
+
+
+def test_architecture_names_every_module():
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    for module in sorted((ROOT / "otas_logs").rglob("*.py")):
+        if module.name == "__init__.py":
+            continue
+        rel = module.relative_to(ROOT / "otas_logs")
+        name = rel.name if len(rel.parts) == 1 else rel.as_posix().split("/", 1)[1]
+        assert f"`{name}`" in text or f"`otas_logs/{rel.as_posix()}`" in text, f"architecture.md misses {rel}"
