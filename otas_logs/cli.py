@@ -51,10 +51,10 @@ def info(bag: str, as_json: bool) -> None:
     summary = inspect_log(bag)
     if as_json:
         click.echo(json.dumps(summary.to_json_dict(), indent=2))
+        for warning in summary.warnings:  # the report carries them; say them where people look
+            click.echo(f"warning: {warning}", err=True)
     else:
         click.echo(format_summary(summary))
-    for warning in summary.warnings:
-        click.echo(f"warning: {warning}", err=True)
 
 
 @cli.command()
