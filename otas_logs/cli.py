@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sys
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import click
 
@@ -88,6 +88,89 @@ def sample(
     click.echo(
         f"wrote {report.path}: {report.frames} frames, {report.messages} messages, "
         f"{(report.end_ns - report.start_ns) / 1e9:.2f} s of log time"
+    )
+
+
+def reader_options(command: Callable[..., None]) -> Callable[..., None]:
+    """The topic, pose and selection options shared by every command that reads frames."""
+    options = [
+        click.option("--rgb", "rgb_topic", help="Colour image topic (default: auto-detect)."),
+        click.option("--depth", "depth_topic", help="Depth image topic (default: auto-detect; '' for none)."),
+        click.option("--camera-info", "camera_info_topic", help="Camera info topic of the colour camera."),
+        click.option(
+            "--pose-topic", help="PoseStamped/PoseWithCovarianceStamped/TransformStamped/Odometry topic."
+        ),
+        click.option("--pose-child-frame", help="Frame a PoseStamped topic positions (default: the camera)."),
+        click.option("--world-frame", help="World frame of the poses (default: the TF root)."),
+        click.option("--no-pose", is_flag=True, help="Do not resolve camera poses."),
+        click.option(
+            "--slop-ms", type=float, help="Colour-depth stamp tolerance (default: half a colour period)."
+        ),
+        click.option("--max-depth-m", type=float, help="Depth beyond this becomes invalid (NaN)."),
+        click.option("--undistort", is_flag=True, help="Undistort colour and depth when D is non-zero."),
+        click.option(
+            "--start", "start_s", type=float, help="Seconds from the log start (or absolute epoch seconds)."
+        ),
+        click.option(
+            "--end", "end_s", type=float, help="Seconds from the log start (or absolute epoch seconds)."
+        ),
+        click.option("--stride", type=int, default=1, show_default=True, help="Keep every Nth frame."),
+        click.option("--max-frames", type=int, help="Stop after N frames."),
+        click.option("--min-translation-m", type=float, default=0.0, help="Keyframes: minimum motion."),
+        click.option("--min-rotation-deg", type=float, default=0.0, help="Keyframes: minimum rotation."),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def _reader_options(params: dict[str, object]) -> object:
+    from otas_logs.frames import ReaderOptions  # noqa: PLC0415
+
+    names = {f for f in ReaderOptions.__dataclass_fields__}
+    values = {k: v for k, v in params.items() if k in names}
+    values["with_pose"] = not params.get("no_pose", False)
+    return ReaderOptions(**values)
+
+
+@cli.command()
+@click.argument("bag", type=click.Path(path_type=str))
+@reader_options
+@click.option("--jsonl", is_flag=True, help="One JSON object per frame instead of a table.")
+def frames(bag: str, jsonl: bool, **params: object) -> None:
+    """List the synchronised frames of a log: stamps, size, valid depth, pose.
+
+    Example: otas-logs frames run.mcap --jsonl
+    """
+    from otas_logs.frames import FrameReader  # noqa: PLC0415
+
+    reader = FrameReader(bag, _reader_options(params))  # type: ignore[arg-type]
+    if not jsonl:
+        click.echo(f"{'stamp_ns':>20}  {'depth dt ms':>11}  {'size':>9}  {'depth':>6}  position (world)")
+    for frame in reader:
+        pose = frame.world_from_camera
+        if jsonl:
+            record = {
+                "stamp_ns": frame.stamp_ns,
+                "rgb_stamp_ns": frame.rgb_stamp_ns,
+                "depth_stamp_ns": frame.depth_stamp_ns,
+                "info_stamp_ns": frame.info_stamp_ns,
+                "width": frame.intrinsics.width,
+                "height": frame.intrinsics.height,
+                "valid_depth_fraction": round(frame.valid_depth_fraction, 6),
+                "world_from_camera": None if pose is None else [float(x) for x in pose.reshape(-1)],
+            }
+            click.echo(json.dumps(record))
+            continue
+        dt = "-" if frame.depth_stamp_ns is None else f"{(frame.depth_stamp_ns - frame.stamp_ns) / 1e6:+.2f}"
+        where = "-" if pose is None else " ".join(f"{x:8.3f}" for x in pose[:3, 3])
+        size = f"{frame.intrinsics.width}x{frame.intrinsics.height}"
+        click.echo(f"{frame.stamp_ns:>20}  {dt:>11}  {size:>9}  {frame.valid_depth_fraction:6.1%}  {where}")
+    for warning in reader.report.warnings:
+        click.echo(f"warning: {warning}", err=True)
+    t = reader.topics
+    click.echo(
+        f"{reader.report.describe()} (rgb {t.rgb}, depth {t.depth or '-'}, info {t.camera_info})", err=True
     )
 
 

@@ -1,10 +1,16 @@
-"""Shared fixtures: small sample bags written once per test session into a temporary folder."""
+"""Shared fixtures: small sample bags, also converted to other containers with rosbags, written once
+per test session into a temporary folder."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
+from rosbags.convert import convert
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Rosbag2Writer
+from rosbags.typesys import Stores, get_typestore
 
 from otas_logs.sample import SampleOptions, write_sample_bag
 
@@ -25,3 +31,32 @@ def sample_bag_compressed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("sample") / "sample_jpeg.mcap"
     write_sample_bag(path, SampleOptions(**{**SMALL.__dict__, "compressed": True}))
     return path
+
+
+@pytest.fixture(scope="session")
+def sample_ros1_bag(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The sample bag converted as rosbags-convert does (which also adds ROS 1 header seq)."""
+    out = tmp_path_factory.mktemp("ros1") / "sample.bag"
+    convert([sample_bag], out, "", 0, None, "file", None, None, [], [], [], [])
+    return out
+
+
+def _ros2_bag(sample_bag: Path, out: Path, storage: StoragePlugin) -> Path:
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    with AnyReader([sample_bag]) as reader, Rosbag2Writer(out, version=8, storage_plugin=storage) as writer:
+        connections = {
+            c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections
+        }
+        for connection, timestamp, raw in reader.messages():
+            writer.write(connections[connection.id], timestamp, raw)
+    return out
+
+
+@pytest.fixture(scope="session")
+def sample_db3_folder(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _ros2_bag(sample_bag, tmp_path_factory.mktemp("ros2") / "sample_db3", StoragePlugin.SQLITE3)
+
+
+@pytest.fixture(scope="session")
+def sample_mcap_folder(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _ros2_bag(sample_bag, tmp_path_factory.mktemp("ros2") / "sample_mcap", StoragePlugin.MCAP)

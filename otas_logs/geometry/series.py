@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from otas_logs.errors import OtasError
 from otas_logs.geometry.transforms import RigidTransform, interpolate_transform
 
-__all__ = ["ExtrapolationError", "TransformSeries"]
+__all__ = ["ExtrapolationError", "TransformSeries", "sample_at"]
 
 
 class ExtrapolationError(OtasError):
@@ -44,17 +44,28 @@ class TransformSeries:
 
     def at(self, stamp_ns: int, *, tolerance_ns: int = 0) -> RigidTransform:
         """The interpolated transform at ``stamp_ns``; the nearest sample within the tolerance."""
-        stamps = self.stamps_ns
-        i = bisect.bisect_left(stamps, stamp_ns)
-        if i < len(stamps) and stamps[i] == stamp_ns:
-            return self.transforms[i]
-        if i == 0 or i == len(stamps):
-            edge = 0 if i == 0 else len(stamps) - 1
-            if abs(stamps[edge] - stamp_ns) <= tolerance_ns:
-                return self.transforms[edge]
-            raise ExtrapolationError(
-                f"{self.parent_frame} -> {self.child_frame}: no transform at {stamp_ns} ns "
-                f"(samples cover {stamps[0]}..{stamps[-1]} ns)"
-            )
-        alpha = (stamp_ns - stamps[i - 1]) / (stamps[i] - stamps[i - 1])
-        return interpolate_transform(self.transforms[i - 1], self.transforms[i], alpha)
+        label = f"{self.parent_frame} -> {self.child_frame}"
+        return sample_at(self.stamps_ns, self.transforms, stamp_ns, tolerance_ns=tolerance_ns, label=label)
+
+
+def sample_at(
+    stamps_ns: Sequence[int],
+    transforms: Sequence[RigidTransform],
+    stamp_ns: int,
+    *,
+    tolerance_ns: int,
+    label: str,
+) -> RigidTransform:
+    """Interpolate sorted samples at ``stamp_ns``; beyond either end only within the tolerance."""
+    i = bisect.bisect_left(stamps_ns, stamp_ns)
+    if i < len(stamps_ns) and stamps_ns[i] == stamp_ns:
+        return transforms[i]
+    if i == 0 or i == len(stamps_ns):
+        edge = 0 if i == 0 else len(stamps_ns) - 1
+        if abs(stamps_ns[edge] - stamp_ns) <= tolerance_ns:
+            return transforms[edge]
+        raise ExtrapolationError(
+            f"{label}: no transform at {stamp_ns} ns (samples cover {stamps_ns[0]}..{stamps_ns[-1]} ns)"
+        )
+    alpha = (stamp_ns - stamps_ns[i - 1]) / (stamps_ns[i] - stamps_ns[i - 1])
+    return interpolate_transform(transforms[i - 1], transforms[i], alpha)

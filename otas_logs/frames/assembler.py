@@ -1,0 +1,383 @@
+"""Approximate-time assembly of RGB-D frames with poses, streaming over a log in log-time order.
+
+Each colour image waits (in log time, at most ``wait_s``) until its depth partner is settled
+(a depth stamped beyond its stamp plus the slop has arrived), its pose is covered by the TF
+samples, and a camera info is known; then it is matched and emitted. Buffers are pruned as the
+log advances, so memory depends on the wait window, not on the log's length.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from otas_logs.errors import InputLogError, OtasError
+from otas_logs.frames.options import ReaderOptions
+from otas_logs.frames.records import Frame, ReadReport, SourceTopics
+from otas_logs.frames.registration import (
+    is_registered,
+    register_depth,
+    undistort_depth,
+    undistort_rgb,
+    undistorted,
+)
+from otas_logs.frames.tf_buffer import TfBuffer, TfLookupError
+from otas_logs.frames.topics import ResolvedTopics
+from otas_logs.geometry.camera import CameraIntrinsics
+from otas_logs.geometry.series import ExtrapolationError
+from otas_logs.geometry.transforms import RigidTransform
+from otas_logs.sources import images
+from otas_logs.sources.messages import LogMessage
+
+__all__ = ["FrameAssembler"]
+
+_SECOND = 1_000_000_000
+
+
+def stamp_of(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * _SECOND + int(msg.header.stamp.nanosec)
+
+
+def intrinsics_of(msg: Any) -> CameraIntrinsics:
+    k = [float(x) for x in msg.k]
+    return CameraIntrinsics(
+        int(msg.width), int(msg.height), k[0], k[4], k[2], k[5],
+        str(msg.distortion_model) or "plumb_bob", tuple(float(x) for x in msg.d),
+    )  # fmt: skip
+
+
+def _transform(t: Any) -> RigidTransform:
+    tr, q = t.translation, t.rotation
+    return RigidTransform(
+        (float(tr.x), float(tr.y), float(tr.z)), (float(q.x), float(q.y), float(q.z), float(q.w))
+    )
+
+
+def _pose(p: Any) -> RigidTransform:
+    pos, q = p.position, p.orientation
+    return RigidTransform(
+        (float(pos.x), float(pos.y), float(pos.z)), (float(q.x), float(q.y), float(q.z), float(q.w))
+    )
+
+
+@dataclass
+class _Pending:
+    stamp_ns: int
+    log_time_ns: int
+    msg: Any
+
+
+class _StampedBuffer:
+    """Messages sorted by header stamp, for nearest and latest-before lookups."""
+
+    def __init__(self) -> None:
+        self.stamps: list[int] = []
+        self.items: list[Any] = []
+
+    def add(self, stamp_ns: int, item: Any) -> None:
+        i = bisect.bisect_right(self.stamps, stamp_ns)
+        self.stamps.insert(i, stamp_ns)
+        self.items.insert(i, item)
+
+    def prune(self, before_ns: int, *, keep_one: bool) -> None:
+        i = bisect.bisect_left(self.stamps, before_ns) - (1 if keep_one else 0)
+        if i > 0:
+            del self.stamps[:i]
+            del self.items[:i]
+
+    def nearest(self, stamp_ns: int, slop_ns: int) -> int | None:
+        i = bisect.bisect_left(self.stamps, stamp_ns)
+        best = min(
+            (j for j in (i - 1, i) if 0 <= j < len(self.stamps)),
+            key=lambda j: abs(self.stamps[j] - stamp_ns),
+            default=None,
+        )
+        return best if best is not None and abs(self.stamps[best] - stamp_ns) <= slop_ns else None
+
+    def at_or_before(self, stamp_ns: int) -> int | None:
+        i = bisect.bisect_right(self.stamps, stamp_ns) - 1
+        if i >= 0:
+            return i
+        return 0 if self.stamps else None  # late info: the first one after
+
+
+class FrameAssembler:
+    """Feed messages with :meth:`push`; frames come out in stamp order; call :meth:`finish` last."""
+
+    def __init__(self, topics: ResolvedTopics, options: ReaderOptions, report: ReadReport) -> None:
+        self.topics, self.options, self.report = topics, options, report
+        rate = topics.rgb_rate_hz or 30.0
+        slop_ms = options.slop_ms if options.slop_ms is not None else min(0.5e3 / rate, 50.0)
+        self.slop_ns = round(slop_ms * 1e6)
+        self.wait_ns = round(options.wait_s * _SECOND)
+        self.tf = TfBuffer(tolerance_ns=round(options.tf_tolerance_ms * 1e6))
+        self._pending: deque[_Pending] = deque()
+        self._depth = _StampedBuffer()
+        self._used_depth: set[int] = set()
+        self._infos = _StampedBuffer()
+        self._depth_infos = _StampedBuffer()
+        self._clock_ns = 0
+        self._accepted = 0
+        self._emitted = 0
+        self._last_key: np.ndarray | None = None
+        self.first_errors: dict[str, str] = {}
+        self.pose_child = options.pose_child_frame
+        self._early_poses: list[tuple[str, int, RigidTransform]] = []
+        self.world_frame = options.world_frame
+        self.done = False
+        start = topics.start_ns or 0
+        self._start_ns = self._bound(options.start_s, start)
+        self._end_ns = self._bound(options.end_s, start)
+
+    @staticmethod
+    def _bound(seconds: float | None, log_start_ns: int) -> int | None:
+        if seconds is None:
+            return None
+        return round(seconds * _SECOND) if seconds > 1e9 else log_start_ns + round(seconds * _SECOND)
+
+    # -- input -------------------------------------------------------------------------------
+    def push(self, message: LogMessage) -> Iterator[Frame]:
+        self._clock_ns = max(self._clock_ns, message.log_time_ns)
+        topic, t = message.topic, self.topics
+        if topic == t.rgb:
+            self._add_rgb(message)
+        elif topic == t.depth:
+            msg = message.decoded()
+            self._depth.add(stamp_of(msg), msg)
+        elif topic in t.tf:
+            self._add_tf(message.decoded(), static=topic == "/tf_static")
+        elif topic == t.pose:
+            self._add_pose(message.decoded())
+        if topic == t.camera_info:
+            msg = message.decoded()
+            self._infos.add(stamp_of(msg), (intrinsics_of(msg), msg.header.frame_id))
+        if topic == t.depth_camera_info:
+            msg = message.decoded()
+            self._depth_infos.add(stamp_of(msg), (intrinsics_of(msg), msg.header.frame_id))
+        yield from self._drain(final=False)
+
+    def finish(self) -> Iterator[Frame]:
+        yield from self._drain(final=True)
+
+    def _add_rgb(self, message: LogMessage) -> None:
+        msg = message.decoded()
+        stamp = stamp_of(msg)
+        if self.pose_child is None and self.topics.pose:
+            self.pose_child = msg.header.frame_id
+            for parent, pose_stamp, transform in self._early_poses:
+                self.tf.add(parent, self.pose_child, pose_stamp, transform, static=False)
+            self._early_poses.clear()
+        if (self._start_ns is not None and stamp < self._start_ns) or (
+            self._end_ns is not None and stamp >= self._end_ns
+        ):
+            return
+        pending = _Pending(stamp, message.log_time_ns, msg)
+        if self._pending and stamp < self._pending[-1].stamp_ns:
+            items = sorted([*self._pending, pending], key=lambda p: p.stamp_ns)
+            self._pending = deque(items)
+        else:
+            self._pending.append(pending)
+
+    def _add_tf(self, msg: Any, *, static: bool) -> None:
+        for t in msg.transforms:
+            if self.topics.pose and not static:
+                continue  # a pose topic replaces the dynamic TF
+            self.tf.add(
+                t.header.frame_id, t.child_frame_id, stamp_of(t), _transform(t.transform), static=static
+            )
+
+    def _add_pose(self, msg: Any) -> None:
+        kind = self.topics.pose_type
+        if kind == "geometry_msgs/TransformStamped":
+            child, transform = msg.child_frame_id, _transform(msg.transform)
+        elif kind == "nav_msgs/Odometry":
+            child, transform = msg.child_frame_id, _pose(msg.pose.pose)
+        else:  # PoseStamped / PoseWithCovarianceStamped: the message names no child frame
+            pose = msg.pose.pose if kind == "geometry_msgs/PoseWithCovarianceStamped" else msg.pose
+            child, transform = self.pose_child, _pose(pose)
+            if child is None:  # the camera's own pose, once the first image names its frame
+                self._early_poses.append((msg.header.frame_id, stamp_of(msg), transform))
+                return
+        self.tf.add(msg.header.frame_id, child, stamp_of(msg), transform, static=False)
+
+    # -- output ------------------------------------------------------------------------------
+    def _settled(self, head: _Pending) -> bool:
+        if self._clock_ns > head.log_time_ns + self.wait_ns:
+            return True
+        if self.topics.depth and (
+            not self._depth.stamps or self._depth.stamps[-1] <= head.stamp_ns + self.slop_ns
+        ):
+            return False
+        if not self._infos.stamps:
+            return False
+        if self.options.with_pose:
+            frame_id = head.msg.header.frame_id
+            world = self._world(frame_id)
+            return world is not None and self.tf.covers(world, frame_id, head.stamp_ns)
+        return True
+
+    def _drain(self, *, final: bool) -> Iterator[Frame]:
+        while self._pending and not self.done and (final or self._settled(self._pending[0])):
+            head = self._pending.popleft()
+            frame = self._assemble(head)
+            if frame is not None:
+                yield frame
+        if self._pending or self._depth.stamps:
+            oldest = self._pending[0].stamp_ns if self._pending else self._depth.stamps[-1]
+            self._depth.prune(oldest - self.slop_ns, keep_one=False)
+            self._infos.prune(oldest, keep_one=True)
+            self._depth_infos.prune(oldest, keep_one=True)
+            self.tf.prune(oldest - self.wait_ns)
+
+    def _skip(self, reason: str, detail: str) -> None:
+        self.report.skip(reason)
+        self.first_errors.setdefault(reason, detail)
+
+    def _world(self, frame_id: str) -> str | None:
+        if self.world_frame is None and frame_id.lstrip("/") in self.tf.frames:
+            self.world_frame = self.tf.root(frame_id)
+        return self.world_frame
+
+    def _assemble(self, head: _Pending) -> Frame | None:
+        info_index = self._infos.at_or_before(head.stamp_ns)
+        if info_index is None:
+            self._skip(
+                "no camera info", f"no message on {self.topics.camera_info!r} before the frame was due"
+            )
+            return None
+        intrinsics, _ = self._infos.items[info_index]
+        depth_index = None
+        if self.topics.depth:
+            depth_index = self._depth.nearest(head.stamp_ns, self.slop_ns)
+            if depth_index is None or self._depth.stamps[depth_index] in self._used_depth:
+                self._skip(
+                    "no depth within slop",
+                    f"no unused depth on {self.topics.depth!r} within {self.slop_ns / 1e6:.1f} ms",
+                )
+                return None
+        pose = self._lookup_pose(head)
+        if self.options.with_pose and pose is None:
+            return None
+        if not self._keep(pose):
+            return None
+        if depth_index is not None:
+            self._used_depth.add(self._depth.stamps[depth_index])
+        return self._build(head, intrinsics, self._infos.stamps[info_index], depth_index, pose)
+
+    def _lookup_pose(self, head: _Pending) -> np.ndarray | None:
+        if not self.options.with_pose:
+            return None
+        frame_id = head.msg.header.frame_id
+        world = self._world(frame_id)
+        try:
+            if world is None:
+                raise TfLookupError(
+                    f"camera frame {frame_id!r} is not in the TF tree and no --world-frame was given"
+                )
+            return self.tf.lookup(world, frame_id, head.stamp_ns).matrix()
+        except TfLookupError as err:
+            self._skip("no TF path", str(err))
+        except ExtrapolationError as err:
+            self._skip("pose outside the TF time range", str(err))
+        return None
+
+    def _keep(self, pose: np.ndarray | None) -> bool:
+        """Stride and keyframe gating, then the frame limit."""
+        self._accepted += 1
+        if (self._accepted - 1) % self.options.stride:
+            return False
+        gating = self.options.min_translation_m > 0 or self.options.min_rotation_deg > 0
+        if gating and pose is not None and self._last_key is not None:
+            moved = np.linalg.norm(pose[:3, 3] - self._last_key[:3, 3])
+            cos = (np.trace(self._last_key[:3, :3].T @ pose[:3, :3]) - 1) / 2
+            turned = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+            min_m, min_deg = self.options.min_translation_m, self.options.min_rotation_deg
+            if not ((min_m > 0 and moved >= min_m) or (min_deg > 0 and turned >= min_deg)):
+                self.report.skip("not a keyframe")
+                return False
+        if gating and pose is not None:
+            self._last_key = pose
+        return True
+
+    def _build(
+        self,
+        head: _Pending,
+        intrinsics: CameraIntrinsics,
+        info_stamp: int,
+        depth_index: int | None,
+        pose: np.ndarray | None,
+    ) -> Frame | None:
+        try:
+            rgb = (
+                images.compressed_to_rgb(head.msg)
+                if self.topics.rgb_type == "sensor_msgs/CompressedImage"
+                else images.image_to_rgb(head.msg)
+            )
+            depth_m, depth_stamp = None, None
+            if depth_index is not None:
+                depth_stamp = self._depth.stamps[depth_index]
+                depth_m = self._depth_in_color(self._depth.items[depth_index], intrinsics, head, depth_stamp)
+        except OtasError as err:
+            self._skip("undecodable image", str(err))
+            raise
+        if (rgb.shape[1], rgb.shape[0]) != (intrinsics.width, intrinsics.height):
+            self._skip(
+                "image size differs from camera info",
+                f"{rgb.shape[1]}x{rgb.shape[0]} vs {intrinsics.width}x{intrinsics.height}",
+            )
+            return None
+        if self.options.undistort and any(intrinsics.distortion):
+            rgb = undistort_rgb(rgb, intrinsics)
+            depth_m = None if depth_m is None else undistort_depth(depth_m, intrinsics)
+            intrinsics = undistorted(intrinsics)
+        frame = Frame(
+            index=self._emitted,
+            stamp_ns=head.stamp_ns,
+            rgb=rgb,
+            depth_m=depth_m,
+            intrinsics=intrinsics,
+            world_from_camera=pose,
+            frame_id=head.msg.header.frame_id,
+            world_frame=self.world_frame if pose is not None else None,
+            rgb_stamp_ns=head.stamp_ns,
+            depth_stamp_ns=depth_stamp,
+            info_stamp_ns=info_stamp,
+            topics=SourceTopics(
+                self.topics.rgb, self.topics.depth, self.topics.camera_info, self.topics.pose
+            ),
+        )
+        self._emitted += 1
+        self.report.frames += 1
+        if self.options.max_frames is not None and self._emitted >= self.options.max_frames:
+            self.done = True
+        return frame
+
+    def _depth_in_color(
+        self, msg: Any, color: CameraIntrinsics, head: _Pending, depth_stamp: int
+    ) -> np.ndarray:
+        max_depth = self.options.max_depth_m
+        if self.topics.depth_type == "sensor_msgs/CompressedImage":
+            depth_m = images.compressed_to_depth_m(msg, max_depth_m=max_depth)
+        else:
+            depth_m = images.image_to_depth_m(msg, max_depth_m=max_depth)
+        depth_frame, color_frame = msg.header.frame_id, head.msg.header.frame_id
+        same_grid = depth_m.shape == (color.height, color.width)
+        if depth_frame.lstrip("/") == color_frame.lstrip("/") and same_grid:
+            return depth_m  # registered: passes through untouched
+        info_index = self._depth_infos.at_or_before(depth_stamp)
+        if info_index is None:
+            size = f"{depth_m.shape[1]}x{depth_m.shape[0]}"
+            raise InputLogError(
+                f"depth {self.topics.depth!r} ({depth_frame!r}, {size}) is not registered to {color_frame!r} "
+                "and has no camera info of its own to reproject it with"
+            )
+        depth_intrinsics = self._depth_infos.items[info_index][0]
+        color_from_depth = self.tf.lookup(color_frame, depth_frame, depth_stamp).matrix()
+        if is_registered(depth_intrinsics, color, color_from_depth):
+            return depth_m
+        return register_depth(depth_m, depth_intrinsics, color, color_from_depth)

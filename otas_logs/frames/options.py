@@ -1,0 +1,44 @@
+"""Reader options shared by every command that reads frames from a log."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from otas_logs.errors import UsageError
+
+__all__ = ["ReaderOptions"]
+
+
+@dataclass(frozen=True)
+class ReaderOptions:
+    rgb_topic: str | None = None
+    depth_topic: str | None = None  # None: auto-detect; "" : read no depth
+    camera_info_topic: str | None = None
+    pose_topic: str | None = None  # None: poses from /tf
+    pose_child_frame: str | None = None  # for PoseStamped topics, whose messages name no child frame
+    world_frame: str | None = None
+    with_pose: bool = True
+    slop_ms: float | None = None  # None: from the colour rate
+    max_depth_m: float | None = None
+    undistort: bool = False
+    start_s: float | None = None  # seconds from the log start, or absolute when above 1e9
+    end_s: float | None = None
+    stride: int = 1
+    max_frames: int | None = None
+    min_translation_m: float = 0.0
+    min_rotation_deg: float = 0.0
+    tf_tolerance_ms: float = 0.0
+    wait_s: float = 2.0  # how far (log time) to look ahead for a frame's depth, info and pose
+    queue_size: int = 8
+
+    def __post_init__(self) -> None:
+        if self.stride < 1:
+            raise UsageError(f"--stride {self.stride}: must be at least 1")
+        if self.max_frames is not None and self.max_frames < 1:
+            raise UsageError(f"--max-frames {self.max_frames}: must be at least 1")
+        for name in ("slop_ms", "max_depth_m", "min_translation_m", "min_rotation_deg", "tf_tolerance_ms"):
+            value = getattr(self, name)
+            if value is not None and value < 0:
+                raise UsageError(f"--{name.replace('_', '-')} {value}: must not be negative")
+        if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
+            raise UsageError(f"--end {self.end_s} must be after --start {self.start_s}")

@@ -1,0 +1,68 @@
+"""The records frame assembly produces: synchronised frames, batches and a report of what was skipped."""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from otas_logs.geometry.camera import CameraIntrinsics
+
+__all__ = ["Frame", "FrameBatch", "ReadReport", "SourceTopics"]
+
+
+@dataclass(frozen=True)
+class SourceTopics:
+    rgb: str
+    depth: str | None
+    camera_info: str
+    pose: str | None  # None: poses come from /tf; "" when no pose was asked for
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One synchronised RGB-D frame. ``stamp_ns`` is the colour image's header stamp."""
+
+    index: int
+    stamp_ns: int
+    rgb: np.ndarray  # (H, W, 3) uint8
+    depth_m: np.ndarray | None  # (H, W) float32, NaN where invalid; None without a depth topic
+    intrinsics: CameraIntrinsics
+    world_from_camera: np.ndarray | None  # (4, 4) float64, camera = optical frame
+    frame_id: str
+    world_frame: str | None
+    rgb_stamp_ns: int
+    depth_stamp_ns: int | None
+    info_stamp_ns: int
+    topics: SourceTopics
+
+    @property
+    def valid_depth_fraction(self) -> float:
+        return 0.0 if self.depth_m is None else float(np.isfinite(self.depth_m).mean())
+
+
+@dataclass(frozen=True)
+class FrameBatch:
+    frames: tuple[Frame, ...]
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+@dataclass
+class ReadReport:
+    """What the reader used and what it skipped, with reasons and counts."""
+
+    topics: SourceTopics | None = None
+    frames: int = 0
+    skipped: Counter[str] = field(default_factory=Counter)
+    warnings: list[str] = field(default_factory=list)
+
+    def skip(self, reason: str) -> None:
+        self.skipped[reason] += 1
+
+    def describe(self) -> str:
+        parts = [f"{self.frames} frames"]
+        parts += [f"{count} skipped: {reason}" for reason, count in sorted(self.skipped.items())]
+        return "; ".join(parts)

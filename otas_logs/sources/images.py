@@ -1,0 +1,142 @@
+"""Decoding ROS image messages into numpy arrays.
+
+Colour comes out as RGB uint8 (H, W, 3); depth as float32 metres (H, W) with NaN where invalid.
+Works on messages decoded by either mcap_ros2 (``data`` as bytes) or rosbags (numpy arrays).
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import Any
+
+import numpy as np
+
+from otas_logs.errors import SchemaError
+
+__all__ = ["compressed_to_depth_m", "compressed_to_rgb", "image_to_depth_m", "image_to_rgb"]
+
+# ROS Bayer names vs OpenCV's (cv_bridge's mapping: OpenCV names the pattern from the second row)
+_BAYER = {
+    "bayer_rggb8": "COLOR_BayerBG2RGB",
+    "bayer_bggr8": "COLOR_BayerRG2RGB",
+    "bayer_gbrg8": "COLOR_BayerGR2RGB",
+    "bayer_grbg8": "COLOR_BayerGB2RGB",
+}
+_YUV = {"uyvy": "COLOR_YUV2RGB_UYVY", "yuv422": "COLOR_YUV2RGB_UYVY", "yuyv": "COLOR_YUV2RGB_YUYV"}
+_YUV["yuv422_yuy2"] = _YUV["yuyv"]
+_COLOR_LAYOUT = {  # encoding -> (channels, channel order to RGB)
+    "rgb8": (3, (0, 1, 2)),
+    "bgr8": (3, (2, 1, 0)),
+    "8UC3": (3, (2, 1, 0)),  # cv_bridge treats 8UC3 as BGR
+    "rgba8": (4, (0, 1, 2)),
+    "bgra8": (4, (2, 1, 0)),
+    "mono8": (1, (0, 0, 0)),
+    "8UC1": (1, (0, 0, 0)),
+}
+_DEPTH_DTYPE = {"16UC1": "u2", "mono16": "u2", "32FC1": "f4"}
+
+
+def _raw(data: Any) -> np.ndarray:
+    if isinstance(data, np.ndarray):
+        return data.view(np.uint8).reshape(-1)
+    return np.frombuffer(data, dtype=np.uint8)
+
+
+def _rows(msg: Any, bytes_per_pixel: int, what: str) -> np.ndarray:
+    """The pixel bytes (H, W * bpp), dropping any ``step`` padding at the end of each row."""
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    row_bytes = width * bytes_per_pixel
+    data = _raw(msg.data)
+    if step < row_bytes or data.size < step * height:
+        raise SchemaError(
+            f"{what} {msg.encoding!r} image {width}x{height}: step {step} and {data.size} data bytes "
+            f"do not hold {row_bytes} bytes per row"
+        )
+    return data[: step * height].reshape(height, step)[:, :row_bytes]
+
+
+def image_to_rgb(msg: Any) -> np.ndarray:
+    """An RGB uint8 (H, W, 3) array from a ``sensor_msgs/Image``."""
+    encoding = str(msg.encoding)
+    if encoding in _COLOR_LAYOUT:
+        channels, order = _COLOR_LAYOUT[encoding]
+        pixels = _rows(msg, channels, "colour").reshape(int(msg.height), int(msg.width), channels)
+        return np.ascontiguousarray(pixels[..., list(order)])
+    if encoding in ("mono16", "16UC1"):
+        values = _rows(msg, 2, "colour").view(">u2" if msg.is_bigendian else "<u2")
+        gray = (values >> 8).astype(np.uint8)
+        return np.repeat(gray[..., None], 3, axis=2)
+    import cv2  # noqa: PLC0415 - only these encodings need OpenCV
+
+    if encoding in _BAYER:
+        mosaic = np.ascontiguousarray(_rows(msg, 1, "colour"))
+        return cv2.cvtColor(mosaic, getattr(cv2, _BAYER[encoding]))
+    if encoding in _YUV:
+        packed = np.ascontiguousarray(_rows(msg, 2, "colour")).reshape(int(msg.height), int(msg.width), 2)
+        return cv2.cvtColor(packed, getattr(cv2, _YUV[encoding]))
+    raise SchemaError(f"unsupported colour image encoding {encoding!r}")
+
+
+def _invalid_to_nan(depth_m: np.ndarray, max_depth_m: float | None) -> np.ndarray:
+    depth_m = depth_m.astype(np.float32, copy=True)
+    bad = ~np.isfinite(depth_m) | (depth_m <= 0)
+    if max_depth_m is not None:
+        bad |= depth_m > max_depth_m
+    depth_m[bad] = np.nan
+    return depth_m
+
+
+def image_to_depth_m(msg: Any, *, max_depth_m: float | None = None) -> np.ndarray:
+    """Depth in metres (H, W) float32 from a 16UC1/mono16 (mm) or 32FC1 (m) ``sensor_msgs/Image``."""
+    encoding = str(msg.encoding)
+    if encoding not in _DEPTH_DTYPE:
+        raise SchemaError(f"unsupported depth image encoding {encoding!r} (expected 16UC1, mono16 or 32FC1)")
+    code = _DEPTH_DTYPE[encoding]
+    dtype = np.dtype((">" if msg.is_bigendian else "<") + code)
+    values = _rows(msg, dtype.itemsize, "depth").view(dtype).reshape(int(msg.height), int(msg.width))
+    depth_m = values.astype(np.float32) / (1000.0 if code == "u2" else 1.0)
+    return _invalid_to_nan(depth_m, max_depth_m)
+
+
+def compressed_to_rgb(msg: Any) -> np.ndarray:
+    """RGB uint8 (H, W, 3) from a jpeg or png ``sensor_msgs/CompressedImage``."""
+    import cv2  # noqa: PLC0415
+
+    fmt = str(msg.format).lower()
+    if "compresseddepth" in fmt:
+        raise SchemaError(f"CompressedImage format {msg.format!r} is depth, not colour")
+    bgr = cv2.imdecode(_raw(msg.data), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise SchemaError(f"CompressedImage with format {msg.format!r}: data is not a decodable jpeg or png")
+    return np.ascontiguousarray(bgr[..., ::-1])
+
+
+_COMPRESSED_DEPTH_HEADER = struct.Struct("<iff")  # compression format, depthQuantA, depthQuantB
+
+
+def compressed_to_depth_m(msg: Any, *, max_depth_m: float | None = None) -> np.ndarray:
+    """Depth in metres from image_transport's ``compressedDepth`` (12-byte header, then a PNG).
+
+    16UC1 data is millimetres stored directly; 32FC1 data is stored as quantised inverse depth,
+    ``depth = quant_a / (value - quant_b)`` with 0 meaning invalid.
+    """
+    import cv2  # noqa: PLC0415
+
+    fmt = str(msg.format)
+    if "compresseddepth" not in fmt.lower():
+        raise SchemaError(f"CompressedImage format {fmt!r} is not compressedDepth")
+    if "rvl" in fmt.lower():
+        raise SchemaError(f"CompressedImage format {fmt!r}: RVL compressed depth is not supported (only png)")
+    raw = _raw(msg.data)
+    if raw.size <= _COMPRESSED_DEPTH_HEADER.size:
+        raise SchemaError(f"compressedDepth message of {raw.size} bytes is too short")
+    _, quant_a, quant_b = _COMPRESSED_DEPTH_HEADER.unpack(raw[: _COMPRESSED_DEPTH_HEADER.size].tobytes())
+    values = cv2.imdecode(raw[_COMPRESSED_DEPTH_HEADER.size :], cv2.IMREAD_UNCHANGED)
+    if values is None or values.dtype != np.uint16 or values.ndim != 2:
+        raise SchemaError(f"compressedDepth ({fmt!r}): payload is not a 16-bit single-channel PNG")
+    if fmt.split(";", maxsplit=1)[0].strip() == "32FC1":
+        with np.errstate(divide="ignore"):
+            depth_m = np.where(values > 0, quant_a / (values.astype(np.float32) - quant_b), np.nan)
+    else:
+        depth_m = values.astype(np.float32) / 1000.0
+    return _invalid_to_nan(depth_m, max_depth_m)

@@ -1,0 +1,106 @@
+"""Messages of an MCAP file: indexed reads in log-time order, streaming recovery otherwise."""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import EndOfFile, McapError
+from mcap.reader import NonSeekingReader, SeekingReader
+from mcap.records import Channel, Schema
+
+from otas_logs.errors import InputLogError, SchemaError
+from otas_logs.sources.messages import LogMessage
+
+__all__ = ["iter_mcap"]
+
+
+def iter_mcap(path: Path, topics: frozenset[str], warnings: list[str]) -> Iterator[LogMessage]:
+    decoders = _Decoders(path)
+    with open(path, "rb") as stream:
+        try:
+            reader = SeekingReader(stream, validate_crcs=True)
+            summary = reader.get_summary()
+        except (McapError, ValueError, OSError, struct.error) as err:
+            summary, reason = None, f"summary unreadable ({type(err).__name__})"
+        else:
+            reason = "no summary section" if summary is None else "no chunk index"
+        try:
+            if summary is not None and summary.chunk_indexes:
+                # log_time_order=True streams chunk by chunk; False would load every message first
+                for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+                    yield decoders.message(schema, channel, message.log_time, message.data)
+                return
+            stream.seek(0)
+            yield from _stream(
+                path, stream, topics=topics, decoders=decoders, reason=reason, warnings=warnings
+            )
+        except ValueError as err:  # mcap's CRCValidationError is a ValueError
+            raise InputLogError(f"{path}: CRC check failed, the file is corrupt ({err})") from err
+
+
+def _stream(
+    path: Path,
+    stream: Any,
+    *,
+    topics: frozenset[str],
+    decoders: _Decoders,
+    reason: str,
+    warnings: list[str],
+) -> Iterator[LogMessage]:
+    count = 0
+    reader = NonSeekingReader(stream, validate_crcs=True)
+    try:
+        # file order: streaming in log-time order would sort (and hold) the whole file
+        for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
+            count += 1
+            yield decoders.message(schema, channel, message.log_time, message.data)
+    except (EndOfFile, McapError, struct.error) as err:
+        what = "truncated" if isinstance(err, EndOfFile) else f"corrupt ({err})"
+        warnings.append(
+            f"{path.name}: {reason}; read by streaming; the file is {what}: "
+            f"{count} complete messages recovered on the selected topics"
+        )
+        return
+    warnings.append(f"{path.name}: {reason}; read by streaming the whole file ({count} messages)")
+
+
+class _Decoders:
+    """One decoder per channel: mcap_ros2 for cdr + ros2msg, rosbags for ros1 + ros1msg."""
+
+    def __init__(self, path: Path) -> None:
+        self._path = path
+        self._by_channel: dict[int, Callable[[bytes], Any]] = {}
+
+    def message(self, schema: Schema | None, channel: Channel, log_time_ns: int, data: bytes) -> LogMessage:
+        decode = self._by_channel.get(channel.id)
+        if decode is None:
+            decode = self._by_channel[channel.id] = self._make(schema, channel)
+        return LogMessage(channel.topic, schema.name if schema else "", log_time_ns, data, decode)
+
+    def _make(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
+        if schema is None:
+            raise SchemaError(f"{self._path}: topic {channel.topic!r} has no schema, cannot decode it")
+        if channel.message_encoding == "cdr" and schema.encoding == "ros2msg":
+            from mcap_ros2.decoder import DecoderFactory  # noqa: PLC0415
+
+            decoder = DecoderFactory().decoder_for(channel.message_encoding, schema)
+            if decoder is not None:
+                return decoder
+        if channel.message_encoding == "ros1" and schema.encoding == "ros1msg":
+            return _ros1_decoder(schema)
+        raise SchemaError(
+            f"{self._path}: topic {channel.topic!r}: cannot decode {channel.message_encoding!r} messages "
+            f"with {schema.encoding!r} schema {schema.name!r} (supported: cdr/ros2msg, ros1/ros1msg)"
+        )
+
+
+def _ros1_decoder(schema: Schema) -> Callable[[bytes], Any]:
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: PLC0415
+
+    store = get_typestore(Stores.EMPTY)
+    name = schema.name if "/msg/" in schema.name else schema.name.replace("/", "/msg/", 1)
+    store.register(get_types_from_msg(schema.data.decode(), name))
+    return lambda raw: store.deserialize_ros1(raw, name)

@@ -1,0 +1,82 @@
+"""One stream of decoded messages from any supported log, in log-time order, memory bounded.
+
+MCAP is read with the mcap library (indexed: chunk by chunk in log-time order; unindexed or
+truncated: streamed from the start, with a warning of what was recovered) and decoded with
+mcap_ros2 (cdr) or rosbags (ROS 1 messages in MCAP). ROS 1 bags and ROS 2 bags go through rosbags.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from otas_logs.errors import InputLogError, SchemaError
+from otas_logs.sources.detect import LogFormat, detect_log_format
+
+__all__ = ["LogMessage", "MessageStream", "open_message_stream"]
+
+
+@dataclass(frozen=True)
+class LogMessage:
+    topic: str
+    type_name: str
+    log_time_ns: int
+    data: bytes
+    decode: Callable[[bytes], Any]
+
+    def decoded(self) -> Any:
+        try:
+            return self.decode(self.data)
+        except Exception as err:  # decoders raise their own types on malformed data
+            raise SchemaError(f"{self.topic}: cannot decode {self.type_name} message ({err})") from err
+
+
+class MessageStream:
+    """Iterate once over the messages of ``topics``; ``warnings`` fills in while iterating."""
+
+    def __init__(self, path: Path, fmt: LogFormat, topics: Iterable[str]) -> None:
+        self.path = path
+        self.format = fmt
+        self.topics = frozenset(topics)
+        self.warnings: list[str] = []
+
+    def __iter__(self) -> Iterator[LogMessage]:
+        if self.format is LogFormat.MCAP:
+            from otas_logs.sources.mcap_messages import iter_mcap  # noqa: PLC0415
+
+            return iter_mcap(self.path, self.topics, self.warnings)
+        return _iter_rosbags(self.path, self.format, self.topics)
+
+
+def open_message_stream(path: str | Path, topics: Iterable[str]) -> MessageStream:
+    log_path = Path(path)
+    return MessageStream(log_path, detect_log_format(log_path), topics)
+
+
+def _iter_rosbags(path: Path, fmt: LogFormat, topics: frozenset[str]) -> Iterator[LogMessage]:
+    from rosbags.highlevel import AnyReader  # noqa: PLC0415
+
+    try:
+        reader = AnyReader([path])
+        reader.open()
+    except Exception as err:  # rosbags reader errors, sqlite and YAML errors
+        raise InputLogError(f"{path}: cannot be read as {fmt.value} ({err})") from err
+    try:
+        connections = [c for c in reader.connections if c.topic in topics]
+        decoders = {c.id: _rosbags_decoder(reader, c.msgtype) for c in connections}
+        try:
+            for connection, timestamp_ns, raw in reader.messages(connections=connections):
+                yield LogMessage(
+                    connection.topic, connection.msgtype, timestamp_ns, raw, decoders[connection.id]
+                )
+        except (struct.error, ValueError, OSError) as err:
+            raise InputLogError(f"{path}: corrupt {fmt.value} data ({err})") from err
+    finally:
+        reader.close()
+
+
+def _rosbags_decoder(reader: Any, msgtype: str) -> Callable[[bytes], Any]:
+    return lambda raw: reader.deserialize(raw, msgtype)

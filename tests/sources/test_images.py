@@ -1,0 +1,147 @@
+from __future__ import annotations
+
+import struct
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from otas_logs.errors import SchemaError
+from otas_logs.sources.images import compressed_to_depth_m, compressed_to_rgb, image_to_depth_m, image_to_rgb
+
+RNG = np.random.default_rng(0)
+RGB = RNG.integers(0, 256, size=(6, 8, 3), dtype=np.uint8)
+
+
+def _image(
+    pixels: np.ndarray,
+    encoding: str,
+    *,
+    pad: int = 0,
+    bigendian: bool = False,
+    as_bytes: bool = True,
+    width=None,
+):
+    height, width = pixels.shape[0], width or pixels.shape[1]
+    row = pixels.reshape(height, -1).view(np.uint8)
+    padded = np.zeros((height, row.shape[1] + pad), np.uint8)
+    padded[:, : row.shape[1]] = row
+    data = padded.tobytes() if as_bytes else padded.reshape(-1)
+    return SimpleNamespace(
+        height=height,
+        width=width,
+        encoding=encoding,
+        is_bigendian=int(bigendian),
+        step=padded.shape[1],
+        data=data,
+    )
+
+
+@pytest.mark.parametrize(
+    ("encoding", "to_wire"),
+    [
+        ("rgb8", lambda x: x),
+        ("bgr8", lambda x: x[..., ::-1]),
+        ("rgba8", lambda x: np.dstack([x, np.full(x.shape[:2], 255, np.uint8)])),
+        ("bgra8", lambda x: np.dstack([x[..., ::-1], np.zeros(x.shape[:2], np.uint8)])),
+    ],
+)
+@pytest.mark.parametrize("pad", [0, 5])
+def test_colour_encodings_with_row_padding(encoding, to_wire, pad):
+    wire = np.ascontiguousarray(to_wire(RGB))
+    np.testing.assert_array_equal(image_to_rgb(_image(wire, encoding, pad=pad)), RGB)
+    np.testing.assert_array_equal(image_to_rgb(_image(wire, encoding, pad=pad, as_bytes=False)), RGB)
+
+
+def test_mono_encodings_become_gray_rgb():
+    gray = RGB[..., 0]
+    np.testing.assert_array_equal(image_to_rgb(_image(gray, "mono8")), np.dstack([gray] * 3))
+    sixteen = (gray.astype(np.uint16) << 8).astype(">u2")
+    np.testing.assert_array_equal(
+        image_to_rgb(_image(sixteen, "mono16", bigendian=True)), np.dstack([gray] * 3)
+    )
+
+
+@pytest.mark.parametrize(
+    ("encoding", "layout"),
+    [("bayer_rggb8", "RGGB"), ("bayer_bggr8", "BGGR"), ("bayer_gbrg8", "GBRG"), ("bayer_grbg8", "GRBG")],
+)
+def test_bayer_demosaic_recovers_flat_colour(encoding, layout):
+    colour = np.array([200, 120, 40], np.uint8)
+    index = {"R": 0, "G": 1, "B": 2}
+    mosaic = np.zeros((16, 16), np.uint8)
+    for k, channel in enumerate(layout):
+        mosaic[k // 2 :: 2, k % 2 :: 2] = colour[index[channel]]
+    rgb = image_to_rgb(_image(mosaic, encoding))
+    np.testing.assert_allclose(rgb[4:-4, 4:-4].reshape(-1, 3).mean(0), colour, atol=2)
+
+
+@pytest.mark.parametrize("encoding", ["uyvy", "yuv422", "yuyv", "yuv422_yuy2"])
+def test_yuv422_gray_and_chroma(encoding):
+    y, u, v = 150, 128, 200  # strong V: red up, green down
+    pair = [u, y, v, y] if encoding in ("uyvy", "yuv422") else [y, u, y, v]
+    packed = np.tile(np.array(pair, np.uint8), (4, 4)).reshape(4, 16)
+    rgb = image_to_rgb(_image(packed, encoding, width=8))
+    assert rgb.shape == (4, 8, 3)
+    assert rgb[..., 0].mean() > 200 and rgb[..., 1].mean() < 150
+    gray = np.tile(
+        np.array([128, 90, 128, 90] if encoding in ("uyvy", "yuv422") else [90, 128, 90, 128], np.uint8),
+        (4, 4),
+    )
+    np.testing.assert_allclose(
+        image_to_rgb(_image(gray.reshape(4, 16), encoding, width=8)), (90 - 16) * 255 / 219, atol=1.5
+    )  # BT.601 video range, as OpenCV converts
+
+
+def test_depth_encodings_and_invalid_values():
+    mm = np.array([[0, 1500, 2500], [65535, 800, 3000]], np.uint16)
+    depth = image_to_depth_m(_image(mm.astype(">u2"), "16UC1", bigendian=True, pad=2), max_depth_m=10.0)
+    expected = np.array([[np.nan, 1.5, 2.5], [np.nan, 0.8, 3.0]], np.float32)
+    np.testing.assert_allclose(depth, expected, equal_nan=True)
+    metres = np.array([[np.inf, 1.25, -1.0], [np.nan, 0.0, 7.5]], np.float32)
+    np.testing.assert_allclose(
+        image_to_depth_m(_image(metres, "32FC1")),
+        np.array([[np.nan, 1.25, np.nan], [np.nan, np.nan, 7.5]], np.float32),
+        equal_nan=True,
+    )
+
+
+def test_unsupported_and_inconsistent_images_are_clear_errors():
+    with pytest.raises(SchemaError, match="'nv12'"):
+        image_to_rgb(_image(RGB[..., 0], "nv12"))
+    with pytest.raises(SchemaError, match="'rgb8'"):
+        image_to_depth_m(_image(RGB, "rgb8"))
+    short = _image(RGB, "rgb8")
+    short.step = 10
+    with pytest.raises(SchemaError, match="step 10"):
+        image_to_rgb(short)
+
+
+def test_jpeg_and_png_compressed_colour():
+    smooth = cv2.GaussianBlur(np.repeat(np.repeat(RGB, 8, 0), 8, 1), (9, 9), 3)
+    for ext, fmt in ((".png", "png"), (".jpg", "rgb8; jpeg compressed bgr8")):
+        _, data = cv2.imencode(ext, smooth[..., ::-1])
+        msg = SimpleNamespace(format=fmt, data=data.tobytes())
+        decoded = compressed_to_rgb(msg)
+        assert np.abs(decoded.astype(int) - smooth).mean() < (0.01 if ext == ".png" else 4)
+    with pytest.raises(SchemaError, match="not a decodable"):
+        compressed_to_rgb(SimpleNamespace(format="jpeg", data=b"garbage"))
+
+
+def _compressed_depth(values: np.ndarray, fmt: str, quant_a: float = 0.0, quant_b: float = 0.0):
+    _, png = cv2.imencode(".png", values)
+    return SimpleNamespace(format=fmt, data=struct.pack("<iff", 0, quant_a, quant_b) + png.tobytes())
+
+
+def test_compressed_depth_16uc1_and_32fc1():
+    mm = np.array([[0, 1234], [5000, 65000]], np.uint16)
+    depth = compressed_to_depth_m(_compressed_depth(mm, "16UC1; compressedDepth png"), max_depth_m=20.0)
+    np.testing.assert_allclose(depth, [[np.nan, 1.234], [5.0, np.nan]], equal_nan=True)
+    quant_a, quant_b = 100.0 * 101.0, -100.0 / 10.0  # image_transport's defaults for 100 m range
+    truth = np.array([[0.5, 2.0], [9.0, np.nan]], np.float32)
+    encoded = np.where(np.isfinite(truth), np.round(quant_a / truth + quant_b), 0).astype(np.uint16)
+    depth = compressed_to_depth_m(_compressed_depth(encoded, "32FC1; compressedDepth png", quant_a, quant_b))
+    np.testing.assert_allclose(depth, truth, rtol=1e-3, equal_nan=True)
+    with pytest.raises(SchemaError, match="RVL"):
+        compressed_to_depth_m(_compressed_depth(mm, "16UC1; compressedDepth rvl"))
