@@ -174,6 +174,41 @@ def frames(bag: str, jsonl: bool, **params: object) -> None:
     )
 
 
+@cli.group()
+def bench() -> None:
+    """Benchmarks (speed and memory targets are measured here, not in tests)."""
+
+
+@bench.command("reader")
+@click.option("--frames", type=click.IntRange(8, 1_000_000), default=200, show_default=True)
+@click.option("--size", default="1280x720", show_default=True, help="Image size WIDTHxHEIGHT.")
+@click.option("--dir", "work_dir", type=click.Path(path_type=str), default="out/bench", show_default=True)
+@click.option("--formats", type=click.Choice(["raw", "jpeg", "both"]), default="both", show_default=True)
+def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
+    """Frame assembly vs bare MCAP iteration + image decode: frames/s, MB/s, peak RSS.
+
+    Example: otas-logs bench reader --frames 200 --size 1280x720
+    """
+    from pathlib import Path  # noqa: PLC0415
+
+    from otas_logs.bench.reader_bench import run_reader_bench, write_bench_log  # noqa: PLC0415
+
+    width, height = _parse_size(size)
+    kinds = ["raw", "jpeg"] if formats == "both" else [formats]
+    click.echo(f"{'log':>6} {'MB':>8} {'what':>9} {'frames':>7} {'s':>7} {'frames/s':>9} {'MB/s':>8} {'peak RSS MB':>12}")
+    for kind in kinds:
+        path = Path(work_dir) / f"bench_{kind}_{width}x{height}_{frames}.mcap"
+        if not path.exists():
+            write_bench_log(path, frames=frames, width=width, height=height, compressed=kind == "jpeg")
+        baseline, reader = run_reader_bench(path)
+        for r in (baseline, reader):
+            click.echo(
+                f"{kind:>6} {r.file_mb:8.0f} {r.kind:>9} {r.frames:7d} {r.seconds:7.2f} "
+                f"{r.frames_per_s:9.1f} {r.mb_per_s:8.0f} {r.peak_rss_mb:12.0f}"
+            )
+        click.echo(f"{kind:>6} reader / baseline time: {reader.seconds / baseline.seconds:.2f}x")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (0 ok, 1 runtime failure, 2 usage error)."""
     args = list(sys.argv[1:] if argv is None else argv) or ["--help"]

@@ -24,14 +24,12 @@ _BAYER = {
 }
 _YUV = {"uyvy": "COLOR_YUV2RGB_UYVY", "yuv422": "COLOR_YUV2RGB_UYVY", "yuyv": "COLOR_YUV2RGB_YUYV"}
 _YUV["yuv422_yuy2"] = _YUV["yuyv"]
-_COLOR_LAYOUT = {  # encoding -> (channels, channel order to RGB)
-    "rgb8": (3, (0, 1, 2)),
-    "bgr8": (3, (2, 1, 0)),
-    "8UC3": (3, (2, 1, 0)),  # cv_bridge treats 8UC3 as BGR
-    "rgba8": (4, (0, 1, 2)),
-    "bgra8": (4, (2, 1, 0)),
-    "mono8": (1, (0, 0, 0)),
-    "8UC1": (1, (0, 0, 0)),
+_COLOR_LAYOUT = {  # encoding -> (channels, the RGB channels as a slice of the pixel's bytes)
+    "rgb8": (3, slice(0, 3)),
+    "bgr8": (3, slice(2, None, -1)),
+    "8UC3": (3, slice(2, None, -1)),  # cv_bridge treats 8UC3 as BGR
+    "rgba8": (4, slice(0, 3)),
+    "bgra8": (4, slice(2, None, -1)),
 }
 _DEPTH_DTYPE = {"16UC1": "u2", "mono16": "u2", "32FC1": "f4"}
 
@@ -59,9 +57,12 @@ def image_to_rgb(msg: Any) -> np.ndarray:
     """An RGB uint8 (H, W, 3) array from a ``sensor_msgs/Image``."""
     encoding = str(msg.encoding)
     if encoding in _COLOR_LAYOUT:
-        channels, order = _COLOR_LAYOUT[encoding]
+        channels, rgb = _COLOR_LAYOUT[encoding]
         pixels = _rows(msg, channels, "colour").reshape(int(msg.height), int(msg.width), channels)
-        return np.ascontiguousarray(pixels[..., list(order)])
+        return pixels[..., rgb].copy()  # a slice view, then one copy: no fancy indexing on the hot path
+    if encoding in ("mono8", "8UC1"):
+        gray = _rows(msg, 1, "colour")
+        return np.repeat(gray[..., None], 3, axis=2)
     if encoding in ("mono16", "16UC1"):
         values = _rows(msg, 2, "colour").view(">u2" if msg.is_bigendian else "<u2")
         gray = (values >> 8).astype(np.uint8)
@@ -78,10 +79,13 @@ def image_to_rgb(msg: Any) -> np.ndarray:
 
 
 def _invalid_to_nan(depth_m: np.ndarray, max_depth_m: float | None) -> np.ndarray:
-    depth_m = depth_m.astype(np.float32, copy=True)
-    bad = ~np.isfinite(depth_m) | (depth_m <= 0)
-    if max_depth_m is not None:
-        bad |= depth_m > max_depth_m
+    """NaN where depth is not finite, not positive or beyond the range (in place, float32)."""
+    with np.errstate(invalid="ignore"):
+        bad = ~(depth_m > 0)  # also true for NaN
+        if max_depth_m is not None:
+            bad |= depth_m > max_depth_m
+        else:
+            bad |= depth_m == np.inf
     depth_m[bad] = np.nan
     return depth_m
 
@@ -94,8 +98,13 @@ def image_to_depth_m(msg: Any, *, max_depth_m: float | None = None) -> np.ndarra
     code = _DEPTH_DTYPE[encoding]
     dtype = np.dtype((">" if msg.is_bigendian else "<") + code)
     values = _rows(msg, dtype.itemsize, "depth").view(dtype).reshape(int(msg.height), int(msg.width))
-    depth_m = values.astype(np.float32) / (1000.0 if code == "u2" else 1.0)
-    return _invalid_to_nan(depth_m, max_depth_m)
+    if code == "u2":  # millimetres: one pass to metres, and 0 (the only invalid value) to NaN
+        depth_m = np.divide(values, np.float32(1000.0), dtype=np.float32)  # correctly rounded
+        depth_m[values == 0] = np.nan
+        if max_depth_m is not None:
+            depth_m[depth_m > max_depth_m] = np.nan
+        return depth_m
+    return _invalid_to_nan(values.astype(np.float32), max_depth_m)
 
 
 def compressed_to_rgb(msg: Any) -> np.ndarray:
@@ -138,5 +147,5 @@ def compressed_to_depth_m(msg: Any, *, max_depth_m: float | None = None) -> np.n
         with np.errstate(divide="ignore"):
             depth_m = np.where(values > 0, quant_a / (values.astype(np.float32) - quant_b), np.nan)
     else:
-        depth_m = values.astype(np.float32) / 1000.0
-    return _invalid_to_nan(depth_m, max_depth_m)
+        depth_m = values.astype(np.float32) / np.float32(1000.0)
+    return _invalid_to_nan(depth_m.astype(np.float32), max_depth_m)

@@ -1,0 +1,148 @@
+"""``otas-logs bench reader``: frame assembly against bare MCAP iteration plus image decoding.
+
+A long log is made by cycling a few rendered sample views at the requested size with fresh stamps
+and the drive's TF, so a multi-gigabyte log takes seconds to write. Each measurement runs in its
+own process, so its peak RSS is its own.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["BenchResult", "run_reader_bench", "write_bench_log"]
+
+COLOR = "/camera/color/image_raw"
+DEPTH = "/camera/aligned_depth_to_color/image_raw"
+
+
+@dataclass(frozen=True)
+class BenchResult:
+    kind: str  # "baseline" or "reader"
+    frames: int
+    seconds: float
+    file_mb: float
+    peak_rss_mb: float
+
+    @property
+    def frames_per_s(self) -> float:
+        return self.frames / self.seconds
+
+    @property
+    def mb_per_s(self) -> float:
+        return self.file_mb / self.seconds
+
+
+def write_bench_log(path: Path, *, frames: int, width: int, height: int, compressed: bool, distinct: int = 4) -> None:
+    """A sample-bag-like log of ``frames`` frames made from ``distinct`` rendered views."""
+    import cv2  # noqa: PLC0415
+
+    from otas_logs.ros import messages as msgs  # noqa: PLC0415
+    from otas_logs.sample import SampleOptions, SampleRig  # noqa: PLC0415
+    from otas_logs.sample.trajectory import OPTICAL_FRAME  # noqa: PLC0415
+    from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter  # noqa: PLC0415
+
+    rig = SampleRig.build(SampleOptions(frames=frames, width=width, height=height))
+    views = [rig.render(rig.color_stamp_ns(i), with_color=True) for i in range(distinct)]
+    color_topic = f"{COLOR}/compressed" if compressed else COLOR
+    jpegs = [cv2.imencode(".jpg", v.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes() for v in views]
+    depths = [np.where(np.isfinite(v.depth_m) & (v.depth_m < 20), np.round(v.depth_m * 1000), 0).astype(np.uint16) for v in views]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as stream:
+        w = Ros2McapWriter(stream)
+        w.add_topic("/tf_static", "tf2_msgs/msg/TFMessage", qos=QOS_LATCHED)
+        w.add_topic("/tf", "tf2_msgs/msg/TFMessage")
+        w.add_topic(color_topic, "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image")
+        w.add_topic(DEPTH, "sensor_msgs/msg/Image")
+        w.add_topic("/camera/color/camera_info", "sensor_msgs/msg/CameraInfo")
+        start = rig.odom_from_base.stamps_ns[0]
+        statics = [(start, "base_link", "camera_link", rig.base_from_link)]
+        statics.append((start, "camera_link", OPTICAL_FRAME, rig.link_from_optical))
+        w.write("/tf_static", msgs.tf_message_msg(statics), log_time_ns=start)
+        tf = iter(zip(rig.odom_from_base.stamps_ns, rig.odom_from_base.transforms, strict=True))
+        pending_tf = next(tf)
+        for i in range(frames):
+            stamp = rig.color_stamp_ns(i)
+            while pending_tf is not None and pending_tf[0] <= stamp + 100_000_000:
+                w.write("/tf", msgs.tf_message_msg([(pending_tf[0], "odom", "base_link", pending_tf[1])]), log_time_ns=pending_tf[0] + 1_000_000)
+                pending_tf = next(tf, None)
+            k = i % distinct
+            if compressed:
+                color = msgs.compressed_image_msg(stamp, OPTICAL_FRAME, jpegs[k], "rgb8; jpeg compressed bgr8")
+            else:
+                color = msgs.image_msg(stamp, OPTICAL_FRAME, views[k].rgb, "rgb8")
+            w.write(color_topic, color, log_time_ns=stamp + 15_000_000)
+            w.write("/camera/color/camera_info", msgs.camera_info_msg(stamp, OPTICAL_FRAME, rig.intrinsics), log_time_ns=stamp + 15_100_000)
+            w.write(DEPTH, msgs.image_msg(stamp - 3_000_000, OPTICAL_FRAME, depths[k], "16UC1"), log_time_ns=stamp + 16_000_000)
+        w.finish()
+
+
+def _baseline(path: Path) -> int:
+    """Bare iteration of the image topics with CDR decoding and pixel decoding, nothing else."""
+    import cv2  # noqa: PLC0415
+    from mcap.reader import make_reader  # noqa: PLC0415
+    from mcap_ros2.decoder import DecoderFactory  # noqa: PLC0415
+
+    frames = 0
+    with open(path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages(topics=[COLOR, f"{COLOR}/compressed", DEPTH]):
+            if channel.topic == DEPTH:
+                values = np.frombuffer(msg.data, "<u2").reshape(msg.height, msg.width)
+                depth_m = values.astype(np.float32) / 1000.0
+                depth_m[values == 0] = np.nan
+            elif channel.topic == COLOR:
+                np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3).copy()
+                frames += 1
+            else:
+                cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)[..., ::-1].copy()
+                frames += 1
+    return frames
+
+
+def _reader(path: Path) -> int:
+    from otas_logs.frames import FrameReader  # noqa: PLC0415
+
+    return sum(1 for _ in FrameReader(path))
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory. VmHWM, unlike ru_maxrss, is not inherited over fork."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    import resource  # noqa: PLC0415
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def measure(kind: str, path: str) -> dict[str, float]:
+    """Run one measurement in this process (called in a fresh subprocess)."""
+    began = time.perf_counter()
+    frames = _baseline(Path(path)) if kind == "baseline" else _reader(Path(path))
+    seconds = time.perf_counter() - began
+    return {"frames": frames, "seconds": seconds, "peak_rss_mb": peak_rss_mb()}
+
+
+def _measure_in_subprocess(kind: str, path: Path) -> BenchResult:
+    code = f"import json; from otas_logs.bench.reader_bench import measure; print(json.dumps(measure({kind!r}, {str(path)!r})))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    values = json.loads(out.strip().splitlines()[-1])
+    return BenchResult(kind, int(values["frames"]), values["seconds"], path.stat().st_size / 1e6, values["peak_rss_mb"])
+
+
+def run_reader_bench(path: Path) -> tuple[BenchResult, BenchResult]:
+    """(baseline, reader) on one log; the page cache is warmed first so both read from memory alike."""
+    with open(path, "rb") as stream:
+        while stream.read(64 << 20):
+            pass
+    return _measure_in_subprocess("baseline", path), _measure_in_subprocess("reader", path)

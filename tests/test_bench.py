@@ -1,0 +1,20 @@
+from __future__ import annotations
+
+from otas_logs.bench.reader_bench import run_reader_bench, write_bench_log
+from otas_logs.cli import main
+from otas_logs.frames import FrameReader
+
+
+def test_reader_bench_measures_both_paths_on_the_same_frames(tmp_path):
+    path = tmp_path / "bench.mcap"
+    write_bench_log(path, frames=10, width=64, height=48, compressed=True, distinct=2)
+    assert sum(1 for _ in FrameReader(path)) == 10
+    baseline, reader = run_reader_bench(path)
+    assert baseline.frames == reader.frames == 10
+    assert baseline.seconds > 0 and reader.peak_rss_mb > 0 and reader.file_mb > 0
+
+
+def test_bench_cli(tmp_path, capsys):
+    assert main(["bench", "reader", "--frames", "8", "--size", "64x48", "--dir", str(tmp_path), "--formats", "raw"]) == 0
+    out = capsys.readouterr().out
+    assert "baseline" in out and "reader / baseline time" in out
