@@ -15,6 +15,22 @@ def test_reader_bench_measures_both_paths_on_the_same_frames(tmp_path):
 
 
 def test_bench_cli(tmp_path, capsys):
-    assert main(["bench", "reader", "--frames", "8", "--size", "64x48", "--dir", str(tmp_path), "--formats", "raw"]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "reader",
+                "--frames",
+                "8",
+                "--size",
+                "64x48",
+                "--dir",
+                str(tmp_path),
+                "--formats",
+                "raw",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "baseline" in out and "reader / baseline time" in out

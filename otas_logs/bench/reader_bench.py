@@ -39,7 +39,9 @@ class BenchResult:
         return self.file_mb / self.seconds
 
 
-def write_bench_log(path: Path, *, frames: int, width: int, height: int, compressed: bool, distinct: int = 4) -> None:
+def write_bench_log(
+    path: Path, *, frames: int, width: int, height: int, compressed: bool, distinct: int = 4
+) -> None:
     """A sample-bag-like log of ``frames`` frames made from ``distinct`` rendered views."""
     import cv2  # noqa: PLC0415
 
@@ -51,8 +53,13 @@ def write_bench_log(path: Path, *, frames: int, width: int, height: int, compres
     rig = SampleRig.build(SampleOptions(frames=frames, width=width, height=height))
     views = [rig.render(rig.color_stamp_ns(i), with_color=True) for i in range(distinct)]
     color_topic = f"{COLOR}/compressed" if compressed else COLOR
-    jpegs = [cv2.imencode(".jpg", v.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes() for v in views]
-    depths = [np.where(np.isfinite(v.depth_m) & (v.depth_m < 20), np.round(v.depth_m * 1000), 0).astype(np.uint16) for v in views]
+    jpegs = [
+        cv2.imencode(".jpg", v.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes() for v in views
+    ]
+    depths = [
+        np.where(np.isfinite(v.depth_m) & (v.depth_m < 20), np.round(v.depth_m * 1000), 0).astype(np.uint16)
+        for v in views
+    ]
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "wb") as stream:
         w = Ros2McapWriter(stream)
@@ -70,16 +77,30 @@ def write_bench_log(path: Path, *, frames: int, width: int, height: int, compres
         for i in range(frames):
             stamp = rig.color_stamp_ns(i)
             while pending_tf is not None and pending_tf[0] <= stamp + 100_000_000:
-                w.write("/tf", msgs.tf_message_msg([(pending_tf[0], "odom", "base_link", pending_tf[1])]), log_time_ns=pending_tf[0] + 1_000_000)
+                w.write(
+                    "/tf",
+                    msgs.tf_message_msg([(pending_tf[0], "odom", "base_link", pending_tf[1])]),
+                    log_time_ns=pending_tf[0] + 1_000_000,
+                )
                 pending_tf = next(tf, None)
             k = i % distinct
             if compressed:
-                color = msgs.compressed_image_msg(stamp, OPTICAL_FRAME, jpegs[k], "rgb8; jpeg compressed bgr8")
+                color = msgs.compressed_image_msg(
+                    stamp, OPTICAL_FRAME, jpegs[k], "rgb8; jpeg compressed bgr8"
+                )
             else:
                 color = msgs.image_msg(stamp, OPTICAL_FRAME, views[k].rgb, "rgb8")
             w.write(color_topic, color, log_time_ns=stamp + 15_000_000)
-            w.write("/camera/color/camera_info", msgs.camera_info_msg(stamp, OPTICAL_FRAME, rig.intrinsics), log_time_ns=stamp + 15_100_000)
-            w.write(DEPTH, msgs.image_msg(stamp - 3_000_000, OPTICAL_FRAME, depths[k], "16UC1"), log_time_ns=stamp + 16_000_000)
+            w.write(
+                "/camera/color/camera_info",
+                msgs.camera_info_msg(stamp, OPTICAL_FRAME, rig.intrinsics),
+                log_time_ns=stamp + 15_100_000,
+            )
+            w.write(
+                DEPTH,
+                msgs.image_msg(stamp - 3_000_000, OPTICAL_FRAME, depths[k], "16UC1"),
+                log_time_ns=stamp + 16_000_000,
+            )
         w.finish()
 
 
@@ -137,7 +158,9 @@ def _measure_in_subprocess(kind: str, path: Path) -> BenchResult:
     code = f"import json; from otas_logs.bench.reader_bench import measure; print(json.dumps(measure({kind!r}, {str(path)!r})))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     values = json.loads(out.strip().splitlines()[-1])
-    return BenchResult(kind, int(values["frames"]), values["seconds"], path.stat().st_size / 1e6, values["peak_rss_mb"])
+    return BenchResult(
+        kind, int(values["frames"]), values["seconds"], path.stat().st_size / 1e6, values["peak_rss_mb"]
+    )
 
 
 def run_reader_bench(path: Path) -> tuple[BenchResult, BenchResult]:
