@@ -196,7 +196,8 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
     width, height = _parse_size(size)
     kinds = ["raw", "jpeg"] if formats == "both" else [formats]
     click.echo(
-        f"{'log':>6} {'MB':>8} {'what':>9} {'frames':>7} {'s':>7} {'frames/s':>9} {'MB/s':>8} {'peak RSS MB':>12}"
+        f"{'log':>6} {'MB':>8} {'what':>9} {'frames':>7} {'s':>7} {'frames/s':>9} {'MB/s':>8} "
+        f"{'peak RSS MB':>12}"
     )
     for kind in kinds:
         path = Path(work_dir) / f"bench_{kind}_{width}x{height}_{frames}.mcap"

@@ -155,7 +155,10 @@ def measure(kind: str, path: str) -> dict[str, float]:
 
 
 def _measure_in_subprocess(kind: str, path: Path) -> BenchResult:
-    code = f"import json; from otas_logs.bench.reader_bench import measure; print(json.dumps(measure({kind!r}, {str(path)!r})))"
+    code = (
+        "import json\nfrom otas_logs.bench.reader_bench import measure\n"
+        f"print(json.dumps(measure({kind!r}, {str(path)!r})))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     values = json.loads(out.strip().splitlines()[-1])
     return BenchResult(

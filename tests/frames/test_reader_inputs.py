@@ -10,8 +10,14 @@ from rosbags.highlevel import AnyReader
 
 from otas_logs.errors import InputLogError, UsageError
 from otas_logs.frames import FrameReader, ReaderOptions
+from otas_logs.frames.registration import undistort_depth, undistort_rgb, undistorted
+from otas_logs.frames.topics import resolve_topics
 from otas_logs.geometry.camera import CameraIntrinsics
+from otas_logs.ros import messages as msgs
+from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sample import SampleRig
+from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
+from otas_logs.sources.summary import TopicSummary
 from tests.conftest import SMALL
 
 
@@ -59,16 +65,11 @@ def test_empty_log_and_ambiguous_topics(tmp_path, sample_bag):
     with pytest.raises(
         UsageError, match=r"several colour image topics \(/a/image, /b/image\); choose one with --rgb"
     ):
-        from otas_logs.frames.topics import resolve_topics
-        from otas_logs.sources.summary import TopicSummary
-
         topics = tuple(TopicSummary(t, "sensor_msgs/msg/Image", 1, 0, 1) for t in ("/a/image", "/b/image"))
         resolve_topics(tmp_path, topics, ReaderOptions(), 0)
 
 
 def test_undistortion_keeps_k_and_clears_d(sample_bag):
-    from otas_logs.frames.registration import undistort_depth, undistort_rgb, undistorted
-
     intr = CameraIntrinsics(64, 48, 50.0, 50.0, 31.5, 23.5, "plumb_bob", (-0.2, 0.05, 0.0, 0.0, 0.0))
     rgb = np.full((48, 64, 3), 100, np.uint8)
     out = undistort_rgb(rgb, intr)
@@ -85,10 +86,6 @@ def test_undistortion_keeps_k_and_clears_d(sample_bag):
 
 
 def test_pose_stamped_topic_is_the_camera_pose(tmp_path):
-    from otas_logs.ros import messages as msgs
-    from otas_logs.ros.typestore import ros2_typestore
-    from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
-
     rig = SampleRig.build(SMALL)
     types = ros2_typestore().types
     path = tmp_path / "pose.mcap"
