@@ -8,7 +8,6 @@ log advances, so memory depends on the wait window, not on the log's length.
 
 from __future__ import annotations
 
-import bisect
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from otas_logs.errors import InputLogError, OtasError
+from otas_logs.frames.buffers import StampedBuffer, intrinsics_of, pose_of, stamp_of, transform_of
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, ReadReport, SourceTopics
 from otas_logs.frames.registration import (
@@ -39,71 +39,11 @@ __all__ = ["FrameAssembler"]
 _SECOND = 1_000_000_000
 
 
-def stamp_of(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * _SECOND + int(msg.header.stamp.nanosec)
-
-
-def intrinsics_of(msg: Any) -> CameraIntrinsics:
-    k = [float(x) for x in msg.k]
-    return CameraIntrinsics(
-        int(msg.width), int(msg.height), k[0], k[4], k[2], k[5],
-        str(msg.distortion_model) or "plumb_bob", tuple(float(x) for x in msg.d),
-    )  # fmt: skip
-
-
-def _transform(t: Any) -> RigidTransform:
-    tr, q = t.translation, t.rotation
-    return RigidTransform(
-        (float(tr.x), float(tr.y), float(tr.z)), (float(q.x), float(q.y), float(q.z), float(q.w))
-    )
-
-
-def _pose(p: Any) -> RigidTransform:
-    pos, q = p.position, p.orientation
-    return RigidTransform(
-        (float(pos.x), float(pos.y), float(pos.z)), (float(q.x), float(q.y), float(q.z), float(q.w))
-    )
-
-
 @dataclass
 class _Pending:
     stamp_ns: int
     log_time_ns: int
     msg: Any
-
-
-class _StampedBuffer:
-    """Messages sorted by header stamp, for nearest and latest-before lookups."""
-
-    def __init__(self) -> None:
-        self.stamps: list[int] = []
-        self.items: list[Any] = []
-
-    def add(self, stamp_ns: int, item: Any) -> None:
-        i = bisect.bisect_right(self.stamps, stamp_ns)
-        self.stamps.insert(i, stamp_ns)
-        self.items.insert(i, item)
-
-    def prune(self, before_ns: int, *, keep_one: bool) -> None:
-        i = bisect.bisect_left(self.stamps, before_ns) - (1 if keep_one else 0)
-        if i > 0:
-            del self.stamps[:i]
-            del self.items[:i]
-
-    def nearest(self, stamp_ns: int, slop_ns: int) -> int | None:
-        i = bisect.bisect_left(self.stamps, stamp_ns)
-        best = min(
-            (j for j in (i - 1, i) if 0 <= j < len(self.stamps)),
-            key=lambda j: abs(self.stamps[j] - stamp_ns),
-            default=None,
-        )
-        return best if best is not None and abs(self.stamps[best] - stamp_ns) <= slop_ns else None
-
-    def at_or_before(self, stamp_ns: int) -> int | None:
-        i = bisect.bisect_right(self.stamps, stamp_ns) - 1
-        if i >= 0:
-            return i
-        return 0 if self.stamps else None  # late info: the first one after
 
 
 class FrameAssembler:
@@ -117,10 +57,10 @@ class FrameAssembler:
         self.wait_ns = round(options.wait_s * _SECOND)
         self.tf = TfBuffer(tolerance_ns=round(options.tf_tolerance_ms * 1e6))
         self._pending: deque[_Pending] = deque()
-        self._depth = _StampedBuffer()
+        self._depth = StampedBuffer()
         self._used_depth: set[int] = set()
-        self._infos = _StampedBuffer()
-        self._depth_infos = _StampedBuffer()
+        self._infos = StampedBuffer()
+        self._depth_infos = StampedBuffer()
         self._clock_ns = 0
         self._accepted = 0
         self._emitted = 0
@@ -188,18 +128,18 @@ class FrameAssembler:
             if self.topics.pose and not static:
                 continue  # a pose topic replaces the dynamic TF
             self.tf.add(
-                t.header.frame_id, t.child_frame_id, stamp_of(t), _transform(t.transform), static=static
+                t.header.frame_id, t.child_frame_id, stamp_of(t), transform_of(t.transform), static=static
             )
 
     def _add_pose(self, msg: Any) -> None:
         kind = self.topics.pose_type
         if kind == "geometry_msgs/TransformStamped":
-            child, transform = msg.child_frame_id, _transform(msg.transform)
+            child, transform = msg.child_frame_id, transform_of(msg.transform)
         elif kind == "nav_msgs/Odometry":
-            child, transform = msg.child_frame_id, _pose(msg.pose.pose)
+            child, transform = msg.child_frame_id, pose_of(msg.pose.pose)
         else:  # PoseStamped / PoseWithCovarianceStamped: the message names no child frame
             pose = msg.pose.pose if kind == "geometry_msgs/PoseWithCovarianceStamped" else msg.pose
-            child, transform = self.pose_child, _pose(pose)
+            child, transform = self.pose_child, pose_of(pose)
             if child is None:  # the camera's own pose, once the first image names its frame
                 self._early_poses.append((msg.header.frame_id, stamp_of(msg), transform))
                 return

@@ -1,0 +1,76 @@
+"""Reading fields of decoded ROS messages, and a buffer of messages sorted by header stamp.
+
+Works on messages from mcap_ros2 and rosbags alike (attribute access only).
+"""
+
+from __future__ import annotations
+
+import bisect
+from typing import Any
+
+from otas_logs.geometry.camera import CameraIntrinsics
+from otas_logs.geometry.transforms import RigidTransform
+
+__all__ = ["StampedBuffer", "intrinsics_of", "pose_of", "stamp_of", "transform_of"]
+
+_SECOND = 1_000_000_000
+
+
+def stamp_of(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * _SECOND + int(msg.header.stamp.nanosec)
+
+
+def intrinsics_of(msg: Any) -> CameraIntrinsics:
+    k = [float(x) for x in msg.k]
+    return CameraIntrinsics(
+        int(msg.width), int(msg.height), k[0], k[4], k[2], k[5],
+        str(msg.distortion_model) or "plumb_bob", tuple(float(x) for x in msg.d),
+    )  # fmt: skip
+
+
+def transform_of(t: Any) -> RigidTransform:
+    tr, q = t.translation, t.rotation
+    return RigidTransform(
+        (float(tr.x), float(tr.y), float(tr.z)), (float(q.x), float(q.y), float(q.z), float(q.w))
+    )
+
+
+def pose_of(p: Any) -> RigidTransform:
+    pos, q = p.position, p.orientation
+    return RigidTransform(
+        (float(pos.x), float(pos.y), float(pos.z)), (float(q.x), float(q.y), float(q.z), float(q.w))
+    )
+
+
+class StampedBuffer:
+    """Messages sorted by header stamp, for nearest and latest-before lookups."""
+
+    def __init__(self) -> None:
+        self.stamps: list[int] = []
+        self.items: list[Any] = []
+
+    def add(self, stamp_ns: int, item: Any) -> None:
+        i = bisect.bisect_right(self.stamps, stamp_ns)
+        self.stamps.insert(i, stamp_ns)
+        self.items.insert(i, item)
+
+    def prune(self, before_ns: int, *, keep_one: bool) -> None:
+        i = bisect.bisect_left(self.stamps, before_ns) - (1 if keep_one else 0)
+        if i > 0:
+            del self.stamps[:i]
+            del self.items[:i]
+
+    def nearest(self, stamp_ns: int, slop_ns: int) -> int | None:
+        i = bisect.bisect_left(self.stamps, stamp_ns)
+        best = min(
+            (j for j in (i - 1, i) if 0 <= j < len(self.stamps)),
+            key=lambda j: abs(self.stamps[j] - stamp_ns),
+            default=None,
+        )
+        return best if best is not None and abs(self.stamps[best] - stamp_ns) <= slop_ns else None
+
+    def at_or_before(self, stamp_ns: int) -> int | None:
+        i = bisect.bisect_right(self.stamps, stamp_ns) - 1
+        if i >= 0:
+            return i
+        return 0 if self.stamps else None  # late info: the first one after
