@@ -26,6 +26,7 @@ demo: $(STAMP)
 	@mkdir -p $(DEMO)
 	$(BIN)/otas-logs sample $(DEMO)/sample.mcap --overwrite
 	$(BIN)/otas-logs info $(DEMO)/sample.mcap
+	$(BIN)/otas-logs frames $(DEMO)/sample.mcap --max-frames 5
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

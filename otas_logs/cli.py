@@ -107,6 +107,7 @@ def reader_options(command: Callable[..., None]) -> Callable[..., None]:
             "--slop-ms", type=float, help="Colour-depth stamp tolerance (default: half a colour period)."
         ),
         click.option("--max-depth-m", type=float, help="Depth beyond this becomes invalid (NaN)."),
+        click.option("--tf-tolerance-ms", type=float, default=0.0, help="Allowed TF extrapolation."),
         click.option("--undistort", is_flag=True, help="Undistort colour and depth when D is non-zero."),
         click.option(
             "--start", "start_s", type=float, help="Seconds from the log start (or absolute epoch seconds)."

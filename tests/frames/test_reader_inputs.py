@@ -123,3 +123,35 @@ def test_pose_stamped_topic_is_the_camera_pose(tmp_path):
     for frame in frames:
         truth = rig.world_from_camera(frame.stamp_ns)
         np.testing.assert_allclose(frame.world_from_camera, truth, atol=1e-4)  # 50 Hz re-sampled poses
+
+
+def test_late_camera_info_and_absolute_start(sample_bag, tmp_path):
+    """Camera info recorded only once, after the images, still serves every frame."""
+    late = tmp_path / "late_info.mcap"
+    with open(sample_bag, "rb") as stream, open(late, "wb") as out:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        writer = Writer(out)
+        writer.start(profile="ros2", library="test")
+        schemas = {
+            sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()
+        }
+        channels = {
+            cid: writer.register_channel(c.topic, c.message_encoding, schemas[c.schema_id])
+            for cid, c in summary.channels.items()
+        }
+        last_info = None
+        for _schema, channel, message in reader.iter_messages():
+            if channel.topic == "/camera/color/camera_info":
+                last_info = (channels[channel.id], message)
+                continue
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        cid, message = last_info
+        writer.add_message(cid, message.log_time + 10**9, message.data, message.publish_time)
+        writer.finish()
+    frames = list(FrameReader(late))
+    assert len(frames) == SMALL.frames
+    assert {f.info_stamp_ns for f in frames} == {frames[-1].stamp_ns}
+    absolute = frames[4].stamp_ns / 1e9
+    selected = list(FrameReader(sample_bag, ReaderOptions(start_s=absolute - 0.001)))
+    assert selected[0].stamp_ns == frames[4].stamp_ns and len(selected) == SMALL.frames - 4
