@@ -62,6 +62,7 @@ class FrameAssembler:
         self._infos = StampedBuffer()
         self._depth_infos = StampedBuffer()
         self._clock_ns = 0
+        self._newest_rgb_ns: int | None = None
         self._accepted = 0
         self._emitted = 0
         self._last_key: np.ndarray | None = None
@@ -107,6 +108,8 @@ class FrameAssembler:
     def _add_rgb(self, message: LogMessage) -> None:
         msg = message.decoded()
         stamp = stamp_of(msg)
+        # before the selection: buffers are pruned against it even while frames are skipped
+        self._newest_rgb_ns = stamp if self._newest_rgb_ns is None else max(self._newest_rgb_ns, stamp)
         if self.pose_child is None and self.topics.pose:
             self.pose_child = msg.header.frame_id
             for parent, pose_stamp, transform in self._early_poses:
@@ -167,8 +170,9 @@ class FrameAssembler:
             frame = self._assemble(head)
             if frame is not None:
                 yield frame
-        if self._pending or self._depth.stamps:
-            oldest = self._pending[0].stamp_ns if self._pending else self._depth.stamps[-1]
+        # nothing older than the oldest frame still to come can be needed again
+        oldest = self._pending[0].stamp_ns if self._pending else self._newest_rgb_ns
+        if oldest is not None:
             self._depth.prune(oldest - self.slop_ns, keep_one=False)
             self._infos.prune(oldest, keep_one=True)
             self._depth_infos.prune(oldest, keep_one=True)
