@@ -87,6 +87,17 @@ def _add(data: BagData, topic: str, msg: object, log_time: int) -> None:
         data.rgb[stamp] = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)
 
 
+def copy_channels(summary: object, writer: object) -> dict[int, int]:
+    """Register a read file's schemas and channels with a started mcap Writer: old id -> new id."""
+    schema_ids = {
+        sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()
+    }
+    return {
+        cid: writer.register_channel(c.topic, c.message_encoding, schema_ids[c.schema_id])
+        for cid, c in summary.channels.items()
+    }
+
+
 def interior(mask: np.ndarray, radius: int = 2) -> np.ndarray:
     """Pixels whose whole (2r+1)^2 neighbourhood is in ``mask`` (away from label edges)."""
     kernel = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)

@@ -18,7 +18,7 @@ import numpy as np
 from otas_logs.errors import InputLogError, OtasError
 from otas_logs.frames.buffers import StampedBuffer, intrinsics_of, pose_of, stamp_of, transform_of
 from otas_logs.frames.options import ReaderOptions
-from otas_logs.frames.records import Frame, ReadReport, SourceTopics
+from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.frames.registration import (
     is_registered,
     register_depth,
@@ -51,6 +51,7 @@ class FrameAssembler:
 
     def __init__(self, topics: ResolvedTopics, options: ReaderOptions, report: ReadReport) -> None:
         self.topics, self.options, self.report = topics, options, report
+        self._sources = topics.sources  # one record shared by every frame
         rate = topics.rgb_rate_hz or 30.0
         slop_ms = options.slop_ms if options.slop_ms is not None else min(0.5e3 / rate, 50.0)
         self.slop_ns = round(slop_ms * 1e6)
@@ -291,9 +292,7 @@ class FrameAssembler:
             rgb_stamp_ns=head.stamp_ns,
             depth_stamp_ns=depth_stamp,
             info_stamp_ns=info_stamp,
-            topics=SourceTopics(
-                self.topics.rgb, self.topics.depth, self.topics.camera_info, self.topics.pose
-            ),
+            topics=self._sources,
         )
         self._emitted += 1
         self.report.frames += 1

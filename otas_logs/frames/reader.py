@@ -15,7 +15,7 @@ from pathlib import Path
 from otas_logs.errors import InputLogError
 from otas_logs.frames.assembler import FrameAssembler
 from otas_logs.frames.options import ReaderOptions
-from otas_logs.frames.records import Frame, FrameBatch, ReadReport, SourceTopics
+from otas_logs.frames.records import Frame, FrameBatch, ReadReport
 from otas_logs.frames.topics import resolve_topics
 from otas_logs.sources.detect import LogFormat, detect_log_format
 from otas_logs.sources.messages import MessageStream
@@ -56,9 +56,7 @@ class FrameReader:
         self.format = detect_log_format(self.path)
         topics, start_ns = _topic_list(self.path, self.format)
         self.topics = resolve_topics(self.path, topics, self.options, start_ns)
-        self.report = ReadReport(
-            topics=SourceTopics(self.topics.rgb, self.topics.depth, self.topics.camera_info, self.topics.pose)
-        )
+        self.report = ReadReport(topics=self.topics.sources)
 
     def __iter__(self) -> Iterator[Frame]:
         frames: queue.Queue[object] = queue.Queue(maxsize=self.options.queue_size)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from otas_logs.errors import InputLogError, UsageError
 from otas_logs.frames.options import ReaderOptions
+from otas_logs.frames.records import SourceTopics
 from otas_logs.ros.typestore import normalize_type_name
 from otas_logs.sources.summary import IMAGE_TYPES, POSE_TYPES, TopicSummary, find_candidates
 
@@ -27,6 +28,11 @@ class ResolvedTopics:
     tf: tuple[str, ...]
     rgb_rate_hz: float | None
     start_ns: int | None
+
+    @property
+    def sources(self) -> SourceTopics:
+        """The topics a frame records it came from."""
+        return SourceTopics(self.rgb, self.depth, self.camera_info, self.pose)
 
     @property
     def all(self) -> tuple[str, ...]:

@@ -18,6 +18,7 @@ from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sample import SampleRig
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sources.summary import TopicSummary
+from tests._bagdata import copy_channels
 from tests.conftest import SMALL
 
 
@@ -133,13 +134,7 @@ def test_late_camera_info_and_absolute_start(sample_bag, tmp_path):
         summary = reader.get_summary()
         writer = Writer(out)
         writer.start(profile="ros2", library="test")
-        schemas = {
-            sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()
-        }
-        channels = {
-            cid: writer.register_channel(c.topic, c.message_encoding, schemas[c.schema_id])
-            for cid, c in summary.channels.items()
-        }
+        channels = copy_channels(summary, writer)
         last_info = None
         for _schema, channel, message in reader.iter_messages():
             if channel.topic == "/camera/color/camera_info":

@@ -10,6 +10,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from otas_logs.cli import main
 from otas_logs.errors import InputLogError
 from otas_logs.sources import format_summary, inspect_log
+from tests._bagdata import copy_channels
 from tests.conftest import SMALL
 
 COLOR = "/camera/color/image_raw"
@@ -72,13 +73,7 @@ def _rewrite(
             repeat_schemas=use_summary,
         )
         writer.start(profile="ros2", library="test")
-        schema_ids = {
-            sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()
-        }
-        channel_ids = {
-            cid: writer.register_channel(c.topic, c.message_encoding, schema_ids[c.schema_id])
-            for cid, c in summary.channels.items()
-        }
+        channel_ids = copy_channels(summary, writer)
         for _schema, channel, message in reader.iter_messages():
             writer.add_message(channel_ids[channel.id], message.log_time, message.data, message.publish_time)
         writer.finish()
