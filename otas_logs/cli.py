@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 import click
 
 from otas_logs import __version__
+from otas_logs.cli_models import features, model_options, model_setup, weights
 from otas_logs.errors import OtasError, UsageError
 
 __all__ = ["main"]
@@ -175,9 +176,29 @@ def frames(bag: str, jsonl: bool, **params: object) -> None:
     )
 
 
-@cli.group()
-def bench() -> None:
-    """Benchmarks (speed and memory targets are measured here, not in tests)."""
+@cli.group(invoke_without_command=True)
+@model_options
+@click.option("--size", "model_size", default="1280x720", show_default=True, help="Frame size WIDTHxHEIGHT.")
+@click.option("--frames", "model_frames", type=click.IntRange(1, 100_000), default=8, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+@click.pass_context
+def bench(ctx: click.Context, model_size: str, model_frames: int, as_json: bool, **params: object) -> None:
+    """Benchmarks (speed and memory targets are measured here, not in tests).
+
+    Without a subcommand: OTAS 2D per-stage time, frames/s and peak memory for a preset.
+
+    Example: otas-logs bench --preset small --weights random --device cpu --size 1280x720
+    """
+    if ctx.invoked_subcommand is not None:
+        return
+    from otas_logs.bench.model_bench import format_bench, run_model_bench  # noqa: PLC0415
+
+    width, height = _parse_size(model_size)
+    setup = model_setup(params)
+    result = run_model_bench(
+        setup.preset, setup.weights, setup.runtime, width=width, height=height, frames=model_frames
+    )
+    click.echo(json.dumps(result.to_json_dict(), indent=2) if as_json else format_bench(result))
 
 
 @bench.command("reader")
@@ -211,6 +232,10 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
                 f"{r.frames_per_s:9.1f} {r.mb_per_s:8.0f} {r.peak_rss_mb:12.0f}"
             )
         click.echo(f"{kind:>6} reader / baseline time: {reader.seconds / baseline.seconds:.2f}x")
+
+
+cli.add_command(features)
+cli.add_command(weights)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -60,3 +60,47 @@ def sample_db3_folder(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory
 @pytest.fixture(scope="session")
 def sample_mcap_folder(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return _ros2_bag(sample_bag, tmp_path_factory.mktemp("ros2") / "sample_mcap", StoragePlugin.MCAP)
+
+
+# Real model architectures with seeded random weights, built once per session, on CPU.
+
+
+@pytest.fixture(scope="session")
+def cpu():
+    import torch
+
+    from otas_logs.models.runtime import Runtime
+
+    return Runtime(torch.device("cpu"), "fp32")
+
+
+@pytest.fixture(scope="session")
+def random_weights():
+    from otas_logs.models.weights import WeightsSource
+
+    return WeightsSource(kind="random", seed=0)
+
+
+@pytest.fixture(scope="session")
+def random_encoders(cpu, random_weights):
+    """DINOv2 ViT-S/14 reg4 + CLIP ViT-B/16, no refiner."""
+    from otas_logs.config import load_preset
+    from otas_logs.models.build import build_encoders
+
+    return build_encoders(load_preset("small", refine=False), random_weights, cpu, warn=False)
+
+
+@pytest.fixture(scope="session")
+def sam_tiny(cpu, random_weights):
+    from otas_logs.models.catalog import CATALOG
+    from otas_logs.models.sam2_refiner import build_sam2_refiner
+
+    return build_sam2_refiner(CATALOG["sam2.1_hiera_t"], random_weights, cpu, mask_logit=10.0)
+
+
+@pytest.fixture(scope="session")
+def sam_large(cpu, random_weights):
+    from otas_logs.models.catalog import CATALOG
+    from otas_logs.models.sam2_refiner import build_sam2_refiner
+
+    return build_sam2_refiner(CATALOG["sam2.1_hiera_l"], random_weights, cpu, mask_logit=10.0)

@@ -34,3 +34,17 @@ def test_bench_cli(tmp_path, capsys):
     )
     out = capsys.readouterr().out
     assert "baseline" in out and "reader / baseline time" in out
+
+
+def test_model_bench_reports_stages_throughput_and_memory(capsys):
+    import json
+
+    args = ["bench", "--preset", "small", "--no-refine", "--weights", "random", "--device", "cpu"]
+    assert main([*args, "--size", "160x120", "--frames", "3", "--json", "--set", "runtime.batch_size=2"]) == 0
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
+    assert set(result["stage_ms_per_frame"]) == {"dino", "clip", "reduce_cluster", "pool_prompt", "refine"}
+    assert result["stage_ms_per_frame"]["dino"] > 0 and result["stage_ms_per_frame"]["refine"] == 0
+    assert result["frames"] == 3 and result["frames_per_s"] > 0 and result["peak_rss_mb"] > 0
+    assert result["weights"] == "random" and result["precision"] == "fp32"
+    assert "random weights" in captured.err

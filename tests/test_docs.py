@@ -19,9 +19,20 @@ def _console_commands(path: Path) -> list[str]:
     return [line[2:] for block in blocks for line in block.splitlines() if line.startswith("$ ")]
 
 
+def _write_frame_png(path: Path) -> None:
+    import cv2
+
+    from otas_logs.sample import SampleOptions
+    from otas_logs.sample.bag import SampleRig
+
+    rig = SampleRig.build(SampleOptions(frames=2, width=160, height=120, seed=1))
+    cv2.imwrite(str(path), rig.render(rig.color_stamp_ns(0), with_color=True).rgb[:, :, ::-1])
+
+
 @pytest.mark.parametrize("doc", DOCS, ids=lambda p: p.name)
 def test_documented_commands_run(doc, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
+    _write_frame_png(tmp_path / "frame.png")  # the image the `features` examples read
     for command in _console_commands(doc):
         argv = shlex.split(command)
         assert argv[0] == "otas-logs", f"{doc.name}: only otas-logs commands belong in console blocks"

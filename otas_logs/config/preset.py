@@ -1,0 +1,259 @@
+"""Pipeline presets: TOML files in ``pipelines/`` loaded strictly, with ``--set KEY=VALUE`` overrides.
+
+A preset names the encoders, the token-alignment sizes (d, k, C_r), the prompts, the refiner and
+the runtime. Precedence: the preset file, then ``--set`` overrides in order, then ``--no-refine``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import tomllib
+
+from otas_logs.config.strict import from_table
+from otas_logs.errors import InputNotFoundError, PipelineConfigError
+
+__all__ = [
+    "LANGUAGE_ENCODERS",
+    "REFINERS",
+    "VISION_ENCODERS",
+    "AlignmentConfig",
+    "ClassPrompt",
+    "EncoderConfig",
+    "Preset",
+    "PromptConfig",
+    "RefineConfig",
+    "RuntimeConfig",
+    "SpatialConfig",
+    "apply_overrides",
+    "load_preset",
+    "preset_dir",
+    "preset_names",
+]
+
+VISION_ENCODERS = ("dinov2_vits14_reg4",)
+LANGUAGE_ENCODERS = ("clip_vitb16_openai",)
+REFINERS = ("none", "sam2.1_hiera_t", "sam2.1_hiera_l")
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    vision: str = "dinov2_vits14_reg4"
+    vision_size_px: int = 224  # s: DINO input is resized to s x s
+    language: str = "clip_vitb16_openai"
+    language_short_side_px: int = 224  # CLIP input keeps its aspect ratio
+    clip_normalization: str = "clip"  # "imagenet" reproduces the reference code
+
+
+@dataclass(frozen=True)
+class AlignmentConfig:
+    grid_size: int  # d: the label and similarity maps are d x d
+    clusters: int  # k
+    pca_components: int  # C_r
+    kmeans_iterations: int = 50
+    kmeans_tolerance: float = 1e-6
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class ClassPrompt:
+    name: str
+    positive: tuple[str, ...]
+    threshold: float | None = None  # None: the shared prompts.threshold
+
+
+@dataclass(frozen=True)
+class PromptConfig:
+    positive: tuple[str, ...] = ()
+    negative: tuple[str, ...] = ()  # shared by every class in multi-class mode
+    classes: tuple[ClassPrompt, ...] = ()
+    template: str = "{}"
+    normalization: str = "minmax"  # or "absolute"
+    threshold: float = 0.5
+    min_range: float = 0.05  # min-max denominator floor
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    refiner: str = "none"
+    mask_logit: float = 10.0  # the binary map becomes +-mask_logit logits for SAM 2.1's mask prompt
+
+
+@dataclass(frozen=True)
+class SpatialConfig:
+    voxel_size_m: float = 0.5
+    max_depth_m: float = 150.0
+    position_weight: float = 0.0  # scale of the world position appended to visual tokens
+    position_mode: str = "direction"  # "direction" (reference) or "xyz" (paper)
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    batch_size: int = 4
+    precision: str = "auto"  # auto: bf16 autocast on CUDA, fp32 on CPU
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    alignment: AlignmentConfig
+    description: str = ""
+    encoders: EncoderConfig = field(default_factory=EncoderConfig)
+    prompts: PromptConfig = field(default_factory=PromptConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    spatial: SpatialConfig | None = None
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+
+    def without_refiner(self) -> Preset:
+        return dataclasses.replace(self, refine=dataclasses.replace(self.refine, refiner="none"))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def preset_dir() -> Path:
+    """The ``pipelines/`` folder of this checkout (the package is installed editable)."""
+    return Path(__file__).resolve().parents[2] / "pipelines"
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in preset_dir().glob("*.toml"))
+
+
+def load_preset(name_or_path: str, overrides: Sequence[str] = (), *, refine: bool = True) -> Preset:
+    """Load a preset by name (``small``) or path, apply ``--set`` overrides, validate every field."""
+    path = _preset_path(name_or_path)
+    try:
+        table = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as err:
+        raise PipelineConfigError(f"{path}: not valid TOML: {err}") from err
+    table, set_keys = apply_overrides(table, overrides)
+
+    def origin(dotted: str) -> str:
+        for key, text in set_keys.items():
+            if dotted == key or dotted.startswith(key + ".") or dotted.startswith(key + "["):
+                return f"--set {text}"
+        return str(path)
+
+    preset = from_table(Preset, table, origin)
+    _validate(preset, origin)
+    return preset if refine else preset.without_refiner()
+
+
+def apply_overrides(table: Mapping[str, Any], overrides: Sequence[str]) -> tuple[dict[str, Any], dict]:
+    """Apply ``KEY=VALUE`` strings (VALUE parsed as TOML, else taken as a bare string)."""
+    out = _deep_copy(table)
+    set_keys: dict[str, str] = {}
+    for text in overrides:
+        key, sep, raw = text.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise PipelineConfigError(f"--set {text!r}: expected KEY=VALUE, e.g. alignment.clusters=8")
+        node = out
+        parts = key.split(".")
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise PipelineConfigError(f"--set {text}: {part!r} is not a table")
+            node = child
+        node[parts[-1]] = _parse_value(raw.strip())
+        set_keys[key] = text
+    return out, set_keys
+
+
+def _parse_value(raw: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw  # bare words: --set prompts.template=photo
+
+
+def _deep_copy(table: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in table.items()}
+
+
+def _preset_path(name_or_path: str) -> Path:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise InputNotFoundError(f"{path}: preset file not found")
+        return path
+    candidate = preset_dir() / f"{name_or_path}.toml"
+    if not candidate.is_file():
+        known = ", ".join(preset_names()) or "none found"
+        raise PipelineConfigError(f"unknown preset {name_or_path!r} (presets: {known}; or give a .toml path)")
+    return candidate
+
+
+def _check(ok: bool, origin: object, key: str, message: str) -> None:
+    if not ok:
+        raise PipelineConfigError(f"{origin(key)}: {key} {message}")  # type: ignore[operator]
+
+
+def _validate(p: Preset, origin: object) -> None:
+    e, a, pr = p.encoders, p.alignment, p.prompts
+    _check(e.vision in VISION_ENCODERS, origin, "encoders.vision", f"must be one of {VISION_ENCODERS}")
+    _check(
+        e.language in LANGUAGE_ENCODERS, origin, "encoders.language", f"must be one of {LANGUAGE_ENCODERS}"
+    )
+    _check(
+        e.vision_size_px >= 14 and e.vision_size_px % 14 == 0,
+        origin,
+        "encoders.vision_size_px",
+        "must be a positive multiple of 14",
+    )
+    _check(
+        e.language_short_side_px >= 16 and e.language_short_side_px % 16 == 0,
+        origin,
+        "encoders.language_short_side_px",
+        "must be a positive multiple of 16",
+    )
+    _check(
+        e.clip_normalization in ("clip", "imagenet"),
+        origin,
+        "encoders.clip_normalization",
+        "must be 'clip' or 'imagenet'",
+    )
+    _check(1 <= a.grid_size <= 256, origin, "alignment.grid_size", "must be in 1..256")
+    _check(1 <= a.clusters <= 255, origin, "alignment.clusters", "must be in 1..255 (labels are uint8)")
+    _check(1 <= a.pca_components <= 384, origin, "alignment.pca_components", "must be in 1..384")
+    _check(a.clusters <= a.grid_size**2, origin, "alignment.clusters", "must not exceed grid_size squared")
+    _check(a.kmeans_iterations >= 1, origin, "alignment.kmeans_iterations", "must be at least 1")
+    _check(
+        pr.normalization in ("minmax", "absolute"),
+        origin,
+        "prompts.normalization",
+        "must be 'minmax' or 'absolute'",
+    )
+    _check(pr.min_range > 0, origin, "prompts.min_range", "must be positive")
+    _check("{}" in pr.template, origin, "prompts.template", "must contain {} where the prompt goes")
+    _check(
+        not (pr.positive and pr.classes),
+        origin,
+        "prompts.classes",
+        "cannot be combined with prompts.positive (use one class per positive set)",
+    )
+    names = [c.name for c in pr.classes]
+    _check(len(set(names)) == len(names), origin, "prompts.classes", f"has duplicate names {names}")
+    for i, c in enumerate(pr.classes):
+        _check(bool(c.positive), origin, f"prompts.classes[{i}].positive", "must name at least one prompt")
+    _check(p.refine.refiner in REFINERS, origin, "refine.refiner", f"must be one of {REFINERS}")
+    _check(p.runtime.batch_size >= 1, origin, "runtime.batch_size", "must be at least 1")
+    _check(
+        p.runtime.precision in ("auto", "fp32", "bf16"),
+        origin,
+        "runtime.precision",
+        "must be 'auto', 'fp32' or 'bf16'",
+    )
+    if p.spatial is not None:
+        _check(p.spatial.voxel_size_m > 0, origin, "spatial.voxel_size_m", "must be positive")
+        _check(
+            p.spatial.position_mode in ("direction", "xyz"),
+            origin,
+            "spatial.position_mode",
+            "must be 'direction' or 'xyz'",
+        )

@@ -1,0 +1,176 @@
+"""CLIP ViT-B/16 through open_clip: MaskCLIP dense features and cached text embeddings.
+
+Dense features (MaskCLIP): all blocks but the last run normally; the last applies only ln_1, the
+value third of the fused in-projection and the attention output projection (no attention mixing,
+no residual, no MLP). CLS is dropped, then ln_post and the visual projection give 512-d vectors.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import warnings
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+
+from otas_logs.errors import ModelLoadError
+from otas_logs.models.catalog import ModelSpec
+from otas_logs.models.pos_embed import resize_grid_pos_embed
+from otas_logs.models.preprocess import (
+    CLIP_MEAN,
+    CLIP_STD,
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    check_image_batch,
+    normalize,
+    resize,
+    short_side_size,
+)
+from otas_logs.models.runtime import Runtime
+from otas_logs.models.weights import (
+    WeightsSource,
+    announce_hub_download,
+    local_checkpoint,
+    missing_weights_error,
+    seeded,
+)
+
+__all__ = ["ClipEncoder", "build_clip", "read_openai_checkpoint"]
+
+# Entries OpenAI's archive carries that are hyper-parameters, not weights.
+_OPENAI_EXTRA_KEYS = ("input_resolution", "context_length", "vocab_size")
+
+
+class ClipEncoder:
+    """Dense language tokens for images and L2-normalised text embeddings, cached by prompt."""
+
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        runtime: Runtime,
+        *,
+        short_side_px: int,
+        normalization: str,
+        model_id: str,
+    ) -> None:
+        import open_clip  # noqa: PLC0415
+
+        self.model = model.to(runtime.device).eval()
+        self.runtime = runtime
+        self.short_side_px = short_side_px
+        self.normalization = normalization
+        self.model_id = model_id
+        self.embed_dim = int(model.visual.output_dim)
+        self.patch_px = int(model.visual.conv1.kernel_size[0])
+        self._tokenizer = open_clip.get_tokenizer("ViT-B-16")
+        self._text_cache: dict[str, torch.Tensor] = {}
+
+    def grid_size(self, height: int, width: int) -> tuple[int, int]:
+        h_px, w_px = short_side_size(height, width, self.short_side_px, self.patch_px)
+        return h_px // self.patch_px, w_px // self.patch_px
+
+    def encode_dense(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) RGB in [0, 1] -> (B, h, w, 512) float32 MaskCLIP features (not normalised)."""
+        check_image_batch(images)
+        h, w = self.grid_size(images.shape[2], images.shape[3])
+        mean, std = (CLIP_MEAN, CLIP_STD) if self.normalization == "clip" else (IMAGENET_MEAN, IMAGENET_STD)
+        x = normalize(resize(images, h * self.patch_px, w * self.patch_px), mean, std)
+        with self.runtime.inference():
+            dense = self.forward_dense(x)
+        return dense.float()
+
+    def forward_dense(self, x: torch.Tensor) -> torch.Tensor:
+        v = self.model.visual
+        patches = v.conv1(x)  # (B, width, h, w)
+        batch, width, h, w = patches.shape
+        tokens = patches.flatten(2).transpose(1, 2)
+        pos = v.positional_embedding.to(tokens.dtype)
+        cls = (v.class_embedding.to(tokens.dtype) + pos[0]).expand(batch, 1, width)
+        tokens = tokens + resize_grid_pos_embed(pos[1:], h, w).to(tokens.dtype)
+        seq = v.ln_pre(torch.cat([cls, tokens], dim=1))
+        for block in v.transformer.resblocks[:-1]:
+            seq = block(seq)
+        last = v.transformer.resblocks[-1]
+        value_w = last.attn.in_proj_weight[2 * width :]
+        value_b = last.attn.in_proj_bias[2 * width :]
+        seq = last.attn.out_proj(F.linear(last.ln_1(seq), value_w, value_b))
+        dense = v.ln_post(seq[:, 1:]) @ v.proj
+        return dense.reshape(batch, h, w, -1)
+
+    def encode_text(self, prompts: Sequence[str]) -> torch.Tensor:
+        """(P, 512) float32 L2-normalised embeddings; each distinct prompt is encoded once."""
+        missing = [p for p in dict.fromkeys(prompts) if p not in self._text_cache]
+        if missing:
+            tokens = self._tokenizer(missing).to(self.runtime.device)
+            with self.runtime.inference():
+                embedded = self.model.encode_text(tokens)
+            embedded = F.normalize(embedded.float(), dim=-1)
+            self._text_cache.update(zip(missing, embedded, strict=True))
+        if not prompts:
+            return torch.zeros(0, self.embed_dim, device=self.runtime.device)
+        return torch.stack([self._text_cache[p] for p in prompts])
+
+    @property
+    def cached_prompts(self) -> int:
+        return len(self._text_cache)
+
+
+def build_clip(
+    spec: ModelSpec, source: WeightsSource, runtime: Runtime, *, short_side_px: int, normalization: str
+) -> ClipEncoder:
+    import open_clip  # noqa: PLC0415
+
+    if source.kind == "hub":
+        try:
+            announce_hub_download(spec)
+            model = open_clip.create_model(spec.architecture, pretrained=spec.hub_id, force_quick_gelu=True)
+        except Exception as err:  # hub and network failures come in many types
+            raise missing_weights_error(spec, source, detail=f"{type(err).__name__}: {err}") from err
+    else:
+        with seeded(source.seed), _quiet_open_clip():
+            model = open_clip.create_model(spec.architecture, pretrained=None, force_quick_gelu=True)
+        if source.kind == "dir":
+            path = local_checkpoint(spec, source)
+            try:
+                model.load_state_dict(read_openai_checkpoint(path), strict=True)
+            except RuntimeError as err:
+                raise ModelLoadError(f"{path}: weights do not fit open_clip ViT-B-16: {err}") from err
+    model_id = f"open_clip/{spec.architecture}/{spec.hub_id}"
+    return ClipEncoder(
+        model, runtime, short_side_px=short_side_px, normalization=normalization, model_id=model_id
+    )
+
+
+def read_openai_checkpoint(path: Path) -> dict[str, torch.Tensor]:
+    """OpenAI's ``ViT-B-16.pt`` is a TorchScript archive: read its state dict, never run it.
+
+    A plain state dict saved with ``torch.save`` is accepted too.
+    """
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)  # torch 2.x deprecates jit; reading still works
+            state = torch.jit.load(str(path), map_location="cpu").state_dict()
+    except (RuntimeError, ValueError):
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as err:  # unpickling errors have many types
+            raise ModelLoadError(f"{path}: neither a TorchScript archive nor a state dict: {err}") from err
+    state = dict(state.get("state_dict", state))
+    for key in _OPENAI_EXTRA_KEYS:
+        state.pop(key, None)
+    return {k: v.float() for k, v in state.items()}  # the archive is fp16; compute in fp32
+
+
+@contextlib.contextmanager
+def _quiet_open_clip() -> Iterator[None]:
+    """open_clip logs a warning for every random init; random weights are announced once by us."""
+    log = logging.getLogger("open_clip.factory")
+    previous = log.level
+    log.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        log.setLevel(previous)

@@ -1,0 +1,90 @@
+"""DINOv2 ViT-S/14 with 4 registers through timm: final-norm patch tokens, prefix tokens dropped."""
+
+from __future__ import annotations
+
+import torch
+
+from otas_logs.errors import ModelLoadError
+from otas_logs.models.catalog import ModelSpec
+from otas_logs.models.pos_embed import resize_grid_pos_embed
+from otas_logs.models.preprocess import IMAGENET_MEAN, IMAGENET_STD, check_image_batch, normalize, resize
+from otas_logs.models.runtime import Runtime
+from otas_logs.models.weights import (
+    WeightsSource,
+    announce_hub_download,
+    local_checkpoint,
+    missing_weights_error,
+    seeded,
+)
+
+__all__ = ["Dinov2Encoder", "build_dinov2", "load_meta_dinov2_checkpoint"]
+
+
+class Dinov2Encoder:
+    """Patch tokens of a square ``input_size_px`` view of each frame (the image is squashed)."""
+
+    def __init__(
+        self, model: torch.nn.Module, runtime: Runtime, *, input_size_px: int, model_id: str
+    ) -> None:
+        self.model = model.to(runtime.device).eval()
+        self.runtime = runtime
+        self.input_size_px = input_size_px
+        self.model_id = model_id
+        self.feature_dim = int(model.embed_dim)
+        self.patch_px = int(model.patch_embed.patch_size[0])
+
+    def grid_size(self, height: int, width: int) -> tuple[int, int]:
+        n = self.input_size_px // self.patch_px
+        return n, n
+
+    def encode(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) RGB in [0, 1] -> (B, n, n, 384) float32 final-norm patch tokens."""
+        check_image_batch(images)
+        x = normalize(resize(images, self.input_size_px, self.input_size_px), IMAGENET_MEAN, IMAGENET_STD)
+        with self.runtime.inference():
+            tokens = self.forward_tokens(x)
+        return tokens.float()
+
+    def forward_tokens(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalised (B, 3, h*14, w*14) input -> (B, h, w, C) tokens, DINOv2's positional rule."""
+        m = self.model
+        patches = m.patch_embed.proj(x)  # (B, C, h, w)
+        batch, channels, h, w = patches.shape
+        tokens = m.patch_embed.norm(patches.flatten(2).transpose(1, 2))
+        tokens = tokens + resize_grid_pos_embed(m.pos_embed[0], h, w).to(tokens.dtype)
+        prefix = [m.cls_token.expand(batch, -1, -1)]
+        if m.reg_token is not None:
+            prefix.append(m.reg_token.expand(batch, -1, -1))
+        seq = m.norm_pre(torch.cat([*(p.to(tokens.dtype) for p in prefix), tokens], dim=1))
+        seq = m.norm(m.blocks(seq))
+        return seq[:, m.num_prefix_tokens :].reshape(batch, h, w, channels)
+
+
+def build_dinov2(
+    spec: ModelSpec, source: WeightsSource, runtime: Runtime, *, input_size_px: int
+) -> Dinov2Encoder:
+    import timm  # noqa: PLC0415  (heavy; only when a model is built)
+
+    if source.kind == "hub":
+        try:
+            announce_hub_download(spec)
+            model = timm.create_model(spec.hub_id, pretrained=True, num_classes=0)
+        except Exception as err:  # hub and network failures come in many types
+            raise missing_weights_error(spec, source, detail=f"{type(err).__name__}: {err}") from err
+    else:
+        with seeded(source.seed):
+            model = timm.create_model(spec.architecture, pretrained=False, num_classes=0)
+        if source.kind == "dir":
+            load_meta_dinov2_checkpoint(model, local_checkpoint(spec, source))
+    return Dinov2Encoder(model, runtime, input_size_px=input_size_px, model_id=f"timm/{spec.hub_id}")
+
+
+def load_meta_dinov2_checkpoint(model: torch.nn.Module, path: object) -> None:
+    """Meta's plain state dict (``dinov2_vits14_reg4_pretrain.pth``), mapped by timm's filter."""
+    from timm.models.vision_transformer import checkpoint_filter_fn  # noqa: PLC0415
+
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        model.load_state_dict(checkpoint_filter_fn(state, model), strict=True)
+    except (RuntimeError, KeyError, OSError, ValueError) as err:
+        raise ModelLoadError(f"{path}: not a DINOv2 ViT-S/14 reg4 checkpoint: {err}") from err

@@ -1,0 +1,108 @@
+"""Where model weights come from: the libraries' hub caches, a local folder, or seeded random init."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from otas_logs.errors import InputNotFoundError, ModelLoadError
+from otas_logs.models.catalog import ModelSpec
+
+__all__ = [
+    "RANDOM_WEIGHTS_WARNING",
+    "WeightsSource",
+    "announce_hub_download",
+    "hub_cached",
+    "local_checkpoint",
+    "missing_weights_error",
+    "parse_weights",
+    "seeded",
+    "warn_random_weights",
+]
+
+RANDOM_WEIGHTS_WARNING = (
+    "warning: --weights random: the models have seeded random weights; outputs check the pipeline "
+    "and its speed, they are not segmentation results"
+)
+
+
+@dataclass(frozen=True)
+class WeightsSource:
+    kind: str  # "hub", "dir" or "random"
+    directory: Path | None = None
+    seed: int = 0
+
+    @property
+    def is_random(self) -> bool:
+        return self.kind == "random"
+
+    def describe(self) -> str:
+        return f"dir:{self.directory}" if self.kind == "dir" else self.kind
+
+
+def parse_weights(text: str, *, seed: int = 0) -> WeightsSource:
+    """``hub``, ``random`` or a folder of checkpoint files."""
+    if text in ("hub", "random"):
+        return WeightsSource(kind=text, seed=seed)
+    directory = Path(text)
+    if not directory.is_dir():
+        raise InputNotFoundError(f"--weights {text}: not 'hub', 'random' or an existing folder")
+    return WeightsSource(kind="dir", directory=directory, seed=seed)
+
+
+def local_checkpoint(spec: ModelSpec, source: WeightsSource) -> Path:
+    if source.directory is None:
+        raise ValueError("local_checkpoint needs a WeightsSource of kind 'dir'")
+    path = source.directory / spec.local_file
+    if not path.is_file():
+        raise missing_weights_error(spec, source, detail=f"{path} not found")
+    return path
+
+
+def hub_cached(spec: ModelSpec) -> str | None:
+    """The cached hub file of ``spec``, or None when the hub cache does not hold it."""
+    from huggingface_hub import try_to_load_from_cache  # noqa: PLC0415
+
+    for name in spec.hub_files:
+        cached = try_to_load_from_cache(spec.hub_repo, name)
+        if isinstance(cached, str):
+            return cached
+    return None
+
+
+def announce_hub_download(spec: ModelSpec) -> None:
+    if not os.environ.get("HF_HUB_OFFLINE") and hub_cached(spec) is None:
+        print(
+            f"{spec.name}: not in the hub cache, downloading {spec.hub_repo} "
+            "(set HF_HUB_OFFLINE=1 to fail at once on machines without internet)",
+            file=sys.stderr,
+        )
+
+
+def missing_weights_error(spec: ModelSpec, source: WeightsSource, detail: str) -> ModelLoadError:
+    """One line naming the file or hub id and both remedies."""
+    detail = detail.split(". ", maxsplit=1)[0][:200]  # hub errors are paragraphs; keep the first sentence
+    what = f"{spec.local_file}" if source.kind == "dir" else f"hub id {spec.hub_id} ({spec.hub_repo})"
+    return ModelLoadError(
+        f"{spec.name}: weights not available: {what}: {detail}; remedies: run "
+        f"`otas-logs weights fetch DIR` on a machine with internet and pass --weights DIR, "
+        f"or use --weights random for pipeline checks only"
+    )
+
+
+@contextlib.contextmanager
+def seeded(seed: int) -> Iterator[None]:
+    """Seed torch for a deterministic random init without disturbing the caller's RNG state."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        yield
+
+
+def warn_random_weights() -> None:
+    print(RANDOM_WEIGHTS_WARNING, file=sys.stderr)

@@ -1,0 +1,83 @@
+"""Token alignment (stages 1-5): visual tokens and dense CLIP features to a d x d label map and k
+pooled language vectors per frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from otas_logs.config.preset import AlignmentConfig
+from otas_logs.errors import ShapeError
+from otas_logs.stages.kmeans import kmeans
+from otas_logs.stages.reduce import pca_reduce
+
+__all__ = ["AlignmentBatch", "FrameAlignment", "align_tokens", "pool_by_label", "to_grid"]
+
+
+@dataclass(frozen=True)
+class FrameAlignment:
+    """The compact, re-promptable summary of one frame (a few KB)."""
+
+    labels: np.ndarray  # (d, d) uint8 cluster id per cell
+    pooled: np.ndarray  # (k, E) float32, L2-normalised; all-zero rows for empty clusters
+
+    @property
+    def grid_size(self) -> int:
+        return int(self.labels.shape[0])
+
+
+@dataclass(frozen=True)
+class AlignmentBatch:
+    labels: torch.Tensor  # (B, d, d) int64
+    pooled: torch.Tensor  # (B, k, E) float32
+    present: torch.Tensor  # (B, k) bool: the cluster owns at least one cell
+
+    def frames(self) -> list[FrameAlignment]:
+        labels = self.labels.to(torch.uint8).cpu().numpy()
+        pooled = self.pooled.float().cpu().numpy()
+        return [FrameAlignment(labels=lab, pooled=pool) for lab, pool in zip(labels, pooled, strict=True)]
+
+
+def to_grid(features: torch.Tensor, size: int, mode: str) -> torch.Tensor:
+    """(B, h, w, C) -> (B, size, size, C) by ``bilinear`` or pixel-centred ``nearest-exact``."""
+    if features.ndim != 4:
+        raise ShapeError("features", "(B, h, w, C)", tuple(features.shape))
+    x = features.permute(0, 3, 1, 2)
+    if mode == "bilinear":
+        x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False)
+    else:
+        x = F.interpolate(x, size=(size, size), mode=mode)
+    return x.permute(0, 2, 3, 1)
+
+
+def pool_by_label(values: torch.Tensor, labels: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Masked average pooling: (B, N, E) values, (B, N) labels -> L2-normalised (B, k, E), present (B, k)."""
+    one_hot = F.one_hot(labels, k).to(values.dtype)  # (B, N, k)
+    counts = one_hot.sum(1)
+    means = (one_hot.transpose(1, 2) @ values) / counts.clamp_min(1.0)[..., None]
+    return F.normalize(means, dim=-1), counts > 0
+
+
+def align_tokens(
+    dino_tokens: torch.Tensor, clip_dense: torch.Tensor, config: AlignmentConfig
+) -> AlignmentBatch:
+    """(B, h, w, C) visual tokens and (B, h', w', E) dense CLIP features -> labels and pooled vectors."""
+    if dino_tokens.ndim != 4 or clip_dense.ndim != 4 or dino_tokens.shape[0] != clip_dense.shape[0]:
+        raise ShapeError(
+            "dino_tokens / clip_dense",
+            "(B, h, w, C) with the same B",
+            (*dino_tokens.shape, *clip_dense.shape),
+        )
+    d, k = config.grid_size, config.clusters
+    batch = dino_tokens.shape[0]
+    visual = to_grid(F.normalize(dino_tokens.float(), dim=-1), d, "bilinear").reshape(batch, d * d, -1)
+    language = to_grid(clip_dense.float(), d, "nearest-exact").reshape(batch, d * d, -1)
+    reduced = pca_reduce(visual, min(config.pca_components, visual.shape[-1]))
+    labels, _ = kmeans(
+        reduced, k, iterations=config.kmeans_iterations, tolerance=config.kmeans_tolerance, seed=config.seed
+    )
+    pooled, present = pool_by_label(language, labels, k)
+    return AlignmentBatch(labels=labels.reshape(batch, d, d), pooled=pooled, present=present)

@@ -1,0 +1,117 @@
+"""OTAS 2D on batches of frames: encode, align tokens, prompt, upsample, optionally refine."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from otas_logs.config.preset import Preset
+from otas_logs.models.build import EncoderSet
+from otas_logs.models.preprocess import to_image_batch
+from otas_logs.stages.alignment import AlignmentBatch, FrameAlignment, align_tokens
+from otas_logs.stages.prompting import PromptSet, cell_scores, cluster_scores, normalise_scores
+from otas_logs.stages.refine import label_image, refine_labels, upsample_scores
+
+__all__ = ["STAGES", "BatchResult", "EncodedBatch", "FrameSegmentation", "Otas2D", "StageTimes"]
+
+STAGES = ("dino", "clip", "reduce_cluster", "pool_prompt", "refine")
+
+
+@dataclass
+class StageTimes:
+    """Seconds spent per stage, summed over batches (CUDA synchronised at stage ends when profiling)."""
+
+    seconds: dict[str, float] = field(default_factory=lambda: dict.fromkeys(STAGES, 0.0))
+    frames: int = 0
+
+
+@dataclass(frozen=True)
+class EncodedBatch:
+    dino_tokens: torch.Tensor  # (B, h, w, C) before normalisation and interpolation
+    clip_dense: torch.Tensor  # (B, h', w', E) before resampling
+
+
+@dataclass(frozen=True)
+class FrameSegmentation:
+    class_names: tuple[str, ...]
+    scores: np.ndarray  # (C, d, d) float32 raw S of each cell's cluster
+    similarity: np.ndarray  # (C, d, d) float32 normalised S
+    labels: np.ndarray  # (H, W) uint8: 0 background, i + 1 for class i
+    refined: bool
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    alignments: list[FrameAlignment]
+    segmentations: list[FrameSegmentation] | None  # None without prompts
+    encoded: EncodedBatch | None = None  # kept only when asked for
+
+
+class Otas2D:
+    """The single-frame OTAS method, run on batches of same-sized frames."""
+
+    def __init__(
+        self, preset: Preset, encoders: EncoderSet, prompts: PromptSet | None, *, profile: bool = False
+    ):
+        self.preset = preset
+        self.encoders = encoders
+        self.prompts = prompts
+        self.profile = profile
+        self.times = StageTimes()
+
+    @contextlib.contextmanager
+    def _timed(self, stage: str) -> Iterator[None]:
+        start = time.perf_counter()
+        yield
+        if self.profile:
+            self.encoders.runtime.synchronize()
+        self.times.seconds[stage] += time.perf_counter() - start
+
+    def encode(self, images: torch.Tensor) -> EncodedBatch:
+        with self._timed("dino"):
+            dino = self.encoders.vision.encode(images)
+        with self._timed("clip"):
+            clip = self.encoders.language.encode_dense(images)
+        return EncodedBatch(dino_tokens=dino, clip_dense=clip)
+
+    def align(self, encoded: EncodedBatch) -> AlignmentBatch:
+        with self._timed("reduce_cluster"):
+            return align_tokens(encoded.dino_tokens, encoded.clip_dense, self.preset.alignment)
+
+    def segment(self, alignment: AlignmentBatch, images: torch.Tensor) -> list[FrameSegmentation]:
+        if self.prompts is None:
+            raise ValueError("segment needs prompts")
+        p = self.prompts
+        height, width = images.shape[-2:]
+        with self._timed("pool_prompt"):
+            raw = cell_scores(cluster_scores(alignment.pooled, p, self.encoders.text), alignment.labels)
+            normalised = normalise_scores(raw, p.normalization, p.min_range)
+            labels = label_image(normalised, p.thresholds, height, width)
+        refiner = self.encoders.refiner
+        if refiner is not None:
+            with self._timed("refine"):
+                embedding = refiner.embed(images)
+                labels = refine_labels(labels, upsample_scores(normalised, height, width), refiner, embedding)
+        raw_np, norm_np, labels_np = (t.float().cpu().numpy() for t in (raw, normalised, labels))
+        return [
+            FrameSegmentation(p.class_names, r, n, lab.astype(np.uint8), refined=refiner is not None)
+            for r, n, lab in zip(raw_np, norm_np, labels_np, strict=True)
+        ]
+
+    def run(self, images: np.ndarray | list[np.ndarray], *, keep_features: bool = False) -> BatchResult:
+        """(B, H, W, 3) uint8 RGB frames -> per-frame alignments and, with prompts, segmentations."""
+        batch = to_image_batch(images, self.encoders.runtime.device)
+        encoded = self.encode(batch)
+        alignment = self.align(encoded)
+        segmentations = self.segment(alignment, batch) if self.prompts is not None else None
+        self.times.frames += batch.shape[0]
+        return BatchResult(
+            alignments=alignment.frames(),
+            segmentations=segmentations,
+            encoded=encoded if keep_features else None,
+        )

@@ -1,0 +1,32 @@
+"""Batched PCA: centred, no whitening, on the tokens' device (stage 3)."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from otas_logs.errors import ShapeError
+
+__all__ = ["pca_reduce"]
+
+
+def pca_reduce(tokens: torch.Tensor, components: int, *, normalize: bool = True) -> torch.Tensor:
+    """(B, N, C) rows -> (B, N, components) projections on the top principal axes of each batch item.
+
+    Each axis's sign is fixed so that its largest-magnitude loading is positive, which makes the
+    result deterministic (eigenvectors are only defined up to sign). Rows are L2-normalised after.
+    """
+    if tokens.ndim != 3:
+        raise ShapeError("tokens", "(B, N, C)", tuple(tokens.shape))
+    if not 1 <= components <= tokens.shape[-1]:
+        raise ValueError(f"components must be in 1..{tokens.shape[-1]}, got {components}")
+    x = tokens.float()
+    centred = x - x.mean(dim=1, keepdim=True)
+    covariance = centred.transpose(1, 2) @ centred / max(x.shape[1] - 1, 1)  # (B, C, C)
+    _, vectors = torch.linalg.eigh(covariance)  # ascending eigenvalues
+    axes = vectors[..., -components:].flip(-1)  # (B, C, r), largest variance first
+    pivot = axes.abs().argmax(dim=1, keepdim=True)
+    signs = torch.gather(axes, 1, pivot).sign()
+    axes = axes * torch.where(signs == 0, torch.ones_like(signs), signs)
+    reduced = centred @ axes
+    return F.normalize(reduced, dim=-1) if normalize else reduced

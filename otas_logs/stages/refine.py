@@ -1,0 +1,43 @@
+"""From the d x d score maps to image-sized label maps (stage 8): bilinear upsampling, thresholds,
+and optional mask refinement with the frame's (once computed) refiner embedding."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+
+from otas_logs.models.protocols import MaskRefiner
+from otas_logs.stages.prompting import BACKGROUND_LABEL, assign_classes
+
+__all__ = ["label_image", "refine_labels", "upsample_scores"]
+
+
+def upsample_scores(scores: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """(B, C, d, d) -> (B, C, height, width), bilinear, cell centres on pixel centres."""
+    return F.interpolate(scores.float(), size=(height, width), mode="bilinear", align_corners=False)
+
+
+def label_image(
+    normalised: torch.Tensor, thresholds: Sequence[float], height: int, width: int
+) -> torch.Tensor:
+    """(B, C, d, d) normalised scores -> (B, height, width) uint8 labels (0 = background)."""
+    return assign_classes(upsample_scores(normalised, height, width), thresholds)
+
+
+def refine_labels(
+    labels: torch.Tensor, scores_full: torch.Tensor, refiner: MaskRefiner, embedding: object
+) -> torch.Tensor:
+    """Refine every class mask of every frame; overlaps go to the class with the higher score.
+
+    labels: (B, H, W) uint8; scores_full: (B, C, H, W) normalised, upsampled scores.
+    """
+    batch, classes = scores_full.shape[:2]
+    out = torch.full_like(labels, BACKGROUND_LABEL)
+    for frame in range(batch):
+        masks = torch.stack([labels[frame] == c + 1 for c in range(classes)])
+        refined = refiner.refine(embedding, frame, masks)  # (C, H, W) bool
+        ranked = torch.where(refined, scores_full[frame], torch.full_like(scores_full[frame], -torch.inf))
+        out[frame] = torch.where(refined.any(0), ranked.argmax(0) + 1, BACKGROUND_LABEL).to(labels.dtype)
+    return out

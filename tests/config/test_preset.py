@@ -1,0 +1,119 @@
+"""Presets: the method page's values, strict loading, --set overrides, --no-refine."""
+
+from __future__ import annotations
+
+import pytest
+
+from otas_logs.config import load_preset, preset_names
+from otas_logs.errors import PipelineConfigError
+
+
+def test_every_preset_is_there():
+    assert set(preset_names()) >= {"small", "large", "spatial", "orfd", "tartanair"}
+
+
+@pytest.mark.parametrize(
+    ("name", "d", "k", "c_r", "refiner"),
+    [
+        ("small", 16, 24, 12, "sam2.1_hiera_t"),
+        ("large", 32, 4, 4, "sam2.1_hiera_l"),
+        ("spatial", 64, 24, 12, "none"),
+        ("orfd", 16, 4, 4, "sam2.1_hiera_t"),
+        ("tartanair", 64, 30, 30, "none"),
+    ],
+)
+def test_presets_carry_the_papers_values(name, d, k, c_r, refiner):
+    p = load_preset(name)
+    assert (p.alignment.grid_size, p.alignment.clusters, p.alignment.pca_components) == (d, k, c_r)
+    assert p.refine.refiner == refiner
+    assert p.encoders.vision == "dinov2_vits14_reg4" and p.encoders.vision_size_px == 224
+    assert p.encoders.language == "clip_vitb16_openai" and p.encoders.clip_normalization == "clip"
+    assert p.prompts.normalization == "minmax"
+
+
+def test_dataset_presets_carry_their_prompts_and_ranges():
+    orfd = load_preset("orfd")
+    assert orfd.prompts.positive == ("gravel", "road", "dirt")
+    assert orfd.prompts.negative == ("sky", "grass", "forest")
+    assert orfd.prompts.threshold == 0.5
+    tartan = load_preset("tartanair")
+    assert tartan.prompts.positive == ("tree", "bush", "vegetation")
+    assert tartan.prompts.negative == ("sky", "stone", "object")
+    assert tartan.spatial.max_depth_m == 150.0
+    assert load_preset("spatial").spatial.voxel_size_m == 0.5
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "mine.toml"
+    path.write_text(text)
+    return path
+
+
+def test_unknown_keys_are_errors_naming_file_and_key(tmp_path):
+    path = _write(
+        tmp_path, 'name = "x"\n[alignment]\ngrid_size = 8\nclusters = 4\npca_components = 4\nclusterz = 3\n'
+    )
+    with pytest.raises(PipelineConfigError, match=r"mine\.toml: unknown key 'alignment\.clusterz'"):
+        load_preset(str(path))
+    path = _write(
+        tmp_path, 'name = "x"\nextra = 1\n[alignment]\ngrid_size = 8\nclusters = 4\npca_components = 4\n'
+    )
+    with pytest.raises(PipelineConfigError, match="unknown key 'extra'"):
+        load_preset(str(path))
+
+
+def test_wrong_types_and_values_are_errors(tmp_path):
+    base = 'name = "x"\n[alignment]\ngrid_size = {}\nclusters = 4\npca_components = 4\n'
+    with pytest.raises(
+        PipelineConfigError, match=r"mine\.toml: alignment\.grid_size must be an integer, got 'big'"
+    ):
+        load_preset(str(_write(tmp_path, base.format('"big"'))))
+    with pytest.raises(PipelineConfigError, match="must be an integer, got True"):
+        load_preset(str(_write(tmp_path, base.format("true"))))
+    with pytest.raises(PipelineConfigError, match="clusters must not exceed"):
+        load_preset(str(_write(tmp_path, base.format("1"))))
+    with pytest.raises(PipelineConfigError, match="missing key 'alignment'"):
+        load_preset(str(_write(tmp_path, 'name = "x"\n')))
+    with pytest.raises(PipelineConfigError, match="not valid TOML"):
+        load_preset(str(_write(tmp_path, "name = \n")))
+
+
+def test_set_overrides_every_field_and_names_itself_in_errors():
+    p = load_preset(
+        "small", ["alignment.clusters=8", "prompts.positive=['road', 'gravel']", "prompts.template=a {}"]
+    )
+    assert p.alignment.clusters == 8
+    assert p.prompts.positive == ("road", "gravel")
+    assert p.prompts.template == "a {}"
+    assert load_preset("small", ["prompts.threshold=1"]).prompts.threshold == 1.0  # ints are numbers
+    with pytest.raises(
+        PipelineConfigError, match=r"--set alignment\.clusters=many: alignment\.clusters must be"
+    ):
+        load_preset("small", ["alignment.clusters=many"])
+    with pytest.raises(PipelineConfigError, match=r"--set alignment\.clusterz=3: unknown key"):
+        load_preset("small", ["alignment.clusterz=3"])
+    with pytest.raises(PipelineConfigError, match="expected KEY=VALUE"):
+        load_preset("small", ["alignment.clusters"])
+    with pytest.raises(PipelineConfigError, match=r"refine\.refiner must be one of"):
+        load_preset("small", ["refine.refiner=sam3"])
+
+
+def test_no_refine_drops_the_refiner_and_classes_load(tmp_path):
+    assert load_preset("small", refine=False).refine.refiner == "none"
+    path = _write(
+        tmp_path,
+        'name = "classes"\n[alignment]\ngrid_size = 16\nclusters = 8\npca_components = 8\n'
+        '[prompts]\nnegative = ["thing"]\n'
+        '[[prompts.classes]]\nname = "road"\npositive = ["road", "gravel"]\n'
+        '[[prompts.classes]]\nname = "tree"\npositive = ["tree"]\nthreshold = 0.8\n',
+    )
+    p = load_preset(str(path))
+    assert [c.name for c in p.prompts.classes] == ["road", "tree"]
+    assert p.prompts.classes[1].threshold == 0.8 and p.prompts.classes[0].threshold is None
+    with pytest.raises(PipelineConfigError, match="cannot be combined"):
+        load_preset(str(path), ["prompts.positive=['x']"])
+
+
+def test_unknown_preset_names_the_known_ones():
+    with pytest.raises(PipelineConfigError, match=r"unknown preset 'tiny'.*small"):
+        load_preset("tiny")

@@ -1,0 +1,110 @@
+"""MaskCLIP dense features against an independent computation from the same weights; text cache."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from otas_logs.models.preprocess import CLIP_MEAN, CLIP_STD, IMAGENET_MEAN, IMAGENET_STD
+
+
+def _layer_norm(x, ln):
+    mean = x.mean(-1, keepdim=True)
+    var = ((x - mean) ** 2).mean(-1, keepdim=True)
+    return (x - mean) / torch.sqrt(var + ln.eps) * ln.weight + ln.bias
+
+
+def _attention(x, attn, heads):
+    n, length, width = x.shape
+    q, k, v = (x @ attn.in_proj_weight.T + attn.in_proj_bias).split(width, dim=-1)
+
+    def split(t):
+        return t.reshape(n, length, heads, width // heads).permute(0, 2, 1, 3)
+
+    q, k, v = split(q), split(k), split(v)
+    weights = torch.softmax(q @ k.transpose(-1, -2) / (width // heads) ** 0.5, dim=-1)
+    mixed = (weights @ v).permute(0, 2, 1, 3).reshape(n, length, width)
+    return mixed @ attn.out_proj.weight.T + attn.out_proj.bias
+
+
+def _quick_gelu(x):
+    return x * torch.sigmoid(1.702 * x)
+
+
+def _reference_dense(visual, x):
+    """MaskCLIP written out by hand: patchify, pos-embed rule, 11 full blocks, value path, projection."""
+    width = visual.conv1.weight.shape[0]
+    patch = visual.conv1.weight.shape[-1]
+    n, _, height_px, width_px = x.shape
+    h, w = height_px // patch, width_px // patch
+    cols = x.reshape(n, 3, h, patch, w, patch).permute(0, 2, 4, 1, 3, 5).reshape(n, h * w, -1)
+    tokens = cols @ visual.conv1.weight.reshape(width, -1).T
+    pos = visual.positional_embedding
+    grid = pos[1:].reshape(1, 14, 14, width).permute(0, 3, 1, 2)
+    grid = F.interpolate(
+        grid, scale_factor=((h + 0.1) / 14, (w + 0.1) / 14), mode="bicubic", align_corners=False
+    )
+    tokens = tokens + grid.permute(0, 2, 3, 1).reshape(h * w, width)
+    seq = torch.cat([(visual.class_embedding + pos[0]).expand(n, 1, width), tokens], dim=1)
+    seq = _layer_norm(seq, visual.ln_pre)
+    blocks = list(visual.transformer.resblocks)
+    heads = width // 64
+    for block in blocks[:-1]:
+        seq = seq + _attention(_layer_norm(seq, block.ln_1), block.attn, heads)
+        hidden = _quick_gelu(_layer_norm(seq, block.ln_2) @ block.mlp.c_fc.weight.T + block.mlp.c_fc.bias)
+        seq = seq + hidden @ block.mlp.c_proj.weight.T + block.mlp.c_proj.bias
+    last = blocks[-1]
+    value = (
+        _layer_norm(seq, last.ln_1) @ last.attn.in_proj_weight[2 * width :].T
+        + last.attn.in_proj_bias[2 * width :]
+    )
+    out = value @ last.attn.out_proj.weight.T + last.attn.out_proj.bias
+    dense = _layer_norm(out[:, 1:], visual.ln_post) @ visual.proj
+    return dense.reshape(n, h, w, -1)
+
+
+def test_dense_features_match_an_independent_computation_on_a_non_square_input(random_encoders):
+    clip = random_encoders.language
+    torch.manual_seed(1)
+    x = torch.randn(2, 3, 224, 320)  # a 14 x 20 patch grid: the positional embedding is resized
+    with torch.inference_mode():
+        ours = clip.forward_dense(x)
+        reference = _reference_dense(clip.model.visual, x)
+    assert ours.shape == (2, 14, 20, 512)
+    assert torch.allclose(ours, reference, atol=2e-4, rtol=1e-4), (ours - reference).abs().max()
+
+
+def test_encode_dense_keeps_the_aspect_ratio_and_short_side(random_encoders):
+    clip = random_encoders.language
+    assert clip.grid_size(480, 640) == (14, 19)  # 224 x 298.7 -> 224 x 304 px
+    assert clip.grid_size(720, 1280) == (14, 25)
+    assert clip.grid_size(640, 480) == (19, 14)  # portrait stays portrait
+    images = torch.rand(1, 3, 120, 160)
+    assert clip.encode_dense(images).shape == (1, 14, 19, 512)
+
+
+def test_clip_normalization_option_changes_the_input_statistics(random_encoders, cpu):
+    from otas_logs.models.clip import ClipEncoder
+
+    clip = random_encoders.language
+    imagenet = ClipEncoder(clip.model, cpu, short_side_px=224, normalization="imagenet", model_id="x")
+    images = torch.rand(1, 3, 224, 224)
+    assert not torch.allclose(clip.encode_dense(images), imagenet.encode_dense(images))
+    assert CLIP_MEAN != IMAGENET_MEAN and CLIP_STD != IMAGENET_STD
+
+
+def test_text_embeddings_are_normalised_and_cached_by_prompt(random_encoders):
+    import open_clip
+
+    clip = random_encoders.text
+    first = clip.encode_text(["a gravel road", "sky"])
+    assert torch.allclose(first.norm(dim=-1), torch.ones(2), atol=1e-5)
+    cached = clip.cached_prompts
+    again = clip.encode_text(["sky", "a gravel road", "sky"])
+    assert clip.cached_prompts == cached  # nothing new was encoded
+    assert torch.equal(again[1], first[0]) and torch.equal(again[0], again[2])
+    tokens = open_clip.get_tokenizer("ViT-B-16")(["sky"])
+    with torch.inference_mode():
+        direct = F.normalize(clip.model.encode_text(tokens), dim=-1)[0]
+    assert torch.allclose(direct, first[1], atol=1e-6)
+    assert clip.encode_text([]).shape == (0, 512)

@@ -1,0 +1,87 @@
+"""Weights sources, `weights fetch` (downloads from file:// URLs here, never the internet) and `check`."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import pytest
+
+from otas_logs.cli import main
+from otas_logs.errors import InputNotFoundError, ModelLoadError
+from otas_logs.models.catalog import CATALOG, models_for
+from otas_logs.models.fetch import check_weights, fetch_weights
+from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING, parse_weights
+
+
+def test_parse_weights(tmp_path):
+    assert parse_weights("hub").kind == "hub"
+    assert parse_weights("random").is_random
+    assert parse_weights(str(tmp_path)).directory == tmp_path
+    with pytest.raises(InputNotFoundError, match="not 'hub', 'random' or an existing folder"):
+        parse_weights(str(tmp_path / "nope"))
+
+
+def test_models_for_a_preset():
+    names = [s.name for s in models_for("dinov2_vits14_reg4", "clip_vitb16_openai", "sam2.1_hiera_t")]
+    assert names == ["dinov2_vits14_reg4", "clip_vitb16_openai", "sam2.1_hiera_t"]
+    assert len(models_for("dinov2_vits14_reg4", "clip_vitb16_openai", "none")) == 2
+
+
+def _mirror(tmp_path, names):
+    """Fake originals served from file:// URLs."""
+    mirror = tmp_path / "mirror"
+    mirror.mkdir()
+    urls = {}
+    for name in names:
+        src = mirror / CATALOG[name].local_file
+        src.write_bytes(f"weights of {name}".encode())
+        urls[name] = src.as_uri()
+    return urls
+
+
+def test_fetch_downloads_what_is_missing_and_check_sees_it(tmp_path):
+    specs = [CATALOG["dinov2_vits14_reg4"], CATALOG["sam2.1_hiera_t"]]
+    urls = _mirror(tmp_path, [s.name for s in specs])
+    target = tmp_path / "weights"
+    assert [s.present for s in check_weights(specs, target)] == [False, False]
+    written = fetch_weights(specs, target, urls=urls, progress=False)
+    assert sorted(p.name for p in written) == ["dinov2_vits14_reg4_pretrain.pth", "sam2.1_hiera_tiny.pt"]
+    assert (target / "sam2.1_hiera_tiny.pt").read_bytes() == b"weights of sam2.1_hiera_t"
+    assert all(s.present for s in check_weights(specs, target))
+    assert fetch_weights(specs, target, urls=urls, progress=False) == []  # nothing left to fetch
+    assert not [p for p in target.iterdir() if p.name.startswith(".") or "partial" in p.name]
+
+
+def test_fetch_checks_the_known_digest(tmp_path):
+    spec = CATALOG["clip_vitb16_openai"]
+    urls = _mirror(tmp_path, [spec.name])
+    assert spec.sha256_prefix  # OpenAI publishes the digest in the URL
+    with pytest.raises(ModelLoadError, match=r"clip_vitb16_openai: download of .* failed"):
+        fetch_weights([spec], tmp_path / "w", urls=urls, progress=False)
+    assert not (tmp_path / "w" / spec.local_file).exists()
+    good = hashlib.sha256(b"weights of clip_vitb16_openai").hexdigest()
+    assert not good.startswith(spec.sha256_prefix)
+
+
+def test_fetch_reports_unreachable_urls(tmp_path):
+    spec = CATALOG["sam2.1_hiera_t"]
+    with pytest.raises(ModelLoadError, match=r"sam2\.1_hiera_t: download of"):
+        fetch_weights([spec], tmp_path, urls={spec.name: (tmp_path / "absent.pt").as_uri()}, progress=False)
+
+
+def test_weights_check_cli_names_what_is_missing(tmp_path, capsys):
+    (tmp_path / "sam2.1_hiera_tiny.pt").write_bytes(b"x")
+    assert main(["weights", "check", str(tmp_path), "--preset", "small", "--json"]) == 1
+    captured = capsys.readouterr()
+    rows = {r["model"]: r["present"] for r in json.loads(captured.out)}
+    assert rows == {"dinov2_vits14_reg4": False, "clip_vitb16_openai": False, "sam2.1_hiera_t": True}
+    assert "missing in" in captured.err and "dinov2_vits14_reg4" in captured.err
+    assert "weights fetch" in captured.err and captured.err.count("\n") == 1
+
+
+def test_random_weights_are_announced(capsys, cpu):
+    from otas_logs.models.weights import warn_random_weights
+
+    warn_random_weights()
+    assert RANDOM_WEIGHTS_WARNING in capsys.readouterr().err

@@ -1,0 +1,48 @@
+"""Grid resampling conventions and the token-alignment result."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from otas_logs.config.preset import AlignmentConfig
+from otas_logs.errors import ShapeError
+from otas_logs.stages.alignment import align_tokens, to_grid
+from otas_logs.stages.refine import upsample_scores
+
+
+def test_nearest_resampling_takes_the_cell_under_each_output_cells_centre():
+    h, w, d = 14, 19, 16
+    index = torch.arange(h * w, dtype=torch.float32).reshape(1, h, w, 1)
+    out = to_grid(index, d, "nearest-exact")[0, ..., 0].long()
+    rows = np.floor((np.arange(d) + 0.5) * h / d).astype(int)
+    cols = np.floor((np.arange(d) + 0.5) * w / d).astype(int)
+    np.testing.assert_array_equal(out.numpy(), rows[:, None] * w + cols[None, :])
+
+
+def test_bilinear_grid_and_upsampling_put_cell_centres_on_pixel_centres():
+    grid = torch.tensor([[[[1.0, 0.0], [1.0, 0.0]]]])  # (B, C, 2, 2): left column 1
+    up = upsample_scores(grid, 4, 4)[0, 0, 0]
+    assert torch.allclose(up, torch.tensor([1.0, 0.75, 0.25, 0.0]))  # align_corners=True gives 1, 2/3, 1/3, 0
+    tokens = torch.tensor([[[[1.0], [0.0]], [[1.0], [0.0]]]])  # (B, 2, 2, C)
+    assert torch.allclose(to_grid(tokens, 4, "bilinear")[0, 0, :, 0], torch.tensor([1.0, 0.75, 0.25, 0.0]))
+
+
+def test_align_tokens_shapes_and_types():
+    torch.manual_seed(0)
+    config = AlignmentConfig(grid_size=16, clusters=24, pca_components=12)
+    result = align_tokens(torch.randn(2, 16, 16, 384), torch.randn(2, 14, 25, 512), config)
+    assert result.labels.shape == (2, 16, 16) and result.pooled.shape == (2, 24, 512)
+    frames = result.frames()
+    assert frames[0].labels.dtype == np.uint8 and frames[0].pooled.dtype == np.float32
+    norms = np.linalg.norm(frames[0].pooled, axis=1)
+    present = result.present[0].numpy()
+    np.testing.assert_allclose(norms[present], 1.0, atol=1e-5)
+    assert set(np.unique(frames[0].labels)) == set(np.flatnonzero(present))
+
+
+def test_align_tokens_refuses_mismatched_batches():
+    config = AlignmentConfig(grid_size=4, clusters=2, pca_components=2)
+    with pytest.raises(ShapeError):
+        align_tokens(torch.randn(2, 4, 4, 8), torch.randn(3, 4, 4, 8), config)

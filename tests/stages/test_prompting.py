@@ -1,0 +1,134 @@
+"""Prompt scores, normalisation modes, thresholds and multi-class labelling."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from otas_logs.config.preset import ClassPrompt, PromptConfig
+from otas_logs.stages.prompting import (
+    BACKGROUND_LABEL,
+    PromptSet,
+    assign_classes,
+    cell_scores,
+    cluster_scores,
+    normalise_scores,
+)
+from otas_logs.stages.refine import label_image, refine_labels
+
+
+class TableText:
+    """A text encoder double: fixed vectors per prompt, and a log of what it was asked."""
+
+    embed_dim = 3
+
+    def __init__(self, table):
+        self.table = {k: F.normalize(torch.tensor(v, dtype=torch.float32), dim=0) for k, v in table.items()}
+        self.calls = []
+
+    def encode_text(self, prompts):
+        self.calls.append(list(prompts))
+        return torch.stack([self.table[p] for p in prompts]) if prompts else torch.zeros(0, 3)
+
+
+TEXT = TableText({"road": [1, 0, 0], "gravel": [0.8, 0.6, 0], "sky": [0, 1, 0], "grass": [0, 0, 1]})
+
+
+def test_score_is_mean_positive_minus_mean_negative_cosine():
+    prompts = PromptSet(("drivable",), (("road", "gravel"),), ("sky", "grass"), (0.5,))
+    pooled = F.normalize(torch.tensor([[[1.0, 0, 0], [0, 1, 0], [1, 1, 1]]]), dim=-1)  # (1, k=3, 3)
+    scores = cluster_scores(pooled, prompts, TEXT)
+    assert scores.shape == (1, 1, 3)
+    t = TEXT.table
+    for j in range(3):
+        v = pooled[0, j]
+        expected = (v @ t["road"] + v @ t["gravel"]) / 2 - (v @ t["sky"] + v @ t["grass"]) / 2
+        assert scores[0, 0, j] == pytest.approx(float(expected), abs=1e-6)
+    assert TEXT.calls[-1] == ["road", "gravel", "sky", "grass"]  # each prompt asked once per call
+
+
+def test_no_negatives_means_the_plain_positive_mean():
+    prompts = PromptSet(("road",), (("road",),), (), (0.5,))
+    pooled = torch.tensor([[[1.0, 0, 0], [0, 1, 0]]])
+    assert torch.allclose(cluster_scores(pooled, prompts, TEXT), torch.tensor([[[1.0, 0.0]]]))
+
+
+def test_cell_scores_give_every_cell_its_clusters_score():
+    scores = torch.tensor([[[0.1, 0.7, -0.2]]])  # (B=1, C=1, k=3)
+    labels = torch.tensor([[[2, 1], [0, 2]]])
+    assert torch.allclose(cell_scores(scores, labels), torch.tensor([[[[-0.2, 0.7], [0.1, -0.2]]]]))
+
+
+def test_minmax_normalisation_and_its_range_floor():
+    s = torch.tensor([[[[0.2, 0.4], [0.3, 0.2]]]])
+    out = normalise_scores(s, "minmax", 0.05)
+    assert torch.allclose(out, torch.tensor([[[[0.0, 1.0], [0.5, 0.0]]]]))
+    flat = torch.tensor([[[[0.30, 0.31], [0.30, 0.30]]]])  # range 0.01 < floor: nothing reaches 0.5
+    assert float(normalise_scores(flat, "minmax", 0.05).max()) == pytest.approx(0.2)
+    assert torch.equal(normalise_scores(s, "absolute"), s)
+    with pytest.raises(ValueError):
+        normalise_scores(s, "zscore")
+
+
+def test_minmax_puts_something_above_threshold_even_when_the_class_is_absent_absolute_does_not():
+    absent = torch.tensor([[[[-0.30, -0.20], [-0.25, -0.28]]]])  # the class scores negative everywhere
+    assert bool((normalise_scores(absent, "minmax") > 0.5).any())
+    assert not bool((normalise_scores(absent, "absolute") > 0.0).any())
+
+
+def test_multi_class_argmax_with_background_when_no_class_passes():
+    normalised = torch.tensor([[[[0.9, 0.2, 0.6]], [[0.7, 0.3, 0.8]]]])  # (B=1, C=2, 1, 3)
+    labels = assign_classes(normalised, (0.5, 0.75))
+    # cell 0: only class 0 passes -> 1; cell 1: none -> 0; cell 2: both pass, 0.8 > 0.6 -> 2
+    assert labels.tolist() == [[[1, BACKGROUND_LABEL, 2]]]
+    assert labels.dtype == torch.uint8
+
+
+def test_prompt_set_from_config_cli_replaces_preset_and_templates_apply():
+    config = PromptConfig(positive=("road",), negative=("sky",), template="a photo of {}", threshold=0.6)
+    ps = PromptSet.from_config(config)
+    assert ps.positives == (("a photo of road",),) and ps.negatives == ("a photo of sky",)
+    ps = PromptSet.from_config(config, positive=("gravel", "dirt"))
+    assert ps.positives == (("a photo of gravel", "a photo of dirt"),) and ps.thresholds == (0.6,)
+    assert PromptSet.from_config(PromptConfig()) is None
+
+
+def test_prompt_set_from_classes_with_shared_negatives_and_own_thresholds():
+    config = PromptConfig(
+        negative=("thing",),
+        classes=(ClassPrompt("road", ("road", "gravel")), ClassPrompt("tree", ("tree",), threshold=0.8)),
+        threshold=0.5,
+    )
+    ps = PromptSet.from_config(config)
+    assert ps.class_names == ("road", "tree")
+    assert ps.thresholds == (0.5, 0.8)
+    assert ps.texts() == ["road", "gravel", "tree", "thing"]
+
+
+def test_label_image_upsamples_with_cell_centres_on_pixel_centres():
+    grid = torch.zeros(1, 1, 4, 4)
+    grid[..., 2:, :] = 1.0  # bottom half of the cells
+    labels = label_image(grid, (0.5,), 8, 12)
+    assert labels.shape == (1, 8, 12)
+    assert labels[0, :4].eq(0).all() and labels[0, 4:].eq(1).all()  # symmetric split, no half-cell shift
+
+
+class ShrinkRefiner:
+    model_id = "test/shrink"
+
+    def embed(self, images):
+        return images.shape
+
+    def refine(self, embedding, frame, masks):
+        out = masks.clone()
+        out[:, :, :2] = False  # drops the two leftmost columns
+        return out
+
+
+def test_refine_labels_resolves_overlaps_by_score():
+    labels = torch.tensor([[[1, 1, 2, 2], [1, 1, 2, 0]]], dtype=torch.uint8)
+    scores = torch.rand(1, 2, 2, 4)
+    out = refine_labels(labels, scores, ShrinkRefiner(), embedding=None)
+    assert out[0, :, :2].eq(0).all()
+    assert out[0, :, 2:].tolist() == [[2, 2], [2, 0]]
