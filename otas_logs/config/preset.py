@@ -73,8 +73,13 @@ class PromptConfig:
     classes: tuple[ClassPrompt, ...] = ()
     template: str = "{}"
     normalization: str = "minmax"  # or "absolute"
-    threshold: float = 0.5
+    threshold: float = 0.5  # on the min-max normalised score
+    absolute_threshold: float = 0.0  # on S itself in "absolute" mode: > 0 is nearer the positives
     min_range: float = 0.05  # min-max denominator floor
+
+    @property
+    def mode_threshold(self) -> float:
+        return self.threshold if self.normalization == "minmax" else self.absolute_threshold
 
 
 @dataclass(frozen=True)

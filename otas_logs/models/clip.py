@@ -87,8 +87,8 @@ class ClipEncoder:
         patches = v.conv1(x)  # (B, width, h, w)
         batch, width, h, w = patches.shape
         tokens = patches.flatten(2).transpose(1, 2)
-        pos = v.positional_embedding.to(tokens.dtype)
-        cls = (v.class_embedding.to(tokens.dtype) + pos[0]).expand(batch, 1, width)
+        pos = v.positional_embedding  # resized in fp32, then cast (bf16 only rounds once)
+        cls = (v.class_embedding + pos[0]).to(tokens.dtype).expand(batch, 1, width)
         tokens = tokens + resize_grid_pos_embed(pos[1:], h, w).to(tokens.dtype)
         seq = v.ln_pre(torch.cat([cls, tokens], dim=1))
         for block in v.transformer.resblocks[:-1]:

@@ -6,7 +6,7 @@ import torch
 
 from otas_logs.errors import ModelLoadError
 from otas_logs.models.catalog import ModelSpec
-from otas_logs.models.pos_embed import resize_grid_pos_embed
+from otas_logs.models.pos_embed import DINOV2_REG_RULE, PosEmbedRule, resize_grid_pos_embed
 from otas_logs.models.preprocess import IMAGENET_MEAN, IMAGENET_STD, check_image_batch, normalize, resize
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.weights import (
@@ -24,7 +24,13 @@ class Dinov2Encoder:
     """Patch tokens of a square ``input_size_px`` view of each frame (the image is squashed)."""
 
     def __init__(
-        self, model: torch.nn.Module, runtime: Runtime, *, input_size_px: int, model_id: str
+        self,
+        model: torch.nn.Module,
+        runtime: Runtime,
+        *,
+        input_size_px: int,
+        model_id: str,
+        pos_rule: PosEmbedRule = DINOV2_REG_RULE,
     ) -> None:
         self.model = model.to(runtime.device).eval()
         self.runtime = runtime
@@ -32,6 +38,7 @@ class Dinov2Encoder:
         self.model_id = model_id
         self.feature_dim = int(model.embed_dim)
         self.patch_px = int(model.patch_embed.patch_size[0])
+        self.pos_rule = pos_rule
 
     def grid_size(self, height: int, width: int) -> tuple[int, int]:
         n = self.input_size_px // self.patch_px
@@ -46,12 +53,12 @@ class Dinov2Encoder:
         return tokens.float()
 
     def forward_tokens(self, x: torch.Tensor) -> torch.Tensor:
-        """Normalised (B, 3, h*14, w*14) input -> (B, h, w, C) tokens, DINOv2's positional rule."""
+        """Normalised (B, 3, h*14, w*14) input -> (B, h, w, C) tokens, the original positional rule."""
         m = self.model
         patches = m.patch_embed.proj(x)  # (B, C, h, w)
         batch, channels, h, w = patches.shape
         tokens = m.patch_embed.norm(patches.flatten(2).transpose(1, 2))
-        tokens = tokens + resize_grid_pos_embed(m.pos_embed[0], h, w).to(tokens.dtype)
+        tokens = tokens + resize_grid_pos_embed(m.pos_embed[0], h, w, self.pos_rule).to(tokens.dtype)
         prefix = [m.cls_token.expand(batch, -1, -1)]
         if m.reg_token is not None:
             prefix.append(m.reg_token.expand(batch, -1, -1))

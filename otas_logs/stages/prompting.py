@@ -55,7 +55,7 @@ class PromptSet:
                 ("positive",),
                 (texts,),
                 negatives,
-                (config.threshold,),
+                (config.mode_threshold,),
                 config.normalization,
                 config.min_range,
             )
@@ -66,7 +66,7 @@ class PromptSet:
             positives=tuple(tuple(fill(t) for t in c.positive) for c in config.classes),
             negatives=negatives,
             thresholds=tuple(
-                config.threshold if c.threshold is None else c.threshold for c in config.classes
+                config.mode_threshold if c.threshold is None else c.threshold for c in config.classes
             ),
             normalization=config.normalization,
             min_range=config.min_range,

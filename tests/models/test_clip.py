@@ -83,14 +83,18 @@ def test_encode_dense_keeps_the_aspect_ratio_and_short_side(random_encoders):
     assert clip.encode_dense(images).shape == (1, 14, 19, 512)
 
 
-def test_clip_normalization_option_changes_the_input_statistics(random_encoders, cpu):
+def test_clip_normalization_option_selects_the_input_statistics(random_encoders, cpu):
     from otas_logs.models.clip import ClipEncoder
 
     clip = random_encoders.language
     imagenet = ClipEncoder(clip.model, cpu, short_side_px=224, normalization="imagenet", model_id="x")
     images = torch.rand(1, 3, 224, 224)
+    for encoder, (mean, std) in ((clip, (CLIP_MEAN, CLIP_STD)), (imagenet, (IMAGENET_MEAN, IMAGENET_STD))):
+        by_hand = (images - torch.tensor(mean).view(1, 3, 1, 1)) / torch.tensor(std).view(1, 3, 1, 1)
+        with torch.inference_mode():
+            expected = encoder.forward_dense(by_hand)
+        assert torch.allclose(encoder.encode_dense(images), expected, atol=1e-5)
     assert not torch.allclose(clip.encode_dense(images), imagenet.encode_dense(images))
-    assert CLIP_MEAN != IMAGENET_MEAN and CLIP_STD != IMAGENET_STD
 
 
 def test_text_embeddings_are_normalised_and_cached_by_prompt(random_encoders):

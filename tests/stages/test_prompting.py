@@ -92,6 +92,8 @@ def test_prompt_set_from_config_cli_replaces_preset_and_templates_apply():
     ps = PromptSet.from_config(config, positive=("gravel", "dirt"))
     assert ps.positives == (("a photo of gravel", "a photo of dirt"),) and ps.thresholds == (0.6,)
     assert PromptSet.from_config(PromptConfig()) is None
+    absolute = PromptSet.from_config(PromptConfig(positive=("road",), normalization="absolute"))
+    assert absolute.thresholds == (0.0,)  # S > 0: nearer the positives; 0.5 would never pass
 
 
 def test_prompt_set_from_classes_with_shared_negatives_and_own_thresholds():
