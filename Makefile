@@ -27,6 +27,9 @@ demo: $(STAMP)
 	$(BIN)/otas-logs sample $(DEMO)/sample.mcap --overwrite
 	$(BIN)/otas-logs info $(DEMO)/sample.mcap
 	$(BIN)/otas-logs frames $(DEMO)/sample.mcap --max-frames 5
+	$(BIN)/otas-logs annotate $(DEMO)/sample.mcap -o $(DEMO)/sample.otas.mcap --rrd $(DEMO)/sample.rrd \
+		--preset small --weights auto --overwrite \
+		--prompt "gravel road" --prompt "dirt path" --negative sky --negative grass --negative tree
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

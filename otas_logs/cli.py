@@ -9,25 +9,16 @@ from __future__ import annotations
 import json
 import sys
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import click
 
 from otas_logs import __version__
-from otas_logs.cli_models import features, model_options, model_setup, weights
-from otas_logs.errors import OtasError, UsageError
+from otas_logs.cli_models import annotate, features, prompt, weights
+from otas_logs.cli_options import model_options, model_setup, parse_size, reader_options, reader_options_from
+from otas_logs.errors import OtasError
 
 __all__ = ["main"]
-
-
-def _parse_size(value: str) -> tuple[int, int]:
-    try:
-        width, height = (int(part) for part in value.lower().split("x"))
-    except ValueError:
-        raise UsageError(f"--size {value!r}: expected WIDTHxHEIGHT, e.g. 640x480") from None
-    if not (16 <= width <= 8192 and 16 <= height <= 8192):
-        raise UsageError(f"--size {value!r}: width and height must be between 16 and 8192 pixels")
-    return width, height
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -77,7 +68,7 @@ def sample(
 
     Example: otas-logs sample sample.mcap --frames 60 --size 640x480
     """
-    width, height = _parse_size(size)
+    width, height = parse_size(size)
     from otas_logs.progress import frame_progress  # noqa: PLC0415
     from otas_logs.sample import SampleOptions, write_sample_bag  # noqa: PLC0415
 
@@ -92,49 +83,6 @@ def sample(
     )
 
 
-def reader_options(command: Callable[..., None]) -> Callable[..., None]:
-    """The topic, pose and selection options shared by every command that reads frames."""
-    options = [
-        click.option("--rgb", "rgb_topic", help="Colour image topic (default: auto-detect)."),
-        click.option("--depth", "depth_topic", help="Depth image topic (default: auto-detect; '' for none)."),
-        click.option("--camera-info", "camera_info_topic", help="Camera info topic of the colour camera."),
-        click.option(
-            "--pose-topic", help="PoseStamped/PoseWithCovarianceStamped/TransformStamped/Odometry topic."
-        ),
-        click.option("--pose-child-frame", help="Frame a PoseStamped topic positions (default: the camera)."),
-        click.option("--world-frame", help="World frame of the poses (default: the TF root)."),
-        click.option("--no-pose", is_flag=True, help="Do not resolve camera poses."),
-        click.option(
-            "--slop-ms", type=float, help="Colour-depth stamp tolerance (default: half a colour period)."
-        ),
-        click.option("--max-depth-m", type=float, help="Depth beyond this becomes invalid (NaN)."),
-        click.option("--tf-tolerance-ms", type=float, default=0.0, help="Allowed TF extrapolation."),
-        click.option("--undistort", is_flag=True, help="Undistort colour and depth when D is non-zero."),
-        click.option(
-            "--start", "start_s", type=float, help="Seconds from the log start (or absolute epoch seconds)."
-        ),
-        click.option(
-            "--end", "end_s", type=float, help="Seconds from the log start (or absolute epoch seconds)."
-        ),
-        click.option("--stride", type=int, default=1, show_default=True, help="Keep every Nth frame."),
-        click.option("--max-frames", type=int, help="Stop after N frames."),
-        click.option("--min-translation-m", type=float, default=0.0, help="Keyframes: minimum motion."),
-        click.option("--min-rotation-deg", type=float, default=0.0, help="Keyframes: minimum rotation."),
-    ]
-    for option in reversed(options):
-        command = option(command)
-    return command
-
-
-def _reader_options(params: dict[str, object]) -> object:
-    from otas_logs.frames import ReaderOptions  # noqa: PLC0415
-
-    names = {f for f in ReaderOptions.__dataclass_fields__}
-    values = {k: v for k, v in params.items() if k in names}
-    values["with_pose"] = not params.get("no_pose", False)
-    return ReaderOptions(**values)
-
-
 @cli.command()
 @click.argument("bag", type=click.Path(path_type=str))
 @reader_options
@@ -146,7 +94,7 @@ def frames(bag: str, jsonl: bool, **params: object) -> None:
     """
     from otas_logs.frames import FrameReader  # noqa: PLC0415
 
-    reader = FrameReader(bag, _reader_options(params))  # type: ignore[arg-type]
+    reader = FrameReader(bag, reader_options_from(params))  # type: ignore[arg-type]
     if not jsonl:
         click.echo(f"{'stamp_ns':>20}  {'depth dt ms':>11}  {'size':>9}  {'depth':>6}  position (world)")
     for frame in reader:
@@ -193,7 +141,7 @@ def bench(ctx: click.Context, model_size: str, model_frames: int, as_json: bool,
         return
     from otas_logs.bench.model_bench import format_bench, run_model_bench  # noqa: PLC0415
 
-    width, height = _parse_size(model_size)
+    width, height = parse_size(model_size)
     setup = model_setup(params)
     result = run_model_bench(
         setup.preset, setup.weights, setup.runtime, width=width, height=height, frames=model_frames
@@ -215,7 +163,7 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
 
     from otas_logs.bench.reader_bench import run_reader_bench, write_bench_log  # noqa: PLC0415
 
-    width, height = _parse_size(size)
+    width, height = parse_size(size)
     kinds = ["raw", "jpeg"] if formats == "both" else [formats]
     click.echo(
         f"{'log':>6} {'MB':>8} {'what':>9} {'frames':>7} {'s':>7} {'frames/s':>9} {'MB/s':>8} "
@@ -234,8 +182,8 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
         click.echo(f"{kind:>6} reader / baseline time: {reader.seconds / baseline.seconds:.2f}x")
 
 
-cli.add_command(features)
-cli.add_command(weights)
+for _command in (features, weights, annotate, prompt):
+    cli.add_command(_command)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""CLI options and commands that run models: ``features`` and ``weights``; ``bench`` uses the options.
+"""CLI commands that run models: ``features``, ``annotate``, ``prompt``, and ``weights``.
 
 Like ``cli.py`` this imports only click at start-up; the model libraries load when a command runs.
 """
@@ -6,72 +6,14 @@ Like ``cli.py`` this imports only click at start-up; the model libraries load wh
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
+from otas_logs.cli_options import model_options, model_setup, reader_options, reader_options_from
 from otas_logs.errors import UsageError
 
-if TYPE_CHECKING:
-    from otas_logs.config.preset import Preset
-    from otas_logs.models.runtime import Runtime
-    from otas_logs.models.weights import WeightsSource
-
-__all__ = ["ModelSetup", "features", "model_options", "model_setup", "weights"]
-
-
-def model_options(command: Callable[..., None]) -> Callable[..., None]:
-    """--preset, --set, --no-refine, --weights, --device: shared by every command that runs models."""
-    options = [
-        click.option("--preset", default="small", show_default=True, help="Preset name or .toml file."),
-        click.option(
-            "--set",
-            "overrides",
-            multiple=True,
-            metavar="KEY=VALUE",
-            help="Override a preset field, e.g. alignment.clusters=8 (repeatable).",
-        ),
-        click.option("--no-refine", is_flag=True, help="Drop the preset's SAM 2.1 refiner."),
-        click.option(
-            "--weights",
-            "weights_text",
-            default="hub",
-            show_default=True,
-            help="hub (library caches), random (seeded, checks only) or a folder of checkpoint files.",
-        ),
-        click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda or cuda:N."),
-    ]
-    for option in reversed(options):
-        command = option(command)
-    return command
-
-
-@dataclass(frozen=True)
-class ModelSetup:
-    """The preset, weights source and runtime a model command's options name."""
-
-    preset: Preset
-    weights: WeightsSource
-    runtime: Runtime
-
-
-def model_setup(params: dict[str, object], extra_overrides: tuple[str, ...] = ()) -> ModelSetup:
-    from otas_logs.config.preset import load_preset  # noqa: PLC0415
-    from otas_logs.models.runtime import Runtime, resolve_device  # noqa: PLC0415
-    from otas_logs.models.weights import parse_weights  # noqa: PLC0415
-
-    overrides = (*params["overrides"], *extra_overrides)  # type: ignore[misc]
-    preset = load_preset(str(params["preset"]), overrides, refine=not params["no_refine"])
-    weights_source = parse_weights(str(params["weights_text"]))
-    device_text = str(params["device"])
-    if device_text == "auto":
-        import torch  # noqa: PLC0415
-
-        device_text = "cuda" if torch.cuda.is_available() else "cpu"
-    return ModelSetup(preset, weights_source, Runtime(resolve_device(device_text), preset.runtime.precision))
+__all__ = ["annotate", "features", "prompt", "weights"]
 
 
 @click.command()
@@ -182,3 +124,112 @@ def weights_check(directory: Path | None, presets: tuple[str, ...], as_json: boo
             f"missing in {where}: {', '.join(missing)}; run `otas-logs weights fetch DIR` where there is "
             "internet, or use --weights random for pipeline checks only"
         )
+
+
+def _prompts(setup: object, positive: tuple[str, ...], negative: tuple[str, ...], classes_path: str | None):
+    from otas_logs.config.classes import load_classes  # noqa: PLC0415
+    from otas_logs.stages.prompting import PromptSet  # noqa: PLC0415
+
+    if positive and classes_path:
+        raise UsageError("--prompt and --classes exclude each other: one positive set, or named classes")
+    classes = load_classes(classes_path) if classes_path else None
+    prompts = PromptSet.from_config(
+        setup.preset.prompts, positive=positive, negative=negative, classes_file=classes
+    )
+    if prompts is None and negative:
+        raise UsageError("--negative needs positive prompts: add --prompt TEXT or --classes FILE")
+    return prompts
+
+
+@click.command()
+@click.argument("bag", type=click.Path(path_type=Path))
+@click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output MCAP file.")
+@click.option("--rrd", type=click.Path(path_type=Path), help="Also write a Rerun recording here.")
+@model_options
+@click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable).")
+@click.option("--negative", multiple=True, help="Negative prompt (repeatable; shared by all classes).")
+@click.option("--classes", "classes_path", help="TOML file of named classes (multi-class labels).")
+@click.option(
+    "--batch-size", type=click.IntRange(1, 256), help="Frames per model batch (default: the preset's)."
+)
+@click.option("--no-passthrough", is_flag=True, help="Write only the camera stream and the annotations.")
+@click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
+@reader_options
+def annotate(
+    bag: Path,
+    out: Path,
+    rrd: Path | None,
+    positive: tuple[str, ...],
+    negative: tuple[str, ...],
+    classes_path: str | None,
+    batch_size: int | None,
+    no_passthrough: bool,
+    overwrite: bool,
+    **params: object,
+) -> None:
+    """Annotate a log: OTAS masks, similarity maps, overlays and tokens as new /otas/ topics in an MCAP.
+
+    Example: otas-logs annotate run.mcap -o run.otas.mcap --rrd run.rrd --prompt "gravel road" --negative sky
+    """
+    from otas_logs.jobs.annotate import AnnotateRequest  # noqa: PLC0415
+    from otas_logs.jobs.annotate import annotate as run_annotate  # noqa: PLC0415
+    from otas_logs.models.build import build_encoders  # noqa: PLC0415
+
+    setup = model_setup(params)
+    prompts = _prompts(setup, positive, negative, classes_path)
+    request = AnnotateRequest(bag, out, rrd, not no_passthrough, overwrite, batch_size)
+    options = reader_options_from(params)
+    if not bag.exists():
+        raise UsageError(f"{bag}: log not found")
+    if prompts is None:
+        click.echo("no prompts: writing /otas/tokens only (prompt later: `otas-logs prompt`)", err=True)
+    encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
+    report = run_annotate(request, setup.preset, encoders, prompts, options)
+    for warning in report.read.warnings if report.read else ():
+        click.echo(f"warning: {warning}", err=True)
+    click.echo(report.describe())
+    if setup.weights.is_random:
+        click.echo("RANDOM WEIGHTS: the masks check the pipeline, they are not results", err=True)
+    open_with = f"rerun {rrd}" if rrd else f"rerun {out}"
+    click.echo(f"open with: {open_with}   (or open {out} in Foxglove)")
+
+
+@click.command()
+@click.argument("annotated", type=click.Path(path_type=Path))
+@click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output MCAP file.")
+@model_options
+@click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable).")
+@click.option("--negative", multiple=True, help="Negative prompt (repeatable; shared by all classes).")
+@click.option("--classes", "classes_path", help="TOML file of named classes (multi-class labels).")
+@click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
+def prompt(
+    annotated: Path,
+    out: Path,
+    positive: tuple[str, ...],
+    negative: tuple[str, ...],
+    classes_path: str | None,
+    overwrite: bool,
+    **params: object,
+) -> None:
+    """Answer new prompts over an annotated log from its /otas/tokens: text encoder only, no image pass.
+
+    Example: otas-logs prompt run.otas.mcap -o run.puddles.mcap --prompt puddle --negative road
+    """
+    from otas_logs.jobs.reprompt import PromptRequest, reprompt  # noqa: PLC0415
+    from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
+
+    setup = model_setup(params)
+    prompts = _prompts(setup, positive, negative, classes_path)
+    if prompts is None:
+        raise UsageError("nothing to prompt for: give --prompt TEXT or --classes FILE")
+    if setup.preset.refine.refiner != "none" and not params["no_refine"]:
+        click.echo("note: prompt does not refine with SAM 2.1 yet; masks are the upsampled maps", err=True)
+    text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
+    report = reprompt(
+        PromptRequest(annotated, out, overwrite),
+        setup.preset,
+        text,
+        prompts,
+        weights=setup.weights.describe(),
+    )
+    click.echo(report.describe())

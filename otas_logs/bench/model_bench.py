@@ -22,7 +22,7 @@ from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["BENCH_PROMPTS", "ModelBenchResult", "format_bench", "run_model_bench", "synthetic_frames"]
 
-BENCH_PROMPTS = PromptSet(("road",), (("road", "gravel"),), ("sky", "grass"), (0.5,))
+BENCH_PROMPTS = PromptSet.single(("road", "gravel"), ("sky", "grass"))
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ __all__ = [
     "load_preset",
     "preset_dir",
     "preset_names",
+    "validate_classes",
 ]
 
 VISION_ENCODERS = ("dinov2_vits14_reg4",)
@@ -61,9 +62,13 @@ class AlignmentConfig:
 
 @dataclass(frozen=True)
 class ClassPrompt:
+    """One named class; the same keys as a ``--classes`` file's ``[[class]]`` tables."""
+
     name: str
-    positive: tuple[str, ...]
-    threshold: float | None = None  # None: the shared prompts.threshold
+    prompts: tuple[str, ...]
+    negatives: tuple[str, ...] = ()  # added to the shared negatives
+    threshold: float | None = None  # None: the preset's threshold for its normalisation mode
+    color: tuple[int, ...] | None = None  # RGB; None: the fixed palette
 
 
 @dataclass(frozen=True)
@@ -199,6 +204,17 @@ def _check(ok: bool, origin: object, key: str, message: str) -> None:
         raise PipelineConfigError(f"{origin(key)}: {key} {message}")  # type: ignore[operator]
 
 
+def validate_classes(classes: Sequence[ClassPrompt], origin: object, key: str) -> None:
+    """Names unique and non-empty, at least one prompt each, colours RGB bytes."""
+    names = [c.name for c in classes]
+    _check(len(set(names)) == len(names), origin, key, f"has duplicate names {names}")
+    for i, c in enumerate(classes):
+        _check(bool(c.name.strip()), origin, f"{key}[{i}].name", "must not be empty")
+        _check(bool(c.prompts), origin, f"{key}[{i}].prompts", "must name at least one prompt")
+        ok = c.color is None or (len(c.color) == 3 and all(0 <= v <= 255 for v in c.color))
+        _check(ok, origin, f"{key}[{i}].color", "must be three integers 0..255 (RGB)")
+
+
 def _validate(p: Preset, origin: object) -> None:
     e, a, pr = p.encoders, p.alignment, p.prompts
     _check(e.vision in VISION_ENCODERS, origin, "encoders.vision", f"must be one of {VISION_ENCODERS}")
@@ -242,10 +258,7 @@ def _validate(p: Preset, origin: object) -> None:
         "prompts.classes",
         "cannot be combined with prompts.positive (use one class per positive set)",
     )
-    names = [c.name for c in pr.classes]
-    _check(len(set(names)) == len(names), origin, "prompts.classes", f"has duplicate names {names}")
-    for i, c in enumerate(pr.classes):
-        _check(bool(c.positive), origin, f"prompts.classes[{i}].positive", "must name at least one prompt")
+    validate_classes(pr.classes, origin, "prompts.classes")
     _check(p.refine.refiner in REFINERS, origin, "refine.refiner", f"must be one of {REFINERS}")
     _check(p.runtime.batch_size >= 1, origin, "runtime.batch_size", "must be at least 1")
     _check(

@@ -293,6 +293,7 @@ class FrameAssembler:
             depth_stamp_ns=depth_stamp,
             info_stamp_ns=info_stamp,
             topics=self._sources,
+            rgb_log_time_ns=head.log_time_ns,
         )
         self._emitted += 1
         self.report.frames += 1

@@ -36,6 +36,7 @@ class Frame:
     depth_stamp_ns: int | None
     info_stamp_ns: int
     topics: SourceTopics
+    rgb_log_time_ns: int = 0  # when the colour message was logged (annotations reuse it)
 
     @property
     def valid_depth_fraction(self) -> float:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -11,7 +12,7 @@ from otas_logs.models.protocols import DenseLanguageEncoder, MaskRefiner, TextEn
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.weights import WeightsSource, warn_random_weights
 
-__all__ = ["EncoderSet", "build_encoders", "software_version"]
+__all__ = ["EncoderSet", "build_encoders", "build_text_encoder", "software_version"]
 
 
 @dataclass(frozen=True)
@@ -22,6 +23,7 @@ class EncoderSet:
     refiner: MaskRefiner | None
     runtime: Runtime
     weights: WeightsSource
+    model_names: tuple[str, ...] = ()  # catalog names of the loaded models (for file hashes)
 
     def provenance(self) -> dict[str, Any]:
         """What made an output: model ids, weights source, device and precision."""
@@ -34,7 +36,23 @@ class EncoderSet:
             "weights_seed": self.weights.seed if self.weights.is_random else None,
             "device": str(self.runtime.device),
             "precision": self.runtime.precision_name,
+            "weights_files": _file_hashes(self.weights, self.model_names),
         }
+
+
+def _file_hashes(weights: WeightsSource, names: tuple[str, ...]) -> dict[str, str] | None:
+    """SHA-256 of each checkpoint file used with ``--weights DIR`` (None for hub and random)."""
+    if weights.kind != "dir" or weights.directory is None:
+        return None
+    out = {}
+    for name in names:
+        path = weights.directory / CATALOG[name].local_file
+        digest = hashlib.sha256()
+        with open(path, "rb") as stream:
+            for block in iter(lambda s=stream: s.read(1 << 20), b""):
+                digest.update(block)
+        out[path.name] = digest.hexdigest()
+    return out
 
 
 def build_encoders(
@@ -62,8 +80,25 @@ def build_encoders(
         refiner = build_sam2_refiner(
             CATALOG[preset.refine.refiner], weights, runtime, mask_logit=preset.refine.mask_logit
         )
-    return EncoderSet(
-        vision=vision, language=clip, text=clip, refiner=refiner, runtime=runtime, weights=weights
+    names = (enc.vision, enc.language) + (() if refiner is None else (preset.refine.refiner,))
+    return EncoderSet(vision, clip, clip, refiner, runtime, weights, names)
+
+
+def build_text_encoder(
+    preset: Preset, weights: WeightsSource, runtime: Runtime, *, warn: bool = True
+) -> TextEncoder:
+    """Only the CLIP model (for re-prompting stored tokens): no DINO, no refiner."""
+    from otas_logs.models.clip import build_clip  # noqa: PLC0415
+
+    if weights.is_random and warn:
+        warn_random_weights()
+    enc = preset.encoders
+    return build_clip(
+        CATALOG[enc.language],
+        weights,
+        runtime,
+        short_side_px=enc.language_short_side_px,
+        normalization=enc.clip_normalization,
     )
 
 

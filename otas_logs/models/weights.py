@@ -22,6 +22,7 @@ __all__ = [
     "local_checkpoint",
     "missing_weights_error",
     "parse_weights",
+    "resolve_auto",
     "seeded",
     "warn_random_weights",
 ]
@@ -47,13 +48,38 @@ class WeightsSource:
 
 
 def parse_weights(text: str, *, seed: int = 0) -> WeightsSource:
-    """``hub``, ``random`` or a folder of checkpoint files."""
-    if text in ("hub", "random"):
+    """``hub``, ``random``, ``auto`` (see :func:`resolve_auto`) or a folder of checkpoint files."""
+    if text in ("hub", "random", "auto"):
         return WeightsSource(kind=text, seed=seed)
     directory = Path(text)
     if not directory.is_dir():
-        raise InputNotFoundError(f"--weights {text}: not 'hub', 'random' or an existing folder")
+        raise InputNotFoundError(f"--weights {text}: not 'hub', 'random', 'auto' or an existing folder")
     return WeightsSource(kind="dir", directory=directory, seed=seed)
+
+
+def resolve_auto(source: WeightsSource, specs: list[ModelSpec], *, probe_s: float = 3.0) -> WeightsSource:
+    """``auto``: the hub when its caches hold every model or the hub answers; else random, loudly."""
+    if source.kind != "auto":
+        return source
+    if all(hub_cached(spec) is not None for spec in specs) or _hub_reachable(probe_s):
+        return WeightsSource(kind="hub", seed=source.seed)
+    print(
+        "warning: --weights auto: no cached weights and the hub is unreachable: using RANDOM weights",
+        file=sys.stderr,
+    )
+    return WeightsSource(kind="random", seed=source.seed)
+
+
+def _hub_reachable(timeout_s: float) -> bool:
+    import socket  # noqa: PLC0415
+
+    if os.environ.get("HF_HUB_OFFLINE"):
+        return False
+    try:
+        with socket.create_connection(("huggingface.co", 443), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
 
 
 def local_checkpoint(spec: ModelSpec, source: WeightsSource) -> Path:

@@ -54,6 +54,7 @@ class Ros2McapWriter:
         self._writer = Writer(stream, chunk_size=chunk_size, compression=compression)
         self._writer.start(profile="ros2", library=f"otas-logs {__version__}")
         self._schemas: dict[str, int] = {}
+        self._foreign_schemas: dict[tuple[str, str, bytes], int] = {}
         self._topics: dict[str, _Topic] = {}
         self._store = ros2_typestore()
 
@@ -71,6 +72,25 @@ class Ros2McapWriter:
         )
         self._topics[topic] = _Topic(channel_id, type_name)
 
+    def add_foreign_topic(self, channel: Any) -> None:
+        """Declare a topic copied from another log (a ``RawChannel``): its own schema and metadata."""
+        if channel.topic in self._topics:
+            raise SchemaError(f"topic {channel.topic!r} declared twice")
+        schema_id = 0  # schemaless channels keep schema id 0
+        if channel.schema_name or channel.schema_data:
+            key = (channel.schema_name, channel.schema_encoding, channel.schema_data)
+            schema_id = self._foreign_schemas.get(key, 0)
+            if not schema_id:
+                schema_id = self._writer.register_schema(*key)
+                self._foreign_schemas[key] = schema_id
+        channel_id = self._writer.register_channel(
+            channel.topic, channel.message_encoding, schema_id, metadata=channel.metadata
+        )
+        self._topics[channel.topic] = _Topic(channel_id, channel.schema_name)
+
+    def has_topic(self, topic: str) -> bool:
+        return topic in self._topics
+
     def write(
         self, topic: str, message: Any, *, log_time_ns: int, publish_time_ns: int | None = None
     ) -> None:
@@ -80,12 +100,20 @@ class Ros2McapWriter:
         self.write_raw(topic, bytes(data), log_time_ns=log_time_ns, publish_time_ns=publish_time_ns)
 
     def write_raw(
-        self, topic: str, data: bytes, *, log_time_ns: int, publish_time_ns: int | None = None
+        self,
+        topic: str,
+        data: bytes,
+        *,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+        sequence: int = 0,
     ) -> None:
-        """Write already serialised CDR bytes; log and publish times are explicit, never the clock."""
+        """Write already serialised bytes; log and publish times are explicit, never the clock."""
         entry = self._topic(topic)
         publish = log_time_ns if publish_time_ns is None else publish_time_ns
-        self._writer.add_message(entry.channel_id, log_time=log_time_ns, data=data, publish_time=publish)
+        self._writer.add_message(
+            entry.channel_id, log_time=log_time_ns, data=data, publish_time=publish, sequence=sequence
+        )
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self._writer.add_metadata(name, data)

@@ -132,7 +132,12 @@ class LogSummary:
 
 def find_candidates(topics: tuple[TopicSummary, ...]) -> Candidates:
     """Guess the colour, depth, camera info and pose topics from types and names."""
-    images = [t.topic for t in topics if normalize_type_name(t.type) in IMAGE_TYPES]
+    # /otas/ topics are annotations written by otas-logs, never camera inputs
+    images = [
+        t.topic
+        for t in topics
+        if normalize_type_name(t.type) in IMAGE_TYPES and not t.topic.startswith("/otas/")
+    ]
     depth = [name for name in images if _DEPTH.search(name)]
     rgb = [name for name in images if not _NOT_COLOR.search(name)]
     infos = [t.topic for t in topics if normalize_type_name(t.type) in CAMERA_INFO_TYPES]

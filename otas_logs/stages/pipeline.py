@@ -13,11 +13,27 @@ import torch
 from otas_logs.config.preset import Preset
 from otas_logs.models.build import EncoderSet
 from otas_logs.models.preprocess import to_image_batch
+from otas_logs.models.protocols import TextEncoder
 from otas_logs.stages.alignment import AlignmentBatch, FrameAlignment, align_tokens
-from otas_logs.stages.prompting import PromptSet, cell_scores, cluster_scores, normalise_scores
-from otas_logs.stages.refine import label_image, refine_labels, upsample_scores
+from otas_logs.stages.prompting import (
+    PromptSet,
+    assign_classes,
+    cell_scores,
+    cluster_scores,
+    normalise_scores,
+)
+from otas_logs.stages.refine import refine_labels, upsample_scores
 
-__all__ = ["STAGES", "BatchResult", "EncodedBatch", "FrameSegmentation", "Otas2D", "StageTimes"]
+__all__ = [
+    "STAGES",
+    "BatchResult",
+    "EncodedBatch",
+    "FrameSegmentation",
+    "Otas2D",
+    "ScoredBatch",
+    "StageTimes",
+    "score_alignment",
+]
 
 STAGES = ("dino", "clip", "reduce_cluster", "pool_prompt", "refine")
 
@@ -43,6 +59,7 @@ class FrameSegmentation:
     similarity: np.ndarray  # (C, d, d) float32 normalised S
     labels: np.ndarray  # (H, W) uint8: 0 background, i + 1 for class i
     refined: bool
+    similarity_full: np.ndarray | None = None  # (C, H, W) float32 normalised, when asked for
 
 
 @dataclass(frozen=True)
@@ -52,16 +69,50 @@ class BatchResult:
     encoded: EncodedBatch | None = None  # kept only when asked for
 
 
+@dataclass(frozen=True)
+class ScoredBatch:
+    raw: torch.Tensor  # (B, C, d, d) S per cell
+    normalised: torch.Tensor  # (B, C, d, d)
+    full: torch.Tensor  # (B, C, H, W) normalised, upsampled bilinearly
+    labels: torch.Tensor  # (B, H, W) uint8, before refinement
+
+
+def score_alignment(
+    labels: torch.Tensor,
+    pooled: torch.Tensor,
+    prompts: PromptSet,
+    text: TextEncoder,
+    *,
+    image_size: tuple[int, int],
+) -> ScoredBatch:
+    """Stages 6-8 from the token-alignment result alone: what annotate and re-prompting share.
+
+    ``image_size`` is (height, width) of the frames.
+    """
+    height, width = image_size
+    raw = cell_scores(cluster_scores(pooled, prompts, text), labels)
+    normalised = normalise_scores(raw, prompts.normalization, prompts.min_range)
+    full = upsample_scores(normalised, height, width)
+    return ScoredBatch(raw, normalised, full, assign_classes(full, prompts.thresholds))
+
+
 class Otas2D:
     """The single-frame OTAS method, run on batches of same-sized frames."""
 
     def __init__(
-        self, preset: Preset, encoders: EncoderSet, prompts: PromptSet | None, *, profile: bool = False
-    ):
+        self,
+        preset: Preset,
+        encoders: EncoderSet,
+        prompts: PromptSet | None,
+        *,
+        profile: bool = False,
+        full_similarity: bool = False,
+    ) -> None:
         self.preset = preset
         self.encoders = encoders
         self.prompts = prompts
         self.profile = profile
+        self.full_similarity = full_similarity  # also return the image-sized normalised maps
         self.times = StageTimes()
 
     @contextlib.contextmanager
@@ -89,18 +140,22 @@ class Otas2D:
         p = self.prompts
         height, width = images.shape[-2:]
         with self._timed("pool_prompt"):
-            raw = cell_scores(cluster_scores(alignment.pooled, p, self.encoders.text), alignment.labels)
-            normalised = normalise_scores(raw, p.normalization, p.min_range)
-            labels = label_image(normalised, p.thresholds, height, width)
+            scored = score_alignment(
+                alignment.labels, alignment.pooled, p, self.encoders.text, image_size=(height, width)
+            )
+        labels = scored.labels
         refiner = self.encoders.refiner
         if refiner is not None:
             with self._timed("refine"):
                 embedding = refiner.embed(images)
-                labels = refine_labels(labels, upsample_scores(normalised, height, width), refiner, embedding)
-        raw_np, norm_np, labels_np = (t.float().cpu().numpy() for t in (raw, normalised, labels))
+                labels = refine_labels(labels, scored.full, refiner, embedding)
+        raw_np, norm_np, labels_np = (
+            t.float().cpu().numpy() for t in (scored.raw, scored.normalised, labels)
+        )
+        full_np = scored.full.cpu().numpy() if self.full_similarity else [None] * len(raw_np)
         return [
-            FrameSegmentation(p.class_names, r, n, lab.astype(np.uint8), refined=refiner is not None)
-            for r, n, lab in zip(raw_np, norm_np, labels_np, strict=True)
+            FrameSegmentation(p.class_names, r, n, lab.astype(np.uint8), refiner is not None, full)
+            for r, n, lab, full in zip(raw_np, norm_np, labels_np, full_np, strict=True)
         ]
 
     def run(self, images: np.ndarray | list[np.ndarray], *, keep_features: bool = False) -> BatchResult:

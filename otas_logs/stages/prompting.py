@@ -1,6 +1,6 @@
 """Prompting (stages 6-7): similarity of pooled vectors to prompts, normalisation, thresholds, classes.
 
-S = mean cosine over a class's positives minus mean cosine over the (shared) negatives. ``minmax``
+S = mean cosine over a class's positives minus mean cosine over its negatives (shared plus own). ``minmax``
 normalises S per image and class, (S - min) / max(max - min, min_range) (the paper default; it puts
 something above the threshold even when the class is absent); ``absolute`` thresholds S itself.
 Multi-class: argmax of the normalised scores over the classes that pass their threshold; cells where
@@ -9,13 +9,15 @@ none passes get label 0 (background / unknown), class i gets label i + 1.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 
+from otas_logs.config.classes import ClassesFile
 from otas_logs.config.preset import PromptConfig
-from otas_logs.errors import ShapeError
+from otas_logs.errors import PipelineConfigError, ShapeError
 from otas_logs.models.protocols import TextEncoder
 
 __all__ = [
@@ -30,59 +32,119 @@ __all__ = [
 BACKGROUND_LABEL = 0
 
 
+# A fixed palette (RGB) for classes without a colour: distinct, readable over outdoor scenes.
+PALETTE = (
+    (230, 25, 75),
+    (60, 180, 75),
+    (255, 225, 25),
+    (0, 130, 200),
+    (245, 130, 48),
+    (145, 30, 180),
+    (70, 240, 240),
+    (240, 50, 230),
+    (210, 245, 60),
+    (250, 190, 212),
+    (0, 128, 128),
+    (170, 110, 40),
+)
+
+
+def topic_safe(name: str) -> str:
+    """A class name as a ROS topic token: lower case, [a-z0-9_], not starting with a digit."""
+    token = re.sub(r"[^a-z0-9]+", "_", name.strip().lower()).strip("_") or "class"
+    return f"c_{token}" if token[0].isdigit() else token
+
+
+@dataclass(frozen=True)
+class PromptClass:
+    name: str  # topic-safe (see topic_safe)
+    positives: tuple[str, ...]  # template applied
+    negatives: tuple[str, ...]  # shared plus the class's own, template applied
+    threshold: float
+    color: tuple[int, int, int]
+
+
 @dataclass(frozen=True)
 class PromptSet:
-    class_names: tuple[str, ...]
-    positives: tuple[tuple[str, ...], ...]  # per class, template applied
-    negatives: tuple[str, ...]
-    thresholds: tuple[float, ...]
+    classes: tuple[PromptClass, ...]
     normalization: str = "minmax"
     min_range: float = 0.05
+    multi_class: bool = False  # True: named classes and a label map; False: one positive set
+
+    @classmethod
+    def single(
+        cls, positives: Sequence[str], negatives: Sequence[str] = (), threshold: float = 0.5, **kw: object
+    ) -> PromptSet:
+        name = topic_safe(positives[0])
+        return cls((PromptClass(name, tuple(positives), tuple(negatives), threshold, PALETTE[0]),), **kw)
 
     @classmethod
     def from_config(
-        cls, config: PromptConfig, *, positive: Sequence[str] = (), negative: Sequence[str] = ()
+        cls,
+        config: PromptConfig,
+        *,
+        positive: Sequence[str] = (),
+        negative: Sequence[str] = (),
+        classes_file: ClassesFile | None = None,
     ) -> PromptSet | None:
-        """The preset's prompts; ``positive`` / ``negative`` (from the CLI) replace the preset's.
+        """Precedence: CLI prompts, then a --classes file, then the preset's classes or positives.
 
-        Returns None when there is nothing to prompt for.
+        ``negative`` (from the CLI) replaces the shared negatives. Returns None when there is
+        nothing to prompt for.
         """
         fill = config.template.format
-        negatives = tuple(fill(t) for t in (negative or config.negative))
-        if positive or (config.positive and not config.classes):
-            texts = tuple(fill(t) for t in (positive or config.positive))
-            return cls(
-                ("positive",),
-                (texts,),
-                negatives,
-                (config.mode_threshold,),
-                config.normalization,
-                config.min_range,
-            )
-        if not config.classes:
+        mode = {"normalization": config.normalization, "min_range": config.min_range}
+        if positive or (config.positive and not config.classes and classes_file is None):
+            shared = [fill(t) for t in (negative or config.negative)]
+            texts = [fill(t) for t in (positive or config.positive)]
+            return cls.single(texts, shared, config.mode_threshold, **mode)
+        if classes_file is not None:
+            specs, shared_raw = classes_file.classes, negative or classes_file.negatives or config.negative
+        elif config.classes:
+            specs, shared_raw = config.classes, negative or config.negative
+        else:
             return None
-        return cls(
-            class_names=tuple(c.name for c in config.classes),
-            positives=tuple(tuple(fill(t) for t in c.positive) for c in config.classes),
-            negatives=negatives,
-            thresholds=tuple(
-                config.mode_threshold if c.threshold is None else c.threshold for c in config.classes
-            ),
-            normalization=config.normalization,
-            min_range=config.min_range,
-        )
+        shared = tuple(dict.fromkeys(fill(t) for t in shared_raw))
+        built = []
+        for i, c in enumerate(specs):
+            own = tuple(t for t in dict.fromkeys(fill(n) for n in c.negatives) if t not in shared)
+            color = tuple(c.color) if c.color is not None else PALETTE[i % len(PALETTE)]
+            threshold = config.mode_threshold if c.threshold is None else c.threshold
+            positives = tuple(fill(t) for t in c.prompts)
+            built.append(PromptClass(topic_safe(c.name), positives, shared + own, threshold, color))  # type: ignore[arg-type]
+        names = [b.name for b in built]
+        if len(set(names)) != len(names):
+            raise PipelineConfigError(f"class names collide once made topic-safe: {names}")
+        return cls(tuple(built), multi_class=True, **mode)
+
+    @property
+    def class_names(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.classes)
+
+    @property
+    def thresholds(self) -> tuple[float, ...]:
+        return tuple(c.threshold for c in self.classes)
 
     def texts(self) -> list[str]:
         """Every distinct prompt text, positives first, in a stable order."""
-        return list(dict.fromkeys([t for group in self.positives for t in group] + list(self.negatives)))
+        everything = [t for c in self.classes for t in c.positives] + [
+            t for c in self.classes for t in c.negatives
+        ]
+        return list(dict.fromkeys(everything))
 
     def to_dict(self) -> dict[str, object]:
         return {
             "classes": [
-                {"name": n, "positive": list(p), "threshold": t}
-                for n, p, t in zip(self.class_names, self.positives, self.thresholds, strict=True)
+                {
+                    "name": c.name,
+                    "positive": list(c.positives),
+                    "negative": list(c.negatives),
+                    "threshold": c.threshold,
+                    "color": list(c.color),
+                }
+                for c in self.classes
             ],
-            "negative": list(self.negatives),
+            "multi_class": self.multi_class,
             "normalization": self.normalization,
             "min_range": self.min_range,
         }
@@ -95,13 +157,13 @@ def cluster_scores(pooled: torch.Tensor, prompts: PromptSet, text: TextEncoder) 
     texts = prompts.texts()
     index = {t: i for i, t in enumerate(texts)}
     cosine = pooled.float() @ text.encode_text(texts).to(pooled.device).T  # (B, k, P)
-    negative = (
-        cosine[..., [index[t] for t in prompts.negatives]].mean(-1)
-        if prompts.negatives
-        else torch.zeros(cosine.shape[:2], device=cosine.device)
-    )
-    per_class = [cosine[..., [index[t] for t in group]].mean(-1) - negative for group in prompts.positives]
-    return torch.stack(per_class, dim=1)
+
+    def mean_of(group: tuple[str, ...]) -> torch.Tensor:
+        if not group:
+            return torch.zeros(cosine.shape[:2], device=cosine.device)
+        return cosine[..., [index[t] for t in group]].mean(-1)
+
+    return torch.stack([mean_of(c.positives) - mean_of(c.negatives) for c in prompts.classes], dim=1)
 
 
 def cell_scores(scores: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:

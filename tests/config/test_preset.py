@@ -104,12 +104,15 @@ def test_no_refine_drops_the_refiner_and_classes_load(tmp_path):
         tmp_path,
         'name = "classes"\n[alignment]\ngrid_size = 16\nclusters = 8\npca_components = 8\n'
         '[prompts]\nnegative = ["thing"]\n'
-        '[[prompts.classes]]\nname = "road"\npositive = ["road", "gravel"]\n'
-        '[[prompts.classes]]\nname = "tree"\npositive = ["tree"]\nthreshold = 0.8\n',
+        '[[prompts.classes]]\nname = "road"\nprompts = ["road", "gravel"]\n'
+        '[[prompts.classes]]\nname = "tree"\nprompts = ["tree"]\nthreshold = 0.8\ncolor = [1, 2, 3]\n',
     )
     p = load_preset(str(path))
     assert [c.name for c in p.prompts.classes] == ["road", "tree"]
     assert p.prompts.classes[1].threshold == 0.8 and p.prompts.classes[0].threshold is None
+    assert p.prompts.classes[1].color == (1, 2, 3)
+    with pytest.raises(PipelineConfigError, match=r"color must be three integers"):
+        load_preset(str(path), ["prompts.classes=[{name='a', prompts=['a'], color=[1, 2]}]"])
     with pytest.raises(PipelineConfigError, match="cannot be combined"):
         load_preset(str(path), ["prompts.positive=['x']"])
 

@@ -46,7 +46,7 @@ def test_features_saves_the_intermediate_arrays(image, tmp_path, capsys):
     assert provenance["random_weights"] is True and provenance["weights"] == "random"
     assert provenance["preset"] == "small" and provenance["refiner_model"] == "none"
     assert provenance["vision_model"] == "timm/vit_small_patch14_reg4_dinov2.lvd142m"
-    assert provenance["prompts"]["negative"] == ["sky"]
+    assert provenance["prompts"]["classes"][0]["negative"] == ["sky"]
     assert main(args) == 2  # exists: refused without --overwrite
     assert "--overwrite" in capsys.readouterr().err
 

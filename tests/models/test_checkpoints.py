@@ -110,3 +110,22 @@ def test_a_wrong_checkpoint_is_a_clear_error(tmp_path, cpu):
     torch.save({"something": torch.zeros(3)}, tmp_path / "dinov2_vits14_reg4_pretrain.pth")
     with pytest.raises(ModelLoadError, match="not a DINOv2"):
         build_dinov2(CATALOG["dinov2_vits14_reg4"], WeightsSource("dir", tmp_path), cpu, input_size_px=224)
+
+
+def test_provenance_hashes_the_checkpoint_files_used(tmp_path, cpu, random_encoders):
+    import dataclasses
+    import hashlib
+
+    (tmp_path / "dinov2_vits14_reg4_pretrain.pth").write_bytes(b"a")
+    (tmp_path / "ViT-B-16.pt").write_bytes(b"b")
+    encoders = dataclasses.replace(
+        random_encoders,
+        weights=WeightsSource("dir", tmp_path),
+        model_names=("dinov2_vits14_reg4", "clip_vitb16_openai"),
+    )
+    files = encoders.provenance()["weights_files"]
+    assert files == {
+        "dinov2_vits14_reg4_pretrain.pth": hashlib.sha256(b"a").hexdigest(),
+        "ViT-B-16.pt": hashlib.sha256(b"b").hexdigest(),
+    }
+    assert random_encoders.provenance()["weights_files"] is None

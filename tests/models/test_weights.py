@@ -18,7 +18,7 @@ def test_parse_weights(tmp_path):
     assert parse_weights("hub").kind == "hub"
     assert parse_weights("random").is_random
     assert parse_weights(str(tmp_path)).directory == tmp_path
-    with pytest.raises(InputNotFoundError, match="not 'hub', 'random' or an existing folder"):
+    with pytest.raises(InputNotFoundError, match="not 'hub', 'random', 'auto' or an existing folder"):
         parse_weights(str(tmp_path / "nope"))
 
 
@@ -85,3 +85,14 @@ def test_random_weights_are_announced(capsys, cpu):
 
     warn_random_weights()
     assert RANDOM_WEIGHTS_WARNING in capsys.readouterr().err
+
+
+def test_auto_weights_fall_back_to_random_loudly_when_offline(monkeypatch, capsys):
+    from otas_logs.models.weights import resolve_auto
+
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    specs = models_for("dinov2_vits14_reg4", "clip_vitb16_openai", "none")
+    resolved = resolve_auto(parse_weights("auto"), specs)
+    assert resolved.kind == "random"
+    assert "RANDOM weights" in capsys.readouterr().err
+    assert resolve_auto(parse_weights("hub"), specs).kind == "hub"  # only auto is resolved

@@ -17,7 +17,7 @@ from otas_logs.models.protocols import DenseLanguageEncoder, TextEncoder, Vision
 from otas_logs.models.weights import WeightsSource
 from otas_logs.sample.scene import ROAD, TREE
 from otas_logs.stages.pipeline import Otas2D
-from otas_logs.stages.prompting import PromptSet
+from otas_logs.stages.prompting import PromptClass, PromptSet
 from tests._bagdata import read_bag
 from tests.stages._oracle import OracleLanguage, OracleVision, image_key
 
@@ -55,7 +55,7 @@ def test_oracles_fit_the_encoder_protocols(oracle):
 def test_road_iou_is_at_least_0_9_without_refinement(sample_bag, oracle):
     bag, encoders = oracle
     preset = load_preset("small", refine=False)
-    prompts = PromptSet(("road",), (("road",),), ("sky", "grass", "tree", "rock", "water"), (0.5,))
+    prompts = PromptSet.single(("road",), ("sky", "grass", "tree", "rock", "water"))
     results = _run(sample_bag, preset, encoders, prompts)
     assert len(results) == 12
     pred = np.stack([seg.labels == 1 for _, seg in results])
@@ -71,7 +71,9 @@ def test_road_iou_is_at_least_0_9_without_refinement(sample_bag, oracle):
 def test_multi_class_labels_follow_the_ground_truth(sample_bag, oracle):
     bag, encoders = oracle
     preset = dataclasses.replace(load_preset("large", refine=False), alignment=load_preset("small").alignment)
-    prompts = PromptSet(("road", "tree"), (("road",), ("tree",)), ("sky", "grass"), (0.5, 0.5))
+    road = PromptClass("road", ("road",), ("sky", "grass"), 0.5, (255, 0, 0))
+    tree = PromptClass("tree", ("tree",), ("sky", "grass"), 0.5, (0, 255, 0))
+    prompts = PromptSet((road, tree), multi_class=True)
     results = _run(sample_bag, preset, encoders, prompts)
     labels = np.stack([seg.labels for _, seg in results])
     truth = np.stack([bag.semantic[stamp] for stamp, _ in results])
@@ -83,7 +85,7 @@ def test_multi_class_labels_follow_the_ground_truth(sample_bag, oracle):
 def test_batched_results_equal_frame_by_frame_results(sample_bag, oracle):
     _, encoders = oracle
     preset = load_preset("small", refine=False)
-    prompts = PromptSet(("road",), (("road",),), ("sky", "grass"), (0.5,))
+    prompts = PromptSet.single(("road",), ("sky", "grass"))
     frames = [f for batch in read_frame_batches(sample_bag, 4) for f in batch.frames][:3]
     batched = Otas2D(preset, encoders, prompts).run([f.rgb for f in frames])
     for i, frame in enumerate(frames):

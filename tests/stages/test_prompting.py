@@ -9,11 +9,14 @@ import torch.nn.functional as F
 from otas_logs.config.preset import ClassPrompt, PromptConfig
 from otas_logs.stages.prompting import (
     BACKGROUND_LABEL,
+    PALETTE,
+    PromptClass,
     PromptSet,
     assign_classes,
     cell_scores,
     cluster_scores,
     normalise_scores,
+    topic_safe,
 )
 from otas_logs.stages.refine import label_image, refine_labels
 
@@ -36,7 +39,7 @@ TEXT = TableText({"road": [1, 0, 0], "gravel": [0.8, 0.6, 0], "sky": [0, 1, 0], 
 
 
 def test_score_is_mean_positive_minus_mean_negative_cosine():
-    prompts = PromptSet(("drivable",), (("road", "gravel"),), ("sky", "grass"), (0.5,))
+    prompts = PromptSet.single(("road", "gravel"), ("sky", "grass"))
     pooled = F.normalize(torch.tensor([[[1.0, 0, 0], [0, 1, 0], [1, 1, 1]]]), dim=-1)  # (1, k=3, 3)
     scores = cluster_scores(pooled, prompts, TEXT)
     assert scores.shape == (1, 1, 3)
@@ -49,7 +52,7 @@ def test_score_is_mean_positive_minus_mean_negative_cosine():
 
 
 def test_no_negatives_means_the_plain_positive_mean():
-    prompts = PromptSet(("road",), (("road",),), (), (0.5,))
+    prompts = PromptSet.single(("road",))
     pooled = torch.tensor([[[1.0, 0, 0], [0, 1, 0]]])
     assert torch.allclose(cluster_scores(pooled, prompts, TEXT), torch.tensor([[[1.0, 0.0]]]))
 
@@ -88,24 +91,50 @@ def test_multi_class_argmax_with_background_when_no_class_passes():
 def test_prompt_set_from_config_cli_replaces_preset_and_templates_apply():
     config = PromptConfig(positive=("road",), negative=("sky",), template="a photo of {}", threshold=0.6)
     ps = PromptSet.from_config(config)
-    assert ps.positives == (("a photo of road",),) and ps.negatives == ("a photo of sky",)
-    ps = PromptSet.from_config(config, positive=("gravel", "dirt"))
-    assert ps.positives == (("a photo of gravel", "a photo of dirt"),) and ps.thresholds == (0.6,)
+    assert ps.classes[0].positives == ("a photo of road",) and ps.classes[0].negatives == ("a photo of sky",)
+    assert ps.class_names == ("a_photo_of_road",) and not ps.multi_class
+    ps = PromptSet.from_config(config, positive=("gravel road", "dirt"))
+    assert ps.classes[0].positives == ("a photo of gravel road", "a photo of dirt") and ps.thresholds == (
+        0.6,
+    )
     assert PromptSet.from_config(PromptConfig()) is None
     absolute = PromptSet.from_config(PromptConfig(positive=("road",), normalization="absolute"))
     assert absolute.thresholds == (0.0,)  # S > 0: nearer the positives; 0.5 would never pass
 
 
-def test_prompt_set_from_classes_with_shared_negatives_and_own_thresholds():
+def test_prompt_set_from_classes_with_shared_and_own_negatives_thresholds_and_colours():
     config = PromptConfig(
         negative=("thing",),
-        classes=(ClassPrompt("road", ("road", "gravel")), ClassPrompt("tree", ("tree",), threshold=0.8)),
+        classes=(
+            ClassPrompt("Road", ("road", "gravel"), negatives=("grass",)),
+            ClassPrompt("tall tree", ("tree",), threshold=0.8, color=(1, 2, 3)),
+        ),
         threshold=0.5,
     )
     ps = PromptSet.from_config(config)
-    assert ps.class_names == ("road", "tree")
+    assert ps.multi_class and ps.class_names == ("road", "tall_tree")
     assert ps.thresholds == (0.5, 0.8)
-    assert ps.texts() == ["road", "gravel", "tree", "thing"]
+    assert ps.classes[0].negatives == ("thing", "grass") and ps.classes[1].negatives == ("thing",)
+    assert ps.classes[0].color == PALETTE[0] and ps.classes[1].color == (1, 2, 3)
+    assert ps.texts() == ["road", "gravel", "tree", "thing", "grass"]
+
+
+def test_per_class_negatives_enter_that_class_score_only():
+    road = PromptClass("road", ("road",), ("sky", "grass"), 0.5, (0, 0, 0))
+    other = PromptClass("gravel", ("gravel",), ("sky",), 0.5, (0, 0, 0))
+    pooled = F.normalize(torch.tensor([[[1.0, 1.0, 0.0]]]), dim=-1)
+    scores = cluster_scores(pooled, PromptSet((road, other), multi_class=True), TEXT)
+    v, t = pooled[0, 0], TEXT.table
+    assert scores[0, 0, 0] == pytest.approx(
+        float(v @ t["road"] - (v @ t["sky"] + v @ t["grass"]) / 2), abs=1e-6
+    )
+    assert scores[0, 1, 0] == pytest.approx(float(v @ t["gravel"] - v @ t["sky"]), abs=1e-6)
+
+
+def test_topic_safe_names():
+    assert topic_safe("Gravel Road!") == "gravel_road"
+    assert topic_safe("3d thing") == "c_3d_thing"
+    assert topic_safe("  ") == "class"
 
 
 def test_label_image_upsamples_with_cell_centres_on_pixel_centres():

@@ -1,0 +1,140 @@
+"""Options shared by CLI commands: frame selection (reader), models, sizes.
+
+Only click is imported at start-up; each helper imports the library when a command runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import click
+
+from otas_logs.errors import UsageError
+
+if TYPE_CHECKING:
+    from otas_logs.config.preset import Preset
+    from otas_logs.frames import ReaderOptions
+    from otas_logs.models.runtime import Runtime
+    from otas_logs.models.weights import WeightsSource
+
+__all__ = [
+    "ModelSetup",
+    "model_options",
+    "model_setup",
+    "parse_size",
+    "reader_options",
+    "reader_options_from",
+]
+
+
+def parse_size(value: str) -> tuple[int, int]:
+    try:
+        width, height = (int(part) for part in value.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--size {value!r}: expected WIDTHxHEIGHT, e.g. 640x480") from None
+    if not (16 <= width <= 8192 and 16 <= height <= 8192):
+        raise UsageError(f"--size {value!r}: width and height must be between 16 and 8192 pixels")
+    return width, height
+
+
+def reader_options(command: Callable[..., None]) -> Callable[..., None]:
+    """The topic, pose and selection options shared by every command that reads frames."""
+    options = [
+        click.option("--rgb", "rgb_topic", help="Colour image topic (default: auto-detect)."),
+        click.option("--depth", "depth_topic", help="Depth image topic (default: auto-detect; '' for none)."),
+        click.option("--camera-info", "camera_info_topic", help="Camera info topic of the colour camera."),
+        click.option(
+            "--pose-topic", help="PoseStamped/PoseWithCovarianceStamped/TransformStamped/Odometry topic."
+        ),
+        click.option("--pose-child-frame", help="Frame a PoseStamped topic positions (default: the camera)."),
+        click.option("--world-frame", help="World frame of the poses (default: the TF root)."),
+        click.option("--no-pose", is_flag=True, help="Do not resolve camera poses."),
+        click.option(
+            "--slop-ms", type=float, help="Colour-depth stamp tolerance (default: half a colour period)."
+        ),
+        click.option("--max-depth-m", type=float, help="Depth beyond this becomes invalid (NaN)."),
+        click.option("--tf-tolerance-ms", type=float, default=0.0, help="Allowed TF extrapolation."),
+        click.option("--undistort", is_flag=True, help="Undistort colour and depth when D is non-zero."),
+        click.option(
+            "--start", "start_s", type=float, help="Seconds from the log start (or absolute epoch seconds)."
+        ),
+        click.option(
+            "--end", "end_s", type=float, help="Seconds from the log start (or absolute epoch seconds)."
+        ),
+        click.option("--stride", type=int, default=1, show_default=True, help="Keep every Nth frame."),
+        click.option("--max-frames", type=int, help="Stop after N frames."),
+        click.option("--min-translation-m", type=float, default=0.0, help="Keyframes: minimum motion."),
+        click.option("--min-rotation-deg", type=float, default=0.0, help="Keyframes: minimum rotation."),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def reader_options_from(params: dict[str, object]) -> ReaderOptions:
+    from otas_logs.frames import ReaderOptions  # noqa: PLC0415
+
+    names = {f for f in ReaderOptions.__dataclass_fields__}
+    values = {k: v for k, v in params.items() if k in names}
+    values["with_pose"] = not params.get("no_pose", False)
+    return ReaderOptions(**values)
+
+
+def model_options(command: Callable[..., None]) -> Callable[..., None]:
+    """--preset, --set, --no-refine, --weights, --device: shared by every command that runs models."""
+    options = [
+        click.option("--preset", default="small", show_default=True, help="Preset name or .toml file."),
+        click.option(
+            "--set",
+            "overrides",
+            multiple=True,
+            metavar="KEY=VALUE",
+            help="Override a preset field, e.g. alignment.clusters=8 (repeatable).",
+        ),
+        click.option("--no-refine", is_flag=True, help="Drop the preset's SAM 2.1 refiner."),
+        click.option(
+            "--weights",
+            "weights_text",
+            default="hub",
+            show_default=True,
+            help="hub (library caches), DIR (checkpoint files), random (seeded, checks only), "
+            "or auto (hub if cached or reachable, else random).",
+        ),
+        click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda or cuda:N."),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+@dataclass(frozen=True)
+class ModelSetup:
+    """The preset, weights source and runtime a model command's options name."""
+
+    preset: Preset
+    weights: WeightsSource
+    runtime: Runtime
+
+
+def model_setup(params: dict[str, object], extra_overrides: tuple[str, ...] = ()) -> ModelSetup:
+    from otas_logs.config.preset import load_preset  # noqa: PLC0415
+    from otas_logs.models.runtime import Runtime, resolve_device  # noqa: PLC0415
+    from otas_logs.models.weights import parse_weights  # noqa: PLC0415
+
+    overrides = (*params["overrides"], *extra_overrides)  # type: ignore[misc]
+    preset = load_preset(str(params["preset"]), overrides, refine=not params["no_refine"])
+    weights_source = parse_weights(str(params["weights_text"]))
+    if weights_source.kind == "auto":
+        from otas_logs.models.catalog import models_for  # noqa: PLC0415
+        from otas_logs.models.weights import resolve_auto  # noqa: PLC0415
+
+        e = preset.encoders
+        weights_source = resolve_auto(weights_source, models_for(e.vision, e.language, preset.refine.refiner))
+    device_text = str(params["device"])
+    if device_text == "auto":
+        import torch  # noqa: PLC0415
+
+        device_text = "cuda" if torch.cuda.is_available() else "cpu"
+    return ModelSetup(preset, weights_source, Runtime(resolve_device(device_text), preset.runtime.precision))

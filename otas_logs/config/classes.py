@@ -1,0 +1,58 @@
+"""``--classes FILE``: named classes for multi-class labels (shared by annotate, label and eval).
+
+```toml
+negatives = ["sky", "object"]      # optional, shared by all classes
+[[class]]
+name = "road"
+prompts = ["road", "gravel"]
+negatives = ["grass"]              # optional, added to the shared ones
+threshold = 0.5                    # optional, else the preset's
+color = [128, 128, 128]            # optional, else a fixed palette
+```
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import tomllib
+
+from otas_logs.config.preset import ClassPrompt, validate_classes
+from otas_logs.config.strict import from_table
+from otas_logs.errors import InputNotFoundError, PipelineConfigError
+
+__all__ = ["ClassesFile", "load_classes"]
+
+
+@dataclass(frozen=True)
+class ClassesFile:
+    path: Path
+    negatives: tuple[str, ...]
+    classes: tuple[ClassPrompt, ...]
+
+
+def load_classes(path: str | Path) -> ClassesFile:
+    path = Path(path)
+    if not path.is_file():
+        raise InputNotFoundError(f"{path}: classes file not found")
+    try:
+        table = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise PipelineConfigError(f"{path}: not valid TOML: {err}") from err
+
+    def origin(_key: str) -> str:
+        return str(path)
+
+    unknown = sorted(set(table) - {"negatives", "class"})
+    if unknown:
+        raise PipelineConfigError(f"{path}: unknown key {unknown[0]!r} (known: class, negatives)")
+    negatives = table.get("negatives", [])
+    if not isinstance(negatives, list) or not all(isinstance(n, str) for n in negatives):
+        raise PipelineConfigError(f"{path}: negatives must be a list of strings, got {negatives!r}")
+    entries = table.get("class", [])
+    if not isinstance(entries, list) or not entries or not all(isinstance(e, dict) for e in entries):
+        raise PipelineConfigError(f"{path}: needs at least one [[class]] table with name and prompts")
+    classes = tuple(from_table(ClassPrompt, e, origin, f"class[{i}].") for i, e in enumerate(entries))
+    validate_classes(classes, origin, "class")
+    return ClassesFile(path=path, negatives=tuple(negatives), classes=classes)

@@ -1,0 +1,206 @@
+"""``otas-logs annotate``: a log in; an annotated MCAP (and optionally a Rerun recording) out.
+
+Three threads overlap: the frame reader (decoding), the model loop (this thread) and the writer
+(passthrough copy, message encoding, JPEG overlays, the recording), joined by bounded queues.
+Outputs are written under temporary names and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from otas_logs.config.preset import Preset
+from otas_logs.errors import InputNotFoundError, UsageError
+from otas_logs.frames.options import ReaderOptions
+from otas_logs.frames.reader import FrameReader
+from otas_logs.frames.records import Frame, ReadReport
+from otas_logs.jobs.provenance import build_provenance, metadata_record
+from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
+from otas_logs.models.build import EncoderSet
+from otas_logs.progress import frame_progress
+from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, FrameAnnotation
+from otas_logs.sinks.atomic import atomic_output, check_output_path
+from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
+from otas_logs.sinks.rerun_recording import RerunRecording
+from otas_logs.sources.inspect import inspect_log
+from otas_logs.sources.raw_messages import iter_raw_messages, mcap_extras
+from otas_logs.stages.pipeline import Otas2D
+from otas_logs.stages.prompting import PromptSet
+
+__all__ = ["AnnotateReport", "AnnotateRequest", "annotate"]
+
+PROVENANCE_RECORD = "otas_provenance"
+
+
+@dataclass(frozen=True)
+class AnnotateRequest:
+    bag: Path
+    out: Path
+    rrd: Path | None = None
+    passthrough: bool = True
+    overwrite: bool = False
+    batch_size: int | None = None  # None: the preset's runtime.batch_size
+
+
+@dataclass
+class AnnotateReport:
+    out: Path
+    rrd: Path | None
+    frames: int = 0
+    seconds: float = 0.0
+    model_seconds: float = 0.0
+    counts: WriteCounts = field(default_factory=WriteCounts)
+    read: ReadReport | None = None
+
+    def describe(self) -> str:
+        fps = self.frames / self.seconds if self.seconds else 0.0
+        lines = [
+            f"annotated {self.frames} frames in {self.seconds:.1f} s ({fps:.2f} frames/s; "
+            f"models {self.model_seconds:.1f} s)",
+            f"wrote {self.out}: {self.counts.passthrough} input messages copied, "
+            f"{sum(self.counts.annotations.values())} annotation messages "
+            f"on {len(self.counts.annotations)} topics",
+        ]
+        if self.rrd is not None:
+            lines.append(f"wrote {self.rrd}")
+        if self.read is not None:
+            lines.append(f"frames read: {self.read.describe()}")
+        return "\n".join(lines)
+
+
+def annotate(
+    request: AnnotateRequest,
+    preset: Preset,
+    encoders: EncoderSet,
+    prompts: PromptSet | None,
+    reader_options: ReaderOptions | None = None,
+) -> AnnotateReport:
+    _check_paths(request)
+    reader = FrameReader(request.bag, reader_options)
+    summary = inspect_log(request.bag)
+    _check_topic_collisions(summary.to_json_dict())
+    provenance = build_provenance(
+        command="annotate",
+        preset=preset,
+        encoders=encoders,
+        prompts=prompts,
+        input_path=request.bag,
+        input_summary=summary.to_json_dict(),
+        extra={"reader_topics": reader.topics.sources.__dict__, "passthrough": request.passthrough},
+    )
+    camera_topics = {reader.topics.rgb, reader.topics.camera_info}
+    keep = (lambda _t: True) if request.passthrough else camera_topics.__contains__
+    total = _frame_estimate(summary, reader.topics.rgb, reader_options)
+    report = AnnotateReport(out=request.out, rrd=request.rrd, read=reader.report)
+    batch_size = request.batch_size or preset.runtime.batch_size
+    start = time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        tmp_mcap = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
+        stream = stack.enter_context(open(tmp_mcap, "wb"))
+        recording = None
+        if request.rrd is not None:
+            tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
+            recording = RerunRecording(
+                tmp_rrd, recording_id=str(uuid.uuid4()), prompts=prompts, provenance=provenance
+            )
+        advance = stack.enter_context(frame_progress(total, "annotate"))
+        mcap = Ros2McapWriter(stream)
+        writer = AnnotationWriter(
+            mcap,
+            iter_raw_messages(request.bag),
+            topics=AnnotationTopics.for_prompts(prompts),
+            prompts=prompts,
+            language_model=encoders.language.model_id,
+            recording=recording,
+            keep_topic=keep,
+            on_frame=advance,
+        )
+        pipeline = Otas2D(preset, encoders, prompts, full_similarity=True)
+        stack.callback(writer.abort)  # on any failure: stop the writer; the temporaries are removed
+        for batch in _batches(reader, batch_size):
+            result = pipeline.run([f.rgb for f in batch])
+            segs = result.segmentations or [None] * len(batch)
+            for frame, alignment, seg in zip(batch, result.alignments, segs, strict=True):
+                annotation = FrameAnnotation(
+                    stamp_ns=frame.stamp_ns,
+                    log_time_ns=frame.rgb_log_time_ns,
+                    frame_id=frame.frame_id,
+                    rgb=frame.rgb,
+                    alignment=alignment,
+                    labels=None if seg is None else seg.labels,
+                    similarity=None if seg is None else seg.similarity_full,
+                )
+                writer.submit(frame, annotation, None if seg is None else seg.similarity)
+            report.frames += len(batch)
+        report.model_seconds = sum(pipeline.times.seconds.values())
+        report.counts = writer.close()
+        if request.passthrough:
+            copy_extras(mcap, request.bag)
+        mcap.add_metadata(PROVENANCE_RECORD, metadata_record(provenance))
+        mcap.finish()
+        if recording is not None:
+            recording.close()
+    report.seconds = time.perf_counter() - start
+    return report
+
+
+def copy_extras(mcap: Ros2McapWriter, source: Path, *, skip: frozenset[str] = frozenset()) -> None:
+    """Copy the input's metadata and attachments, so the output stays a superset of the input."""
+    metadata, attachments = mcap_extras(source)
+    for record in metadata:
+        if record.name not in skip:
+            mcap.add_metadata(record.name, dict(record.metadata))
+    for a in attachments:
+        mcap.add_attachment(a.name, a.media_type, bytes(a.data), log_time_ns=a.log_time)
+
+
+def _check_paths(request: AnnotateRequest) -> None:
+    if not request.bag.exists():
+        raise InputNotFoundError(f"{request.bag}: log not found")
+    outputs = [request.out] + ([request.rrd] if request.rrd is not None else [])
+    for out in outputs:
+        if out.resolve() == request.bag.resolve():
+            raise UsageError(f"{out}: output would overwrite the input log")
+        check_output_path(out, overwrite=request.overwrite)
+    if request.rrd is not None and request.rrd.resolve() == request.out.resolve():
+        raise UsageError(f"{request.rrd}: --rrd and -o name the same file")
+
+
+def _check_topic_collisions(summary: dict) -> None:
+    existing = [
+        t["topic"] for t in summary.get("topics", []) if str(t.get("topic", "")).startswith(PREFIX + "/")
+    ]
+    if existing:
+        raise UsageError(
+            f"input already has {PREFIX}/ topics ({existing[0]}, ...): re-prompt it with `otas-logs prompt`"
+        )
+
+
+def _frame_estimate(summary: object, rgb_topic: str, options: ReaderOptions | None) -> int | None:
+    for topic in getattr(summary, "topics", ()):
+        if topic.topic == rgb_topic and topic.count:
+            count = topic.count // max(1, options.stride if options else 1)
+            if options is not None and options.max_frames is not None:
+                count = min(count, options.max_frames)
+            return count
+    return None
+
+
+def _batches(frames: FrameReader, size: int) -> Iterator[list[Frame]]:
+    """Consecutive frames in groups of ``size``; a change of image size starts a new group."""
+    batch: list[Frame] = []
+    for frame in frames:
+        if batch and frame.rgb.shape != batch[0].rgb.shape:
+            yield batch
+            batch = []
+        batch.append(frame)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch

@@ -1,0 +1,51 @@
+"""Provenance of an output: software, preset and every effective parameter, prompts, models,
+weights, input file and its summary. Stored as MCAP metadata (flat strings) and in the recording."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from otas_logs.config.preset import Preset
+from otas_logs.models.build import EncoderSet, software_version
+from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING
+from otas_logs.stages.prompting import PromptSet
+
+__all__ = ["build_provenance", "metadata_record"]
+
+
+def build_provenance(
+    *,
+    command: str,
+    preset: Preset,
+    encoders: EncoderSet,
+    prompts: PromptSet | None,
+    input_path: Path,
+    input_summary: dict[str, Any] | None,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "software": "otas-logs",
+        "software_version": software_version(),
+        "command": command,
+        "preset": preset.name,
+        "preset_config": preset.to_dict(),
+        "prompts": prompts.to_dict() if prompts is not None else None,
+        **encoders.provenance(),
+        "input_file": input_path.name,
+        "input_path": str(input_path),
+        "input_summary": input_summary,
+    }
+    if encoders.weights.is_random:
+        out["warning"] = RANDOM_WEIGHTS_WARNING.removeprefix("warning: ")
+    out.update(extra or {})
+    return out
+
+
+def metadata_record(provenance: dict[str, Any]) -> dict[str, str]:
+    """MCAP metadata values must be strings: scalars as text, the rest as JSON."""
+    return {
+        k: v if isinstance(v, str) else json.dumps(v, default=str, sort_keys=True)
+        for k, v in provenance.items()
+    }

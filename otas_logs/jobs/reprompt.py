@@ -1,0 +1,213 @@
+"""``otas-logs prompt``: new prompts over an annotated log, from its ``/otas/tokens`` alone.
+
+No DINO or CLIP image pass: each frame's stored label map and pooled vectors are scored against
+the new prompts with the text encoder, then upsampled and thresholded exactly as ``annotate`` does.
+Everything else of the input is copied; its old mask, similarity, label and overlay topics are
+replaced by the new ones.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from otas_logs.config.preset import Preset
+from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
+from otas_logs.jobs.annotate import PROVENANCE_RECORD, copy_extras
+from otas_logs.jobs.provenance import metadata_record
+from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
+from otas_logs.models.build import software_version
+from otas_logs.models.protocols import TextEncoder
+from otas_logs.progress import frame_progress
+from otas_logs.ros.typestore import ros2_typestore
+from otas_logs.sinks.annotations import (
+    PREFIX,
+    TOKENS_TOPIC,
+    TOKENS_TYPE,
+    AnnotationTopics,
+    FrameAnnotation,
+    alignment_from_tokens,
+)
+from otas_logs.sinks.atomic import atomic_output, check_output_path
+from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
+from otas_logs.sources import images
+from otas_logs.sources.raw_messages import RawMessage, iter_raw_messages
+from otas_logs.stages.alignment import FrameAlignment
+from otas_logs.stages.pipeline import score_alignment
+from otas_logs.stages.prompting import PromptSet
+
+__all__ = ["PromptReport", "PromptRequest", "reprompt"]
+
+
+@dataclass(frozen=True)
+class PromptRequest:
+    annotated: Path
+    out: Path
+    overwrite: bool = False
+    batch_size: int = 32
+
+
+@dataclass
+class PromptReport:
+    out: Path
+    frames: int = 0
+    seconds: float = 0.0
+    counts: WriteCounts = field(default_factory=WriteCounts)
+
+    def describe(self) -> str:
+        fps = self.frames / self.seconds if self.seconds else 0.0
+        return (
+            f"re-prompted {self.frames} frames in {self.seconds:.2f} s ({fps:.1f} frames/s)\n"
+            f"wrote {self.out}: {self.counts.passthrough} messages copied, "
+            f"{sum(self.counts.annotations.values())} new annotation messages"
+        )
+
+
+@dataclass(frozen=True)
+class _TokenFrame:
+    stamp_ns: int
+    log_time_ns: int
+    frame_id: str
+    alignment: FrameAlignment
+    image_size: tuple[int, int]  # (width, height)
+    rgb: np.ndarray
+
+
+def reprompt(
+    request: PromptRequest, preset: Preset, text: TextEncoder, prompts: PromptSet, *, weights: str
+) -> PromptReport:
+    if not request.annotated.exists():
+        raise InputNotFoundError(f"{request.annotated}: log not found")
+    if request.out.resolve() == request.annotated.resolve():
+        raise UsageError(f"{request.out}: output would overwrite the input log")
+    check_output_path(request.out, overwrite=request.overwrite)
+    source = _read_provenance(request.annotated)
+    rgb_topic = source.get("reader_topics", {}).get("rgb")
+    provenance = {
+        **source,
+        "command": "prompt",
+        "software_version": software_version(),
+        "prompts": prompts.to_dict(),
+        "reprompted_from": request.annotated.name,
+        "reprompt_weights": weights,
+    }
+    topics = AnnotationTopics.for_prompts(prompts)
+    report = PromptReport(out=request.out)
+    start = time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        tmp = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
+        stream = stack.enter_context(open(tmp, "wb"))
+        advance = stack.enter_context(frame_progress(None, "prompt"))
+        mcap = Ros2McapWriter(stream)
+        writer = AnnotationWriter(
+            mcap,
+            iter_raw_messages(request.annotated),
+            topics=topics,
+            prompts=prompts,
+            language_model=getattr(text, "model_id", ""),
+            recording=None,
+            keep_topic=lambda t: t == TOKENS_TOPIC or not t.startswith(PREFIX + "/"),
+            on_frame=advance,
+            write_tokens=False,
+        )
+        stack.callback(writer.abort)
+        for batch in _token_batches(request.annotated, rgb_topic, request.batch_size):
+            for tf, (labels, sim) in zip(batch, _score(batch, prompts, text), strict=True):
+                annotation = FrameAnnotation(
+                    tf.stamp_ns, tf.log_time_ns, tf.frame_id, tf.rgb, tf.alignment, labels, sim
+                )
+                writer.submit(
+                    None, annotation, None, writer.messages_for(annotation)
+                )  # built here: 2 threads
+            report.frames += len(batch)
+        if report.frames == 0:
+            raise InputLogError(f"{request.annotated}: no {TOKENS_TOPIC} messages (annotate the log first)")
+        report.counts = writer.close()
+        copy_extras(mcap, request.annotated, skip=frozenset({PROVENANCE_RECORD}))
+        mcap.add_metadata(PROVENANCE_RECORD, metadata_record(provenance))
+        mcap.finish()
+    report.seconds = time.perf_counter() - start
+    return report
+
+
+def _score(
+    batch: list[_TokenFrame], prompts: PromptSet, text: TextEncoder
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Group frames of one size and grid, score them together (the same math as annotate)."""
+    out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(batch)
+    groups: dict[tuple, list[int]] = {}
+    for i, tf in enumerate(batch):
+        groups.setdefault((tf.image_size, tf.alignment.labels.shape, tf.alignment.pooled.shape), []).append(i)
+    for (size, _, _), members in groups.items():
+        labels = torch.from_numpy(np.stack([batch[i].alignment.labels for i in members]).astype(np.int64))
+        pooled = torch.from_numpy(np.stack([batch[i].alignment.pooled for i in members]))
+        scored = score_alignment(labels, pooled, prompts, text, image_size=(size[1], size[0]))
+        label_maps, full = scored.labels.numpy(), scored.full.numpy()
+        for j, i in enumerate(members):
+            out[i] = (label_maps[j], full[j])
+    return out  # type: ignore[return-value]
+
+
+def _token_batches(path: Path, rgb_topic: str | None, size: int) -> Iterator[list[_TokenFrame]]:
+    store = ros2_typestore()
+    frames_by_stamp: dict[int, np.ndarray] = {}
+    batch: list[_TokenFrame] = []
+    for raw in iter_raw_messages(path):
+        topic = raw.channel.topic
+        if rgb_topic is not None and topic == rgb_topic:
+            stamp, rgb = _decode_rgb(raw, store)
+            frames_by_stamp[stamp] = rgb
+            continue
+        if topic != TOKENS_TOPIC:
+            continue
+        msg = store.deserialize_cdr(raw.data, TOKENS_TYPE)
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        alignment, width, height = alignment_from_tokens(msg)
+        rgb = frames_by_stamp.pop(stamp, None)
+        if rgb is None:  # the camera stream is missing: overlay over black, masks are unaffected
+            rgb = np.zeros((height, width, 3), dtype=np.uint8)
+        for old in [s for s in frames_by_stamp if s < stamp]:
+            del frames_by_stamp[old]
+        batch.append(
+            _TokenFrame(stamp, raw.log_time_ns, msg.header.frame_id, alignment, (width, height), rgb)
+        )
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch
+
+
+def _decode_rgb(raw: RawMessage, store: object) -> tuple[int, np.ndarray]:
+    msg = store.deserialize_cdr(raw.data, raw.channel.schema_name)  # type: ignore[attr-defined]
+    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    if raw.channel.schema_name.endswith("CompressedImage"):
+        return stamp, images.compressed_to_rgb(msg)
+    return stamp, images.image_to_rgb(msg)
+
+
+def _read_provenance(path: Path) -> dict:
+    from mcap.reader import make_reader  # noqa: PLC0415
+
+    try:
+        with open(path, "rb") as stream:
+            for record in make_reader(stream).iter_metadata():
+                if record.name == PROVENANCE_RECORD:
+                    return {k: _maybe_json(v) for k, v in record.metadata.items()}
+    except Exception as err:  # mcap raises several types for damaged files
+        raise InputLogError(f"{path}: cannot read its metadata ({err})") from err
+    raise InputLogError(f"{path}: not an otas-logs annotated MCAP (no {PROVENANCE_RECORD} metadata)")
+
+
+def _maybe_json(value: str) -> object:
+    try:
+        return json.loads(value)
+    except ValueError:
+        return value

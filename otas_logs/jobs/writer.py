@@ -1,0 +1,176 @@
+"""The writer thread of an annotation run: passthrough copy, annotation messages, Rerun recording.
+
+The model loop hands over one ``FrameAnnotation`` per frame through a bounded queue. Before writing
+a frame's annotations the writer copies the input's messages up to that frame's log time, so the
+output stays in log-time order and memory stays bounded.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import threading
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+from otas_logs.errors import OtasError
+from otas_logs.frames.records import Frame
+from otas_logs.ros.typestore import ros2_typestore
+from otas_logs.sinks.annotations import AnnotationTopics, FrameAnnotation, frame_messages
+from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
+from otas_logs.sinks.rerun_recording import RerunRecording
+from otas_logs.sources.raw_messages import RawMessage
+from otas_logs.stages.prompting import PromptSet
+
+__all__ = ["AnnotationWriter", "WriteCounts"]
+
+_DONE = object()
+
+
+@dataclass
+class WriteCounts:
+    passthrough: int = 0
+    annotations: dict[str, int] = field(default_factory=dict)
+
+
+class AnnotationWriter:
+    """Consumes ``(frame, annotation, similarity_dxd)`` items on its own thread."""
+
+    def __init__(
+        self,
+        mcap: Ros2McapWriter,
+        passthrough: Iterator[RawMessage],
+        *,
+        topics: AnnotationTopics,
+        prompts: PromptSet | None,
+        language_model: str,
+        recording: RerunRecording | None,
+        keep_topic: Callable[[str], bool],
+        on_frame: Callable[[], None],
+        queue_size: int = 8,
+        write_tokens: bool = True,
+    ) -> None:
+        self.mcap, self.topics, self.prompts = mcap, topics, prompts
+        self.language_model, self.recording = language_model, recording
+        self.keep_topic, self.on_frame = keep_topic, on_frame
+        self.counts = WriteCounts()
+        self._passthrough = passthrough
+        self._pending: RawMessage | None = None
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=queue_size)
+        self._error: BaseException | None = None
+        self._aborted = False
+        self._thread = threading.Thread(target=self._run, name="otas-writer", daemon=True)
+        self.write_tokens = write_tokens
+        self._store = ros2_typestore()
+        self._types = dict(topics.declarations(tokens=write_tokens))
+        for topic, type_name in topics.declarations(tokens=write_tokens):
+            mcap.add_topic(topic, type_name)
+        self._thread.start()
+
+    def submit(
+        self,
+        frame: Frame | None,
+        annotation: FrameAnnotation,
+        similarity_dxd: Any,
+        messages: list[tuple[str, bytes]] | None = None,
+    ) -> None:
+        """Queue one frame; ``messages`` (from :meth:`messages_for`) skips building them here."""
+        self._raise_if_failed()
+        while True:  # a bounded put that notices a writer failure instead of blocking forever
+            try:
+                self._queue.put((frame, annotation, similarity_dxd, messages), timeout=0.5)
+                return
+            except queue.Full:
+                self._raise_if_failed()
+
+    def close(self) -> WriteCounts:
+        """Write the rest of the input, wait for the thread, re-raise its error if any."""
+        if self._thread.is_alive():
+            self._queue.put(_DONE)
+            self._thread.join()
+        self._raise_if_failed()
+        return self.counts
+
+    def abort(self) -> None:
+        """Stop without copying the rest (after a failure elsewhere); a no-op after close."""
+        if not self._thread.is_alive():
+            return
+        self._aborted = True
+        with contextlib.suppress(queue.Full):
+            while True:
+                try:
+                    self._queue.get_nowait()
+                except queue.Empty:
+                    break
+            self._queue.put_nowait(_DONE)
+        self._thread.join(timeout=10.0)
+
+    def _raise_if_failed(self) -> None:
+        if self._error is not None:
+            if isinstance(self._error, OtasError):
+                raise self._error
+            raise RuntimeError(f"writer failed: {self._error}") from self._error
+
+    def _run(self) -> None:
+        try:
+            while True:
+                item = self._queue.get()
+                if item is _DONE:
+                    if not self._aborted:
+                        self._copy_until(None)
+                    return
+                self._write(*item)
+        except BaseException as err:  # handed to the model loop, which re-raises it
+            self._error = err
+            while True:  # unblock a producer waiting on a full queue
+                try:
+                    self._queue.get_nowait()
+                except queue.Empty:
+                    break
+
+    def messages_for(self, annotation: FrameAnnotation) -> list[tuple[str, bytes]]:
+        """A frame's messages, serialised (callable on the producer's thread, to share the work)."""
+        built = frame_messages(
+            annotation, self.topics, self.prompts, self.language_model, tokens=self.write_tokens
+        )
+        return [(topic, bytes(self._store.serialize_cdr(msg, self._types[topic]))) for topic, msg in built]
+
+    def _write(
+        self,
+        frame: Frame | None,
+        annotation: FrameAnnotation,
+        similarity_dxd: Any,
+        messages: list[tuple[str, bytes]] | None,
+    ) -> None:
+        self._copy_until(annotation.log_time_ns)
+        for topic, data in messages if messages is not None else self.messages_for(annotation):
+            self.mcap.write_raw(topic, data, log_time_ns=annotation.log_time_ns)
+            self.counts.annotations[topic] = self.counts.annotations.get(topic, 0) + 1
+        if self.recording is not None and frame is not None:
+            self.recording.log_frame(frame, annotation.labels, similarity_dxd)
+        self.on_frame()
+
+    def _copy_until(self, log_time_ns: int | None) -> None:
+        """Copy input messages logged at or before ``log_time_ns`` (all of them for None)."""
+        while True:
+            if self._pending is None:
+                self._pending = next(self._passthrough, None)
+                if self._pending is None:
+                    return
+            raw = self._pending
+            if log_time_ns is not None and raw.log_time_ns > log_time_ns:
+                return
+            self._pending = None
+            if not self.keep_topic(raw.channel.topic):
+                continue
+            if not self.mcap.has_topic(raw.channel.topic):
+                self.mcap.add_foreign_topic(raw.channel)
+            self.mcap.write_raw(
+                raw.channel.topic,
+                raw.data,
+                log_time_ns=raw.log_time_ns,
+                publish_time_ns=raw.publish_time_ns,
+                sequence=raw.sequence,
+            )
+            self.counts.passthrough += 1

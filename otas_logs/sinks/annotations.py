@@ -1,0 +1,145 @@
+"""The ``/otas/...`` topics of an annotated log and the ROS 2 messages of one frame.
+
+Every message carries the source image's header stamp and camera frame_id; the writer gives it the
+source image's log time.
+- ``/otas/<class>/mask``: sensor_msgs/Image mono8, 255 inside the class, image resolution;
+- ``/otas/<class>/similarity``: sensor_msgs/Image 32FC1, the normalised score map, image resolution;
+- ``/otas/labels``: sensor_msgs/Image mono8 class index (0 background), multi-class runs only;
+- ``/otas/overlay/compressed``: sensor_msgs/CompressedImage jpeg, the masks over the frame;
+- ``/otas/tokens``: otas_msgs/msg/TokenClusters, the frame's label map and pooled vectors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from otas_logs.ros import messages as msgs
+from otas_logs.ros.typestore import ros2_typestore
+from otas_logs.sinks.overlay import encode_jpeg, overlay_labels
+from otas_logs.stages.alignment import FrameAlignment
+from otas_logs.stages.prompting import PromptSet
+
+__all__ = [
+    "IMAGE_TYPE",
+    "TOKENS_TOPIC",
+    "TOKENS_TYPE",
+    "AnnotationTopics",
+    "FrameAnnotation",
+    "alignment_from_tokens",
+    "frame_messages",
+    "tokens_msg",
+]
+
+PREFIX = "/otas"  # every topic otas-logs adds lives under it
+TOKENS_TOPIC = f"{PREFIX}/tokens"
+TOKENS_TYPE = "otas_msgs/msg/TokenClusters"
+IMAGE_TYPE = "sensor_msgs/msg/Image"
+COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
+
+
+@dataclass(frozen=True)
+class AnnotationTopics:
+    class_names: tuple[str, ...]
+    multi_class: bool
+
+    @classmethod
+    def for_prompts(cls, prompts: PromptSet | None) -> AnnotationTopics:
+        if prompts is None:
+            return cls((), False)
+        return cls(prompts.class_names, prompts.multi_class)
+
+    def mask(self, name: str) -> str:
+        return f"{PREFIX}/{name}/mask"
+
+    def similarity(self, name: str) -> str:
+        return f"{PREFIX}/{name}/similarity"
+
+    labels = f"{PREFIX}/labels"
+    overlay = f"{PREFIX}/overlay/compressed"
+    tokens = TOKENS_TOPIC
+
+    def declarations(self, *, tokens: bool = True) -> list[tuple[str, str]]:
+        """(topic, type) of every topic an annotation run writes, in a stable order."""
+        out = []
+        for name in self.class_names:
+            out += [(self.mask(name), IMAGE_TYPE), (self.similarity(name), IMAGE_TYPE)]
+        if self.multi_class:
+            out.append((self.labels, IMAGE_TYPE))
+        if self.class_names:
+            out.append((self.overlay, COMPRESSED_TYPE))
+        if tokens:
+            out.append((self.tokens, TOKENS_TYPE))
+        return out
+
+
+@dataclass(frozen=True)
+class FrameAnnotation:
+    """What one frame's annotation messages are made from."""
+
+    stamp_ns: int
+    log_time_ns: int
+    frame_id: str
+    rgb: np.ndarray  # (H, W, 3) uint8
+    alignment: FrameAlignment
+    labels: np.ndarray | None  # (H, W) uint8, None without prompts
+    similarity: np.ndarray | None  # (C, H, W) float32 normalised, image resolution
+
+
+def tokens_msg(
+    stamp_ns: int, frame_id: str, alignment: FrameAlignment, *, image_size: tuple[int, int], model: str
+) -> Any:
+    """A TokenClusters message; ``image_size`` is (width, height) of the source image."""
+    width, height = image_size
+    pooled = np.ascontiguousarray(alignment.pooled, dtype=np.float32)
+    return ros2_typestore().types[TOKENS_TYPE](
+        header=msgs.header_msg(stamp_ns, frame_id),
+        image_width=width,
+        image_height=height,
+        grid_size=alignment.grid_size,
+        clusters=pooled.shape[0],
+        embed_dim=pooled.shape[1],
+        labels=np.ascontiguousarray(alignment.labels, dtype=np.uint8).reshape(-1),
+        pooled=pooled.reshape(-1),
+        language_model=model,
+    )
+
+
+def alignment_from_tokens(msg: Any) -> tuple[FrameAlignment, int, int]:
+    """A decoded TokenClusters message -> (alignment, image width, image height)."""
+    d, k, e = int(msg.grid_size), int(msg.clusters), int(msg.embed_dim)
+    labels = np.asarray(msg.labels, dtype=np.uint8).reshape(d, d)
+    pooled = np.asarray(msg.pooled, dtype=np.float32).reshape(k, e)
+    return FrameAlignment(labels=labels, pooled=pooled), int(msg.image_width), int(msg.image_height)
+
+
+def frame_messages(
+    a: FrameAnnotation,
+    topics: AnnotationTopics,
+    prompts: PromptSet | None,
+    language_model: str,
+    *,
+    tokens: bool = True,
+) -> list[tuple[str, Any]]:
+    """The (topic, message) pairs of one annotated frame (``tokens=False``: re-prompting keeps them)."""
+    height, width = a.rgb.shape[:2]
+    out: list[tuple[str, Any]] = []
+    if prompts is not None and a.labels is not None and a.similarity is not None:
+        for i, name in enumerate(topics.class_names):
+            mask = (a.labels == i + 1).view(np.uint8) * np.uint8(255)
+            out.append((topics.mask(name), msgs.image_msg(a.stamp_ns, a.frame_id, mask, "mono8")))
+            sim = a.similarity[i].astype(np.float32, copy=False)
+            out.append((topics.similarity(name), msgs.image_msg(a.stamp_ns, a.frame_id, sim, "32FC1")))
+        if topics.multi_class:
+            out.append((topics.labels, msgs.image_msg(a.stamp_ns, a.frame_id, a.labels, "mono8")))
+        colors = [c.color for c in prompts.classes]
+        jpeg = encode_jpeg(overlay_labels(a.rgb, a.labels, colors))
+        out.append((topics.overlay, msgs.compressed_image_msg(a.stamp_ns, a.frame_id, jpeg, "jpeg")))
+    if tokens:
+        msg = tokens_msg(
+            a.stamp_ns, a.frame_id, a.alignment, image_size=(width, height), model=language_model
+        )
+        out.append((topics.tokens, msg))
+    return out

@@ -1,0 +1,86 @@
+"""The Rerun recording of an annotation run: an explicit stream saved to a file, no viewer needed.
+
+Timelines come from the log: ``stamp`` (the colour image's header stamp, ns) and ``frame``
+(sequence); the SDK's wall-clock ``log_time`` is switched off. Entities:
+- ``world/camera``: the camera pose (``world_from_camera``) when known;
+- ``world/camera/image``: pinhole intrinsics (RDF optical frame) and the static annotation context;
+- ``world/camera/image/{rgb,depth,segmentation}``: the frame, depth in metres, class ids;
+- ``similarity/<class>``: the d x d normalised score map; ``coverage/<class>``: % of pixels;
+- ``otas/provenance``: what made the recording (a JSON text document, static).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from otas_logs.frames.records import Frame
+from otas_logs.stages.prompting import PromptSet
+
+__all__ = ["CAMERA", "IMAGE", "RerunRecording"]
+
+CAMERA = "world/camera"
+IMAGE = f"{CAMERA}/image"
+
+
+class RerunRecording:
+    def __init__(
+        self, path: Path, *, recording_id: str, prompts: PromptSet | None, provenance: dict[str, Any]
+    ):
+        import rerun as rr  # noqa: PLC0415
+
+        self._rr = rr
+        self.prompts = prompts
+        self.rec = rr.RecordingStream("otas-logs", recording_id=recording_id)
+        self.rec.set_log_time_enabled(False)  # log time, never the wall clock
+        self.rec.save(str(path))
+        heading = "# otas-logs annotation\n\n"
+        if provenance.get("random_weights"):
+            heading += (
+                "**RANDOM WEIGHTS: these masks check the pipeline; they are not segmentation results.**\n\n"
+            )
+        text = heading + "```json\n" + json.dumps(provenance, indent=2, default=str) + "\n```\n"
+        self.rec.log("otas/provenance", rr.TextDocument(text, media_type="text/markdown"), static=True)
+        if prompts is not None:
+            infos = [rr.AnnotationInfo(id=0, label="background", color=(0, 0, 0))]
+            infos += [
+                rr.AnnotationInfo(id=i + 1, label=c.name, color=c.color)
+                for i, c in enumerate(prompts.classes)
+            ]
+            self.rec.log(IMAGE, rr.AnnotationContext(infos), static=True)
+        self._intrinsics = None
+
+    def log_frame(self, frame: Frame, labels: np.ndarray | None, similarity: np.ndarray | None) -> None:
+        """``labels``: (H, W) uint8; ``similarity``: (C, d, d) normalised scores."""
+        rr, rec = self._rr, self.rec
+        rec.set_time("stamp", timestamp=np.datetime64(frame.stamp_ns, "ns"))
+        rec.set_time("frame", sequence=frame.index)
+        if frame.world_from_camera is not None:
+            pose = frame.world_from_camera
+            rec.log(CAMERA, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
+        if frame.intrinsics != self._intrinsics:
+            k = frame.intrinsics
+            rec.log(
+                IMAGE,
+                rr.Pinhole(
+                    image_from_camera=k.k, width=k.width, height=k.height, camera_xyz=rr.ViewCoordinates.RDF
+                ),
+            )
+            self._intrinsics = k
+        rec.log(f"{IMAGE}/rgb", rr.Image(frame.rgb, color_model="RGB").compress(jpeg_quality=85))
+        if frame.depth_m is not None:
+            depth = np.nan_to_num(frame.depth_m, nan=0.0, posinf=0.0).astype(np.float32)
+            rec.log(f"{IMAGE}/depth", rr.DepthImage(depth, meter=1.0))
+        if labels is None or self.prompts is None or similarity is None:
+            return
+        rec.log(f"{IMAGE}/segmentation", rr.SegmentationImage(labels))
+        for i, c in enumerate(self.prompts.classes):
+            rec.log(f"similarity/{c.name}", rr.Image(similarity[i].astype(np.float32), color_model="L"))
+            rec.log(f"coverage/{c.name}", rr.Scalars(100.0 * float(np.mean(labels == i + 1))))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
