@@ -201,6 +201,7 @@ def annotate(
 @click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable).")
 @click.option("--negative", multiple=True, help="Negative prompt (repeatable; shared by all classes).")
 @click.option("--classes", "classes_path", help="TOML file of named classes (multi-class labels).")
+@click.option("--no-passthrough", is_flag=True, help="Copy only the camera stream and the tokens.")
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
 def prompt(
     annotated: Path,
@@ -208,6 +209,7 @@ def prompt(
     positive: tuple[str, ...],
     negative: tuple[str, ...],
     classes_path: str | None,
+    no_passthrough: bool,
     overwrite: bool,
     **params: object,
 ) -> None:
@@ -222,14 +224,16 @@ def prompt(
     prompts = _prompts(setup, positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to prompt for: give --prompt TEXT or --classes FILE")
-    if setup.preset.refine.refiner != "none" and not params["no_refine"]:
-        click.echo("note: prompt does not refine with SAM 2.1 yet; masks are the upsampled maps", err=True)
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
-    report = reprompt(
-        PromptRequest(annotated, out, overwrite),
-        setup.preset,
-        text,
-        prompts,
-        weights=setup.weights.describe(),
-    )
+    refiner = None
+    if setup.preset.refine.refiner != "none":
+        from otas_logs.models.catalog import CATALOG  # noqa: PLC0415
+        from otas_logs.models.sam2_refiner import build_sam2_refiner  # noqa: PLC0415
+
+        spec = CATALOG[setup.preset.refine.refiner]
+        refiner = build_sam2_refiner(
+            spec, setup.weights, setup.runtime, mask_logit=setup.preset.refine.mask_logit
+        )
+    request = PromptRequest(annotated, out, overwrite, passthrough=not no_passthrough)
+    report = reprompt(request, setup.preset, text, prompts, weights=setup.weights.describe(), refiner=refiner)
     click.echo(report.describe())

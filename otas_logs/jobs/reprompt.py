@@ -24,7 +24,8 @@ from otas_logs.jobs.annotate import PROVENANCE_RECORD, copy_extras
 from otas_logs.jobs.provenance import metadata_record
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
 from otas_logs.models.build import software_version
-from otas_logs.models.protocols import TextEncoder
+from otas_logs.models.preprocess import to_image_batch
+from otas_logs.models.protocols import MaskRefiner, TextEncoder
 from otas_logs.progress import frame_progress
 from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sinks.annotations import (
@@ -42,6 +43,7 @@ from otas_logs.sources.raw_messages import RawMessage, iter_raw_messages
 from otas_logs.stages.alignment import FrameAlignment
 from otas_logs.stages.pipeline import score_alignment
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.stages.refine import refine_labels
 
 __all__ = ["PromptReport", "PromptRequest", "reprompt"]
 
@@ -52,6 +54,7 @@ class PromptRequest:
     out: Path
     overwrite: bool = False
     batch_size: int = 32
+    passthrough: bool = True  # False: only the camera stream, the tokens and the new annotations
 
 
 @dataclass
@@ -81,7 +84,13 @@ class _TokenFrame:
 
 
 def reprompt(
-    request: PromptRequest, preset: Preset, text: TextEncoder, prompts: PromptSet, *, weights: str
+    request: PromptRequest,
+    preset: Preset,
+    text: TextEncoder,
+    prompts: PromptSet,
+    *,
+    weights: str,
+    refiner: MaskRefiner | None = None,
 ) -> PromptReport:
     if not request.annotated.exists():
         raise InputNotFoundError(f"{request.annotated}: log not found")
@@ -97,8 +106,16 @@ def reprompt(
         "prompts": prompts.to_dict(),
         "reprompted_from": request.annotated.name,
         "reprompt_weights": weights,
+        "refiner_model": refiner.model_id if refiner is not None else "none",
     }
     topics = AnnotationTopics.for_prompts(prompts)
+    camera = {rgb_topic, source.get("reader_topics", {}).get("camera_info"), TOKENS_TOPIC}
+
+    def keep(topic: str) -> bool:
+        if not request.passthrough:
+            return topic in camera
+        return topic == TOKENS_TOPIC or not topic.startswith(PREFIX + "/")
+
     report = PromptReport(out=request.out)
     start = time.perf_counter()
     with contextlib.ExitStack() as stack:
@@ -113,13 +130,13 @@ def reprompt(
             prompts=prompts,
             language_model=getattr(text, "model_id", ""),
             recording=None,
-            keep_topic=lambda t: t == TOKENS_TOPIC or not t.startswith(PREFIX + "/"),
+            keep_topic=keep,
             on_frame=advance,
             write_tokens=False,
         )
         stack.callback(writer.abort)
         for batch in _token_batches(request.annotated, rgb_topic, request.batch_size):
-            for tf, (labels, sim) in zip(batch, _score(batch, prompts, text), strict=True):
+            for tf, (labels, sim) in zip(batch, _score(batch, prompts, text, refiner), strict=True):
                 annotation = FrameAnnotation(
                     tf.stamp_ns, tf.log_time_ns, tf.frame_id, tf.rgb, tf.alignment, labels, sim
                 )
@@ -138,9 +155,12 @@ def reprompt(
 
 
 def _score(
-    batch: list[_TokenFrame], prompts: PromptSet, text: TextEncoder
+    batch: list[_TokenFrame], prompts: PromptSet, text: TextEncoder, refiner: MaskRefiner | None = None
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Group frames of one size and grid, score them together (the same math as annotate)."""
+    """Group frames of one size and grid, score them together (the same math as annotate).
+
+    With a refiner, only frames with at least one non-empty class mask are encoded and refined.
+    """
     out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(batch)
     groups: dict[tuple, list[int]] = {}
     for i, tf in enumerate(batch):
@@ -149,10 +169,27 @@ def _score(
         labels = torch.from_numpy(np.stack([batch[i].alignment.labels for i in members]).astype(np.int64))
         pooled = torch.from_numpy(np.stack([batch[i].alignment.pooled for i in members]))
         scored = score_alignment(labels, pooled, prompts, text, image_size=(size[1], size[0]))
-        label_maps, full = scored.labels.numpy(), scored.full.numpy()
+        label_maps = scored.labels
+        if refiner is not None:
+            label_maps = _refine(label_maps, scored.full, [batch[i].rgb for i in members], refiner)
+        label_np, full = label_maps.cpu().numpy(), scored.full.cpu().numpy()
         for j, i in enumerate(members):
-            out[i] = (label_maps[j], full[j])
+            out[i] = (label_np[j], full[j])
     return out  # type: ignore[return-value]
+
+
+def _refine(
+    labels: torch.Tensor, full: torch.Tensor, rgbs: list[np.ndarray], refiner: MaskRefiner
+) -> torch.Tensor:
+    need = [j for j in range(labels.shape[0]) if bool((labels[j] > 0).any())]
+    if not need:
+        return labels
+    images = to_image_batch([rgbs[j] for j in need], full.device)
+    embedding = refiner.embed(images)  # one encoding per frame that needs it, shared by its classes
+    refined = labels.clone()
+    index = torch.tensor(need)
+    refined[index] = refine_labels(labels[index], full[index], refiner, embedding)
+    return refined
 
 
 def _token_batches(path: Path, rgb_topic: str | None, size: int) -> Iterator[list[_TokenFrame]]:

@@ -318,3 +318,28 @@ def test_oracle_masks_in_the_output_match_the_ground_truth_topic(sample_bag, tmp
     pred, gt = np.stack(pred), np.stack(gt)
     iou = np.logical_and(pred, gt).sum() / np.logical_or(pred, gt).sum()
     assert iou >= 0.9, iou
+
+
+def test_refined_reprompting_matches_refined_annotation(sample_bag, tmp_path):
+    """With SAM 2.1 (random Hiera-T): prompt re-encodes the frames and refines exactly as annotate."""
+    w = ["--weights", "random", "--device", "cpu"]
+    out, again, slim = tmp_path / "r.mcap", tmp_path / "rp.mcap", tmp_path / "slim.mcap"
+    common = ["--prompt", "road", "--negative", "sky"]
+    assert main(["annotate", str(sample_bag), "-o", str(out), *w, *common, "--max-frames", "2"]) == 0
+    assert main(["prompt", str(out), "-o", str(again), *w, *common]) == 0
+    first = {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(out, ["/otas/road/mask"])}
+    second = {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(again, ["/otas/road/mask"])}
+    assert len(first) == 2 and first == second
+    assert (
+        json.loads(_metadata(again)["otas_provenance"]["preset_config"])["refine"]["refiner"]
+        == "sam2.1_hiera_t"
+    )
+    assert main(["prompt", str(out), "-o", str(slim), *RANDOM, *common, "--no-passthrough"]) == 0
+    assert {t for t, *_ in _raw(slim)} == {
+        CAMERA,
+        "/camera/color/camera_info",
+        "/otas/tokens",
+        "/otas/road/mask",
+        "/otas/road/similarity",
+        "/otas/overlay/compressed",
+    }
