@@ -217,10 +217,14 @@ def prompt(
 
     Example: otas-logs prompt run.otas.mcap -o run.puddles.mcap --prompt puddle --negative road
     """
-    from otas_logs.jobs.reprompt import PromptRequest, reprompt  # noqa: PLC0415
+    from otas_logs.jobs.reprompt import PromptRequest, read_provenance, reprompt  # noqa: PLC0415
     from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
 
-    setup = model_setup(params)
+    if not annotated.exists():
+        raise UsageError(f"{annotated}: log not found")
+    stored = read_provenance(annotated).get("preset_config")
+    default = (f"{annotated} (its preset)", stored) if isinstance(stored, dict) else None
+    setup = model_setup(params, default_preset=default)  # the annotating preset unless --preset
     prompts = _prompts(setup, positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to prompt for: give --prompt TEXT or --classes FILE")

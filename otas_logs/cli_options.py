@@ -85,7 +85,9 @@ def reader_options_from(params: dict[str, object]) -> ReaderOptions:
 def model_options(command: Callable[..., None]) -> Callable[..., None]:
     """--preset, --set, --no-refine, --weights, --device: shared by every command that runs models."""
     options = [
-        click.option("--preset", default="small", show_default=True, help="Preset name or .toml file."),
+        click.option(
+            "--preset", help="Preset name or .toml file (default: small; for prompt: the annotated log's)."
+        ),
         click.option(
             "--set",
             "overrides",
@@ -118,13 +120,22 @@ class ModelSetup:
     runtime: Runtime
 
 
-def model_setup(params: dict[str, object], extra_overrides: tuple[str, ...] = ()) -> ModelSetup:
-    from otas_logs.config.preset import load_preset  # noqa: PLC0415
+def model_setup(
+    params: dict[str, object],
+    extra_overrides: tuple[str, ...] = (),
+    *,
+    default_preset: tuple[str, dict] | None = None,  # (where from, table) used when --preset is absent
+) -> ModelSetup:
+    from otas_logs.config.preset import load_preset, preset_from_table  # noqa: PLC0415
     from otas_logs.models.runtime import Runtime, resolve_device  # noqa: PLC0415
     from otas_logs.models.weights import parse_weights  # noqa: PLC0415
 
     overrides = (*params["overrides"], *extra_overrides)  # type: ignore[misc]
-    preset = load_preset(str(params["preset"]), overrides, refine=not params["no_refine"])
+    refine = not params["no_refine"]
+    if params["preset"] is None and default_preset is not None:
+        preset = preset_from_table(default_preset[1], overrides, source=default_preset[0], refine=refine)
+    else:
+        preset = load_preset(str(params["preset"] or "small"), overrides, refine=refine)
     weights_source = parse_weights(str(params["weights_text"]))
     if weights_source.kind == "auto":
         from otas_logs.models.catalog import models_for  # noqa: PLC0415

@@ -7,6 +7,7 @@ the runtime. Precedence: the preset file, then ``--set`` overrides in order, the
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +33,7 @@ __all__ = [
     "apply_overrides",
     "load_preset",
     "preset_dir",
+    "preset_from_table",
     "preset_names",
     "validate_classes",
 ]
@@ -141,13 +143,20 @@ def load_preset(name_or_path: str, overrides: Sequence[str] = (), *, refine: boo
         table = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
         raise PipelineConfigError(f"{path}: not valid TOML: {err}") from err
+    return preset_from_table(table, overrides, source=str(path), refine=refine)
+
+
+def preset_from_table(
+    table: Mapping[str, Any], overrides: Sequence[str] = (), *, source: str, refine: bool = True
+) -> Preset:
+    """A preset from a parsed table (a file, or the ``preset_config`` stored in an output)."""
     table, set_keys = apply_overrides(table, overrides)
 
     def origin(dotted: str) -> str:
         for key, text in set_keys.items():
             if dotted == key or dotted.startswith(key + ".") or dotted.startswith(key + "["):
                 return f"--set {text}"
-        return str(path)
+        return source
 
     preset = from_table(Preset, table, origin)
     _validate(preset, origin)
@@ -207,10 +216,13 @@ def _check(ok: bool, origin: object, key: str, message: str) -> None:
 def validate_classes(classes: Sequence[ClassPrompt], origin: object, key: str) -> None:
     """Names unique and non-empty, at least one prompt each, colours RGB bytes."""
     names = [c.name for c in classes]
+    _check(len(names) <= 254, origin, key, f"has {len(names)} classes; labels are uint8, at most 254")
     _check(len(set(names)) == len(names), origin, key, f"has duplicate names {names}")
     for i, c in enumerate(classes):
         _check(bool(c.name.strip()), origin, f"{key}[{i}].name", "must not be empty")
         _check(bool(c.prompts), origin, f"{key}[{i}].prompts", "must name at least one prompt")
+        finite = c.threshold is None or math.isfinite(c.threshold)
+        _check(finite, origin, f"{key}[{i}].threshold", "must be a finite number")
         ok = c.color is None or (len(c.color) == 3 and all(0 <= v <= 255 for v in c.color))
         _check(ok, origin, f"{key}[{i}].color", "must be three integers 0..255 (RGB)")
 

@@ -120,8 +120,8 @@ def annotate(
             keep_topic=keep,
             on_frame=advance,
         )
-        pipeline = Otas2D(preset, encoders, prompts, full_similarity=True)
         stack.callback(writer.abort)  # on any failure: stop the writer; the temporaries are removed
+        pipeline = Otas2D(preset, encoders, prompts, full_similarity=True)
         for batch in _batches(reader, batch_size):
             result = pipeline.run([f.rgb for f in batch])
             segs = result.segmentations or [None] * len(batch)
@@ -184,7 +184,8 @@ def _check_topic_collisions(summary: dict) -> None:
 def _frame_estimate(summary: object, rgb_topic: str, options: ReaderOptions | None) -> int | None:
     for topic in getattr(summary, "topics", ()):
         if topic.topic == rgb_topic and topic.count:
-            count = topic.count // max(1, options.stride if options else 1)
+            stride = max(1, options.stride if options else 1)
+            count = -(-topic.count // stride)  # the reader keeps frames 0, stride, 2 stride, ...
             if options is not None and options.max_frames is not None:
                 count = min(count, options.max_frames)
             return count

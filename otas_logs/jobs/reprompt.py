@@ -26,6 +26,7 @@ from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
 from otas_logs.models.build import software_version
 from otas_logs.models.preprocess import to_image_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
+from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING
 from otas_logs.progress import frame_progress
 from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sinks.annotations import (
@@ -45,7 +46,7 @@ from otas_logs.stages.pipeline import score_alignment
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.stages.refine import refine_labels
 
-__all__ = ["PromptReport", "PromptRequest", "reprompt"]
+__all__ = ["PromptReport", "PromptRequest", "read_provenance", "reprompt"]
 
 
 @dataclass(frozen=True)
@@ -80,7 +81,11 @@ class _TokenFrame:
     frame_id: str
     alignment: FrameAlignment
     image_size: tuple[int, int]  # (width, height)
-    rgb: np.ndarray
+    rgb: np.ndarray | None  # None: the colour image is not in the log
+
+    def rgb_or_black(self) -> np.ndarray:
+        width, height = self.image_size
+        return self.rgb if self.rgb is not None else np.zeros((height, width, 3), dtype=np.uint8)
 
 
 def reprompt(
@@ -97,16 +102,24 @@ def reprompt(
     if request.out.resolve() == request.annotated.resolve():
         raise UsageError(f"{request.out}: output would overwrite the input log")
     check_output_path(request.out, overwrite=request.overwrite)
-    source = _read_provenance(request.annotated)
+    source = read_provenance(request.annotated)
     rgb_topic = source.get("reader_topics", {}).get("rgb")
+    random = weights == "random"
     provenance = {
-        **source,
-        "command": "prompt",
+        "software": "otas-logs",
         "software_version": software_version(),
+        "command": "prompt",
+        "preset": preset.name,
+        "preset_config": preset.to_dict(),
         "prompts": prompts.to_dict(),
-        "reprompted_from": request.annotated.name,
-        "reprompt_weights": weights,
+        "language_model": getattr(text, "model_id", ""),
         "refiner_model": refiner.model_id if refiner is not None else "none",
+        "weights": weights,
+        "random_weights": random,
+        **({"warning": RANDOM_WEIGHTS_WARNING.removeprefix("warning: ")} if random else {}),
+        "input_file": request.annotated.name,
+        "reader_topics": source.get("reader_topics"),
+        "source_provenance": source,
     }
     topics = AnnotationTopics.for_prompts(prompts)
     camera = {rgb_topic, source.get("reader_topics", {}).get("camera_info"), TOKENS_TOPIC}
@@ -135,10 +148,11 @@ def reprompt(
             write_tokens=False,
         )
         stack.callback(writer.abort)
-        for batch in _token_batches(request.annotated, rgb_topic, request.batch_size):
+        expected = (getattr(text, "model_id", ""), int(getattr(text, "embed_dim", 0)))
+        for batch in _token_batches(request.annotated, rgb_topic, request.batch_size, expected):
             for tf, (labels, sim) in zip(batch, _score(batch, prompts, text, refiner), strict=True):
                 annotation = FrameAnnotation(
-                    tf.stamp_ns, tf.log_time_ns, tf.frame_id, tf.rgb, tf.alignment, labels, sim
+                    tf.stamp_ns, tf.log_time_ns, tf.frame_id, tf.rgb_or_black(), tf.alignment, labels, sim
                 )
                 writer.submit(
                     None, annotation, None, writer.messages_for(annotation)
@@ -179,9 +193,10 @@ def _score(
 
 
 def _refine(
-    labels: torch.Tensor, full: torch.Tensor, rgbs: list[np.ndarray], refiner: MaskRefiner
+    labels: torch.Tensor, full: torch.Tensor, rgbs: list[np.ndarray | None], refiner: MaskRefiner
 ) -> torch.Tensor:
-    need = [j for j in range(labels.shape[0]) if bool((labels[j] > 0).any())]
+    # frames without their colour image cannot be refined and keep the upsampled masks
+    need = [j for j in range(labels.shape[0]) if rgbs[j] is not None and bool((labels[j] > 0).any())]
     if not need:
         return labels
     images = to_image_batch([rgbs[j] for j in need], full.device)
@@ -192,26 +207,37 @@ def _refine(
     return refined
 
 
-def _token_batches(path: Path, rgb_topic: str | None, size: int) -> Iterator[list[_TokenFrame]]:
+def _token_batches(
+    path: Path, rgb_topic: str | None, size: int, expected: tuple[str, int]
+) -> Iterator[list[_TokenFrame]]:
+    """Tokens with their colour frames. annotate logs a frame's tokens at its image's log time, so
+    the image is found by log time and decoded only then; at most a few images are held."""
     store = ros2_typestore()
-    frames_by_stamp: dict[int, np.ndarray] = {}
+    decode = _SchemaDecoders()
+    images_by_log_time: dict[int, RawMessage] = {}
     batch: list[_TokenFrame] = []
     for raw in iter_raw_messages(path):
         topic = raw.channel.topic
         if rgb_topic is not None and topic == rgb_topic:
-            stamp, rgb = _decode_rgb(raw, store)
-            frames_by_stamp[stamp] = rgb
+            images_by_log_time[raw.log_time_ns] = raw
+            while len(images_by_log_time) > 16:  # tokens follow their image closely in log time
+                del images_by_log_time[next(iter(images_by_log_time))]
             continue
         if topic != TOKENS_TOPIC:
             continue
         msg = store.deserialize_cdr(raw.data, TOKENS_TYPE)
+        if (msg.language_model, int(msg.embed_dim)) != expected:
+            raise InputLogError(
+                f"{path}: {TOKENS_TOPIC} holds {msg.embed_dim}-d vectors of {msg.language_model!r}; "
+                f"the text encoder is {expected[0]!r} ({expected[1]}-d): use the encoder that annotated"
+            )
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         alignment, width, height = alignment_from_tokens(msg)
-        rgb = frames_by_stamp.pop(stamp, None)
-        if rgb is None:  # the camera stream is missing: overlay over black, masks are unaffected
-            rgb = np.zeros((height, width, 3), dtype=np.uint8)
-        for old in [s for s in frames_by_stamp if s < stamp]:
-            del frames_by_stamp[old]
+        rgb = None
+        image = images_by_log_time.pop(raw.log_time_ns, None)
+        if image is not None:
+            image_stamp, rgb = decode.rgb(image)
+            rgb = rgb if image_stamp == stamp and rgb.shape[:2] == (height, width) else None
         batch.append(
             _TokenFrame(stamp, raw.log_time_ns, msg.header.frame_id, alignment, (width, height), rgb)
         )
@@ -222,15 +248,35 @@ def _token_batches(path: Path, rgb_topic: str | None, size: int) -> Iterator[lis
         yield batch
 
 
-def _decode_rgb(raw: RawMessage, store: object) -> tuple[int, np.ndarray]:
-    msg = store.deserialize_cdr(raw.data, raw.channel.schema_name)  # type: ignore[attr-defined]
-    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-    if raw.channel.schema_name.endswith("CompressedImage"):
-        return stamp, images.compressed_to_rgb(msg)
-    return stamp, images.image_to_rgb(msg)
+class _SchemaDecoders:
+    """Decode camera messages with the schema stored in the file (ROS 1-derived ones keep seq)."""
+
+    def __init__(self) -> None:
+        from mcap_ros2.decoder import DecoderFactory  # noqa: PLC0415
+
+        self._factory = DecoderFactory()
+        self._decoders: dict[tuple[str, bytes], object] = {}
+
+    def rgb(self, raw: RawMessage) -> tuple[int, np.ndarray]:
+        from mcap.records import Schema  # noqa: PLC0415
+
+        ch = raw.channel
+        key = (ch.schema_name, ch.schema_data)
+        if key not in self._decoders:
+            schema = Schema(id=1, name=ch.schema_name, encoding=ch.schema_encoding, data=ch.schema_data)
+            self._decoders[key] = self._factory.decoder_for(ch.message_encoding, schema)
+        decoder = self._decoders[key]
+        if decoder is None:
+            raise InputLogError(f"{ch.topic}: cannot decode {ch.schema_name} ({ch.message_encoding})")
+        msg = decoder(raw.data)  # type: ignore[operator]
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if ch.schema_name.endswith("CompressedImage"):
+            return stamp, images.compressed_to_rgb(msg)
+        return stamp, images.image_to_rgb(msg)
 
 
-def _read_provenance(path: Path) -> dict:
+def read_provenance(path: Path) -> dict:
+    """The ``otas_provenance`` record of an annotated MCAP, JSON values decoded."""
     from mcap.reader import make_reader  # noqa: PLC0415
 
     try:

@@ -153,7 +153,7 @@ class AnnotationWriter:
 
     def _copy_until(self, log_time_ns: int | None) -> None:
         """Copy input messages logged at or before ``log_time_ns`` (all of them for None)."""
-        while True:
+        while not self._aborted:
             if self._pending is None:
                 self._pending = next(self._passthrough, None)
                 if self._pending is None:

@@ -58,11 +58,13 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
             summary = reader.get_summary()
         except (McapError, ValueError, OSError, struct.error):
             summary = None
-        if summary is None or not summary.chunk_indexes:
+        indexed = summary is not None and bool(summary.chunk_indexes)
+        if not indexed:
             stream.seek(0)
             reader = NonSeekingReader(stream, validate_crcs=True)
         try:
-            for schema, channel, message in reader.iter_messages(log_time_order=summary is not None):
+            # file order without an index: log-time order would load the whole file first
+            for schema, channel, message in reader.iter_messages(log_time_order=indexed):
                 raw = channels.get(channel.id)
                 if raw is None:
                     raw = channels[channel.id] = RawChannel(

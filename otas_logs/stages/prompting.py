@@ -9,6 +9,7 @@ none passes get label 0 (background / unknown), class i gets label i + 1.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -96,8 +97,11 @@ class PromptSet:
         mode = {"normalization": config.normalization, "min_range": config.min_range}
         if positive or (config.positive and not config.classes and classes_file is None):
             shared = [fill(t) for t in (negative or config.negative)]
-            texts = [fill(t) for t in (positive or config.positive)]
-            return cls.single(texts, shared, config.mode_threshold, **mode)
+            raw = positive or config.positive
+            texts = [fill(t) for t in raw]
+            single = cls.single(texts, shared, config.mode_threshold, **mode)
+            named = dataclasses.replace(single.classes[0], name=topic_safe(raw[0]))  # not the template
+            return dataclasses.replace(single, classes=(named,))
         if classes_file is not None:
             specs, shared_raw = classes_file.classes, negative or classes_file.negatives or config.negative
         elif config.classes:
@@ -156,7 +160,10 @@ def cluster_scores(pooled: torch.Tensor, prompts: PromptSet, text: TextEncoder) 
         raise ShapeError("pooled", "(B, k, E)", tuple(pooled.shape))
     texts = prompts.texts()
     index = {t: i for i, t in enumerate(texts)}
-    cosine = pooled.float() @ text.encode_text(texts).to(pooled.device).T  # (B, k, P)
+    embeddings = text.encode_text(texts).to(pooled.device).float().T  # (E, P)
+    # one product per frame: a batched product's last bits depend on the batch size, and a frame
+    # must score the same in annotate (any batch) and in prompt (any batch)
+    cosine = torch.stack([frame.float() @ embeddings for frame in pooled])  # (B, k, P)
 
     def mean_of(group: tuple[str, ...]) -> torch.Tensor:
         if not group:

@@ -81,10 +81,15 @@ def test_annotation_topics_follow_the_input_frames(sample_bag, annotated):
 
 
 def test_passthrough_is_byte_identical_per_message(sample_bag, annotated):
+    from collections import Counter
+
     out, _ = annotated
-    copied = {(t, lt, pt, data) for t, lt, pt, data in _raw(out)}
-    original = _raw(sample_bag)
-    assert all(row in copied for row in original)
+    written = _raw(out)
+    copied = Counter(row for row in written if not row[0].startswith("/otas/"))
+    assert copied == Counter(_raw(sample_bag))  # every input message exactly once, bytes and times equal
+    with open(out, "rb") as stream:  # and the file itself is in log-time order
+        times = [m.log_time for _, _, m in make_reader(stream).iter_messages(log_time_order=False)]
+    assert times == sorted(times)
     with open(sample_bag, "rb") as a, open(out, "rb") as b:
         src = make_reader(a).get_summary()
         dst = make_reader(b).get_summary()
@@ -291,6 +296,43 @@ def test_ros_bags_are_annotated_with_passthrough(fixture, request, tmp_path):
     for _, channel, _, _ in _decoded(out):
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts["/otas/road/mask"] == 3 and counts[CAMERA] == 12 and counts["/tf"] > 12
+    again = tmp_path / "again.mcap"  # ROS 1-derived schemas keep header seq: prompt must decode them
+    assert main(["prompt", str(out), "-o", str(again), *RANDOM, "--prompt", "road"]) == 0
+    first = {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(out, ["/otas/road/mask"])}
+    assert first == {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(again, ["/otas/road/mask"])}
+    overlays = [msg for *_, msg in _decoded(again, ["/otas/overlay/compressed"])]
+    assert len(overlays) == 3
+
+
+def test_masks_do_not_depend_on_the_batch_size(sample_bag, tmp_path):
+    """k = 4 with batches of 3 in annotate and of 32 in prompt: the same bits."""
+    out, again = tmp_path / "k4.mcap", tmp_path / "k4p.mcap"
+    k4 = ["--set", "alignment.clusters=4", "--set", "alignment.pca_components=4"]
+    assert (
+        main(
+            [
+                "annotate",
+                str(sample_bag),
+                "-o",
+                str(out),
+                *RANDOM,
+                *k4,
+                "--batch-size",
+                "3",
+                "--prompt",
+                "road",
+                "--negative",
+                "sky",
+            ]
+        )
+        == 0
+    )
+    assert main(["prompt", str(out), "-o", str(again), *RANDOM, "--prompt", "road", "--negative", "sky"]) == 0
+    first = {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(out, ["/otas/road/mask"])}
+    second = {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(again, ["/otas/road/mask"])}
+    assert len(first) == 12 and first == second
+    meta = _metadata(again)["otas_provenance"]
+    assert json.loads(meta["preset_config"])["alignment"]["clusters"] == 4  # the annotating preset was used
 
 
 def test_oracle_masks_in_the_output_match_the_ground_truth_topic(sample_bag, tmp_path, cpu):

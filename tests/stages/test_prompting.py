@@ -92,7 +92,7 @@ def test_prompt_set_from_config_cli_replaces_preset_and_templates_apply():
     config = PromptConfig(positive=("road",), negative=("sky",), template="a photo of {}", threshold=0.6)
     ps = PromptSet.from_config(config)
     assert ps.classes[0].positives == ("a photo of road",) and ps.classes[0].negatives == ("a photo of sky",)
-    assert ps.class_names == ("a_photo_of_road",) and not ps.multi_class
+    assert ps.class_names == ("road",) and not ps.multi_class  # named by the prompt, not the template
     ps = PromptSet.from_config(config, positive=("gravel road", "dirt"))
     assert ps.classes[0].positives == ("a photo of gravel road", "a photo of dirt") and ps.thresholds == (
         0.6,
