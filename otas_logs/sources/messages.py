@@ -56,7 +56,8 @@ def open_message_stream(path: str | Path, topics: Iterable[str]) -> MessageStrea
     return MessageStream(log_path, detect_log_format(log_path), topics)
 
 
-def _iter_rosbags(path: Path, fmt: LogFormat, topics: frozenset[str]) -> Iterator[LogMessage]:
+def open_any_reader(path: Path, fmt: LogFormat) -> Any:
+    """An opened rosbags ``AnyReader`` (ROS 1 bag, ROS 2 bag); errors name the path."""
     from rosbags.highlevel import AnyReader  # noqa: PLC0415
 
     try:
@@ -64,6 +65,11 @@ def _iter_rosbags(path: Path, fmt: LogFormat, topics: frozenset[str]) -> Iterato
         reader.open()
     except Exception as err:  # rosbags reader errors, sqlite and YAML errors
         raise InputLogError(f"{path}: cannot be read as {fmt.value} ({err})") from err
+    return reader
+
+
+def _iter_rosbags(path: Path, fmt: LogFormat, topics: frozenset[str]) -> Iterator[LogMessage]:
+    reader = open_any_reader(path, fmt)
     try:
         connections = [c for c in reader.connections if c.topic in topics]
         decoders = {c.id: _rosbags_decoder(reader, c.msgtype) for c in connections}

@@ -85,15 +85,10 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
 
 
 def _iter_rosbags(path: Path, fmt: LogFormat) -> Iterator[RawMessage]:
-    from rosbags.highlevel import AnyReader  # noqa: PLC0415
-
     from otas_logs.ros.msgdef import rosbag2_message_definition  # noqa: PLC0415
+    from otas_logs.sources.messages import open_any_reader  # noqa: PLC0415
 
-    try:
-        reader = AnyReader([path])
-        reader.open()
-    except Exception as err:  # rosbags reader errors, sqlite and YAML errors
-        raise InputLogError(f"{path}: cannot be read as {fmt.value} ({err})") from err
+    reader = open_any_reader(path, fmt)
     try:
         channels: dict[int, RawChannel] = {}
         for c in reader.connections:
