@@ -194,6 +194,8 @@ def normalise_scores(scores: torch.Tensor, mode: str, min_range: float = 0.05) -
 
 def assign_classes(normalised: torch.Tensor, thresholds: Sequence[float]) -> torch.Tensor:
     """(B, C, ...) normalised scores -> (B, ...) uint8 labels, 0 where no class passes."""
+    if normalised.shape[1] == 1:  # one class: the same result without the argmax temporaries
+        return (normalised[:, 0] > float(thresholds[0])).to(torch.uint8)
     limit = torch.tensor(thresholds, device=normalised.device, dtype=normalised.dtype)
     limit = limit.view(1, -1, *([1] * (normalised.ndim - 2)))
     passing = normalised > limit
