@@ -7,11 +7,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli_options import model_options, model_setup, reader_options, reader_options_from
+from otas_logs.cli_options import ModelSetup, model_options, model_setup, reader_options, reader_options_from
 from otas_logs.errors import UsageError
+
+if TYPE_CHECKING:
+    from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["annotate", "features", "prompt", "weights"]
 
@@ -46,15 +50,12 @@ def features(
     from otas_logs.jobs.features import compute_features, describe, read_rgb_image, write_features  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
     from otas_logs.sinks.atomic import check_output_path  # noqa: PLC0415
-    from otas_logs.stages.prompting import PromptSet  # noqa: PLC0415
 
     extra = (f"encoders.clip_normalization={clip_normalization}",) if clip_normalization else ()
     setup = model_setup(params, extra)
     check_output_path(Path(out), overwrite=overwrite)
     rgb = read_rgb_image(image)
-    prompts = PromptSet.from_config(setup.preset.prompts, positive=positive, negative=negative)
-    if prompts is None and negative:
-        raise UsageError("--negative needs positive prompts: add --prompt TEXT (or a preset with prompts)")
+    prompts = _prompts(setup, positive, negative, None)
     encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
     result = compute_features(rgb, setup.preset, encoders, prompts, source=str(image))
     write_features(result, out, overwrite=overwrite)
@@ -126,7 +127,9 @@ def weights_check(directory: Path | None, presets: tuple[str, ...], as_json: boo
         )
 
 
-def _prompts(setup: object, positive: tuple[str, ...], negative: tuple[str, ...], classes_path: str | None):
+def _prompts(
+    setup: ModelSetup, positive: tuple[str, ...], negative: tuple[str, ...], classes_path: str | None
+) -> PromptSet | None:
     from otas_logs.config.classes import load_classes  # noqa: PLC0415
     from otas_logs.stages.prompting import PromptSet  # noqa: PLC0415
 

@@ -19,7 +19,7 @@ from otas_logs.frames.records import Frame, FrameBatch, ReadReport
 from otas_logs.frames.topics import resolve_topics
 from otas_logs.sources.detect import LogFormat, detect_log_format
 from otas_logs.sources.messages import MessageStream
-from otas_logs.sources.summary import TopicSummary
+from otas_logs.sources.summary import LogSummary, TopicSummary
 
 __all__ = ["FrameReader", "read_frame_batches", "read_frames"]
 
@@ -50,11 +50,17 @@ def _topic_list(path: Path, fmt: LogFormat) -> tuple[tuple[TopicSummary, ...], i
 class FrameReader:
     """Iterate once over a log's frames; :attr:`report` says what was used and skipped."""
 
-    def __init__(self, path: str | Path, options: ReaderOptions | None = None) -> None:
+    def __init__(
+        self, path: str | Path, options: ReaderOptions | None = None, *, summary: LogSummary | None = None
+    ) -> None:
+        """``summary``: the log's ``inspect_log`` result when the caller has one (saves a second scan)."""
         self.path = Path(path)
         self.options = options or ReaderOptions()
         self.format = detect_log_format(self.path)
-        topics, start_ns = _topic_list(self.path, self.format)
+        if summary is not None:
+            topics, start_ns = summary.topics, summary.start_ns
+        else:
+            topics, start_ns = _topic_list(self.path, self.format)
         self.topics = resolve_topics(self.path, topics, self.options, start_ns)
         self.report = ReadReport(topics=self.topics.sources)
 

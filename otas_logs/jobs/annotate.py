@@ -29,6 +29,7 @@ from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.inspect import inspect_log
 from otas_logs.sources.raw_messages import iter_raw_messages, mcap_extras
+from otas_logs.sources.summary import LogSummary
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.prompting import PromptSet
 
@@ -81,9 +82,9 @@ def annotate(
     reader_options: ReaderOptions | None = None,
 ) -> AnnotateReport:
     _check_paths(request)
-    reader = FrameReader(request.bag, reader_options)
     summary = inspect_log(request.bag)
-    _check_topic_collisions(summary.to_json_dict())
+    _check_topic_collisions(summary)
+    reader = FrameReader(request.bag, reader_options, summary=summary)
     provenance = build_provenance(
         command="annotate",
         preset=preset,
@@ -171,18 +172,16 @@ def _check_paths(request: AnnotateRequest) -> None:
         raise UsageError(f"{request.rrd}: --rrd and -o name the same file")
 
 
-def _check_topic_collisions(summary: dict) -> None:
-    existing = [
-        t["topic"] for t in summary.get("topics", []) if str(t.get("topic", "")).startswith(PREFIX + "/")
-    ]
+def _check_topic_collisions(summary: LogSummary) -> None:
+    existing = [t.topic for t in summary.topics if t.topic.startswith(PREFIX + "/")]
     if existing:
         raise UsageError(
             f"input already has {PREFIX}/ topics ({existing[0]}, ...): re-prompt it with `otas-logs prompt`"
         )
 
 
-def _frame_estimate(summary: object, rgb_topic: str, options: ReaderOptions | None) -> int | None:
-    for topic in getattr(summary, "topics", ()):
+def _frame_estimate(summary: LogSummary, rgb_topic: str, options: ReaderOptions | None) -> int | None:
+    for topic in summary.topics:
         if topic.topic == rgb_topic and topic.count:
             stride = max(1, options.stride if options else 1)
             count = -(-topic.count // stride)  # the reader keeps frames 0, stride, 2 stride, ...

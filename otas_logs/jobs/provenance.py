@@ -12,7 +12,24 @@ from otas_logs.models.build import EncoderSet, software_version
 from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["build_provenance", "metadata_record"]
+__all__ = ["build_provenance", "metadata_record", "run_provenance"]
+
+
+def run_provenance(
+    *, command: str, preset: Preset, prompts: PromptSet | None, random_weights: bool
+) -> dict[str, Any]:
+    """What every output records about the run that made it."""
+    out: dict[str, Any] = {
+        "software": "otas-logs",
+        "software_version": software_version(),
+        "command": command,
+        "preset": preset.name,
+        "preset_config": preset.to_dict(),
+        "prompts": prompts.to_dict() if prompts is not None else None,
+    }
+    if random_weights:
+        out["warning"] = RANDOM_WEIGHTS_WARNING.removeprefix("warning: ")
+    return out
 
 
 def build_provenance(
@@ -25,22 +42,17 @@ def build_provenance(
     input_summary: dict[str, Any] | None,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    out: dict[str, Any] = {
-        "software": "otas-logs",
-        "software_version": software_version(),
-        "command": command,
-        "preset": preset.name,
-        "preset_config": preset.to_dict(),
-        "prompts": prompts.to_dict() if prompts is not None else None,
+    """An annotation run: the run, the models and weights, the input."""
+    return {
+        **run_provenance(
+            command=command, preset=preset, prompts=prompts, random_weights=encoders.weights.is_random
+        ),
         **encoders.provenance(),
         "input_file": input_path.name,
         "input_path": str(input_path),
         "input_summary": input_summary,
+        **(extra or {}),
     }
-    if encoders.weights.is_random:
-        out["warning"] = RANDOM_WEIGHTS_WARNING.removeprefix("warning: ")
-    out.update(extra or {})
-    return out
 
 
 def metadata_record(provenance: dict[str, Any]) -> dict[str, str]:

@@ -20,13 +20,12 @@ import torch
 
 from otas_logs.config.preset import Preset
 from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
+from otas_logs.frames.buffers import stamp_of
 from otas_logs.jobs.annotate import PROVENANCE_RECORD, copy_extras
-from otas_logs.jobs.provenance import metadata_record
+from otas_logs.jobs.provenance import metadata_record, run_provenance
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
-from otas_logs.models.build import software_version
 from otas_logs.models.preprocess import to_image_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
-from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING
 from otas_logs.progress import frame_progress
 from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sinks.annotations import (
@@ -106,17 +105,11 @@ def reprompt(
     rgb_topic = source.get("reader_topics", {}).get("rgb")
     random = weights == "random"
     provenance = {
-        "software": "otas-logs",
-        "software_version": software_version(),
-        "command": "prompt",
-        "preset": preset.name,
-        "preset_config": preset.to_dict(),
-        "prompts": prompts.to_dict(),
+        **run_provenance(command="prompt", preset=preset, prompts=prompts, random_weights=random),
         "language_model": getattr(text, "model_id", ""),
         "refiner_model": refiner.model_id if refiner is not None else "none",
         "weights": weights,
         "random_weights": random,
-        **({"warning": RANDOM_WEIGHTS_WARNING.removeprefix("warning: ")} if random else {}),
         "input_file": request.annotated.name,
         "reader_topics": source.get("reader_topics"),
         "source_provenance": source,
@@ -231,7 +224,7 @@ def _token_batches(
                 f"{path}: {TOKENS_TOPIC} holds {msg.embed_dim}-d vectors of {msg.language_model!r}; "
                 f"the text encoder is {expected[0]!r} ({expected[1]}-d): use the encoder that annotated"
             )
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = stamp_of(msg)
         alignment, width, height = alignment_from_tokens(msg)
         rgb = None
         image = images_by_log_time.pop(raw.log_time_ns, None)
@@ -269,7 +262,7 @@ class _SchemaDecoders:
         if decoder is None:
             raise InputLogError(f"{ch.topic}: cannot decode {ch.schema_name} ({ch.message_encoding})")
         msg = decoder(raw.data)  # type: ignore[operator]
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = stamp_of(msg)
         if ch.schema_name.endswith("CompressedImage"):
             return stamp, images.compressed_to_rgb(msg)
         return stamp, images.image_to_rgb(msg)

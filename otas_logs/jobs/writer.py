@@ -97,12 +97,8 @@ class AnnotationWriter:
         if not self._thread.is_alive():
             return
         self._aborted = True
+        self._drain()
         with contextlib.suppress(queue.Full):
-            while True:
-                try:
-                    self._queue.get_nowait()
-                except queue.Empty:
-                    break
             self._queue.put_nowait(_DONE)
         self._thread.join(timeout=10.0)
 
@@ -123,11 +119,14 @@ class AnnotationWriter:
                 self._write(*item)
         except BaseException as err:  # handed to the model loop, which re-raises it
             self._error = err
-            while True:  # unblock a producer waiting on a full queue
-                try:
-                    self._queue.get_nowait()
-                except queue.Empty:
-                    break
+            self._drain()  # unblock a producer waiting on a full queue
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                self._queue.get_nowait()
+            except queue.Empty:
+                return
 
     def messages_for(self, annotation: FrameAnnotation) -> list[tuple[str, bytes]]:
         """A frame's messages, serialised (callable on the producer's thread, to share the work)."""

@@ -30,13 +30,7 @@ from otas_logs.models.preprocess import (
     short_side_size,
 )
 from otas_logs.models.runtime import Runtime
-from otas_logs.models.weights import (
-    WeightsSource,
-    announce_hub_download,
-    local_checkpoint,
-    missing_weights_error,
-    seeded,
-)
+from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
 
 __all__ = ["ClipEncoder", "build_clip", "read_openai_checkpoint"]
 
@@ -124,11 +118,11 @@ def build_clip(
     import open_clip  # noqa: PLC0415
 
     if source.kind == "hub":
-        try:
-            announce_hub_download(spec)
-            model = open_clip.create_model(spec.architecture, pretrained=spec.hub_id, force_quick_gelu=True)
-        except Exception as err:  # hub and network failures come in many types
-            raise missing_weights_error(spec, source, detail=f"{type(err).__name__}: {err}") from err
+        model = from_hub(
+            spec,
+            source,
+            lambda: open_clip.create_model(spec.architecture, pretrained=spec.hub_id, force_quick_gelu=True),
+        )
     else:
         with seeded(source.seed), _quiet_open_clip():
             model = open_clip.create_model(spec.architecture, pretrained=None, force_quick_gelu=True)

@@ -9,13 +9,7 @@ from otas_logs.models.catalog import ModelSpec
 from otas_logs.models.pos_embed import DINOV2_REG_RULE, PosEmbedRule, resize_grid_pos_embed
 from otas_logs.models.preprocess import IMAGENET_MEAN, IMAGENET_STD, check_image_batch, normalize, resize
 from otas_logs.models.runtime import Runtime
-from otas_logs.models.weights import (
-    WeightsSource,
-    announce_hub_download,
-    local_checkpoint,
-    missing_weights_error,
-    seeded,
-)
+from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
 
 __all__ = ["Dinov2Encoder", "build_dinov2", "load_meta_dinov2_checkpoint"]
 
@@ -73,11 +67,7 @@ def build_dinov2(
     import timm  # noqa: PLC0415  (heavy; only when a model is built)
 
     if source.kind == "hub":
-        try:
-            announce_hub_download(spec)
-            model = timm.create_model(spec.hub_id, pretrained=True, num_classes=0)
-        except Exception as err:  # hub and network failures come in many types
-            raise missing_weights_error(spec, source, detail=f"{type(err).__name__}: {err}") from err
+        model = from_hub(spec, source, lambda: timm.create_model(spec.hub_id, pretrained=True, num_classes=0))
     else:
         with seeded(source.seed):
             model = timm.create_model(spec.architecture, pretrained=False, num_classes=0)

@@ -17,13 +17,7 @@ from otas_logs.errors import ModelLoadError, ShapeError
 from otas_logs.models.catalog import ModelSpec
 from otas_logs.models.preprocess import IMAGENET_MEAN, IMAGENET_STD, check_image_batch, normalize, resize
 from otas_logs.models.runtime import Runtime
-from otas_logs.models.weights import (
-    WeightsSource,
-    announce_hub_download,
-    local_checkpoint,
-    missing_weights_error,
-    seeded,
-)
+from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
 
 __all__ = ["Sam2Embedding", "Sam2Refiner", "build_sam2_refiner"]
 
@@ -100,19 +94,14 @@ def build_sam2_refiner(
     from sam2.build_sam import build_sam2, build_sam2_hf  # noqa: PLC0415
 
     device = str(runtime.device)
-    try:
-        if source.kind == "hub":
-            announce_hub_download(spec)
-            model = build_sam2_hf(spec.hub_id, device=device)
-        elif source.kind == "dir":
-            model = build_sam2(spec.architecture, str(local_checkpoint(spec, source)), device=device)
-        else:
-            with seeded(source.seed):
-                model = build_sam2(spec.architecture, None, device=device)
-    except ModelLoadError:
-        raise
-    except Exception as err:  # hydra, hub and checkpoint failures come in many types
-        if source.kind == "hub":
-            raise missing_weights_error(spec, source, detail=f"{type(err).__name__}: {err}") from err
-        raise ModelLoadError(f"{spec.name}: cannot build SAM 2.1 from {source.describe()}: {err}") from err
+    if source.kind == "hub":
+        model = from_hub(spec, source, lambda: build_sam2_hf(spec.hub_id, device=device))
+    else:
+        checkpoint = str(local_checkpoint(spec, source)) if source.kind == "dir" else None
+        try:
+            with seeded(source.seed):  # only random initialisation draws from it
+                model = build_sam2(spec.architecture, checkpoint, device=device)
+        except Exception as err:  # hydra and checkpoint failures come in many types
+            what = f"{spec.name}: cannot build SAM 2.1 from {source.describe()}"
+            raise ModelLoadError(f"{what}: {err}") from err
     return Sam2Refiner(model, runtime, model_id=f"sam2/{spec.hub_id}", mask_logit=mask_logit)

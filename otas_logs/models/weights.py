@@ -5,9 +5,10 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import torch
 
@@ -18,6 +19,7 @@ __all__ = [
     "RANDOM_WEIGHTS_WARNING",
     "WeightsSource",
     "announce_hub_download",
+    "from_hub",
     "hub_cached",
     "local_checkpoint",
     "missing_weights_error",
@@ -26,6 +28,8 @@ __all__ = [
     "seeded",
     "warn_random_weights",
 ]
+
+T = TypeVar("T")
 
 RANDOM_WEIGHTS_WARNING = (
     "warning: --weights random: the models have seeded random weights; outputs check the pipeline "
@@ -109,6 +113,16 @@ def announce_hub_download(spec: ModelSpec) -> None:
             "(set HF_HUB_OFFLINE=1 to fail at once on machines without internet)",
             file=sys.stderr,
         )
+
+
+def from_hub(spec: ModelSpec, source: WeightsSource, create: Callable[[], T]) -> T:
+    """Build a model from the hub with ``create``; any hub or network failure becomes the
+    missing-weights error that names the hub id and both remedies."""
+    announce_hub_download(spec)
+    try:
+        return create()
+    except Exception as err:  # hub and network failures come in many types
+        raise missing_weights_error(spec, source, detail=f"{type(err).__name__}: {err}") from err
 
 
 def missing_weights_error(spec: ModelSpec, source: WeightsSource, detail: str) -> ModelLoadError:

@@ -3,27 +3,18 @@ and optional mask refinement with the frame's (once computed) refiner embedding.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import torch
 import torch.nn.functional as F
 
 from otas_logs.models.protocols import MaskRefiner
-from otas_logs.stages.prompting import BACKGROUND_LABEL, assign_classes
+from otas_logs.stages.prompting import BACKGROUND_LABEL
 
-__all__ = ["label_image", "refine_labels", "upsample_scores"]
+__all__ = ["refine_labels", "upsample_scores"]
 
 
 def upsample_scores(scores: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """(B, C, d, d) -> (B, C, height, width), bilinear, cell centres on pixel centres."""
     return F.interpolate(scores.float(), size=(height, width), mode="bilinear", align_corners=False)
-
-
-def label_image(
-    normalised: torch.Tensor, thresholds: Sequence[float], height: int, width: int
-) -> torch.Tensor:
-    """(B, C, d, d) normalised scores -> (B, height, width) uint8 labels (0 = background)."""
-    return assign_classes(upsample_scores(normalised, height, width), thresholds)
 
 
 def refine_labels(

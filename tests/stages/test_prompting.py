@@ -18,7 +18,7 @@ from otas_logs.stages.prompting import (
     normalise_scores,
     topic_safe,
 )
-from otas_logs.stages.refine import label_image, refine_labels
+from otas_logs.stages.refine import refine_labels, upsample_scores
 
 
 class TableText:
@@ -137,10 +137,10 @@ def test_topic_safe_names():
     assert topic_safe("  ") == "class"
 
 
-def test_label_image_upsamples_with_cell_centres_on_pixel_centres():
+def test_image_labels_are_upsampled_with_cell_centres_on_pixel_centres():
     grid = torch.zeros(1, 1, 4, 4)
     grid[..., 2:, :] = 1.0  # bottom half of the cells
-    labels = label_image(grid, (0.5,), 8, 12)
+    labels = assign_classes(upsample_scores(grid, 8, 12), (0.5,))
     assert labels.shape == (1, 8, 12)
     assert labels[0, :4].eq(0).all() and labels[0, 4:].eq(1).all()  # symmetric split, no half-cell shift
 
