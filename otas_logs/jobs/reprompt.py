@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import struct
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -20,27 +21,17 @@ import torch
 
 from otas_logs.config.preset import Preset
 from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
-from otas_logs.frames.buffers import stamp_of
 from otas_logs.jobs.annotate import PROVENANCE_RECORD, copy_extras
+from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed, TokenFrame
 from otas_logs.jobs.provenance import metadata_record, run_provenance
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
 from otas_logs.models.preprocess import to_image_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
 from otas_logs.progress import frame_progress
-from otas_logs.ros.typestore import ros2_typestore
-from otas_logs.sinks.annotations import (
-    PREFIX,
-    TOKENS_TOPIC,
-    TOKENS_TYPE,
-    AnnotationTopics,
-    FrameAnnotation,
-    alignment_from_tokens,
-)
+from otas_logs.sinks.annotations import PREFIX, TOKENS_TOPIC, AnnotationTopics, FrameAnnotation
 from otas_logs.sinks.atomic import atomic_output, check_output_path
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
-from otas_logs.sources import images
-from otas_logs.sources.raw_messages import RawMessage, iter_raw_messages
-from otas_logs.stages.alignment import FrameAlignment
+from otas_logs.sources.mcap_chunks import read_summary
 from otas_logs.stages.pipeline import score_alignment
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.stages.refine import refine_labels
@@ -53,7 +44,7 @@ class PromptRequest:
     annotated: Path
     out: Path
     overwrite: bool = False
-    batch_size: int = 32
+    batch_size: int = 8  # small batches keep the writer thread busy from the first frames on
     passthrough: bool = True  # False: only the camera stream, the tokens and the new annotations
 
 
@@ -71,20 +62,6 @@ class PromptReport:
             f"wrote {self.out}: {self.counts.passthrough} messages copied, "
             f"{sum(self.counts.annotations.values())} new annotation messages"
         )
-
-
-@dataclass(frozen=True)
-class _TokenFrame:
-    stamp_ns: int
-    log_time_ns: int
-    frame_id: str
-    alignment: FrameAlignment
-    image_size: tuple[int, int]  # (width, height)
-    rgb: np.ndarray | None  # None: the colour image is not in the log
-
-    def rgb_or_black(self) -> np.ndarray:
-        width, height = self.image_size
-        return self.rgb if self.rgb is not None else np.zeros((height, width, 3), dtype=np.uint8)
 
 
 def reprompt(
@@ -124,14 +101,18 @@ def reprompt(
 
     report = PromptReport(out=request.out)
     start = time.perf_counter()
+    source_log = AnnotatedInput(request.annotated, keep)
     with contextlib.ExitStack() as stack:
         tmp = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
         stream = stack.enter_context(open(tmp, "wb"))
         advance = stack.enter_context(frame_progress(None, "prompt"))
         mcap = Ros2McapWriter(stream)
+        for cid in sorted(source_log.kept):  # the input's ids, which its copied chunks refer to
+            mcap.add_foreign_topic(source_log.channels[cid], channel_id=cid)
+        feed = CopyFeed()
         writer = AnnotationWriter(
             mcap,
-            iter_raw_messages(request.annotated),
+            iter(feed),
             topics=topics,
             prompts=prompts,
             language_model=getattr(text, "model_id", ""),
@@ -139,20 +120,26 @@ def reprompt(
             keep_topic=keep,
             on_frame=advance,
             write_tokens=False,
+            queue_size=2 * request.batch_size,  # the writer works through one batch while the next is read
         )
         stack.callback(writer.abort)
+        stack.callback(feed.close)  # before the abort: a writer waiting on the feed is released
         expected = (getattr(text, "model_id", ""), int(getattr(text, "embed_dim", 0)))
-        for batch in _token_batches(request.annotated, rgb_topic, request.batch_size, expected):
+        if refiner is None:  # small tensors: the second core is the writer's
+            stack.enter_context(_intra_op_threads(1))
+        for batch in source_log.token_batches(
+            feed, rgb_topic, request.batch_size, expected, check_rgb=refiner is not None
+        ):
             for tf, (labels, sim) in zip(batch, _score(batch, prompts, text, refiner), strict=True):
                 annotation = FrameAnnotation(
                     tf.stamp_ns, tf.log_time_ns, tf.frame_id, tf.rgb_or_black(), tf.alignment, labels, sim
                 )
-                writer.submit(
-                    None, annotation, None, writer.messages_for(annotation)
-                )  # built here: 2 threads
+                # masks and similarity maps compressed here, the overlay drawn on the writer's thread
+                writer.submit(None, annotation, None, writer.chunk_for(annotation))
             report.frames += len(batch)
         if report.frames == 0:
             raise InputLogError(f"{request.annotated}: no {TOKENS_TOPIC} messages (annotate the log first)")
+        feed.close()
         report.counts = writer.close()
         copy_extras(mcap, request.annotated, skip=frozenset({PROVENANCE_RECORD}))
         mcap.add_metadata(PROVENANCE_RECORD, metadata_record(provenance))
@@ -161,8 +148,18 @@ def reprompt(
     return report
 
 
+@contextlib.contextmanager
+def _intra_op_threads(count: int) -> Iterator[None]:
+    previous = torch.get_num_threads()
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
 def _score(
-    batch: list[_TokenFrame], prompts: PromptSet, text: TextEncoder, refiner: MaskRefiner | None = None
+    batch: list[TokenFrame], prompts: PromptSet, text: TextEncoder, refiner: MaskRefiner | None = None
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Group frames of one size and grid, score them together (the same math as annotate).
 
@@ -200,85 +197,17 @@ def _refine(
     return refined
 
 
-def _token_batches(
-    path: Path, rgb_topic: str | None, size: int, expected: tuple[str, int]
-) -> Iterator[list[_TokenFrame]]:
-    """Tokens with their colour frames. annotate logs a frame's tokens at its image's log time, so
-    the image is found by log time and decoded only then; at most a few images are held."""
-    store = ros2_typestore()
-    decode = _SchemaDecoders()
-    images_by_log_time: dict[int, RawMessage] = {}
-    batch: list[_TokenFrame] = []
-    for raw in iter_raw_messages(path):
-        topic = raw.channel.topic
-        if rgb_topic is not None and topic == rgb_topic:
-            images_by_log_time[raw.log_time_ns] = raw
-            while len(images_by_log_time) > 16:  # tokens follow their image closely in log time
-                del images_by_log_time[next(iter(images_by_log_time))]
-            continue
-        if topic != TOKENS_TOPIC:
-            continue
-        msg = store.deserialize_cdr(raw.data, TOKENS_TYPE)
-        if (msg.language_model, int(msg.embed_dim)) != expected:
-            raise InputLogError(
-                f"{path}: {TOKENS_TOPIC} holds {msg.embed_dim}-d vectors of {msg.language_model!r}; "
-                f"the text encoder is {expected[0]!r} ({expected[1]}-d): use the encoder that annotated"
-            )
-        stamp = stamp_of(msg)
-        alignment, width, height = alignment_from_tokens(msg)
-        rgb = None
-        image = images_by_log_time.pop(raw.log_time_ns, None)
-        if image is not None:
-            image_stamp, rgb = decode.rgb(image)
-            rgb = rgb if image_stamp == stamp and rgb.shape[:2] == (height, width) else None
-        batch.append(
-            _TokenFrame(stamp, raw.log_time_ns, msg.header.frame_id, alignment, (width, height), rgb)
-        )
-        if len(batch) == size:
-            yield batch
-            batch = []
-    if batch:
-        yield batch
-
-
-class _SchemaDecoders:
-    """Decode camera messages with the schema stored in the file (ROS 1-derived ones keep seq)."""
-
-    def __init__(self) -> None:
-        from mcap_ros2.decoder import DecoderFactory  # noqa: PLC0415
-
-        self._factory = DecoderFactory()
-        self._decoders: dict[tuple[str, bytes], object] = {}
-
-    def rgb(self, raw: RawMessage) -> tuple[int, np.ndarray]:
-        from mcap.records import Schema  # noqa: PLC0415
-
-        ch = raw.channel
-        key = (ch.schema_name, ch.schema_data)
-        if key not in self._decoders:
-            schema = Schema(id=1, name=ch.schema_name, encoding=ch.schema_encoding, data=ch.schema_data)
-            self._decoders[key] = self._factory.decoder_for(ch.message_encoding, schema)
-        decoder = self._decoders[key]
-        if decoder is None:
-            raise InputLogError(f"{ch.topic}: cannot decode {ch.schema_name} ({ch.message_encoding})")
-        msg = decoder(raw.data)  # type: ignore[operator]
-        stamp = stamp_of(msg)
-        if ch.schema_name.endswith("CompressedImage"):
-            return stamp, images.compressed_to_rgb(msg)
-        return stamp, images.image_to_rgb(msg)
-
-
 def read_provenance(path: Path) -> dict:
     """The ``otas_provenance`` record of an annotated MCAP, JSON values decoded."""
-    from mcap.reader import make_reader  # noqa: PLC0415
-
     try:
-        with open(path, "rb") as stream:
-            for record in make_reader(stream).iter_metadata():
-                if record.name == PROVENANCE_RECORD:
-                    return {k: _maybe_json(v) for k, v in record.metadata.items()}
-    except Exception as err:  # mcap raises several types for damaged files
+        summary = read_summary(path)
+    except (OSError, ValueError, struct.error) as err:  # mcap's record readers raise these
         raise InputLogError(f"{path}: cannot read its metadata ({err})") from err
+    if summary is None:
+        raise InputLogError(f"{path}: no summary section (an incomplete file?); annotate the log again")
+    for record in summary.metadata:
+        if record.name == PROVENANCE_RECORD:
+            return {k: _maybe_json(v) for k, v in record.metadata.items()}
     raise InputLogError(f"{path}: not an otas-logs annotated MCAP (no {PROVENANCE_RECORD} metadata)")
 
 

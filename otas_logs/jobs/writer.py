@@ -17,15 +17,19 @@ from typing import Any
 from otas_logs.errors import OtasError
 from otas_logs.frames.records import Frame
 from otas_logs.ros.typestore import ros2_typestore
-from otas_logs.sinks.annotations import AnnotationTopics, FrameAnnotation, frame_messages
+from otas_logs.sinks.annotations import AnnotationTopics, FrameAnnotation, frame_messages, overlay_message
+from otas_logs.sinks.mcap_file import VerbatimChunk
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.raw_messages import RawMessage
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["AnnotationWriter", "WriteCounts"]
+__all__ = ["LANE_ANNOTATIONS", "LANE_INPUT", "LANE_TOKENS", "AnnotationWriter", "WriteCounts"]
 
 _DONE = object()
+# Copied input, annotations and tokens never share a chunk: re-prompting copies the input's chunks
+# whole, skips the old annotations' chunks without decompressing them and reads only the tokens.
+LANE_INPUT, LANE_ANNOTATIONS, LANE_TOKENS = "input", "annotations", "tokens"
 
 
 @dataclass
@@ -40,7 +44,7 @@ class AnnotationWriter:
     def __init__(
         self,
         mcap: Ros2McapWriter,
-        passthrough: Iterator[RawMessage],
+        passthrough: Iterator[RawMessage | VerbatimChunk],
         *,
         topics: AnnotationTopics,
         prompts: PromptSet | None,
@@ -56,7 +60,7 @@ class AnnotationWriter:
         self.keep_topic, self.on_frame = keep_topic, on_frame
         self.counts = WriteCounts()
         self._passthrough = passthrough
-        self._pending: RawMessage | None = None
+        self._pending: RawMessage | VerbatimChunk | None = None
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=queue_size)
         self._error: BaseException | None = None
         self._aborted = False
@@ -73,13 +77,14 @@ class AnnotationWriter:
         frame: Frame | None,
         annotation: FrameAnnotation,
         similarity_dxd: Any,
-        messages: list[tuple[str, bytes]] | None = None,
+        chunk: VerbatimChunk | None = None,
     ) -> None:
-        """Queue one frame; ``messages`` (from :meth:`messages_for`) skips building them here."""
+        """Queue one frame. A ``chunk`` from :meth:`chunk_for`, made on the caller's thread, shares
+        the work; without one the messages are built here."""
         self._raise_if_failed()
         while True:  # a bounded put that notices a writer failure instead of blocking forever
             try:
-                self._queue.put((frame, annotation, similarity_dxd, messages), timeout=0.5)
+                self._queue.put((frame, annotation, similarity_dxd, chunk), timeout=0.5)
                 return
             except queue.Full:
                 self._raise_if_failed()
@@ -128,23 +133,49 @@ class AnnotationWriter:
             except queue.Empty:
                 return
 
-    def messages_for(self, annotation: FrameAnnotation) -> list[tuple[str, bytes]]:
+    def messages_for(
+        self, annotation: FrameAnnotation, *, overlay: bool = True
+    ) -> list[tuple[str, bytes | memoryview]]:
         """A frame's messages, serialised (callable on the producer's thread, to share the work)."""
         built = frame_messages(
-            annotation, self.topics, self.prompts, self.language_model, tokens=self.write_tokens
+            annotation,
+            self.topics,
+            self.prompts,
+            self.language_model,
+            tokens=self.write_tokens,
+            overlay=overlay,
         )
-        return [(topic, bytes(self._store.serialize_cdr(msg, self._types[topic]))) for topic, msg in built]
+        return self._serialised(built)
+
+    def chunk_for(self, annotation: FrameAnnotation) -> VerbatimChunk:
+        """A frame's masks and similarity maps as one compressed chunk, built on the caller's thread;
+        the writer adds the overlay. Re-prompting shares its work between two threads this way."""
+        messages = self.messages_for(annotation, overlay=False)
+        return self.mcap.encode_chunk(messages, log_time_ns=annotation.log_time_ns)
+
+    def _serialised(self, built: list[tuple[str, Any]]) -> list[tuple[str, bytes | memoryview]]:
+        # serialize_cdr's buffers are the messages' own (no copy): megabytes per frame
+        return [(topic, self._store.serialize_cdr(msg, self._types[topic])) for topic, msg in built]
 
     def _write(
         self,
         frame: Frame | None,
         annotation: FrameAnnotation,
         similarity_dxd: Any,
-        messages: list[tuple[str, bytes]] | None,
+        chunk: VerbatimChunk | None,
     ) -> None:
         self._copy_until(annotation.log_time_ns)
-        for topic, data in messages if messages is not None else self.messages_for(annotation):
-            self.mcap.write_raw(topic, data, log_time_ns=annotation.log_time_ns)
+        if chunk is None:
+            messages = self.messages_for(annotation)
+        else:  # the caller's chunk of class topics, then the overlay: the JPEG is this thread's share
+            self.mcap.write_chunk(chunk)
+            for channel_id, entries in chunk.index.items():
+                topic = self.mcap.topic_of(channel_id)
+                self.counts.annotations[topic] = self.counts.annotations.get(topic, 0) + len(entries)
+            messages = self._serialised(overlay_message(annotation, self.topics, self.prompts))
+        for topic, data in messages:
+            lane = LANE_TOKENS if topic == self.topics.tokens else LANE_ANNOTATIONS
+            self.mcap.write_raw(topic, data, log_time_ns=annotation.log_time_ns, lane=lane)
             self.counts.annotations[topic] = self.counts.annotations.get(topic, 0) + 1
         if self.recording is not None and frame is not None:
             self.recording.log_frame(frame, annotation.labels, similarity_dxd)
@@ -161,6 +192,10 @@ class AnnotationWriter:
             if log_time_ns is not None and raw.log_time_ns > log_time_ns:
                 return
             self._pending = None
+            if isinstance(raw, VerbatimChunk):  # pre-filtered by whoever read it
+                self.mcap.write_chunk(raw)
+                self.counts.passthrough += raw.message_count
+                continue
             if not self.keep_topic(raw.channel.topic):
                 continue
             if not self.mcap.has_topic(raw.channel.topic):
@@ -171,5 +206,6 @@ class AnnotationWriter:
                 log_time_ns=raw.log_time_ns,
                 publish_time_ns=raw.publish_time_ns,
                 sequence=raw.sequence,
+                lane=LANE_INPUT,
             )
             self.counts.passthrough += 1

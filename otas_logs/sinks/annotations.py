@@ -18,7 +18,7 @@ import numpy as np
 
 from otas_logs.ros import messages as msgs
 from otas_logs.ros.typestore import ros2_typestore
-from otas_logs.sinks.overlay import encode_jpeg, overlay_labels
+from otas_logs.sinks.overlay import overlay_jpeg
 from otas_logs.stages.alignment import FrameAlignment
 from otas_logs.stages.prompting import PromptSet
 
@@ -122,8 +122,10 @@ def frame_messages(
     language_model: str,
     *,
     tokens: bool = True,
+    overlay: bool = True,
 ) -> list[tuple[str, Any]]:
-    """The (topic, message) pairs of one annotated frame (``tokens=False``: re-prompting keeps them)."""
+    """The (topic, message) pairs of one annotated frame (``tokens=False``: re-prompting keeps them;
+    ``overlay=False``: the caller draws it with :func:`overlay_message`, e.g. on another thread)."""
     height, width = a.rgb.shape[:2]
     out: list[tuple[str, Any]] = []
     if prompts is not None and a.labels is not None and a.similarity is not None:
@@ -134,12 +136,21 @@ def frame_messages(
             out.append((topics.similarity(name), msgs.image_msg(a.stamp_ns, a.frame_id, sim, "32FC1")))
         if topics.multi_class:
             out.append((topics.labels, msgs.image_msg(a.stamp_ns, a.frame_id, a.labels, "mono8")))
-        colors = [c.color for c in prompts.classes]
-        jpeg = encode_jpeg(overlay_labels(a.rgb, a.labels, colors))
-        out.append((topics.overlay, msgs.compressed_image_msg(a.stamp_ns, a.frame_id, jpeg, "jpeg")))
+        if overlay:
+            out += overlay_message(a, topics, prompts)
     if tokens:
         msg = tokens_msg(
             a.stamp_ns, a.frame_id, a.alignment, image_size=(width, height), model=language_model
         )
         out.append((topics.tokens, msg))
     return out
+
+
+def overlay_message(
+    a: FrameAnnotation, topics: AnnotationTopics, prompts: PromptSet | None
+) -> list[tuple[str, Any]]:
+    """The frame's ``/otas/overlay/compressed`` message (none without prompts)."""
+    if prompts is None or a.labels is None:
+        return []
+    jpeg = overlay_jpeg(a.rgb, a.labels, [c.color for c in prompts.classes])
+    return [(topics.overlay, msgs.compressed_image_msg(a.stamp_ns, a.frame_id, jpeg, "jpeg"))]

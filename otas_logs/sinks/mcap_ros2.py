@@ -10,12 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import IO, Any
 
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
 from otas_logs import __version__
 from otas_logs.errors import SchemaError
 from otas_logs.ros.msgdef import rosbag2_message_definition
 from otas_logs.ros.typestore import ros2_typestore
+from otas_logs.sinks.mcap_file import McapFileWriter, VerbatimChunk, encode_chunk
 
 __all__ = ["QOS_DEFAULT", "QOS_LATCHED", "Ros2McapWriter"]
 
@@ -51,7 +52,8 @@ class Ros2McapWriter:
         chunk_size: int = 1024 * 1024,
         compression: CompressionType = CompressionType.LZ4,
     ) -> None:
-        self._writer = Writer(stream, chunk_size=chunk_size, compression=compression)
+        self._writer = McapFileWriter(stream, chunk_size=chunk_size, compression=compression)
+        self._compression = compression
         self._writer.start(profile="ros2", library=f"otas-logs {__version__}")
         self._schemas: dict[str, int] = {}
         self._foreign_schemas: dict[tuple[str, str, bytes], int] = {}
@@ -65,15 +67,15 @@ class Ros2McapWriter:
         schema_id = self._schemas.get(type_name)
         if schema_id is None:
             text = rosbag2_message_definition(type_name, self._store)
-            schema_id = self._writer.register_schema(type_name, "ros2msg", text.encode())
+            schema_id = self._writer.add_schema(type_name, "ros2msg", text.encode())
             self._schemas[type_name] = schema_id
-        channel_id = self._writer.register_channel(
-            topic, "cdr", schema_id, metadata={"offered_qos_profiles": qos}
-        )
+        channel_id = self._writer.add_channel(topic, "cdr", schema_id, {"offered_qos_profiles": qos})
         self._topics[topic] = _Topic(channel_id, type_name)
 
-    def add_foreign_topic(self, channel: Any) -> None:
-        """Declare a topic copied from another log (a ``RawChannel``): its own schema and metadata."""
+    def add_foreign_topic(self, channel: Any, *, channel_id: int | None = None) -> None:
+        """Declare a topic copied from another log (a ``RawChannel``): its own schema and metadata.
+
+        ``channel_id`` keeps the id it had there, which verbatim chunks of that log need."""
         if channel.topic in self._topics:
             raise SchemaError(f"topic {channel.topic!r} declared twice")
         schema_id = 0  # schemaless channels keep schema id 0
@@ -81,10 +83,10 @@ class Ros2McapWriter:
             key = (channel.schema_name, channel.schema_encoding, channel.schema_data)
             schema_id = self._foreign_schemas.get(key, 0)
             if not schema_id:
-                schema_id = self._writer.register_schema(*key)
+                schema_id = self._writer.add_schema(*key)
                 self._foreign_schemas[key] = schema_id
-        channel_id = self._writer.register_channel(
-            channel.topic, channel.message_encoding, schema_id, metadata=channel.metadata
+        channel_id = self._writer.add_channel(
+            channel.topic, channel.message_encoding, schema_id, channel.metadata, channel_id=channel_id
         )
         self._topics[channel.topic] = _Topic(channel_id, channel.schema_name)
 
@@ -107,20 +109,43 @@ class Ros2McapWriter:
         log_time_ns: int,
         publish_time_ns: int | None = None,
         sequence: int = 0,
+        lane: str = "",
     ) -> None:
-        """Write already serialised bytes; log and publish times are explicit, never the clock."""
+        """Write already serialised bytes; log and publish times are explicit, never the clock.
+
+        Messages of different ``lane`` values never share a chunk."""
         entry = self._topic(topic)
         publish = log_time_ns if publish_time_ns is None else publish_time_ns
         self._writer.add_message(
-            entry.channel_id, log_time=log_time_ns, data=data, publish_time=publish, sequence=sequence
+            entry.channel_id,
+            log_time=log_time_ns,
+            publish_time=publish,
+            sequence=sequence,
+            data=data,
+            lane=lane,
         )
+
+    def encode_chunk(self, messages: list[tuple[str, bytes]], *, log_time_ns: int) -> VerbatimChunk:
+        """Serialised messages of declared topics as one finished chunk (callable on any thread,
+        for :meth:`write_chunk` on the writing one)."""
+        return encode_chunk(
+            [(self._topic(t).channel_id, log_time_ns, log_time_ns, 0, data) for t, data in messages],
+            self._compression,
+        )
+
+    def topic_of(self, channel_id: int) -> str:
+        return next(t for t, entry in self._topics.items() if entry.channel_id == channel_id)
+
+    def write_chunk(self, chunk: VerbatimChunk) -> None:
+        """Copy a chunk of another log unchanged (its topics declared with their ids there)."""
+        self._writer.add_chunk(chunk)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self._writer.add_metadata(name, data)
 
     def add_attachment(self, name: str, media_type: str, data: bytes, *, log_time_ns: int) -> None:
         self._writer.add_attachment(
-            create_time=log_time_ns, log_time=log_time_ns, name=name, media_type=media_type, data=data
+            name=name, media_type=media_type, data=data, log_time=log_time_ns, create_time=log_time_ns
         )
 
     def finish(self) -> None:

@@ -118,11 +118,16 @@ def mcap_extras(path: str | Path) -> tuple[list, list]:
     """The metadata and attachment records of an MCAP file (empty for other containers)."""
     from mcap.reader import make_reader  # noqa: PLC0415
 
+    from otas_logs.sources.mcap_chunks import read_summary  # noqa: PLC0415
+
     path = Path(path)
     if detect_log_format(path) is not LogFormat.MCAP:
         return [], []
     try:
-        with open(path, "rb") as stream:
+        summary = read_summary(path)  # from the summary's indexes: no scan of the chunk indexes
+        if summary is not None:
+            return list(summary.metadata), list(summary.attachments)
+        with open(path, "rb") as stream:  # no summary: mcap scans the data section
             reader = make_reader(stream)
             return list(reader.iter_metadata()), list(reader.iter_attachments())
     except Exception:

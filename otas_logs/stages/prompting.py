@@ -14,6 +14,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from otas_logs.config.classes import ClassesFile
@@ -195,6 +196,9 @@ def normalise_scores(scores: torch.Tensor, mode: str, min_range: float = 0.05) -
 def assign_classes(normalised: torch.Tensor, thresholds: Sequence[float]) -> torch.Tensor:
     """(B, C, ...) normalised scores -> (B, ...) uint8 labels, 0 where no class passes."""
     if normalised.shape[1] == 1:  # one class: the same result without the argmax temporaries
+        if normalised.device.type == "cpu":  # numpy's comparison is ~5x torch's on one CPU thread
+            above = normalised[:, 0].contiguous().numpy() > float(thresholds[0])
+            return torch.from_numpy(above.view(np.uint8))
         return (normalised[:, 0] > float(thresholds[0])).to(torch.uint8)
     limit = torch.tensor(thresholds, device=normalised.device, dtype=normalised.dtype)
     limit = limit.view(1, -1, *([1] * (normalised.ndim - 2)))

@@ -3,9 +3,11 @@ and optional mask refinement with the frame's (once computed) refiner embedding.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
+from otas_logs.errors import ShapeError
 from otas_logs.models.protocols import MaskRefiner
 from otas_logs.stages.prompting import BACKGROUND_LABEL
 
@@ -14,7 +16,19 @@ __all__ = ["refine_labels", "upsample_scores"]
 
 def upsample_scores(scores: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """(B, C, d, d) -> (B, C, height, width), bilinear, cell centres on pixel centres."""
-    return F.interpolate(scores.float(), size=(height, width), mode="bilinear", align_corners=False)
+    if scores.ndim != 4:
+        raise ShapeError("scores", "(B, C, d, d)", tuple(scores.shape))
+    if scores.device.type != "cpu":
+        return F.interpolate(scores.float(), size=(height, width), mode="bilinear", align_corners=False)
+    # OpenCV's INTER_LINEAR is the same half-pixel bilinear rule (to ~1e-6) at 3x torch's speed
+    # on one thread; CPU runs are the ones where image-sized maps cost.
+    import cv2  # noqa: PLC0415
+
+    source = scores.detach().float().contiguous().numpy()
+    out = np.empty((*source.shape[:2], height, width), dtype=np.float32)
+    for b, c in np.ndindex(*source.shape[:2]):
+        cv2.resize(source[b, c], (width, height), dst=out[b, c], interpolation=cv2.INTER_LINEAR)
+    return torch.from_numpy(out)
 
 
 def refine_labels(

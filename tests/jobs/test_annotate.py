@@ -10,50 +10,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
 
 from otas_logs.cli import main
 from otas_logs.ros.msgdef import split_message_definition
-
-RANDOM = ["--weights", "random", "--device", "cpu", "--no-refine"]
-CAMERA = "/camera/color/image_raw"
-
-
-def _stamp(header):
-    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
-
-
-def _decoded(path, topics=None):
-    with open(path, "rb") as stream:
-        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-        return list(reader.iter_decoded_messages(topics=topics))
-
-
-def _raw(path):
-    with open(path, "rb") as stream:
-        reader = make_reader(stream)
-        return [(c.topic, m.log_time, m.publish_time, bytes(m.data)) for _, c, m in reader.iter_messages()]
-
-
-def _metadata(path):
-    with open(path, "rb") as stream:
-        return {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
-
-
-@pytest.fixture(scope="module")
-def annotated(sample_bag, tmp_path_factory):
-    out_dir = tmp_path_factory.mktemp("annotate")
-    out, rrd = out_dir / "run.otas.mcap", out_dir / "run.rrd"
-    args = ["annotate", str(sample_bag), "-o", str(out), "--rrd", str(rrd), *RANDOM]
-    assert main([*args, "--prompt", "gravel road", "--negative", "sky", "--batch-size", "5"]) == 0
-    return out, rrd
+from tests.jobs._mcap import CAMERA, RANDOM, decoded, header_ns, metadata, raw
 
 
 def test_annotation_topics_follow_the_input_frames(sample_bag, annotated):
     out, _ = annotated
     inputs = {
-        _stamp(msg.header): (m.log_time, msg.header.frame_id)
-        for _, _, m, msg in _decoded(sample_bag, [CAMERA])
+        header_ns(msg.header): (m.log_time, msg.header.frame_id)
+        for _, _, m, msg in decoded(sample_bag, [CAMERA])
     }
     topics = [
         "/otas/gravel_road/mask",
@@ -62,8 +29,8 @@ def test_annotation_topics_follow_the_input_frames(sample_bag, annotated):
         "/otas/tokens",
     ]
     by_topic = {t: [] for t in topics}
-    for _, channel, message, msg in _decoded(out, topics):
-        by_topic[channel.topic].append((_stamp(msg.header), message.log_time, msg.header.frame_id, msg))
+    for _, channel, message, msg in decoded(out, topics):
+        by_topic[channel.topic].append((header_ns(msg.header), message.log_time, msg.header.frame_id, msg))
     for topic, rows in by_topic.items():
         assert len(rows) == len(inputs) == 12, topic
         for stamp, log_time, frame_id, _ in rows:
@@ -84,9 +51,9 @@ def test_passthrough_is_byte_identical_per_message(sample_bag, annotated):
     from collections import Counter
 
     out, _ = annotated
-    written = _raw(out)
+    written = raw(out)
     copied = Counter(row for row in written if not row[0].startswith("/otas/"))
-    assert copied == Counter(_raw(sample_bag))  # every input message exactly once, bytes and times equal
+    assert copied == Counter(raw(sample_bag))  # every input message exactly once, bytes and times equal
     with open(out, "rb") as stream:  # and the file itself is in log-time order
         times = [m.log_time for _, _, m in make_reader(stream).iter_messages(log_time_order=False)]
     assert times == sorted(times)
@@ -119,7 +86,7 @@ def test_rosbags_decodes_every_output_topic_from_the_schema_texts_alone(annotate
         for schema, channel, message in reader.iter_messages():
             if channel.topic.startswith("/otas/"):
                 msg = store.deserialize_cdr(message.data, schema.name)
-                assert _stamp(msg.header) > 0
+                assert header_ns(msg.header) > 0
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts == dict.fromkeys(
         [
@@ -167,9 +134,9 @@ def test_the_recording_verifies_and_has_the_camera_entities(annotated):
     assert "/otas/provenance" in timelines
 
 
-def test_provenance_metadata(annotated, sample_bag):
+def test_provenancemetadata(annotated, sample_bag):
     out, _ = annotated
-    meta = _metadata(out)["otas_provenance"]
+    meta = metadata(out)["otas_provenance"]
     assert meta["random_weights"] == "true" and "not segmentation results" in meta["warning"]
     assert meta["preset"] == "small" and meta["input_file"] == sample_bag.name
     assert json.loads(meta["prompts"])["classes"][0]["positive"] == ["gravel road"]
@@ -183,7 +150,7 @@ def test_no_passthrough_writes_only_the_camera_stream_and_annotations(sample_bag
         main(["annotate", str(sample_bag), "-o", str(out), *RANDOM, "--prompt", "road", "--no-passthrough"])
         == 0
     )
-    topics = {t for t, *_ in _raw(out)}
+    topics = {t for t, *_ in raw(out)}
     assert topics == {
         CAMERA,
         "/camera/color/camera_info",
@@ -204,13 +171,13 @@ def test_multi_class_from_a_classes_file_and_reprompting_matches(sample_bag, tmp
     assert main(["annotate", str(sample_bag), "-o", str(out), *RANDOM, "--classes", str(classes)]) == 0
     assert main(["prompt", str(out), "-o", str(again), *RANDOM, "--classes", str(classes)]) == 0
     first = {
-        (c.topic, _stamp(msg.header)): bytes(msg.data)
-        for _, c, _, msg in _decoded(out)
+        (c.topic, header_ns(msg.header)): bytes(msg.data)
+        for _, c, _, msg in decoded(out)
         if "/otas/" in c.topic and c.topic != "/otas/tokens"
     }
     second = {
-        (c.topic, _stamp(msg.header)): bytes(msg.data)
-        for _, c, _, msg in _decoded(again)
+        (c.topic, header_ns(msg.header)): bytes(msg.data)
+        for _, c, _, msg in decoded(again)
         if "/otas/" in c.topic and c.topic != "/otas/tokens"
     }
     labels = [k for k in first if k[0] == "/otas/labels"]
@@ -218,19 +185,7 @@ def test_multi_class_from_a_classes_file_and_reprompting_matches(sample_bag, tmp
     for key, data in first.items():
         if key[0] != "/otas/overlay/compressed":  # JPEG bytes may differ by encoder state; masks may not
             assert second[key] == data, key
-    assert _metadata(again)["otas_provenance"]["command"] == "prompt"
-
-
-def test_reprompting_with_new_prompts_replaces_the_old_masks(annotated, tmp_path):
-    out, _ = annotated
-    new = tmp_path / "puddle.mcap"
-    assert (
-        main(["prompt", str(out), "-o", str(new), *RANDOM, "--prompt", "puddle", "--negative", "road"]) == 0
-    )
-    topics = {t for t, *_ in _raw(new)}
-    assert (
-        "/otas/puddle/mask" in topics and "/otas/gravel_road/mask" not in topics and "/otas/tokens" in topics
-    )
+    assert metadata(again)["otas_provenance"]["command"] == "prompt"
 
 
 def test_an_interrupted_run_leaves_nothing(sample_bag, tmp_path, monkeypatch):
@@ -293,19 +248,21 @@ def test_ros_bags_are_annotated_with_passthrough(fixture, request, tmp_path):
     out = tmp_path / "bag.mcap"
     assert main(["annotate", str(bag), "-o", str(out), *RANDOM, "--prompt", "road", "--max-frames", "3"]) == 0
     counts = {}
-    for _, channel, _, _ in _decoded(out):
+    for _, channel, _, _ in decoded(out):
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts["/otas/road/mask"] == 3 and counts[CAMERA] == 12 and counts["/tf"] > 12
     again = tmp_path / "again.mcap"  # ROS 1-derived schemas keep header seq: prompt must decode them
     assert main(["prompt", str(out), "-o", str(again), *RANDOM, "--prompt", "road"]) == 0
-    first = {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(out, ["/otas/road/mask"])}
-    assert first == {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(again, ["/otas/road/mask"])}
-    overlays = [msg for *_, msg in _decoded(again, ["/otas/overlay/compressed"])]
+    first = {header_ns(msg.header): bytes(msg.data) for *_, msg in decoded(out, ["/otas/road/mask"])}
+    assert first == {
+        header_ns(msg.header): bytes(msg.data) for *_, msg in decoded(again, ["/otas/road/mask"])
+    }
+    overlays = [msg for *_, msg in decoded(again, ["/otas/overlay/compressed"])]
     assert len(overlays) == 3
 
 
 def test_masks_do_not_depend_on_the_batch_size(sample_bag, tmp_path):
-    """k = 4 with batches of 3 in annotate and of 32 in prompt: the same bits."""
+    """k = 4 with batches of 3 in annotate and of 8 in prompt: the same bits."""
     out, again = tmp_path / "k4.mcap", tmp_path / "k4p.mcap"
     k4 = ["--set", "alignment.clusters=4", "--set", "alignment.pca_components=4"]
     assert (
@@ -328,10 +285,10 @@ def test_masks_do_not_depend_on_the_batch_size(sample_bag, tmp_path):
         == 0
     )
     assert main(["prompt", str(out), "-o", str(again), *RANDOM, "--prompt", "road", "--negative", "sky"]) == 0
-    first = {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(out, ["/otas/road/mask"])}
-    second = {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(again, ["/otas/road/mask"])}
+    first = {header_ns(msg.header): bytes(msg.data) for *_, msg in decoded(out, ["/otas/road/mask"])}
+    second = {header_ns(msg.header): bytes(msg.data) for *_, msg in decoded(again, ["/otas/road/mask"])}
     assert len(first) == 12 and first == second
-    meta = _metadata(again)["otas_provenance"]
+    meta = metadata(again)["otas_provenance"]
     assert json.loads(meta["preset_config"])["alignment"]["clusters"] == 4  # the annotating preset was used
 
 
@@ -354,34 +311,9 @@ def test_oracle_masks_in_the_output_match_the_ground_truth_topic(sample_bag, tmp
     report = annotate(AnnotateRequest(sample_bag, out), load_preset("small", refine=False), encoders, prompts)
     assert report.frames == 12
     pred, gt = [], []
-    for _, _, _, msg in _decoded(out, ["/otas/road/mask"]):
+    for _, _, _, msg in decoded(out, ["/otas/road/mask"]):
         pred.append(np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width) == 255)
-        gt.append(bag.semantic[_stamp(msg.header)] == ROAD)
+        gt.append(bag.semantic[header_ns(msg.header)] == ROAD)
     pred, gt = np.stack(pred), np.stack(gt)
     iou = np.logical_and(pred, gt).sum() / np.logical_or(pred, gt).sum()
     assert iou >= 0.9, iou
-
-
-def test_refined_reprompting_matches_refined_annotation(sample_bag, tmp_path):
-    """With SAM 2.1 (random Hiera-T): prompt re-encodes the frames and refines exactly as annotate."""
-    w = ["--weights", "random", "--device", "cpu"]
-    out, again, slim = tmp_path / "r.mcap", tmp_path / "rp.mcap", tmp_path / "slim.mcap"
-    common = ["--prompt", "road", "--negative", "sky"]
-    assert main(["annotate", str(sample_bag), "-o", str(out), *w, *common, "--max-frames", "2"]) == 0
-    assert main(["prompt", str(out), "-o", str(again), *w, *common]) == 0
-    first = {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(out, ["/otas/road/mask"])}
-    second = {_stamp(msg.header): bytes(msg.data) for *_, msg in _decoded(again, ["/otas/road/mask"])}
-    assert len(first) == 2 and first == second
-    assert (
-        json.loads(_metadata(again)["otas_provenance"]["preset_config"])["refine"]["refiner"]
-        == "sam2.1_hiera_t"
-    )
-    assert main(["prompt", str(out), "-o", str(slim), *RANDOM, *common, "--no-passthrough"]) == 0
-    assert {t for t, *_ in _raw(slim)} == {
-        CAMERA,
-        "/camera/color/camera_info",
-        "/otas/tokens",
-        "/otas/road/mask",
-        "/otas/road/similarity",
-        "/otas/overlay/compressed",
-    }

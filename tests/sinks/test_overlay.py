@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from otas_logs.errors import ShapeError
-from otas_logs.sinks.overlay import encode_jpeg, overlay_labels
+from otas_logs.sinks.overlay import encode_jpeg, overlay_jpeg, overlay_labels
 
 
 def test_overlay_blends_class_pixels_only():
@@ -33,3 +33,12 @@ def test_jpeg_round_trip_keeps_orientation_and_channels():
     decoded = cv2.imdecode(np.frombuffer(encode_jpeg(rgb, 95), np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1]
     assert decoded.shape == rgb.shape
     assert decoded[8, 2, 0] > 200 and decoded[8, 2, 2] < 60 and decoded[8, 20].max() < 40
+
+
+def test_overlay_jpeg_is_the_overlay_encoded():
+    rgb = np.full((32, 48, 3), 128, np.uint8)
+    labels = np.zeros((32, 48), np.uint8)
+    labels[:, 24:] = 1
+    overlay = overlay_labels(rgb, labels, [(255, 0, 0)])
+    decoded = cv2.imdecode(np.frombuffer(overlay_jpeg(rgb, labels, [(255, 0, 0)], quality=95), np.uint8), 1)
+    assert np.abs(decoded[:, :, ::-1].astype(int) - overlay).mean() < 3  # channel order kept

@@ -46,3 +46,14 @@ def test_align_tokens_refuses_mismatched_batches():
     config = AlignmentConfig(grid_size=4, clusters=2, pca_components=2)
     with pytest.raises(ShapeError):
         align_tokens(torch.randn(2, 4, 4, 8), torch.randn(3, 4, 4, 8), config)
+
+
+@pytest.mark.parametrize("size", [(480, 640), (13, 3), (16, 16)])
+def test_the_cpu_upsampling_is_torch_bilinear(size):
+    """CPU score maps are resized with OpenCV (faster); it must be torch's half-pixel bilinear rule."""
+    import torch.nn.functional as F
+
+    grid = torch.rand(2, 3, 5, 7, generator=torch.Generator().manual_seed(0))
+    expected = F.interpolate(grid, size=size, mode="bilinear", align_corners=False)
+    got = upsample_scores(grid, *size)
+    assert got.shape == expected.shape and torch.allclose(got, expected, atol=1e-5)

@@ -1,0 +1,196 @@
+"""One pass over an annotated MCAP for ``prompt``: its token frames, and its chunks for the copy.
+
+The chunks are read once, in file order. A chunk of dropped topics only (the old annotations) is
+skipped without decompressing it; a chunk of kept topics only is handed to the writer verbatim; a
+mixed one (logs written before chunks were kept apart) is split into its kept messages. Colour
+images and tokens are decoded from the chunks on the way.
+"""
+
+from __future__ import annotations
+
+import queue
+import struct
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from otas_logs.errors import InputLogError
+from otas_logs.frames.buffers import stamp_of
+from otas_logs.ros.typestore import ros2_typestore
+from otas_logs.sinks.annotations import TOKENS_TOPIC, TOKENS_TYPE, alignment_from_tokens
+from otas_logs.sinks.mcap_file import VerbatimChunk
+from otas_logs.sources import images
+from otas_logs.sources.mcap_chunks import ChunkMessage, iter_chunks, read_summary
+from otas_logs.sources.raw_messages import RawChannel, RawMessage
+from otas_logs.stages.alignment import FrameAlignment
+
+__all__ = ["AnnotatedInput", "CopyFeed", "TokenFrame"]
+
+_END = object()
+
+
+@dataclass(frozen=True)
+class TokenFrame:
+    stamp_ns: int
+    log_time_ns: int
+    frame_id: str
+    alignment: FrameAlignment
+    image_size: tuple[int, int]  # (width, height)
+    rgb: np.ndarray | None  # None: the colour image is not in the log
+
+    def rgb_or_black(self) -> np.ndarray:
+        width, height = self.image_size
+        return self.rgb if self.rgb is not None else np.zeros((height, width, 3), dtype=np.uint8)
+
+
+class CopyFeed:
+    """What the writer thread copies, in file order: put by the reading loop, iterated by the writer.
+
+    Unbounded on purpose: the writer only takes items up to the frames already submitted, so the
+    reader must never wait for it; a batch of frames bounds what is queued."""
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+
+    def put(self, item: RawMessage | VerbatimChunk) -> None:
+        self._queue.put(item)
+
+    def close(self) -> None:
+        self._queue.put(_END)
+
+    def __iter__(self) -> Iterator[RawMessage | VerbatimChunk]:
+        while (item := self._queue.get()) is not _END:
+            yield item
+
+
+class AnnotatedInput:
+    """The channels of an annotated MCAP (from its summary) and which of them are copied."""
+
+    def __init__(self, path: Path, keep_topic: Callable[[str], bool]) -> None:
+        self.path = path
+        self.channels = _channels(path)
+        self.kept = frozenset(cid for cid, ch in self.channels.items() if keep_topic(ch.topic))
+        self._ids = {ch.topic: cid for cid, ch in self.channels.items()}
+        self._store, self._decode = ros2_typestore(), _SchemaDecoders()
+
+    def channel_id(self, topic: str | None) -> int | None:
+        return self._ids.get(topic) if topic is not None else None
+
+    def token_batches(
+        self,
+        feed: CopyFeed,
+        rgb_topic: str | None,
+        size: int,
+        expected: tuple[str, int],
+        *,
+        check_rgb: bool = False,
+    ) -> Iterator[list[TokenFrame]]:
+        """Token frames in batches of ``size``; every chunk up to a batch's last frame is in the
+        feed before the batch is yielded. annotate logs a frame's tokens at its image's log time.
+
+        Chunks with tokens are CRC-checked, and with ``check_rgb`` (refinement, which reads the
+        images) chunks with colour images too; chunks copied verbatim keep their CRC for later."""
+        rgb_id, tokens_id = self.channel_id(rgb_topic), self.channel_id(TOKENS_TOPIC)
+        decoded = {rgb_id, tokens_id} - {None}
+        checked = {tokens_id, rgb_id if check_rgb else None} - {None}
+        images_by_log_time: dict[int, ChunkMessage] = {}
+        batch: list[TokenFrame] = []
+        for chunk in iter_chunks(self.path):
+            ids = chunk.channel_ids
+            if ids is not None and ids.isdisjoint(self.kept | decoded):
+                continue  # old annotations: never decompressed
+            opened = chunk.open(validate_crc=ids is None or not ids.isdisjoint(checked))
+            if opened.only_messages and all(m.channel_id in self.kept for m in opened.messages):
+                feed.put(VerbatimChunk(chunk.chunk, opened.index()))  # type: ignore[arg-type]
+            else:
+                for m in opened.messages:
+                    if m.channel_id in self.kept:
+                        feed.put(self._raw(m))
+            for m in opened.messages:
+                if m.channel_id == rgb_id:
+                    images_by_log_time[m.log_time_ns] = m
+                    while len(images_by_log_time) > 16:  # tokens follow their image closely
+                        del images_by_log_time[next(iter(images_by_log_time))]
+                elif m.channel_id == tokens_id:
+                    image = images_by_log_time.pop(m.log_time_ns, None)
+                    batch.append(self._token_frame(m, image, expected))
+                    if len(batch) == size:
+                        yield batch
+                        batch = []
+        if batch:
+            yield batch
+
+    def _raw(self, m: ChunkMessage) -> RawMessage:
+        return RawMessage(
+            self.channels[m.channel_id], m.log_time_ns, m.publish_time_ns, m.sequence, bytes(m.data)
+        )
+
+    def _token_frame(
+        self,
+        m: ChunkMessage,
+        image: ChunkMessage | None,
+        expected: tuple[str, int],
+    ) -> TokenFrame:
+        msg = self._store.deserialize_cdr(bytes(m.data), TOKENS_TYPE)
+        if (msg.language_model, int(msg.embed_dim)) != expected:
+            raise InputLogError(
+                f"{self.path}: {TOKENS_TOPIC} holds {msg.embed_dim}-d vectors of {msg.language_model!r}; "
+                f"the text encoder is {expected[0]!r} ({expected[1]}-d): use the encoder that annotated"
+            )
+        stamp = stamp_of(msg)
+        alignment, width, height = alignment_from_tokens(msg)
+        rgb = None
+        if image is not None:
+            image_stamp, rgb = self._decode.rgb(self._raw(image))
+            rgb = rgb if image_stamp == stamp and rgb.shape[:2] == (height, width) else None
+        return TokenFrame(stamp, m.log_time_ns, msg.header.frame_id, alignment, (width, height), rgb)
+
+
+def _channels(path: Path) -> dict[int, RawChannel]:
+    try:
+        summary = read_summary(path)
+    except (OSError, ValueError, struct.error) as err:  # mcap's record readers raise these
+        raise InputLogError(f"{path}: cannot read its summary ({err})") from err
+    if summary is None:
+        raise InputLogError(f"{path}: no summary section (an incomplete file?); annotate the log again")
+    out = {}
+    for cid, ch in summary.channels.items():
+        schema = summary.schemas.get(ch.schema_id)
+        out[cid] = RawChannel(
+            ch.topic,
+            ch.message_encoding,
+            dict(ch.metadata),
+            schema.name if schema else "",
+            schema.encoding if schema else "",
+            bytes(schema.data) if schema else b"",
+        )
+    return out
+
+
+class _SchemaDecoders:
+    """Decode camera messages with the schema stored in the file (ROS 1-derived ones keep seq)."""
+
+    def __init__(self) -> None:
+        from mcap_ros2.decoder import DecoderFactory  # noqa: PLC0415
+
+        self._factory = DecoderFactory()
+        self._decoders: dict[tuple[str, bytes], object] = {}
+
+    def rgb(self, raw: RawMessage) -> tuple[int, np.ndarray]:
+        from mcap.records import Schema  # noqa: PLC0415
+
+        ch = raw.channel
+        key = (ch.schema_name, ch.schema_data)
+        if key not in self._decoders:
+            schema = Schema(id=1, name=ch.schema_name, encoding=ch.schema_encoding, data=ch.schema_data)
+            self._decoders[key] = self._factory.decoder_for(ch.message_encoding, schema)
+        decoder = self._decoders[key]
+        if decoder is None:
+            raise InputLogError(f"{ch.topic}: cannot decode {ch.schema_name} ({ch.message_encoding})")
+        msg = decoder(raw.data)  # type: ignore[operator]
+        stamp = stamp_of(msg)
+        if ch.schema_name.endswith("CompressedImage"):
+            return stamp, images.compressed_to_rgb(msg)
+        return stamp, images.image_to_rgb(msg)

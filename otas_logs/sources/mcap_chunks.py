@@ -1,0 +1,224 @@
+"""An MCAP file chunk by chunk, in file order, for copies that keep whole chunks.
+
+Each chunk comes with the channels its message indexes name, so a caller can drop a chunk
+without decompressing it, or :meth:`InputChunk.open` it: decompress, list its records, and
+decide whether it can be copied verbatim (only messages inside) or must be split.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+from otas_logs.errors import InputLogError
+
+__all__ = ["ChunkMessage", "InputChunk", "OpenedChunk", "SummaryRecords", "iter_chunks", "read_summary"]
+
+_MAGIC = b"\x89MCAP0\r\n"
+_RECORD_HEAD = struct.Struct("<BQ")
+_CHANNEL_ID = struct.Struct("<H")
+_MESSAGE_FIELDS = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+# opcodes of the MCAP specification
+_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_MESSAGE_INDEX = (
+    0x02,
+    0x03,
+    0x04,
+    0x05,
+    0x06,
+    0x07,
+)
+_OP_ATTACHMENT_INDEX, _OP_METADATA_INDEX, _OP_DATA_END = 0x0A, 0x0D, 0x0F
+
+
+@dataclass(frozen=True)
+class ChunkMessage:
+    channel_id: int
+    sequence: int
+    log_time_ns: int
+    publish_time_ns: int
+    offset: int  # of the record in the uncompressed chunk
+    data: memoryview
+
+
+@dataclass(frozen=True)
+class OpenedChunk:
+    messages: list[ChunkMessage]
+    only_messages: bool  # False: schema, channel or unknown records inside too
+
+    def index(self) -> dict[int, list[tuple[int, int]]]:
+        out: dict[int, list[tuple[int, int]]] = {}
+        for m in self.messages:
+            out.setdefault(m.channel_id, []).append((m.log_time_ns, m.offset))
+        return out
+
+
+@dataclass(frozen=True)
+class InputChunk:
+    path: Path
+    chunk: object  # mcap.records.Chunk, still compressed
+    channel_ids: frozenset[int] | None  # from the message indexes; None when the file has none
+
+    def open(self, *, validate_crc: bool) -> OpenedChunk:
+        data = _decompress(self.path, self.chunk)
+        crc = self.chunk.uncompressed_crc  # type: ignore[attr-defined]
+        if validate_crc and crc and zlib.crc32(data) != crc:
+            raise InputLogError(f"{self.path}: CRC check failed, the file is corrupt (a chunk)")
+        return _walk(self.path, data)
+
+
+def iter_chunks(path: str | Path) -> Iterator[InputChunk]:
+    """The chunks of an MCAP file in file order (records outside chunks are the caller's: the
+    summary names the channels, metadata and attachments are copied separately).
+
+    One read per record: mcap's StreamReader parses every message index entry field by field,
+    which costs more than the rest of a re-prompting pass."""
+    from mcap.records import Chunk  # noqa: PLC0415
+
+    path = Path(path)
+    pending: tuple[Chunk, set[int]] | None = None
+    with open(path, "rb") as stream:
+        if stream.read(8) != _MAGIC:
+            raise InputLogError(f"{path}: not an MCAP file")
+        while True:
+            head = stream.read(9)
+            if len(head) < 9:
+                raise InputLogError(f"{path}: the file ends inside its data section (truncated?)")
+            opcode, length = _RECORD_HEAD.unpack(head)
+            if opcode == _OP_MESSAGE_INDEX and pending is not None:
+                pending[1].add(_CHANNEL_ID.unpack(stream.read(2))[0])
+                stream.seek(length - 2, 1)
+                continue
+            if pending is not None:
+                yield InputChunk(path, pending[0], frozenset(pending[1]) or None)
+                pending = None
+            if opcode == _OP_CHUNK:
+                pending = (_chunk(path, stream.read(length)), set())
+            elif opcode in (_OP_DATA_END, _OP_FOOTER):
+                return
+            else:
+                stream.seek(length, 1)
+
+
+@dataclass(frozen=True)
+class SummaryRecords:
+    """The summary section's definitions and extras, without parsing its chunk indexes."""
+
+    schemas: dict[int, object]  # mcap.records.Schema by id
+    channels: dict[int, object]  # mcap.records.Channel by id
+    metadata: list[object]  # mcap.records.Metadata, in file order
+    attachments: list[object]  # mcap.records.Attachment, in file order
+
+
+def read_summary(path: str | Path) -> SummaryRecords | None:
+    """Schemas, channels, metadata and attachments of an MCAP file from its summary; None when the
+    file has no summary section (incomplete)."""
+    from mcap.data_stream import ReadDataStream  # noqa: PLC0415
+    from mcap.records import Attachment, AttachmentIndex, Channel, Metadata, MetadataIndex, Schema  # noqa: PLC0415
+
+    path = Path(path)
+    with open(path, "rb") as stream:
+        if stream.read(8) != _MAGIC:
+            raise InputLogError(f"{path}: not an MCAP file")
+        stream.seek(0, 2)
+        size = stream.tell()
+        if size < 8 + 29 + 8:
+            return None
+        stream.seek(size - 8 - 29)
+        opcode, _, summary_start, _, _ = struct.unpack("<BQQQI", stream.read(29))
+        if opcode != _OP_FOOTER or not summary_start:
+            return None
+        stream.seek(summary_start)
+        section = stream.read(size - 8 - 29 - summary_start)
+        schemas, channels, metadata_at, attachments_at = {}, {}, [], []
+        pos = 0
+        while pos + 9 <= len(section):
+            opcode, length = _RECORD_HEAD.unpack_from(section, pos)
+            body = ReadDataStream(io.BytesIO(section[pos + 9 : pos + 9 + length]))
+            if opcode == _OP_SCHEMA:
+                schema = Schema.read(body)
+                schemas[schema.id] = schema
+            elif opcode == _OP_CHANNEL:
+                channel = Channel.read(body)
+                channels[channel.id] = channel
+            elif opcode == _OP_METADATA_INDEX:
+                metadata_at.append(MetadataIndex.read(body).offset)
+            elif opcode == _OP_ATTACHMENT_INDEX:
+                attachments_at.append(AttachmentIndex.read(body).offset)
+            pos += 9 + length
+        metadata = [_record_at(stream, offset, Metadata) for offset in metadata_at]
+        attachments = [_record_at(stream, offset, Attachment) for offset in attachments_at]
+    return SummaryRecords(schemas, channels, metadata, attachments)
+
+
+def _record_at(stream: IO[bytes], offset: int, record_type: type) -> object:
+    from mcap.data_stream import ReadDataStream  # noqa: PLC0415
+
+    stream.seek(offset)
+    _, length = _RECORD_HEAD.unpack(stream.read(9))
+    return record_type.read(ReadDataStream(io.BytesIO(stream.read(length))))
+
+
+def _chunk(path: Path, body: bytes) -> object:
+    from mcap.records import Chunk  # noqa: PLC0415
+
+    try:
+        start, end, size, crc, name_length = struct.unpack_from("<QQQII", body, 0)
+        name = body[32 : 32 + name_length].decode()
+        (data_length,) = struct.unpack_from("<Q", body, 32 + name_length)
+    except (struct.error, UnicodeDecodeError) as err:
+        raise InputLogError(f"{path}: a damaged chunk record ({err})") from err
+    data = memoryview(body)[40 + name_length : 40 + name_length + data_length]  # no copy
+    return Chunk(
+        compression=name,
+        data=data,
+        message_start_time=start,
+        message_end_time=end,  # type: ignore[arg-type]
+        uncompressed_crc=crc,
+        uncompressed_size=size,
+    )
+
+
+def _decompress(path: Path, chunk: object) -> bytes:
+    compression, data = chunk.compression, chunk.data  # type: ignore[attr-defined]
+    try:
+        if compression == "lz4":
+            import lz4.frame  # noqa: PLC0415
+
+            return lz4.frame.decompress(data)
+        if compression == "zstd":
+            import zstandard  # noqa: PLC0415
+
+            return zstandard.decompress(data, chunk.uncompressed_size)  # type: ignore[attr-defined]
+    except Exception as err:  # lz4 and zstandard have their own error types for bad data
+        raise InputLogError(f"{path}: a chunk does not decompress ({err})") from err
+    if compression:
+        raise InputLogError(f"{path}: unsupported chunk compression {compression!r}")
+    return data
+
+
+def _walk(path: Path, data: bytes) -> OpenedChunk:
+    view = memoryview(data)
+    messages, only_messages, pos = [], True, 0
+    while pos < len(data):
+        if pos + 9 > len(data):
+            raise InputLogError(f"{path}: a chunk ends inside a record header")
+        opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+        body = pos + 9
+        if body + length > len(data):
+            raise InputLogError(f"{path}: a chunk record runs past the chunk")
+        if opcode == _OP_MESSAGE:
+            channel_id, sequence, log_time, publish_time = _MESSAGE_FIELDS.unpack_from(data, body)
+            messages.append(
+                ChunkMessage(
+                    channel_id, sequence, log_time, publish_time, pos, view[body + 22 : body + length]
+                )
+            )
+        else:
+            only_messages = False
+        pos = body + length
+    return OpenedChunk(messages, only_messages)

@@ -1,0 +1,137 @@
+"""`otas-logs prompt`: new prompts from the stored tokens, the input's chunks copied whole."""
+
+from __future__ import annotations
+
+import json
+
+from otas_logs.cli import main
+from tests.jobs._mcap import CAMERA, RANDOM, decoded, header_ns, metadata, raw
+
+
+def test_reprompting_with_new_prompts_replaces_the_old_masks(annotated, tmp_path):
+    out, _ = annotated
+    new = tmp_path / "puddle.mcap"
+    assert (
+        main(["prompt", str(out), "-o", str(new), *RANDOM, "--prompt", "puddle", "--negative", "road"]) == 0
+    )
+    topics = {t for t, *_ in raw(new)}
+    assert (
+        "/otas/puddle/mask" in topics and "/otas/gravel_road/mask" not in topics and "/otas/tokens" in topics
+    )
+
+
+def test_refined_reprompting_matches_refined_annotation(sample_bag, tmp_path):
+    """With SAM 2.1 (random Hiera-T): prompt re-encodes the frames and refines exactly as annotate."""
+    w = ["--weights", "random", "--device", "cpu"]
+    out, again, slim = tmp_path / "r.mcap", tmp_path / "rp.mcap", tmp_path / "slim.mcap"
+    common = ["--prompt", "road", "--negative", "sky"]
+    assert main(["annotate", str(sample_bag), "-o", str(out), *w, *common, "--max-frames", "2"]) == 0
+    assert main(["prompt", str(out), "-o", str(again), *w, *common]) == 0
+    first = {header_ns(msg.header): bytes(msg.data) for *_, msg in decoded(out, ["/otas/road/mask"])}
+    second = {header_ns(msg.header): bytes(msg.data) for *_, msg in decoded(again, ["/otas/road/mask"])}
+    assert len(first) == 2 and first == second
+    assert (
+        json.loads(metadata(again)["otas_provenance"]["preset_config"])["refine"]["refiner"]
+        == "sam2.1_hiera_t"
+    )
+    assert main(["prompt", str(out), "-o", str(slim), *RANDOM, *common, "--no-passthrough"]) == 0
+    assert {t for t, *_ in raw(slim)} == {
+        CAMERA,
+        "/camera/color/camera_info",
+        "/otas/tokens",
+        "/otas/road/mask",
+        "/otas/road/similarity",
+        "/otas/overlay/compressed",
+    }
+
+
+def _chunk_topics(path):
+    """[(topics in the chunk, compressed bytes)] in file order."""
+    from otas_logs.sources.mcap_chunks import iter_chunks, read_summary
+
+    channels = read_summary(path).channels
+    return [
+        (frozenset(channels[i].topic for i in chunk.channel_ids), bytes(chunk.chunk.data))
+        for chunk in iter_chunks(path)
+    ]
+
+
+def _lane(topics):
+    if topics == {"/otas/tokens"}:
+        return "tokens"
+    if all(t.startswith("/otas/") for t in topics):
+        return "annotations"
+    assert not any(t.startswith("/otas/") for t in topics), topics
+    return "input"
+
+
+def test_annotate_keeps_input_annotations_and_tokens_in_separate_chunks(annotated):
+    out, _ = annotated
+    lanes = [_lane(topics) for topics, _ in _chunk_topics(out)]  # fails on a mixed chunk
+    assert lanes.count("tokens") == 12 and lanes.count("annotations") == 12
+
+
+def test_reprompting_copies_the_input_chunks_whole_and_drops_the_old_ones(annotated, tmp_path):
+    from collections import Counter
+
+    out, _ = annotated
+    new = tmp_path / "puddle.mcap"
+    assert main(["prompt", str(out), "-o", str(new), *RANDOM, "--prompt", "puddle"]) == 0
+    before, after = _chunk_topics(out), _chunk_topics(new)
+    kept = [data for topics, data in before if _lane(topics) != "annotations"]
+    written = {data for _, data in after}
+    assert all(data in written for data in kept)  # verbatim: the same compressed bytes
+    assert not any("/otas/gravel_road/mask" in topics for topics, _ in after)
+    assert sum("/otas/puddle/mask" in topics for topics, _ in after) == 12
+    old = Counter(row for row in raw(out) if not row[0].startswith("/otas/") or row[0] == "/otas/tokens")
+    copied = Counter(row for row in raw(new) if not row[0].startswith("/otas/") or row[0] == "/otas/tokens")
+    assert copied == old  # every kept message once, bytes and times equal
+
+
+def test_logs_with_mixed_chunks_are_reprompted_the_same(annotated, tmp_path):
+    """Logs whose chunks mix topics (other writers, older otas-logs) are split, not copied."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    out, _ = annotated
+    mixed = tmp_path / "mixed.mcap"
+    with open(out, "rb") as src, open(mixed, "wb") as dst:
+        reader = make_reader(src)
+        writer = Writer(dst, chunk_size=256 * 1024)  # mcap's writer: channel records inside chunks
+        writer.start(profile="ros2")
+        ids = {}
+        for schema, channel, message in reader.iter_messages():
+            if channel.id not in ids:
+                schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
+                )
+            writer.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, dict(record.metadata))
+        writer.finish()
+    assert any(_lane_mixed(topics) for topics, _ in _chunk_topics(mixed))
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    for source, target in ((out, a), (mixed, b)):
+        assert main(["prompt", str(source), "-o", str(target), *RANDOM, "--prompt", "puddle"]) == 0
+    masks = [
+        {header_ns(msg.header): bytes(msg.data) for *_, msg in decoded(p, ["/otas/puddle/mask"])}
+        for p in (a, b)
+    ]
+    assert len(masks[0]) == 12 and masks[0] == masks[1]
+    keep = lambda row: not row[0].startswith("/otas/") or row[0] == "/otas/tokens"  # noqa: E731
+    assert sorted(filter(keep, raw(a))) == sorted(filter(keep, raw(b)))
+
+
+def _lane_mixed(topics):
+    return any(t.startswith("/otas/") for t in topics) and not all(t.startswith("/otas/") for t in topics)
+
+
+def test_an_incomplete_annotated_log_is_refused_with_one_line(annotated, tmp_path, capsys):
+    out, _ = annotated
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(out.read_bytes()[: out.stat().st_size // 2])
+    assert main(["prompt", str(cut), "-o", str(tmp_path / "x.mcap"), *RANDOM, "--prompt", "road"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert str(cut) in err and "no summary section" in err
+    assert not (tmp_path / "x.mcap").exists()
