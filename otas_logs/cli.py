@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import click
 
 from otas_logs import __version__
-from otas_logs.cli_models import annotate, features, prompt, weights
+from otas_logs.cli_models import annotate, bench_prompt, features, prompt, weights
 from otas_logs.cli_options import model_options, model_setup, parse_size, reader_options, reader_options_from
 from otas_logs.errors import OtasError
 
@@ -184,6 +184,7 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
 
 for _command in (features, weights, annotate, prompt):
     cli.add_command(_command)
+bench.add_command(bench_prompt, "prompt")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

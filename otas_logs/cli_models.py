@@ -244,3 +244,52 @@ def prompt(
     request = PromptRequest(annotated, out, overwrite, passthrough=not no_passthrough)
     report = reprompt(request, setup.preset, text, prompts, weights=setup.weights.describe(), refiner=refiner)
     click.echo(report.describe())
+
+
+@click.command("prompt")
+@click.argument("annotated", type=click.Path(path_type=Path, exists=True, dir_okay=False))
+@model_options
+@click.option("--prompt", "positive", multiple=True, default=("puddle",), show_default=True, help="Prompt.")
+@click.option("--negative", multiple=True, default=("road",), show_default=True, help="Negative prompt.")
+@click.option("--repeat", type=click.IntRange(1, 100), default=3, show_default=True, help="Timed runs.")
+@click.option(
+    "--dir",
+    "work_dir",
+    type=click.Path(path_type=Path),
+    default="out/bench",
+    show_default=True,
+    help="Where each run's output is written (and deleted).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def bench_prompt(
+    annotated: Path,
+    positive: tuple[str, ...],
+    negative: tuple[str, ...],
+    repeat: int,
+    work_dir: Path,
+    as_json: bool,
+    **params: object,
+) -> None:
+    """Re-prompting an annotated log without refinement: frames/s per repeat, peak RSS.
+
+    Example: otas-logs bench prompt run.otas.mcap --weights random --device cpu
+    """
+    from otas_logs.bench.prompt_bench import format_prompt_bench, run_prompt_bench  # noqa: PLC0415
+    from otas_logs.jobs.reprompt import read_provenance  # noqa: PLC0415
+    from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
+
+    stored = read_provenance(annotated).get("preset_config")
+    default = (f"{annotated} (its preset)", stored) if isinstance(stored, dict) else None
+    setup = model_setup(params, default_preset=default)
+    prompts = _prompts(setup, positive, negative, None)
+    text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
+    result = run_prompt_bench(
+        annotated,
+        setup.preset,
+        text,
+        prompts,
+        weights=setup.weights.describe(),
+        repeat=repeat,
+        work_dir=work_dir,
+    )
+    click.echo(json.dumps(result.to_json_dict(), indent=2) if as_json else format_prompt_bench(result))

@@ -48,3 +48,29 @@ def test_model_bench_reports_stages_throughput_and_memory(capsys):
     assert result["frames"] == 3 and result["frames_per_s"] > 0 and result["peak_rss_mb"] > 0
     assert result["weights"] == "random" and result["precision"] == "fp32"
     assert "random weights" in captured.err
+
+
+def test_prompt_bench_times_full_runs_and_leaves_no_output(sample_bag, tmp_path, capsys):
+    import json
+
+    annotated, work = tmp_path / "a.mcap", tmp_path / "work"
+    models = ["--weights", "random", "--device", "cpu", "--no-refine"]
+    args = [
+        "annotate",
+        str(sample_bag),
+        "-o",
+        str(annotated),
+        *models,
+        "--prompt",
+        "road",
+        "--max-frames",
+        "3",
+    ]
+    assert main(args) == 0
+    capsys.readouterr()
+    bench = ["bench", "prompt", str(annotated), *models, "--repeat", "2", "--dir", str(work), "--json"]
+    assert main(bench) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["frames"] == 3 and len(result["seconds"]) == 2
+    assert result["best_frames_per_s"] >= result["median_frames_per_s"] > 0
+    assert list(work.iterdir()) == []

@@ -24,12 +24,12 @@ _BAYER = {
 }
 _YUV = {"uyvy": "COLOR_YUV2RGB_UYVY", "yuv422": "COLOR_YUV2RGB_UYVY", "yuyv": "COLOR_YUV2RGB_YUYV"}
 _YUV["yuv422_yuy2"] = _YUV["yuyv"]
-_COLOR_LAYOUT = {  # encoding -> (channels, the RGB channels as a slice of the pixel's bytes)
-    "rgb8": (3, slice(0, 3)),
-    "bgr8": (3, slice(2, None, -1)),
-    "8UC3": (3, slice(2, None, -1)),  # cv_bridge treats 8UC3 as BGR
-    "rgba8": (4, slice(0, 3)),
-    "bgra8": (4, slice(2, None, -1)),
+_COLOR_LAYOUT = {  # encoding -> (channels, OpenCV conversion to RGB or None for a plain copy)
+    "rgb8": (3, None),
+    "bgr8": (3, "COLOR_BGR2RGB"),
+    "8UC3": (3, "COLOR_BGR2RGB"),  # cv_bridge treats 8UC3 as BGR
+    "rgba8": (4, "COLOR_RGBA2RGB"),
+    "bgra8": (4, "COLOR_BGRA2RGB"),
 }
 _DEPTH_DTYPE = {"16UC1": "u2", "mono16": "u2", "32FC1": "f4"}
 
@@ -57,9 +57,14 @@ def image_to_rgb(msg: Any) -> np.ndarray:
     """An RGB uint8 (H, W, 3) array from a ``sensor_msgs/Image``."""
     encoding = str(msg.encoding)
     if encoding in _COLOR_LAYOUT:
-        channels, rgb = _COLOR_LAYOUT[encoding]
+        channels, conversion = _COLOR_LAYOUT[encoding]
         pixels = _rows(msg, channels, "colour").reshape(int(msg.height), int(msg.width), channels)
-        return pixels[..., rgb].copy()  # a slice view, then one copy: no fancy indexing on the hot path
+        if conversion is None:
+            return pixels.copy()
+        import cv2  # noqa: PLC0415
+
+        # OpenCV swaps channels ~50x faster than numpy's reversed-stride copy
+        return cv2.cvtColor(np.ascontiguousarray(pixels), getattr(cv2, conversion))
     if encoding in ("mono8", "8UC1"):
         gray = _rows(msg, 1, "colour")
         return np.repeat(gray[..., None], 3, axis=2)
@@ -117,7 +122,7 @@ def compressed_to_rgb(msg: Any) -> np.ndarray:
     bgr = cv2.imdecode(_raw(msg.data), cv2.IMREAD_COLOR)
     if bgr is None:
         raise SchemaError(f"CompressedImage with format {msg.format!r}: data is not a decodable jpeg or png")
-    return np.ascontiguousarray(bgr[..., ::-1])
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)  # not bgr[..., ::-1]: that copy costs ~2 ms at VGA
 
 
 _COMPRESSED_DEPTH_HEADER = struct.Struct("<iff")  # compression format, depthQuantA, depthQuantB
