@@ -9,7 +9,6 @@ images and tokens are decoded from the chunks on the way.
 from __future__ import annotations
 
 import queue
-import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +21,7 @@ from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sinks.annotations import TOKENS_TOPIC, TOKENS_TYPE, alignment_from_tokens
 from otas_logs.sinks.mcap_file import VerbatimChunk
 from otas_logs.sources import images
-from otas_logs.sources.mcap_chunks import ChunkMessage, iter_chunks, read_summary
+from otas_logs.sources.mcap_chunks import ChunkMessage, iter_chunks, require_summary
 from otas_logs.sources.raw_messages import RawChannel, RawMessage
 from otas_logs.stages.alignment import FrameAlignment
 
@@ -149,24 +148,11 @@ class AnnotatedInput:
 
 
 def _channels(path: Path) -> dict[int, RawChannel]:
-    try:
-        summary = read_summary(path)
-    except (OSError, ValueError, struct.error) as err:  # mcap's record readers raise these
-        raise InputLogError(f"{path}: cannot read its summary ({err})") from err
-    if summary is None:
-        raise InputLogError(f"{path}: no summary section (an incomplete file?); annotate the log again")
-    out = {}
-    for cid, ch in summary.channels.items():
-        schema = summary.schemas.get(ch.schema_id)
-        out[cid] = RawChannel(
-            ch.topic,
-            ch.message_encoding,
-            dict(ch.metadata),
-            schema.name if schema else "",
-            schema.encoding if schema else "",
-            bytes(schema.data) if schema else b"",
-        )
-    return out
+    summary = require_summary(path)
+    return {
+        cid: RawChannel.from_mcap(ch, summary.schemas.get(ch.schema_id))
+        for cid, ch in summary.channels.items()
+    }
 
 
 class _SchemaDecoders:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import struct
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -31,7 +30,7 @@ from otas_logs.progress import frame_progress
 from otas_logs.sinks.annotations import PREFIX, TOKENS_TOPIC, AnnotationTopics, FrameAnnotation
 from otas_logs.sinks.atomic import atomic_output, check_output_path
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
-from otas_logs.sources.mcap_chunks import read_summary
+from otas_logs.sources.mcap_chunks import require_summary
 from otas_logs.stages.pipeline import score_alignment
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.stages.refine import refine_labels
@@ -199,13 +198,7 @@ def _refine(
 
 def read_provenance(path: Path) -> dict:
     """The ``otas_provenance`` record of an annotated MCAP, JSON values decoded."""
-    try:
-        summary = read_summary(path)
-    except (OSError, ValueError, struct.error) as err:  # mcap's record readers raise these
-        raise InputLogError(f"{path}: cannot read its metadata ({err})") from err
-    if summary is None:
-        raise InputLogError(f"{path}: no summary section (an incomplete file?); annotate the log again")
-    for record in summary.metadata:
+    for record in require_summary(path).metadata:
         if record.name == PROVENANCE_RECORD:
             return {k: _maybe_json(v) for k, v in record.metadata.items()}
     raise InputLogError(f"{path}: not an otas-logs annotated MCAP (no {PROVENANCE_RECORD} metadata)")

@@ -17,7 +17,15 @@ from typing import IO
 
 from otas_logs.errors import InputLogError
 
-__all__ = ["ChunkMessage", "InputChunk", "OpenedChunk", "SummaryRecords", "iter_chunks", "read_summary"]
+__all__ = [
+    "ChunkMessage",
+    "InputChunk",
+    "OpenedChunk",
+    "SummaryRecords",
+    "iter_chunks",
+    "read_summary",
+    "require_summary",
+]
 
 _MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")
@@ -153,6 +161,17 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
         metadata = [_record_at(stream, offset, Metadata) for offset in metadata_at]
         attachments = [_record_at(stream, offset, Attachment) for offset in attachments_at]
     return SummaryRecords(schemas, channels, metadata, attachments)
+
+
+def require_summary(path: str | Path) -> SummaryRecords:
+    """:func:`read_summary`, with one-line errors for a damaged or incomplete file."""
+    try:
+        summary = read_summary(path)
+    except (OSError, ValueError, struct.error) as err:  # mcap's record readers raise these
+        raise InputLogError(f"{path}: cannot read its summary section ({err})") from err
+    if summary is None:
+        raise InputLogError(f"{path}: no summary section (an incomplete file?); annotate the log again")
+    return summary
 
 
 def _record_at(stream: IO[bytes], offset: int, record_type: type) -> object:

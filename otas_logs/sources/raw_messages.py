@@ -11,6 +11,7 @@ import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from otas_logs.errors import InputLogError, SchemaError
 from otas_logs.sources.detect import LogFormat, detect_log_format
@@ -26,6 +27,18 @@ class RawChannel:
     schema_name: str
     schema_encoding: str
     schema_data: bytes
+
+    @classmethod
+    def from_mcap(cls, channel: Any, schema: Any | None) -> RawChannel:
+        """From mcap's Channel and Schema records (schema None: a schemaless channel)."""
+        return cls(
+            channel.topic,
+            channel.message_encoding,
+            dict(channel.metadata),
+            schema.name if schema else "",
+            schema.encoding if schema else "",
+            bytes(schema.data) if schema else b"",
+        )
 
 
 @dataclass(frozen=True)
@@ -67,14 +80,7 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
             for schema, channel, message in reader.iter_messages(log_time_order=indexed):
                 raw = channels.get(channel.id)
                 if raw is None:
-                    raw = channels[channel.id] = RawChannel(
-                        channel.topic,
-                        channel.message_encoding,
-                        dict(channel.metadata),
-                        schema.name if schema else "",
-                        schema.encoding if schema else "",
-                        bytes(schema.data) if schema else b"",
-                    )
+                    raw = channels[channel.id] = RawChannel.from_mcap(channel, schema)
                 yield RawMessage(
                     raw, message.log_time, message.publish_time, message.sequence, bytes(message.data)
                 )
