@@ -1,0 +1,124 @@
+"""``otas-logs bench map``: OTAS Spatial time and memory for a number of views.
+
+Views are a few rendered sample frames cycled along the drive's poses (so depth, colour and the
+map's extent are realistic, frames are not all distinct); each count runs the whole pipeline,
+keyframe encoding to the finished voxel map, with the stage split of ``OtasSpatial``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from otas_logs.bench.reader_bench import peak_rss_mb
+from otas_logs.config.preset import Preset
+from otas_logs.frames.records import Frame, SourceTopics
+from otas_logs.models.build import EncoderSet
+from otas_logs.stages.spatial import OtasSpatial
+
+__all__ = ["MapBenchResult", "bench_views", "format_map_bench", "run_map_bench"]
+
+
+@dataclass(frozen=True)
+class MapBenchResult:
+    views: int
+    window: int
+    grid_size: int
+    device: str
+    seconds: float
+    stage_seconds: dict[str, float]
+    voxels: int
+    peak_rss_mb: float  # of the process so far (it never decreases)
+    peak_cuda_mb: float | None  # of this run
+
+    def to_json_dict(self) -> dict[str, object]:
+        return {**self.__dict__, "views_per_s": self.views / self.seconds}
+
+
+def bench_views(count: int, width: int, height: int, *, distinct: int = 4) -> list[Frame]:
+    from otas_logs.sample import SampleOptions, SampleRig  # noqa: PLC0415
+
+    rig = SampleRig.build(SampleOptions(frames=max(count, 2), width=width, height=height))
+    rendered = [rig.render(rig.color_stamp_ns(i * 7), with_color=True) for i in range(distinct)]
+    topics = SourceTopics("/camera/color/image_raw", "/camera/depth", "/camera/color/camera_info", None)
+    frames = []
+    for i in range(count):
+        view = rendered[i % distinct]
+        stamp = rig.color_stamp_ns(i)
+        depth = np.where(np.isfinite(view.depth_m), view.depth_m, np.nan).astype(np.float32)
+        frames.append(
+            Frame(
+                i,
+                stamp,
+                view.rgb,
+                depth,
+                rig.intrinsics,
+                rig.world_from_camera(stamp),
+                "camera",
+                "odom",
+                stamp,
+                stamp,
+                stamp,
+                topics,
+            )
+        )
+    return frames
+
+
+def run_map_bench(
+    preset: Preset, encoders: EncoderSet, counts: list[int], *, width: int, height: int, window: int
+) -> list[MapBenchResult]:
+    device = encoders.runtime.device
+    frames = bench_views(max(counts), width, height)
+    batch = preset.runtime.batch_size
+    warm = OtasSpatial(preset, encoders, window=window)
+    warm.add(frames[: min(batch, len(frames))])
+    warm.finish()
+    results = []
+    for count in counts:
+        if device.type == "cuda":
+            torch.cuda.reset_peak_memory_stats(device)
+        pipeline = OtasSpatial(preset, encoders, window=window)
+        start = time.perf_counter()
+        for i in range(0, count, batch):
+            pipeline.add(frames[i : min(i + batch, count)])
+        voxels = pipeline.finish()
+        encoders.runtime.synchronize()
+        seconds = time.perf_counter() - start
+        cuda = torch.cuda.max_memory_allocated(device) / 2**20 if device.type == "cuda" else None
+        results.append(
+            MapBenchResult(
+                count,
+                window,
+                preset.alignment.grid_size,
+                str(device),
+                seconds,
+                dict(pipeline.times.seconds),
+                len(voxels),
+                peak_rss_mb(),
+                cuda,
+            )
+        )
+    return results
+
+
+def format_map_bench(results: list[MapBenchResult]) -> str:
+    lines = [
+        f"{'views':>6} {'s':>8} {'views/s':>8}  split (s)                                        "
+        f"{'voxels':>8} {'RSS MB':>7} {'CUDA MB':>8}"
+    ]
+    for r in results:
+        split = " ".join(f"{k} {v:.2f}" for k, v in r.stage_seconds.items())
+        cuda = "-" if r.peak_cuda_mb is None else f"{r.peak_cuda_mb:.0f}"
+        lines.append(
+            f"{r.views:6d} {r.seconds:8.2f} {r.views / r.seconds:8.2f}  {split:<48} {r.voxels:8d} "
+            f"{r.peak_rss_mb:7.0f} {cuda:>8}"
+        )
+    first = results[0]
+    lines.append(
+        f"d={first.grid_size}, window {first.window}, {first.device}; RSS is the process peak so far"
+    )
+    return "\n".join(lines)

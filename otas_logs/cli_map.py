@@ -1,0 +1,155 @@
+"""The 3D commands: ``map`` (a log to a voxel map), ``query`` (new prompts on a map), ``bench map``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import click
+
+from otas_logs.cli_models import _prompts
+from otas_logs.cli_options import model_options, model_setup, parse_size, reader_options, reader_options_from
+from otas_logs.errors import UsageError
+
+__all__ = ["bench_map", "map_command", "query"]
+
+
+@click.command("map")
+@click.argument("bag", type=click.Path(path_type=Path))
+@click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output map MCAP file.")
+@click.option("--rrd", type=click.Path(path_type=Path), help="Also write a Rerun recording here.")
+@model_options
+@click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable).")
+@click.option("--negative", multiple=True, help="Negative prompt (repeatable; shared by all classes).")
+@click.option("--classes", "classes_path", help="TOML file of named classes (multi-class labels).")
+@click.option(
+    "--voxel-m", type=click.FloatRange(min=0.01), help="Voxel size in metres (default: the preset's)."
+)
+@click.option(
+    "--window",
+    type=click.IntRange(1, 10_000),
+    default=16,
+    show_default=True,
+    help="Keyframes clustered together; memory grows with it.",
+)
+@click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
+@reader_options
+def map_command(
+    bag: Path,
+    out: Path,
+    rrd: Path | None,
+    positive: tuple[str, ...],
+    negative: tuple[str, ...],
+    classes_path: str | None,
+    voxel_m: float | None,
+    window: int,
+    overwrite: bool,
+    **params: object,
+) -> None:
+    """Build a language-queryable 3D voxel map from a log with depth and poses (OTAS Spatial).
+
+    Keyframe gating (--min-translation-m, --min-rotation-deg, --stride) picks the views.
+
+    Example: otas-logs map run.mcap -o run.map.mcap --rrd run.map.rrd --prompt tree --negative sky
+    """
+    from otas_logs.jobs.map import MapRequest, build_map  # noqa: PLC0415
+    from otas_logs.models.build import build_encoders  # noqa: PLC0415
+
+    if not bag.exists():
+        raise UsageError(f"{bag}: log not found")
+    params = {**params, "preset": params["preset"] or "spatial"}
+    extra = (f"spatial.voxel_size_m={voxel_m}",) if voxel_m is not None else ()
+    setup = model_setup(params, extra)
+    if setup.preset.refine.refiner != "none":
+        click.echo(f"note: {setup.preset.name}: the map does not use the SAM 2.1 refiner", err=True)
+    prompts = _prompts(setup, positive, negative, classes_path)
+    encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
+    request = MapRequest(bag, out, rrd, window=window, overwrite=overwrite)
+    report = build_map(request, setup.preset, encoders, prompts, reader_options_from(params))
+    for warning in report.read.warnings if report.read else ():
+        click.echo(f"warning: {warning}", err=True)
+    click.echo(report.describe())
+    if setup.weights.is_random:
+        click.echo("RANDOM WEIGHTS: the map checks the pipeline, its labels are not results", err=True)
+    click.echo(f"open with: rerun {rrd or out}")
+
+
+@click.command()
+@click.argument("map_path", metavar="MAP", type=click.Path(path_type=Path))
+@click.option("-o", "--out", type=click.Path(path_type=Path), help="Write the scored map as MCAP here.")
+@click.option("--rrd", type=click.Path(path_type=Path), help="Write a Rerun recording of the scored map.")
+@click.option("--ply", type=click.Path(path_type=Path), help="Write the scored voxels as a PLY point cloud.")
+@model_options
+@click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable).")
+@click.option("--negative", multiple=True, help="Negative prompt (repeatable; shared by all classes).")
+@click.option("--classes", "classes_path", help="TOML file of named classes (multi-class labels).")
+@click.option(
+    "--threshold", type=float, help="Threshold for every class (default: the preset's or the file's)."
+)
+@click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
+def query(
+    map_path: Path,
+    out: Path | None,
+    rrd: Path | None,
+    ply: Path | None,
+    positive: tuple[str, ...],
+    negative: tuple[str, ...],
+    classes_path: str | None,
+    threshold: float | None,
+    overwrite: bool,
+    **params: object,
+) -> None:
+    """Answer new prompts on a saved voxel map with the text encoder alone.
+
+    Example: otas-logs query run.map.mcap --prompt puddle --negative road --ply puddles.ply
+    """
+    from otas_logs.jobs.query import QueryRequest, query_map  # noqa: PLC0415
+    from otas_logs.jobs.reprompt import read_provenance  # noqa: PLC0415
+    from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
+
+    if not map_path.exists():
+        raise UsageError(f"{map_path}: map not found")
+    stored = read_provenance(map_path).get("preset_config")
+    default = (f"{map_path} (its preset)", stored) if isinstance(stored, dict) else None
+    setup = model_setup(params, default_preset=default)
+    prompts = _prompts(setup, positive, negative, classes_path)
+    if prompts is None:
+        raise UsageError("nothing to query: give --prompt TEXT or --classes FILE")
+    if threshold is not None:
+        classes = tuple(dataclasses.replace(c, threshold=threshold) for c in prompts.classes)
+        prompts = dataclasses.replace(prompts, classes=classes)
+    text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
+    request = QueryRequest(map_path, out, rrd, ply, overwrite)
+    report = query_map(request, setup.preset, text, prompts, weights=setup.weights.describe())
+    click.echo(report.describe())
+
+
+@click.command("map")
+@model_options
+@click.option("--views", default="10,50,250", show_default=True, help="Comma-separated view counts.")
+@click.option("--size", default="640x480", show_default=True, help="Frame size WIDTHxHEIGHT.")
+@click.option("--window", type=click.IntRange(1, 10_000), default=16, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def bench_map(views: str, size: str, window: int, as_json: bool, **params: object) -> None:
+    """OTAS Spatial on generated views: time split (encoders, clustering, pooling, voxelisation), memory.
+
+    Example: otas-logs bench map --weights random --device cpu --views 10,50
+    """
+    from otas_logs.bench.map_bench import format_map_bench, run_map_bench  # noqa: PLC0415
+    from otas_logs.models.build import build_encoders  # noqa: PLC0415
+
+    try:
+        counts = [int(v) for v in views.split(",") if v.strip()]
+    except ValueError:
+        raise UsageError(f"--views {views!r}: give comma-separated integers, e.g. 10,50,250") from None
+    if not counts or min(counts) < 1:
+        raise UsageError(f"--views {views!r}: give positive view counts")
+    width, height = parse_size(size)
+    setup = model_setup({**params, "preset": params["preset"] or "spatial"})
+    encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
+    results = run_map_bench(setup.preset, encoders, counts, width=width, height=height, window=window)
+    if as_json:
+        click.echo(json.dumps([r.to_json_dict() for r in results], indent=2))
+    else:
+        click.echo(format_map_bench(results))

@@ -1,0 +1,222 @@
+"""``otas-logs map``: a log with depth and poses in; a language-queryable voxel map out.
+
+Keyframes (the reader's gating) are encoded once each, in batches; windows of ``window`` keyframes
+are clustered jointly and fused into one global voxel grid by running sums, so memory follows the
+window and the map, not the log. Outputs: an MCAP with the map (PointCloud2, the voxel vectors,
+the trajectory, provenance) and optionally a Rerun recording; both written under temporary names.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from otas_logs.config.preset import Preset, SpatialConfig
+from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
+from otas_logs.frames.options import ReaderOptions
+from otas_logs.frames.reader import FrameReader
+from otas_logs.frames.records import Frame, ReadReport
+from otas_logs.jobs.annotate import PROVENANCE_RECORD
+from otas_logs.jobs.provenance import build_provenance, metadata_record
+from otas_logs.models.build import EncoderSet
+from otas_logs.progress import frame_progress
+from otas_logs.sinks.atomic import atomic_output, check_output_path
+from otas_logs.sinks.map_recording import MapRecording
+from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
+from otas_logs.sinks.voxel_map import (
+    CLOUD_TOPIC,
+    TRAJECTORY_TOPIC,
+    VOXELS_TOPIC,
+    VOXELS_TYPE,
+    cloud_array,
+    point_cloud_msg,
+    trajectory_msg,
+    voxel_map_msg,
+)
+from otas_logs.sources.inspect import inspect_log
+from otas_logs.stages.prompting import PromptSet
+from otas_logs.stages.spatial import OtasSpatial, SpatialTimes
+from otas_logs.stages.voxel_scores import VoxelScores, score_voxels
+from otas_logs.stages.voxels import VoxelMap
+
+__all__ = ["MapReport", "MapRequest", "build_map", "write_map_mcap"]
+
+
+@dataclass(frozen=True)
+class MapRequest:
+    bag: Path
+    out: Path
+    rrd: Path | None = None
+    window: int = 16
+    overwrite: bool = False
+
+
+@dataclass
+class MapReport:
+    out: Path
+    rrd: Path | None
+    voxels: int = 0
+    seconds: float = 0.0
+    times: SpatialTimes = field(default_factory=SpatialTimes)
+    labelled: dict[str, int] = field(default_factory=dict)
+    read: ReadReport | None = None
+
+    def describe(self) -> str:
+        t = self.times
+        split = ", ".join(f"{k} {v:.1f} s" for k, v in t.seconds.items())
+        lines = [
+            f"mapped {t.keyframes} keyframes in {t.windows} windows in {self.seconds:.1f} s ({split})",
+            f"wrote {self.out}: {self.voxels} voxels"
+            + "".join(f", {name} {n}" for name, n in self.labelled.items()),
+        ]
+        if self.rrd is not None:
+            lines.append(f"wrote {self.rrd}")
+        if self.read is not None:
+            lines.append(f"frames read: {self.read.describe()}")
+        return "\n".join(lines)
+
+
+def build_map(
+    request: MapRequest,
+    preset: Preset,
+    encoders: EncoderSet,
+    prompts: PromptSet | None,
+    reader_options: ReaderOptions | None = None,
+) -> MapReport:
+    _check_paths(request)
+    summary = inspect_log(request.bag)
+    options = reader_options or ReaderOptions()
+    if options.depth_topic == "" or not options.with_pose:
+        raise UsageError("a map needs depth and camera poses: do not switch them off")
+    reader = FrameReader(request.bag, options, summary=summary)
+    if reader.topics.depth is None:
+        raise InputLogError(
+            f"{request.bag}: no depth topic found; a map needs depth (name it with --depth-topic)"
+        )
+    spatial = preset.spatial or SpatialConfig()
+    provenance = build_provenance(
+        command="map",
+        preset=preset,
+        encoders=encoders,
+        prompts=prompts,
+        input_path=request.bag,
+        input_summary=summary.to_json_dict(),
+        extra={"reader_topics": reader.topics.sources.__dict__, "window": request.window},
+    )
+    report = MapReport(out=request.out, rrd=request.rrd, read=reader.report)
+    start = time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        tmp_mcap = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
+        recording = None
+        if request.rrd is not None:
+            tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
+            recording = MapRecording(tmp_rrd, recording_id=str(uuid.uuid4()), provenance=provenance)
+        advance = stack.enter_context(frame_progress(None, "map"))
+        pipeline = OtasSpatial(preset, encoders, window=request.window)
+        poses: list[tuple[int, np.ndarray]] = []
+        last: Frame | None = None
+        for batch in _keyframe_batches(reader, preset.runtime.batch_size):
+            pipeline.add(batch)
+            for frame in batch:
+                poses.append((frame.stamp_ns, frame.world_from_camera))
+                if recording is not None:
+                    recording.log_keyframe(frame)
+                advance()
+            last = batch[-1]
+        if last is None:
+            raise InputLogError(f"{request.bag}: no keyframe with depth and pose was read")
+        voxels = pipeline.finish()
+        scores = score_voxels(voxels.features, prompts, encoders.text) if prompts is not None else None
+        world = last.world_frame or "world"
+        provenance["map"] = {
+            "voxels": len(voxels),
+            "keyframes": len(poses),
+            "voxel_size_m": spatial.voxel_size_m,
+        }
+        with open(tmp_mcap, "wb") as stream:
+            write_map_mcap(
+                stream,
+                voxels,
+                scores,
+                poses=poses,
+                provenance=provenance,
+                language_model=encoders.language.model_id,
+                stamp_ns=last.stamp_ns,
+                log_time_ns=last.rgb_log_time_ns,
+                world_frame=world,
+            )
+        if recording is not None:
+            colors = [c.color for c in prompts.classes] if prompts is not None else []
+            recording.log_map(voxels, scores, colors, np.array([p[:3, 3] for _, p in poses]))
+            recording.close()
+    report.seconds = time.perf_counter() - start
+    report.times, report.voxels = pipeline.times, len(voxels)
+    report.labelled = _labelled(scores)
+    return report
+
+
+def write_map_mcap(
+    stream: object,
+    voxels: VoxelMap,
+    scores: VoxelScores | None,
+    *,
+    poses: list[tuple[int, np.ndarray]],
+    provenance: dict,
+    language_model: str,
+    stamp_ns: int,
+    log_time_ns: int,
+    world_frame: str,
+) -> None:
+    """The map MCAP: cloud, voxel vectors and trajectory (latched topics, one message each)."""
+    mcap = Ros2McapWriter(stream)  # type: ignore[arg-type]
+    mcap.add_topic(CLOUD_TOPIC, "sensor_msgs/msg/PointCloud2", qos=QOS_LATCHED)
+    mcap.add_topic(VOXELS_TOPIC, VOXELS_TYPE, qos=QOS_LATCHED)
+    mcap.add_topic(TRAJECTORY_TOPIC, "nav_msgs/msg/Path", qos=QOS_LATCHED)
+    cloud = point_cloud_msg(cloud_array(voxels, scores), stamp_ns, world_frame)
+    mcap.write(CLOUD_TOPIC, cloud, log_time_ns=log_time_ns)
+    mcap.write(
+        VOXELS_TOPIC, voxel_map_msg(voxels, stamp_ns, world_frame, language_model), log_time_ns=log_time_ns
+    )
+    mcap.write(TRAJECTORY_TOPIC, trajectory_msg(poses, stamp_ns, world_frame), log_time_ns=log_time_ns)
+    mcap.add_metadata(PROVENANCE_RECORD, metadata_record(provenance))
+    mcap.finish()
+
+
+def _labelled(scores: VoxelScores | None) -> dict[str, int]:
+    if scores is None:
+        return {}
+    labels = scores.labels.cpu().numpy()
+    return {name: int((labels == i + 1).sum()) for i, name in enumerate(scores.class_names)}
+
+
+def _keyframe_batches(reader: FrameReader, size: int):
+    batch: list[Frame] = []
+    for frame in reader:
+        if frame.depth_m is None or frame.world_from_camera is None:
+            continue  # the reader reports frames it could not complete
+        if batch and batch[0].rgb.shape != frame.rgb.shape:  # one size per encoder batch
+            yield batch
+            batch = []
+        batch.append(frame)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch
+
+
+def _check_paths(request: MapRequest) -> None:
+    if not request.bag.exists():
+        raise InputNotFoundError(f"{request.bag}: log not found")
+    outputs = [request.out] + ([request.rrd] if request.rrd is not None else [])
+    for out in outputs:
+        if out.resolve() == request.bag.resolve():
+            raise UsageError(f"{out}: output would overwrite the input log")
+        check_output_path(out, overwrite=request.overwrite)
+    if request.rrd is not None and request.rrd.resolve() == request.out.resolve():
+        raise UsageError(f"{request.rrd}: --rrd and -o name the same file")

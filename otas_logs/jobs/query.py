@@ -1,0 +1,186 @@
+"""``otas-logs query``: new prompts on a saved voxel map, with the text encoder alone.
+
+The map MCAP's ``/otas/map/voxels`` holds every voxel's language vector; the prompts are scored on
+them with the rule ``map`` uses, so the similarities equal those of mapping with the prompt. The
+outputs (any of: an MCAP with the new cloud and the map's voxels and trajectory copied, a Rerun
+recording, a PLY) are written under temporary names.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from otas_logs.config.preset import Preset
+from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
+from otas_logs.jobs.map import write_map_mcap
+from otas_logs.jobs.provenance import run_provenance
+from otas_logs.jobs.reprompt import read_provenance
+from otas_logs.models.protocols import TextEncoder
+from otas_logs.ros.typestore import ros2_typestore
+from otas_logs.sinks.atomic import atomic_output, check_output_path
+from otas_logs.sinks.map_recording import MapRecording
+from otas_logs.sinks.voxel_map import (
+    TRAJECTORY_TOPIC,
+    VOXELS_TOPIC,
+    VOXELS_TYPE,
+    cloud_array,
+    voxel_map_from_msg,
+    write_ply,
+)
+from otas_logs.stages.prompting import PromptSet
+from otas_logs.stages.voxel_scores import VoxelScores, score_voxels
+from otas_logs.stages.voxels import VoxelMap
+
+__all__ = ["QueryReport", "QueryRequest", "StoredMap", "query_map", "read_map"]
+
+
+@dataclass(frozen=True)
+class QueryRequest:
+    map_path: Path
+    out: Path | None = None
+    rrd: Path | None = None
+    ply: Path | None = None
+    overwrite: bool = False
+
+
+@dataclass(frozen=True)
+class StoredMap:
+    voxels: VoxelMap
+    language_model: str
+    world_frame: str
+    stamp_ns: int
+    log_time_ns: int
+    poses: list[tuple[int, np.ndarray]]
+    provenance: dict
+
+
+@dataclass
+class QueryReport:
+    voxels: int = 0
+    seconds: float = 0.0
+    labelled: dict[str, int] = field(default_factory=dict)
+    written: list[Path] = field(default_factory=list)
+
+    def describe(self) -> str:
+        counts = ", ".join(f"{name} {n}" for name, n in self.labelled.items())
+        lines = [f"scored {self.voxels} voxels in {self.seconds:.2f} s: {counts}"]
+        lines += [f"wrote {path}" for path in self.written]
+        return "\n".join(lines)
+
+
+def read_map(path: Path) -> StoredMap:
+    """The voxel map and trajectory of a ``map`` output."""
+    from mcap.reader import make_reader  # noqa: PLC0415
+
+    if not path.exists():
+        raise InputNotFoundError(f"{path}: map not found")
+    provenance = read_provenance(path)
+    store = ros2_typestore()
+    found: dict[str, Any] = {}
+    try:
+        with open(path, "rb") as stream:
+            for _, channel, message in make_reader(stream).iter_messages(
+                topics=[VOXELS_TOPIC, TRAJECTORY_TOPIC]
+            ):
+                found[channel.topic] = (message, bytes(message.data))
+    except Exception as err:  # mcap raises several types for damaged files
+        raise InputLogError(f"{path}: cannot read the map ({err})") from err
+    if VOXELS_TOPIC not in found:
+        raise InputLogError(f"{path}: no {VOXELS_TOPIC} message (not an otas-logs map)")
+    message, data = found[VOXELS_TOPIC]
+    msg = store.deserialize_cdr(data, VOXELS_TYPE)
+    poses = []
+    if TRAJECTORY_TOPIC in found:
+        path_msg = store.deserialize_cdr(found[TRAJECTORY_TOPIC][1], "nav_msgs/msg/Path")
+        poses = [(_stamp(p.header), _pose_matrix(p.pose)) for p in path_msg.poses]
+    return StoredMap(
+        voxels=voxel_map_from_msg(msg, path),
+        language_model=msg.language_model,
+        world_frame=msg.header.frame_id,
+        stamp_ns=_stamp(msg.header),
+        log_time_ns=message.log_time,
+        poses=poses,
+        provenance=provenance,
+    )
+
+
+def query_map(
+    request: QueryRequest, preset: Preset, text: TextEncoder, prompts: PromptSet, *, weights: str
+) -> QueryReport:
+    outputs = [p for p in (request.out, request.rrd, request.ply) if p is not None]
+    for out in outputs:
+        if out.resolve() == request.map_path.resolve():
+            raise UsageError(f"{out}: output would overwrite the map")
+        check_output_path(out, overwrite=request.overwrite)
+    if len({p.resolve() for p in outputs}) != len(outputs):
+        raise UsageError("-o, --rrd and --ply must name different files")
+    start = time.perf_counter()
+    stored = read_map(request.map_path)
+    model, dim = getattr(text, "model_id", ""), int(getattr(text, "embed_dim", 0))
+    if (stored.language_model, stored.voxels.features.shape[1]) != (model, dim):
+        raise InputLogError(
+            f"{request.map_path}: the map holds {stored.voxels.features.shape[1]}-d vectors of "
+            f"{stored.language_model!r}; the text encoder is {model!r} ({dim}-d): use the encoder that mapped"
+        )
+    scores = score_voxels(stored.voxels.features, prompts, text)
+    random = weights == "random"
+    provenance = {
+        **run_provenance(command="query", preset=preset, prompts=prompts, random_weights=random),
+        "language_model": model,
+        "weights": weights,
+        "random_weights": random or bool(stored.provenance.get("random_weights")),
+        "input_file": request.map_path.name,
+        "source_provenance": stored.provenance,
+    }
+    report = QueryReport(voxels=len(stored.voxels), labelled=_labelled(scores))
+    with contextlib.ExitStack() as stack:
+        if request.out is not None:
+            tmp = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
+            with open(tmp, "wb") as stream:
+                write_map_mcap(
+                    stream,
+                    stored.voxels,
+                    scores,
+                    poses=stored.poses,
+                    provenance=provenance,
+                    language_model=stored.language_model,
+                    stamp_ns=stored.stamp_ns,
+                    log_time_ns=stored.log_time_ns,
+                    world_frame=stored.world_frame,
+                )
+        if request.rrd is not None:
+            tmp = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
+            recording = MapRecording(tmp, recording_id=str(uuid.uuid4()), provenance=provenance)
+            trajectory = np.array([p[:3, 3] for _, p in stored.poses]).reshape(-1, 3)
+            recording.log_map(stored.voxels, scores, [c.color for c in prompts.classes], trajectory)
+            recording.close()
+        if request.ply is not None:
+            tmp = stack.enter_context(atomic_output(request.ply, overwrite=request.overwrite))
+            with open(tmp, "wb") as stream:
+                write_ply(stream, cloud_array(stored.voxels, scores))
+    report.written = outputs
+    report.seconds = time.perf_counter() - start
+    return report
+
+
+def _labelled(scores: VoxelScores) -> dict[str, int]:
+    labels = scores.labels.cpu().numpy()
+    return {name: int((labels == i + 1).sum()) for i, name in enumerate(scores.class_names)}
+
+
+def _stamp(header: Any) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _pose_matrix(pose: Any) -> np.ndarray:
+    from otas_logs.geometry.transforms import RigidTransform  # noqa: PLC0415
+
+    p, q = pose.position, pose.orientation
+    return RigidTransform((p.x, p.y, p.z), (q.x, q.y, q.z, q.w)).matrix()

@@ -1,0 +1,110 @@
+"""The Rerun recording of a voxel map: an explicit stream saved to a file.
+
+Static entities: ``world/map/rgb``, ``world/map/features_pca`` (a 3-component PCA of the voxel
+vectors as colours) and ``world/map/labels`` (class ids with an annotation context) as Points3D at
+the voxel centres; ``world/trajectory``: the keyframe camera path. On the ``stamp`` timeline (the
+keyframes' header stamps, ns): ``world/camera`` pose, its pinhole and colour image.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from otas_logs.frames.records import Frame
+from otas_logs.stages.voxel_scores import VoxelScores
+from otas_logs.stages.voxels import VoxelMap
+
+__all__ = ["MapRecording", "feature_pca_colors"]
+
+CAMERA = "world/camera"
+IMAGE = f"{CAMERA}/image"
+
+
+def feature_pca_colors(features: torch.Tensor) -> np.ndarray:
+    """(V, E) -> (V, 3) uint8: the top three principal components, each min-max scaled to 0..255."""
+    if features.shape[0] < 2:
+        return np.full((features.shape[0], 3), 128, dtype=np.uint8)
+    x = features.double() - features.double().mean(0, keepdim=True)
+    _, vectors = torch.linalg.eigh(x.T @ x)
+    axes = vectors[:, -3:].flip(-1)
+    if axes.shape[1] < 3:
+        axes = torch.nn.functional.pad(axes, (0, 3 - axes.shape[1]))
+    projected = x @ axes
+    low, high = projected.amin(0), projected.amax(0)
+    scaled = (projected - low) / (high - low).clamp_min(1e-12)
+    return (scaled * 255).round().to(torch.uint8).cpu().numpy()
+
+
+class MapRecording:
+    def __init__(self, path: Path, *, recording_id: str, provenance: dict[str, Any]) -> None:
+        import rerun as rr  # noqa: PLC0415
+
+        self._rr = rr
+        self.rec = rr.RecordingStream("otas-logs", recording_id=recording_id)
+        self.rec.set_log_time_enabled(False)  # log time, never the wall clock
+        self.rec.save(str(path))
+        heading = "# otas-logs voxel map\n\n"
+        if provenance.get("random_weights"):
+            heading += "**RANDOM WEIGHTS: this map checks the pipeline; its labels are not results.**\n\n"
+        text = heading + "```json\n" + json.dumps(provenance, indent=2, default=str) + "\n```\n"
+        self.rec.log("otas/provenance", rr.TextDocument(text, media_type="text/markdown"), static=True)
+        self._intrinsics = None
+
+    def log_keyframe(self, frame: Frame) -> None:
+        rr, rec = self._rr, self.rec
+        rec.set_time("stamp", timestamp=np.datetime64(frame.stamp_ns, "ns"))
+        rec.set_time("frame", sequence=frame.index)
+        if frame.world_from_camera is not None:
+            pose = frame.world_from_camera
+            rec.log(CAMERA, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
+        if frame.intrinsics != self._intrinsics:
+            k = frame.intrinsics
+            pinhole = rr.Pinhole(
+                image_from_camera=k.k, width=k.width, height=k.height, camera_xyz=rr.ViewCoordinates.RDF
+            )
+            rec.log(IMAGE, pinhole)
+            self._intrinsics = k
+        rec.log(f"{IMAGE}/rgb", rr.Image(frame.rgb, color_model="RGB").compress(jpeg_quality=85))
+
+    def log_map(
+        self,
+        voxels: VoxelMap,
+        scores: VoxelScores | None,
+        colors_by_class: list[tuple[int, int, int]],
+        trajectory_m: np.ndarray,
+    ) -> None:
+        """``trajectory_m``: (T, 3) camera positions of the keyframes."""
+        rr, rec = self._rr, self.rec
+        centers = voxels.centers_m.cpu().numpy()
+        radius = voxels.voxel_size_m / 2
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        rec.log(
+            "world/map/rgb",
+            rr.Points3D(centers, colors=voxels.colors_rgb.cpu().numpy(), radii=radius),
+            static=True,
+        )
+        rec.log(
+            "world/map/features_pca",
+            rr.Points3D(centers, colors=feature_pca_colors(voxels.features), radii=radius),
+            static=True,
+        )
+        if scores is not None:
+            infos = [rr.AnnotationInfo(id=0, label="none", color=(90, 90, 90))]
+            infos += [
+                rr.AnnotationInfo(id=i + 1, label=name, color=color)
+                for i, (name, color) in enumerate(zip(scores.class_names, colors_by_class, strict=True))
+            ]
+            rec.log("world/map/labels", rr.AnnotationContext(infos), static=True)
+            labels = scores.labels.cpu().numpy().astype(np.uint16)
+            rec.log("world/map/labels", rr.Points3D(centers, class_ids=labels, radii=radius), static=True)
+        if len(trajectory_m) > 1:
+            rec.log("world/trajectory", rr.LineStrips3D([trajectory_m]), static=True)
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()

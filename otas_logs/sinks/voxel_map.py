@@ -1,0 +1,157 @@
+"""A voxel map as ROS 2 messages and as a PLY file.
+
+- ``/otas/map/cloud``: sensor_msgs/PointCloud2 in the world frame, one point per voxel centre:
+  ``x y z`` (float32, m), ``rgb`` (float32 holding 0x00RRGGBB, the PCL/RViz convention),
+  ``count`` (uint32), ``<class>_similarity`` (float32, normalised) per class and ``label`` (uint8,
+  0 none, i + 1 class i) when prompts were given;
+- ``/otas/map/voxels``: otas_msgs/msg/VoxelMap, the voxel vectors ``query`` answers prompts from;
+- ``/otas/map/trajectory``: nav_msgs/Path, the keyframes' camera poses.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from otas_logs.errors import InputLogError
+from otas_logs.geometry.transforms import RigidTransform
+from otas_logs.ros import messages as msgs
+from otas_logs.ros.typestore import ros2_typestore
+from otas_logs.stages.voxel_scores import VoxelScores
+from otas_logs.stages.voxels import VoxelMap, pack_voxel_keys
+
+__all__ = [
+    "CLOUD_TOPIC",
+    "TRAJECTORY_TOPIC",
+    "VOXELS_TOPIC",
+    "VOXELS_TYPE",
+    "cloud_array",
+    "point_cloud_msg",
+    "trajectory_msg",
+    "voxel_map_from_msg",
+    "voxel_map_msg",
+    "write_ply",
+]
+
+CLOUD_TOPIC = "/otas/map/cloud"
+VOXELS_TOPIC = "/otas/map/voxels"
+TRAJECTORY_TOPIC = "/otas/map/trajectory"
+VOXELS_TYPE = "otas_msgs/msg/VoxelMap"
+_POINT_FIELD = {np.dtype("<f4"): 7, np.dtype("<u4"): 6, np.dtype("u1"): 2}  # PointField datatypes
+
+
+def cloud_array(voxels: VoxelMap, scores: VoxelScores | None) -> np.ndarray:
+    """One structured record per voxel (the PointCloud2 and PLY layouts share it)."""
+    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<f4"), ("count", "<u4")]
+    names = scores.class_names if scores is not None else ()
+    fields += [(f"{name}_similarity", "<f4") for name in names]
+    if scores is not None:
+        fields.append(("label", "u1"))
+    out = np.zeros(len(voxels), dtype=np.dtype(fields, align=False))
+    centers = voxels.centers_m.cpu().numpy()
+    out["x"], out["y"], out["z"] = centers[:, 0], centers[:, 1], centers[:, 2]
+    rgb = voxels.colors_rgb.cpu().numpy().astype(np.uint32)
+    out["rgb"] = ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).view(np.float32)
+    out["count"] = voxels.counts.cpu().numpy()
+    if scores is not None:
+        similarity = scores.similarity.cpu().numpy()
+        for i, name in enumerate(names):
+            out[f"{name}_similarity"] = similarity[i]
+        out["label"] = scores.labels.cpu().numpy()
+    return out
+
+
+def point_cloud_msg(cloud: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
+    t = ros2_typestore().types
+    fields = [
+        t["sensor_msgs/msg/PointField"](
+            name=name,
+            offset=cloud.dtype.fields[name][1],
+            datatype=_POINT_FIELD[cloud.dtype.fields[name][0]],
+            count=1,
+        )
+        for name in cloud.dtype.names
+    ]
+    return t["sensor_msgs/msg/PointCloud2"](
+        header=msgs.header_msg(stamp_ns, frame_id),
+        height=1,
+        width=len(cloud),
+        fields=fields,
+        is_bigendian=False,
+        point_step=cloud.dtype.itemsize,
+        row_step=cloud.dtype.itemsize * len(cloud),
+        data=np.ascontiguousarray(cloud).view(np.uint8).reshape(-1),
+        is_dense=True,
+    )
+
+
+def voxel_map_msg(voxels: VoxelMap, stamp_ns: int, frame_id: str, language_model: str) -> Any:
+    t = ros2_typestore().types
+    features = voxels.features.float().cpu().numpy()
+    return t[VOXELS_TYPE](
+        header=msgs.header_msg(stamp_ns, frame_id),
+        voxel_size_m=voxels.voxel_size_m,
+        voxels=len(voxels),
+        embed_dim=features.shape[1],
+        centers=voxels.centers_m.float().cpu().numpy().reshape(-1),
+        features=features.reshape(-1),
+        colors=voxels.colors_rgb.cpu().numpy().reshape(-1),
+        counts=voxels.counts.cpu().numpy().astype(np.uint32),
+        language_model=language_model,
+    )
+
+
+def voxel_map_from_msg(msg: Any, source: Path) -> VoxelMap:
+    """The map back from a decoded VoxelMap message (keys recomputed from the centres)."""
+    v, e = int(msg.voxels), int(msg.embed_dim)
+    centers = np.asarray(msg.centers, dtype=np.float32)
+    features = np.asarray(msg.features, dtype=np.float32)
+    if centers.size != 3 * v or features.size != v * e or len(msg.colors) != 3 * v or len(msg.counts) != v:
+        raise InputLogError(f"{source}: {VOXELS_TOPIC}: array sizes do not match {v} voxels of {e} values")
+    centers_t = torch.from_numpy(centers.reshape(v, 3).copy())
+    size = float(msg.voxel_size_m)
+    return VoxelMap(
+        voxel_size_m=size,
+        keys=pack_voxel_keys(centers_t, size),
+        centers_m=centers_t,
+        features=torch.from_numpy(features.reshape(v, e).copy()),
+        colors_rgb=torch.from_numpy(np.asarray(msg.colors, dtype=np.uint8).reshape(v, 3).copy()),
+        counts=torch.from_numpy(np.asarray(msg.counts, dtype=np.int64)),
+    )
+
+
+def trajectory_msg(poses: list[tuple[int, np.ndarray]], stamp_ns: int, frame_id: str) -> Any:
+    """nav_msgs/Path of ``(stamp_ns, world_from_camera)`` keyframe poses."""
+    t = ros2_typestore().types
+    stamped = []
+    for pose_stamp_ns, world_from_camera in poses:
+        tf = RigidTransform.from_matrix(world_from_camera)
+        pose = t["geometry_msgs/msg/Pose"](
+            position=t["geometry_msgs/msg/Point"](*map(float, tf.translation_m)),
+            orientation=t["geometry_msgs/msg/Quaternion"](*map(float, tf.rotation_xyzw)),
+        )
+        stamped.append(
+            t["geometry_msgs/msg/PoseStamped"](header=msgs.header_msg(pose_stamp_ns, frame_id), pose=pose)
+        )
+    return t["nav_msgs/msg/Path"](header=msgs.header_msg(stamp_ns, frame_id), poses=stamped)
+
+
+def write_ply(stream: Any, cloud: np.ndarray) -> None:
+    """Binary little-endian PLY of the cloud, colour as ``red green blue`` (uchar) for other tools."""
+    rgb = cloud["rgb"].view(np.uint32)
+    fields = [(n, cloud.dtype.fields[n][0]) for n in cloud.dtype.names if n != "rgb"]
+    fields[3:3] = [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    out = np.zeros(len(cloud), dtype=np.dtype(fields))
+    for name in cloud.dtype.names:
+        if name != "rgb":
+            out[name] = cloud[name]
+    out["red"], out["green"], out["blue"] = (rgb >> 16) & 255, (rgb >> 8) & 255, rgb & 255
+    ply_types = {"<f4": "float", "<u4": "uint", "|u1": "uchar"}
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(out)}"]
+    header += [f"property {ply_types[out.dtype.fields[n][0].str]} {n}" for n in out.dtype.names]
+    header.append("end_header")
+    stream.write(("\n".join(header) + "\n").encode("ascii"))
+    stream.write(out.tobytes())

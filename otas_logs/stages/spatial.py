@@ -1,0 +1,204 @@
+"""OTAS Spatial: keyframes -> a language-queryable voxel map, window by window.
+
+Each keyframe is encoded once (DINO and CLIP at their native grids, kept until its window is
+done). A window of N keyframes is clustered jointly, over the cells with valid depth of all its
+frames, so cluster identities are shared across views; CLIP vectors are pooled per (frame,
+cluster) and every cell's world point carries its pooled vector into the global voxel grid.
+
+The positional term appended to the visual tokens before PCA is ``position_weight`` times either
+the unit direction of the world point (``direction``, the reference's choice) or the world point
+centred on the window and divided by its RMS spread (``xyz``, the paper's wording, scale-free).
+The presets use weight 0: the paper reports no value, and a viewpoint-dependent direction splits
+one surface seen from a moving camera; evaluate before raising it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections import defaultdict
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from otas_logs.config.preset import Preset, SpatialConfig
+from otas_logs.errors import ShapeError, UsageError
+from otas_logs.frames.records import Frame
+from otas_logs.models.build import EncoderSet
+from otas_logs.models.preprocess import to_image_batch
+from otas_logs.stages.alignment import to_grid
+from otas_logs.stages.cells import CellGeometry, cell_geometry
+from otas_logs.stages.kmeans import kmeans
+from otas_logs.stages.reduce import pca_reduce
+from otas_logs.stages.voxels import VoxelGrid, VoxelMap
+
+__all__ = [
+    "OtasSpatial",
+    "SpatialTimes",
+    "WindowAlignment",
+    "align_window",
+    "cluster_window",
+    "pool_window",
+    "position_features",
+]
+
+
+@dataclass(frozen=True)
+class WindowAlignment:
+    """The valid cells of a window, M of them, with their frame, cluster and pooled vector."""
+
+    frame: torch.Tensor  # (M,) int64, index in the window
+    labels: torch.Tensor  # (M,) int64 cluster ids shared by the window's frames
+    points_world_m: torch.Tensor  # (M, 3)
+    colors_rgb: torch.Tensor  # (M, 3)
+    features: torch.Tensor  # (M, E): the pooled vector of the cell's (frame, cluster)
+
+
+@dataclass
+class SpatialTimes:
+    seconds: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+    keyframes: int = 0
+    windows: int = 0
+
+
+def position_features(points_m: torch.Tensor, config: SpatialConfig) -> torch.Tensor:
+    """(M, 3) world points -> (M, 3) scaled positional term (zeros at weight 0)."""
+    if config.position_weight == 0:
+        return torch.zeros_like(points_m)
+    if config.position_mode == "direction":
+        return config.position_weight * F.normalize(points_m, dim=-1)
+    if config.position_mode == "xyz":
+        centred = points_m - points_m.mean(0, keepdim=True)
+        spread = centred.pow(2).sum(-1).mean().sqrt().clamp_min(1e-6)
+        return config.position_weight * centred / spread
+    raise UsageError(f"spatial.position_mode must be 'direction' or 'xyz', got {config.position_mode!r}")
+
+
+def cluster_window(
+    visual: torch.Tensor, geometry: CellGeometry, preset: Preset
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Joint PCA and k-means over the valid cells of a window's (N, d*d, C) L2-normalised visual
+    tokens -> (frame index, cluster id) per valid cell, both (M,) int64 (M = 0: too few cells)."""
+    if visual.ndim != 3 or geometry.valid.shape != visual.shape[:2]:
+        raise ShapeError("visual / valid", "(N, d*d, C) and (N, d*d)", (*visual.shape, *geometry.valid.shape))
+    spatial, alignment = preset.spatial or SpatialConfig(), preset.alignment
+    valid = geometry.valid
+    frames = torch.arange(visual.shape[0], device=visual.device)[:, None].expand(visual.shape[:2])[valid]
+    if frames.numel() < alignment.clusters:
+        return frames[:0], frames[:0]
+    points = geometry.points_world_m[valid]
+    tokens = torch.cat([visual[valid].float(), position_features(points, spatial)], dim=-1)
+    reduced = pca_reduce(tokens[None], min(alignment.pca_components, tokens.shape[-1]))
+    labels, _ = kmeans(
+        reduced,
+        alignment.clusters,
+        iterations=alignment.kmeans_iterations,
+        tolerance=alignment.kmeans_tolerance,
+        seed=alignment.seed,
+    )
+    return frames, labels[0]
+
+
+def pool_window(
+    language: torch.Tensor, valid: torch.Tensor, frames: torch.Tensor, labels: torch.Tensor, k: int
+) -> torch.Tensor:
+    """Masked average pooling per (frame, cluster) of the (N, d*d, E) dense CLIP vectors; every
+    valid cell gets its group's L2-normalised vector -> (M, E)."""
+    groups = frames * k + labels
+    size = language.shape[0] * k
+    sums = torch.zeros(size, language.shape[-1], dtype=torch.float32, device=language.device)
+    sums.index_add_(0, groups, language[valid].float())
+    counts = torch.bincount(groups, minlength=size).clamp_min(1)
+    return F.normalize(sums / counts[:, None], dim=-1)[groups]
+
+
+def align_window(
+    visual: torch.Tensor, language: torch.Tensor, geometry: CellGeometry, preset: Preset
+) -> WindowAlignment:
+    """:func:`cluster_window` then :func:`pool_window`."""
+    frames, labels = cluster_window(visual, geometry, preset)
+    valid = geometry.valid
+    if frames.numel() == 0:
+        valid = torch.zeros_like(valid)
+    features = pool_window(language, valid, frames, labels, preset.alignment.clusters)
+    return WindowAlignment(
+        frames, labels, geometry.points_world_m[valid], geometry.colors_rgb[valid], features
+    )
+
+
+class OtasSpatial:
+    """Feed keyframes with :meth:`add`; :meth:`finish` closes the last window and returns the map."""
+
+    def __init__(self, preset: Preset, encoders: EncoderSet, *, window: int) -> None:
+        if window < 1:
+            raise UsageError(f"--window {window}: must be at least 1")
+        self.preset, self.encoders, self.window = preset, encoders, window
+        self.spatial = preset.spatial or SpatialConfig()
+        self.device = encoders.runtime.device
+        self.grid = VoxelGrid(self.spatial.voxel_size_m, encoders.language.embed_dim, self.device)
+        self.times = SpatialTimes()
+        self._pending: list[Frame] = []
+        self._encoded: list[tuple[torch.Tensor, torch.Tensor]] = []  # native grids, per keyframe
+
+    @contextlib.contextmanager
+    def _timed(self, stage: str) -> Iterator[None]:
+        start = time.perf_counter()
+        yield
+        self.encoders.runtime.synchronize()
+        self.times.seconds[stage] += time.perf_counter() - start
+
+    def add(self, frames: Sequence[Frame]) -> None:
+        """Keyframes with depth and pose (the caller checks); encoded now, in one batch."""
+        if not frames:
+            return
+        for f in frames:
+            if f.depth_m is None or f.world_from_camera is None:
+                raise UsageError(f"frame {f.index}: the map needs depth and a camera pose")
+        with self._timed("encoders"):
+            images = to_image_batch([f.rgb for f in frames], self.device)
+            vision = self.encoders.vision.encode(images)
+            language = self.encoders.language.encode_dense(images)
+        for i, f in enumerate(frames):
+            self._pending.append(f)
+            self._encoded.append((vision[i], language[i]))
+            self.times.keyframes += 1
+            if len(self._pending) == self.window:
+                self._close_window()
+
+    def finish(self) -> VoxelMap:
+        self._close_window()
+        return self.grid.finish()
+
+    def _close_window(self) -> None:
+        if not self._pending:
+            return
+        frames, encoded = self._pending, self._encoded
+        self._pending, self._encoded = [], []
+        d = self.preset.alignment.grid_size
+        sizes = {f.rgb.shape[:2] for f in frames}
+        if len(sizes) != 1:
+            raise UsageError(f"a window holds frames of several sizes {sorted(sizes)}; use one camera")
+        with self._timed("geometry"):
+            geometry = self._geometry(frames, d)
+        with self._timed("clustering"):
+            vision = torch.stack([v for v, _ in encoded]).float()
+            visual = to_grid(F.normalize(vision, dim=-1), d, "bilinear").reshape(len(frames), d * d, -1)
+            cell_frames, labels = cluster_window(visual, geometry, self.preset)
+        valid = geometry.valid if cell_frames.numel() else torch.zeros_like(geometry.valid)
+        with self._timed("pooling"):
+            language = torch.stack([lang for _, lang in encoded]).float()
+            language = to_grid(language, d, "nearest-exact").reshape(len(frames), d * d, -1)
+            features = pool_window(language, valid, cell_frames, labels, self.preset.alignment.clusters)
+        with self._timed("voxelisation"):
+            self.grid.add(geometry.points_world_m[valid], features, geometry.colors_rgb[valid])
+        self.times.windows += 1
+
+    def _geometry(self, frames: Sequence[Frame], d: int) -> CellGeometry:
+        depth = torch.from_numpy(np.stack([f.depth_m for f in frames])).to(self.device)
+        rgb = torch.from_numpy(np.stack([f.rgb for f in frames])).to(self.device)
+        k = torch.from_numpy(np.stack([f.intrinsics.k for f in frames])).to(self.device)
+        poses = torch.from_numpy(np.stack([f.world_from_camera for f in frames])).to(self.device)
+        return cell_geometry(depth, rgb, k, poses, d, max_depth_m=self.spatial.max_depth_m)
