@@ -104,13 +104,12 @@ def query(
 
     Example: otas-logs query run.map.mcap --prompt puddle --negative road --ply puddles.ply
     """
-    from otas_logs.jobs.query import QueryRequest, query_map  # noqa: PLC0415
-    from otas_logs.jobs.reprompt import read_provenance  # noqa: PLC0415
+    from otas_logs.jobs.query import QueryRequest, map_provenance, query_map  # noqa: PLC0415
     from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
 
     if not map_path.exists():
         raise UsageError(f"{map_path}: map not found")
-    stored = read_provenance(map_path).get("preset_config")
+    stored = map_provenance(map_path).get("preset_config")
     default = (f"{map_path} (its preset)", stored) if isinstance(stored, dict) else None
     setup = model_setup(params, default_preset=default)
     prompts = _prompts(setup, positive, negative, classes_path)

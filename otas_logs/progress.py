@@ -5,8 +5,13 @@ from __future__ import annotations
 import contextlib
 import sys
 from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING
 
-__all__ = ["frame_progress"]
+if TYPE_CHECKING:
+    from otas_logs.frames.options import ReaderOptions
+    from otas_logs.sources.summary import LogSummary
+
+__all__ = ["frame_progress", "frames_to_expect"]
 
 
 @contextlib.contextmanager
@@ -24,3 +29,16 @@ def frame_progress(total: int | None, description: str) -> Iterator[Callable[[],
         bar_format="{desc}: {n_fmt}/{total_fmt} frames |{bar}| {rate_fmt} ETA {remaining}",
     ) as bar:
         yield lambda: bar.update(1)
+
+
+def frames_to_expect(summary: LogSummary, rgb_topic: str, options: ReaderOptions | None) -> int | None:
+    """The progress total: colour messages after --stride and --max-frames (None: unknown).
+    Keyframe gating can only lower it."""
+    for topic in summary.topics:
+        if topic.topic == rgb_topic and topic.count:
+            stride = max(1, options.stride if options else 1)
+            count = -(-topic.count // stride)  # the reader keeps frames 0, stride, 2 stride, ...
+            if options is not None and options.max_frames is not None:
+                count = min(count, options.max_frames)
+            return count
+    return None

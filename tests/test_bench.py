@@ -74,3 +74,16 @@ def test_prompt_bench_times_full_runs_and_leaves_no_output(sample_bag, tmp_path,
     assert result["frames"] == 3 and len(result["seconds"]) == 2
     assert result["best_frames_per_s"] >= result["median_frames_per_s"] > 0
     assert list(work.iterdir()) == []
+
+
+def test_map_bench_splits_the_stages_for_each_view_count(random_encoders):
+    from otas_logs.bench.map_bench import format_map_bench, run_map_bench
+    from otas_logs.config import load_preset
+
+    preset = load_preset("spatial", ("alignment.grid_size=16", "runtime.batch_size=2"))
+    results = run_map_bench(preset, random_encoders, [2, 4], width=64, height=48, window=2)
+    assert [r.views for r in results] == [2, 4]
+    for r in results:
+        assert set(r.stage_seconds) == {"encoders", "geometry", "clustering", "pooling", "voxelisation"}
+        assert r.voxels > 0 and r.seconds >= sum(r.stage_seconds.values()) * 0.5
+    assert "views/s" in format_map_bench(results)

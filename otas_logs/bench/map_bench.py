@@ -41,8 +41,10 @@ class MapBenchResult:
 def bench_views(count: int, width: int, height: int, *, distinct: int = 4) -> list[Frame]:
     from otas_logs.sample import SampleOptions, SampleRig  # noqa: PLC0415
 
-    rig = SampleRig.build(SampleOptions(frames=max(count, 2), width=width, height=height))
-    rendered = [rig.render(rig.color_stamp_ns(i * 7), with_color=True) for i in range(distinct)]
+    frames_in_drive = max(count, distinct)
+    rig = SampleRig.build(SampleOptions(frames=frames_in_drive, width=width, height=height))
+    step = frames_in_drive // distinct
+    rendered = [rig.render(rig.color_stamp_ns(i * step), with_color=True) for i in range(distinct)]
     topics = SourceTopics("/camera/color/image_raw", "/camera/depth", "/camera/color/camera_info", None)
     frames = []
     for i in range(count):

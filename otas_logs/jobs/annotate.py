@@ -22,9 +22,9 @@ from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.jobs.provenance import build_provenance, metadata_record
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
 from otas_logs.models.build import EncoderSet
-from otas_logs.progress import frame_progress
+from otas_logs.progress import frame_progress, frames_to_expect
 from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, FrameAnnotation
-from otas_logs.sinks.atomic import atomic_output, check_output_path
+from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.inspect import inspect_log
@@ -96,7 +96,7 @@ def annotate(
     )
     camera_topics = {reader.topics.rgb, reader.topics.camera_info}
     keep = (lambda _t: True) if request.passthrough else camera_topics.__contains__
-    total = _frame_estimate(summary, reader.topics.rgb, reader_options)
+    total = frames_to_expect(summary, reader.topics.rgb, reader_options)
     report = AnnotateReport(out=request.out, rrd=request.rrd, read=reader.report)
     batch_size = request.batch_size or preset.runtime.batch_size
     start = time.perf_counter()
@@ -164,12 +164,7 @@ def _check_paths(request: AnnotateRequest) -> None:
     if not request.bag.exists():
         raise InputNotFoundError(f"{request.bag}: log not found")
     outputs = [request.out] + ([request.rrd] if request.rrd is not None else [])
-    for out in outputs:
-        if out.resolve() == request.bag.resolve():
-            raise UsageError(f"{out}: output would overwrite the input log")
-        check_output_path(out, overwrite=request.overwrite)
-    if request.rrd is not None and request.rrd.resolve() == request.out.resolve():
-        raise UsageError(f"{request.rrd}: --rrd and -o name the same file")
+    check_job_outputs(request.bag, outputs, overwrite=request.overwrite)
 
 
 def _check_topic_collisions(summary: LogSummary) -> None:
@@ -178,17 +173,6 @@ def _check_topic_collisions(summary: LogSummary) -> None:
         raise UsageError(
             f"input already has {PREFIX}/ topics ({existing[0]}, ...): re-prompt it with `otas-logs prompt`"
         )
-
-
-def _frame_estimate(summary: LogSummary, rgb_topic: str, options: ReaderOptions | None) -> int | None:
-    for topic in summary.topics:
-        if topic.topic == rgb_topic and topic.count:
-            stride = max(1, options.stride if options else 1)
-            count = -(-topic.count // stride)  # the reader keeps frames 0, stride, 2 stride, ...
-            if options is not None and options.max_frames is not None:
-                count = min(count, options.max_frames)
-            return count
-    return None
 
 
 def _batches(frames: FrameReader, size: int) -> Iterator[list[Frame]]:

@@ -24,8 +24,8 @@ from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.jobs.annotate import PROVENANCE_RECORD
 from otas_logs.jobs.provenance import build_provenance, metadata_record
 from otas_logs.models.build import EncoderSet
-from otas_logs.progress import frame_progress
-from otas_logs.sinks.atomic import atomic_output, check_output_path
+from otas_logs.progress import frame_progress, frames_to_expect
+from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.map_recording import MapRecording
 from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
 from otas_logs.sinks.voxel_map import (
@@ -116,7 +116,9 @@ def build_map(
         if request.rrd is not None:
             tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
             recording = MapRecording(tmp_rrd, recording_id=str(uuid.uuid4()), provenance=provenance)
-        advance = stack.enter_context(frame_progress(None, "map"))
+        advance = stack.enter_context(
+            frame_progress(frames_to_expect(summary, reader.topics.rgb, options), "map")
+        )
         pipeline = OtasSpatial(preset, encoders, window=request.window)
         poses: list[tuple[int, np.ndarray]] = []
         last: Frame | None = None
@@ -214,9 +216,4 @@ def _check_paths(request: MapRequest) -> None:
     if not request.bag.exists():
         raise InputNotFoundError(f"{request.bag}: log not found")
     outputs = [request.out] + ([request.rrd] if request.rrd is not None else [])
-    for out in outputs:
-        if out.resolve() == request.bag.resolve():
-            raise UsageError(f"{out}: output would overwrite the input log")
-        check_output_path(out, overwrite=request.overwrite)
-    if request.rrd is not None and request.rrd.resolve() == request.out.resolve():
-        raise UsageError(f"{request.rrd}: --rrd and -o name the same file")
+    check_job_outputs(request.bag, outputs, overwrite=request.overwrite)

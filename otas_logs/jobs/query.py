@@ -18,13 +18,13 @@ from typing import Any
 import numpy as np
 
 from otas_logs.config.preset import Preset
-from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
+from otas_logs.errors import InputLogError, InputNotFoundError
 from otas_logs.jobs.map import write_map_mcap
 from otas_logs.jobs.provenance import run_provenance
 from otas_logs.jobs.reprompt import read_provenance
 from otas_logs.models.protocols import TextEncoder
 from otas_logs.ros.typestore import ros2_typestore
-from otas_logs.sinks.atomic import atomic_output, check_output_path
+from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.map_recording import MapRecording
 from otas_logs.sinks.voxel_map import (
     TRAJECTORY_TOPIC,
@@ -34,11 +34,12 @@ from otas_logs.sinks.voxel_map import (
     voxel_map_from_msg,
     write_ply,
 )
+from otas_logs.sources.mcap_chunks import require_summary
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.stages.voxel_scores import VoxelScores, score_voxels
 from otas_logs.stages.voxels import VoxelMap
 
-__all__ = ["QueryReport", "QueryRequest", "StoredMap", "query_map", "read_map"]
+__all__ = ["QueryReport", "QueryRequest", "StoredMap", "map_provenance", "query_map", "read_map"]
 
 
 @dataclass(frozen=True)
@@ -75,12 +76,27 @@ class QueryReport:
         return "\n".join(lines)
 
 
+def map_provenance(path: Path) -> dict:
+    """The provenance of a ``map`` output; one-line errors for anything else."""
+    if not path.exists():
+        raise InputNotFoundError(f"{path}: map not found")
+    if VOXELS_TOPIC not in {c.topic for c in require_summary(path).channels.values()}:
+        raise InputLogError(
+            f"{path}: no {VOXELS_TOPIC} topic: not an otas-logs map (make one with `otas-logs map`)"
+        )
+    return read_provenance(path)
+
+
 def read_map(path: Path) -> StoredMap:
     """The voxel map and trajectory of a ``map`` output."""
     from mcap.reader import make_reader  # noqa: PLC0415
 
     if not path.exists():
         raise InputNotFoundError(f"{path}: map not found")
+    if VOXELS_TOPIC not in {c.topic for c in require_summary(path).channels.values()}:
+        raise InputLogError(
+            f"{path}: no {VOXELS_TOPIC} topic: not an otas-logs map (make one with `otas-logs map`)"
+        )
     provenance = read_provenance(path)
     store = ros2_typestore()
     found: dict[str, Any] = {}
@@ -115,12 +131,7 @@ def query_map(
     request: QueryRequest, preset: Preset, text: TextEncoder, prompts: PromptSet, *, weights: str
 ) -> QueryReport:
     outputs = [p for p in (request.out, request.rrd, request.ply) if p is not None]
-    for out in outputs:
-        if out.resolve() == request.map_path.resolve():
-            raise UsageError(f"{out}: output would overwrite the map")
-        check_output_path(out, overwrite=request.overwrite)
-    if len({p.resolve() for p in outputs}) != len(outputs):
-        raise UsageError("-o, --rrd and --ply must name different files")
+    check_job_outputs(request.map_path, outputs, overwrite=request.overwrite, what="map")
     start = time.perf_counter()
     stored = read_map(request.map_path)
     model, dim = getattr(text, "model_id", ""), int(getattr(text, "embed_dim", 0))

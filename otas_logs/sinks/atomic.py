@@ -13,7 +13,7 @@ from pathlib import Path
 
 from otas_logs.errors import OutputExistsError, UsageError
 
-__all__ = ["atomic_output", "check_output_path"]
+__all__ = ["atomic_output", "check_job_outputs", "check_output_path"]
 
 
 def check_output_path(path: Path, *, overwrite: bool) -> None:
@@ -22,6 +22,16 @@ def check_output_path(path: Path, *, overwrite: bool) -> None:
         raise UsageError(f"{path}: output path is a directory")
     if path.exists() and not overwrite:
         raise OutputExistsError(f"{path}: output exists (use --overwrite to replace it)")
+
+
+def check_job_outputs(source: Path, outputs: list[Path], *, overwrite: bool, what: str = "input log") -> None:
+    """Before any work: no output may be the input or another output, nor exist unless ``overwrite``."""
+    for out in outputs:
+        if out.resolve() == source.resolve():
+            raise UsageError(f"{out}: output would overwrite the {what}")
+        check_output_path(out, overwrite=overwrite)
+    if len({out.resolve() for out in outputs}) != len(outputs):
+        raise UsageError(f"the outputs {', '.join(map(str, outputs))} must name different files")
 
 
 @contextlib.contextmanager

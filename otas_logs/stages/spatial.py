@@ -140,8 +140,9 @@ class OtasSpatial:
         self.device = encoders.runtime.device
         self.grid = VoxelGrid(self.spatial.voxel_size_m, encoders.language.embed_dim, self.device)
         self.times = SpatialTimes()
-        self._pending: list[Frame] = []
-        self._encoded: list[tuple[torch.Tensor, torch.Tensor]] = []  # native grids, per keyframe
+        # per keyframe of the open window: native encoder grids and cell geometry, not the pixels
+        self._pending: list[tuple[torch.Tensor, torch.Tensor, CellGeometry]] = []
+        self._size: tuple[int, int] | None = None
 
     @contextlib.contextmanager
     def _timed(self, stage: str) -> Iterator[None]:
@@ -157,13 +158,19 @@ class OtasSpatial:
         for f in frames:
             if f.depth_m is None or f.world_from_camera is None:
                 raise UsageError(f"frame {f.index}: the map needs depth and a camera pose")
+        sizes = {f.rgb.shape[:2] for f in frames} | ({self._size} if self._pending else set())
+        if len(sizes) != 1:
+            raise UsageError(f"keyframes of several sizes {sorted(sizes)} in one window; map one camera")
+        self._size = frames[0].rgb.shape[:2]
         with self._timed("encoders"):
             images = to_image_batch([f.rgb for f in frames], self.device)
             vision = self.encoders.vision.encode(images)
             language = self.encoders.language.encode_dense(images)
-        for i, f in enumerate(frames):
-            self._pending.append(f)
-            self._encoded.append((vision[i], language[i]))
+        with self._timed("geometry"):
+            geometry = self._geometry(frames, self.preset.alignment.grid_size)
+        for i in range(len(frames)):
+            cells = CellGeometry(geometry.points_world_m[i], geometry.valid[i], geometry.colors_rgb[i])
+            self._pending.append((vision[i], language[i], cells))
             self.times.keyframes += 1
             if len(self._pending) == self.window:
                 self._close_window()
@@ -175,22 +182,21 @@ class OtasSpatial:
     def _close_window(self) -> None:
         if not self._pending:
             return
-        frames, encoded = self._pending, self._encoded
-        self._pending, self._encoded = [], []
-        d = self.preset.alignment.grid_size
-        sizes = {f.rgb.shape[:2] for f in frames}
-        if len(sizes) != 1:
-            raise UsageError(f"a window holds frames of several sizes {sorted(sizes)}; use one camera")
-        with self._timed("geometry"):
-            geometry = self._geometry(frames, d)
+        pending, self._pending = self._pending, []
+        d, n = self.preset.alignment.grid_size, len(pending)
+        geometry = CellGeometry(
+            torch.stack([g.points_world_m for *_, g in pending]),
+            torch.stack([g.valid for *_, g in pending]),
+            torch.stack([g.colors_rgb for *_, g in pending]),
+        )
         with self._timed("clustering"):
-            vision = torch.stack([v for v, _ in encoded]).float()
-            visual = to_grid(F.normalize(vision, dim=-1), d, "bilinear").reshape(len(frames), d * d, -1)
+            vision = torch.stack([v for v, _, _ in pending]).float()
+            visual = to_grid(F.normalize(vision, dim=-1), d, "bilinear").reshape(n, d * d, -1)
             cell_frames, labels = cluster_window(visual, geometry, self.preset)
         valid = geometry.valid if cell_frames.numel() else torch.zeros_like(geometry.valid)
         with self._timed("pooling"):
-            language = torch.stack([lang for _, lang in encoded]).float()
-            language = to_grid(language, d, "nearest-exact").reshape(len(frames), d * d, -1)
+            language = torch.stack([lang for _, lang, _ in pending]).float()
+            language = to_grid(language, d, "nearest-exact").reshape(n, d * d, -1)
             features = pool_window(language, valid, cell_frames, labels, self.preset.alignment.clusters)
         with self._timed("voxelisation"):
             self.grid.add(geometry.points_world_m[valid], features, geometry.colors_rgb[valid])

@@ -41,6 +41,8 @@ def pack_voxel_keys(points_m: torch.Tensor, voxel_size_m: float) -> torch.Tensor
     """(M, 3) world points -> (M,) int64 voxel keys."""
     if points_m.ndim != 2 or points_m.shape[1] != 3:
         raise ShapeError("points_m", "(M, 3)", tuple(points_m.shape))
+    if not bool(torch.isfinite(points_m).all()):
+        raise ValueError("points to voxelise must be finite (NaN or inf found)")
     index = torch.floor(points_m.double() / voxel_size_m).long()
     if bool(((index < -_OFFSET) | (index >= _OFFSET)).any()):
         raise ValueError(f"points beyond +-{_OFFSET * voxel_size_m:.0f} m cannot be voxelised")
@@ -79,7 +81,12 @@ class VoxelGrid:
 
     def add(self, points_m: torch.Tensor, features: torch.Tensor, colors_rgb: torch.Tensor) -> None:
         """(M, 3) world points with their (M, E) vectors and (M, 3) colours (0..255)."""
-        if features.shape[0] != points_m.shape[0] or colors_rgb.shape != points_m.shape:
+        width = self.feature_sums.shape[1]
+        if (
+            features.ndim != 2
+            or features.shape != (points_m.shape[0], width)
+            or colors_rgb.shape != points_m.shape
+        ):
             raise ShapeError(
                 "features / colors_rgb",
                 "(M, E) and (M, 3) for M points",
