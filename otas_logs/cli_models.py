@@ -127,6 +127,15 @@ def weights_check(directory: Path | None, presets: tuple[str, ...], as_json: boo
         )
 
 
+def _warm_typestore() -> None:
+    """Build the ROS type store (~0.3 s of imports) while the models load; re-prompting needs it."""
+    import threading  # noqa: PLC0415
+
+    from otas_logs.ros.typestore import ros2_typestore  # noqa: PLC0415
+
+    threading.Thread(target=ros2_typestore, name="otas-typestore", daemon=True).start()
+
+
 def _prompts(
     setup: ModelSetup, positive: tuple[str, ...], negative: tuple[str, ...], classes_path: str | None
 ) -> PromptSet | None:
@@ -231,6 +240,7 @@ def prompt(
     prompts = _prompts(setup, positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to prompt for: give --prompt TEXT or --classes FILE")
+    _warm_typestore()
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
     refiner = None
     if setup.preset.refine.refiner != "none":
