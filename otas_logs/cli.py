@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import click
 
 from otas_logs import __version__
+from otas_logs.cli_label import label
 from otas_logs.cli_map import bench_map, map_command, query
 from otas_logs.cli_models import annotate, bench_prompt, features, prompt, weights
 from otas_logs.cli_options import model_options, model_setup, parse_size, reader_options, reader_options_from
@@ -183,7 +184,7 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
         click.echo(f"{kind:>6} reader / baseline time: {reader.seconds / baseline.seconds:.2f}x")
 
 
-for _command in (features, weights, annotate, prompt, map_command, query):
+for _command in (features, weights, annotate, prompt, map_command, query, label):
     cli.add_command(_command)
 bench.add_command(bench_prompt, "prompt")
 bench.add_command(bench_map, "map")

@@ -11,6 +11,7 @@ from __future__ import annotations
 __all__ = [
     "InputLogError",
     "InputNotFoundError",
+    "JobFailedError",
     "ModelLoadError",
     "OtasError",
     "OutputExistsError",
@@ -64,3 +65,7 @@ class ModelLoadError(OtasError):
 
 class PipelineConfigError(UsageError):
     """A preset or classes file is invalid (unknown keys, bad values)."""
+
+
+class JobFailedError(OtasError):
+    """A job over many inputs finished, but some of them failed (each recorded with its error)."""

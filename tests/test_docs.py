@@ -12,6 +12,10 @@ from otas_logs.cli import cli, main
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+CLASSES_TOML = (
+    'negatives = ["sky"]\n[[class]]\nname = "road"\nprompts = ["gravel road", "dirt road"]\n'
+    '[[class]]\nname = "tree"\nprompts = ["tree"]\n'
+)
 
 
 def _console_commands(path: Path) -> list[str]:
@@ -33,6 +37,7 @@ def _write_frame_png(path: Path) -> None:
 def test_documented_commands_run(doc, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     _write_frame_png(tmp_path / "frame.png")  # the image the `features` examples read
+    (tmp_path / "classes.toml").write_text(CLASSES_TOML)  # the classes the `label` examples use
     for command in _console_commands(doc):
         argv = shlex.split(command)
         assert argv[0] == "otas-logs", f"{doc.name}: only otas-logs commands belong in console blocks"

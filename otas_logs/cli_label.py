@@ -1,0 +1,103 @@
+"""``otas-logs label``: a dataset of images and masks from many logs (local workers or Ray)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from otas_logs.cli_models import _prompts
+from otas_logs.cli_options import model_options, model_setup
+from otas_logs.errors import JobFailedError, UsageError
+
+__all__ = ["label"]
+
+
+@click.command()
+@click.argument("inputs", nargs=-1, required=True)
+@click.option(
+    "-o", "--out", "dataset", required=True, type=click.Path(path_type=Path), help="Dataset folder."
+)
+@click.option("--classes", "classes_path", required=True, help="TOML file of named classes.")
+@model_options
+@click.option(
+    "--format", "formats", default="png", show_default=True, help="Comma-separated: png, coco, mcap."
+)
+@click.option(
+    "--every-s", type=click.FloatRange(min=0, min_open=True), help="At most one frame per this many s."
+)
+@click.option("--stride", type=click.IntRange(min=1), default=1, show_default=True, help="Every N-th frame.")
+@click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True, help="Local processes.")
+@click.option(
+    "--ray",
+    "ray_address",
+    is_flag=False,
+    flag_value="local",
+    default=None,
+    help="Run on Ray: a cluster ADDRESS, or no value for a local instance.",
+)
+@click.option("--overwrite", is_flag=True, help="Relabel a dataset made with another configuration.")
+def label(
+    inputs: tuple[str, ...],
+    dataset: Path,
+    classes_path: str,
+    formats: str,
+    every_s: float | None,
+    stride: int,
+    workers: int,
+    ray_address: str | None,
+    overwrite: bool,
+    **params: object,
+) -> None:
+    """Label logs into a training dataset: images, index masks, COCO RLE, manifest; resumable.
+
+    INPUT: log files, folders (searched for logs) or globs.
+
+    Example: otas-logs label runs/ -o dataset --classes classes.toml --format png,coco --every-s 1
+    """
+    from otas_logs.jobs.label import FORMATS, LabelJob, run_label_job  # noqa: PLC0415
+    from otas_logs.jobs.label_backends import in_process, ray_tasks, worker_processes  # noqa: PLC0415
+
+    chosen = frozenset(f.strip() for f in formats.split(",") if f.strip())
+    unknown = sorted(chosen - set(FORMATS))
+    if unknown or not chosen:
+        raise UsageError(f"--format {formats!r}: choose from {', '.join(FORMATS)}")
+    if every_s is not None and stride != 1:
+        raise UsageError("--every-s and --stride exclude each other")
+    setup = model_setup(params)
+    prompts = _prompts(setup, (), (), classes_path)
+    if prompts is None:  # a classes file always has classes; kept for the type checker
+        raise UsageError(f"{classes_path}: no classes")
+    device = str(setup.runtime.device)
+    job = LabelJob(
+        inputs, dataset, setup.preset, prompts, setup.weights, device, chosen, every_s, stride, overwrite
+    )
+    if ray_address is not None:
+        backend = ray_tasks(None if ray_address == "local" else ray_address, num_cpus=workers)
+    elif workers > 1:
+        backend = worker_processes(workers, _cuda_count() if device.startswith("cuda") else 0)
+    else:
+        backend = in_process
+    if setup.weights.is_random:
+        from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING  # noqa: PLC0415
+
+        click.echo(RANDOM_WEIGHTS_WARNING, err=True)
+
+    def progress(result: object, done: int, total: int) -> None:
+        r = result  # LogResult
+        rate = f"{r.frames / r.seconds:.2f} frames/s" if r.seconds and r.frames else ""  # type: ignore[attr-defined]
+        click.echo(f"[{done}/{total}] {r.stem}: {r.status}, {r.frames} frames {rate}", err=True)  # type: ignore[attr-defined]
+
+    report = run_label_job(job, backend=backend, on_result=progress)
+    click.echo(report.table())
+    if report.failed:
+        names = ", ".join(r.stem for r in report.failed)
+        raise JobFailedError(
+            f"{len(report.failed)} of {len(report.results)} logs failed: {names} (see {dataset}/job.json)"
+        )
+
+
+def _cuda_count() -> int:
+    import torch  # noqa: PLC0415
+
+    return torch.cuda.device_count()

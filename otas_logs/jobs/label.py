@@ -1,0 +1,256 @@
+"""``otas-logs label``: many logs in, a training-ready dataset out; resumable, local or on Ray.
+
+The dataset folder holds ``images/``, ``masks/``, ``coco/``, ``annotated/`` (per log),
+``classes.json``, ``labelmap.txt`` (CVAT), ``manifest.jsonl`` and ``job.json`` (parameters, their
+hash, per-log status). Each log is labelled by :func:`label_log` into ``.staging/<stem>`` and moved
+into place when done, then ``job.json`` is rewritten: an interrupted job resumes by redoing only
+the logs not marked done, and a changed configuration is refused unless ``overwrite``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import glob
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from otas_logs.config.preset import Preset
+from otas_logs.errors import InputNotFoundError, UsageError
+from otas_logs.jobs.label_log import IGNORE_ID, LogResult, LogTask, label_log
+from otas_logs.models.build import software_version
+from otas_logs.models.weights import WeightsSource
+from otas_logs.stages.prompting import PromptSet
+
+__all__ = ["LabelJob", "LabelReport", "find_logs", "run_label_job"]
+
+FORMATS = ("png", "coco", "mcap")
+_LOG_SUFFIXES = (".mcap", ".bag", ".db3")
+
+
+@dataclass(frozen=True)
+class LabelJob:
+    inputs: tuple[str, ...]
+    dataset: Path
+    preset: Preset
+    prompts: PromptSet
+    weights: WeightsSource
+    device: str = "cpu"
+    formats: frozenset[str] = frozenset({"png"})
+    every_s: float | None = None
+    stride: int = 1
+    overwrite: bool = False
+
+    def config(self) -> dict:
+        """What the dataset's content depends on (not where or how fast it runs)."""
+        return {
+            "preset": self.preset.to_dict(),
+            "prompts": self.prompts.to_dict(),
+            "weights": self.weights.describe(),
+            "formats": sorted(self.formats),
+            "every_s": self.every_s,
+            "stride": self.stride,
+        }
+
+    def config_hash(self) -> str:
+        return hashlib.sha256(json.dumps(self.config(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+@dataclass
+class LabelReport:
+    results: dict[str, LogResult] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)
+
+    @property
+    def failed(self) -> list[LogResult]:
+        return [r for r in self.results.values() if r.status != "done"]
+
+    def table(self) -> str:
+        lines = [f"{'log':<32} {'status':<8} {'frames':>7} {'s':>8}  error"]
+        for stem in self.skipped:
+            lines.append(f"{stem:<32} {'done':<8} {'':>7} {'':>8}  (already labelled, skipped)")
+        for r in self.results.values():
+            lines.append(f"{r.stem:<32} {r.status:<8} {r.frames:7d} {r.seconds:8.1f}  {r.error or ''}")
+        return "\n".join(lines)
+
+
+def find_logs(inputs: Sequence[str]) -> list[Path]:
+    """Files as given, folders searched for logs (MCAP, ROS 1 bags, .db3, rosbag2 folders), globs."""
+    found: list[Path] = []
+    for item in inputs:
+        matches = [Path(m) for m in sorted(glob.glob(item))] if glob.has_magic(item) else [Path(item)]
+        if not matches:
+            raise InputNotFoundError(f"{item}: no file matches")
+        for path in matches:
+            if not path.exists():
+                raise InputNotFoundError(f"{path}: log not found")
+            found += _logs_in(path) if path.is_dir() and not (path / "metadata.yaml").exists() else [path]
+    unique = list(dict.fromkeys(p.resolve() for p in found))
+    if not unique:
+        raise InputNotFoundError(f"no logs found in {', '.join(inputs)}")
+    return unique
+
+
+def _logs_in(folder: Path) -> list[Path]:
+    logs = []
+    for path in sorted(folder.rglob("*")):
+        if path.is_dir() and (path / "metadata.yaml").exists():
+            logs.append(path)
+        elif path.is_file() and path.suffix in _LOG_SUFFIXES and not any(p in logs for p in path.parents):
+            logs.append(path)
+    return logs
+
+
+def run_label_job(
+    job: LabelJob,
+    *,
+    backend: Callable[[list[LogTask]], Iterator[LogResult]] | None = None,
+    on_result: Callable[[LogResult, int, int], None] | None = None,
+) -> LabelReport:
+    """Label every log not yet done; ``backend`` maps tasks to results (default: in-process)."""
+    logs = find_logs(job.inputs)
+    stems = _stems(logs)
+    state = _open_job(job)
+    report = LabelReport()
+    tasks = []
+    for log, stem in zip(logs, stems, strict=True):
+        entry = state["logs"].get(stem)
+        if entry is not None and entry["status"] == "done":
+            report.skipped.append(stem)
+            continue
+        state["logs"][stem] = {"path": str(log), "status": "pending"}
+        tasks.append(
+            LogTask(
+                log,
+                stem,
+                job.dataset / ".staging" / stem,
+                job.preset,
+                job.prompts,
+                job.weights,
+                job.device,
+                job.formats,
+                job.every_s,
+                job.stride,
+            )
+        )
+    _write_job(job.dataset, state)
+    _write_classes(job.dataset, job.prompts)
+    run = backend or (lambda ts: (label_log(t) for t in ts))
+    for done, result in enumerate(run(tasks), start=1):
+        if result.status == "done":
+            _publish(job.dataset, result.stem)
+        entry = state["logs"][result.stem]
+        entry.update(
+            status=result.status,
+            frames=result.frames,
+            seconds=round(result.seconds, 2),
+            error=result.error,
+            warnings=list(result.warnings),
+        )
+        _write_job(job.dataset, state)
+        report.results[result.stem] = result
+        if on_result is not None:
+            on_result(result, done, len(tasks))
+    _write_manifest(job.dataset, state)
+    with contextlib.suppress(OSError):
+        (job.dataset / ".staging").rmdir()
+    return report
+
+
+def _stems(logs: list[Path]) -> list[str]:
+    stems = [p.name.removesuffix(p.suffix) if p.is_file() else p.name for p in logs]
+    if len(set(stems)) != len(stems):
+        clash = sorted({s for s in stems if stems.count(s) > 1})
+        raise UsageError(f"several logs share the name {clash[0]!r}: datasets key logs by name; rename one")
+    return stems
+
+
+def _open_job(job: LabelJob) -> dict:
+    path = job.dataset / "job.json"
+    fresh = {
+        "software_version": software_version(),
+        "config_hash": job.config_hash(),
+        "config": job.config(),
+        "logs": {},
+    }
+    if not path.exists():
+        job.dataset.mkdir(parents=True, exist_ok=True)
+        return fresh
+    try:
+        state = json.loads(path.read_text(encoding="utf-8"))
+    except ValueError as err:
+        raise UsageError(f"{path}: not a readable job file ({err}); remove it or use --overwrite") from err
+    if state.get("config_hash") == job.config_hash():
+        return state
+    if not job.overwrite:
+        raise UsageError(
+            f"{path}: the dataset was made with another configuration (hash {state.get('config_hash')}, "
+            f"now {job.config_hash()}); use --overwrite to relabel it, or another -o"
+        )
+    for name in ("images", "masks", "coco", "annotated", ".staging", ".job", "manifest.jsonl", "job.json"):
+        target = job.dataset / name
+        if target.is_dir():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
+    return fresh
+
+
+def _publish(dataset: Path, stem: str) -> None:
+    """Move a finished staging folder into the dataset, replacing an earlier partial copy."""
+    staging = dataset / ".staging" / stem
+    for kind in ("images", "masks"):
+        _replace(staging / kind / stem, dataset / kind / stem)
+    for kind, suffix in (("coco", ".json"), ("annotated", ".mcap")):
+        _replace(staging / kind / f"{stem}{suffix}", dataset / kind / f"{stem}{suffix}")
+    _replace(staging / "manifest.jsonl", dataset / ".job" / "manifest" / f"{stem}.jsonl")
+    shutil.rmtree(staging)
+
+
+def _replace(source: Path, target: Path) -> None:
+    if not source.exists():
+        return
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if target.is_dir():
+        shutil.rmtree(target)
+    os.replace(source, target)
+
+
+def _write_job(dataset: Path, state: dict) -> None:
+    tmp = dataset / ".job.json.partial"
+    tmp.write_text(json.dumps(state, indent=2, sort_keys=True), encoding="utf-8")
+    os.replace(tmp, dataset / "job.json")
+
+
+def _write_manifest(dataset: Path, state: dict) -> None:
+    rows = []
+    for stem in sorted(s for s, e in state["logs"].items() if e["status"] == "done"):
+        part = dataset / ".job" / "manifest" / f"{stem}.jsonl"
+        if part.exists():
+            rows += part.read_text(encoding="utf-8").splitlines()
+    tmp = dataset / ".manifest.jsonl.partial"
+    tmp.write_text("".join(r + "\n" for r in rows), encoding="utf-8")
+    os.replace(tmp, dataset / "manifest.jsonl")
+
+
+def _write_classes(dataset: Path, prompts: PromptSet) -> None:
+    classes = [
+        {
+            "id": i + 1,
+            "name": c.name,
+            "color": list(c.color),
+            "prompts": list(c.positives),
+            "negatives": list(c.negatives),
+            "threshold": c.threshold,
+        }
+        for i, c in enumerate(prompts.classes)
+    ]
+    doc = {"background_id": 0, "ignore_id": IGNORE_ID, "classes": classes}
+    (dataset / "classes.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
+    lines = ["# label:color_rgb:parts:actions", "background:0,0,0::"]
+    lines += [f"{c.name}:{','.join(map(str, c.color))}::" for c in prompts.classes]
+    (dataset / "labelmap.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")

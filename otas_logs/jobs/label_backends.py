@@ -1,0 +1,90 @@
+"""Where ``label_log`` runs: in this process, in N worker processes, or as Ray tasks.
+
+A backend maps a list of ``LogTask`` to an iterator of ``LogResult`` in completion order. Worker
+processes (spawned, so no CUDA state is inherited) each build the models once; with several GPUs
+each worker is pinned to its own. Ray tasks take one GPU each when the cluster has GPUs and are
+retried when a worker dies; every node must see the dataset folder (a shared file system).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+from otas_logs.errors import UsageError
+from otas_logs.jobs.label_log import LogResult, LogTask, label_log
+
+__all__ = ["Backend", "in_process", "ray_tasks", "worker_processes"]
+
+Backend = Callable[[list[LogTask]], Iterator[LogResult]]
+
+
+def in_process(tasks: list[LogTask]) -> Iterator[LogResult]:
+    for task in tasks:
+        yield label_log(task)
+
+
+def worker_processes(workers: int, gpus: int = 0) -> Backend:
+    """``workers`` spawned processes; worker i sees GPU i % gpus only (when there are GPUs)."""
+    if workers < 1:
+        raise UsageError(f"--workers {workers}: must be at least 1")
+
+    def run(tasks: list[LogTask]) -> Iterator[LogResult]:
+        context = multiprocessing.get_context("spawn")
+        slots = context.Queue()
+        for i in range(workers):
+            slots.put(i)
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        with ProcessPoolExecutor(
+            workers, mp_context=context, initializer=_init_worker, initargs=(slots, gpus, threads)
+        ) as pool:
+            pending = {pool.submit(label_log, t) for t in tasks}
+            try:
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        yield future.result()
+            finally:
+                for future in pending:
+                    future.cancel()
+
+    return run
+
+
+def _init_worker(slots: object, gpus: int, threads: int) -> None:
+    slot = slots.get()  # type: ignore[attr-defined]
+    if gpus:
+        os.environ["CUDA_VISIBLE_DEVICES"] = str(slot % gpus)  # before any CUDA call in this process
+    import torch  # noqa: PLC0415
+
+    torch.set_num_threads(threads)
+
+
+def ray_tasks(address: str | None, *, num_cpus: int | None = None, retries: int = 2) -> Backend:
+    """Ray tasks on the cluster at ``address`` (None: start a local instance with ``num_cpus``)."""
+    try:
+        import ray  # noqa: PLC0415
+    except ImportError as err:
+        raise UsageError(
+            "--ray needs Ray: pip install 'otas-logs[ray]' (or pip install 'ray[default]')"
+        ) from err
+
+    def run(tasks: list[LogTask]) -> Iterator[LogResult]:
+        started = not ray.is_initialized()
+        if started:
+            kwargs = {"address": address} if address else {"num_cpus": num_cpus}
+            ray.init(**kwargs, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+        try:
+            gpus = ray.cluster_resources().get("GPU", 0)
+            remote = ray.remote(label_log).options(num_cpus=1, num_gpus=1 if gpus else 0, max_retries=retries)
+            refs = [remote.remote(t) for t in tasks]
+            while refs:
+                done, refs = ray.wait(refs, num_returns=1)
+                yield ray.get(done[0])
+        finally:
+            if started:
+                ray.shutdown()
+
+    return run

@@ -1,0 +1,238 @@
+"""`otas-logs label`: datasets from several logs, resumable, local and Ray backends."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from otas_logs.cli import main
+
+MODELS = ["--weights", "random", "--device", "cpu", "--no-refine"]
+CLASSES = (
+    '[[class]]\nname = "road"\nprompts = ["road", "gravel"]\n[[class]]\nname = "tree"\nprompts = ["tree"]\n'
+)
+
+
+def _rewrite(src: Path, dst: Path, *, drop: str = "", chunk_size: int = 1 << 20) -> None:
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as a, open(dst, "wb") as b:
+        reader, writer = make_reader(a), Writer(b, chunk_size=chunk_size)
+        writer.start(profile="ros2")
+        ids = {}
+        for schema, channel, message in reader.iter_messages():
+            if channel.topic == drop:
+                continue
+            if channel.id not in ids:
+                sid = writer.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.id] = writer.register_channel(channel.topic, channel.message_encoding, sid)
+            writer.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
+        writer.finish()
+
+
+@pytest.fixture(scope="module")
+def logs(sample_bag, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("logs")
+    (folder / "fine.mcap").write_bytes(sample_bag.read_bytes())
+    _rewrite(sample_bag, folder / "small_chunks.mcap", chunk_size=64 * 1024)  # so a cut keeps whole chunks
+    data = (folder / "small_chunks.mcap").read_bytes()
+    (folder / "small_chunks.mcap").unlink()
+    (folder / "cut.mcap").write_bytes(data[: int(len(data) * 0.6)])
+    _rewrite(sample_bag, folder / "nodepth.mcap", drop="/camera/aligned_depth_to_color/image_raw")
+    classes = tmp_path_factory.mktemp("classes") / "classes.toml"
+    classes.write_text(CLASSES)
+    return folder, classes
+
+
+def _label(folder, classes, out, *extra):
+    return main(["label", str(folder), "-o", str(out), "--classes", str(classes), *MODELS, *extra])
+
+
+def _files(dataset: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(dataset)): p.read_bytes()
+        for p in sorted(dataset.rglob("*"))
+        if p.is_file() and p.name != "job.json"
+    }
+
+
+@pytest.fixture(scope="module")
+def dataset(logs, tmp_path_factory):
+    folder, classes = logs
+    out = tmp_path_factory.mktemp("dataset") / "ds"
+    assert _label(folder, classes, out, "--format", "png,coco", "--stride", "2") == 0
+    return out
+
+
+def test_the_dataset_files_agree_with_each_other(dataset):
+    from pycocotools import mask as coco_mask
+
+    job = json.loads((dataset / "job.json").read_text())
+    assert {s: e["status"] for s, e in job["logs"].items()} == dict.fromkeys(
+        ["cut", "fine", "nodepth"], "done"
+    )
+    assert job["logs"]["fine"]["frames"] == 6 and 0 < job["logs"]["cut"]["frames"] < 6
+    assert job["logs"]["cut"]["warnings"]  # the truncation is reported
+    rows = [json.loads(line) for line in (dataset / "manifest.jsonl").read_text().splitlines()]
+    assert len(rows) == sum(e["frames"] for e in job["logs"].values())
+    classes = json.loads((dataset / "classes.json").read_text())
+    assert [c["name"] for c in classes["classes"]] == ["road", "tree"] and classes["ignore_id"] == 255
+    assert (dataset / "labelmap.txt").read_text().splitlines()[1:] == [
+        "background:0,0,0::",
+        f"road:{','.join(map(str, classes['classes'][0]['color']))}::",
+        f"tree:{','.join(map(str, classes['classes'][1]['color']))}::",
+    ]
+    cocos = {s: json.loads((dataset / "coco" / f"{s}.json").read_text()) for s in job["logs"]}
+    for row in rows:
+        mask = cv2.imread(str(dataset / row["mask"]), cv2.IMREAD_UNCHANGED)
+        image = cv2.imread(str(dataset / row["image"]))
+        assert mask.dtype == np.uint8 and mask.shape == image.shape[:2] == (row["height"], row["width"])
+        assert set(np.unique(mask)) <= {0, 1, 2, 255}
+        assert row["pixels"] == {"road": int((mask == 1).sum()), "tree": int((mask == 2).sum())}
+        coco = cocos[row["log"]]
+        image_id = next(i["id"] for i in coco["images"] if i["file_name"] == row["image"])
+        for ann in (a for a in coco["annotations"] if a["image_id"] == image_id):
+            decoded = coco_mask.decode(
+                {**ann["segmentation"], "counts": ann["segmentation"]["counts"].encode()}
+            )
+            np.testing.assert_array_equal(decoded.astype(bool), mask == ann["category_id"])
+        present = {a["category_id"] for a in coco["annotations"] if a["image_id"] == image_id}
+        assert present == {c for c in (1, 2) if (mask == c).any()}
+
+
+def test_an_interrupted_job_resumes_to_the_same_dataset(logs, dataset, tmp_path):
+    from otas_logs.jobs import label as label_job
+
+    folder, classes = logs
+    out = tmp_path / "ds"
+    real = label_job.label_log
+
+    def interrupt_after_first(tasks):
+        yield real(tasks[0])
+        raise KeyboardInterrupt
+
+    original = label_job.run_label_job
+
+    def run(job, *, backend=None, on_result=None):
+        return original(job, backend=interrupt_after_first, on_result=on_result)
+
+    label_job.run_label_job = run
+    try:
+        assert _label(folder, classes, out, "--format", "png,coco", "--stride", "2") != 0  # Ctrl-C
+    finally:
+        label_job.run_label_job = original
+    statuses = {s: e["status"] for s, e in json.loads((out / "job.json").read_text())["logs"].items()}
+    assert sorted(statuses.values()) == ["done", "pending", "pending"]
+    assert _label(folder, classes, out, "--format", "png,coco", "--stride", "2") == 0
+    assert _files(out) == _files(dataset)
+
+
+def test_a_changed_configuration_is_refused_without_overwrite(logs, dataset, tmp_path, capsys):
+    folder, classes = logs
+    out = tmp_path / "ds"
+    assert _label(folder / "fine.mcap", classes, out, "--stride", "4") == 0
+    capsys.readouterr()
+    assert _label(folder / "fine.mcap", classes, out, "--stride", "3") == 2
+    assert "another configuration" in capsys.readouterr().err
+    assert _label(folder / "fine.mcap", classes, out, "--stride", "3", "--overwrite") == 0
+    assert len((out / "manifest.jsonl").read_text().splitlines()) == 4
+
+
+def test_a_failing_log_is_recorded_and_the_others_are_labelled(logs, tmp_path, capsys):
+    folder, classes = logs
+    junk = tmp_path / "junk.mcap"
+    junk.write_text("not a log")
+    out = tmp_path / "ds"
+    code = main(
+        [
+            "label",
+            str(folder / "fine.mcap"),
+            str(junk),
+            "-o",
+            str(out),
+            "--classes",
+            str(classes),
+            *MODELS,
+            "--stride",
+            "4",
+        ]
+    )
+    assert code == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("error: 1 of 2 logs failed: junk")
+    job = json.loads((out / "job.json").read_text())["logs"]
+    assert job["fine"]["status"] == "done" and job["junk"]["status"] == "failed"
+    assert str(junk) in job["junk"]["error"] and not (out / "images" / "junk").exists()
+
+
+def test_inputs_are_files_folders_and_globs(logs, tmp_path):
+    from otas_logs.errors import InputNotFoundError, UsageError
+    from otas_logs.jobs.label import _stems, find_logs
+
+    folder, _ = logs
+    nested = tmp_path / "a" / "b"
+    nested.mkdir(parents=True)
+    (nested / "x.mcap").write_bytes(b"")
+    (nested / "notes.txt").write_text("")
+    bag2 = tmp_path / "a" / "rosbag2_run"
+    bag2.mkdir()
+    (bag2 / "metadata.yaml").write_text("")
+    (bag2 / "rosbag2_run_0.db3").write_bytes(b"")
+    assert find_logs([str(tmp_path / "a")]) == [(nested / "x.mcap").resolve(), bag2.resolve()]  # not its .db3
+    assert [p.name for p in find_logs([str(folder / "*.mcap")])] == ["cut.mcap", "fine.mcap", "nodepth.mcap"]
+    with pytest.raises(InputNotFoundError):
+        find_logs([str(tmp_path / "none*.mcap")])
+    with pytest.raises(UsageError, match="share the name"):
+        _stems([Path("/a/run.mcap"), Path("/b/run.mcap")])
+
+
+def test_the_ray_backend_writes_the_same_files(logs, dataset, tmp_path):
+    pytest.importorskip("ray")
+    from otas_logs.jobs.label_backends import ray_tasks
+
+    folder, classes = logs
+    from otas_logs.jobs import label as label_job
+
+    original = label_job.run_label_job
+    label_job.run_label_job = lambda job, *, backend=None, on_result=None: original(
+        job, backend=ray_tasks(None, num_cpus=2), on_result=on_result
+    )
+    try:
+        assert _label(folder, classes, tmp_path / "ds", "--format", "png,coco", "--stride", "2") == 0
+    finally:
+        label_job.run_label_job = original
+    assert _files(tmp_path / "ds") == _files(dataset)
+
+
+def test_oracle_masks_match_the_ground_truth(sample_bag, cpu, tmp_path):
+    from otas_logs.config import load_preset
+    from otas_logs.jobs.label_log import LogTask, label_log
+    from otas_logs.models.build import EncoderSet
+    from otas_logs.models.weights import WeightsSource
+    from otas_logs.sample.scene import ROAD, SEMANTIC_CLASSES
+    from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet
+    from tests._bagdata import read_bag
+    from tests.stages._oracle import OracleLanguage, OracleVision, image_key
+
+    bag = read_bag(sample_bag)
+    truth = {image_key(bag.rgb[s]): bag.semantic[s] for s in bag.rgb}
+    language = OracleLanguage(truth)
+    encoders = EncoderSet(OracleVision(truth), language, language, None, cpu, WeightsSource("random"))
+    others = tuple(c.name for c in SEMANTIC_CLASSES if c.name != "road")
+    prompts = PromptSet((PromptClass("road", ("road",), others, 0.5, PALETTE[0]),), multi_class=True)
+    task = LogTask(
+        sample_bag, "s", tmp_path / "s", load_preset("small", refine=False), prompts, WeightsSource("random")
+    )
+    result = label_log(task, encoders)
+    assert result.status == "done" and result.frames == 12, result.error
+    pred, gt = [], []
+    for path in sorted((tmp_path / "s" / "masks" / "s").glob("*.png")):
+        pred.append(cv2.imread(str(path), cv2.IMREAD_UNCHANGED) == 1)
+        gt.append(bag.semantic[int(path.stem)] == ROAD)
+    iou = np.logical_and(pred, gt).sum() / np.logical_or(pred, gt).sum()
+    assert iou >= 0.9, iou
