@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from otas_logs.cli_models import _prompts
 from otas_logs.cli_options import model_options, model_setup
 from otas_logs.errors import JobFailedError, UsageError
+
+if TYPE_CHECKING:
+    from otas_logs.jobs.label_log import LogResult
 
 __all__ = ["label"]
 
@@ -73,7 +78,9 @@ def label(
         inputs, dataset, setup.preset, prompts, setup.weights, device, chosen, every_s, stride, overwrite
     )
     if ray_address is not None:
-        backend = ray_tasks(None if ray_address == "local" else ray_address, num_cpus=workers)
+        # a local instance takes --workers CPUs when given, else all of them
+        local_cpus = workers if workers > 1 else None
+        backend = ray_tasks(None if ray_address == "local" else ray_address, num_cpus=local_cpus)
     elif workers > 1:
         backend = worker_processes(workers, _cuda_count() if device.startswith("cuda") else 0)
     else:
@@ -83,10 +90,14 @@ def label(
 
         click.echo(RANDOM_WEIGHTS_WARNING, err=True)
 
-    def progress(result: object, done: int, total: int) -> None:
-        r = result  # LogResult
-        rate = f"{r.frames / r.seconds:.2f} frames/s" if r.seconds and r.frames else ""  # type: ignore[attr-defined]
-        click.echo(f"[{done}/{total}] {r.stem}: {r.status}, {r.frames} frames {rate}", err=True)  # type: ignore[attr-defined]
+    started = time.perf_counter()
+
+    def progress(r: LogResult, done: int, total: int) -> None:
+        rate = f" ({r.frames / r.seconds:.2f} frames/s)" if r.seconds and r.frames else ""
+        elapsed = time.perf_counter() - started
+        eta = elapsed / done * (total - done)
+        head = f"[{done}/{total} logs, {elapsed:.0f} s, ETA {eta:.0f} s]"
+        click.echo(f"{head} {r.stem}: {r.status}, {r.frames} frames{rate}", err=True)
 
     report = run_label_job(job, backend=backend, on_result=progress)
     click.echo(report.table())

@@ -236,3 +236,31 @@ def test_oracle_masks_match_the_ground_truth(sample_bag, cpu, tmp_path):
         gt.append(bag.semantic[int(path.stem)] == ROAD)
     iou = np.logical_and(pred, gt).sum() / np.logical_or(pred, gt).sum()
     assert iou >= 0.9, iou
+
+
+def test_the_mcap_format_keeps_the_annotated_log(logs, tmp_path):
+    from tests.jobs._mcap import raw
+
+    folder, classes = logs
+    out = tmp_path / "ds"
+    assert _label(folder / "fine.mcap", classes, out, "--format", "mcap", "--stride", "4") == 0
+    counts = {}
+    for topic, *_ in raw(out / "annotated" / "fine.mcap"):
+        counts[topic] = counts.get(topic, 0) + 1
+    assert (
+        counts["/otas/labels"] == 3
+        and counts["/otas/road/mask"] == 3
+        and counts["/camera/color/image_raw"] == 12
+    )
+    assert not (out / "coco").exists() and len(list((out / "masks" / "fine").glob("*.png"))) == 3
+
+
+def test_ray_missing_is_explained(monkeypatch):
+    import sys
+
+    from otas_logs.errors import UsageError
+    from otas_logs.jobs.label_backends import ray_tasks
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
+    with pytest.raises(UsageError, match=r"pip install 'otas-logs\[ray\]'"):
+        ray_tasks(None)
