@@ -10,6 +10,7 @@ the logs not marked done, and a changed configuration is refused unless ``overwr
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import glob
 import hashlib
 import json
@@ -139,6 +140,8 @@ def run_label_job(
         )
     _write_job(job.dataset, state)
     _write_classes(job.dataset, job.prompts)
+    if backend is None:  # in-process: a frame progress bar per log
+        tasks = [dataclasses.replace(t, show_progress=True) for t in tasks]
     run = backend or (lambda ts: (label_log(t) for t in ts))
     for done, result in enumerate(run(tasks), start=1):
         if result.status == "done":

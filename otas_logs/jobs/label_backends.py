@@ -8,6 +8,7 @@ retried when a worker dies; every node must see the dataset folder (a shared fil
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import os
 from collections.abc import Callable, Iterator
@@ -22,8 +23,9 @@ Backend = Callable[[list[LogTask]], Iterator[LogResult]]
 
 
 def in_process(tasks: list[LogTask]) -> Iterator[LogResult]:
+    """One log after the other in this process, each with a frame progress bar."""
     for task in tasks:
-        yield label_log(task)
+        yield label_log(dataclasses.replace(task, show_progress=True))
 
 
 def worker_processes(workers: int, gpus: int = 0) -> Backend:

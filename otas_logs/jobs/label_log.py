@@ -13,6 +13,7 @@ The caller moves a finished staging folder into the dataset, so a crash leaves n
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import time
@@ -45,6 +46,7 @@ class LogTask:
     formats: frozenset[str] = frozenset({"png"})
     every_s: float | None = None
     stride: int = 1
+    show_progress: bool = False  # a frame progress bar (in-process runs: workers would interleave)
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,7 @@ def _label(task: LogTask, encoders: object) -> tuple[int, tuple[str, ...]]:
     import cv2  # noqa: PLC0415
 
     from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
+    from otas_logs.progress import frame_progress  # noqa: PLC0415
     from otas_logs.stages.pipeline import Otas2D  # noqa: PLC0415
 
     reader = FrameReader(task.log, ReaderOptions(depth_topic="", with_pose=False, stride=task.stride))
@@ -131,15 +134,25 @@ def _label(task: LogTask, encoders: object) -> tuple[int, tuple[str, ...]]:
                 coco.add(rows[-1], labels)
         batch.clear()
 
-    for frame in reader:
-        if task.every_s is not None and last_ns is not None and frame.stamp_ns - last_ns < task.every_s * 1e9:
-            continue
-        last_ns = frame.stamp_ns
-        if batch and (len(batch) == task.preset.runtime.batch_size or batch[0].rgb.shape != frame.rgb.shape):
+    progress = frame_progress(None, f"label {task.stem}") if task.show_progress else contextlib.nullcontext()
+    with progress as advance:
+        for frame in reader:
+            if (
+                task.every_s is not None
+                and last_ns is not None
+                and frame.stamp_ns - last_ns < task.every_s * 1e9
+            ):
+                continue
+            last_ns = frame.stamp_ns
+            if batch and (
+                len(batch) == task.preset.runtime.batch_size or batch[0].rgb.shape != frame.rgb.shape
+            ):
+                flush()
+            batch.append(frame)
+            if advance is not None:
+                advance()
+        if batch:
             flush()
-        batch.append(frame)
-    if batch:
-        flush()
     if coco is not None:
         (task.staging / "coco").mkdir()
         (task.staging / "coco" / f"{task.stem}.json").write_text(json.dumps(coco.to_json()))
