@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import click
 
 from otas_logs import __version__
+from otas_logs.cli_eval import eval_command
 from otas_logs.cli_label import label
 from otas_logs.cli_map import bench_map, map_command, query
 from otas_logs.cli_models import annotate, bench_prompt, features, prompt, weights
@@ -184,7 +185,7 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
         click.echo(f"{kind:>6} reader / baseline time: {reader.seconds / baseline.seconds:.2f}x")
 
 
-for _command in (features, weights, annotate, prompt, map_command, query, label):
+for _command in (features, weights, annotate, prompt, map_command, query, label, eval_command):
     cli.add_command(_command)
 bench.add_command(bench_prompt, "prompt")
 bench.add_command(bench_map, "map")

@@ -1,0 +1,86 @@
+"""``otas-logs eval``: score OTAS on ORFD, RELLIS-3D or a log with ground truth."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from otas_logs.cli_models import _prompts
+from otas_logs.cli_options import model_options, model_setup
+from otas_logs.errors import UsageError
+
+__all__ = ["eval_command"]
+
+
+@click.command("eval")
+@click.argument("dataset", type=click.Path(path_type=Path))
+@click.option("--format", "fmt", type=click.Choice(["orfd", "rellis", "log"]), required=True, help="Layout.")
+@model_options
+@click.option("--classes", "classes_path", help="TOML classes file (--format log: the classes to score).")
+@click.option("--split", default="testing", show_default=True, help="ORFD split folder or RELLIS .lst name.")
+@click.option(
+    "--gt-topic", default="/ground_truth/semantic", show_default=True, help="--format log: GT topic."
+)
+@click.option("--compare", help="Comma-separated presets to run side by side (instead of --preset).")
+@click.option("--max-frames", type=click.IntRange(min=1), help="Score at most this many frames.")
+@click.option("--report", type=click.Path(path_type=Path), help="Write the markdown table here.")
+@click.option("--json", "json_path", type=click.Path(path_type=Path), help="Write the results as JSON here.")
+def eval_command(
+    dataset: Path,
+    fmt: str,
+    classes_path: str | None,
+    split: str,
+    gt_topic: str,
+    compare: str | None,
+    max_frames: int | None,
+    report: Path | None,
+    json_path: Path | None,
+    **params: object,
+) -> None:
+    """Evaluate OTAS against ground truth: IoU, F-score, precision, recall per class, pooled over all
+    frames and averaged over frames, with TP/FP/FN counts and frames/s.
+
+    Example: otas-logs eval ORFD --format orfd --preset small --report orfd.md
+    """
+    from otas_logs.eval import datasets  # noqa: PLC0415
+    from otas_logs.eval.report import markdown_report  # noqa: PLC0415
+    from otas_logs.jobs.evaluate import evaluate  # noqa: PLC0415
+    from otas_logs.models.build import build_encoders  # noqa: PLC0415
+
+    if not dataset.exists():
+        raise UsageError(f"{dataset}: dataset not found")
+    if compare and params["preset"]:
+        raise UsageError("--compare and --preset exclude each other")
+    names = [n.strip() for n in compare.split(",") if n.strip()] if compare else [params["preset"] or "small"]
+    runs = []
+    for name in names:
+        setup = model_setup({**params, "preset": name})
+        if fmt == "orfd":
+            protocol = datasets.orfd_protocol(dataset, split)
+        elif fmt == "rellis":
+            protocol = datasets.rellis_protocol(dataset, split)
+        else:
+            protocol = datasets.log_protocol(dataset, _prompts(setup, (), (), classes_path), gt_topic)
+        encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
+        run = evaluate(
+            protocol,
+            setup.preset,
+            encoders,
+            config=setup.preset.name,
+            dataset=dataset.name,
+            max_frames=max_frames,
+        )
+        if run.frames == 0:
+            raise UsageError(f"{dataset}: no frame with ground truth was read")
+        runs.append(run)
+    text = markdown_report(runs)
+    click.echo(text)
+    for path, content in (
+        (report, text),
+        (json_path, json.dumps([r.to_json_dict() for r in runs], indent=2)),
+    ):
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(content, encoding="utf-8")

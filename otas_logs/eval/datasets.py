@@ -1,0 +1,226 @@
+"""Evaluation datasets: frames with ground truth, and the protocol that scores them.
+
+- ``orfd``: ``<root>/<split>/<seq>/image_data/<t>.png`` with ``gt_image/<t>_fillcolor.png``;
+  traversable where the ground truth's blue channel exceeds 200 (ORFD's own loader), the rest
+  not; the paper's prompts (gravel, road, dirt vs sky, grass, forest; threshold 0.5).
+- ``rellis``: RELLIS-3D images ``<seq>/pylon_camera_node/*.jpg`` with id masks
+  ``<seq>/pylon_camera_node_label_id/*.png`` (the split's ``.lst`` file when present); every
+  ontology class prompted by its name, negative "thing", threshold 0.8; void is ignored; the
+  traversability classes are reported.
+- ``log``: a log with a ground-truth semantic image topic (mono8 class ids) and the log's
+  ``semantic_classes`` metadata naming the ids; the classes come from ``--classes``.
+Ground truth is mapped to class indices 0..C-1 of the protocol, 255 where ignored.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
+from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet
+
+__all__ = ["RELLIS_ONTOLOGY", "EvalSample", "Protocol", "log_protocol", "orfd_protocol", "rellis_protocol"]
+
+IGNORE = 255
+RELLIS_ONTOLOGY = {  # RELLIS-3D image label ids (void, 0, is ignored)
+    1: "dirt",
+    3: "grass",
+    4: "tree",
+    5: "pole",
+    6: "water",
+    7: "sky",
+    8: "vehicle",
+    9: "object",
+    10: "asphalt",
+    12: "building",
+    15: "log",
+    17: "person",
+    18: "fence",
+    19: "bush",
+    23: "concrete",
+    27: "barrier",
+    31: "puddle",
+    33: "mud",
+    34: "rubble",
+}
+RELLIS_REPORTED = ("dirt", "water", "asphalt", "bush", "mud", "rubble")
+
+
+@dataclass(frozen=True)
+class EvalSample:
+    name: str  # the ground truth's path or the log's stamp, for errors and reports
+    rgb: np.ndarray  # (H, W, 3) uint8
+    truth: np.ndarray  # (H, W) uint8: class index of the protocol, 255 ignore
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """What a dataset format scores: its classes, how predictions map to them, the prompts."""
+
+    name: str
+    class_names: tuple[str, ...]
+    reported: tuple[str, ...]
+    prompts: PromptSet
+    samples: Iterator[EvalSample]
+
+    def predicted_classes(self, labels: np.ndarray) -> np.ndarray:
+        """OTAS labels (0 none, i + 1 prompt class i) -> protocol class indices (254: none)."""
+        if self.name == "orfd":  # one positive class: background is the "rest" class 0
+            return (labels > 0).astype(np.uint8)
+        return np.where(labels > 0, labels - 1, 254).astype(np.uint8)
+
+
+def orfd_protocol(root: Path, split: str) -> Protocol:
+    folder = root / split
+    if not folder.is_dir():
+        raise InputNotFoundError(
+            f"{folder}: no ORFD split {split!r} (expected <root>/{split}/<seq>/image_data)"
+        )
+    pairs = []
+    for image in sorted(folder.glob("*/image_data/*.png")):
+        truth = image.parent.parent / "gt_image" / f"{image.stem}_fillcolor.png"
+        if not truth.exists():
+            raise InputLogError(f"{truth}: missing ground truth for {image}")
+        pairs.append((image, truth))
+    if not pairs:
+        raise InputLogError(f"{folder}: no images in */image_data/*.png")
+    prompts = PromptSet(
+        (
+            PromptClass(
+                "traversable", ("gravel", "road", "dirt"), ("sky", "grass", "forest"), 0.5, PALETTE[0]
+            ),
+        ),
+        multi_class=False,
+    )
+
+    def samples() -> Iterator[EvalSample]:
+        for image, truth_path in pairs:
+            rgb = _read_rgb(image)
+            gt = _read_image(truth_path)
+            blue = gt[..., 0] if gt.ndim == 3 else gt  # OpenCV is BGR: channel 0 is blue
+            yield EvalSample(str(truth_path), rgb, _checked(truth_path, rgb, (blue > 200).astype(np.uint8)))
+
+    return Protocol("orfd", ("rest", "traversable"), ("traversable",), prompts, samples())
+
+
+def rellis_protocol(root: Path, split: str) -> Protocol:
+    pairs = _rellis_pairs(root, split)
+    names = tuple(RELLIS_ONTOLOGY.values())
+    lookup = np.full(256, IGNORE, dtype=np.uint8)
+    for index, class_id in enumerate(RELLIS_ONTOLOGY):
+        lookup[class_id] = index
+    classes = tuple(
+        PromptClass(n, (n,), ("thing",), 0.8, PALETTE[i % len(PALETTE)]) for i, n in enumerate(names)
+    )
+    prompts = PromptSet(classes, multi_class=True)
+
+    def samples() -> Iterator[EvalSample]:
+        for image, truth_path in pairs:
+            rgb, ids = _read_rgb(image), _read_image(truth_path)
+            if ids.ndim != 2:
+                raise InputLogError(f"{truth_path}: expected a single-channel id mask, got shape {ids.shape}")
+            yield EvalSample(str(truth_path), rgb, _checked(truth_path, rgb, lookup[ids]))
+
+    return Protocol("rellis", names, RELLIS_REPORTED, prompts, samples())
+
+
+def _rellis_pairs(root: Path, split: str) -> list[tuple[Path, Path]]:
+    for lst in (root / f"{split}.lst", root / "split" / f"{split}.lst"):
+        if lst.exists():
+            pairs = []
+            for line in lst.read_text().splitlines():
+                parts = line.split()
+                if len(parts) != 2:
+                    raise InputLogError(f"{lst}: expected 'image label' per line, got {line!r}")
+                pairs.append((root / parts[0], root / parts[1]))
+            break
+    else:
+        images = sorted(root.glob("*/pylon_camera_node/*.jpg"))
+        pairs = [(i, i.parent.parent / "pylon_camera_node_label_id" / f"{i.stem}.png") for i in images]
+    if not pairs:
+        raise InputLogError(f"{root}: no RELLIS-3D images (*/pylon_camera_node/*.jpg or {split}.lst)")
+    for image, truth in pairs:
+        for path in (image, truth):
+            if not path.exists():
+                raise InputLogError(f"{path}: missing (listed for {image.name})")
+    return pairs
+
+
+def log_protocol(path: Path, prompts: PromptSet | None, gt_topic: str) -> Protocol:
+    from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
+    from otas_logs.sources import images  # noqa: PLC0415
+    from otas_logs.sources.messages import open_message_stream  # noqa: PLC0415
+    from otas_logs.sources.raw_messages import mcap_extras  # noqa: PLC0415
+
+    if prompts is None:
+        raise UsageError("--format log needs --classes FILE naming the classes to score")
+    metadata = {m.name: dict(m.metadata) for m in mcap_extras(path)[0]}
+    if "semantic_classes" not in metadata:
+        raise InputLogError(f"{path}: no 'semantic_classes' metadata naming the ground-truth ids")
+    ids = _class_ids(path, metadata["semantic_classes"])
+    missing = [c.name for c in prompts.classes if c.name not in ids]
+    if missing:
+        raise UsageError(f"{path}: classes {missing} are not in its semantic_classes {sorted(ids)}")
+    lookup = np.full(256, len(prompts.classes), dtype=np.uint8)  # other ids: a class no prompt names
+    for index, c in enumerate(prompts.classes):
+        lookup[ids[c.name]] = index
+    truth: dict[int, np.ndarray] = {}
+    for message in open_message_stream(path, [gt_topic]):
+        msg = message.decoded()
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        truth[stamp] = lookup[images.image_to_rgb(msg)[..., 0]]
+    if not truth:
+        raise InputLogError(f"{path}: no messages on the ground-truth topic {gt_topic!r}")
+
+    def samples() -> Iterator[EvalSample]:
+        from otas_logs.frames.options import ReaderOptions  # noqa: PLC0415
+
+        for frame in FrameReader(path, ReaderOptions(depth_topic="", with_pose=False)):
+            if frame.stamp_ns in truth:
+                yield EvalSample(
+                    f"{path}@{frame.stamp_ns}", frame.rgb, _checked(path, frame.rgb, truth[frame.stamp_ns])
+                )
+
+    names = (*prompts.class_names, "other")
+    return Protocol("log", names, prompts.class_names, prompts, samples())
+
+
+def _class_ids(path: Path, table: dict[str, str]) -> dict[str, int]:
+    """``semantic_classes`` metadata, either ``id -> name`` (the sample bag's) or ``name -> id``."""
+    try:
+        if all(k.isdigit() for k in table):
+            return {name: int(k) for k, name in table.items()}
+        return {name: int(v) for name, v in table.items()}
+    except ValueError as err:
+        raise InputLogError(f"{path}: semantic_classes metadata is not ids and names ({err})") from err
+
+
+def _checked(source: Path | str, rgb: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    if truth.shape != rgb.shape[:2]:
+        raise InputLogError(
+            f"{source}: ground truth is {truth.shape[1]}x{truth.shape[0]}, "
+            f"the image {rgb.shape[1]}x{rgb.shape[0]}"
+        )
+    return truth
+
+
+def _read_image(path: Path) -> np.ndarray:
+    import cv2  # noqa: PLC0415
+
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputLogError(f"{path}: not an image OpenCV can read")
+    return image
+
+
+def _read_rgb(path: Path) -> np.ndarray:
+    import cv2  # noqa: PLC0415
+
+    image = _read_image(path)
+    if image.ndim == 2:
+        return cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)
+    return cv2.cvtColor(image[..., :3], cv2.COLOR_BGR2RGB)

@@ -1,0 +1,82 @@
+"""Evaluation datasets written by the tests in the ORFD and RELLIS-3D layouts, and a log."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from otas_logs.errors import InputLogError, InputNotFoundError
+from otas_logs.eval.datasets import RELLIS_ONTOLOGY, orfd_protocol, rellis_protocol
+
+
+def _orfd(root, frames=2, size=(24, 32)):
+    seq = root / "testing" / "y0613_1242"
+    (seq / "image_data").mkdir(parents=True)
+    (seq / "gt_image").mkdir()
+    truths = []
+    for i in range(frames):
+        stamp = 1623561000000 + i
+        rgb = np.full((*size, 3), 40 * i, np.uint8)
+        gt = np.zeros((*size, 3), np.uint8)
+        gt[size[0] // 2 :, : size[1] // 2 + i] = 255  # traversable: white
+        gt[: size[0] // 4] = 128  # sky: grey, not traversable
+        cv2.imwrite(str(seq / "image_data" / f"{stamp}.png"), rgb)
+        cv2.imwrite(str(seq / "gt_image" / f"{stamp}_fillcolor.png"), gt)
+        truths.append((gt[..., 0] > 200).astype(np.uint8))
+    return seq, truths
+
+
+def test_orfd_ground_truth_is_traversable_vs_rest(tmp_path):
+    _, truths = _orfd(tmp_path)
+    protocol = orfd_protocol(tmp_path, "testing")
+    samples = list(protocol.samples)
+    assert protocol.class_names == ("rest", "traversable") and protocol.reported == ("traversable",)
+    assert [s.truth.tolist() for s in samples] == [t.tolist() for t in truths]
+    c = protocol.prompts.classes[0]
+    assert (c.positives, c.negatives, c.threshold) == (
+        ("gravel", "road", "dirt"),
+        ("sky", "grass", "forest"),
+        0.5,
+    )
+    assert protocol.predicted_classes(np.array([0, 1, 2])).tolist() == [0, 1, 1]
+
+
+def test_malformed_orfd_datasets_name_the_file(tmp_path):
+    seq, _ = _orfd(tmp_path)
+    with pytest.raises(InputNotFoundError, match="validation"):
+        orfd_protocol(tmp_path, "validation")
+    gt = next((seq / "gt_image").iterdir())
+    cv2.imwrite(str(gt), np.zeros((10, 10, 3), np.uint8))  # size mismatch
+    with pytest.raises(InputLogError, match=gt.name):
+        list(orfd_protocol(tmp_path, "testing").samples)
+    gt.unlink()
+    with pytest.raises(InputLogError, match=f"{gt.name}: missing ground truth"):
+        orfd_protocol(tmp_path, "testing")
+
+
+def test_rellis_ids_map_to_the_ontology_and_void_is_ignored(tmp_path):
+    seq = tmp_path / "00000"
+    (seq / "pylon_camera_node").mkdir(parents=True)
+    (seq / "pylon_camera_node_label_id").mkdir()
+    ids = np.array([[0, 1, 3], [34, 6, 19]], np.uint8)
+    cv2.imwrite(
+        str(seq / "pylon_camera_node" / "frame000000-1581624652_750.jpg"), np.zeros((2, 3, 3), np.uint8)
+    )
+    cv2.imwrite(str(seq / "pylon_camera_node_label_id" / "frame000000-1581624652_750.png"), ids)
+    (tmp_path / "test.lst").write_text(
+        "00000/pylon_camera_node/frame000000-1581624652_750.jpg "
+        "00000/pylon_camera_node_label_id/frame000000-1581624652_750.png\n"
+    )
+    protocol = rellis_protocol(tmp_path, "test")
+    (sample,) = list(protocol.samples)
+    names = list(RELLIS_ONTOLOGY.values())
+    assert sample.truth[0, 0] == 255
+    assert [names[i] for i in sample.truth.reshape(-1)[1:]] == ["dirt", "grass", "rubble", "water", "bush"]
+    assert protocol.reported == ("dirt", "water", "asphalt", "bush", "mud", "rubble")
+    assert {c.negatives for c in protocol.prompts.classes} == {("thing",)}
+    assert {c.threshold for c in protocol.prompts.classes} == {0.8}
+    assert protocol.predicted_classes(np.array([0, 1, 5])).tolist() == [254, 0, 4]
+    (tmp_path / "val.lst").write_text("00000/pylon_camera_node/missing.jpg 00000/x.png\n")
+    with pytest.raises(InputLogError, match=r"missing\.jpg: missing"):
+        rellis_protocol(tmp_path, "val")

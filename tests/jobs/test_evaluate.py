@@ -1,0 +1,129 @@
+"""`otas-logs eval` end to end: the oracle on the sample bag scores what annotate's masks score."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from otas_logs.cli import main
+from tests.jobs._mcap import decoded, header_ns
+
+
+def _prompts():
+    from otas_logs.sample.scene import SEMANTIC_CLASSES
+    from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet
+
+    every = [c.name for c in SEMANTIC_CLASSES]
+    classes = tuple(
+        PromptClass(n, (n,), tuple(o for o in every if o != n), 0.5, PALETTE[i])
+        for i, n in enumerate(("road", "tree"))
+    )
+    return PromptSet(classes, multi_class=True)
+
+
+def test_the_oracle_scores_the_sample_bag_as_its_annotated_masks(sample_bag, cpu, tmp_path):
+    from otas_logs.config import load_preset
+    from otas_logs.eval.datasets import log_protocol
+    from otas_logs.jobs.annotate import AnnotateRequest, annotate
+    from otas_logs.jobs.evaluate import evaluate
+    from otas_logs.models.build import EncoderSet
+    from otas_logs.models.weights import WeightsSource
+    from otas_logs.sample.scene import ROAD
+    from tests._bagdata import read_bag
+    from tests.stages._oracle import OracleLanguage, OracleVision, image_key
+
+    bag = read_bag(sample_bag)
+    truth = {image_key(bag.rgb[s]): bag.semantic[s] for s in bag.rgb}
+    language = OracleLanguage(truth)
+    encoders = EncoderSet(OracleVision(truth), language, language, None, cpu, WeightsSource("random"))
+    preset = load_preset("small", refine=False)
+    run = evaluate(
+        log_protocol(sample_bag, _prompts(), "/ground_truth/semantic"),
+        preset,
+        encoders,
+        config="small",
+        dataset="sample",
+    )
+    road = next(m for m in run.metrics if m.name == "road")
+    assert run.frames == 12 and road.frames_present == 12
+    out = tmp_path / "oracle.mcap"
+    annotate(AnnotateRequest(out=out, bag=sample_bag), preset, encoders, _prompts())
+    tp = fp = fn = 0
+    for *_, msg in decoded(out, ["/otas/labels"]):
+        pred = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width) == 1
+        gt = bag.semantic[header_ns(msg.header)] == ROAD
+        tp, fp, fn = tp + int((pred & gt).sum()), fp + int((pred & ~gt).sum()), fn + int((~pred & gt).sum())
+    assert (road.tp, road.fp, road.fn) == (tp, fp, fn)
+    assert road.pooled["iou"] == tp / (tp + fp + fn) >= 0.9
+
+
+def test_the_cli_writes_the_report_and_json(sample_bag, tmp_path, capsys):
+    classes = tmp_path / "classes.toml"
+    classes.write_text('[[class]]\nname = "road"\nprompts = ["road"]\n')
+    report, as_json = tmp_path / "r.md", tmp_path / "r.json"
+    args = [
+        "eval",
+        str(sample_bag),
+        "--format",
+        "log",
+        "--classes",
+        str(classes),
+        "--weights",
+        "random",
+        "--device",
+        "cpu",
+        "--no-refine",
+        "--max-frames",
+        "3",
+        "--report",
+        str(report),
+        "--json",
+        str(as_json),
+    ]
+    assert main(args) == 0
+    text = report.read_text()
+    assert "RANDOM WEIGHTS" in text and "| small | road |" in text and "| TP | FP | FN |" in text
+    (run,) = json.loads(as_json.read_text())
+    assert run["frames"] == 3 and run["classes"][0]["name"] == "road" and run["random_weights"] is True
+    capsys.readouterr()
+    bad = [
+        "eval",
+        str(sample_bag),
+        "--format",
+        "log",
+        "--weights",
+        "random",
+        "--device",
+        "cpu",
+        "--no-refine",
+    ]
+    assert main(bad) == 2 and "--classes" in capsys.readouterr().err
+
+
+def test_compare_runs_presets_side_by_side(sample_bag, tmp_path):
+    classes = tmp_path / "classes.toml"
+    classes.write_text('[[class]]\nname = "road"\nprompts = ["road"]\n')
+    as_json = tmp_path / "r.json"
+    args = [
+        "eval",
+        str(sample_bag),
+        "--format",
+        "log",
+        "--classes",
+        str(classes),
+        "--weights",
+        "random",
+        "--device",
+        "cpu",
+        "--no-refine",
+        "--max-frames",
+        "2",
+        "--compare",
+        "small,orfd",
+        "--json",
+        str(as_json),
+    ]
+    assert main(args) == 0
+    runs = json.loads(as_json.read_text())
+    assert [r["config"] for r in runs] == ["small", "orfd"] and all(r["frames_per_s"] > 0 for r in runs)
