@@ -25,6 +25,16 @@ __all__ = ["eval_command"]
 )
 @click.option("--compare", help="Comma-separated presets to run side by side (instead of --preset).")
 @click.option("--max-frames", type=click.IntRange(min=1), help="Score at most this many frames.")
+@click.option(
+    "--3d", "three_d", is_flag=True, help="--format log: map the log and score its voxels (OTAS Spatial)."
+)
+@click.option(
+    "--window",
+    type=click.IntRange(1, 10_000),
+    default=16,
+    show_default=True,
+    help="--3d: keyframes per window.",
+)
 @click.option("--report", type=click.Path(path_type=Path), help="Write the markdown table here.")
 @click.option("--json", "json_path", type=click.Path(path_type=Path), help="Write the results as JSON here.")
 def eval_command(
@@ -35,6 +45,8 @@ def eval_command(
     gt_topic: str,
     compare: str | None,
     max_frames: int | None,
+    three_d: bool,
+    window: int,
     report: Path | None,
     json_path: Path | None,
     **params: object,
@@ -46,17 +58,37 @@ def eval_command(
     """
     from otas_logs.eval import datasets  # noqa: PLC0415
     from otas_logs.eval.report import markdown_report  # noqa: PLC0415
-    from otas_logs.jobs.evaluate import evaluate  # noqa: PLC0415
+    from otas_logs.jobs.evaluate import evaluate, evaluate_map  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
     if not dataset.exists():
         raise UsageError(f"{dataset}: dataset not found")
     if compare and params["preset"]:
         raise UsageError("--compare and --preset exclude each other")
-    names = [n.strip() for n in compare.split(",") if n.strip()] if compare else [params["preset"] or "small"]
+    if three_d and fmt != "log":
+        raise UsageError("--3d needs --format log (a log with depth, poses and a ground-truth topic)")
+    default = "spatial" if three_d else "small"
+    names = [n.strip() for n in compare.split(",") if n.strip()] if compare else [params["preset"] or default]
     runs = []
     for name in names:
         setup = model_setup({**params, "preset": name})
+        if three_d:
+            prompts = _prompts(setup, (), (), classes_path)
+            if prompts is None:
+                raise UsageError("--format log needs --classes FILE naming the classes to score")
+            encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
+            runs.append(
+                evaluate_map(
+                    dataset,
+                    setup.preset,
+                    encoders,
+                    prompts,
+                    gt_topic=gt_topic,
+                    window=window,
+                    max_frames=max_frames,
+                )
+            )
+            continue
         if fmt == "orfd":
             protocol = datasets.orfd_protocol(dataset, split)
         elif fmt == "rellis":

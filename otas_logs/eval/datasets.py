@@ -23,7 +23,16 @@ import numpy as np
 from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
 from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet
 
-__all__ = ["RELLIS_ONTOLOGY", "EvalSample", "Protocol", "log_protocol", "orfd_protocol", "rellis_protocol"]
+__all__ = [
+    "RELLIS_ONTOLOGY",
+    "EvalSample",
+    "Protocol",
+    "ground_truth_by_stamp",
+    "log_class_lookup",
+    "log_protocol",
+    "orfd_protocol",
+    "rellis_protocol",
+]
 
 IGNORE = 255
 RELLIS_ONTOLOGY = {  # RELLIS-3D image label ids (void, 0, is ignored)
@@ -152,29 +161,10 @@ def _rellis_pairs(root: Path, split: str) -> list[tuple[Path, Path]]:
 
 def log_protocol(path: Path, prompts: PromptSet | None, gt_topic: str) -> Protocol:
     from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
-    from otas_logs.sources import images  # noqa: PLC0415
-    from otas_logs.sources.messages import open_message_stream  # noqa: PLC0415
-    from otas_logs.sources.raw_messages import mcap_extras  # noqa: PLC0415
 
     if prompts is None:
         raise UsageError("--format log needs --classes FILE naming the classes to score")
-    metadata = {m.name: dict(m.metadata) for m in mcap_extras(path)[0]}
-    if "semantic_classes" not in metadata:
-        raise InputLogError(f"{path}: no 'semantic_classes' metadata naming the ground-truth ids")
-    ids = _class_ids(path, metadata["semantic_classes"])
-    missing = [c.name for c in prompts.classes if c.name not in ids]
-    if missing:
-        raise UsageError(f"{path}: classes {missing} are not in its semantic_classes {sorted(ids)}")
-    lookup = np.full(256, len(prompts.classes), dtype=np.uint8)  # other ids: a class no prompt names
-    for index, c in enumerate(prompts.classes):
-        lookup[ids[c.name]] = index
-    truth: dict[int, np.ndarray] = {}
-    for message in open_message_stream(path, [gt_topic]):
-        msg = message.decoded()
-        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-        truth[stamp] = lookup[images.image_to_rgb(msg)[..., 0]]
-    if not truth:
-        raise InputLogError(f"{path}: no messages on the ground-truth topic {gt_topic!r}")
+    truth = ground_truth_by_stamp(path, gt_topic, log_class_lookup(path, prompts))
 
     def samples() -> Iterator[EvalSample]:
         from otas_logs.frames.options import ReaderOptions  # noqa: PLC0415
@@ -187,6 +177,39 @@ def log_protocol(path: Path, prompts: PromptSet | None, gt_topic: str) -> Protoc
 
     names = (*prompts.class_names, "other")
     return Protocol("log", names, prompts.class_names, prompts, samples())
+
+
+def log_class_lookup(path: Path, prompts: PromptSet) -> np.ndarray:
+    """(256,) ground-truth id -> class index of ``prompts`` (other ids: index C, a class no prompt
+    names), from the log's ``semantic_classes`` metadata."""
+    from otas_logs.sources.raw_messages import mcap_extras  # noqa: PLC0415
+
+    metadata = {m.name: dict(m.metadata) for m in mcap_extras(path)[0]}
+    if "semantic_classes" not in metadata:
+        raise InputLogError(f"{path}: no 'semantic_classes' metadata naming the ground-truth ids")
+    ids = _class_ids(path, metadata["semantic_classes"])
+    missing = [c.name for c in prompts.classes if c.name not in ids]
+    if missing:
+        raise UsageError(f"{path}: classes {missing} are not in its semantic_classes {sorted(ids)}")
+    lookup = np.full(256, len(prompts.classes), dtype=np.uint8)
+    for index, c in enumerate(prompts.classes):
+        lookup[ids[c.name]] = index
+    return lookup
+
+
+def ground_truth_by_stamp(path: Path, gt_topic: str, lookup: np.ndarray) -> dict[int, np.ndarray]:
+    """Every ground-truth image of a log by header stamp, ids mapped through ``lookup``."""
+    from otas_logs.sources import images  # noqa: PLC0415
+    from otas_logs.sources.messages import open_message_stream  # noqa: PLC0415
+
+    truth: dict[int, np.ndarray] = {}
+    for message in open_message_stream(path, [gt_topic]):
+        msg = message.decoded()
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        truth[stamp] = lookup[images.image_to_rgb(msg)[..., 0]]
+    if not truth:
+        raise InputLogError(f"{path}: no messages on the ground-truth topic {gt_topic!r}")
+    return truth
 
 
 def _class_ids(path: Path, table: dict[str, str]) -> dict[str, int]:

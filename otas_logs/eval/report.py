@@ -62,10 +62,10 @@ def markdown_report(runs: list[EvalRun]) -> str:
         "",
         "IoU, F-score, precision, recall: pooled over all frames (one confusion count). Mean IoU: over",
         "the frames where the class is in the ground truth.",
-        "",
-        "| config | class | TP | FP | FN | frames with the class |",
-        "|---|---|---|---|---|---|",
     ]
+    if any(r.protocol == "log-3d" for r in runs):
+        lines.append("3D rows count voxels of the whole map against ground-truth voxels (majority vote).")
+    lines += ["", "| config | class | TP | FP | FN | frames with the class |", "|---|---|---|---|---|---|"]
     for r in runs:
         lines += [
             f"| {r.config} | {m.name} | {m.tp} | {m.fp} | {m.fn} | {m.frames_present} |" for m in r.metrics

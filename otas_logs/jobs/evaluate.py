@@ -5,17 +5,19 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
-from otas_logs.config.preset import Preset
+from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.eval.datasets import Protocol
 from otas_logs.eval.metrics import SegmentationScores
 from otas_logs.eval.report import EvalRun
 from otas_logs.models.build import EncoderSet
 from otas_logs.stages.pipeline import Otas2D
+from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["evaluate"]
+__all__ = ["evaluate", "evaluate_map"]
 
 
 def evaluate(
@@ -60,5 +62,59 @@ def evaluate(
         scores.frames,
         model_seconds,
         tuple(scores.result(protocol.reported)),
+        encoders.weights.is_random,
+    )
+
+
+def evaluate_map(
+    path: Path,
+    preset: Preset,
+    encoders: EncoderSet,
+    prompts: PromptSet,
+    *,
+    gt_topic: str,
+    window: int = 16,
+    max_frames: int | None = None,
+) -> EvalRun:
+    """``--3d``: map the log (OTAS Spatial) and score its voxel labels against ground-truth voxels."""
+    from otas_logs.eval.datasets import ground_truth_by_stamp, log_class_lookup  # noqa: PLC0415
+    from otas_logs.eval.voxel_truth import VoxelVotes  # noqa: PLC0415
+    from otas_logs.frames.options import ReaderOptions  # noqa: PLC0415
+    from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
+    from otas_logs.stages.spatial import OtasSpatial  # noqa: PLC0415
+    from otas_logs.stages.voxel_scores import score_voxels  # noqa: PLC0415
+
+    truth = ground_truth_by_stamp(path, gt_topic, log_class_lookup(path, prompts))
+    spatial = preset.spatial or SpatialConfig()
+    names = (*prompts.class_names, "other")
+    votes = VoxelVotes(len(names), preset.alignment.grid_size, spatial.voxel_size_m, spatial.max_depth_m)
+    pipeline = OtasSpatial(preset, encoders, window=window)
+    batch: list = []
+    frames = 0
+    for frame in FrameReader(path, ReaderOptions(max_frames=max_frames)):
+        if frame.stamp_ns not in truth or frame.depth_m is None or frame.world_from_camera is None:
+            continue
+        batch.append(frame)
+        if len(batch) == preset.runtime.batch_size:
+            pipeline.add(batch)
+            votes.add(batch, [truth[f.stamp_ns] for f in batch])
+            frames, batch = frames + len(batch), []
+    if batch:
+        pipeline.add(batch)
+        votes.add(batch, [truth[f.stamp_ns] for f in batch])
+        frames += len(batch)
+    voxels = pipeline.finish()
+    labels = score_voxels(voxels.features, prompts, encoders.text).labels.cpu().numpy()
+    predicted = np.where(labels > 0, labels - 1, 254).astype(np.uint8)
+    scores = SegmentationScores(names)
+    scores.add(predicted[None], votes.labels_for(voxels.keys)[None])  # the whole map as one "frame"
+    seconds = sum(pipeline.times.seconds.values())
+    return EvalRun(
+        f"{preset.name} (3D)",
+        path.name,
+        "log-3d",
+        frames,
+        seconds,
+        tuple(scores.result(prompts.class_names)),
         encoders.weights.is_random,
     )

@@ -127,3 +127,57 @@ def test_compare_runs_presets_side_by_side(sample_bag, tmp_path):
     assert main(args) == 0
     runs = json.loads(as_json.read_text())
     assert [r["config"] for r in runs] == ["small", "orfd"] and all(r["frames_per_s"] > 0 for r in runs)
+
+
+def test_3d_scores_the_oracle_map_against_ground_truth_voxels(sample_bag, cpu, tmp_path):
+    from otas_logs.config import load_preset
+    from otas_logs.jobs.evaluate import evaluate_map
+    from otas_logs.models.build import EncoderSet
+    from otas_logs.models.weights import WeightsSource
+    from tests._bagdata import read_bag
+    from tests.stages._oracle import OracleLanguage, OracleVision, image_key
+
+    bag = read_bag(sample_bag)
+    truth = {image_key(bag.rgb[s]): bag.semantic[s] for s in bag.rgb}
+    language = OracleLanguage(truth, short_side_px=64 * 16)  # grids as fine as the map's (see test_map)
+    encoders = EncoderSet(
+        OracleVision(truth, size_px=64 * 14), language, language, None, cpu, WeightsSource("random")
+    )
+    run = evaluate_map(
+        sample_bag, load_preset("spatial"), encoders, _prompts(), gt_topic="/ground_truth/semantic", window=4
+    )
+    assert run.frames == 12 and run.protocol == "log-3d"
+    for m in run.metrics:
+        print(f"3D eval IoU {m.name}: {m.pooled['iou']:.3f} (TP {m.tp}, FP {m.fp}, FN {m.fn})")
+        assert m.pooled["iou"] >= 0.8, (m.name, m.pooled)
+        assert m.tp + m.fn > 100  # voxels, not a handful
+
+
+def test_3d_on_the_cli_and_its_usage_errors(sample_bag, tmp_path, capsys):
+    classes = tmp_path / "classes.toml"
+    classes.write_text('[[class]]\nname = "road"\nprompts = ["road"]\n')
+    report = tmp_path / "r.md"
+    base = ["eval", str(sample_bag), "--classes", str(classes), "--weights", "random", "--device", "cpu"]
+    assert (
+        main(
+            [
+                *base,
+                "--format",
+                "log",
+                "--3d",
+                "--max-frames",
+                "4",
+                "--set",
+                "alignment.grid_size=16",
+                "--report",
+                str(report),
+            ]
+        )
+        == 0
+    )
+    assert "| spatial (3D) | road |" in report.read_text() and "voxels of the whole map" in report.read_text()
+    capsys.readouterr()
+    assert (
+        main([*base, "--format", "orfd", "--3d"]) == 2
+        and "--3d needs --format log" in capsys.readouterr().err
+    )
