@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import typing
+
 import cv2
 import numpy as np
 import pytest
@@ -80,3 +82,61 @@ def test_rellis_ids_map_to_the_ontology_and_void_is_ignored(tmp_path):
     (tmp_path / "val.lst").write_text("00000/pylon_camera_node/missing.jpg 00000/x.png\n")
     with pytest.raises(InputLogError, match=r"missing\.jpg: missing"):
         rellis_protocol(tmp_path, "val")
+
+
+class _KnownPredictions:
+    """Stands in for Otas2D: every frame's labels are given, so the metrics are known."""
+
+    labels: typing.ClassVar[list] = []
+
+    def __init__(self, *args, **kwargs):
+        pass
+
+    def run(self, images):
+        from types import SimpleNamespace
+
+        out = [SimpleNamespace(labels=self.labels.pop(0)) for _ in images]
+        return SimpleNamespace(segmentations=out)
+
+
+def test_orfd_and_rellis_runs_score_known_predictions(tmp_path, monkeypatch, random_encoders):
+    from otas_logs.config import load_preset
+    from otas_logs.jobs import evaluate as job
+
+    monkeypatch.setattr(job, "Otas2D", _KnownPredictions)
+    _, truths = _orfd(tmp_path / "orfd", frames=2, size=(4, 4))
+    predicted = [np.zeros((4, 4), np.uint8), np.ones((4, 4), np.uint8)]  # none, then everything traversable
+    _KnownPredictions.labels = [p.copy() for p in predicted]
+    run = job.evaluate(
+        orfd_protocol(tmp_path / "orfd", "testing"),
+        load_preset("small", refine=False),
+        random_encoders,
+        config="known",
+        dataset="orfd",
+    )
+    (m,) = run.metrics
+    t0, t1 = truths[0].astype(bool), truths[1].astype(bool)
+    assert (m.tp, m.fp, m.fn) == (int(t1.sum()), int((~t1).sum()), int(t0.sum()))
+    assert m.pooled["iou"] == t1.sum() / (16 + t0.sum()) and m.frames_present == 2  # TP + FP + FN = 16 + FN
+    assert m.per_frame_mean["iou"] == (0 + t1.sum() / 16) / 2
+
+    seq = tmp_path / "rellis" / "00000"
+    (seq / "pylon_camera_node").mkdir(parents=True)
+    (seq / "pylon_camera_node_label_id").mkdir()
+    cv2.imwrite(str(seq / "pylon_camera_node" / "f.jpg"), np.zeros((2, 2, 3), np.uint8))
+    cv2.imwrite(str(seq / "pylon_camera_node_label_id" / "f.png"), np.array([[1, 1], [6, 0]], np.uint8))
+    names = list(RELLIS_ONTOLOGY.values())
+    dirt, water = names.index("dirt") + 1, names.index("water") + 1  # OTAS labels are class index + 1
+    _KnownPredictions.labels = [np.array([[dirt, water], [water, dirt]], np.uint8)]
+    run = job.evaluate(
+        rellis_protocol(tmp_path / "rellis", "test"),
+        load_preset("small", refine=False),
+        random_encoders,
+        config="known",
+        dataset="rellis",
+    )
+    scored = {m.name: (m.tp, m.fp, m.fn) for m in run.metrics}
+    assert scored["dirt"] == (1, 0, 1) and scored["water"] == (1, 1, 0)  # the void pixel counts nowhere
+    assert scored["mud"] == (0, 0, 0) and np.isnan(
+        next(m for m in run.metrics if m.name == "mud").pooled["iou"]
+    )
