@@ -90,9 +90,9 @@ def eval_command(
             )
             continue
         if fmt == "orfd":
-            protocol = datasets.orfd_protocol(dataset, split)
+            protocol = datasets.orfd_protocol(dataset, split, setup.preset.prompts)
         elif fmt == "rellis":
-            protocol = datasets.rellis_protocol(dataset, split)
+            protocol = datasets.rellis_protocol(dataset, split, setup.preset.prompts)
         else:
             protocol = datasets.log_protocol(dataset, _prompts(setup, (), (), classes_path), gt_topic)
         encoders = build_encoders(setup.preset, setup.weights, setup.runtime)

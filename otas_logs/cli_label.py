@@ -34,13 +34,9 @@ __all__ = ["label"]
 @click.option("--stride", type=click.IntRange(min=1), default=1, show_default=True, help="Every N-th frame.")
 @click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True, help="Local processes.")
 @click.option(
-    "--ray",
-    "ray_address",
-    is_flag=False,
-    flag_value="local",
-    default=None,
-    help="Run on Ray: a cluster ADDRESS, or no value for a local instance.",
+    "--ray", "use_ray", is_flag=True, help="Run each log as a Ray task (a local instance by default)."
 )
+@click.option("--ray-address", help="The Ray cluster to run on (implies --ray), e.g. ray://head:10001.")
 @click.option("--overwrite", is_flag=True, help="Relabel a dataset made with another configuration.")
 def label(
     inputs: tuple[str, ...],
@@ -50,6 +46,7 @@ def label(
     every_s: float | None,
     stride: int,
     workers: int,
+    use_ray: bool,
     ray_address: str | None,
     overwrite: bool,
     **params: object,
@@ -77,10 +74,9 @@ def label(
     job = LabelJob(
         inputs, dataset, setup.preset, prompts, setup.weights, device, chosen, every_s, stride, overwrite
     )
-    if ray_address is not None:
+    if use_ray or ray_address:
         # a local instance takes --workers CPUs when given, else all of them
-        local_cpus = workers if workers > 1 else None
-        backend = ray_tasks(None if ray_address == "local" else ray_address, num_cpus=local_cpus)
+        backend = ray_tasks(ray_address, num_cpus=workers if workers > 1 else None)
     elif workers > 1:
         backend = worker_processes(workers, _cuda_count() if device.startswith("cuda") else 0)
     else:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from otas_logs.config.preset import PromptConfig
 from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
 from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet
 
@@ -83,7 +84,7 @@ class Protocol:
         return np.where(labels > 0, labels - 1, 254).astype(np.uint8)
 
 
-def orfd_protocol(root: Path, split: str) -> Protocol:
+def orfd_protocol(root: Path, split: str, config: PromptConfig | None = None) -> Protocol:
     folder = root / split
     if not folder.is_dir():
         raise InputNotFoundError(
@@ -116,7 +117,7 @@ def orfd_protocol(root: Path, split: str) -> Protocol:
     return Protocol("orfd", ("rest", "traversable"), ("traversable",), prompts, samples())
 
 
-def rellis_protocol(root: Path, split: str) -> Protocol:
+def rellis_protocol(root: Path, split: str, config: PromptConfig | None = None) -> Protocol:
     pairs = _rellis_pairs(root, split)
     names = tuple(RELLIS_ONTOLOGY.values())
     lookup = np.full(256, IGNORE, dtype=np.uint8)
@@ -125,7 +126,7 @@ def rellis_protocol(root: Path, split: str) -> Protocol:
     classes = tuple(
         PromptClass(n, (n,), ("thing",), 0.8, PALETTE[i % len(PALETTE)]) for i, n in enumerate(names)
     )
-    prompts = PromptSet(classes, multi_class=True)
+    prompts = PromptSet(classes, multi_class=True, **_normalisation(config))
 
     def samples() -> Iterator[EvalSample]:
         for image, truth_path in pairs:
@@ -135,6 +136,13 @@ def rellis_protocol(root: Path, split: str) -> Protocol:
             yield EvalSample(str(truth_path), rgb, _checked(truth_path, rgb, lookup[ids]))
 
     return Protocol("rellis", names, RELLIS_REPORTED, prompts, samples())
+
+
+def _normalisation(config: PromptConfig | None) -> dict:
+    """The protocols fix prompts and thresholds (the paper's); normalisation follows the preset."""
+    if config is None:
+        return {}
+    return {"normalization": config.normalization, "min_range": config.min_range}
 
 
 def _rellis_pairs(root: Path, split: str) -> list[tuple[Path, Path]]:

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from otas_logs.config.preset import Preset, SpatialConfig
+from otas_logs.errors import InputLogError
 from otas_logs.eval.datasets import Protocol
 from otas_logs.eval.metrics import SegmentationScores
 from otas_logs.eval.report import EvalRun
@@ -91,7 +92,9 @@ def evaluate_map(
     pipeline = OtasSpatial(preset, encoders, window=window)
     batch: list = []
     frames = 0
-    for frame in FrameReader(path, ReaderOptions(max_frames=max_frames)):
+    for frame in FrameReader(path, ReaderOptions()):
+        if max_frames is not None and frames + len(batch) >= max_frames:
+            break
         if frame.stamp_ns not in truth or frame.depth_m is None or frame.world_from_camera is None:
             continue
         batch.append(frame)
@@ -103,6 +106,8 @@ def evaluate_map(
         pipeline.add(batch)
         votes.add(batch, [truth[f.stamp_ns] for f in batch])
         frames += len(batch)
+    if frames == 0:
+        raise InputLogError(f"{path}: no frame with ground truth, depth and a pose to map")
     voxels = pipeline.finish()
     labels = score_voxels(voxels.features, prompts, encoders.text).labels.cpu().numpy()
     predicted = np.where(labels > 0, labels - 1, 254).astype(np.uint8)

@@ -48,8 +48,9 @@ class LabelJob:
 
     def config(self) -> dict:
         """What the dataset's content depends on (not where or how fast it runs)."""
+        preset = {k: v for k, v in self.preset.to_dict().items() if k not in ("runtime", "description")}
         return {
-            "preset": self.preset.to_dict(),
+            "preset": preset,
             "prompts": self.prompts.to_dict(),
             "weights": self.weights.describe(),
             "formats": sorted(self.formats),
@@ -79,8 +80,9 @@ class LabelReport:
         return "\n".join(lines)
 
 
-def find_logs(inputs: Sequence[str]) -> list[Path]:
-    """Files as given, folders searched for logs (MCAP, ROS 1 bags, .db3, rosbag2 folders), globs."""
+def find_logs(inputs: Sequence[str], *, exclude: Path | None = None) -> list[Path]:
+    """Files as given, folders searched for logs (MCAP, ROS 1 bags, .db3, rosbag2 folders), globs;
+    nothing under ``exclude`` (the dataset being written, which holds annotated MCAPs)."""
     found: list[Path] = []
     for item in inputs:
         matches = [Path(m) for m in sorted(glob.glob(item))] if glob.has_magic(item) else [Path(item)]
@@ -90,7 +92,10 @@ def find_logs(inputs: Sequence[str]) -> list[Path]:
             if not path.exists():
                 raise InputNotFoundError(f"{path}: log not found")
             found += _logs_in(path) if path.is_dir() and not (path / "metadata.yaml").exists() else [path]
-    unique = list(dict.fromkeys(p.resolve() for p in found))
+    skip = exclude.resolve() if exclude is not None else None
+    unique = [
+        p for p in dict.fromkeys(p.resolve() for p in found) if skip is None or not p.is_relative_to(skip)
+    ]
     if not unique:
         raise InputNotFoundError(f"no logs found in {', '.join(inputs)}")
     return unique
@@ -113,7 +118,7 @@ def run_label_job(
     on_result: Callable[[LogResult, int, int], None] | None = None,
 ) -> LabelReport:
     """Label every log not yet done; ``backend`` maps tasks to results (default: in-process)."""
-    logs = find_logs(job.inputs)
+    logs = find_logs(job.inputs, exclude=job.dataset)
     stems = _stems(logs)
     state = _open_job(job)
     report = LabelReport()

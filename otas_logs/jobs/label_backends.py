@@ -42,17 +42,28 @@ def worker_processes(workers: int, gpus: int = 0) -> Backend:
         with ProcessPoolExecutor(
             workers, mp_context=context, initializer=_init_worker, initargs=(slots, gpus, threads)
         ) as pool:
-            pending = {pool.submit(label_log, t) for t in tasks}
+            futures = {pool.submit(label_log, t): t for t in tasks}
+            pending = set(futures)
             try:
                 while pending:
                     done, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for future in done:
-                        yield future.result()
+                        yield _result_or_failure(future.result, futures[future])
             finally:
                 for future in pending:
                     future.cancel()
 
     return run
+
+
+def _result_or_failure(get: Callable[[], LogResult], task: LogTask) -> LogResult:
+    """The task's result; a worker that died (killed, out of memory) fails that log, not the job."""
+    try:
+        return get()
+    except Exception as err:  # BrokenProcessPool, Ray's task errors after its retries
+        return LogResult(
+            task.stem, "failed", error=f"the worker died: {type(err).__name__}: {err}".splitlines()[0]
+        )
 
 
 def _init_worker(slots: object, gpus: int, threads: int) -> None:
@@ -81,10 +92,11 @@ def ray_tasks(address: str | None, *, num_cpus: int | None = None, retries: int 
         try:
             gpus = ray.cluster_resources().get("GPU", 0)
             remote = ray.remote(label_log).options(num_cpus=1, num_gpus=1 if gpus else 0, max_retries=retries)
-            refs = [remote.remote(t) for t in tasks]
-            while refs:
-                done, refs = ray.wait(refs, num_returns=1)
-                yield ray.get(done[0])
+            refs = {remote.remote(t): t for t in tasks}
+            pending = list(refs)
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                yield _result_or_failure(lambda ref=done[0]: ray.get(ref), refs[done[0]])
         finally:
             if started:
                 ray.shutdown()

@@ -113,10 +113,12 @@ def _label(task: LogTask, encoders: object) -> tuple[int, tuple[str, ...]]:
         for frame, seg in zip(batch, result.segmentations or [], strict=True):
             labels = np.asarray(seg.labels, dtype=np.uint8)
             image_path, mask_path = images / f"{frame.stamp_ns}.jpg", masks / f"{frame.stamp_ns}.png"
-            cv2.imwrite(
-                str(image_path), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95]
-            )
-            cv2.imwrite(str(mask_path), labels)
+            bgr = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)
+            if not (
+                cv2.imwrite(str(image_path), bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
+                and cv2.imwrite(str(mask_path), labels)
+            ):
+                raise OSError(f"{image_path.parent}: cannot write the frame's image or mask (disk full?)")
             counts = np.bincount(labels.reshape(-1), minlength=256)
             pixels = {c.name: int(counts[i + 1]) for i, c in enumerate(task.prompts.classes)}
             rows.append(
@@ -137,10 +139,11 @@ def _label(task: LogTask, encoders: object) -> tuple[int, tuple[str, ...]]:
     progress = frame_progress(None, f"label {task.stem}") if task.show_progress else contextlib.nullcontext()
     with progress as advance:
         for frame in reader:
+            # a stamp going backwards (a clock reset, joined logs) restarts the spacing
             if (
                 task.every_s is not None
                 and last_ns is not None
-                and frame.stamp_ns - last_ns < task.every_s * 1e9
+                and 0 <= frame.stamp_ns - last_ns < task.every_s * 1e9
             ):
                 continue
             last_ns = frame.stamp_ns

@@ -116,6 +116,7 @@ def build_map(
         if request.rrd is not None:
             tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
             recording = MapRecording(tmp_rrd, recording_id=str(uuid.uuid4()), provenance=provenance)
+            stack.callback(recording.close)  # also on failure, before the temporary is removed
         advance = stack.enter_context(
             frame_progress(frames_to_expect(summary, reader.topics.rgb, options), "map")
         )

@@ -54,6 +54,7 @@ class MapRecording:
         text = heading + "```json\n" + json.dumps(provenance, indent=2, default=str) + "\n```\n"
         self.rec.log("otas/provenance", rr.TextDocument(text, media_type="text/markdown"), static=True)
         self._intrinsics = None
+        self._closed = False
 
     def log_keyframe(self, frame: Frame) -> None:
         rr, rec = self._rr, self.rec
@@ -106,5 +107,9 @@ class MapRecording:
             rec.log("world/trajectory", rr.LineStrips3D([trajectory_m]), static=True)
 
     def close(self) -> None:
+        """Flush and detach the file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
         self.rec.flush()
         self.rec.disconnect()

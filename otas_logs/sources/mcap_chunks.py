@@ -140,6 +140,8 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
         opcode, _, summary_start, _, _ = struct.unpack("<BQQQI", stream.read(29))
         if opcode != _OP_FOOTER or not summary_start:
             return None
+        if not 8 <= summary_start <= size - 8 - 29:
+            raise InputLogError(f"{path}: the footer points its summary outside the file (damaged)")
         stream.seek(summary_start)
         section = stream.read(size - 8 - 29 - summary_start)
         schemas, channels, metadata_at, attachments_at = {}, {}, [], []
@@ -231,6 +233,8 @@ def _walk(path: Path, data: bytes) -> OpenedChunk:
         if body + length > len(data):
             raise InputLogError(f"{path}: a chunk record runs past the chunk")
         if opcode == _OP_MESSAGE:
+            if length < 22:
+                raise InputLogError(f"{path}: a chunk holds a message record of {length} bytes (damaged)")
             channel_id, sequence, log_time, publish_time = _MESSAGE_FIELDS.unpack_from(data, body)
             messages.append(
                 ChunkMessage(

@@ -264,3 +264,29 @@ def test_ray_missing_is_explained(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
     with pytest.raises(UsageError, match=r"pip install 'otas-logs\[ray\]'"):
         ray_tasks(None)
+
+
+def test_the_dataset_inside_the_input_folder_is_not_an_input(tmp_path):
+    from otas_logs.jobs.label import find_logs
+
+    (tmp_path / "a.mcap").write_bytes(b"")
+    (tmp_path / "ds" / "annotated").mkdir(parents=True)
+    (tmp_path / "ds" / "annotated" / "a.mcap").write_bytes(b"")
+    assert find_logs([str(tmp_path)], exclude=tmp_path / "ds") == [(tmp_path / "a.mcap").resolve()]
+
+
+def test_a_dead_worker_fails_its_log_not_the_job(tmp_path):
+    from concurrent.futures.process import BrokenProcessPool
+
+    from otas_logs.jobs.label_backends import _result_or_failure
+    from otas_logs.jobs.label_log import LogTask
+
+    def died():
+        raise BrokenProcessPool("A process in the process pool was terminated abruptly")
+
+    task = LogTask(tmp_path / "a.mcap", "a", tmp_path / "s", None, None, None)  # type: ignore[arg-type]
+    result = _result_or_failure(died, task)
+    assert (result.stem, result.status) == (
+        "a",
+        "failed",
+    ) and "worker died: BrokenProcessPool" in result.error
