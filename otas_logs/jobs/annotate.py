@@ -10,9 +10,11 @@ from __future__ import annotations
 import contextlib
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from otas_logs.config.preset import Preset
 from otas_logs.errors import InputNotFoundError, UsageError
@@ -80,7 +82,11 @@ def annotate(
     encoders: EncoderSet,
     prompts: PromptSet | None,
     reader_options: ReaderOptions | None = None,
+    *,
+    on_labels: Callable[[Frame, np.ndarray], None] | None = None,
 ) -> AnnotateReport:
+    """``on_labels(frame, labels)`` sees every labelled frame (``label --format mcap`` writes its
+    dataset from it, so the models run once)."""
     _check_paths(request)
     summary = inspect_log(request.bag)
     _check_topic_collisions(summary)
@@ -137,6 +143,8 @@ def annotate(
                     similarity=None if seg is None else seg.similarity_full,
                 )
                 writer.submit(frame, annotation, None if seg is None else seg.similarity)
+                if on_labels is not None and seg is not None:
+                    on_labels(frame, seg.labels)
             report.frames += len(batch)
         report.model_seconds = sum(pipeline.times.seconds.values())
         report.counts = writer.close()

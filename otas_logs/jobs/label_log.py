@@ -93,60 +93,40 @@ def _encoders_for(task: LogTask) -> object:
 
 
 def _label(task: LogTask, encoders: object) -> tuple[int, tuple[str, ...]]:
-    import cv2  # noqa: PLC0415
+    """Both paths run the models once per frame; with ``mcap`` the annotate job does it and hands
+    each frame's labels over, so the annotated MCAP holds every frame the stride keeps."""
+    out = _DatasetWriter(task)
+    select = _Spacing(task.every_s)
+    if "mcap" in task.formats:
+        warnings = _annotated_mcap(
+            task, encoders, lambda f, labels: out.add(f, labels) if select(f) else None
+        )
+    else:
+        warnings = _label_frames(task, encoders, out, select)
+    out.finish()
+    return len(out.rows), warnings
 
+
+def _label_frames(task: LogTask, encoders: object, out: _DatasetWriter, select: _Spacing) -> tuple[str, ...]:
     from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
     from otas_logs.progress import frame_progress  # noqa: PLC0415
     from otas_logs.stages.pipeline import Otas2D  # noqa: PLC0415
 
     reader = FrameReader(task.log, ReaderOptions(depth_topic="", with_pose=False, stride=task.stride))
-    images, masks = task.staging / "images" / task.stem, task.staging / "masks" / task.stem
-    images.mkdir(parents=True)
-    masks.mkdir(parents=True)
     pipeline = Otas2D(task.preset, encoders, task.prompts)  # type: ignore[arg-type]
-    coco = _Coco(task.prompts) if "coco" in task.formats else None
-    rows, last_ns = [], None
     batch: list = []
 
     def flush() -> None:
         result = pipeline.run([f.rgb for f in batch])
         for frame, seg in zip(batch, result.segmentations or [], strict=True):
-            labels = np.asarray(seg.labels, dtype=np.uint8)
-            image_path, mask_path = images / f"{frame.stamp_ns}.jpg", masks / f"{frame.stamp_ns}.png"
-            bgr = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)
-            if not (
-                cv2.imwrite(str(image_path), bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
-                and cv2.imwrite(str(mask_path), labels)
-            ):
-                raise OSError(f"{image_path.parent}: cannot write the frame's image or mask (disk full?)")
-            counts = np.bincount(labels.reshape(-1), minlength=256)
-            pixels = {c.name: int(counts[i + 1]) for i, c in enumerate(task.prompts.classes)}
-            rows.append(
-                {
-                    "log": task.stem,
-                    "stamp_ns": frame.stamp_ns,
-                    "image": f"images/{task.stem}/{image_path.name}",
-                    "mask": f"masks/{task.stem}/{mask_path.name}",
-                    "width": int(labels.shape[1]),
-                    "height": int(labels.shape[0]),
-                    "pixels": pixels,
-                }
-            )
-            if coco is not None:
-                coco.add(rows[-1], labels)
+            out.add(frame, seg.labels)
         batch.clear()
 
     progress = frame_progress(None, f"label {task.stem}") if task.show_progress else contextlib.nullcontext()
     with progress as advance:
         for frame in reader:
-            # a stamp going backwards (a clock reset, joined logs) restarts the spacing
-            if (
-                task.every_s is not None
-                and last_ns is not None
-                and 0 <= frame.stamp_ns - last_ns < task.every_s * 1e9
-            ):
+            if not select(frame):
                 continue
-            last_ns = frame.stamp_ns
             if batch and (
                 len(batch) == task.preset.runtime.batch_size or batch[0].rgb.shape != frame.rgb.shape
             ):
@@ -156,22 +136,91 @@ def _label(task: LogTask, encoders: object) -> tuple[int, tuple[str, ...]]:
                 advance()
         if batch:
             flush()
-    if coco is not None:
-        (task.staging / "coco").mkdir()
-        (task.staging / "coco" / f"{task.stem}.json").write_text(json.dumps(coco.to_json()))
-    if "mcap" in task.formats:
-        _annotated_mcap(task, encoders)
-    with open(task.staging / "manifest.jsonl", "w", encoding="utf-8") as out:
-        out.writelines(json.dumps(r, sort_keys=True) + "\n" for r in rows)
-    return len(rows), tuple(reader.report.warnings)
+    return tuple(reader.report.warnings)
 
 
-def _annotated_mcap(task: LogTask, encoders: object) -> None:
+class _Spacing:
+    """--every-s: at most one frame per interval of header stamps; a stamp going backwards (a clock
+    reset, joined logs) restarts the spacing."""
+
+    def __init__(self, every_s: float | None) -> None:
+        self.every_ns = None if every_s is None else every_s * 1e9
+        self.last_ns: int | None = None
+
+    def __call__(self, frame: object) -> bool:
+        stamp = frame.stamp_ns  # type: ignore[attr-defined]
+        if (
+            self.every_ns is not None
+            and self.last_ns is not None
+            and 0 <= stamp - self.last_ns < self.every_ns
+        ):
+            return False
+        self.last_ns = stamp
+        return True
+
+
+class _DatasetWriter:
+    """A log's images, masks, manifest rows and COCO annotations, in its staging folder."""
+
+    def __init__(self, task: LogTask) -> None:
+        self.task = task
+        self.images = task.staging / "images" / task.stem
+        self.masks = task.staging / "masks" / task.stem
+        self.images.mkdir(parents=True)
+        self.masks.mkdir(parents=True)
+        self.coco = _Coco(task.prompts) if "coco" in task.formats else None
+        self.rows: list[dict] = []
+
+    def add(self, frame: object, labels: object) -> None:
+        import cv2  # noqa: PLC0415
+
+        labels = np.asarray(labels, dtype=np.uint8)
+        stamp, stem = frame.stamp_ns, self.task.stem  # type: ignore[attr-defined]
+        image_path, mask_path = self.images / f"{stamp}.jpg", self.masks / f"{stamp}.png"
+        bgr = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)  # type: ignore[attr-defined]
+        if not (
+            cv2.imwrite(str(image_path), bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
+            and cv2.imwrite(str(mask_path), labels)
+        ):
+            raise OSError(f"{image_path.parent}: cannot write the frame's image or mask (disk full?)")
+        counts = np.bincount(labels.reshape(-1), minlength=256)
+        self.rows.append(
+            {
+                "log": stem,
+                "stamp_ns": stamp,
+                "image": f"images/{stem}/{image_path.name}",
+                "mask": f"masks/{stem}/{mask_path.name}",
+                "width": int(labels.shape[1]),
+                "height": int(labels.shape[0]),
+                "pixels": {c.name: int(counts[i + 1]) for i, c in enumerate(self.task.prompts.classes)},
+            }
+        )
+        if self.coco is not None:
+            self.coco.add(self.rows[-1], labels)
+
+    def finish(self) -> None:
+        staging = self.task.staging
+        if self.coco is not None:
+            (staging / "coco").mkdir()
+            (staging / "coco" / f"{self.task.stem}.json").write_text(json.dumps(self.coco.to_json()))
+        with open(staging / "manifest.jsonl", "w", encoding="utf-8") as out:
+            out.writelines(json.dumps(r, sort_keys=True) + "\n" for r in self.rows)
+
+
+def _annotated_mcap(task: LogTask, encoders: object, on_labels: object) -> tuple[str, ...]:
     from otas_logs.jobs.annotate import AnnotateRequest, annotate  # noqa: PLC0415
 
     out = task.staging / "annotated" / f"{task.stem}.mcap"
     options = ReaderOptions(depth_topic="", with_pose=False, stride=task.stride)
-    annotate(AnnotateRequest(task.log, out), task.preset, encoders, task.prompts, options)  # type: ignore[arg-type]
+    report = annotate(
+        AnnotateRequest(task.log, out),
+        task.preset,
+        encoders,
+        task.prompts,
+        options,
+        on_labels=on_labels,  # type: ignore[arg-type]
+    )
+    return tuple(report.read.warnings) if report.read is not None else ()
 
 
 class _Coco:
