@@ -8,7 +8,6 @@ keyframes' header stamps, ns): ``world/camera`` pose, its pinhole and colour ima
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -16,13 +15,11 @@ import numpy as np
 import torch
 
 from otas_logs.frames.records import Frame
+from otas_logs.sinks.rerun_recording import log_camera, open_stream
 from otas_logs.stages.voxel_scores import VoxelScores
 from otas_logs.stages.voxels import VoxelMap
 
 __all__ = ["MapRecording", "feature_pca_colors"]
-
-CAMERA = "world/camera"
-IMAGE = f"{CAMERA}/image"
 
 
 def feature_pca_colors(features: torch.Tensor) -> np.ndarray:
@@ -45,32 +42,18 @@ class MapRecording:
         import rerun as rr  # noqa: PLC0415
 
         self._rr = rr
-        self.rec = rr.RecordingStream("otas-logs", recording_id=recording_id)
-        self.rec.set_log_time_enabled(False)  # log time, never the wall clock
-        self.rec.save(str(path))
-        heading = "# otas-logs voxel map\n\n"
-        if provenance.get("random_weights"):
-            heading += "**RANDOM WEIGHTS: this map checks the pipeline; its labels are not results.**\n\n"
-        text = heading + "```json\n" + json.dumps(provenance, indent=2, default=str) + "\n```\n"
-        self.rec.log("otas/provenance", rr.TextDocument(text, media_type="text/markdown"), static=True)
+        self.rec = open_stream(
+            path,
+            recording_id=recording_id,
+            title="otas-logs voxel map",
+            provenance=provenance,
+            warning="RANDOM WEIGHTS: this map checks the pipeline; its labels are not results.",
+        )
         self._intrinsics = None
         self._closed = False
 
     def log_keyframe(self, frame: Frame) -> None:
-        rr, rec = self._rr, self.rec
-        rec.set_time("stamp", timestamp=np.datetime64(frame.stamp_ns, "ns"))
-        rec.set_time("frame", sequence=frame.index)
-        if frame.world_from_camera is not None:
-            pose = frame.world_from_camera
-            rec.log(CAMERA, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
-        if frame.intrinsics != self._intrinsics:
-            k = frame.intrinsics
-            pinhole = rr.Pinhole(
-                image_from_camera=k.k, width=k.width, height=k.height, camera_xyz=rr.ViewCoordinates.RDF
-            )
-            rec.log(IMAGE, pinhole)
-            self._intrinsics = k
-        rec.log(f"{IMAGE}/rgb", rr.Image(frame.rgb, color_model="RGB").compress(jpeg_quality=85))
+        self._intrinsics = log_camera(self.rec, frame, self._intrinsics)
 
     def log_map(
         self,

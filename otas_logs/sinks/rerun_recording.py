@@ -18,12 +18,49 @@ from typing import Any
 import numpy as np
 
 from otas_logs.frames.records import Frame
+from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["CAMERA", "IMAGE", "RerunRecording"]
+__all__ = ["CAMERA", "IMAGE", "RerunRecording", "log_camera", "open_stream"]
 
 CAMERA = "world/camera"
 IMAGE = f"{CAMERA}/image"
+
+
+def open_stream(
+    path: Path, *, recording_id: str, title: str, provenance: dict[str, Any], warning: str
+) -> Any:
+    """A recording stream saved to ``path``, log time from the log only, provenance as a document;
+    ``warning`` is shown in bold when the provenance says random weights."""
+    import rerun as rr  # noqa: PLC0415
+
+    rec = rr.RecordingStream("otas-logs", recording_id=recording_id)
+    rec.set_log_time_enabled(False)  # log time, never the wall clock
+    rec.save(str(path))
+    heading = f"# {title}\n\n" + (f"**{warning}**\n\n" if provenance.get("random_weights") else "")
+    text = heading + "```json\n" + json.dumps(provenance, indent=2, default=str) + "\n```\n"
+    rec.log("otas/provenance", rr.TextDocument(text, media_type="text/markdown"), static=True)
+    return rec
+
+
+def log_camera(rec: Any, frame: Frame, previous: CameraIntrinsics | None) -> CameraIntrinsics:
+    """A frame on the ``stamp`` and ``frame`` timelines: camera pose, pinhole (when it changed) and
+    the colour image; returns the intrinsics now logged."""
+    import rerun as rr  # noqa: PLC0415
+
+    rec.set_time("stamp", timestamp=np.datetime64(frame.stamp_ns, "ns"))
+    rec.set_time("frame", sequence=frame.index)
+    if frame.world_from_camera is not None:
+        pose = frame.world_from_camera
+        rec.log(CAMERA, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
+    k = frame.intrinsics
+    if k != previous:
+        pinhole = rr.Pinhole(
+            image_from_camera=k.k, width=k.width, height=k.height, camera_xyz=rr.ViewCoordinates.RDF
+        )
+        rec.log(IMAGE, pinhole)
+    rec.log(f"{IMAGE}/rgb", rr.Image(frame.rgb, color_model="RGB").compress(jpeg_quality=85))
+    return k
 
 
 class RerunRecording:
@@ -34,16 +71,13 @@ class RerunRecording:
 
         self._rr = rr
         self.prompts = prompts
-        self.rec = rr.RecordingStream("otas-logs", recording_id=recording_id)
-        self.rec.set_log_time_enabled(False)  # log time, never the wall clock
-        self.rec.save(str(path))
-        heading = "# otas-logs annotation\n\n"
-        if provenance.get("random_weights"):
-            heading += (
-                "**RANDOM WEIGHTS: these masks check the pipeline; they are not segmentation results.**\n\n"
-            )
-        text = heading + "```json\n" + json.dumps(provenance, indent=2, default=str) + "\n```\n"
-        self.rec.log("otas/provenance", rr.TextDocument(text, media_type="text/markdown"), static=True)
+        self.rec = open_stream(
+            path,
+            recording_id=recording_id,
+            title="otas-logs annotation",
+            provenance=provenance,
+            warning="RANDOM WEIGHTS: these masks check the pipeline; they are not segmentation results.",
+        )
         if prompts is not None:
             infos = [rr.AnnotationInfo(id=0, label="background", color=(0, 0, 0))]
             infos += [
@@ -56,21 +90,7 @@ class RerunRecording:
     def log_frame(self, frame: Frame, labels: np.ndarray | None, similarity: np.ndarray | None) -> None:
         """``labels``: (H, W) uint8; ``similarity``: (C, d, d) normalised scores."""
         rr, rec = self._rr, self.rec
-        rec.set_time("stamp", timestamp=np.datetime64(frame.stamp_ns, "ns"))
-        rec.set_time("frame", sequence=frame.index)
-        if frame.world_from_camera is not None:
-            pose = frame.world_from_camera
-            rec.log(CAMERA, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
-        if frame.intrinsics != self._intrinsics:
-            k = frame.intrinsics
-            rec.log(
-                IMAGE,
-                rr.Pinhole(
-                    image_from_camera=k.k, width=k.width, height=k.height, camera_xyz=rr.ViewCoordinates.RDF
-                ),
-            )
-            self._intrinsics = k
-        rec.log(f"{IMAGE}/rgb", rr.Image(frame.rgb, color_model="RGB").compress(jpeg_quality=85))
+        self._intrinsics = log_camera(rec, frame, self._intrinsics)
         if frame.depth_m is not None:
             depth = np.nan_to_num(frame.depth_m, nan=0.0, posinf=0.0).astype(np.float32)
             rec.log(f"{IMAGE}/depth", rr.DepthImage(depth, meter=1.0))
