@@ -7,8 +7,7 @@ from pathlib import Path
 
 import click
 
-from otas_logs.cli_models import _prompts
-from otas_logs.cli_options import model_options, model_setup
+from otas_logs.cli_options import model_options, model_setup, prompt_set
 from otas_logs.errors import UsageError
 
 __all__ = ["eval_command"]
@@ -73,7 +72,7 @@ def eval_command(
     for name in names:
         setup = model_setup({**params, "preset": name})
         if three_d:
-            prompts = _prompts(setup, (), (), classes_path)
+            prompts = prompt_set(setup, (), (), classes_path)
             if prompts is None:
                 raise UsageError("--format log needs --classes FILE naming the classes to score")
             encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
@@ -94,7 +93,7 @@ def eval_command(
         elif fmt == "rellis":
             protocol = datasets.rellis_protocol(dataset, split, setup.preset.prompts)
         else:
-            protocol = datasets.log_protocol(dataset, _prompts(setup, (), (), classes_path), gt_topic)
+            protocol = datasets.log_protocol(dataset, prompt_set(setup, (), (), classes_path), gt_topic)
         encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
         run = evaluate(
             protocol,

@@ -8,8 +8,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli_models import _prompts
-from otas_logs.cli_options import model_options, model_setup
+from otas_logs.cli_options import model_options, model_setup, prompt_set
 from otas_logs.errors import JobFailedError, UsageError
 
 if TYPE_CHECKING:
@@ -67,7 +66,7 @@ def label(
     if every_s is not None and stride != 1:
         raise UsageError("--every-s and --stride exclude each other")
     setup = model_setup(params)
-    prompts = _prompts(setup, (), (), classes_path)
+    prompts = prompt_set(setup, (), (), classes_path)
     if prompts is None:  # a classes file always has classes; kept for the type checker
         raise UsageError(f"{classes_path}: no classes")
     device = str(setup.runtime.device)

@@ -8,8 +8,15 @@ from pathlib import Path
 
 import click
 
-from otas_logs.cli_models import _prompts
-from otas_logs.cli_options import model_options, model_setup, parse_size, reader_options, reader_options_from
+from otas_logs.cli_options import (
+    model_options,
+    model_setup,
+    parse_size,
+    prompt_options,
+    prompt_set,
+    reader_options,
+    reader_options_from,
+)
 from otas_logs.errors import UsageError
 
 __all__ = ["bench_map", "map_command", "query"]
@@ -20,9 +27,7 @@ __all__ = ["bench_map", "map_command", "query"]
 @click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output map MCAP file.")
 @click.option("--rrd", type=click.Path(path_type=Path), help="Also write a Rerun recording here.")
 @model_options
-@click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable).")
-@click.option("--negative", multiple=True, help="Negative prompt (repeatable; shared by all classes).")
-@click.option("--classes", "classes_path", help="TOML file of named classes (multi-class labels).")
+@prompt_options
 @click.option(
     "--voxel-m", type=click.FloatRange(min=0.01), help="Voxel size in metres (default: the preset's)."
 )
@@ -63,7 +68,7 @@ def map_command(
     setup = model_setup(params, extra)
     if setup.preset.refine.refiner != "none":
         click.echo(f"note: {setup.preset.name}: the map does not use the SAM 2.1 refiner", err=True)
-    prompts = _prompts(setup, positive, negative, classes_path)
+    prompts = prompt_set(setup, positive, negative, classes_path)
     encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
     request = MapRequest(bag, out, rrd, window=window, overwrite=overwrite)
     report = build_map(request, setup.preset, encoders, prompts, reader_options_from(params))
@@ -81,9 +86,7 @@ def map_command(
 @click.option("--rrd", type=click.Path(path_type=Path), help="Write a Rerun recording of the scored map.")
 @click.option("--ply", type=click.Path(path_type=Path), help="Write the scored voxels as a PLY point cloud.")
 @model_options
-@click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable).")
-@click.option("--negative", multiple=True, help="Negative prompt (repeatable; shared by all classes).")
-@click.option("--classes", "classes_path", help="TOML file of named classes (multi-class labels).")
+@prompt_options
 @click.option(
     "--threshold", type=float, help="Threshold for every class (default: the preset's or the file's)."
 )
@@ -112,7 +115,7 @@ def query(
     stored = map_provenance(map_path).get("preset_config")
     default = (f"{map_path} (its preset)", stored) if isinstance(stored, dict) else None
     setup = model_setup(params, default_preset=default)
-    prompts = _prompts(setup, positive, negative, classes_path)
+    prompts = prompt_set(setup, positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to query: give --prompt TEXT or --classes FILE")
     if threshold is not None:

@@ -11,11 +11,18 @@ from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli_options import ModelSetup, model_options, model_setup, reader_options, reader_options_from
+from otas_logs.cli_options import (
+    model_options,
+    model_setup,
+    prompt_options,
+    prompt_set,
+    reader_options,
+    reader_options_from,
+)
 from otas_logs.errors import UsageError
 
 if TYPE_CHECKING:
-    from otas_logs.stages.prompting import PromptSet
+    pass
 
 __all__ = ["annotate", "features", "prompt", "weights"]
 
@@ -55,7 +62,7 @@ def features(
     setup = model_setup(params, extra)
     check_output_path(Path(out), overwrite=overwrite)
     rgb = read_rgb_image(image)
-    prompts = _prompts(setup, positive, negative, None)
+    prompts = prompt_set(setup, positive, negative, None)
     encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
     result = compute_features(rgb, setup.preset, encoders, prompts, source=str(image))
     write_features(result, out, overwrite=overwrite)
@@ -136,31 +143,12 @@ def _warm_typestore() -> None:
     threading.Thread(target=ros2_typestore, name="otas-typestore", daemon=True).start()
 
 
-def _prompts(
-    setup: ModelSetup, positive: tuple[str, ...], negative: tuple[str, ...], classes_path: str | None
-) -> PromptSet | None:
-    from otas_logs.config.classes import load_classes  # noqa: PLC0415
-    from otas_logs.stages.prompting import PromptSet  # noqa: PLC0415
-
-    if positive and classes_path:
-        raise UsageError("--prompt and --classes exclude each other: one positive set, or named classes")
-    classes = load_classes(classes_path) if classes_path else None
-    prompts = PromptSet.from_config(
-        setup.preset.prompts, positive=positive, negative=negative, classes_file=classes
-    )
-    if prompts is None and negative:
-        raise UsageError("--negative needs positive prompts: add --prompt TEXT or --classes FILE")
-    return prompts
-
-
 @click.command()
 @click.argument("bag", type=click.Path(path_type=Path))
 @click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output MCAP file.")
 @click.option("--rrd", type=click.Path(path_type=Path), help="Also write a Rerun recording here.")
 @model_options
-@click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable).")
-@click.option("--negative", multiple=True, help="Negative prompt (repeatable; shared by all classes).")
-@click.option("--classes", "classes_path", help="TOML file of named classes (multi-class labels).")
+@prompt_options
 @click.option(
     "--batch-size", type=click.IntRange(1, 256), help="Frames per model batch (default: the preset's)."
 )
@@ -188,7 +176,7 @@ def annotate(
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
     setup = model_setup(params)
-    prompts = _prompts(setup, positive, negative, classes_path)
+    prompts = prompt_set(setup, positive, negative, classes_path)
     request = AnnotateRequest(bag, out, rrd, not no_passthrough, overwrite, batch_size)
     options = reader_options_from(params)
     if not bag.exists():
@@ -210,9 +198,7 @@ def annotate(
 @click.argument("annotated", type=click.Path(path_type=Path))
 @click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output MCAP file.")
 @model_options
-@click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable).")
-@click.option("--negative", multiple=True, help="Negative prompt (repeatable; shared by all classes).")
-@click.option("--classes", "classes_path", help="TOML file of named classes (multi-class labels).")
+@prompt_options
 @click.option("--no-passthrough", is_flag=True, help="Copy only the camera stream and the tokens.")
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
 def prompt(
@@ -237,7 +223,7 @@ def prompt(
     stored = read_provenance(annotated).get("preset_config")
     default = (f"{annotated} (its preset)", stored) if isinstance(stored, dict) else None
     setup = model_setup(params, default_preset=default)  # the annotating preset unless --preset
-    prompts = _prompts(setup, positive, negative, classes_path)
+    prompts = prompt_set(setup, positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to prompt for: give --prompt TEXT or --classes FILE")
     _warm_typestore()
@@ -291,7 +277,7 @@ def bench_prompt(
     stored = read_provenance(annotated).get("preset_config")
     default = (f"{annotated} (its preset)", stored) if isinstance(stored, dict) else None
     setup = model_setup(params, default_preset=default)
-    prompts = _prompts(setup, positive, negative, None)
+    prompts = prompt_set(setup, positive, negative, None)
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
     result = run_prompt_bench(
         annotated,

@@ -18,12 +18,15 @@ if TYPE_CHECKING:
     from otas_logs.frames import ReaderOptions
     from otas_logs.models.runtime import Runtime
     from otas_logs.models.weights import WeightsSource
+    from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
     "ModelSetup",
     "model_options",
     "model_setup",
     "parse_size",
+    "prompt_options",
+    "prompt_set",
     "reader_options",
     "reader_options_from",
 ]
@@ -149,3 +152,35 @@ def model_setup(
 
         device_text = "cuda" if torch.cuda.is_available() else "cpu"
     return ModelSetup(preset, weights_source, Runtime(resolve_device(device_text), preset.runtime.precision))
+
+
+def prompt_options(command: Callable[..., None]) -> Callable[..., None]:
+    """--prompt, --negative and --classes, for the commands that take prompts (see prompt_set)."""
+    options = [
+        click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable)."),
+        click.option(
+            "--negative", multiple=True, help="Negative prompt (repeatable; shared by all classes)."
+        ),
+        click.option("--classes", "classes_path", help="TOML file of named classes (multi-class labels)."),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def prompt_set(
+    setup: ModelSetup, positive: tuple[str, ...], negative: tuple[str, ...], classes_path: str | None
+) -> PromptSet | None:
+    """The prompts of a command's --prompt / --negative / --classes options over the preset's."""
+    from otas_logs.config.classes import load_classes  # noqa: PLC0415
+    from otas_logs.stages.prompting import PromptSet  # noqa: PLC0415
+
+    if positive and classes_path:
+        raise UsageError("--prompt and --classes exclude each other: one positive set, or named classes")
+    classes = load_classes(classes_path) if classes_path else None
+    prompts = PromptSet.from_config(
+        setup.preset.prompts, positive=positive, negative=negative, classes_file=classes
+    )
+    if prompts is None and negative:
+        raise UsageError("--negative needs positive prompts: add --prompt TEXT or --classes FILE")
+    return prompts
