@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
 from otas_logs.errors import InputLogError
 from otas_logs.frames.assembler import FrameAssembler
@@ -21,7 +22,9 @@ from otas_logs.sources.detect import LogFormat, detect_log_format
 from otas_logs.sources.messages import MessageStream
 from otas_logs.sources.summary import LogSummary, TopicSummary
 
-__all__ = ["FrameReader", "read_frame_batches", "read_frames"]
+__all__ = ["FrameReader", "read_frame_batches", "read_frames", "same_size_batches"]
+
+T = TypeVar("T")
 
 _DONE = object()
 
@@ -137,3 +140,19 @@ def read_frame_batches(
             batch = []
     if batch:
         yield FrameBatch(tuple(batch))
+
+
+def same_size_batches(items: Iterable[T], size: int) -> Iterator[list[T]]:
+    """Consecutive items (frames, or anything with ``.rgb``) in groups of at most ``size``; a change
+    of image size starts a new group, since encoders take one size per batch."""
+    batch: list[T] = []
+    for item in items:
+        if batch and item.rgb.shape != batch[0].rgb.shape:  # type: ignore[attr-defined]
+            yield batch
+            batch = []
+        batch.append(item)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch

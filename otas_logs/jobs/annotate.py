@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +19,7 @@ import numpy as np
 from otas_logs.config.preset import Preset
 from otas_logs.errors import InputNotFoundError, UsageError
 from otas_logs.frames.options import ReaderOptions
-from otas_logs.frames.reader import FrameReader
+from otas_logs.frames.reader import FrameReader, same_size_batches
 from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.jobs.provenance import build_provenance, metadata_record
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
@@ -129,7 +129,7 @@ def annotate(
         )
         stack.callback(writer.abort)  # on any failure: stop the writer; the temporaries are removed
         pipeline = Otas2D(preset, encoders, prompts, full_similarity=True)
-        for batch in _batches(reader, batch_size):
+        for batch in same_size_batches(reader, batch_size):
             result = pipeline.run([f.rgb for f in batch])
             segs = result.segmentations or [None] * len(batch)
             for frame, alignment, seg in zip(batch, result.alignments, segs, strict=True):
@@ -181,18 +181,3 @@ def _check_topic_collisions(summary: LogSummary) -> None:
         raise UsageError(
             f"input already has {PREFIX}/ topics ({existing[0]}, ...): re-prompt it with `otas-logs prompt`"
         )
-
-
-def _batches(frames: FrameReader, size: int) -> Iterator[list[Frame]]:
-    """Consecutive frames in groups of ``size``; a change of image size starts a new group."""
-    batch: list[Frame] = []
-    for frame in frames:
-        if batch and frame.rgb.shape != batch[0].rgb.shape:
-            yield batch
-            batch = []
-        batch.append(frame)
-        if len(batch) == size:
-            yield batch
-            batch = []
-    if batch:
-        yield batch

@@ -3,6 +3,7 @@ side by side with their model frames/s."""
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -14,6 +15,7 @@ from otas_logs.errors import InputLogError
 from otas_logs.eval.datasets import Protocol
 from otas_logs.eval.metrics import SegmentationScores
 from otas_logs.eval.report import EvalRun
+from otas_logs.frames.reader import FrameReader, same_size_batches
 from otas_logs.models.build import EncoderSet
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.prompting import PromptSet
@@ -34,28 +36,15 @@ def evaluate(
     """Score every sample of ``protocol`` (up to ``max_frames``) with ``preset``."""
     pipeline = Otas2D(preset, encoders, protocol.prompts)
     scores = SegmentationScores(protocol.class_names)
-    batch: list = []
     model_seconds = 0.0
-
-    def flush() -> float:
+    for batch in same_size_batches(itertools.islice(protocol.samples, max_frames), preset.runtime.batch_size):
         start = time.perf_counter()
         result = pipeline.run([s.rgb for s in batch])
-        seconds = time.perf_counter() - start
+        model_seconds += time.perf_counter() - start
         for sample, seg in zip(batch, result.segmentations or [], strict=True):
             scores.add(protocol.predicted_classes(np.asarray(seg.labels)), sample.truth)
             if on_frame is not None:
                 on_frame()
-        batch.clear()
-        return seconds
-
-    for sample in protocol.samples:
-        if max_frames is not None and scores.frames + len(batch) >= max_frames:
-            break
-        if batch and (len(batch) == preset.runtime.batch_size or batch[0].rgb.shape != sample.rgb.shape):
-            model_seconds += flush()
-        batch.append(sample)
-    if batch:
-        model_seconds += flush()
     return EvalRun(
         config,
         dataset,
@@ -81,7 +70,6 @@ def evaluate_map(
     from otas_logs.eval.datasets import ground_truth_by_stamp, log_class_lookup  # noqa: PLC0415
     from otas_logs.eval.voxel_truth import VoxelVotes  # noqa: PLC0415
     from otas_logs.frames.options import ReaderOptions  # noqa: PLC0415
-    from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
     from otas_logs.stages.spatial import OtasSpatial  # noqa: PLC0415
     from otas_logs.stages.voxel_scores import score_voxels  # noqa: PLC0415
 
@@ -90,19 +78,13 @@ def evaluate_map(
     names = (*prompts.class_names, "other")
     votes = VoxelVotes(len(names), preset.alignment.grid_size, spatial.voxel_size_m, spatial.max_depth_m)
     pipeline = OtasSpatial(preset, encoders, window=window)
-    batch: list = []
+    usable = (
+        f
+        for f in FrameReader(path, ReaderOptions())
+        if f.stamp_ns in truth and f.depth_m is not None and f.world_from_camera is not None
+    )
     frames = 0
-    for frame in FrameReader(path, ReaderOptions()):
-        if max_frames is not None and frames + len(batch) >= max_frames:
-            break
-        if frame.stamp_ns not in truth or frame.depth_m is None or frame.world_from_camera is None:
-            continue
-        batch.append(frame)
-        if len(batch) == preset.runtime.batch_size:
-            pipeline.add(batch)
-            votes.add(batch, [truth[f.stamp_ns] for f in batch])
-            frames, batch = frames + len(batch), []
-    if batch:
+    for batch in same_size_batches(itertools.islice(usable, max_frames), preset.runtime.batch_size):
         pipeline.add(batch)
         votes.add(batch, [truth[f.stamp_ns] for f in batch])
         frames += len(batch)

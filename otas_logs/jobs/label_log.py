@@ -18,6 +18,7 @@ import json
 import shutil
 import time
 import traceback
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -108,34 +109,26 @@ def _label(task: LogTask, encoders: object) -> tuple[int, tuple[str, ...]]:
 
 
 def _label_frames(task: LogTask, encoders: object, out: _DatasetWriter, select: _Spacing) -> tuple[str, ...]:
-    from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
+    from otas_logs.frames.reader import FrameReader, same_size_batches  # noqa: PLC0415
     from otas_logs.progress import frame_progress  # noqa: PLC0415
     from otas_logs.stages.pipeline import Otas2D  # noqa: PLC0415
 
     reader = FrameReader(task.log, ReaderOptions(depth_topic="", with_pose=False, stride=task.stride))
     pipeline = Otas2D(task.preset, encoders, task.prompts)  # type: ignore[arg-type]
-    batch: list = []
-
-    def flush() -> None:
-        result = pipeline.run([f.rgb for f in batch])
-        for frame, seg in zip(batch, result.segmentations or [], strict=True):
-            out.add(frame, seg.labels)
-        batch.clear()
-
     progress = frame_progress(None, f"label {task.stem}") if task.show_progress else contextlib.nullcontext()
     with progress as advance:
-        for frame in reader:
-            if not select(frame):
-                continue
-            if batch and (
-                len(batch) == task.preset.runtime.batch_size or batch[0].rgb.shape != frame.rgb.shape
-            ):
-                flush()
-            batch.append(frame)
-            if advance is not None:
-                advance()
-        if batch:
-            flush()
+
+        def selected() -> Iterator[object]:
+            for frame in reader:
+                if select(frame):
+                    if advance is not None:
+                        advance()
+                    yield frame
+
+        for batch in same_size_batches(selected(), task.preset.runtime.batch_size):
+            result = pipeline.run([f.rgb for f in batch])
+            for frame, seg in zip(batch, result.segmentations or [], strict=True):
+                out.add(frame, seg.labels)
     return tuple(reader.report.warnings)
 
 

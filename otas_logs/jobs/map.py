@@ -19,7 +19,7 @@ import numpy as np
 from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
 from otas_logs.frames.options import ReaderOptions
-from otas_logs.frames.reader import FrameReader
+from otas_logs.frames.reader import FrameReader, same_size_batches
 from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.jobs.annotate import PROVENANCE_RECORD
 from otas_logs.jobs.provenance import build_provenance, metadata_record
@@ -123,7 +123,9 @@ def build_map(
         pipeline = OtasSpatial(preset, encoders, window=request.window)
         poses: list[tuple[int, np.ndarray]] = []
         last: Frame | None = None
-        for batch in _keyframe_batches(reader, preset.runtime.batch_size):
+        # frames the reader could not complete (no depth or pose) are in its report
+        keyframes = (f for f in reader if f.depth_m is not None and f.world_from_camera is not None)
+        for batch in same_size_batches(keyframes, preset.runtime.batch_size):
             pipeline.add(batch)
             for frame in batch:
                 poses.append((frame.stamp_ns, frame.world_from_camera))
@@ -195,22 +197,6 @@ def _labelled(scores: VoxelScores | None) -> dict[str, int]:
         return {}
     labels = scores.labels.cpu().numpy()
     return {name: int((labels == i + 1).sum()) for i, name in enumerate(scores.class_names)}
-
-
-def _keyframe_batches(reader: FrameReader, size: int):
-    batch: list[Frame] = []
-    for frame in reader:
-        if frame.depth_m is None or frame.world_from_camera is None:
-            continue  # the reader reports frames it could not complete
-        if batch and batch[0].rgb.shape != frame.rgb.shape:  # one size per encoder batch
-            yield batch
-            batch = []
-        batch.append(frame)
-        if len(batch) == size:
-            yield batch
-            batch = []
-    if batch:
-        yield batch
 
 
 def _check_paths(request: MapRequest) -> None:
