@@ -295,17 +295,13 @@ def test_masks_do_not_depend_on_the_batch_size(sample_bag, tmp_path):
 def test_oracle_masks_in_the_output_match_the_ground_truth_topic(sample_bag, tmp_path, cpu):
     from otas_logs.config import load_preset
     from otas_logs.jobs.annotate import AnnotateRequest, annotate
-    from otas_logs.models.build import EncoderSet
-    from otas_logs.models.weights import WeightsSource
     from otas_logs.sample.scene import ROAD
     from otas_logs.stages.prompting import PromptSet
     from tests._bagdata import read_bag
-    from tests.stages._oracle import OracleLanguage, OracleVision, image_key
+    from tests.stages._oracle import oracle_encoders
 
     bag = read_bag(sample_bag)
-    truth = {image_key(bag.rgb[s]): bag.semantic[s] for s in bag.rgb}
-    language = OracleLanguage(truth)
-    encoders = EncoderSet(OracleVision(truth), language, language, None, cpu, WeightsSource("random"))
+    encoders = oracle_encoders(bag, cpu)
     prompts = PromptSet.single(("road",), ("sky", "grass", "tree", "rock", "water"))
     out = tmp_path / "oracle.mcap"
     report = annotate(AnnotateRequest(sample_bag, out), load_preset("small", refine=False), encoders, prompts)

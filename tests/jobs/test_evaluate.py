@@ -27,16 +27,12 @@ def test_the_oracle_scores_the_sample_bag_as_its_annotated_masks(sample_bag, cpu
     from otas_logs.eval.datasets import log_protocol
     from otas_logs.jobs.annotate import AnnotateRequest, annotate
     from otas_logs.jobs.evaluate import evaluate
-    from otas_logs.models.build import EncoderSet
-    from otas_logs.models.weights import WeightsSource
     from otas_logs.sample.scene import ROAD
     from tests._bagdata import read_bag
-    from tests.stages._oracle import OracleLanguage, OracleVision, image_key
+    from tests.stages._oracle import oracle_encoders
 
     bag = read_bag(sample_bag)
-    truth = {image_key(bag.rgb[s]): bag.semantic[s] for s in bag.rgb}
-    language = OracleLanguage(truth)
-    encoders = EncoderSet(OracleVision(truth), language, language, None, cpu, WeightsSource("random"))
+    encoders = oracle_encoders(bag, cpu)
     preset = load_preset("small", refine=False)
     run = evaluate(
         log_protocol(sample_bag, _prompts(), "/ground_truth/semantic"),
@@ -132,17 +128,10 @@ def test_compare_runs_presets_side_by_side(sample_bag, tmp_path):
 def test_3d_scores_the_oracle_map_against_ground_truth_voxels(sample_bag, cpu, tmp_path):
     from otas_logs.config import load_preset
     from otas_logs.jobs.evaluate import evaluate_map
-    from otas_logs.models.build import EncoderSet
-    from otas_logs.models.weights import WeightsSource
     from tests._bagdata import read_bag
-    from tests.stages._oracle import OracleLanguage, OracleVision, image_key
+    from tests.stages._oracle import oracle_encoders
 
-    bag = read_bag(sample_bag)
-    truth = {image_key(bag.rgb[s]): bag.semantic[s] for s in bag.rgb}
-    language = OracleLanguage(truth, short_side_px=64 * 16)  # grids as fine as the map's (see test_map)
-    encoders = EncoderSet(
-        OracleVision(truth, size_px=64 * 14), language, language, None, cpu, WeightsSource("random")
-    )
+    encoders = oracle_encoders(read_bag(sample_bag), cpu, grid=64)  # as fine as the map (see test_map)
     run = evaluate_map(
         sample_bag, load_preset("spatial"), encoders, _prompts(), gt_topic="/ground_truth/semantic", window=4
     )

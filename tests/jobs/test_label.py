@@ -212,17 +212,14 @@ def test_the_ray_backend_writes_the_same_files(logs, dataset, tmp_path):
 def test_oracle_masks_match_the_ground_truth(sample_bag, cpu, tmp_path):
     from otas_logs.config import load_preset
     from otas_logs.jobs.label_log import LogTask, label_log
-    from otas_logs.models.build import EncoderSet
     from otas_logs.models.weights import WeightsSource
     from otas_logs.sample.scene import ROAD, SEMANTIC_CLASSES
     from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet
     from tests._bagdata import read_bag
-    from tests.stages._oracle import OracleLanguage, OracleVision, image_key
+    from tests.stages._oracle import oracle_encoders
 
     bag = read_bag(sample_bag)
-    truth = {image_key(bag.rgb[s]): bag.semantic[s] for s in bag.rgb}
-    language = OracleLanguage(truth)
-    encoders = EncoderSet(OracleVision(truth), language, language, None, cpu, WeightsSource("random"))
+    encoders = oracle_encoders(bag, cpu)
     others = tuple(c.name for c in SEMANTIC_CLASSES if c.name != "road")
     prompts = PromptSet((PromptClass("road", ("road",), others, 0.5, PALETTE[0]),), multi_class=True)
     task = LogTask(

@@ -197,16 +197,10 @@ def _tree_gap(p, tree):
 
 @pytest.fixture(scope="module")
 def oracle(bag, cpu):
-    from otas_logs.models.build import EncoderSet
-    from otas_logs.models.weights import WeightsSource
-    from tests.stages._oracle import OracleLanguage, OracleVision, image_key
+    from tests.stages._oracle import oracle_encoders
 
-    truth = {image_key(bag.rgb[s]): bag.semantic[s] for s in bag.rgb}
     # grids as fine as the map's d = 64, so the test measures the mapping, not encoder resolution
-    language = OracleLanguage(truth, short_side_px=64 * 16)
-    return EncoderSet(
-        OracleVision(truth, size_px=64 * 14), language, language, None, cpu, WeightsSource("random")
-    )
+    return oracle_encoders(bag, cpu, grid=64)
 
 
 def _class_prompts(*names):
@@ -279,14 +273,18 @@ def test_windowed_fusion_equals_one_window(sample_bag, bag, oracle, cpu):
     from otas_logs.models.build import EncoderSet
     from otas_logs.models.weights import WeightsSource
     from otas_logs.stages.spatial import OtasSpatial
-    from tests.stages._oracle import image_key
+    from tests.stages._oracle import ground_truth_by_image
 
     preset = load_preset(
         "spatial", ("alignment.grid_size=32", "alignment.clusters=6", "alignment.pca_components=6")
     )
-    truth = {image_key(bag.rgb[s]): bag.semantic[s] for s in bag.rgb}
     encoders = EncoderSet(
-        _CellOracle(truth, 32), oracle.language, oracle.text, None, cpu, WeightsSource("random")
+        _CellOracle(ground_truth_by_image(bag), 32),
+        oracle.language,
+        oracle.text,
+        None,
+        cpu,
+        WeightsSource("random"),
     )
     frames = _reader_frames(sample_bag)
     maps = []

@@ -82,3 +82,20 @@ class OracleLanguage:
             if prompts
             else torch.zeros(0, 32)
         )
+
+
+def ground_truth_by_image(bag) -> dict[str, np.ndarray]:
+    """The sample bag's ground-truth class maps keyed by their colour image (see ``image_key``)."""
+    return {image_key(bag.rgb[stamp]): bag.semantic[stamp] for stamp in bag.rgb}
+
+
+def oracle_encoders(bag, runtime, *, grid: int | None = None):
+    """An EncoderSet of the oracle doubles for a decoded sample bag; ``grid`` makes their native
+    grids as fine as a d x d map (the real encoders' 224 px input gives 16 x 16 and 14 x w)."""
+    from otas_logs.models.build import EncoderSet
+    from otas_logs.models.weights import WeightsSource
+
+    truth = ground_truth_by_image(bag)
+    vision = OracleVision(truth) if grid is None else OracleVision(truth, size_px=grid * 14)
+    language = OracleLanguage(truth) if grid is None else OracleLanguage(truth, short_side_px=grid * 16)
+    return EncoderSet(vision, language, language, None, runtime, WeightsSource("random"))

@@ -12,23 +12,18 @@ import pytest
 
 from otas_logs.config import load_preset
 from otas_logs.frames import read_frame_batches
-from otas_logs.models.build import EncoderSet
 from otas_logs.models.protocols import DenseLanguageEncoder, TextEncoder, VisionEncoder
-from otas_logs.models.weights import WeightsSource
 from otas_logs.sample.scene import ROAD, TREE
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.prompting import PromptClass, PromptSet
 from tests._bagdata import read_bag
-from tests.stages._oracle import OracleLanguage, OracleVision, image_key
+from tests.stages._oracle import oracle_encoders
 
 
 @pytest.fixture(scope="module")
 def oracle(sample_bag, cpu):
     bag = read_bag(sample_bag)
-    truth = {image_key(bag.rgb[stamp]): bag.semantic[stamp] for stamp in bag.rgb}
-    vision, language = OracleVision(truth), OracleLanguage(truth)
-    encoders = EncoderSet(vision, language, language, None, cpu, WeightsSource("random"))
-    return bag, encoders
+    return bag, oracle_encoders(bag, cpu)
 
 
 def _iou(pred, truth):
