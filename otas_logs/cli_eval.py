@@ -7,10 +7,13 @@ from pathlib import Path
 
 import click
 
-from otas_logs.cli_options import model_options, model_setup, prompt_set
+from otas_logs.cli_options import model_options, model_setup, prompt_set, window_option, window_override
 from otas_logs.errors import UsageError
 
 __all__ = ["eval_command"]
+
+# The paper's protocol presets: ORFD with its prompts and k = C_r = 4, the RELLIS-3D ablation.
+_DEFAULT_PRESETS = {"orfd": "orfd", "rellis": "rellis", "log": "small"}
 
 
 @click.command("eval")
@@ -27,13 +30,7 @@ __all__ = ["eval_command"]
 @click.option(
     "--3d", "three_d", is_flag=True, help="--format log: map the log and score its voxels (OTAS Spatial)."
 )
-@click.option(
-    "--window",
-    type=click.IntRange(1, 10_000),
-    default=16,
-    show_default=True,
-    help="--3d: keyframes per window.",
-)
+@window_option
 @click.option("--report", type=click.Path(path_type=Path), help="Write the markdown table here.")
 @click.option("--json", "json_path", type=click.Path(path_type=Path), help="Write the results as JSON here.")
 def eval_command(
@@ -45,7 +42,7 @@ def eval_command(
     compare: str | None,
     max_frames: int | None,
     three_d: bool,
-    window: int,
+    window: int | None,
     report: Path | None,
     json_path: Path | None,
     **params: object,
@@ -66,11 +63,11 @@ def eval_command(
         raise UsageError("--compare and --preset exclude each other")
     if three_d and fmt != "log":
         raise UsageError("--3d needs --format log (a log with depth, poses and a ground-truth topic)")
-    default = "spatial" if three_d else "small"
+    default = "spatial" if three_d else _DEFAULT_PRESETS[fmt]
     names = [n.strip() for n in compare.split(",") if n.strip()] if compare else [params["preset"] or default]
     runs = []
     for name in names:
-        setup = model_setup({**params, "preset": name})
+        setup = model_setup({**params, "preset": name}, window_override(window) if three_d else ())
         if three_d:
             prompts = prompt_set(setup, (), (), classes_path)
             if prompts is None:
@@ -83,7 +80,6 @@ def eval_command(
                     encoders,
                     prompts,
                     gt_topic=gt_topic,
-                    window=window,
                     max_frames=max_frames,
                 )
             )

@@ -16,6 +16,8 @@ from otas_logs.cli_options import (
     prompt_set,
     reader_options,
     reader_options_from,
+    window_option,
+    window_override,
 )
 from otas_logs.errors import UsageError
 
@@ -31,13 +33,7 @@ __all__ = ["bench_map", "map_command", "query"]
 @click.option(
     "--voxel-m", type=click.FloatRange(min=0.01), help="Voxel size in metres (default: the preset's)."
 )
-@click.option(
-    "--window",
-    type=click.IntRange(1, 10_000),
-    default=16,
-    show_default=True,
-    help="Keyframes clustered together; memory grows with it.",
-)
+@window_option
 @click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 @reader_options
 def map_command(
@@ -48,7 +44,7 @@ def map_command(
     negative: tuple[str, ...],
     classes_path: str | None,
     voxel_m: float | None,
-    window: int,
+    window: int | None,
     overwrite: bool,
     **params: object,
 ) -> None:
@@ -65,12 +61,12 @@ def map_command(
         raise UsageError(f"{bag}: log not found")
     params = {**params, "preset": params["preset"] or "spatial"}
     extra = (f"spatial.voxel_size_m={voxel_m}",) if voxel_m is not None else ()
-    setup = model_setup(params, extra)
+    setup = model_setup(params, extra + window_override(window))
     if setup.preset.refine.refiner != "none":
         click.echo(f"note: {setup.preset.name}: the map does not use the SAM 2.1 refiner", err=True)
     prompts = prompt_set(setup, positive, negative, classes_path)
     encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
-    request = MapRequest(bag, out, rrd, window=window, overwrite=overwrite)
+    request = MapRequest(bag, out, rrd, overwrite=overwrite)
     report = build_map(request, setup.preset, encoders, prompts, reader_options_from(params))
     for warning in report.read.warnings if report.read else ():
         click.echo(f"warning: {warning}", err=True)
@@ -131,9 +127,9 @@ def query(
 @model_options
 @click.option("--views", default="10,50,250", show_default=True, help="Comma-separated view counts.")
 @click.option("--size", default="640x480", show_default=True, help="Frame size WIDTHxHEIGHT.")
-@click.option("--window", type=click.IntRange(1, 10_000), default=16, show_default=True)
+@window_option
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
-def bench_map(views: str, size: str, window: int, as_json: bool, **params: object) -> None:
+def bench_map(views: str, size: str, window: int | None, as_json: bool, **params: object) -> None:
     """OTAS Spatial on generated views: time split (encoders, clustering, pooling, voxelisation), memory.
 
     Example: otas-logs bench map --weights random --device cpu --views 10,50
@@ -148,9 +144,9 @@ def bench_map(views: str, size: str, window: int, as_json: bool, **params: objec
     if not counts or min(counts) < 1:
         raise UsageError(f"--views {views!r}: give positive view counts")
     width, height = parse_size(size)
-    setup = model_setup({**params, "preset": params["preset"] or "spatial"})
+    setup = model_setup({**params, "preset": params["preset"] or "spatial"}, window_override(window))
     encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
-    results = run_map_bench(setup.preset, encoders, counts, width=width, height=height, window=window)
+    results = run_map_bench(setup.preset, encoders, counts, width=width, height=height)
     if as_json:
         click.echo(json.dumps([r.to_json_dict() for r in results], indent=2))
     else:

@@ -38,7 +38,7 @@ __all__ = ["annotate", "features", "prompt", "weights"]
 @click.option(
     "--clip-normalization",
     type=click.Choice(["clip", "imagenet"]),
-    help="CLIP input statistics (default: the preset's, clip; imagenet reproduces the reference code).",
+    help="CLIP input statistics (default: the preset's; imagenet in every paper preset, as the reference).",
 )
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
 def features(
@@ -216,7 +216,7 @@ def prompt(
     Example: otas-logs prompt run.otas.mcap -o run.puddles.mcap --prompt puddle --negative road
     """
     from otas_logs.jobs.reprompt import PromptRequest, read_provenance, reprompt  # noqa: PLC0415
-    from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
+    from otas_logs.models.build import build_refiner, build_text_encoder  # noqa: PLC0415
 
     if not annotated.exists():
         raise UsageError(f"{annotated}: log not found")
@@ -228,15 +228,7 @@ def prompt(
         raise UsageError("nothing to prompt for: give --prompt TEXT or --classes FILE")
     _warm_typestore()
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
-    refiner = None
-    if setup.preset.refine.refiner != "none":
-        from otas_logs.models.catalog import CATALOG  # noqa: PLC0415
-        from otas_logs.models.sam2_refiner import build_sam2_refiner  # noqa: PLC0415
-
-        spec = CATALOG[setup.preset.refine.refiner]
-        refiner = build_sam2_refiner(
-            spec, setup.weights, setup.runtime, mask_logit=setup.preset.refine.mask_logit
-        )
+    refiner = build_refiner(setup.preset, setup.weights, setup.runtime)
     request = PromptRequest(annotated, out, overwrite, passthrough=not no_passthrough)
     report = reprompt(request, setup.preset, text, prompts, weights=setup.weights.describe(), refiner=refiner)
     click.echo(report.describe())

@@ -29,6 +29,8 @@ __all__ = [
     "prompt_set",
     "reader_options",
     "reader_options_from",
+    "window_option",
+    "window_override",
 ]
 
 
@@ -89,7 +91,9 @@ def model_options(command: Callable[..., None]) -> Callable[..., None]:
     """--preset, --set, --no-refine, --weights, --device: shared by every command that runs models."""
     options = [
         click.option(
-            "--preset", help="Preset name or .toml file (default: small; for prompt: the annotated log's)."
+            "--preset",
+            help="Preset name or .toml file (default: small; map: spatial; eval: the format's; "
+            "prompt and query: the input's).",
         ),
         click.option(
             "--set",
@@ -152,6 +156,20 @@ def model_setup(
 
         device_text = "cuda" if torch.cuda.is_available() else "cpu"
     return ModelSetup(preset, weights_source, Runtime(resolve_device(device_text), preset.runtime.precision))
+
+
+def window_option(command: Callable[..., None]) -> Callable[..., None]:
+    """--window N: keyframes clustered together by OTAS Spatial (the preset's spatial.window)."""
+    return click.option(
+        "--window",
+        type=click.IntRange(1, 100_000),
+        help="Keyframes clustered together, for bounded memory (default: the preset's; spatial: all).",
+    )(command)
+
+
+def window_override(window: int | None) -> tuple[str, ...]:
+    """The ``--set`` override a --window value stands for."""
+    return () if window is None else (f"spatial.window={window}",)
 
 
 def prompt_options(command: Callable[..., None]) -> Callable[..., None]:

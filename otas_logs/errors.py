@@ -16,6 +16,7 @@ __all__ = [
     "OtasError",
     "OutputExistsError",
     "PipelineConfigError",
+    "ResourceError",
     "SchemaError",
     "ShapeError",
     "UsageError",
@@ -65,6 +66,10 @@ class ModelLoadError(OtasError):
 
 class PipelineConfigError(UsageError):
     """A preset or classes file is invalid (unknown keys, bad values)."""
+
+
+class ResourceError(OtasError):
+    """The work would not fit the device's memory; the message says what to change."""
 
 
 class JobFailedError(OtasError):

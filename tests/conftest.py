@@ -95,7 +95,7 @@ def sam_tiny(cpu, random_weights):
     from otas_logs.models.catalog import CATALOG
     from otas_logs.models.sam2_refiner import build_sam2_refiner
 
-    return build_sam2_refiner(CATALOG["sam2.1_hiera_t"], random_weights, cpu, mask_logit=10.0)
+    return build_sam2_refiner(CATALOG["sam2.1_hiera_t"], random_weights, cpu)
 
 
 @pytest.fixture(scope="session")
@@ -103,4 +103,4 @@ def sam_large(cpu, random_weights):
     from otas_logs.models.catalog import CATALOG
     from otas_logs.models.sam2_refiner import build_sam2_refiner
 
-    return build_sam2_refiner(CATALOG["sam2.1_hiera_l"], random_weights, cpu, mask_logit=10.0)
+    return build_sam2_refiner(CATALOG["sam2.1_hiera_l"], random_weights, cpu)

@@ -80,8 +80,8 @@ def test_map_bench_splits_the_stages_for_each_view_count(random_encoders):
     from otas_logs.bench.map_bench import format_map_bench, run_map_bench
     from otas_logs.config import load_preset
 
-    preset = load_preset("spatial", ("alignment.grid_size=16", "runtime.batch_size=2"))
-    results = run_map_bench(preset, random_encoders, [2, 4], width=64, height=48, window=2)
+    preset = load_preset("spatial", ("alignment.grid_size=16", "runtime.batch_size=2", "spatial.window=2"))
+    results = run_map_bench(preset, random_encoders, [2, 4], width=64, height=48)
     assert [r.views for r in results] == [2, 4]
     for r in results:
         assert set(r.stage_seconds) == {"encoders", "geometry", "clustering", "pooling", "voxelisation"}

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from otas_logs.bench.reader_bench import peak_rss_mb
-from otas_logs.config.preset import Preset
+from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.frames.records import Frame, SourceTopics
 from otas_logs.models.build import EncoderSet
 from otas_logs.stages.spatial import OtasSpatial
@@ -71,19 +71,20 @@ def bench_views(count: int, width: int, height: int, *, distinct: int = 4) -> li
 
 
 def run_map_bench(
-    preset: Preset, encoders: EncoderSet, counts: list[int], *, width: int, height: int, window: int
+    preset: Preset, encoders: EncoderSet, counts: list[int], *, width: int, height: int
 ) -> list[MapBenchResult]:
     device = encoders.runtime.device
     frames = bench_views(max(counts), width, height)
     batch = preset.runtime.batch_size
-    warm = OtasSpatial(preset, encoders, window=window)
+    window = (preset.spatial or SpatialConfig()).window
+    warm = OtasSpatial(preset, encoders)
     warm.add(frames[: min(batch, len(frames))])
     warm.finish()
     results = []
     for count in counts:
         if device.type == "cuda":
             torch.cuda.reset_peak_memory_stats(device)
-        pipeline = OtasSpatial(preset, encoders, window=window)
+        pipeline = OtasSpatial(preset, encoders, expected_keyframes=count)
         start = time.perf_counter()
         for i in range(0, count, batch):
             pipeline.add(frames[i : min(i + batch, count)])
@@ -121,6 +122,7 @@ def format_map_bench(results: list[MapBenchResult]) -> str:
         )
     first = results[0]
     lines.append(
-        f"d={first.grid_size}, window {first.window}, {first.device}; RSS is the process peak so far"
+        f"d={first.grid_size}, window {first.window or 'all views'}, {first.device}; "
+        "RSS is the process peak so far"
     )
     return "\n".join(lines)

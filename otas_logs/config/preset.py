@@ -11,7 +11,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import tomllib
 
@@ -42,6 +42,22 @@ VISION_ENCODERS = ("dinov2_vits14_reg4",)
 LANGUAGE_ENCODERS = ("clip_vitb16_openai",)
 REFINERS = ("none", "sam2.1_hiera_t", "sam2.1_hiera_l")
 
+# The fixed choices of the method; the first value of each is the reference code's behaviour and
+# the default of every paper preset (docs/parity.md lists where each comes from).
+ResizeKernel = Literal["bilinear", "bicubic"]
+PosEmbedResize = Literal["offset", "exact"]
+ClipGrid = Literal["floor", "round"]
+ClipNormalization = Literal["imagenet", "clip"]
+ClipLookup = Literal["floor", "nearest-exact"]
+KMeansBackend = Literal["torch", "sklearn"]
+Normalization = Literal["minmax", "absolute"]
+MaskUpsampling = Literal["nearest", "bilinear"]
+MaskPrompt = Literal["continuous", "binary_cells", "binary_mask"]
+PositionMode = Literal["direction", "xyz"]
+VoxelPosition = Literal["centroid", "centre"]
+VoxelOrigin = Literal["min_bound", "world"]
+Precision = Literal["auto", "fp32", "bf16"]
+
 
 @dataclass(frozen=True)
 class EncoderConfig:
@@ -49,7 +65,10 @@ class EncoderConfig:
     vision_size_px: int = 224  # s: DINO input is resized to s x s
     language: str = "clip_vitb16_openai"
     language_short_side_px: int = 224  # CLIP input keeps its aspect ratio
-    clip_normalization: str = "clip"  # "imagenet" reproduces the reference code
+    resize: ResizeKernel = "bilinear"  # antialiased; bilinear in 8 bits as PIL (the reference)
+    dino_pos_embed: PosEmbedResize = "offset"  # bicubic (n + 0.1) / 37, or "exact" (Meta's hub rule)
+    clip_grid: ClipGrid = "floor"  # long side int(s L / S), remainder dropped; "round": to 16 px
+    clip_normalization: ClipNormalization = "imagenet"  # the reference's; "clip": CLIP's own
 
 
 @dataclass(frozen=True)
@@ -57,9 +76,11 @@ class AlignmentConfig:
     grid_size: int  # d: the label and similarity maps are d x d
     clusters: int  # k
     pca_components: int  # C_r
-    kmeans_iterations: int = 50
-    kmeans_tolerance: float = 1e-6
-    seed: int = 0
+    clip_lookup: ClipLookup = "floor"  # CLIP grid to d x d: cell i takes floor(i h / d)
+    kmeans: KMeansBackend = "torch"  # scikit-learn's algorithm in torch, or scikit-learn itself
+    kmeans_iterations: int = 300  # at most
+    kmeans_tolerance: float = 1e-4  # centre shift, relative to the mean variance of the data
+    seed: int = 0  # numpy RandomState seed of the k-means++ draws (scikit-learn's random_state)
 
 
 @dataclass(frozen=True)
@@ -79,10 +100,11 @@ class PromptConfig:
     negative: tuple[str, ...] = ()  # shared by every class in multi-class mode
     classes: tuple[ClassPrompt, ...] = ()
     template: str = "{}"
-    normalization: str = "minmax"  # or "absolute"
+    normalization: Normalization = "minmax"
     threshold: float = 0.5  # on the min-max normalised score
     absolute_threshold: float = 0.0  # on S itself in "absolute" mode: > 0 is nearer the positives
     min_range: float = 0.05  # min-max denominator floor
+    mask_upsampling: MaskUpsampling = "nearest"  # threshold d x d, then nearest; or bilinear scores
 
     @property
     def mode_threshold(self) -> float:
@@ -92,21 +114,25 @@ class PromptConfig:
 @dataclass(frozen=True)
 class RefineConfig:
     refiner: str = "none"
-    mask_logit: float = 10.0  # the binary map becomes +-mask_logit logits for SAM 2.1's mask prompt
+    mask_prompt: MaskPrompt = "continuous"  # what SAM 2.1's mask prompt is made from
+    mask_logit: float = 10.0  # the prompt in [0, 1] becomes logits in [-mask_logit, mask_logit]
 
 
 @dataclass(frozen=True)
 class SpatialConfig:
     voxel_size_m: float = 0.5
-    max_depth_m: float = 150.0
-    position_weight: float = 0.0  # scale of the world position appended to visual tokens
-    position_mode: str = "direction"  # "direction" (reference) or "xyz" (paper)
+    max_depth_m: float = 100.0  # the reference's spatial_max_depth
+    position_weight: float = 1.0  # scale of the positional term appended to the visual tokens
+    position_mode: PositionMode = "direction"  # unit(world point) (reference) or "xyz"
+    window: int = 0  # keyframes clustered jointly; 0: all keyframes of the log (reference)
+    voxel_position: VoxelPosition = "centroid"  # a voxel's point: its members' centroid, or "centre"
+    voxel_origin: VoxelOrigin = "min_bound"  # grid corner: the first window's minimum, or "world"
 
 
 @dataclass(frozen=True)
 class RuntimeConfig:
     batch_size: int = 4
-    precision: str = "auto"  # auto: bf16 autocast on CUDA, fp32 on CPU
+    precision: Precision = "auto"  # auto: bf16 autocast on CUDA, fp32 on CPU
 
 
 @dataclass(frozen=True)
@@ -245,23 +271,13 @@ def _validate(p: Preset, origin: object) -> None:
         "encoders.language_short_side_px",
         "must be a positive multiple of 16",
     )
-    _check(
-        e.clip_normalization in ("clip", "imagenet"),
-        origin,
-        "encoders.clip_normalization",
-        "must be 'clip' or 'imagenet'",
-    )
     _check(1 <= a.grid_size <= 256, origin, "alignment.grid_size", "must be in 1..256")
     _check(1 <= a.clusters <= 255, origin, "alignment.clusters", "must be in 1..255 (labels are uint8)")
     _check(1 <= a.pca_components <= 384, origin, "alignment.pca_components", "must be in 1..384")
     _check(a.clusters <= a.grid_size**2, origin, "alignment.clusters", "must not exceed grid_size squared")
     _check(a.kmeans_iterations >= 1, origin, "alignment.kmeans_iterations", "must be at least 1")
-    _check(
-        pr.normalization in ("minmax", "absolute"),
-        origin,
-        "prompts.normalization",
-        "must be 'minmax' or 'absolute'",
-    )
+    _check(a.kmeans_tolerance >= 0, origin, "alignment.kmeans_tolerance", "must not be negative")
+    _check(0 <= a.seed < 2**32, origin, "alignment.seed", "must be in 0..2**32 - 1 (a RandomState seed)")
     _check(pr.min_range > 0, origin, "prompts.min_range", "must be positive")
     _check("{}" in pr.template, origin, "prompts.template", "must contain {} where the prompt goes")
     _check(
@@ -273,17 +289,8 @@ def _validate(p: Preset, origin: object) -> None:
     validate_classes(pr.classes, origin, "prompts.classes")
     _check(p.refine.refiner in REFINERS, origin, "refine.refiner", f"must be one of {REFINERS}")
     _check(p.runtime.batch_size >= 1, origin, "runtime.batch_size", "must be at least 1")
-    _check(
-        p.runtime.precision in ("auto", "fp32", "bf16"),
-        origin,
-        "runtime.precision",
-        "must be 'auto', 'fp32' or 'bf16'",
-    )
     if p.spatial is not None:
         _check(p.spatial.voxel_size_m > 0, origin, "spatial.voxel_size_m", "must be positive")
-        _check(
-            p.spatial.position_mode in ("direction", "xyz"),
-            origin,
-            "spatial.position_mode",
-            "must be 'direction' or 'xyz'",
-        )
+        _check(p.spatial.max_depth_m > 0, origin, "spatial.max_depth_m", "must be positive")
+        _check(p.spatial.position_weight >= 0, origin, "spatial.position_weight", "must not be negative")
+        _check(p.spatial.window >= 0, origin, "spatial.window", "must be 0 (all keyframes) or more")

@@ -49,6 +49,12 @@ def _convert(hint: Any, value: Any, origin: Origin, dotted: str) -> Any:
             raise _type_error(origin, dotted, "a table", value)
         return from_table(hint, value, origin, dotted + ".")
     args = typing.get_args(hint)
+    if typing.get_origin(hint) is typing.Literal:
+        if isinstance(value, bool) or value not in args:
+            words = [repr(a) for a in args]
+            choices = words[0] if len(words) == 1 else f"{', '.join(words[:-1])} or {words[-1]}"
+            raise PipelineConfigError(f"{origin(dotted)}: {dotted} must be {choices}, got {value!r}")
+        return value
     if typing.get_origin(hint) in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None

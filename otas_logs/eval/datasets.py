@@ -4,9 +4,10 @@
   traversable where the ground truth's blue channel exceeds 200 (ORFD's own loader), the rest
   not; the paper's prompts (gravel, road, dirt vs sky, grass, forest; threshold 0.5).
 - ``rellis``: RELLIS-3D images ``<seq>/pylon_camera_node/*.jpg`` with id masks
-  ``<seq>/pylon_camera_node_label_id/*.png`` (the split's ``.lst`` file when present); every
-  ontology class prompted by its name, negative "thing", threshold 0.8; void is ignored; the
-  traversability classes are reported.
+  ``<seq>/pylon_camera_node_label_id/*.png`` (the split's ``.lst`` file when present); as in the
+  paper's ablation, images are resized to 1024 x 1024 (OpenCV area) and the ids with nearest
+  neighbour, and scored there; every ontology class prompted by its name, negative "thing",
+  threshold 0.8; void is ignored; the traversability classes are reported.
 - ``log``: a log with a ground-truth semantic image topic (mono8 class ids) and the log's
   ``semantic_classes`` metadata naming the ids; the classes come from ``--classes``.
 Ground truth is mapped to class indices 0..C-1 of the protocol, 255 where ignored.
@@ -25,6 +26,7 @@ from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
 from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet
 
 __all__ = [
+    "RELLIS_INPUT_PX",
     "RELLIS_ONTOLOGY",
     "EvalSample",
     "Protocol",
@@ -58,6 +60,7 @@ RELLIS_ONTOLOGY = {  # RELLIS-3D image label ids (void, 0, is ignored)
     34: "rubble",
 }
 RELLIS_REPORTED = ("dirt", "water", "asphalt", "bush", "mud", "rubble")
+RELLIS_INPUT_PX = 1024  # the ablation's square input (CLIP then runs at its native 64 x 64 grid)
 
 
 @dataclass(frozen=True)
@@ -105,6 +108,7 @@ def orfd_protocol(root: Path, split: str, config: PromptConfig | None = None) ->
             ),
         ),
         multi_class=False,
+        **_normalisation(config),
     )
 
     def samples() -> Iterator[EvalSample]:
@@ -133,16 +137,32 @@ def rellis_protocol(root: Path, split: str, config: PromptConfig | None = None) 
             rgb, ids = _read_rgb(image), _read_image(truth_path)
             if ids.ndim != 2:
                 raise InputLogError(f"{truth_path}: expected a single-channel id mask, got shape {ids.shape}")
-            yield EvalSample(str(truth_path), rgb, _checked(truth_path, rgb, lookup[ids]))
+            truth = _checked(truth_path, rgb, lookup[ids])
+            yield EvalSample(str(truth_path), *_square(rgb, truth, RELLIS_INPUT_PX))
 
     return Protocol("rellis", names, RELLIS_REPORTED, prompts, samples())
 
 
+def _square(rgb: np.ndarray, truth: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Both resized (squashed) to size x size: the image by area averaging, the classes by nearest."""
+    import cv2  # noqa: PLC0415
+
+    return (
+        cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA),
+        cv2.resize(truth, (size, size), interpolation=cv2.INTER_NEAREST),
+    )
+
+
 def _normalisation(config: PromptConfig | None) -> dict:
-    """The protocols fix prompts and thresholds (the paper's); normalisation follows the preset."""
+    """The protocols fix prompts and thresholds (the paper's); normalisation and the mask
+    upsampling rule follow the preset."""
     if config is None:
         return {}
-    return {"normalization": config.normalization, "min_range": config.min_range}
+    return {
+        "normalization": config.normalization,
+        "min_range": config.min_range,
+        "upsampling": config.mask_upsampling,
+    }
 
 
 def _rellis_pairs(root: Path, split: str) -> list[tuple[Path, Path]]:

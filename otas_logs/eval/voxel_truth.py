@@ -3,7 +3,8 @@ the map's own cell geometry, a majority vote per voxel.
 
 Every cell takes the majority class of its pixels and lands at its cell point (median valid
 depth, back-projected, in the world), exactly where the map puts that cell's language vector; a
-voxel's ground truth is the class most of its cells voted for.
+voxel's ground truth is the class most of its cells voted for. The votes are counted once the map
+is done, in its grid (its voxel size and origin).
 """
 
 from __future__ import annotations
@@ -15,15 +16,16 @@ import torch
 
 from otas_logs.frames.records import Frame
 from otas_logs.stages.cells import cell_geometry, cell_index
-from otas_logs.stages.voxels import pack_voxel_keys
+from otas_logs.stages.voxels import VoxelMap, pack_voxel_keys
 
 __all__ = ["VoxelVotes"]
 
 
 class VoxelVotes:
-    def __init__(self, classes: int, d: int, voxel_size_m: float, max_depth_m: float) -> None:
-        self.classes, self.d, self.voxel_size_m, self.max_depth_m = classes, d, voxel_size_m, max_depth_m
-        self.votes: dict[int, np.ndarray] = {}
+    def __init__(self, classes: int, d: int, max_depth_m: float) -> None:
+        self.classes, self.d, self.max_depth_m = classes, d, max_depth_m
+        self._points: list[torch.Tensor] = []  # (M, 3) world points of voting cells, per keyframe
+        self._classes: list[np.ndarray] = []  # (M,) their classes
 
     def add(self, frames: Sequence[Frame], truths: Sequence[np.ndarray]) -> None:
         """Keyframes (with depth and pose) and their (H, W) ground-truth class indices (255 ignore)."""
@@ -42,15 +44,19 @@ class VoxelVotes:
             counts[:, 255] = 0  # ignored pixels do not vote
             cell_class = counts[:, : self.classes].argmax(1)
             valid = geometry.valid[0].numpy() & (counts[:, : self.classes].sum(1) > 0)
-            keys = pack_voxel_keys(geometry.points_world_m[0][torch.from_numpy(valid)], self.voxel_size_m)
-            for key, c in zip(keys.tolist(), cell_class[valid].tolist(), strict=True):
-                self.votes.setdefault(key, np.zeros(self.classes, np.int64))[c] += 1
+            self._points.append(geometry.points_world_m[0][torch.from_numpy(valid)])
+            self._classes.append(cell_class[valid])
 
-    def labels_for(self, keys: torch.Tensor) -> np.ndarray:
-        """(V,) ground-truth class per map voxel; 255 for voxels no ground truth reached."""
-        out = np.full(keys.numel(), 255, dtype=np.uint8)
-        for i, key in enumerate(keys.tolist()):
-            votes = self.votes.get(key)
-            if votes is not None:
-                out[i] = int(votes.argmax())
+    def labels_for(self, voxels: VoxelMap) -> np.ndarray:
+        """(V,) ground-truth class per voxel of the map; 255 for voxels no ground truth reached."""
+        votes: dict[int, np.ndarray] = {}
+        if self._points:
+            keys = pack_voxel_keys(torch.cat(self._points), voxels.voxel_size_m, voxels.origin_m)
+            for key, c in zip(keys.tolist(), np.concatenate(self._classes).tolist(), strict=True):
+                votes.setdefault(key, np.zeros(self.classes, np.int64))[c] += 1
+        out = np.full(len(voxels), 255, dtype=np.uint8)
+        for i, key in enumerate(voxels.keys.tolist()):
+            found = votes.get(key)
+            if found is not None:
+                out[i] = int(found.argmax())
         return out

@@ -63,7 +63,6 @@ def evaluate_map(
     prompts: PromptSet,
     *,
     gt_topic: str,
-    window: int = 16,
     max_frames: int | None = None,
 ) -> EvalRun:
     """``--3d``: map the log (OTAS Spatial) and score its voxel labels against ground-truth voxels."""
@@ -76,8 +75,8 @@ def evaluate_map(
     truth = ground_truth_by_stamp(path, gt_topic, log_class_lookup(path, prompts))
     spatial = preset.spatial or SpatialConfig()
     names = (*prompts.class_names, "other")
-    votes = VoxelVotes(len(names), preset.alignment.grid_size, spatial.voxel_size_m, spatial.max_depth_m)
-    pipeline = OtasSpatial(preset, encoders, window=window)
+    votes = VoxelVotes(len(names), preset.alignment.grid_size, spatial.max_depth_m)
+    pipeline = OtasSpatial(preset, encoders)
     usable = (
         f
         for f in FrameReader(path, ReaderOptions())
@@ -94,7 +93,7 @@ def evaluate_map(
     labels = score_voxels(voxels.features, prompts, encoders.text).labels.cpu().numpy()
     predicted = np.where(labels > 0, labels - 1, 254).astype(np.uint8)
     scores = SegmentationScores(names)
-    scores.add(predicted[None], votes.labels_for(voxels.keys)[None])  # the whole map as one "frame"
+    scores.add(predicted[None], votes.labels_for(voxels)[None])  # the whole map as one "frame"
     seconds = sum(pipeline.times.seconds.values())
     return EvalRun(
         f"{preset.name} (3D)",

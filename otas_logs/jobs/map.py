@@ -1,9 +1,10 @@
 """``otas-logs map``: a log with depth and poses in; a language-queryable voxel map out.
 
-Keyframes (the reader's gating) are encoded once each, in batches; windows of ``window`` keyframes
-are clustered jointly and fused into one global voxel grid by running sums, so memory follows the
-window and the map, not the log. Outputs: an MCAP with the map (PointCloud2, the voxel vectors,
-the trajectory, provenance) and optionally a Rerun recording; both written under temporary names.
+Keyframes (the reader's gating) are encoded once each, in batches; all of them (or windows of the
+preset's ``spatial.window`` keyframes) are clustered jointly and fused into one global voxel grid by
+running sums, so with windows memory follows the window and the map, not the log. Outputs: an MCAP
+with the map (PointCloud2, the voxel vectors, the trajectory, provenance) and optionally a Rerun
+recording; both written under temporary names.
 """
 
 from __future__ import annotations
@@ -52,7 +53,6 @@ class MapRequest:
     bag: Path
     out: Path
     rrd: Path | None = None
-    window: int = 16
     overwrite: bool = False
 
 
@@ -106,7 +106,7 @@ def build_map(
         prompts=prompts,
         input_path=request.bag,
         input_summary=summary.to_json_dict(),
-        extra={"reader_topics": reader.topics.sources.__dict__, "window": request.window},
+        extra={"reader_topics": reader.topics.sources.__dict__, "window": spatial.window},
     )
     report = MapReport(out=request.out, rrd=request.rrd, read=reader.report)
     start = time.perf_counter()
@@ -117,10 +117,10 @@ def build_map(
             tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
             recording = MapRecording(tmp_rrd, recording_id=str(uuid.uuid4()), provenance=provenance)
             stack.callback(recording.close)  # also on failure, before the temporary is removed
-        advance = stack.enter_context(
-            frame_progress(frames_to_expect(summary, reader.topics.rgb, options), "map")
-        )
-        pipeline = OtasSpatial(preset, encoders, window=request.window)
+        expected = frames_to_expect(summary, reader.topics.rgb, options)
+        advance = stack.enter_context(frame_progress(expected, "map"))
+        gated = options.min_translation_m > 0 or options.min_rotation_deg > 0
+        pipeline = OtasSpatial(preset, encoders, expected_keyframes=None if gated else expected)
         poses: list[tuple[int, np.ndarray]] = []
         last: Frame | None = None
         # frames the reader could not complete (no depth or pose) are in its report
@@ -142,6 +142,8 @@ def build_map(
             "voxels": len(voxels),
             "keyframes": len(poses),
             "voxel_size_m": spatial.voxel_size_m,
+            "voxel_origin_m": list(voxels.origin_m),
+            "window": spatial.window,
         }
         with open(tmp_mcap, "wb") as stream:
             write_map_mcap(

@@ -117,7 +117,7 @@ def read_map(path: Path) -> StoredMap:
         path_msg = store.deserialize_cdr(found[TRAJECTORY_TOPIC][1], "nav_msgs/msg/Path")
         poses = [(_stamp(p.header), _pose_matrix(p.pose)) for p in path_msg.poses]
     return StoredMap(
-        voxels=voxel_map_from_msg(msg, path),
+        voxels=voxel_map_from_msg(msg, path, _origin(provenance)),
         language_model=msg.language_model,
         world_frame=msg.header.frame_id,
         stamp_ns=_stamp(msg.header),
@@ -179,6 +179,15 @@ def query_map(
     report.written = outputs
     report.seconds = time.perf_counter() - start
     return report
+
+
+def _origin(provenance: dict) -> tuple[float, float, float]:
+    """The grid origin a map's provenance records (older maps: the world origin)."""
+    record = provenance.get("map")
+    stored = record.get("voxel_origin_m") if isinstance(record, dict) else None
+    if isinstance(stored, list) and len(stored) == 3 and all(isinstance(v, int | float) for v in stored):
+        return (float(stored[0]), float(stored[1]), float(stored[2]))
+    return (0.0, 0.0, 0.0)
 
 
 def _labelled(scores: VoxelScores) -> dict[str, int]:

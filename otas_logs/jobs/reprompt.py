@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from otas_logs.config.preset import Preset
+from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
 from otas_logs.jobs.annotate import PROVENANCE_RECORD, copy_extras
 from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed, TokenFrame
@@ -31,9 +31,8 @@ from otas_logs.sinks.annotations import PREFIX, TOKENS_TOPIC, AnnotationTopics, 
 from otas_logs.sinks.atomic import atomic_output, check_output_path
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sources.mcap_chunks import require_summary
-from otas_logs.stages.pipeline import score_alignment
+from otas_logs.stages.pipeline import ScoredBatch, score_alignment
 from otas_logs.stages.prompting import PromptSet
-from otas_logs.stages.refine import refine_labels
 
 __all__ = ["PromptReport", "PromptRequest", "read_provenance", "reprompt"]
 
@@ -129,7 +128,8 @@ def reprompt(
         for batch in source_log.token_batches(
             feed, rgb_topic, request.batch_size, expected, check_rgb=refiner is not None
         ):
-            for tf, (labels, sim) in zip(batch, _score(batch, prompts, text, refiner), strict=True):
+            scored = _score(batch, prompts, text, refiner, preset.refine)
+            for tf, (labels, sim) in zip(batch, scored, strict=True):
                 annotation = FrameAnnotation(
                     tf.stamp_ns, tf.log_time_ns, tf.frame_id, tf.rgb_or_black(), tf.alignment, labels, sim
                 )
@@ -158,11 +158,16 @@ def _intra_op_threads(count: int) -> Iterator[None]:
 
 
 def _score(
-    batch: list[TokenFrame], prompts: PromptSet, text: TextEncoder, refiner: MaskRefiner | None = None
+    batch: list[TokenFrame],
+    prompts: PromptSet,
+    text: TextEncoder,
+    refiner: MaskRefiner | None = None,
+    refine: RefineConfig | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Group frames of one size and grid, score them together (the same math as annotate).
 
-    With a refiner, only frames with at least one non-empty class mask are encoded and refined.
+    With a refiner, the frames that have their colour image are refined (with the ``binary_mask``
+    prompt rule only those with at least one non-empty class mask, as annotate does).
     """
     out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(batch)
     groups: dict[tuple, list[int]] = {}
@@ -174,7 +179,8 @@ def _score(
         scored = score_alignment(labels, pooled, prompts, text, image_size=(size[1], size[0]))
         label_maps = scored.labels
         if refiner is not None:
-            label_maps = _refine(label_maps, scored.full, [batch[i].rgb for i in members], refiner)
+            config = refine or RefineConfig()
+            label_maps = _refine(scored, [batch[i].rgb for i in members], refiner, config)
         label_np, full = label_maps.cpu().numpy(), scored.full.cpu().numpy()
         for j, i in enumerate(members):
             out[i] = (label_np[j], full[j])
@@ -182,17 +188,20 @@ def _score(
 
 
 def _refine(
-    labels: torch.Tensor, full: torch.Tensor, rgbs: list[np.ndarray | None], refiner: MaskRefiner
+    scored: ScoredBatch, rgbs: list[np.ndarray | None], refiner: MaskRefiner, config: RefineConfig
 ) -> torch.Tensor:
-    # frames without their colour image cannot be refined and keep the upsampled masks
-    need = [j for j in range(labels.shape[0]) if rgbs[j] is not None and bool((labels[j] > 0).any())]
+    # frames without their colour image cannot be refined and keep the unrefined masks
+    need = [
+        j
+        for j in range(scored.labels.shape[0])
+        if rgbs[j] is not None and (config.mask_prompt != "binary_mask" or bool((scored.labels[j] > 0).any()))
+    ]
     if not need:
-        return labels
-    images = to_image_batch([rgbs[j] for j in need], full.device)
-    embedding = refiner.embed(images)  # one encoding per frame that needs it, shared by its classes
-    refined = labels.clone()
+        return scored.labels
     index = torch.tensor(need)
-    refined[index] = refine_labels(labels[index], full[index], refiner, embedding)
+    images = to_image_batch([rgbs[j] for j in need], scored.full.device)
+    refined = scored.labels.clone()
+    refined[index] = scored.select(index).refined(images, refiner, config)
     return refined
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from otas_logs.config.preset import Preset
 from otas_logs.models.catalog import CATALOG
@@ -12,7 +12,10 @@ from otas_logs.models.protocols import DenseLanguageEncoder, MaskRefiner, TextEn
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.weights import WeightsSource, warn_random_weights
 
-__all__ = ["EncoderSet", "build_encoders", "build_text_encoder", "software_version"]
+if TYPE_CHECKING:
+    from otas_logs.models.clip import ClipEncoder
+
+__all__ = ["EncoderSet", "build_encoders", "build_refiner", "build_text_encoder", "software_version"]
 
 
 @dataclass(frozen=True)
@@ -59,27 +62,21 @@ def build_encoders(
     preset: Preset, weights: WeightsSource, runtime: Runtime, *, warn: bool = True
 ) -> EncoderSet:
     """Load every model of ``preset``; with random weights, print the warning once."""
-    from otas_logs.models.clip import build_clip  # noqa: PLC0415  (each pulls in a heavy library)
-    from otas_logs.models.dino import build_dinov2  # noqa: PLC0415
+    from otas_logs.models.dino import build_dinov2  # noqa: PLC0415  (pulls in a heavy library)
 
     enc = preset.encoders
     if weights.is_random and warn:
         warn_random_weights()
-    vision = build_dinov2(CATALOG[enc.vision], weights, runtime, input_size_px=enc.vision_size_px)
-    clip = build_clip(
-        CATALOG[enc.language],
+    vision = build_dinov2(
+        CATALOG[enc.vision],
         weights,
         runtime,
-        short_side_px=enc.language_short_side_px,
-        normalization=enc.clip_normalization,
+        input_size_px=enc.vision_size_px,
+        pos_embed=enc.dino_pos_embed,
+        resize_kernel=enc.resize,
     )
-    refiner = None
-    if preset.refine.refiner != "none":
-        from otas_logs.models.sam2_refiner import build_sam2_refiner  # noqa: PLC0415
-
-        refiner = build_sam2_refiner(
-            CATALOG[preset.refine.refiner], weights, runtime, mask_logit=preset.refine.mask_logit
-        )
+    clip = _clip(preset, weights, runtime)
+    refiner = build_refiner(preset, weights, runtime)
     names = (enc.vision, enc.language) + (() if refiner is None else (preset.refine.refiner,))
     return EncoderSet(vision, clip, clip, refiner, runtime, weights, names)
 
@@ -88,10 +85,23 @@ def build_text_encoder(
     preset: Preset, weights: WeightsSource, runtime: Runtime, *, warn: bool = True
 ) -> TextEncoder:
     """Only the CLIP model (for re-prompting stored tokens): no DINO, no refiner."""
-    from otas_logs.models.clip import build_clip  # noqa: PLC0415
-
     if weights.is_random and warn:
         warn_random_weights()
+    return _clip(preset, weights, runtime)
+
+
+def build_refiner(preset: Preset, weights: WeightsSource, runtime: Runtime) -> MaskRefiner | None:
+    """The preset's SAM 2.1 refiner, or None when it names none."""
+    if preset.refine.refiner == "none":
+        return None
+    from otas_logs.models.sam2_refiner import build_sam2_refiner  # noqa: PLC0415
+
+    return build_sam2_refiner(CATALOG[preset.refine.refiner], weights, runtime)
+
+
+def _clip(preset: Preset, weights: WeightsSource, runtime: Runtime) -> ClipEncoder:
+    from otas_logs.models.clip import build_clip  # noqa: PLC0415
+
     enc = preset.encoders
     return build_clip(
         CATALOG[enc.language],
@@ -99,6 +109,8 @@ def build_text_encoder(
         runtime,
         short_side_px=enc.language_short_side_px,
         normalization=enc.clip_normalization,
+        grid_rule=enc.clip_grid,
+        resize_kernel=enc.resize,
     )
 
 

@@ -49,6 +49,8 @@ class ClipEncoder:
         short_side_px: int,
         normalization: str,
         model_id: str,
+        grid_rule: str = "floor",
+        resize_kernel: str = "bilinear",
     ) -> None:
         import open_clip  # noqa: PLC0415
 
@@ -57,21 +59,27 @@ class ClipEncoder:
         self.short_side_px = short_side_px
         self.normalization = normalization
         self.model_id = model_id
+        self.grid_rule = grid_rule
+        self.resize_kernel = resize_kernel
         self.embed_dim = int(model.visual.output_dim)
         self.patch_px = int(model.visual.conv1.kernel_size[0])
         self._tokenizer = open_clip.get_tokenizer("ViT-B-16")
         self._text_cache: dict[str, torch.Tensor] = {}
 
+    def input_size(self, height: int, width: int) -> tuple[int, int]:
+        """(height, width) in pixels CLIP sees of a ``height`` x ``width`` frame."""
+        return short_side_size(height, width, self.short_side_px, self.patch_px, self.grid_rule)
+
     def grid_size(self, height: int, width: int) -> tuple[int, int]:
-        h_px, w_px = short_side_size(height, width, self.short_side_px, self.patch_px)
-        return h_px // self.patch_px, w_px // self.patch_px
+        h_px, w_px = self.input_size(height, width)
+        return h_px // self.patch_px, w_px // self.patch_px  # the patch convolution drops the rest
 
     def encode_dense(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) RGB in [0, 1] -> (B, h, w, 512) float32 MaskCLIP features (not normalised)."""
         check_image_batch(images)
-        h, w = self.grid_size(images.shape[2], images.shape[3])
+        h_px, w_px = self.input_size(images.shape[2], images.shape[3])
         mean, std = (CLIP_MEAN, CLIP_STD) if self.normalization == "clip" else (IMAGENET_MEAN, IMAGENET_STD)
-        x = normalize(resize(images, h * self.patch_px, w * self.patch_px), mean, std)
+        x = normalize(resize(images, h_px, w_px, self.resize_kernel), mean, std)
         with self.runtime.inference():
             dense = self.forward_dense(x)
         return dense.float()
@@ -83,7 +91,8 @@ class ClipEncoder:
         tokens = patches.flatten(2).transpose(1, 2)
         pos = v.positional_embedding  # resized in fp32, then cast (bf16 only rounds once)
         cls = (v.class_embedding + pos[0]).to(tokens.dtype).expand(batch, 1, width)
-        tokens = tokens + resize_grid_pos_embed(pos[1:], h, w).to(tokens.dtype)
+        square = x.shape[2] == x.shape[3]
+        tokens = tokens + resize_grid_pos_embed(pos[1:], h, w, square_input=square).to(tokens.dtype)
         seq = v.ln_pre(torch.cat([cls, tokens], dim=1))
         for block in v.transformer.resblocks[:-1]:
             seq = block(seq)
@@ -113,7 +122,14 @@ class ClipEncoder:
 
 
 def build_clip(
-    spec: ModelSpec, source: WeightsSource, runtime: Runtime, *, short_side_px: int, normalization: str
+    spec: ModelSpec,
+    source: WeightsSource,
+    runtime: Runtime,
+    *,
+    short_side_px: int,
+    normalization: str,
+    grid_rule: str = "floor",
+    resize_kernel: str = "bilinear",
 ) -> ClipEncoder:
     import open_clip  # noqa: PLC0415
 
@@ -134,7 +150,13 @@ def build_clip(
                 raise ModelLoadError(f"{path}: weights do not fit open_clip ViT-B-16: {err}") from err
     model_id = f"open_clip/{spec.architecture}/{spec.hub_id}"
     return ClipEncoder(
-        model, runtime, short_side_px=short_side_px, normalization=normalization, model_id=model_id
+        model,
+        runtime,
+        short_side_px=short_side_px,
+        normalization=normalization,
+        model_id=model_id,
+        grid_rule=grid_rule,
+        resize_kernel=resize_kernel,
     )
 
 

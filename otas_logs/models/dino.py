@@ -6,7 +6,7 @@ import torch
 
 from otas_logs.errors import ModelLoadError
 from otas_logs.models.catalog import ModelSpec
-from otas_logs.models.pos_embed import DINOV2_REG_RULE, PosEmbedRule, resize_grid_pos_embed
+from otas_logs.models.pos_embed import OFFSET_RULE, PosEmbedRule, pos_embed_rule, resize_grid_pos_embed
 from otas_logs.models.preprocess import IMAGENET_MEAN, IMAGENET_STD, check_image_batch, normalize, resize
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
@@ -24,7 +24,8 @@ class Dinov2Encoder:
         *,
         input_size_px: int,
         model_id: str,
-        pos_rule: PosEmbedRule = DINOV2_REG_RULE,
+        pos_rule: PosEmbedRule = OFFSET_RULE,
+        resize_kernel: str = "bilinear",
     ) -> None:
         self.model = model.to(runtime.device).eval()
         self.runtime = runtime
@@ -33,6 +34,7 @@ class Dinov2Encoder:
         self.feature_dim = int(model.embed_dim)
         self.patch_px = int(model.patch_embed.patch_size[0])
         self.pos_rule = pos_rule
+        self.resize_kernel = resize_kernel
 
     def grid_size(self, height: int, width: int) -> tuple[int, int]:
         n = self.input_size_px // self.patch_px
@@ -41,7 +43,8 @@ class Dinov2Encoder:
     def encode(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) RGB in [0, 1] -> (B, n, n, 384) float32 final-norm patch tokens."""
         check_image_batch(images)
-        x = normalize(resize(images, self.input_size_px, self.input_size_px), IMAGENET_MEAN, IMAGENET_STD)
+        size = self.input_size_px
+        x = normalize(resize(images, size, size, self.resize_kernel), IMAGENET_MEAN, IMAGENET_STD)
         with self.runtime.inference():
             tokens = self.forward_tokens(x)
         return tokens.float()
@@ -62,7 +65,13 @@ class Dinov2Encoder:
 
 
 def build_dinov2(
-    spec: ModelSpec, source: WeightsSource, runtime: Runtime, *, input_size_px: int
+    spec: ModelSpec,
+    source: WeightsSource,
+    runtime: Runtime,
+    *,
+    input_size_px: int,
+    pos_embed: str = "offset",
+    resize_kernel: str = "bilinear",
 ) -> Dinov2Encoder:
     import timm  # noqa: PLC0415  (heavy; only when a model is built)
 
@@ -73,7 +82,14 @@ def build_dinov2(
             model = timm.create_model(spec.architecture, pretrained=False, num_classes=0)
         if source.kind == "dir":
             load_meta_dinov2_checkpoint(model, local_checkpoint(spec, source))
-    return Dinov2Encoder(model, runtime, input_size_px=input_size_px, model_id=f"timm/{spec.hub_id}")
+    return Dinov2Encoder(
+        model,
+        runtime,
+        input_size_px=input_size_px,
+        model_id=f"timm/{spec.hub_id}",
+        pos_rule=pos_embed_rule(pos_embed),
+        resize_kernel=resize_kernel,
+    )
 
 
 def load_meta_dinov2_checkpoint(model: torch.nn.Module, path: object) -> None:

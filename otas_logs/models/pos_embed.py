@@ -1,11 +1,11 @@
-"""Resizing learned ViT positional embeddings the way each original model does it.
+"""Resizing learned ViT positional embeddings to a patch grid.
 
 Two rules exist, and the difference is visible in the tokens (about 0.1 on unit-scale tokens):
-- offset rule (MaskCLIP / CLIP, and DINOv2 without registers): bicubic with
-  ``scale_factor = (n + 0.1) / n_train`` per axis, no antialiasing;
-- size rule (DINOv2 *with registers*, as Meta's hub builds ``dinov2_vits14_reg``:
-  ``interpolate_offset=0``, ``interpolate_antialias=True``): bicubic to exactly (n, n), antialiased.
-  This is also timm's default resampling, so timm's dynamic-size model agrees with it.
+- offset rule: bicubic with ``scale_factor = (n + 0.1) / n_train`` per axis, no antialiasing. MaskCLIP
+  resizes CLIP's embedding this way, and so does the DINOv2 code the reference vendors, whose class
+  defaults (``interpolate_offset=0.1``, ``interpolate_antialias=False``) it keeps for the reg4 model;
+- exact rule: bicubic to exactly (n, n), antialiased, as Meta's hub builds ``dinov2_vits14_reg``
+  (``interpolate_offset=0``, ``interpolate_antialias=True``); also timm's default resampling.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import torch.nn.functional as F
 
 from otas_logs.errors import ShapeError
 
-__all__ = ["CLIP_RULE", "DINOV2_REG_RULE", "PosEmbedRule", "resize_grid_pos_embed"]
+__all__ = ["EXACT_RULE", "OFFSET_RULE", "PosEmbedRule", "pos_embed_rule", "resize_grid_pos_embed"]
 
 
 @dataclass(frozen=True)
@@ -26,18 +26,36 @@ class PosEmbedRule:
     antialias: bool
 
 
-CLIP_RULE = PosEmbedRule(offset=0.1, antialias=False)
-DINOV2_REG_RULE = PosEmbedRule(offset=0.0, antialias=True)
+OFFSET_RULE = PosEmbedRule(offset=0.1, antialias=False)
+EXACT_RULE = PosEmbedRule(offset=0.0, antialias=True)
+
+
+def pos_embed_rule(name: str) -> PosEmbedRule:
+    """The rule a preset's ``encoders.dino_pos_embed`` names: ``offset`` or ``exact``."""
+    rules = {"offset": OFFSET_RULE, "exact": EXACT_RULE}
+    if name not in rules:
+        raise ValueError(f"positional-embedding rule must be 'offset' or 'exact', got {name!r}")
+    return rules[name]
 
 
 def resize_grid_pos_embed(
-    grid_pos: torch.Tensor, height: int, width: int, rule: PosEmbedRule = CLIP_RULE
+    grid_pos: torch.Tensor,
+    height: int,
+    width: int,
+    rule: PosEmbedRule = OFFSET_RULE,
+    *,
+    square_input: bool = True,
 ) -> torch.Tensor:
-    """(N_train*N_train, C) patch positional embeddings -> (height*width, C), computed in fp32."""
+    """(N_train*N_train, C) patch positional embeddings -> (height*width, C), computed in fp32.
+
+    The embedding is kept as it is only at the training grid of a square input; MaskCLIP also
+    resamples it for a non-square input whose patch grid happens to be the training grid (its
+    pixels' remainder is dropped), so pass ``square_input=False`` there.
+    """
     n_train = round(grid_pos.shape[0] ** 0.5)
     if grid_pos.ndim != 2 or n_train * n_train != grid_pos.shape[0]:
         raise ShapeError("grid_pos", "(N*N, C)", tuple(grid_pos.shape))
-    if (height, width) == (n_train, n_train):
+    if (height, width) == (n_train, n_train) and square_input:
         return grid_pos
     channels = grid_pos.shape[1]
     grid = grid_pos.float().reshape(1, n_train, n_train, channels).permute(0, 3, 1, 2)

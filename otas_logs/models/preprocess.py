@@ -18,6 +18,8 @@ __all__ = [
     "check_image_batch",
     "normalize",
     "resize",
+    "resize_float",
+    "rounded_bilinear",
     "short_side_size",
     "to_image_batch",
 ]
@@ -42,21 +44,70 @@ def check_image_batch(images: torch.Tensor) -> None:
         raise ShapeError("images", "(B, 3, H, W)", tuple(images.shape))
 
 
-def resize(images: torch.Tensor, height: int, width: int) -> torch.Tensor:
-    """Antialiased bicubic resize of a (B, 3, H, W) batch, clamped back to [0, 1]."""
+def resize(images: torch.Tensor, height: int, width: int, kernel: str = "bilinear") -> torch.Tensor:
+    """Antialiased resize of a (B, 3, H, W) batch in [0, 1].
+
+    ``bilinear`` is the reference's input path, torchvision's ``Resize`` on a PIL image: on CPU it
+    is Pillow's own 8-bit bilinear resampling, value for value (torch's uint8 kernel keeps fewer
+    bits in its weights and differs in about 0.2% of the values, which moves the tokens by 1e-2);
+    on other devices the float kernel, rounded to 8 bits, within one grey level of Pillow.
+    ``bicubic`` works in float and is clamped back to [0, 1].
+    """
+    size = (height, width)
+    if images.shape[-2:] == size:
+        return images
+    if kernel == "bicubic":
+        out = F.interpolate(images, size=size, mode="bicubic", align_corners=False, antialias=True)
+        return out.clamp_(0.0, 1.0)
+    if kernel != "bilinear":
+        raise ValueError(f"resize kernel must be 'bilinear' or 'bicubic', got {kernel!r}")
+    if images.device.type == "cpu":
+        return _pillow_bilinear(images, height, width)
+    return rounded_bilinear(images, height, width)
+
+
+def rounded_bilinear(images: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """torch's float antialiased bilinear, rounded to 8 bits: ``bilinear`` off the CPU."""
+    out = F.interpolate(
+        images * 255.0, size=(height, width), mode="bilinear", align_corners=False, antialias=True
+    )
+    return out.round_().clamp_(0.0, 255.0).div_(255.0)
+
+
+def _pillow_bilinear(images: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    from PIL import Image  # noqa: PLC0415  (torchvision's dependency; only when resizing on CPU)
+
+    levels = images.mul(255.0).round_().clamp_(0.0, 255.0).to(torch.uint8).permute(0, 2, 3, 1)
+    frames = levels.contiguous().numpy()
+    out = np.stack([np.asarray(Image.fromarray(f).resize((width, height), Image.BILINEAR)) for f in frames])
+    return torch.from_numpy(out).permute(0, 3, 1, 2).float().div_(255.0)
+
+
+def resize_float(images: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """Antialiased bilinear resize in float, not quantised (torchvision ``Resize`` on a float
+    tensor: what SAM 2.1's own transforms do)."""
     if images.shape[-2:] == (height, width):
         return images
-    out = F.interpolate(images, size=(height, width), mode="bicubic", align_corners=False, antialias=True)
-    return out.clamp_(0.0, 1.0)
+    return F.interpolate(images, size=(height, width), mode="bilinear", align_corners=False, antialias=True)
 
 
-def short_side_size(height: int, width: int, short_px: int, multiple: int) -> tuple[int, int]:
-    """Keep the aspect ratio with the short side at ``short_px``; round the long side to ``multiple``."""
-    if height <= width:
-        long_px = max(multiple, round(width * short_px / height / multiple) * multiple)
-        return short_px, long_px
-    long_px = max(multiple, round(height * short_px / width / multiple) * multiple)
-    return long_px, short_px
+def short_side_size(
+    height: int, width: int, short_px: int, multiple: int, rule: str = "floor"
+) -> tuple[int, int]:
+    """The (height, width) in pixels of an aspect-keeping resize with the short side at ``short_px``.
+
+    ``floor``: the long side is ``int(short_px * long / short)`` (torchvision's ``Resize(short_px)``);
+    a stride-``multiple`` patch convolution then drops the remainder. ``round``: the long side is
+    rounded to the nearest multiple of ``multiple`` (at least one), so no pixel is dropped.
+    """
+    short, long = (height, width) if height <= width else (width, height)
+    if rule == "floor":
+        long_px = int(short_px * long / short)
+    elif rule == "round":
+        long_px = max(multiple, round(long * short_px / short / multiple) * multiple)
+    else:
+        raise ValueError(f"grid rule must be 'floor' or 'round', got {rule!r}")
+    return (short_px, long_px) if height <= width else (long_px, short_px)
 
 
 def normalize(images: torch.Tensor, mean: Sequence[float], std: Sequence[float]) -> torch.Tensor:

@@ -55,12 +55,13 @@ class TextEncoder(Protocol):
 
 @runtime_checkable
 class MaskRefiner(Protocol):
-    """R: encode a batch once, then refine any number of masks per frame against that embedding."""
+    """R: encode a batch once, then refine any number of mask prompts per frame against it."""
 
     model_id: str
+    prompt_size: int  # s: prompts are (M, s, s) logits
 
     def embed(self, images: torch.Tensor) -> object: ...
 
-    def refine(self, embedding: object, frame: int, masks: torch.Tensor) -> torch.Tensor:
-        """(M, H, W) bool coarse masks of frame ``frame`` -> (M, H, W) bool refined masks."""
+    def refine(self, embedding: object, frame: int, logits: torch.Tensor) -> torch.Tensor:
+        """(M, s, s) float mask-prompt logits of frame ``frame`` -> (M, H, W) bool refined masks."""
         ...

@@ -1,9 +1,9 @@
 """SAM 2.1 mask refinement through the ``sam2`` package, prompted with a mask only.
 
-Each frame's image is encoded once; every class mask of that frame is decoded against the same
-embedding in one batched decoder call. As in the reference: the coarse mask is binarised, resized to
-SAM's 256x256 mask-prompt grid and mapped to +-``mask_logit`` logits; of SAM's three outputs the one
-with the highest predicted IoU is kept.
+Each frame's image is encoded once (resized as ``SAM2ImagePredictor`` does: bilinear, antialiased,
+in float); every mask prompt of that frame is decoded against the same embedding in one batched
+decoder call, and of SAM's three outputs the one with the highest predicted IoU is kept. The
+prompts arrive as logits on SAM's 256x256 mask-prompt grid (``stages.refine.prompt_logits``).
 """
 
 from __future__ import annotations
@@ -15,7 +15,13 @@ import torch.nn.functional as F
 
 from otas_logs.errors import ModelLoadError, ShapeError
 from otas_logs.models.catalog import ModelSpec
-from otas_logs.models.preprocess import IMAGENET_MEAN, IMAGENET_STD, check_image_batch, normalize, resize
+from otas_logs.models.preprocess import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    check_image_batch,
+    normalize,
+    resize_float,
+)
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
 
@@ -30,19 +36,17 @@ class Sam2Embedding:
 
 
 class Sam2Refiner:
-    def __init__(
-        self, model: torch.nn.Module, runtime: Runtime, *, model_id: str, mask_logit: float = 10.0
-    ) -> None:
+    def __init__(self, model: torch.nn.Module, runtime: Runtime, *, model_id: str) -> None:
         self.model = model.to(runtime.device).eval()
         self.runtime = runtime
         self.model_id = model_id
-        self.mask_logit = mask_logit
         self.image_size = int(model.image_size)
-        self.mask_size = self.image_size // 4
+        self.prompt_size = self.image_size // 4  # the mask prompt's grid (256 for 1024 px)
 
     def embed(self, images: torch.Tensor) -> Sam2Embedding:
         check_image_batch(images)
-        x = normalize(resize(images, self.image_size, self.image_size), IMAGENET_MEAN, IMAGENET_STD)
+        resized = resize_float(images, self.image_size, self.image_size)
+        x = normalize(resized, IMAGENET_MEAN, IMAGENET_STD)
         m = self.model
         with self.runtime.inference():
             backbone = m.forward_image(x)
@@ -55,22 +59,19 @@ class Sam2Refiner:
             image_embed=maps[-1], high_res=tuple(maps[:-1]), image_hw=tuple(images.shape[-2:])
         )
 
-    def refine(self, embedding: object, frame: int, masks: torch.Tensor) -> torch.Tensor:
+    def refine(self, embedding: object, frame: int, logits: torch.Tensor) -> torch.Tensor:
+        """(M, s, s) mask-prompt logits of frame ``frame`` -> (M, H, W) bool refined masks."""
         if not isinstance(embedding, Sam2Embedding):
             raise TypeError("embedding must come from Sam2Refiner.embed")
-        if masks.ndim != 3 or tuple(masks.shape[1:]) != embedding.image_hw:
-            raise ShapeError(
-                "masks", f"(M, {embedding.image_hw[0]}, {embedding.image_hw[1]})", tuple(masks.shape)
-            )
-        out = torch.zeros_like(masks, dtype=torch.bool)
-        nonempty = masks.flatten(1).any(dim=1)
-        if not bool(nonempty.any()):
-            return out  # nothing to refine: SAM would only hallucinate from an all-negative prompt
-        prompt = F.interpolate(masks[nonempty, None].float(), size=(self.mask_size,) * 2, mode="bilinear")
-        logits_in = torch.where(prompt > 0.5, self.mask_logit, -self.mask_logit)
+        size = self.prompt_size
+        if logits.ndim != 3 or tuple(logits.shape[1:]) != (size, size):
+            raise ShapeError("mask-prompt logits", f"(M, {size}, {size})", tuple(logits.shape))
+        height, width = embedding.image_hw
+        if logits.shape[0] == 0:
+            return torch.zeros(0, height, width, dtype=torch.bool, device=logits.device)
         m = self.model
         with self.runtime.inference():
-            sparse, dense = m.sam_prompt_encoder(points=None, boxes=None, masks=logits_in)
+            sparse, dense = m.sam_prompt_encoder(points=None, boxes=None, masks=logits[:, None].float())
             low_res, iou, _, _ = m.sam_mask_decoder(
                 image_embeddings=embedding.image_embed[frame : frame + 1],
                 image_pe=m.sam_prompt_encoder.get_dense_pe(),
@@ -81,16 +82,11 @@ class Sam2Refiner:
                 high_res_features=[f[frame : frame + 1] for f in embedding.high_res],
             )
         best = low_res[torch.arange(low_res.shape[0], device=low_res.device), iou.argmax(dim=1)]
-        full = F.interpolate(
-            best[:, None].float(), size=embedding.image_hw, mode="bilinear", align_corners=False
-        )
-        out[nonempty] = full[:, 0] > 0.0
-        return out
+        full = F.interpolate(best[:, None].float(), (height, width), mode="bilinear", align_corners=False)
+        return full[:, 0] > 0.0  # as SAM2ImagePredictor: bilinear to the image, logits above 0
 
 
-def build_sam2_refiner(
-    spec: ModelSpec, source: WeightsSource, runtime: Runtime, *, mask_logit: float
-) -> Sam2Refiner:
+def build_sam2_refiner(spec: ModelSpec, source: WeightsSource, runtime: Runtime) -> Sam2Refiner:
     from sam2.build_sam import build_sam2, build_sam2_hf  # noqa: PLC0415
 
     device = str(runtime.device)
@@ -104,4 +100,4 @@ def build_sam2_refiner(
         except Exception as err:  # hydra and checkpoint failures come in many types
             what = f"{spec.name}: cannot build SAM 2.1 from {source.describe()}"
             raise ModelLoadError(f"{what}: {err}") from err
-    return Sam2Refiner(model, runtime, model_id=f"sam2/{spec.hub_id}", mask_logit=mask_logit)
+    return Sam2Refiner(model, runtime, model_id=f"sam2/{spec.hub_id}")

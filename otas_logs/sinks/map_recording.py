@@ -64,7 +64,7 @@ class MapRecording:
     ) -> None:
         """``trajectory_m``: (T, 3) camera positions of the keyframes."""
         rr, rec = self._rr, self.rec
-        centers = voxels.centers_m.cpu().numpy()
+        centers = voxels.points_m.cpu().numpy()
         radius = voxels.voxel_size_m / 2
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log(

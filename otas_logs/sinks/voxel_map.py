@@ -51,8 +51,8 @@ def cloud_array(voxels: VoxelMap, scores: VoxelScores | None) -> np.ndarray:
     if scores is not None:
         fields.append(("label", "u1"))
     out = np.zeros(len(voxels), dtype=np.dtype(fields, align=False))
-    centers = voxels.centers_m.cpu().numpy()
-    out["x"], out["y"], out["z"] = centers[:, 0], centers[:, 1], centers[:, 2]
+    points = voxels.points_m.cpu().numpy()
+    out["x"], out["y"], out["z"] = points[:, 0], points[:, 1], points[:, 2]
     rgb = voxels.colors_rgb.cpu().numpy().astype(np.uint32)
     out["rgb"] = ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).view(np.float32)
     out["count"] = voxels.counts.cpu().numpy()
@@ -96,7 +96,7 @@ def voxel_map_msg(voxels: VoxelMap, stamp_ns: int, frame_id: str, language_model
         voxel_size_m=voxels.voxel_size_m,
         voxels=len(voxels),
         embed_dim=features.shape[1],
-        centers=voxels.centers_m.float().cpu().numpy().reshape(-1),
+        centers=voxels.points_m.float().cpu().numpy().reshape(-1),
         features=features.reshape(-1),
         colors=voxels.colors_rgb.cpu().numpy().reshape(-1),
         counts=voxels.counts.cpu().numpy().astype(np.uint32),
@@ -104,19 +104,23 @@ def voxel_map_msg(voxels: VoxelMap, stamp_ns: int, frame_id: str, language_model
     )
 
 
-def voxel_map_from_msg(msg: Any, source: Path) -> VoxelMap:
-    """The map back from a decoded VoxelMap message (keys recomputed from the centres)."""
+def voxel_map_from_msg(
+    msg: Any, source: Path, origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+) -> VoxelMap:
+    """The map back from a decoded VoxelMap message (keys recomputed from the voxels' points and
+    the grid's origin, which the map's provenance records)."""
     v, e = int(msg.voxels), int(msg.embed_dim)
     centers = np.asarray(msg.centers, dtype=np.float32)
     features = np.asarray(msg.features, dtype=np.float32)
     if centers.size != 3 * v or features.size != v * e or len(msg.colors) != 3 * v or len(msg.counts) != v:
         raise InputLogError(f"{source}: {VOXELS_TOPIC}: array sizes do not match {v} voxels of {e} values")
-    centers_t = torch.from_numpy(centers.reshape(v, 3).copy())
+    points = torch.from_numpy(centers.reshape(v, 3).copy())
     size = float(msg.voxel_size_m)
     return VoxelMap(
         voxel_size_m=size,
-        keys=pack_voxel_keys(centers_t, size),
-        centers_m=centers_t,
+        origin_m=origin_m,
+        keys=pack_voxel_keys(points, size, origin_m),
+        points_m=points,
         features=torch.from_numpy(features.reshape(v, e).copy()),
         colors_rgb=torch.from_numpy(np.asarray(msg.colors, dtype=np.uint8).reshape(v, 3).copy()),
         counts=torch.from_numpy(np.asarray(msg.counts, dtype=np.int64)),

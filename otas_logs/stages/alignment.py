@@ -11,10 +11,18 @@ import torch.nn.functional as F
 
 from otas_logs.config.preset import AlignmentConfig
 from otas_logs.errors import ShapeError
-from otas_logs.stages.kmeans import kmeans
+from otas_logs.stages.kmeans import cluster
 from otas_logs.stages.reduce import pca_reduce
 
-__all__ = ["AlignmentBatch", "FrameAlignment", "align_tokens", "pool_by_label", "to_grid"]
+__all__ = [
+    "AlignmentBatch",
+    "FrameAlignment",
+    "align_tokens",
+    "clip_to_grid",
+    "floor_lookup",
+    "pool_by_label",
+    "to_grid",
+]
 
 
 @dataclass(frozen=True)
@@ -53,6 +61,31 @@ def to_grid(features: torch.Tensor, size: int, mode: str) -> torch.Tensor:
     return x.permute(0, 2, 3, 1)
 
 
+def floor_lookup(source: int, size: int, device: torch.device | str = "cpu") -> torch.Tensor:
+    """(size,) int64 source index of each output cell: ``floor(i * source / size)``, clamped.
+
+    Computed as the reference does, in float32 (``i * (source / size)``, then floor), so that
+    the indices are the same where float32 rounding matters.
+    """
+    scale = source / size
+    index = (torch.arange(size, device=device, dtype=torch.float32) * scale).floor()
+    return index.clamp(max=source - 1).long()
+
+
+def clip_to_grid(features: torch.Tensor, size: int, lookup: str) -> torch.Tensor:
+    """(B, h, w, E) dense CLIP features -> (B, size, size, E) by ``floor`` index lookup (the
+    reference) or pixel-centred ``nearest-exact``."""
+    if features.ndim != 4:
+        raise ShapeError("features", "(B, h, w, E)", tuple(features.shape))
+    if lookup == "nearest-exact":
+        return to_grid(features, size, "nearest-exact")
+    if lookup != "floor":
+        raise ValueError(f"CLIP lookup must be 'floor' or 'nearest-exact', got {lookup!r}")
+    rows = floor_lookup(features.shape[1], size, features.device)
+    cols = floor_lookup(features.shape[2], size, features.device)
+    return features[:, rows[:, None], cols[None, :]]
+
+
 def pool_by_label(values: torch.Tensor, labels: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Masked average pooling: (B, N, E) values, (B, N) labels -> L2-normalised (B, k, E), present (B, k)."""
     one_hot = F.one_hot(labels, k).to(values.dtype)  # (B, N, k)
@@ -74,10 +107,8 @@ def align_tokens(
     d, k = config.grid_size, config.clusters
     batch = dino_tokens.shape[0]
     visual = to_grid(F.normalize(dino_tokens.float(), dim=-1), d, "bilinear").reshape(batch, d * d, -1)
-    language = to_grid(clip_dense.float(), d, "nearest-exact").reshape(batch, d * d, -1)
+    language = clip_to_grid(clip_dense.float(), d, config.clip_lookup).reshape(batch, d * d, -1)
     reduced = pca_reduce(visual, min(config.pca_components, visual.shape[-1]))
-    labels, _ = kmeans(
-        reduced, k, iterations=config.kmeans_iterations, tolerance=config.kmeans_tolerance, seed=config.seed
-    )
+    labels = cluster(reduced, config)
     pooled, present = pool_by_label(language, labels, k)
     return AlignmentBatch(labels=labels.reshape(batch, d, d), pooled=pooled, present=present)

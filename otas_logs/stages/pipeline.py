@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -10,10 +11,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from otas_logs.config.preset import Preset
+from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.models.build import EncoderSet
 from otas_logs.models.preprocess import to_image_batch
-from otas_logs.models.protocols import TextEncoder
+from otas_logs.models.protocols import MaskRefiner, TextEncoder
 from otas_logs.stages.alignment import AlignmentBatch, FrameAlignment, align_tokens
 from otas_logs.stages.prompting import (
     PromptSet,
@@ -22,7 +23,7 @@ from otas_logs.stages.prompting import (
     cluster_scores,
     normalise_scores,
 )
-from otas_logs.stages.refine import refine_labels, upsample_scores
+from otas_logs.stages.refine import refine_labels, upsample_labels, upsample_scores
 
 __all__ = [
     "STAGES",
@@ -74,7 +75,26 @@ class ScoredBatch:
     raw: torch.Tensor  # (B, C, d, d) S per cell
     normalised: torch.Tensor  # (B, C, d, d)
     full: torch.Tensor  # (B, C, H, W) normalised, upsampled bilinearly
+    cell_labels: torch.Tensor  # (B, d, d) uint8: the classes of the cells
     labels: torch.Tensor  # (B, H, W) uint8, before refinement
+
+    def select(self, index: torch.Tensor) -> ScoredBatch:
+        """The frames ``index`` names, in that order."""
+        return ScoredBatch(*(t[index] for t in dataclasses.astuple(self, tuple_factory=list)))
+
+    def refined(self, images: torch.Tensor, refiner: MaskRefiner, config: RefineConfig) -> torch.Tensor:
+        """(B, H, W) uint8 labels refined by SAM 2.1 on ``images`` (B, 3, H, W), the preset's prompt rule."""
+        embedding = refiner.embed(images)  # once per frame, shared by its classes
+        return refine_labels(
+            self.labels,
+            self.cell_labels,
+            self.normalised,
+            self.full,
+            refiner=refiner,
+            embedding=embedding,
+            mode=config.mask_prompt,
+            mask_logit=config.mask_logit,
+        )
 
 
 def score_alignment(
@@ -87,13 +107,19 @@ def score_alignment(
 ) -> ScoredBatch:
     """Stages 6-8 from the token-alignment result alone: what annotate and re-prompting share.
 
-    ``image_size`` is (height, width) of the frames.
+    ``image_size`` is (height, width) of the frames. The masks follow ``prompts.upsampling``: the
+    d x d cells' classes upsampled by ``nearest``, or the bilinear scores thresholded per pixel.
     """
     height, width = image_size
     raw = cell_scores(cluster_scores(pooled, prompts, text), labels)
     normalised = normalise_scores(raw, prompts.normalization, prompts.min_range)
     full = upsample_scores(normalised, height, width)
-    return ScoredBatch(raw, normalised, full, assign_classes(full, prompts.thresholds))
+    cells = assign_classes(normalised, prompts.thresholds)
+    if prompts.upsampling == "nearest":
+        pixels = upsample_labels(cells, height, width)
+    else:
+        pixels = assign_classes(full, prompts.thresholds)
+    return ScoredBatch(raw, normalised, full, cells, pixels)
 
 
 class Otas2D:
@@ -147,8 +173,7 @@ class Otas2D:
         refiner = self.encoders.refiner
         if refiner is not None:
             with self._timed("refine"):
-                embedding = refiner.embed(images)
-                labels = refine_labels(labels, scored.full, refiner, embedding)
+                labels = scored.refined(images, refiner, self.preset.refine)
         raw_np, norm_np, labels_np = (
             t.float().cpu().numpy() for t in (scored.raw, scored.normalised, labels)
         )

@@ -1,8 +1,9 @@
 """Prompting (stages 6-7): similarity of pooled vectors to prompts, normalisation, thresholds, classes.
 
 S = mean cosine over a class's positives minus mean cosine over its negatives (shared plus own). ``minmax``
-normalises S per image and class, (S - min) / max(max - min, min_range) (the paper default; it puts
-something above the threshold even when the class is absent); ``absolute`` thresholds S itself.
+normalises S per image and class, (S - min) / (max(max - min, min_range) + 1e-8) (the paper default,
+with the reference's epsilon; it puts something above the threshold even when the class is absent);
+``absolute`` thresholds S itself.
 Multi-class: argmax of the normalised scores over the classes that pass their threshold; cells where
 none passes get label 0 (background / unknown), class i gets label i + 1.
 """
@@ -72,6 +73,7 @@ class PromptSet:
     normalization: str = "minmax"
     min_range: float = 0.05
     multi_class: bool = False  # True: named classes and a label map; False: one positive set
+    upsampling: str = "nearest"  # masks from the d x d cells (nearest) or bilinear scores
 
     @classmethod
     def single(
@@ -95,7 +97,11 @@ class PromptSet:
         nothing to prompt for.
         """
         fill = config.template.format
-        mode = {"normalization": config.normalization, "min_range": config.min_range}
+        mode = {
+            "normalization": config.normalization,
+            "min_range": config.min_range,
+            "upsampling": config.mask_upsampling,
+        }
         if positive or (config.positive and not config.classes and classes_file is None):
             shared = [fill(t) for t in (negative or config.negative)]
             raw = positive or config.positive
@@ -152,6 +158,7 @@ class PromptSet:
             "multi_class": self.multi_class,
             "normalization": self.normalization,
             "min_range": self.min_range,
+            "upsampling": self.upsampling,
         }
 
 
@@ -190,7 +197,7 @@ def normalise_scores(scores: torch.Tensor, mode: str, min_range: float = 0.05) -
     flat = scores.flatten(2)
     low = flat.amin(-1)[..., None]
     high = flat.amax(-1)[..., None]
-    return ((flat - low) / (high - low).clamp_min(min_range)).reshape(scores.shape)
+    return ((flat - low) / ((high - low).clamp_min(min_range) + 1e-8)).reshape(scores.shape)
 
 
 def assign_classes(normalised: torch.Tensor, thresholds: Sequence[float]) -> torch.Tensor:

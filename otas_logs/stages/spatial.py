@@ -1,20 +1,22 @@
 """OTAS Spatial: keyframes -> a language-queryable voxel map, window by window.
 
 Each keyframe is encoded once (DINO and CLIP at their native grids, kept until its window is
-done). A window of N keyframes is clustered jointly, over the cells with valid depth of all its
-frames, so cluster identities are shared across views; CLIP vectors are pooled per (frame,
-cluster) and every cell's world point carries its pooled vector into the global voxel grid.
+done). A window of keyframes (all of them by default, as the reference clusters) is clustered
+jointly, over the cells with valid depth of all its frames, so cluster identities are shared
+across views; CLIP vectors are pooled per (frame, cluster) and every cell's world point carries
+its pooled vector into the global voxel grid.
 
-The positional term appended to the visual tokens before PCA is ``position_weight`` times either
-the unit direction of the world point (``direction``, the reference's choice) or the world point
-centred on the window and divided by its RMS spread (``xyz``, the paper's wording, scale-free).
-The presets use weight 0: the paper reports no value, and a viewpoint-dependent direction splits
-one surface seen from a moving camera; evaluate before raising it.
+The positional prior: ``position_weight`` times either the unit vector of the world point
+(``direction``, the reference's default, weight 1) or the world point centred on the window and
+divided by its RMS spread (``xyz``, scale-free) is appended to each visual token and the
+concatenation is L2-normalised before PCA (the reference's ``[token, p / |p|]``). At weight 0 the
+tokens go to PCA as they are.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from collections import defaultdict
 from collections.abc import Iterator, Sequence
@@ -29,11 +31,12 @@ from otas_logs.errors import ShapeError, UsageError
 from otas_logs.frames.records import Frame
 from otas_logs.models.build import EncoderSet
 from otas_logs.models.preprocess import to_image_batch
-from otas_logs.stages.alignment import to_grid
+from otas_logs.stages.alignment import clip_to_grid, to_grid
 from otas_logs.stages.cells import CellGeometry, cell_geometry
-from otas_logs.stages.kmeans import kmeans
+from otas_logs.stages.kmeans import cluster
 from otas_logs.stages.reduce import pca_reduce
 from otas_logs.stages.voxels import VoxelGrid, VoxelMap
+from otas_logs.stages.window_memory import WindowMemory
 
 __all__ = [
     "OtasSpatial",
@@ -43,6 +46,7 @@ __all__ = [
     "cluster_window",
     "pool_window",
     "position_features",
+    "spatial_tokens",
 ]
 
 
@@ -62,6 +66,14 @@ class SpatialTimes:
     seconds: dict[str, float] = field(default_factory=lambda: defaultdict(float))
     keyframes: int = 0
     windows: int = 0
+
+
+def spatial_tokens(visual: torch.Tensor, points_m: torch.Tensor, config: SpatialConfig) -> torch.Tensor:
+    """(M, C) visual tokens and their (M, 3) world points -> the rows PCA sees: the tokens alone at
+    weight 0, else the L2-normalised concatenation with the positional term."""
+    if config.position_weight == 0:
+        return visual
+    return F.normalize(torch.cat([visual, position_features(points_m, config)], dim=-1), dim=-1)
 
 
 def position_features(points_m: torch.Tensor, config: SpatialConfig) -> torch.Tensor:
@@ -89,17 +101,9 @@ def cluster_window(
     frames = torch.arange(visual.shape[0], device=visual.device)[:, None].expand(visual.shape[:2])[valid]
     if frames.numel() < alignment.clusters:
         return frames[:0], frames[:0]
-    points = geometry.points_world_m[valid]
-    tokens = torch.cat([visual[valid].float(), position_features(points, spatial)], dim=-1)
+    tokens = spatial_tokens(visual[valid].float(), geometry.points_world_m[valid], spatial)
     reduced = pca_reduce(tokens[None], min(alignment.pca_components, tokens.shape[-1]))
-    labels, _ = kmeans(
-        reduced,
-        alignment.clusters,
-        iterations=alignment.kmeans_iterations,
-        tolerance=alignment.kmeans_tolerance,
-        seed=alignment.seed,
-    )
-    return frames, labels[0]
+    return frames, cluster(reduced, alignment)[0]
 
 
 def pool_window(
@@ -130,15 +134,27 @@ def align_window(
 
 
 class OtasSpatial:
-    """Feed keyframes with :meth:`add`; :meth:`finish` closes the last window and returns the map."""
+    """Feed keyframes with :meth:`add`; :meth:`finish` closes the last window and returns the map.
 
-    def __init__(self, preset: Preset, encoders: EncoderSet, *, window: int) -> None:
-        if window < 1:
-            raise UsageError(f"--window {window}: must be at least 1")
-        self.preset, self.encoders, self.window = preset, encoders, window
+    ``spatial.window`` keyframes are clustered together (0: all of them). Before each batch is
+    encoded, the memory the open window will need when it closes is checked against what the
+    device has free (with ``expected_keyframes``, the whole log's count, at the first batch).
+    """
+
+    def __init__(
+        self, preset: Preset, encoders: EncoderSet, *, expected_keyframes: int | None = None
+    ) -> None:
+        self.preset, self.encoders = preset, encoders
         self.spatial = preset.spatial or SpatialConfig()
+        self.window = self.spatial.window
+        self.expected_keyframes = expected_keyframes
         self.device = encoders.runtime.device
-        self.grid = VoxelGrid(self.spatial.voxel_size_m, encoders.language.embed_dim, self.device)
+        self.grid = VoxelGrid(
+            self.spatial.voxel_size_m,
+            encoders.language.embed_dim,
+            self.device,
+            origin=self.spatial.voxel_origin,
+        )
         self.times = SpatialTimes()
         # per keyframe of the open window: native encoder grids and cell geometry, not the pixels
         self._pending: list[tuple[torch.Tensor, torch.Tensor, CellGeometry]] = []
@@ -161,6 +177,7 @@ class OtasSpatial:
         sizes = {f.rgb.shape[:2] for f in frames} | ({self._size} if self._pending else set())
         if len(sizes) != 1:
             raise UsageError(f"keyframes of several sizes {sorted(sizes)} in one window; map one camera")
+        self._check_memory(len(frames), *frames[0].rgb.shape[:2])
         self._size = frames[0].rgb.shape[:2]
         with self._timed("encoders"):
             images = to_image_batch([f.rgb for f in frames], self.device)
@@ -177,7 +194,22 @@ class OtasSpatial:
 
     def finish(self) -> VoxelMap:
         self._close_window()
-        return self.grid.finish()
+        return self.grid.finish(self.spatial.voxel_position)
+
+    def _check_memory(self, adding: int, height: int, width: int) -> None:
+        vision, language = self.encoders.vision, self.encoders.language
+        memory = WindowMemory.estimate(
+            self.preset,
+            math.prod(vision.grid_size(height, width)),
+            vision.feature_dim,
+            math.prod(language.grid_size(height, width)),
+            language.embed_dim,
+        )
+        pending = len(self._pending)
+        total = pending + adding
+        if self.expected_keyframes is not None and self.times.keyframes == 0:
+            total = max(total, self.expected_keyframes)  # the first batch: refuse before any work
+        memory.check(min(total, self.window) if self.window else total, pending, self.device)
 
     def _close_window(self) -> None:
         if not self._pending:
@@ -196,7 +228,7 @@ class OtasSpatial:
         valid = geometry.valid if cell_frames.numel() else torch.zeros_like(geometry.valid)
         with self._timed("pooling"):
             language = torch.stack([lang for _, lang, _ in pending]).float()
-            language = to_grid(language, d, "nearest-exact").reshape(n, d * d, -1)
+            language = clip_to_grid(language, d, self.preset.alignment.clip_lookup).reshape(n, d * d, -1)
             features = pool_window(language, valid, cell_frames, labels, self.preset.alignment.clusters)
         with self._timed("voxelisation"):
             self.grid.add(geometry.points_world_m[valid], features, geometry.colors_rgb[valid])

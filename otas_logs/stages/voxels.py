@@ -1,9 +1,12 @@
 """The global voxel grid of OTAS Spatial: running sums fed window by window, vectorised scatter-mean.
 
-A voxel is ``floor(point / voxel_size_m)`` per axis, packed into one int64 key. Every window adds
-its points' language vectors, colours and counts to the sums of their voxels, so memory follows
-the map, not the log. :meth:`VoxelGrid.finish` averages: features are the mean vector, then
-L2-normalised; colours the mean colour; counts the number of points.
+A voxel is ``floor((point - origin) / voxel_size_m)`` per axis, packed into one int64 key. The
+origin is the minimum corner of the first window's points (``min_bound``: the reference voxelises
+with Open3D at the cloud's minimum bound, which this equals when one window holds every keyframe)
+or the world origin (``world``). Every window adds its points' language vectors, positions,
+colours and counts to the sums of their voxels, so memory follows the map, not the log.
+:meth:`VoxelGrid.finish` averages: features are the mean vector, then L2-normalised; a voxel's point
+is the centroid of its members (the reference) or its centre; colours the mean colour.
 """
 
 from __future__ import annotations
@@ -15,7 +18,15 @@ import torch.nn.functional as F
 
 from otas_logs.errors import ShapeError
 
-__all__ = ["VoxelGrid", "VoxelMap", "pack_voxel_keys", "scatter_mean", "unpack_voxel_keys"]
+__all__ = [
+    "VoxelGrid",
+    "VoxelMap",
+    "pack_voxel_indices",
+    "pack_voxel_keys",
+    "scatter_mean",
+    "unpack_voxel_keys",
+    "voxel_indices",
+]
 
 _BITS = 21  # per axis: +-2^20 voxels, +-524 km at 0.5 m
 _OFFSET = 1 << (_BITS - 1)
@@ -24,11 +35,12 @@ _MASK = (1 << _BITS) - 1
 
 @dataclass(frozen=True)
 class VoxelMap:
-    """V voxels, sorted by key; ``centers_m`` are voxel centres in the world frame."""
+    """V voxels, sorted by key, in the world frame."""
 
     voxel_size_m: float
+    origin_m: tuple[float, float, float]  # the grid's corner: voxel (0, 0, 0) starts here
     keys: torch.Tensor  # (V,) int64
-    centers_m: torch.Tensor  # (V, 3) float32
+    points_m: torch.Tensor  # (V, 3) float32: the centroid of each voxel's points, or its centre
     features: torch.Tensor  # (V, E) float32, L2-normalised
     colors_rgb: torch.Tensor  # (V, 3) uint8
     counts: torch.Tensor  # (V,) int64: points that fell in the voxel
@@ -36,18 +48,37 @@ class VoxelMap:
     def __len__(self) -> int:
         return int(self.keys.numel())
 
+    @property
+    def indices(self) -> torch.Tensor:
+        """(V, 3) int64 voxel indices."""
+        return unpack_voxel_keys(self.keys)
 
-def pack_voxel_keys(points_m: torch.Tensor, voxel_size_m: float) -> torch.Tensor:
-    """(M, 3) world points -> (M,) int64 voxel keys."""
+
+def voxel_indices(
+    points_m: torch.Tensor, voxel_size_m: float, origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+) -> torch.Tensor:
+    """(M, 3) world points -> (M, 3) int64 voxel indices, in float64 as Open3D computes them."""
     if points_m.ndim != 2 or points_m.shape[1] != 3:
         raise ShapeError("points_m", "(M, 3)", tuple(points_m.shape))
     if not bool(torch.isfinite(points_m).all()):
         raise ValueError("points to voxelise must be finite (NaN or inf found)")
-    index = torch.floor(points_m.double() / voxel_size_m).long()
+    origin = torch.tensor(origin_m, dtype=torch.float64, device=points_m.device)
+    return torch.floor((points_m.double() - origin) / voxel_size_m).long()
+
+
+def pack_voxel_indices(index: torch.Tensor) -> torch.Tensor:
+    """(M, 3) int64 voxel indices -> (M,) int64 keys."""
     if bool(((index < -_OFFSET) | (index >= _OFFSET)).any()):
-        raise ValueError(f"points beyond +-{_OFFSET * voxel_size_m:.0f} m cannot be voxelised")
+        raise ValueError(f"points beyond +-{_OFFSET} voxels of the grid's origin cannot be voxelised")
     shifted = index + _OFFSET
     return (shifted[:, 0] << (2 * _BITS)) | (shifted[:, 1] << _BITS) | shifted[:, 2]
+
+
+def pack_voxel_keys(
+    points_m: torch.Tensor, voxel_size_m: float, origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+) -> torch.Tensor:
+    """(M, 3) world points -> (M,) int64 voxel keys."""
+    return pack_voxel_indices(voxel_indices(points_m, voxel_size_m, origin_m))
 
 
 def unpack_voxel_keys(keys: torch.Tensor) -> torch.Tensor:
@@ -65,14 +96,26 @@ def scatter_mean(values: torch.Tensor, keys: torch.Tensor) -> tuple[torch.Tensor
 
 
 class VoxelGrid:
-    """Running per-voxel sums of features, colours and point counts."""
+    """Running per-voxel sums of features, positions, colours and point counts."""
 
-    def __init__(self, voxel_size_m: float, embed_dim: int, device: torch.device | str = "cpu") -> None:
+    def __init__(
+        self,
+        voxel_size_m: float,
+        embed_dim: int,
+        device: torch.device | str = "cpu",
+        *,
+        origin: str = "world",
+    ) -> None:
         if not voxel_size_m > 0:
             raise ValueError(f"voxel size must be positive, got {voxel_size_m}")
+        if origin not in ("min_bound", "world"):
+            raise ValueError(f"voxel origin must be 'min_bound' or 'world', got {origin!r}")
         self.voxel_size_m = voxel_size_m
+        self.origin_mode = origin
+        self.origin_m: tuple[float, float, float] | None = (0.0, 0.0, 0.0) if origin == "world" else None
         self.keys = torch.zeros(0, dtype=torch.long, device=device)
         self.feature_sums = torch.zeros(0, embed_dim, dtype=torch.float64, device=device)
+        self.point_sums = torch.zeros(0, 3, dtype=torch.float64, device=device)
         self.color_sums = torch.zeros(0, 3, dtype=torch.float64, device=device)
         self.counts = torch.zeros(0, dtype=torch.long, device=device)
 
@@ -94,18 +137,27 @@ class VoxelGrid:
             )
         if points_m.shape[0] == 0:
             return
-        keys = pack_voxel_keys(points_m, self.voxel_size_m)
+        if self.origin_m is None:  # min_bound: fixed by the first points the grid sees
+            low = points_m.double().amin(0).tolist()
+            self.origin_m = (low[0], low[1], low[2])
+        keys = pack_voxel_keys(points_m, self.voxel_size_m, self.origin_m)
         old = self.keys.numel()
         merged, inverse = torch.unique(torch.cat([self.keys, keys]), return_inverse=True)
-        feature_sums = self._grow(self.feature_sums, merged.numel(), inverse[:old])
-        color_sums = self._grow(self.color_sums, merged.numel(), inverse[:old])
+        new = inverse[old:]
+        sums = []
+        for running, values in (
+            (self.feature_sums, features),
+            (self.point_sums, points_m),
+            (self.color_sums, colors_rgb),
+        ):
+            grown = self._grow(running, merged.numel(), inverse[:old])
+            grown.index_add_(0, new, values.double())
+            sums.append(grown)
         counts = torch.zeros(merged.numel(), dtype=torch.long, device=merged.device)
         counts.index_add_(0, inverse[:old], self.counts)
-        new = inverse[old:]
-        feature_sums.index_add_(0, new, features.double())
-        color_sums.index_add_(0, new, colors_rgb.double())
         counts.index_add_(0, new, torch.ones_like(new))
-        self.keys, self.feature_sums, self.color_sums, self.counts = merged, feature_sums, color_sums, counts
+        self.keys, self.counts = merged, counts
+        self.feature_sums, self.point_sums, self.color_sums = sums
 
     @staticmethod
     def _grow(sums: torch.Tensor, size: int, where: torch.Tensor) -> torch.Tensor:
@@ -113,9 +165,18 @@ class VoxelGrid:
         out.index_add_(0, where, sums)
         return out
 
-    def finish(self) -> VoxelMap:
+    def finish(self, position: str = "centroid") -> VoxelMap:
+        """The averaged map; ``position``: each voxel's point is its ``centroid`` or its ``centre``."""
+        if position not in ("centroid", "centre"):
+            raise ValueError(f"voxel position must be 'centroid' or 'centre', got {position!r}")
         counts = self.counts.clamp_min(1)
+        origin = self.origin_m or (0.0, 0.0, 0.0)
         features = F.normalize((self.feature_sums / counts[:, None]).float(), dim=-1)
         colors = (self.color_sums / counts[:, None]).round().clamp(0, 255).to(torch.uint8)
-        centers = ((unpack_voxel_keys(self.keys).double() + 0.5) * self.voxel_size_m).float()
-        return VoxelMap(self.voxel_size_m, self.keys.clone(), centers, features, colors, self.counts.clone())
+        if position == "centroid":
+            points = self.point_sums / counts[:, None]
+        else:
+            corner = torch.tensor(origin, dtype=torch.float64, device=self.keys.device)
+            points = corner + (unpack_voxel_keys(self.keys).double() + 0.5) * self.voxel_size_m
+        keys, total = self.keys.clone(), self.counts.clone()
+        return VoxelMap(self.voxel_size_m, origin, keys, points.float(), features, colors, total)

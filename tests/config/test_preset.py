@@ -7,9 +7,11 @@ import pytest
 from otas_logs.config import load_preset, preset_names
 from otas_logs.errors import PipelineConfigError
 
+PAPER_PRESETS = ("small", "large", "spatial", "orfd", "tartanair", "rellis")
+
 
 def test_every_preset_is_there():
-    assert set(preset_names()) >= {"small", "large", "spatial", "orfd", "tartanair"}
+    assert set(preset_names()) >= set(PAPER_PRESETS)
 
 
 @pytest.mark.parametrize(
@@ -17,9 +19,10 @@ def test_every_preset_is_there():
     [
         ("small", 16, 24, 12, "sam2.1_hiera_t"),
         ("large", 32, 4, 4, "sam2.1_hiera_l"),
-        ("spatial", 64, 24, 12, "none"),
+        ("spatial", 64, 12, 24, "none"),  # the paper's k and C_r for OTAS Spatial
         ("orfd", 16, 4, 4, "sam2.1_hiera_t"),
         ("tartanair", 64, 30, 30, "none"),
+        ("rellis", 64, 24, 24, "none"),
     ],
 )
 def test_presets_carry_the_papers_values(name, d, k, c_r, refiner):
@@ -27,8 +30,81 @@ def test_presets_carry_the_papers_values(name, d, k, c_r, refiner):
     assert (p.alignment.grid_size, p.alignment.clusters, p.alignment.pca_components) == (d, k, c_r)
     assert p.refine.refiner == refiner
     assert p.encoders.vision == "dinov2_vits14_reg4" and p.encoders.vision_size_px == 224
-    assert p.encoders.language == "clip_vitb16_openai" and p.encoders.clip_normalization == "clip"
+    assert p.encoders.language == "clip_vitb16_openai"
     assert p.prompts.normalization == "minmax"
+
+
+@pytest.mark.parametrize("name", PAPER_PRESETS)
+def test_paper_presets_compute_what_the_reference_computes(name):
+    """docs/parity.md: the reference code's choice is the default of every paper preset."""
+    p = load_preset(name)
+    e, a = p.encoders, p.alignment
+    assert (e.resize, e.dino_pos_embed, e.clip_grid, e.clip_normalization) == (
+        "bilinear",
+        "offset",
+        "floor",
+        "imagenet",
+    )
+    assert (a.clip_lookup, a.kmeans, a.kmeans_iterations, a.kmeans_tolerance, a.seed) == (
+        "floor",
+        "torch",
+        300,
+        1e-4,
+        0,
+    )
+    assert p.prompts.mask_upsampling == "nearest" and p.prompts.min_range == 0.05
+    assert p.refine.mask_prompt == "continuous" and p.refine.mask_logit == 10.0  # the paper's prompt
+    if p.spatial is not None:
+        s = p.spatial
+        assert (s.position_weight, s.position_mode, s.window) == (1.0, "direction", 0)
+        assert (s.voxel_position, s.voxel_origin, s.voxel_size_m) == ("centroid", "min_bound", 0.5)
+
+
+def test_the_dataclass_defaults_are_the_reference_choices_too():
+    from otas_logs.config.preset import AlignmentConfig, EncoderConfig, RefineConfig, SpatialConfig
+
+    assert EncoderConfig().clip_normalization == "imagenet" and EncoderConfig().dino_pos_embed == "offset"
+    assert AlignmentConfig(grid_size=16, clusters=4, pca_components=4).clip_lookup == "floor"
+    assert RefineConfig().mask_prompt == "continuous"
+    assert SpatialConfig().position_weight == 1.0 and SpatialConfig().max_depth_m == 100.0
+
+
+def test_the_rellis_preset_runs_clip_at_its_native_grid():
+    p = load_preset("rellis")
+    assert p.encoders.language_short_side_px == 1024  # 1024 x 1024 input -> 64 x 64 CLIP patches
+    assert p.prompts.threshold == 0.8
+
+
+def test_the_alternatives_are_named_options_and_others_are_refused():
+    p = load_preset(
+        "small",
+        [
+            "encoders.resize=bicubic",
+            "encoders.dino_pos_embed=exact",
+            "encoders.clip_grid=round",
+            "encoders.clip_normalization=clip",
+            'alignment.clip_lookup="nearest-exact"',
+            "alignment.kmeans=sklearn",
+            "prompts.mask_upsampling=bilinear",
+            "refine.mask_prompt=binary_cells",
+        ],
+    )
+    assert (p.encoders.resize, p.encoders.clip_grid, p.alignment.kmeans) == ("bicubic", "round", "sklearn")
+    assert load_preset("small", ["refine.mask_prompt=binary_mask"]).refine.mask_prompt == "binary_mask"
+    s = load_preset("spatial", ["spatial.voxel_position=centre", "spatial.voxel_origin=world"]).spatial
+    assert (s.voxel_position, s.voxel_origin) == ("centre", "world")
+    with pytest.raises(
+        PipelineConfigError,
+        match=r"--set refine\.mask_prompt=points: refine\.mask_prompt must be "
+        r"'continuous', 'binary_cells' or 'binary_mask', got 'points'",
+    ):
+        load_preset("small", ["refine.mask_prompt=points"])
+    with pytest.raises(PipelineConfigError, match=r"encoders\.clip_grid must be 'floor' or 'round'"):
+        load_preset("small", ["encoders.clip_grid=5"])
+    with pytest.raises(PipelineConfigError, match=r"spatial\.window must be 0"):
+        load_preset("spatial", ["spatial.window=-1"])
+    with pytest.raises(PipelineConfigError, match=r"kmeans_tolerance must not be negative"):
+        load_preset("small", ["alignment.kmeans_tolerance=-1"])
 
 
 def test_dataset_presets_carry_their_prompts_and_ranges():

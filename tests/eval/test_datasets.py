@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from otas_logs.errors import InputLogError, InputNotFoundError
-from otas_logs.eval.datasets import RELLIS_ONTOLOGY, orfd_protocol, rellis_protocol
+from otas_logs.eval.datasets import RELLIS_INPUT_PX, RELLIS_ONTOLOGY, orfd_protocol, rellis_protocol
 
 
 def _orfd(root, frames=2, size=(24, 32)):
@@ -73,8 +73,14 @@ def test_rellis_ids_map_to_the_ontology_and_void_is_ignored(tmp_path):
     protocol = rellis_protocol(tmp_path, "test")
     (sample,) = list(protocol.samples)
     names = list(RELLIS_ONTOLOGY.values())
-    assert sample.truth[0, 0] == 255
-    assert [names[i] for i in sample.truth.reshape(-1)[1:]] == ["dirt", "grass", "rubble", "water", "bush"]
+    # the paper's ablation input: image and ids squashed to 1024 x 1024 (ids by nearest neighbour)
+    assert (
+        RELLIS_INPUT_PX == 1024 and sample.rgb.shape == (1024, 1024, 3) and sample.truth.shape == (1024, 1024)
+    )
+    centres = sample.truth[[256, 768]][:, [170, 512, 853]]
+    assert centres[0, 0] == 255
+    assert [names[i] for i in centres.reshape(-1)[1:]] == ["dirt", "grass", "rubble", "water", "bush"]
+    assert set(np.unique(sample.truth)) == set(np.unique(centres))  # no mixed ids at block edges
     assert protocol.reported == ("dirt", "water", "asphalt", "bush", "mud", "rubble")
     assert {c.negatives for c in protocol.prompts.classes} == {("thing",)}
     assert {c.threshold for c in protocol.prompts.classes} == {0.8}
@@ -127,7 +133,8 @@ def test_orfd_and_rellis_runs_score_known_predictions(tmp_path, monkeypatch, ran
     cv2.imwrite(str(seq / "pylon_camera_node_label_id" / "f.png"), np.array([[1, 1], [6, 0]], np.uint8))
     names = list(RELLIS_ONTOLOGY.values())
     dirt, water = names.index("dirt") + 1, names.index("water") + 1  # OTAS labels are class index + 1
-    _KnownPredictions.labels = [np.array([[dirt, water], [water, dirt]], np.uint8)]
+    block = np.ones((512, 512), np.uint8)  # the protocol scores at 1024 x 1024: each pixel a block
+    _KnownPredictions.labels = [np.kron(np.array([[dirt, water], [water, dirt]], np.uint8), block)]
     run = job.evaluate(
         rellis_protocol(tmp_path / "rellis", "test"),
         load_preset("small", refine=False),
@@ -135,7 +142,7 @@ def test_orfd_and_rellis_runs_score_known_predictions(tmp_path, monkeypatch, ran
         config="known",
         dataset="rellis",
     )
-    scored = {m.name: (m.tp, m.fp, m.fn) for m in run.metrics}
+    scored = {m.name: tuple(v // 512**2 for v in (m.tp, m.fp, m.fn)) for m in run.metrics}
     assert scored["dirt"] == (1, 0, 1) and scored["water"] == (1, 1, 0)  # the void pixel counts nowhere
     assert scored["mud"] == (0, 0, 0) and np.isnan(
         next(m for m in run.metrics if m.name == "mud").pooled["iou"]

@@ -133,7 +133,7 @@ def test_3d_scores_the_oracle_map_against_ground_truth_voxels(sample_bag, cpu, t
 
     encoders = oracle_encoders(read_bag(sample_bag), cpu, grid=64)  # as fine as the map (see test_map)
     run = evaluate_map(
-        sample_bag, load_preset("spatial"), encoders, _prompts(), gt_topic="/ground_truth/semantic", window=4
+        sample_bag, load_preset("spatial"), encoders, _prompts(), gt_topic="/ground_truth/semantic"
     )
     assert run.frames == 12 and run.protocol == "log-3d"
     for m in run.metrics:
@@ -170,3 +170,22 @@ def test_3d_on_the_cli_and_its_usage_errors(sample_bag, tmp_path, capsys):
         main([*base, "--format", "orfd", "--3d"]) == 2
         and "--3d needs --format log" in capsys.readouterr().err
     )
+
+
+def test_the_paper_protocols_default_to_their_presets(tmp_path):
+    """eval --format rellis runs the rellis preset (CLIP at 64 x 64 on the 1024 x 1024 input)."""
+    import cv2
+
+    seq = tmp_path / "rellis" / "00000"
+    (seq / "pylon_camera_node").mkdir(parents=True)
+    (seq / "pylon_camera_node_label_id").mkdir()
+    rgb = np.random.default_rng(0).integers(0, 256, size=(60, 96, 3), dtype=np.uint8)
+    cv2.imwrite(str(seq / "pylon_camera_node" / "f.jpg"), rgb)
+    cv2.imwrite(str(seq / "pylon_camera_node_label_id" / "f.png"), np.ones((60, 96), np.uint8))
+    as_json = tmp_path / "r.json"
+    args = ["eval", str(tmp_path / "rellis"), "--format", "rellis", "--weights", "random", "--device", "cpu"]
+    assert main([*args, "--json", str(as_json)]) == 0
+    (run,) = json.loads(as_json.read_text())
+    assert run["config"] == "rellis" and run["frames"] == 1
+    dirt = next(m for m in run["classes"] if m["name"] == "dirt")
+    assert dirt["tp"] + dirt["fn"] == 1024 * 1024  # every pixel is dirt, scored at 1024 x 1024

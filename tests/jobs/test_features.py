@@ -33,7 +33,7 @@ def test_features_saves_the_intermediate_arrays(image, tmp_path, capsys):
     assert RANDOM_WEIGHTS_WARNING in captured.err
     with np.load(out) as data:
         assert data["dino_tokens"].shape == (16, 16, 384)
-        assert data["clip_dense"].shape == (14, 19, 512)  # 150 x 200 -> 224 x 299 -> 224 x 304 px
+        assert data["clip_dense"].shape == (14, 18, 512)  # 150 x 200 -> 224 x 298 px, 18 whole patches
         assert data["labels"].shape == (16, 16) and data["labels"].dtype == np.uint8
         assert data["pooled"].shape == (24, 512)
         assert data["text"].shape == (3, 512)
@@ -54,13 +54,13 @@ def test_features_saves_the_intermediate_arrays(image, tmp_path, capsys):
 def test_features_with_refinement_imagenet_statistics_and_no_prompts(image, tmp_path, capsys):
     out = tmp_path / "g.npz"
     args = ["features", str(image), "-o", str(out), "--weights", "random", "--device", "cpu"]
-    assert main([*args, "--clip-normalization", "imagenet", "--set", "alignment.clusters=6"]) == 0
+    assert main([*args, "--clip-normalization", "clip", "--set", "alignment.clusters=6"]) == 0
     assert "no prompts" in capsys.readouterr().err
     with np.load(out) as data:
         assert "similarity" not in data and data["text"].shape == (0, 512)
         assert data["pooled"].shape == (6, 512)
         provenance = json.loads(str(data["provenance"]))
-    assert provenance["preset_config"]["encoders"]["clip_normalization"] == "imagenet"
+    assert provenance["preset_config"]["encoders"]["clip_normalization"] == "clip"
     assert provenance["refiner_model"] == "sam2/facebook/sam2.1-hiera-tiny"
 
 

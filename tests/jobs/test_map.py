@@ -221,15 +221,22 @@ def test_oracle_map_matches_ground_truth_voxels(sample_bag, bag, oracle, tmp_pat
     from otas_logs.stages.voxels import pack_voxel_keys
 
     out = tmp_path / "oracle.map.mcap"
-    preset = load_preset("spatial")
-    build_map(MapRequest(sample_bag, out, window=4), preset, oracle, _class_prompts("tree", "road"))
+    preset = load_preset("spatial")  # all keyframes in one window, the positional prior on
+    build_map(MapRequest(sample_bag, out), preset, oracle, _class_prompts("tree", "road"))
     cloud = next(_cloud(msg) for _, c, _, msg in decoded(out, ["/otas/map/cloud"]))
-    keys = pack_voxel_keys(torch.from_numpy(np.stack([cloud["x"], cloud["y"], cloud["z"]], 1)), 0.5).numpy()
+    origin = tuple(json.loads(metadata(out)["otas_provenance"]["map"])["voxel_origin_m"])
+    centroids = torch.from_numpy(np.stack([cloud["x"], cloud["y"], cloud["z"]], 1))
+    keys = pack_voxel_keys(centroids, 0.5, origin).numpy()  # a voxel's centroid lies in the voxel
     predicted = dict(zip(keys.tolist(), cloud["label"].tolist(), strict=True))
     votes: dict[int, np.ndarray] = {}
-    for points, valid, classes, _ in _cells(_reader_frames(sample_bag), 64, bag.semantic):
+    cells = _cells(_reader_frames(sample_bag), 64, bag.semantic)
+    low = np.min([points[valid].min(0) for points, valid, _, _ in cells], axis=0)
+    assert origin == pytest.approx(tuple(low))  # the grid starts at the cloud's minimum corner
+    for points, valid, classes, _ in cells:
         for key, c in zip(
-            pack_voxel_keys(torch.from_numpy(points[valid]), 0.5).tolist(), classes[valid], strict=True
+            pack_voxel_keys(torch.from_numpy(points[valid]), 0.5, origin).tolist(),
+            classes[valid],
+            strict=True,
         ):
             votes.setdefault(key, np.zeros(8, np.int64))[c] += 1
     assert set(votes) == set(predicted)  # the same voxels
@@ -275,9 +282,9 @@ def test_windowed_fusion_equals_one_window(sample_bag, bag, oracle, cpu):
     from otas_logs.stages.spatial import OtasSpatial
     from tests.stages._oracle import ground_truth_by_image
 
-    preset = load_preset(
-        "spatial", ("alignment.grid_size=32", "alignment.clusters=6", "alignment.pca_components=6")
-    )
+    # without the positional prior and with a world-anchored grid, windows cannot change the result
+    overrides = ("alignment.grid_size=32", "alignment.clusters=6", "alignment.pca_components=6")
+    overrides += ("spatial.position_weight=0", 'spatial.voxel_origin="world"')
     encoders = EncoderSet(
         _CellOracle(ground_truth_by_image(bag), 32),
         oracle.language,
@@ -288,12 +295,13 @@ def test_windowed_fusion_equals_one_window(sample_bag, bag, oracle, cpu):
     )
     frames = _reader_frames(sample_bag)
     maps = []
-    for window in (3, 12):
-        pipeline = OtasSpatial(preset, encoders, window=window)
+    for window in (3, 0):
+        preset = load_preset("spatial", (*overrides, f"spatial.window={window}"))
+        pipeline = OtasSpatial(preset, encoders)
         for i in range(0, len(frames), 4):
             pipeline.add(frames[i : i + 4])
         maps.append(pipeline.finish())
-        assert pipeline.times.windows == 12 // window
+        assert pipeline.times.windows == (4 if window == 3 else 1)
     small, big = maps
     assert torch.equal(small.keys, big.keys) and torch.equal(small.counts, big.counts)
     assert torch.equal(small.colors_rgb, big.colors_rgb)
@@ -373,3 +381,17 @@ def test_query_threshold_and_classes(mapped, tmp_path, capsys):
     assert main(["query", str(out), *RANDOM, "--classes", str(classes), "--ply", str(ply)]) == 0
     header = ply.read_bytes().split(b"end_header")[0]
     assert b"tree_similarity" in header and b"road_similarity" in header and b"label" in header
+
+
+def test_a_map_too_large_for_memory_stops_before_encoding_with_one_line(
+    sample_bag, tmp_path, capsys, monkeypatch
+):
+    from otas_logs.stages import window_memory
+
+    monkeypatch.setattr(window_memory, "available_bytes", lambda device: 50 * 2**20)  # 50 MiB free
+    out = tmp_path / "big.map.mcap"
+    assert main(["map", str(sample_bag), "-o", str(out), *RANDOM]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("error: OTAS Spatial: clustering 12 keyframes jointly needs about")
+    assert "--window N" in err and "--min-translation-m" in err
+    assert not out.exists() and list(tmp_path.iterdir()) == []  # nothing left behind

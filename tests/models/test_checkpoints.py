@@ -86,9 +86,7 @@ def test_sam2_checkpoint_loads_from_a_folder(tmp_path, cpu, sam_tiny):
     from otas_logs.models.sam2_refiner import build_sam2_refiner
 
     torch.save({"model": sam_tiny.model.state_dict()}, tmp_path / "sam2.1_hiera_tiny.pt")
-    loaded = build_sam2_refiner(
-        CATALOG["sam2.1_hiera_t"], WeightsSource("dir", tmp_path), cpu, mask_logit=10.0
-    )
+    loaded = build_sam2_refiner(CATALOG["sam2.1_hiera_t"], WeightsSource("dir", tmp_path), cpu)
     images = torch.rand(1, 3, 96, 128)
     a, b = loaded.embed(images), sam_tiny.embed(images)
     assert torch.allclose(a.image_embed, b.image_embed, atol=1e-5)

@@ -74,27 +74,57 @@ def test_dense_features_match_an_independent_computation_on_a_non_square_input(r
     assert torch.allclose(ours, reference, atol=2e-4, rtol=1e-4), (ours - reference).abs().max()
 
 
-def test_encode_dense_keeps_the_aspect_ratio_and_short_side(random_encoders):
+def test_the_reference_grid_floors_the_long_side_and_drops_the_remainder(random_encoders):
+    """torchvision Resize(224): the long side is int(224 * L / S); the stride-16 patch
+    convolution then drops what is left over (1280x720 -> 224 x 398 px -> 14 x 24 patches)."""
     clip = random_encoders.language
-    assert clip.grid_size(480, 640) == (14, 19)  # 224 x 298.7 -> 224 x 304 px
-    assert clip.grid_size(720, 1280) == (14, 25)
-    assert clip.grid_size(640, 480) == (19, 14)  # portrait stays portrait
-    images = torch.rand(1, 3, 120, 160)
-    assert clip.encode_dense(images).shape == (1, 14, 19, 512)
+    assert clip.grid_rule == "floor"
+    assert clip.input_size(480, 640) == (224, 298) and clip.grid_size(480, 640) == (14, 18)
+    assert clip.input_size(720, 1280) == (224, 398) and clip.grid_size(720, 1280) == (14, 24)
+    assert clip.input_size(224, 298) == (224, 298) and clip.grid_size(224, 298) == (14, 18)
+    assert clip.input_size(640, 480) == (298, 224) and clip.grid_size(640, 480) == (18, 14)  # portrait
+    torch.manual_seed(3)
+    x = torch.randn(1, 3, 224, 398)
+    with torch.inference_mode():
+        full, cropped = clip.forward_dense(x), clip.forward_dense(x[..., :384])
+    assert full.shape == (1, 14, 24, 512)
+    assert torch.equal(full, cropped)  # the last 14 pixel columns never reach a patch
+    assert clip.encode_dense(torch.rand(1, 3, 120, 160)).shape == (1, 14, 18, 512)
+
+
+def test_the_round_option_rounds_the_long_side_to_whole_patches(random_encoders, cpu):
+    from otas_logs.models.clip import ClipEncoder
+
+    rounded = ClipEncoder(
+        random_encoders.language.model,
+        cpu,
+        short_side_px=224,
+        normalization="imagenet",
+        model_id="x",
+        grid_rule="round",
+    )
+    assert rounded.input_size(480, 640) == (224, 304) and rounded.grid_size(480, 640) == (14, 19)
+    assert rounded.input_size(720, 1280) == (224, 400) and rounded.grid_size(720, 1280) == (14, 25)
+    assert rounded.grid_size(640, 480) == (19, 14)
 
 
 def test_clip_normalization_option_selects_the_input_statistics(random_encoders, cpu):
     from otas_logs.models.clip import ClipEncoder
 
-    clip = random_encoders.language
-    imagenet = ClipEncoder(clip.model, cpu, short_side_px=224, normalization="imagenet", model_id="x")
+    model = random_encoders.language.model
+    assert random_encoders.language.normalization == "imagenet"  # the reference's, in every paper preset
+    encoders = {
+        name: ClipEncoder(model, cpu, short_side_px=224, normalization=name, model_id="x")
+        for name in ("clip", "imagenet")
+    }
     images = torch.rand(1, 3, 224, 224)
-    for encoder, (mean, std) in ((clip, (CLIP_MEAN, CLIP_STD)), (imagenet, (IMAGENET_MEAN, IMAGENET_STD))):
+    for name, (mean, std) in (("clip", (CLIP_MEAN, CLIP_STD)), ("imagenet", (IMAGENET_MEAN, IMAGENET_STD))):
         by_hand = (images - torch.tensor(mean).view(1, 3, 1, 1)) / torch.tensor(std).view(1, 3, 1, 1)
         with torch.inference_mode():
-            expected = encoder.forward_dense(by_hand)
-        assert torch.allclose(encoder.encode_dense(images), expected, atol=1e-5)
-    assert not torch.allclose(clip.encode_dense(images), imagenet.encode_dense(images))
+            expected = encoders[name].forward_dense(by_hand)
+        assert torch.allclose(encoders[name].encode_dense(images), expected, atol=1e-5)
+    clip_stats, imagenet_stats = (encoders[n].encode_dense(images) for n in ("clip", "imagenet"))
+    assert not torch.allclose(clip_stats, imagenet_stats)
 
 
 def test_text_embeddings_are_normalised_and_cached_by_prompt(random_encoders):

@@ -1,14 +1,12 @@
-"""SAM 2.1 refinement: our batched mask-prompt decoding equals SAM2ImagePredictor's own, per mask."""
+"""SAM 2.1 refinement: our batched mask-prompt decoding equals SAM2ImagePredictor's own, per prompt."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
-
-def _prompt_logits(masks, size, logit):
-    prompt = torch.nn.functional.interpolate(masks[:, None].float(), size=(size, size), mode="bilinear")
-    return torch.where(prompt > 0.5, logit, -logit)
+from otas_logs.stages.refine import prompt_logits
 
 
 def test_refine_matches_the_sam2_predictor_best_of_three(sam_tiny):
@@ -17,33 +15,45 @@ def test_refine_matches_the_sam2_predictor_best_of_three(sam_tiny):
     torch.manual_seed(5)
     images = torch.rand(2, 3, 96, 128)
     embedding = sam_tiny.embed(images)
-    masks = torch.zeros(2, 96, 128, dtype=torch.bool)
-    masks[0, 50:] = True
-    masks[1, :, :40] = True
+    scores = torch.rand(3, 16, 16)  # continuous d x d maps, as the paper prompts
+    logits = prompt_logits(scores, sam_tiny.prompt_size, "continuous")
+    assert sam_tiny.prompt_size == 256 and logits.shape == (3, 256, 256)
     predictor = SAM2ImagePredictor(sam_tiny.model)
     predictor._features = {"image_embed": embedding.image_embed, "high_res_feats": list(embedding.high_res)}
     predictor._orig_hw = [(96, 128)] * 2
     predictor._is_image_set = predictor._is_batch = True
     for frame in range(2):
-        ours = sam_tiny.refine(embedding, frame, masks)
-        for m in range(2):
-            logits = _prompt_logits(masks[m : m + 1], sam_tiny.mask_size, sam_tiny.mask_logit)
+        ours = sam_tiny.refine(embedding, frame, logits)
+        for m in range(3):
             with torch.inference_mode():
                 theirs, iou, _ = predictor._predict(
-                    None, None, mask_input=logits, multimask_output=True, img_idx=frame
+                    None, None, mask_input=logits[m : m + 1, None], multimask_output=True, img_idx=frame
                 )
             best = theirs[0, int(iou[0].argmax())]
             np.testing.assert_array_equal(ours[m].numpy(), best.numpy())
 
 
-def test_refine_keeps_empty_masks_empty_and_checks_shapes(sam_tiny):
-    import pytest
+def test_the_embedding_uses_sams_own_image_transform(sam_tiny):
+    """SAM2ImagePredictor.set_image: ToTensor, Resize((1024, 1024)) on the float tensor, ImageNet."""
+    from sam2.utils.transforms import SAM2Transforms
 
+    rng = np.random.default_rng(1)
+    rgb = rng.integers(0, 256, size=(96, 128, 3), dtype=np.uint8)
+    theirs = SAM2Transforms(1024, 0.0)(rgb)[None]
+    with torch.inference_mode():
+        expected = sam_tiny.model.forward_image(theirs)["vision_features"]
+    images = torch.from_numpy(rgb).permute(2, 0, 1)[None].float() / 255
+    ours = sam_tiny.embed(images).image_embed
+    if sam_tiny.model.directly_add_no_mem_embed:
+        expected = expected + sam_tiny.model.no_mem_embed.reshape(1, -1, 1, 1)
+    torch.testing.assert_close(ours, expected, atol=1e-5, rtol=1e-5)
+
+
+def test_refine_takes_no_prompts_and_checks_shapes(sam_tiny):
     from otas_logs.errors import ShapeError
 
     images = torch.rand(1, 3, 64, 80)
     embedding = sam_tiny.embed(images)
-    empty = torch.zeros(2, 64, 80, dtype=torch.bool)
-    assert not sam_tiny.refine(embedding, 0, empty).any()
+    assert sam_tiny.refine(embedding, 0, torch.zeros(0, 256, 256)).shape == (0, 64, 80)
     with pytest.raises(ShapeError):
-        sam_tiny.refine(embedding, 0, torch.zeros(1, 32, 32, dtype=torch.bool))
+        sam_tiny.refine(embedding, 0, torch.zeros(1, 32, 32))

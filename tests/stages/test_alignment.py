@@ -8,7 +8,7 @@ import torch
 
 from otas_logs.config.preset import AlignmentConfig
 from otas_logs.errors import ShapeError
-from otas_logs.stages.alignment import align_tokens, to_grid
+from otas_logs.stages.alignment import align_tokens, clip_to_grid, floor_lookup, to_grid
 from otas_logs.stages.refine import upsample_scores
 
 
@@ -19,6 +19,22 @@ def test_nearest_resampling_takes_the_cell_under_each_output_cells_centre():
     rows = np.floor((np.arange(d) + 0.5) * h / d).astype(int)
     cols = np.floor((np.arange(d) + 0.5) * w / d).astype(int)
     np.testing.assert_array_equal(out.numpy(), rows[:, None] * w + cols[None, :])
+
+
+def test_the_reference_lookup_reads_clip_cell_floor_of_i_h_over_d():
+    """1280x720: CLIP's 14 x 24 grid to d = 16 (src/model.py: floor(i * h / d), clamped)."""
+    assert floor_lookup(24, 16).tolist() == [0, 1, 3, 4, 6, 7, 9, 10, 12, 13, 15, 16, 18, 19, 21, 22]
+    assert floor_lookup(14, 16).tolist() == [0, 0, 1, 2, 3, 4, 5, 6, 7, 7, 8, 9, 10, 11, 12, 13]
+    assert floor_lookup(18, 32).tolist() == [(i * 18) // 32 for i in range(32)]
+    assert floor_lookup(64, 64).tolist() == list(range(64))  # RELLIS: CLIP at its native 64 x 64
+    h, w = 14, 24
+    index = torch.arange(h * w, dtype=torch.float32).reshape(1, h, w, 1)
+    out = clip_to_grid(index, 16, "floor")[0, ..., 0].long()
+    rows, cols = floor_lookup(h, 16).numpy(), floor_lookup(w, 16).numpy()
+    np.testing.assert_array_equal(out.numpy(), rows[:, None] * w + cols[None, :])
+    assert torch.equal(clip_to_grid(index, 16, "nearest-exact"), to_grid(index, 16, "nearest-exact"))
+    with pytest.raises(ValueError, match="CLIP lookup"):
+        clip_to_grid(index, 16, "bilinear")
 
 
 def test_bilinear_grid_and_upsampling_put_cell_centres_on_pixel_centres():

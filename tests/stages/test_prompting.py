@@ -18,7 +18,7 @@ from otas_logs.stages.prompting import (
     normalise_scores,
     topic_safe,
 )
-from otas_logs.stages.refine import refine_labels, upsample_scores
+from otas_logs.stages.refine import upsample_scores
 
 
 class TableText:
@@ -68,7 +68,10 @@ def test_minmax_normalisation_and_its_range_floor():
     out = normalise_scores(s, "minmax", 0.05)
     assert torch.allclose(out, torch.tensor([[[[0.0, 1.0], [0.5, 0.0]]]]))
     flat = torch.tensor([[[[0.30, 0.31], [0.30, 0.30]]]])  # range 0.01 < floor: nothing reaches 0.5
-    assert float(normalise_scores(flat, "minmax", 0.05).max()) == pytest.approx(0.2)
+    assert float(normalise_scores(flat, "minmax", 0.05).max()) == pytest.approx(0.2, abs=1e-6)
+    # the reference's denominator: max(max - min, 0.05) + 1e-8
+    exact = torch.tensor([[[[0.0, 0.05]]]], dtype=torch.float64)
+    assert float(normalise_scores(exact, "minmax", 0.05).max()) == 0.05 / (0.05 + 1e-8)
     assert torch.equal(normalise_scores(s, "absolute"), s)
     with pytest.raises(ValueError):
         normalise_scores(s, "zscore")
@@ -143,23 +146,3 @@ def test_image_labels_are_upsampled_with_cell_centres_on_pixel_centres():
     labels = assign_classes(upsample_scores(grid, 8, 12), (0.5,))
     assert labels.shape == (1, 8, 12)
     assert labels[0, :4].eq(0).all() and labels[0, 4:].eq(1).all()  # symmetric split, no half-cell shift
-
-
-class ShrinkRefiner:
-    model_id = "test/shrink"
-
-    def embed(self, images):
-        return images.shape
-
-    def refine(self, embedding, frame, masks):
-        out = masks.clone()
-        out[:, :, :2] = False  # drops the two leftmost columns
-        return out
-
-
-def test_refine_labels_resolves_overlaps_by_score():
-    labels = torch.tensor([[[1, 1, 2, 2], [1, 1, 2, 0]]], dtype=torch.uint8)
-    scores = torch.rand(1, 2, 2, 4)
-    out = refine_labels(labels, scores, ShrinkRefiner(), embedding=None)
-    assert out[0, :, :2].eq(0).all()
-    assert out[0, :, 2:].tolist() == [[2, 2], [2, 0]]

@@ -1,4 +1,4 @@
-"""PCA and k-means against numpy references on separable synthetic data; determinism; empty clusters."""
+"""PCA against numpy; k-means against known optima and scikit-learn; determinism; empty clusters."""
 
 from __future__ import annotations
 
@@ -48,32 +48,100 @@ def test_pca_is_batched_sign_fixed_and_normalised():
     assert torch.allclose(flipped.abs(), batch[0:1].abs(), atol=1e-4)
 
 
-def _numpy_lloyd(x, centres, iterations=100):
-    for _ in range(iterations):
-        labels = ((x[:, None] - centres[None]) ** 2).sum(-1).argmin(1)
-        updated = np.stack(
-            [x[labels == j].mean(0) if (labels == j).any() else centres[j] for j in range(len(centres))]
-        )
-        if np.allclose(updated, centres):
-            break
-        centres = updated
-    return ((x[:, None] - centres[None]) ** 2).sum(-1).argmin(1), centres
-
-
 def _same_partition(a, b):
     pairs = set(zip(a.tolist(), b.tolist(), strict=True))
     return len(pairs) == len(set(a.tolist())) == len(set(b.tolist()))
 
 
-def test_kmeans_agrees_with_a_numpy_lloyd_reference_and_recovers_the_blobs():
+def test_kmeans_finds_the_known_optimum_with_scikit_learns_draws():
+    """Four points on a line, k = 2: the optimum is {0, 1}, {10, 11} with centres 0.5 and 10.5.
+    RandomState(0)'s first uniform is 0.5488..., so the first centre is point floor(0.5488 * 4) = 2
+    and its cluster gets label 0, as in scikit-learn."""
+    assert np.random.RandomState(0).random_sample() == pytest.approx(0.5488135039273248)
+    x = torch.tensor([[[0.0], [1.0], [10.0], [11.0]]])
+    labels, centres = kmeans(x, 2)
+    assert labels.tolist() == [[1, 1, 0, 0]]
+    assert centres[0, :, 0].tolist() == pytest.approx([10.5, 0.5])
+
+
+def test_kmeans_recovers_blobs_and_their_means():
     x, truth = _blobs(3)
-    xt = torch.from_numpy(x)[None]
-    labels, centres = kmeans(xt, 4, iterations=100, seed=5)
-    init = kmeans_plus_plus(xt, 4, 5)[0].numpy()
-    ref_labels, ref_centres = _numpy_lloyd(x.astype(np.float64), init.astype(np.float64))
-    np.testing.assert_array_equal(labels[0].numpy(), ref_labels)
-    np.testing.assert_allclose(centres[0].numpy(), ref_centres, atol=1e-4)
+    labels, centres = kmeans(torch.from_numpy(x)[None], 4)
     assert _same_partition(labels[0].numpy(), truth)
+    means = np.stack([x[labels[0].numpy() == j].mean(0) for j in range(4)])
+    np.testing.assert_allclose(centres[0].numpy(), means, atol=1e-5)
+
+
+def test_kmeans_plus_plus_is_greedy_over_scikit_learns_trials():
+    from otas_logs.stages.kmeans import local_trials
+
+    assert [local_trials(k) for k in (2, 4, 12, 24, 30)] == [2, 3, 4, 5, 5]  # 2 + int(ln k)
+    x, _ = _blobs(6, centres=5)
+    init = kmeans_plus_plus(torch.from_numpy(x)[None], 5, seed=0)[0].numpy()
+    # every centre is a data point, one per blob (D^2 sampling with greedy trials spreads them)
+    rows = [int(np.argmin(((x - c) ** 2).sum(1))) for c in init]
+    np.testing.assert_allclose(x[rows], init, atol=1e-6)
+    assert len({int(r) for r in _blobs(6, centres=5)[1][rows]}) == 5
+
+
+def _reduced_tokens(seed, n, dim):
+    """Rows like stage 3's output: PCA-reduced, L2-normalised random tokens."""
+    tokens = torch.from_numpy(np.random.default_rng(seed).normal(size=(1, n, 64)).astype(np.float32))
+    return pca_reduce(tokens, dim)[0].numpy()
+
+
+@pytest.mark.parametrize(
+    ("seed", "n", "dim", "k"), [(0, 256, 12, 24), (1, 1024, 4, 4), (2, 256, 4, 4), (3, 1024, 12, 24)]
+)
+def test_kmeans_labels_equal_scikit_learns(seed, n, dim, k):
+    """The reference's KMeans(n_clusters=k, random_state=0), label for label."""
+    sklearn = pytest.importorskip("sklearn.cluster")
+    x = _reduced_tokens(seed, n, dim)
+    expected = sklearn.KMeans(n_clusters=k, random_state=0, n_init=1).fit(x)
+    labels, centres = kmeans(torch.from_numpy(x)[None], k)
+    np.testing.assert_array_equal(labels[0].numpy(), expected.labels_)
+    np.testing.assert_allclose(centres[0].numpy(), expected.cluster_centers_, atol=1e-5)
+
+
+def test_the_sklearn_backend_calls_scikit_learn_itself():
+    pytest.importorskip("sklearn")
+    from otas_logs.config.preset import AlignmentConfig
+    from otas_logs.stages.kmeans import cluster
+
+    x = torch.from_numpy(np.stack([_reduced_tokens(4, 256, 12), _reduced_tokens(5, 256, 12)]))
+    config = AlignmentConfig(grid_size=16, clusters=24, pca_components=12, kmeans="sklearn")
+    by_sklearn = cluster(x, config)
+    assert by_sklearn.shape == (2, 256) and by_sklearn.dtype == torch.int64
+    assert torch.equal(by_sklearn, cluster(x, AlignmentConfig(grid_size=16, clusters=24, pca_components=12)))
+
+
+def test_a_missing_scikit_learn_is_explained(monkeypatch):
+    import builtins
+
+    from otas_logs.errors import PipelineConfigError
+    from otas_logs.stages.kmeans import kmeans_sklearn
+
+    real = builtins.__import__
+
+    def no_sklearn(name, *args, **kwargs):
+        if name.startswith("sklearn"):
+            raise ImportError("no sklearn")
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_sklearn)
+    with pytest.raises(PipelineConfigError, match=r"pip install 'otas-logs\[sklearn\]'"):
+        kmeans_sklearn(torch.zeros(1, 4, 2), 2)
+
+
+def test_an_empty_cluster_takes_the_point_farthest_from_its_centre():
+    """scikit-learn's relocation: cluster 1 is empty, point 10 is the farthest from its centre (3.25):
+    it becomes cluster 1's centre and leaves cluster 0, whose centre is then mean(0, 1, 2) = 1."""
+    from otas_logs.stages.kmeans import _update
+
+    x = torch.tensor([[[0.0], [1.0], [2.0], [10.0]]])
+    labels = torch.zeros(1, 4, dtype=torch.long)
+    centres = torch.tensor([[[3.25], [100.0]]])
+    assert _update(x, labels, centres, 2)[0, :, 0].tolist() == [1.0, 10.0]
 
 
 def test_kmeans_is_deterministic_for_a_seed_and_batched():
@@ -84,15 +152,16 @@ def test_kmeans_is_deterministic_for_a_seed_and_batched():
     assert a.shape == (2, 160) and int(a.max()) < 6
     alone, _ = kmeans(x[1:], 6, seed=1)
     assert torch.equal(alone[0], a[1])  # a frame's clusters do not depend on its batch
+    assert not torch.equal(kmeans(x, 6, seed=2)[0], a)
 
 
-def test_kmeans_with_fewer_distinct_points_than_clusters_leaves_clusters_empty():
+def test_kmeans_with_fewer_distinct_points_than_clusters():
+    """Nothing to relocate (every point sits on its centre): the spare clusters stay empty."""
     x = torch.tensor([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]).repeat(10, 1)[None]  # 3 distinct points, k = 5
     labels, centres = kmeans(x, 5, seed=0)
     assert torch.isfinite(centres).all()
     assert len(set(labels[0].tolist())) == 3
-    # identical points always share a label
-    assert torch.equal(labels[0, :3].repeat(10), labels[0])
+    assert torch.equal(labels[0, :3].repeat(10), labels[0])  # identical points share a label
     values = torch.randn(1, 30, 8)
     pooled, present = pool_by_label(values, labels, 5)
     assert int(present.sum()) == 3

@@ -69,11 +69,11 @@ def test_scatter_mean_matches_brute_force_groups():
     np.testing.assert_allclose(means.numpy(), [expected_means[k] for k in unique.tolist()], atol=1e-6)
 
 
-def _grid(points, features, colors, windows):
+def _grid(points, features, colors, windows, position="centre"):
     grid = VoxelGrid(1.0, features.shape[1])
     for chunk in np.array_split(np.arange(len(points)), windows):
         grid.add(points[chunk], features[chunk], colors[chunk])
-    return grid.finish()
+    return grid.finish(position)
 
 
 def test_windowed_grid_equals_one_add_and_brute_force():
@@ -83,7 +83,7 @@ def test_windowed_grid_equals_one_add_and_brute_force():
     assert torch.equal(single.counts, windowed.counts)
     assert torch.equal(single.colors_rgb, windowed.colors_rgb)
     torch.testing.assert_close(single.features, windowed.features)
-    assert torch.equal(single.centers_m, windowed.centers_m)
+    assert torch.equal(single.points_m, windowed.points_m)
 
     keys = pack_voxel_keys(points, 1.0)
     mean_features, counts = _brute_groups(keys, features)
@@ -97,8 +97,11 @@ def test_windowed_grid_equals_one_add_and_brute_force():
     np.testing.assert_array_equal(windowed.colors_rgb.numpy(), np.round([mean_colors[k] for k in order]))
     assert windowed.colors_rgb.dtype == torch.uint8
     centres = (unpack_voxel_keys(windowed.keys).double() + 0.5) * 1.0
-    torch.testing.assert_close(windowed.centers_m, centres.float())
+    torch.testing.assert_close(windowed.points_m, centres.float())
     assert centres.min() == -0.5 and centres.max() == 0.5
+    centroids = _grid(points, features, colors, 7, "centroid")
+    mean_points, _ = _brute_groups(keys, points.double())
+    np.testing.assert_allclose(centroids.points_m.numpy(), [mean_points[k] for k in order], atol=1e-6)
 
 
 def test_grid_skips_empty_windows_and_finishes_empty():
@@ -108,8 +111,8 @@ def test_grid_skips_empty_windows_and_finishes_empty():
     grid.add(
         torch.tensor([[0.1, -0.1, 0.3]]), torch.tensor([[3.0, 0.0, 4.0, 0.0]]), torch.tensor([[1.0, 2, 3]])
     )
-    voxels = grid.finish()
-    assert voxels.centers_m.tolist() == [[0.125, -0.125, 0.375]]
+    voxels = grid.finish("centre")
+    assert voxels.points_m.tolist() == [[0.125, -0.125, 0.375]]
     torch.testing.assert_close(voxels.features, torch.tensor([[0.6, 0.0, 0.8, 0.0]]))
 
 
@@ -132,3 +135,36 @@ def test_grid_rejects_features_of_the_wrong_width():
     grid = VoxelGrid(0.5, 4)
     with pytest.raises(ShapeError):
         grid.add(torch.zeros(5, 3), torch.zeros(5, 3), torch.zeros(5, 3))
+
+
+def test_the_reference_grid_starts_at_the_first_windows_minimum_corner():
+    """Open3D's voxel_down_sample_and_trace(v, min_bound, ...): voxel floor((p - min_bound) / v),
+    each voxel's point the centroid of its members."""
+    points = torch.tensor([[0.3, 1.2, -0.4], [0.5, 1.3, -0.3], [1.1, 1.2, -0.4], [0.3, 2.0, 0.5]])
+    features = torch.eye(4)
+    grid = VoxelGrid(0.5, 4, origin="min_bound")
+    grid.add(points, features, torch.zeros(4, 3))
+    assert grid.origin_m == pytest.approx((0.3, 1.2, -0.4))
+    grid.add(torch.tensor([[0.0, 1.0, -1.0]]), torch.eye(4)[:1], torch.zeros(1, 3))  # a later window
+    voxels = grid.finish("centroid")
+    # (0.3, 1.2, -0.4) and (0.5, 1.3, -0.3) share voxel (0, 0, 0); (1.1, ...) is (1, 0, 0);
+    # (0.3, 2.0, 0.5) is (0, 1, 1); the later point lands below the corner, at (-1, -1, -2)
+    assert sorted(map(tuple, voxels.indices.tolist())) == [(-1, -1, -2), (0, 0, 0), (0, 1, 1), (1, 0, 0)]
+    first = voxels.indices.tolist().index([0, 0, 0])
+    assert voxels.points_m[first].tolist() == pytest.approx([0.4, 1.25, -0.35])
+    assert int(voxels.counts[first]) == 2
+    centres = grid.finish("centre")
+    assert centres.points_m[first].tolist() == pytest.approx([0.55, 1.45, -0.15])  # corner + 0.25 m
+    world = VoxelGrid(0.5, 4)
+    world.add(points, features, torch.zeros(4, 3))
+    assert world.finish().origin_m == (0.0, 0.0, 0.0)
+    assert sorted(map(tuple, world.finish().indices.tolist())) == [
+        (0, 2, -1),
+        (0, 4, 1),
+        (1, 2, -1),
+        (2, 2, -1),
+    ]
+    with pytest.raises(ValueError, match="origin"):
+        VoxelGrid(0.5, 4, origin="centre")
+    with pytest.raises(ValueError, match="position"):
+        world.finish("middle")

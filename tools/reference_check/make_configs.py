@@ -1,0 +1,30 @@
+"""Reference config files (OTAS_CONFIG_PATH) for the compared presets: the weights made by
+make_weights.py, fp32 (no autocast), no compilation, no spatial (no Open3D), CPU."""
+import json
+import sys
+from pathlib import Path
+
+src, weights = Path(sys.argv[1]), Path(sys.argv[2]).resolve()
+for preset, refine, extra in (("small", False, {}), ("small", True, {}), ("large", False, {})):
+    config = json.loads((src / "model_config" / f"OTAS_{preset}.json").read_text())
+    config.update(extra)
+    config.update(
+        {
+            "dinov2_model_path": str(weights / "dinov2_vits14_reg4_pretrain.pth"),
+            "clip_model_path": str(weights / "ViT-B-16.pt"),
+            "sam2_model_path": str(weights / "sam2.1_hiera_tiny.pt"),
+            "sam2_model_config": "configs/sam2.1/sam2.1_hiera_t.yaml",
+            "n_clusters": 24 if preset == "small" else 4,  # 6aec2d4's small JSON had 12 / 24
+            "n_components": 12 if preset == "small" else 4,
+            "enable_spatial": False,
+            "enable_amp_autocast": False,
+            "enable_model_compilation": False,
+            "enable_mask_refinement": refine,
+            "dinov2_device": "cpu",
+            "clip_device": "cpu",
+            "sam2_device": "cpu",
+        }
+    )
+    name = f"cfg_{preset}_{'refine' if refine else 'norefine'}.json"
+    Path(name).write_text(json.dumps(config, indent=1))
+    print(name)

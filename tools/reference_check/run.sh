@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Compare otas-logs with the reference OTAS code, array by array (see README.md here).
+# Usage: tools/reference_check/run.sh REFERENCE_CHECKOUT WORK_DIR   (run from the project root)
+set -euo pipefail
+ref=$(realpath "$1"); work=$(realpath -m "$2"); here=$(realpath "$(dirname "$0")")
+project=$(pwd); otas="$project/.venv/bin"
+mkdir -p "$work"; cd "$work"
+if [ ! -x env/bin/python ]; then  # the scratch environment: the reference's dependencies, not ours
+    python3 -m venv env
+    env/bin/pip install -q "torch==2.14.1" "torchvision==0.29.1" "setuptools<70" wheel
+    SAM2_BUILD_CUDA=0 env/bin/pip install -q --no-build-isolation "sam2>=1.1"
+    env/bin/pip install -q "scikit-learn==1.5.2" ftfy regex tqdm pillow opencv-python-headless
+fi
+for commit in HEAD 6aec2d4; do
+    rm -rf "src_$commit"; mkdir "src_$commit"
+    git -C "$ref" archive "$commit" src | tar -x -C "src_$commit"
+done
+"$otas/python" "$here/make_weights.py" weights
+for size in 1280x720 640x480 512x512; do
+    "$otas/otas-logs" sample "logs/drive_$size.mcap" --frames 3 --size "$size" --overwrite > /dev/null
+done
+"$otas/python" "$here/export_frames.py"
+env/bin/python "$here/make_configs.py" src_HEAD/src weights
+run_ref() { PYTHONPATH="$work/$1" env/bin/python "$here/run_ref.py" "$2" "$3" images/*.png > /dev/null; }
+run_ref src_HEAD/src cfg_small_norefine.json ref/small_norefine
+run_ref src_HEAD/src cfg_large_norefine.json ref/large_norefine
+run_ref src_HEAD/src cfg_small_refine.json ref/small_refine_head
+run_ref src_6aec2d4/src cfg_small_refine.json ref/small_refine_6aec2d4
+compare() { "$otas/python" "$here/compare.py" "$@" 2> /dev/null; }
+compare small norefine ref/small_norefine
+compare small norefine ref/small_norefine alignment.kmeans=sklearn
+compare large norefine ref/large_norefine
+compare small refine ref/small_refine_head refine.mask_prompt=binary_cells
+compare small refine ref/small_refine_6aec2d4
+for size in 1280x720 640x480 512x512; do
+    for mode in norefine refine; do
+        flags=(); [ "$mode" = norefine ] && flags=(--no-refine)
+        "$otas/otas-logs" annotate "logs/drive_$size.mcap" -o "out/drive_${size}_$mode.mcap" --weights weights \
+            --device cpu --preset small "${flags[@]}" --prompt "gravel road" --prompt "dirt path" \
+            --negative sky --negative grass --negative tree --overwrite > /dev/null 2>&1
+        refdir=ref/small_norefine; [ "$mode" = refine ] && refdir=ref/small_refine_6aec2d4
+        "$otas/python" "$here/compare_annotate.py" "out/drive_${size}_$mode.mcap" "$refdir" "drive_$size"
+    done
+done
