@@ -80,7 +80,7 @@ class ScoredBatch:
 
     def select(self, index: torch.Tensor) -> ScoredBatch:
         """The frames ``index`` names, in that order."""
-        return ScoredBatch(*(t[index] for t in dataclasses.astuple(self, tuple_factory=list)))
+        return ScoredBatch(*(getattr(self, f.name)[index] for f in dataclasses.fields(self)))
 
     def refined(self, images: torch.Tensor, refiner: MaskRefiner, config: RefineConfig) -> torch.Tensor:
         """(B, H, W) uint8 labels refined by SAM 2.1 on ``images`` (B, 3, H, W), the preset's prompt rule."""

@@ -117,6 +117,7 @@ def test_dataset_presets_carry_their_prompts_and_ranges():
     assert tartan.prompts.negative == ("sky", "stone", "object")
     assert tartan.spatial.max_depth_m == 150.0
     assert load_preset("spatial").spatial.voxel_size_m == 0.5
+    assert load_preset("spatial").spatial.max_depth_m == 100.0  # the reference's spatial_max_depth
 
 
 def _write(tmp_path, text):

@@ -15,6 +15,7 @@ from otas_logs.cli import main
 from tests.jobs._mcap import decoded, metadata
 
 RANDOM = ["--weights", "random", "--device", "cpu"]
+SPATIAL_MAX_DEPTH_M = 100.0  # the spatial preset's (tests/config checks the presets)
 GROUND = ("road", "grass", "water")
 
 
@@ -51,7 +52,7 @@ def _cells(frames, d, semantic):
             torch.from_numpy(f.intrinsics.k[None]),
             torch.from_numpy(f.world_from_camera[None]),
             d,
-            max_depth_m=150.0,
+            max_depth_m=SPATIAL_MAX_DEPTH_M,
         )
         index = cell_index(*f.rgb.shape[:2], d).numpy().reshape(-1)
         classes = semantic[f.stamp_ns].reshape(-1)
