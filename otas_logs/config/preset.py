@@ -10,13 +10,17 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import tomllib
 
 from otas_logs.config.strict import from_table
 from otas_logs.errors import InputNotFoundError, PipelineConfigError
+
+if TYPE_CHECKING:
+    from importlib.resources.abc import Traversable
 
 __all__ = [
     "LANGUAGE_ENCODERS",
@@ -153,13 +157,13 @@ class Preset:
         return dataclasses.asdict(self)
 
 
-def preset_dir() -> Path:
-    """The ``pipelines/`` folder of this checkout (the package is installed editable)."""
-    return Path(__file__).resolve().parents[2] / "pipelines"
+def preset_dir() -> Traversable:
+    """The preset files: ``pipelines/`` of the checkout, shipped in the wheel as ``otas_logs.pipelines``."""
+    return resources.files("otas_logs.pipelines")
 
 
 def preset_names() -> list[str]:
-    return sorted(p.stem for p in preset_dir().glob("*.toml"))
+    return sorted(p.name.removesuffix(".toml") for p in preset_dir().iterdir() if p.name.endswith(".toml"))
 
 
 def load_preset(name_or_path: str, overrides: Sequence[str] = (), *, refine: bool = True) -> Preset:
@@ -221,7 +225,7 @@ def _deep_copy(table: Mapping[str, Any]) -> dict[str, Any]:
     return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in table.items()}
 
 
-def _preset_path(name_or_path: str) -> Path:
+def _preset_path(name_or_path: str) -> Path | Traversable:
     path = Path(name_or_path)
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():

@@ -115,9 +115,6 @@ def _clip(preset: Preset, weights: WeightsSource, runtime: Runtime) -> ClipEncod
 
 
 def software_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version  # noqa: PLC0415
+    import otas_logs  # noqa: PLC0415
 
-    try:
-        return version("otas-logs")
-    except PackageNotFoundError:
-        return "unknown"
+    return otas_logs.__version__

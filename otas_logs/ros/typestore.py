@@ -3,18 +3,35 @@
 from __future__ import annotations
 
 from functools import lru_cache
-from pathlib import Path
+from importlib import resources
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from importlib.resources.abc import Traversable
+
     from rosbags.typesys.store import Typestore
 
-__all__ = ["normalize_type_name", "ros2_typestore", "schemas_dir"]
+__all__ = ["message_definitions", "normalize_type_name", "ros2_typestore", "schemas_dir"]
 
 
-def schemas_dir() -> Path:
-    """The ``schemas/`` folder of this checkout: the message definitions otas-logs writes."""
-    return Path(__file__).resolve().parents[2] / "schemas"
+def schemas_dir() -> Traversable:
+    """The message definitions otas-logs writes: ``schemas/`` of the checkout, shipped in the wheel
+    as ``otas_logs.schemas``."""
+    return resources.files("otas_logs.schemas")
+
+
+def message_definitions() -> dict[str, str]:
+    """``{"pkg/msg/Type": text}`` of every ``<pkg>/msg/<Type>.msg`` in :func:`schemas_dir`."""
+    found = {}
+    for package in schemas_dir().iterdir():
+        folder = package / "msg"
+        if package.is_dir() and folder.is_dir():
+            for path in folder.iterdir():
+                if path.name.endswith(".msg"):
+                    found[f"{package.name}/msg/{path.name.removesuffix('.msg')}"] = path.read_text(
+                        encoding="utf-8"
+                    )
+    return dict(sorted(found.items()))
 
 
 @lru_cache(maxsize=1)
@@ -24,9 +41,8 @@ def ros2_typestore() -> Typestore:
 
     store = get_typestore(Stores.ROS2_HUMBLE)
     types: dict = {}
-    for path in sorted(schemas_dir().glob("*/msg/*.msg")):
-        name = f"{path.parent.parent.name}/msg/{path.stem}"
-        types.update(get_types_from_msg(path.read_text(encoding="utf-8"), name))
+    for name, text in message_definitions().items():
+        types.update(get_types_from_msg(text, name))
     store.register(types)
     return store
 
