@@ -69,9 +69,9 @@ def eval_command(
     for name in names:
         setup = model_setup({**params, "preset": name}, window_override(window) if three_d else ())
         if three_d:
-            prompts = prompt_set(setup, (), (), classes_path)
-            if prompts is None:
-                raise UsageError("--format log needs --classes FILE naming the classes to score")
+            prompts = prompt_set(setup, (), (), classes_path) or datasets.log_classes(
+                dataset, setup.preset.prompts
+            )
             encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
             runs.append(
                 evaluate_map(
@@ -89,7 +89,8 @@ def eval_command(
         elif fmt == "rellis":
             protocol = datasets.rellis_protocol(dataset, split, setup.preset.prompts)
         else:
-            protocol = datasets.log_protocol(dataset, prompt_set(setup, (), (), classes_path), gt_topic)
+            prompts = prompt_set(setup, (), (), classes_path)
+            protocol = datasets.log_protocol(dataset, prompts, gt_topic, setup.preset.prompts)
         encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
         run = evaluate(
             protocol,

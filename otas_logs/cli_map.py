@@ -108,9 +108,10 @@ def query(
 
     if not map_path.exists():
         raise UsageError(f"{map_path}: map not found")
-    stored = map_provenance(map_path).get("preset_config")
+    provenance = map_provenance(map_path)
+    stored = provenance.get("preset_config")
     default = (f"{map_path} (its preset)", stored) if isinstance(stored, dict) else None
-    setup = model_setup(params, default_preset=default)
+    setup = model_setup(params, default_preset=default, made_with=(map_path, provenance))
     prompts = prompt_set(setup, positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to query: give --prompt TEXT or --classes FILE")

@@ -220,9 +220,11 @@ def prompt(
 
     if not annotated.exists():
         raise UsageError(f"{annotated}: log not found")
-    stored = read_provenance(annotated).get("preset_config")
+    provenance = read_provenance(annotated)
+    stored = provenance.get("preset_config")
     default = (f"{annotated} (its preset)", stored) if isinstance(stored, dict) else None
-    setup = model_setup(params, default_preset=default)  # the annotating preset unless --preset
+    # the annotating preset and weights unless --preset / --weights
+    setup = model_setup(params, default_preset=default, made_with=(annotated, provenance))
     prompts = prompt_set(setup, positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to prompt for: give --prompt TEXT or --classes FILE")
@@ -266,9 +268,10 @@ def bench_prompt(
     from otas_logs.jobs.reprompt import read_provenance  # noqa: PLC0415
     from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
 
-    stored = read_provenance(annotated).get("preset_config")
+    provenance = read_provenance(annotated)
+    stored = provenance.get("preset_config")
     default = (f"{annotated} (its preset)", stored) if isinstance(stored, dict) else None
-    setup = model_setup(params, default_preset=default)
+    setup = model_setup(params, default_preset=default, made_with=(annotated, provenance))
     prompts = prompt_set(setup, positive, negative, None)
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
     result = run_prompt_bench(

@@ -5,9 +5,10 @@ Only click is imported at start-up; each helper imports the library when a comma
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -106,10 +107,9 @@ def model_options(command: Callable[..., None]) -> Callable[..., None]:
         click.option(
             "--weights",
             "weights_text",
-            default="hub",
-            show_default=True,
-            help="hub (library caches), DIR (checkpoint files), random (seeded, checks only), "
-            "or auto (hub if cached or reachable, else random).",
+            help="hub (library caches; the default), DIR (checkpoint files), random (seeded, checks "
+            "only), or auto (hub if cached or reachable, else random). prompt and query: the weights "
+            "that made the input, unless given.",
         ),
         click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda or cuda:N."),
     ]
@@ -132,7 +132,10 @@ def model_setup(
     extra_overrides: tuple[str, ...] = (),
     *,
     default_preset: tuple[str, dict] | None = None,  # (where from, table) used when --preset is absent
+    made_with: tuple[Path, Mapping[str, Any]] | None = None,  # an input and its provenance
 ) -> ModelSetup:
+    """The preset, weights and runtime of a model command; with ``made_with``, the weights that
+    made that input unless --weights is given (see :func:`otas_logs.models.weights.stored_weights`)."""
     from otas_logs.config.preset import load_preset, preset_from_table  # noqa: PLC0415
     from otas_logs.models.runtime import Runtime, resolve_device  # noqa: PLC0415
     from otas_logs.models.weights import parse_weights  # noqa: PLC0415
@@ -143,12 +146,19 @@ def model_setup(
         preset = preset_from_table(default_preset[1], overrides, source=default_preset[0], refine=refine)
     else:
         preset = load_preset(str(params["preset"] or "small"), overrides, refine=refine)
-    weights_source = parse_weights(str(params["weights_text"]))
+    from otas_logs.models.catalog import models_for  # noqa: PLC0415
+
+    e = preset.encoders
+    if params["weights_text"] is None and made_with is not None:
+        from otas_logs.models.weights import stored_weights  # noqa: PLC0415
+
+        text_and_refiner = models_for(e.vision, e.language, preset.refine.refiner)[1:]
+        weights_source = stored_weights(made_with[1], made_with[0], text_and_refiner)
+    else:
+        weights_source = parse_weights(str(params["weights_text"] or "hub"))
     if weights_source.kind == "auto":
-        from otas_logs.models.catalog import models_for  # noqa: PLC0415
         from otas_logs.models.weights import resolve_auto  # noqa: PLC0415
 
-        e = preset.encoders
         weights_source = resolve_auto(weights_source, models_for(e.vision, e.language, preset.refine.refiner))
     device_text = str(params["device"])
     if device_text == "auto":

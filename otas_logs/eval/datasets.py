@@ -9,7 +9,8 @@
   neighbour, and scored there; every ontology class prompted by its name, negative "thing",
   threshold 0.8; void is ignored; the traversability classes are reported.
 - ``log``: a log with a ground-truth semantic image topic (mono8 class ids) and the log's
-  ``semantic_classes`` metadata naming the ids; the classes come from ``--classes``.
+  ``semantic_classes`` metadata naming the ids; the classes come from ``--classes``, or else every
+  class the metadata names is prompted by its name.
 Ground truth is mapped to class indices 0..C-1 of the protocol, 255 where ignored.
 """
 
@@ -23,7 +24,7 @@ import numpy as np
 
 from otas_logs.config.preset import PromptConfig
 from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
-from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet
+from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet, topic_safe
 
 __all__ = [
     "RELLIS_INPUT_PX",
@@ -32,6 +33,7 @@ __all__ = [
     "Protocol",
     "ground_truth_by_stamp",
     "log_class_lookup",
+    "log_classes",
     "log_protocol",
     "orfd_protocol",
     "rellis_protocol",
@@ -187,11 +189,14 @@ def _rellis_pairs(root: Path, split: str) -> list[tuple[Path, Path]]:
     return pairs
 
 
-def log_protocol(path: Path, prompts: PromptSet | None, gt_topic: str) -> Protocol:
+def log_protocol(
+    path: Path, prompts: PromptSet | None, gt_topic: str, config: PromptConfig | None = None
+) -> Protocol:
+    """``prompts`` None: every class of the log's metadata (see :func:`log_classes`)."""
     from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
 
     if prompts is None:
-        raise UsageError("--format log needs --classes FILE naming the classes to score")
+        prompts = log_classes(path, config)
     truth = ground_truth_by_stamp(path, gt_topic, log_class_lookup(path, prompts))
 
     def samples() -> Iterator[EvalSample]:
@@ -207,15 +212,32 @@ def log_protocol(path: Path, prompts: PromptSet | None, gt_topic: str) -> Protoc
     return Protocol("log", names, prompts.class_names, prompts, samples())
 
 
-def log_class_lookup(path: Path, prompts: PromptSet) -> np.ndarray:
-    """(256,) ground-truth id -> class index of ``prompts`` (other ids: index C, a class no prompt
-    names), from the log's ``semantic_classes`` metadata."""
+def log_classes(path: Path, config: PromptConfig | None = None) -> PromptSet:
+    """Every class the log's ``semantic_classes`` metadata names, prompted by its name (multi-class,
+    the preset's threshold and normalisation), in id order."""
+    ids = _class_ids(path, _semantic_classes(path))
+    threshold = config.mode_threshold if config is not None else 0.5
+    names = sorted(ids, key=ids.__getitem__)
+    classes = tuple(
+        PromptClass(topic_safe(n), (n,), (), threshold, PALETTE[i % len(PALETTE)])
+        for i, n in enumerate(names)
+    )
+    return PromptSet(classes, multi_class=True, **_normalisation(config))
+
+
+def _semantic_classes(path: Path) -> dict[str, str]:
     from otas_logs.sources.raw_messages import mcap_extras  # noqa: PLC0415
 
     metadata = {m.name: dict(m.metadata) for m in mcap_extras(path)[0]}
     if "semantic_classes" not in metadata:
         raise InputLogError(f"{path}: no 'semantic_classes' metadata naming the ground-truth ids")
-    ids = _class_ids(path, metadata["semantic_classes"])
+    return metadata["semantic_classes"]
+
+
+def log_class_lookup(path: Path, prompts: PromptSet) -> np.ndarray:
+    """(256,) ground-truth id -> class index of ``prompts`` (other ids: index C, a class no prompt
+    names), from the log's ``semantic_classes`` metadata."""
+    ids = {topic_safe(name): i for name, i in _class_ids(path, _semantic_classes(path)).items()}
     missing = [c.name for c in prompts.classes if c.name not in ids]
     if missing:
         raise UsageError(f"{path}: classes {missing} are not in its semantic_classes {sorted(ids)}")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -10,7 +9,7 @@ from otas_logs.config.preset import Preset
 from otas_logs.models.catalog import CATALOG
 from otas_logs.models.protocols import DenseLanguageEncoder, MaskRefiner, TextEncoder, VisionEncoder
 from otas_logs.models.runtime import Runtime
-from otas_logs.models.weights import WeightsSource, warn_random_weights
+from otas_logs.models.weights import WeightsSource, file_sha256, warn_random_weights
 
 if TYPE_CHECKING:
     from otas_logs.models.clip import ClipEncoder
@@ -47,15 +46,7 @@ def _file_hashes(weights: WeightsSource, names: tuple[str, ...]) -> dict[str, st
     """SHA-256 of each checkpoint file used with ``--weights DIR`` (None for hub and random)."""
     if weights.kind != "dir" or weights.directory is None:
         return None
-    out = {}
-    for name in names:
-        path = weights.directory / CATALOG[name].local_file
-        digest = hashlib.sha256()
-        with open(path, "rb") as stream:
-            for block in iter(lambda s=stream: s.read(1 << 20), b""):
-                digest.update(block)
-        out[path.name] = digest.hexdigest()
-    return out
+    return {CATALOG[n].local_file: file_sha256(weights.directory / CATALOG[n].local_file) for n in names}
 
 
 def build_encoders(

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import contextlib
+import functools
+import hashlib
 import os
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import torch
 
@@ -19,6 +21,7 @@ __all__ = [
     "RANDOM_WEIGHTS_WARNING",
     "WeightsSource",
     "announce_hub_download",
+    "file_sha256",
     "from_hub",
     "hub_cached",
     "local_checkpoint",
@@ -26,10 +29,13 @@ __all__ = [
     "parse_weights",
     "resolve_auto",
     "seeded",
+    "stored_weights",
     "warn_random_weights",
 ]
 
 T = TypeVar("T")
+
+HUB_PROBE_S = 3.0  # how long to wait for the hub before saying it is unreachable
 
 RANDOM_WEIGHTS_WARNING = (
     "warning: --weights random: the models have seeded random weights; outputs check the pipeline "
@@ -61,7 +67,9 @@ def parse_weights(text: str, *, seed: int = 0) -> WeightsSource:
     return WeightsSource(kind="dir", directory=directory, seed=seed)
 
 
-def resolve_auto(source: WeightsSource, specs: list[ModelSpec], *, probe_s: float = 3.0) -> WeightsSource:
+def resolve_auto(
+    source: WeightsSource, specs: list[ModelSpec], *, probe_s: float = HUB_PROBE_S
+) -> WeightsSource:
     """``auto``: the hub when its caches hold every model or the hub answers; else random, loudly."""
     if source.kind != "auto":
         return source
@@ -74,16 +82,82 @@ def resolve_auto(source: WeightsSource, specs: list[ModelSpec], *, probe_s: floa
     return WeightsSource(kind="random", seed=source.seed)
 
 
-def _hub_reachable(timeout_s: float) -> bool:
+def _hub_reachable(timeout_s: float = HUB_PROBE_S) -> bool:
+    """Whether the hub endpoint (``HF_ENDPOINT``, default huggingface.co) accepts a connection.
+    ``HF_HUB_OFFLINE`` says no without asking."""
+    from urllib.parse import urlsplit  # noqa: PLC0415
+
+    from huggingface_hub import constants  # noqa: PLC0415
+
+    if constants.HF_HUB_OFFLINE or os.environ.get("HF_HUB_OFFLINE"):
+        return False
+    url = urlsplit(constants.ENDPOINT)
+    port = url.port or (443 if url.scheme == "https" else 80)
+    return _answers(url.hostname or "huggingface.co", port, timeout_s)
+
+
+@functools.lru_cache(maxsize=8)
+def _answers(host: str, port: int, timeout_s: float) -> bool:
+    """A TCP connection to host:port within the timeout (asked once per process and address)."""
     import socket  # noqa: PLC0415
 
-    if os.environ.get("HF_HUB_OFFLINE"):
-        return False
     try:
-        with socket.create_connection(("huggingface.co", 443), timeout=timeout_s):
+        with socket.create_connection((host, port), timeout=timeout_s):
             return True
     except OSError:
         return False
+
+
+@contextlib.contextmanager
+def _hub_offline() -> Iterator[None]:
+    """huggingface_hub in offline mode (its ``HF_HUB_OFFLINE``, read at call time): cached files
+    load without asking the hub whether they changed, so no request waits on a dead network."""
+    from huggingface_hub import constants  # noqa: PLC0415
+
+    previous = constants.HF_HUB_OFFLINE
+    constants.HF_HUB_OFFLINE = True
+    try:
+        yield
+    finally:
+        constants.HF_HUB_OFFLINE = previous
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def stored_weights(provenance: Mapping[str, Any], source: Path, specs: Sequence[ModelSpec]) -> WeightsSource:
+    """The weights an output was made with, from its provenance (or, without a record, that of the
+    output it was made from): seeded random weights, the hub, or the same checkpoint folder, whose
+    files of ``specs`` must still have the recorded SHA-256."""
+    record: Mapping[str, Any] = provenance
+    if "weights" not in record and isinstance(record.get("source_provenance"), dict):
+        record = record["source_provenance"]
+    text = str(record.get("weights", "hub"))
+    seed = record.get("weights_seed")
+    if text == "random":
+        return WeightsSource(kind="random", seed=int(seed) if isinstance(seed, int) else 0)
+    if not text.startswith("dir:"):
+        return WeightsSource(kind="hub")
+    directory = Path(text.removeprefix("dir:"))
+    if not directory.is_dir():
+        raise ModelLoadError(
+            f"{source}: was made with the checkpoints in {directory}, which is not there any more; "
+            "pass --weights DIR with the same files (or --weights hub)"
+        )
+    hashes = record.get("weights_files") if isinstance(record.get("weights_files"), dict) else {}
+    for spec in specs:
+        expected, path = hashes.get(spec.local_file), directory / spec.local_file
+        if expected is not None and path.is_file() and file_sha256(path) != expected:
+            raise ModelLoadError(
+                f"{source}: was made with {spec.local_file} of SHA-256 {expected[:12]}..., but "
+                f"{path} is another file; pass --weights with the checkpoints that made it"
+            )
+    return WeightsSource(kind="dir", directory=directory)
 
 
 def local_checkpoint(spec: ModelSpec, source: WeightsSource) -> Path:
@@ -117,7 +191,20 @@ def announce_hub_download(spec: ModelSpec) -> None:
 
 def from_hub(spec: ModelSpec, source: WeightsSource, create: Callable[[], T]) -> T:
     """Build a model from the hub with ``create``; any hub or network failure becomes the
-    missing-weights error that names the hub id and both remedies."""
+    missing-weights error that names the hub id and both remedies.
+
+    Cached weights load offline first (no network round trip); weights that are not cached are
+    downloaded only when the hub answers, else the error comes at once instead of after the
+    library's retries."""
+    if hub_cached(spec) is not None:
+        try:
+            with _hub_offline():
+                return create()
+        except Exception:  # an auxiliary file is not cached: try the hub below
+            pass
+    if not _hub_reachable():
+        detail = "not in the hub cache, and the hub is unreachable (offline, or HF_HUB_OFFLINE is set)"
+        raise missing_weights_error(spec, source, detail=detail)
     announce_hub_download(spec)
     try:
         return create()

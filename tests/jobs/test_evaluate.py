@@ -82,19 +82,21 @@ def test_the_cli_writes_the_report_and_json(sample_bag, tmp_path, capsys):
     assert "RANDOM WEIGHTS" in text and "| small | road |" in text and "| TP | FP | FN |" in text
     (run,) = json.loads(as_json.read_text())
     assert run["frames"] == 3 and run["classes"][0]["name"] == "road" and run["random_weights"] is True
+
+
+def test_without_classes_every_class_of_the_log_is_scored(sample_bag, sample_ros1_bag, tmp_path, capsys):
+    from otas_logs.sample.scene import SEMANTIC_CLASSES
+
+    as_json = tmp_path / "all.json"
+    base = ["eval", "--format", "log", "--weights", "random", "--device", "cpu", "--no-refine"]
+    assert main([*base[:1], str(sample_bag), *base[1:], "--max-frames", "1", "--json", str(as_json)]) == 0
+    (run,) = json.loads(as_json.read_text())
+    assert [m["name"] for m in run["classes"]] == [c.name for c in SEMANTIC_CLASSES]  # in id order
+    assert sum(m["tp"] + m["fn"] for m in run["classes"]) == 160 * 120  # every pixel has a named class
     capsys.readouterr()
-    bad = [
-        "eval",
-        str(sample_bag),
-        "--format",
-        "log",
-        "--weights",
-        "random",
-        "--device",
-        "cpu",
-        "--no-refine",
-    ]
-    assert main(bad) == 2 and "--classes" in capsys.readouterr().err
+    assert main([*base[:1], str(sample_ros1_bag), *base[1:]]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("error: ") and "semantic_classes" in err
 
 
 def test_compare_runs_presets_side_by_side(sample_bag, tmp_path):

@@ -396,3 +396,11 @@ def test_a_map_too_large_for_memory_stops_before_encoding_with_one_line(
     assert err.startswith("error: OTAS Spatial: clustering 12 keyframes jointly needs about")
     assert "--window N" in err and "--min-translation-m" in err
     assert not out.exists() and list(tmp_path.iterdir()) == []  # nothing left behind
+
+
+def test_query_takes_the_weights_that_made_the_map(mapped, tmp_path, capsys):
+    out, _ = mapped
+    assert (
+        main(["query", str(out), "--device", "cpu", "--prompt", "tree", "-o", str(tmp_path / "q.mcap")]) == 0
+    )
+    assert "seeded random weights" in capsys.readouterr().err  # the map's, not the hub's

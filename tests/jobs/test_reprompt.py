@@ -135,3 +135,48 @@ def test_an_incomplete_annotated_log_is_refused_with_one_line(annotated, tmp_pat
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert str(cut) in err and "no summary section" in err
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_prompt_takes_the_random_weights_the_log_was_annotated_with(annotated, tmp_path, capsys):
+    """No --weights: the input's (seeded random here), not the hub's."""
+    out, _ = annotated
+    new = tmp_path / "same_weights.mcap"
+    assert main(["prompt", str(out), "-o", str(new), "--device", "cpu", "--prompt", "puddle"]) == 0
+    assert "seeded random weights" in capsys.readouterr().err
+    provenance = metadata(new)["otas_provenance"]
+    assert provenance["weights"] == "random" and json.loads(provenance["random_weights"]) is True
+
+
+def test_prompt_takes_the_checkpoint_folder_that_made_the_log_and_checks_it(sample_bag, tmp_path, capsys):
+    import shutil
+
+    from tests.models._checkpoints import write_original_checkpoints
+
+    folder = write_original_checkpoints(tmp_path / "weights", seed=21)
+    annotated = tmp_path / "dir.otas.mcap"
+    common = ["--device", "cpu", "--no-refine", "--prompt", "road"]
+    annotate = [
+        "annotate",
+        str(sample_bag),
+        "-o",
+        str(annotated),
+        "--weights",
+        str(folder),
+        "--max-frames",
+        "2",
+    ]
+    assert main([*annotate, *common]) == 0
+    again = tmp_path / "again.mcap"
+    assert main(["prompt", str(annotated), "-o", str(again), *common]) == 0
+    first = {header_ns(m.header): bytes(m.data) for *_, m in decoded(annotated, ["/otas/road/mask"])}
+    second = {header_ns(m.header): bytes(m.data) for *_, m in decoded(again, ["/otas/road/mask"])}
+    assert first == second and metadata(again)["otas_provenance"]["weights"] == f"dir:{folder}"
+    capsys.readouterr()
+    write_original_checkpoints(tmp_path / "other", seed=22)
+    shutil.copy(tmp_path / "other" / "ViT-B-16.pt", folder / "ViT-B-16.pt")  # not the file that made it
+    assert main(["prompt", str(annotated), "-o", str(tmp_path / "x.mcap"), *common]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith(f"error: {annotated}: was made with ViT-B-16.pt of SHA-256") and "--weights" in err
+    shutil.rmtree(folder)
+    assert main(["prompt", str(annotated), "-o", str(tmp_path / "y.mcap"), *common]) == 1
+    assert "not there any more" in capsys.readouterr().err

@@ -3,33 +3,13 @@ random weights in the original key layout, load through --weights DIR and reprod
 
 from __future__ import annotations
 
-import warnings
-
 import pytest
 import torch
 
 from otas_logs.errors import ModelLoadError
 from otas_logs.models.catalog import CATALOG
 from otas_logs.models.weights import WeightsSource, seeded
-
-
-class _Holder(torch.nn.Module):
-    """A module tree that only carries tensors, to write a TorchScript archive with given keys."""
-
-
-def _torchscript_archive(state, path):
-    root = _Holder()
-    for key, value in state.items():
-        *parents, leaf = key.split(".")
-        node = root
-        for name in parents:
-            if not hasattr(node, name):
-                node.add_module(name, _Holder())
-            node = getattr(node, name)
-        node.register_buffer(leaf, value)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)
-        torch.jit.save(torch.jit.script(root), str(path))
+from tests.models._checkpoints import meta_dinov2_state, openai_clip_state, torchscript_archive
 
 
 def test_meta_dinov2_checkpoint_loads_and_matches(tmp_path, cpu):
@@ -40,14 +20,7 @@ def test_meta_dinov2_checkpoint_loads_and_matches(tmp_path, cpu):
     with seeded(11):
         original = timm.create_model("vit_small_patch14_reg4_dinov2", pretrained=False, num_classes=0)
         cls_pos = torch.randn(1, 1, 384) * 0.02
-    state = {k: v.clone() for k, v in original.state_dict().items()}
-    # Meta's layout: pos_embed carries a cls entry, registers are "register_tokens", plus mask_token.
-    meta = {k: v for k, v in state.items() if k not in ("cls_token", "reg_token", "pos_embed")}
-    meta["cls_token"] = state["cls_token"] - cls_pos
-    meta["pos_embed"] = torch.cat([cls_pos, state["pos_embed"]], dim=1)
-    meta["register_tokens"] = state["reg_token"]
-    meta["mask_token"] = torch.zeros(1, 384)
-    torch.save(meta, tmp_path / "dinov2_vits14_reg4_pretrain.pth")
+    torch.save(meta_dinov2_state(original, cls_pos), tmp_path / "dinov2_vits14_reg4_pretrain.pth")
 
     loaded = build_dinov2(
         CATALOG["dinov2_vits14_reg4"], WeightsSource("dir", tmp_path), cpu, input_size_px=224
@@ -65,11 +38,7 @@ def test_openai_torchscript_clip_checkpoint_loads_and_matches(tmp_path, cpu):
     with seeded(12):
         original = open_clip.create_model("ViT-B-16", pretrained=None, force_quick_gelu=True)
     # OpenAI ships fp16 weights plus three hyper-parameter entries in a TorchScript archive.
-    state = {k: v.half() if v.is_floating_point() else v for k, v in original.state_dict().items()}
-    state.update(
-        input_resolution=torch.tensor(224), context_length=torch.tensor(77), vocab_size=torch.tensor(49408)
-    )
-    _torchscript_archive(state, tmp_path / "ViT-B-16.pt")
+    torchscript_archive(openai_clip_state(original), tmp_path / "ViT-B-16.pt")
     with torch.no_grad():
         for p in original.parameters():
             p.copy_(p.half().float())  # the same rounding the archive went through

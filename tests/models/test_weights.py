@@ -96,3 +96,55 @@ def test_auto_weights_fall_back_to_random_loudly_when_offline(monkeypatch, capsy
     assert resolved.kind == "random"
     assert "RANDOM weights" in capsys.readouterr().err
     assert resolve_auto(parse_weights("hub"), specs).kind == "hub"  # only auto is resolved
+
+
+@pytest.fixture
+def dead_hub(monkeypatch, tmp_path):
+    """An empty hub cache and an endpoint that refuses connections (nothing listens on port 9)."""
+    from huggingface_hub import constants
+
+    from otas_logs.models import weights
+
+    monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
+    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
+    monkeypatch.setattr(constants, "ENDPOINT", "http://127.0.0.1:9")
+    monkeypatch.setattr(constants, "HF_HUB_CACHE", str(tmp_path / "hub"))
+    weights._answers.cache_clear()
+    yield tmp_path / "hub"
+    weights._answers.cache_clear()
+
+
+def test_an_unreachable_hub_fails_at_once_when_nothing_is_cached(dead_hub, cpu):
+    """Without the check the libraries retry for about 50 s before giving up."""
+    import time
+
+    from otas_logs.config import load_preset
+    from otas_logs.models.build import build_encoders
+    from otas_logs.models.weights import WeightsSource
+
+    start = time.perf_counter()
+    with pytest.raises(ModelLoadError, match="not in the hub cache, and the hub is unreachable") as info:
+        build_encoders(load_preset("small", refine=False), WeightsSource("hub"), cpu)
+    assert time.perf_counter() - start < 5.0
+    assert "weights fetch" in str(info.value) and "--weights random" in str(info.value)
+
+
+def test_cached_hub_weights_load_without_the_network(dead_hub, cpu):
+    import timm
+    import torch
+    from safetensors.torch import save_file
+
+    from otas_logs.models.dino import build_dinov2
+    from otas_logs.models.weights import WeightsSource, seeded
+
+    spec = CATALOG["dinov2_vits14_reg4"]
+    with seeded(5):
+        original = timm.create_model(spec.architecture, pretrained=False, num_classes=0)
+    snapshot = dead_hub / f"models--{spec.hub_repo.replace('/', '--')}" / "snapshots" / ("0" * 40)
+    snapshot.mkdir(parents=True)
+    save_file({k: v.contiguous() for k, v in original.state_dict().items()}, snapshot / "model.safetensors")
+    (snapshot.parents[1] / "refs").mkdir()
+    (snapshot.parents[1] / "refs" / "main").write_text("0" * 40)
+    loaded = build_dinov2(spec, WeightsSource("hub"), cpu, input_size_px=224)
+    for name, value in original.state_dict().items():
+        assert torch.equal(loaded.model.state_dict()[name], value), name
