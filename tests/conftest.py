@@ -41,6 +41,31 @@ def sample_ros1_bag(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory) 
     return out
 
 
+@pytest.fixture(scope="session")
+def sample_noetic_bag(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The sample recording as ROS 1 records it (Noetic definitions: CameraInfo D K R P, header seq)."""
+    from tests._ros1 import write_noetic_bag
+
+    return write_noetic_bag(sample_bag, tmp_path_factory.mktemp("noetic") / "sample.bag")
+
+
+@pytest.fixture(scope="session")
+def sample_noetic_bag_compressed(
+    sample_bag_compressed: Path, tmp_path_factory: pytest.TempPathFactory
+) -> Path:
+    from tests._ros1 import write_noetic_bag
+
+    return write_noetic_bag(sample_bag_compressed, tmp_path_factory.mktemp("noetic") / "sample_jpeg.bag")
+
+
+@pytest.fixture(scope="session")
+def sample_ros1_mcap(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same as ROS 1 messages in MCAP (profile ros1, ros1msg schemas)."""
+    from tests._ros1 import write_ros1_mcap
+
+    return write_ros1_mcap(sample_bag, tmp_path_factory.mktemp("ros1mcap") / "sample_ros1.mcap")
+
+
 def _ros2_bag(sample_bag: Path, out: Path, storage: StoragePlugin) -> Path:
     store = get_typestore(Stores.ROS2_HUMBLE)
     with AnyReader([sample_bag]) as reader, Rosbag2Writer(out, version=8, storage_plugin=storage) as writer:

@@ -1,6 +1,8 @@
 """Reading fields of decoded ROS messages, and a buffer of messages sorted by header stamp.
 
-Works on messages from mcap_ros2 and rosbags alike (attribute access only).
+Works on messages from mcap_ros2 and rosbags alike (attribute access only), in the ROS 2 and the
+ROS 1 definitions: the message types the reader uses differ only in CameraInfo's ``d k r p``
+(ROS 1: ``D K R P``) and the ROS 1 header's ``seq``, which is not read.
 """
 
 from __future__ import annotations
@@ -21,11 +23,15 @@ def stamp_of(msg: Any) -> int:
 
 
 def intrinsics_of(msg: Any) -> CameraIntrinsics:
-    k = [float(x) for x in msg.k]
+    k = [float(x) for x in _either(msg, "k", "K")]
     return CameraIntrinsics(
         int(msg.width), int(msg.height), k[0], k[4], k[2], k[5],
-        str(msg.distortion_model) or "plumb_bob", tuple(float(x) for x in msg.d),
+        str(msg.distortion_model) or "plumb_bob", tuple(float(x) for x in _either(msg, "d", "D")),
     )  # fmt: skip
+
+
+def _either(msg: Any, ros2: str, ros1: str) -> Any:
+    return getattr(msg, ros2) if hasattr(msg, ros2) else getattr(msg, ros1)
 
 
 def transform_of(t: Any) -> RigidTransform:

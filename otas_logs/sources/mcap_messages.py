@@ -98,9 +98,7 @@ class _Decoders:
 
 
 def _ros1_decoder(schema: Schema) -> Callable[[bytes], Any]:
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: PLC0415
+    from otas_logs.ros.ros1_to_ros2 import ros1_store_from_schema  # noqa: PLC0415
 
-    store = get_typestore(Stores.EMPTY)
-    name = schema.name if "/msg/" in schema.name else schema.name.replace("/", "/msg/", 1)
-    store.register(get_types_from_msg(schema.data.decode(), name))
+    store, name = ros1_store_from_schema(schema.name, schema.data.decode())
     return lambda raw: store.deserialize_ros1(raw, name)

@@ -1,14 +1,14 @@
 """Every message of a log as raw bytes with its schema and channel, for passthrough copies.
 
-MCAP messages are copied exactly (any profile or encoding). ROS 2 bag messages are CDR already and
-get a rosbag2-style schema; ROS 1 messages are converted to CDR by rosbags (the output is a ROS 2
-MCAP), with schema texts generated from the bag's own definitions.
+MCAP messages are copied exactly, except ROS 1 ones (``ros1`` encoding); ROS 2 bag messages are CDR
+already and get a rosbag2-style schema. ROS 1 messages, from ``.bag`` files or MCAP, become ROS 2
+messages (``ros.ros1_to_ros2``): the output is a ROS 2 MCAP.
 """
 
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -64,7 +64,7 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
     from mcap.exceptions import McapError  # noqa: PLC0415
     from mcap.reader import NonSeekingReader, SeekingReader  # noqa: PLC0415
 
-    channels: dict[int, RawChannel] = {}
+    channels: dict[int, tuple[RawChannel, Callable[[bytes], bytes]]] = {}
     with open(path, "rb") as stream:
         try:
             reader = SeekingReader(stream, validate_crcs=True)
@@ -78,11 +78,16 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
         try:
             # file order without an index: log-time order would load the whole file first
             for schema, channel, message in reader.iter_messages(log_time_order=indexed):
-                raw = channels.get(channel.id)
-                if raw is None:
-                    raw = channels[channel.id] = RawChannel.from_mcap(channel, schema)
+                known = channels.get(channel.id)
+                if known is None:
+                    known = channels[channel.id] = _mcap_channel(channel, schema)
+                raw, convert = known
                 yield RawMessage(
-                    raw, message.log_time, message.publish_time, message.sequence, bytes(message.data)
+                    raw,
+                    message.log_time,
+                    message.publish_time,
+                    message.sequence,
+                    convert(bytes(message.data)),
                 )
         except (McapError, struct.error):
             return  # a truncated tail: the frame reader already warned about it; keep what was read
@@ -90,29 +95,44 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
             raise InputLogError(f"{path}: CRC check failed, the file is corrupt ({err})") from err
 
 
+def _mcap_channel(channel: Any, schema: Any | None) -> tuple[RawChannel, Callable[[bytes], bytes]]:
+    """The channel as copied, and what its messages go through: nothing, or ROS 1 to ROS 2."""
+    if not (channel.message_encoding == "ros1" and schema is not None and schema.encoding == "ros1msg"):
+        return RawChannel.from_mcap(channel, schema), _unchanged
+    from otas_logs.ros.ros1_to_ros2 import Ros1ToRos2, ros1_store_from_schema  # noqa: PLC0415
+
+    store, msgtype = ros1_store_from_schema(schema.name, schema.data.decode())
+    converter = Ros1ToRos2(store)
+    text = converter.schema_text(msgtype)
+    raw = RawChannel(channel.topic, "cdr", dict(channel.metadata), msgtype, "ros2msg", text.encode())
+    return raw, lambda data: converter.convert(msgtype, data)
+
+
+def _unchanged(data: bytes) -> bytes:
+    return data
+
+
 def _iter_rosbags(path: Path, fmt: LogFormat) -> Iterator[RawMessage]:
     from otas_logs.ros.msgdef import rosbag2_message_definition  # noqa: PLC0415
+    from otas_logs.ros.ros1_to_ros2 import Ros1ToRos2  # noqa: PLC0415
     from otas_logs.sources.messages import open_any_reader  # noqa: PLC0415
 
     reader = open_any_reader(path, fmt)
+    ros1 = Ros1ToRos2(reader.typestore) if fmt is LogFormat.ROSBAG1 else None
     try:
         channels: dict[int, RawChannel] = {}
         for c in reader.connections:
             try:
-                text = rosbag2_message_definition(c.msgtype, reader.typestore)
+                text = (
+                    ros1.schema_text(c.msgtype)
+                    if ros1 is not None
+                    else rosbag2_message_definition(c.msgtype, reader.typestore)
+                )
             except SchemaError:
                 raise SchemaError(f"{path}: {c.topic}: no definition for {c.msgtype}") from None
             channels[c.id] = RawChannel(c.topic, "cdr", {}, c.msgtype, "ros2msg", text.encode())
-        ros1 = fmt is LogFormat.ROSBAG1
-        store = reader.typestore
         for seq, (connection, timestamp_ns, raw) in enumerate(reader.messages()):
-            # ROS 1: decode and re-encode as CDR with the bag's own definitions, which the schema
-            # text above was generated from (ROS 1 headers keep their seq field).
-            data = (
-                bytes(store.serialize_cdr(reader.deserialize(raw, connection.msgtype), connection.msgtype))
-                if ros1
-                else bytes(raw)
-            )
+            data = ros1.convert(connection.msgtype, raw) if ros1 is not None else bytes(raw)
             yield RawMessage(channels[connection.id], timestamp_ns, timestamp_ns, seq, data)
     except (struct.error, ValueError, OSError) as err:
         raise InputLogError(f"{path}: corrupt {fmt.value} data ({err})") from err

@@ -251,7 +251,7 @@ def test_ros_bags_are_annotated_with_passthrough(fixture, request, tmp_path):
     for _, channel, _, _ in decoded(out):
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts["/otas/road/mask"] == 3 and counts[CAMERA] == 12 and counts["/tf"] > 12
-    again = tmp_path / "again.mcap"  # ROS 1-derived schemas keep header seq: prompt must decode them
+    again = tmp_path / "again.mcap"  # ROS 1 messages were migrated to ROS 2: prompt must decode them
     assert main(["prompt", str(out), "-o", str(again), *RANDOM, "--prompt", "road"]) == 0
     first = {header_ns(msg.header): bytes(msg.data) for *_, msg in decoded(out, ["/otas/road/mask"])}
     assert first == {
@@ -313,3 +313,44 @@ def test_oracle_masks_in_the_output_match_the_ground_truth_topic(sample_bag, tmp
     pred, gt = np.stack(pred), np.stack(gt)
     iou = np.logical_and(pred, gt).sum() / np.logical_or(pred, gt).sum()
     assert iou >= 0.9, iou
+
+
+@pytest.mark.parametrize("fixture", ["sample_noetic_bag", "sample_ros1_mcap"])
+def test_ros1_logs_annotate_into_a_ros2_mcap_everyone_reads(fixture, request, tmp_path):
+    """ROS 1 messages become ROS 2 ones (CameraInfo D K R P -> d k r p, no header seq): otas-logs,
+    rosbags and Rerun read the output back."""
+    import rerun as rr
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    from otas_logs.frames import FrameReader
+
+    log = request.getfixturevalue(fixture)
+    out = tmp_path / "ros1.otas.mcap"
+    assert main(["annotate", str(log), "-o", str(out), *RANDOM, "--prompt", "road", "--max-frames", "3"]) == 0
+    with open(out, "rb") as stream:
+        reader = make_reader(stream)
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+    assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+    assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+    info = next(s for s in summary.schemas.values() if s.name == "sensor_msgs/msg/CameraInfo")
+    assert "float64[9] k" in info.data.decode() and "seq" not in info.data.decode()
+    assert len(list(FrameReader(out))) == 12  # otas-logs reads its own output
+    with AnyReader([out]) as reader:
+        decoded_count = sum(1 for c, _, raw in reader.messages() if reader.deserialize(raw, c.msgtype))
+        infos = [
+            reader.deserialize(raw, c.msgtype)
+            for c, _, raw in reader.messages()
+            if c.msgtype == "sensor_msgs/msg/CameraInfo"
+        ]
+    assert decoded_count == sum(summary.statistics.channel_message_counts.values())
+    with AnyReader([request.getfixturevalue("sample_bag")]) as reader:  # the recording the log holds
+        first = next(
+            reader.deserialize(raw, c.msgtype)
+            for c, _, raw in reader.messages()
+            if c.msgtype == "sensor_msgs/msg/CameraInfo"
+        )
+    np.testing.assert_array_equal(infos[0].k, first.k)
+    entities = {chunk.entity_path for chunk in rr.chunk.McapReader(str(out)).stream().to_chunks()}
+    assert "/otas/road/mask" in entities and "/camera/color/camera_info" in entities

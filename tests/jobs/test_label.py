@@ -287,3 +287,14 @@ def test_a_dead_worker_fails_its_log_not_the_job(tmp_path):
         "a",
         "failed",
     ) and "worker died: BrokenProcessPool" in result.error
+
+
+def test_a_genuine_ros1_bag_is_labelled(sample_noetic_bag, tmp_path):
+    classes = tmp_path / "classes.toml"
+    classes.write_text(CLASSES)
+    dataset = tmp_path / "ros1_dataset"
+    assert _label(sample_noetic_bag, classes, dataset, "--stride", "6") == 0
+    job = json.loads((dataset / "job.json").read_text())
+    (entry,) = job["logs"].values()
+    assert entry["status"] == "done" and entry["frames"] == 2
+    assert len(list((dataset / "masks").rglob("*.png"))) == 2

@@ -404,3 +404,10 @@ def test_query_takes_the_weights_that_made_the_map(mapped, tmp_path, capsys):
         main(["query", str(out), "--device", "cpu", "--prompt", "tree", "-o", str(tmp_path / "q.mcap")]) == 0
     )
     assert "seeded random weights" in capsys.readouterr().err  # the map's, not the hub's
+
+
+def test_a_genuine_ros1_bag_is_mapped(sample_noetic_bag, tmp_path):
+    out = tmp_path / "ros1.map.mcap"
+    args = ["map", str(sample_noetic_bag), "-o", str(out), *RANDOM, "--max-frames", "3"]
+    assert main([*args, "--set", "alignment.grid_size=16", "--prompt", "tree"]) == 0
+    assert json.loads(metadata(out)["otas_provenance"]["map"])["keyframes"] == 3
