@@ -36,3 +36,14 @@ def test_ros1_logs_give_the_frames_of_the_recording(fixture, reference, request)
         np.testing.assert_array_equal(a.rgb, b.rgb)
         np.testing.assert_array_equal(a.depth_m, b.depth_m)
         np.testing.assert_allclose(a.world_from_camera, b.world_from_camera, atol=1e-9)
+
+
+def test_poses_from_a_ros1_odometry_topic(sample_noetic_bag, sample_bag):
+    from otas_logs.frames.options import ReaderOptions
+
+    options = ReaderOptions(pose_topic="/odom", max_frames=4)
+    ours = list(FrameReader(sample_noetic_bag, options))
+    expected = list(FrameReader(sample_bag, options))
+    assert len(ours) == len(expected) == 4
+    for a, b in zip(ours, expected, strict=True):
+        np.testing.assert_allclose(a.world_from_camera, b.world_from_camera, atol=1e-9)
