@@ -196,14 +196,15 @@ def from_hub(spec: ModelSpec, source: WeightsSource, create: Callable[[], T]) ->
     Cached weights load offline first (no network round trip); weights that are not cached are
     downloaded only when the hub answers, else the error comes at once instead of after the
     library's retries."""
+    detail = "not in the hub cache"
     if hub_cached(spec) is not None:
         try:
             with _hub_offline():
                 return create()
-        except Exception:  # an auxiliary file is not cached: try the hub below
-            pass
+        except Exception as err:  # e.g. an auxiliary file is not cached: try the hub below
+            detail = f"the cached copy does not load ({type(err).__name__}: {err})"
     if not _hub_reachable():
-        detail = "not in the hub cache, and the hub is unreachable (offline, or HF_HUB_OFFLINE is set)"
+        detail += ", and the hub is unreachable (offline, or HF_HUB_OFFLINE is set)"
         raise missing_weights_error(spec, source, detail=detail)
     announce_hub_download(spec)
     try:

@@ -22,7 +22,14 @@ from otas_logs.errors import ShapeError
 from otas_logs.models.protocols import MaskRefiner
 from otas_logs.stages.prompting import BACKGROUND_LABEL
 
-__all__ = ["nearest_index", "prompt_logits", "refine_labels", "upsample_labels", "upsample_scores"]
+__all__ = [
+    "class_prompts",
+    "nearest_index",
+    "prompt_logits",
+    "refine_labels",
+    "upsample_labels",
+    "upsample_scores",
+]
 
 _LOGIT_CLIP = 0.99999  # the reference clips its +-10 logits to +-9.9999
 

@@ -77,9 +77,7 @@ def spatial_tokens(visual: torch.Tensor, points_m: torch.Tensor, config: Spatial
 
 
 def position_features(points_m: torch.Tensor, config: SpatialConfig) -> torch.Tensor:
-    """(M, 3) world points -> (M, 3) scaled positional term (zeros at weight 0)."""
-    if config.position_weight == 0:
-        return torch.zeros_like(points_m)
+    """(M, 3) world points -> (M, 3) positional term, scaled by ``position_weight``."""
     if config.position_mode == "direction":
         return config.position_weight * F.normalize(points_m, dim=-1)
     if config.position_mode == "xyz":
