@@ -10,6 +10,7 @@ import json
 import sys
 import traceback
 from collections.abc import Sequence
+from pathlib import Path
 
 import click
 
@@ -18,7 +19,15 @@ from otas_logs.cli_eval import eval_command
 from otas_logs.cli_label import label
 from otas_logs.cli_map import bench_map, map_command, query
 from otas_logs.cli_models import annotate, bench_prompt, features, prompt, weights
-from otas_logs.cli_options import model_options, model_setup, parse_size, reader_options, reader_options_from
+from otas_logs.cli_options import (
+    log_argument,
+    log_input_from,
+    model_options,
+    model_setup,
+    parse_size,
+    reader_options,
+    reader_options_from,
+)
 from otas_logs.errors import OtasError
 
 __all__ = ["main"]
@@ -34,16 +43,18 @@ def cli(ctx: click.Context, debug: bool) -> None:
 
 
 @cli.command()
-@click.argument("bag", type=click.Path(path_type=str))
+@log_argument
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON instead of a report.")
-def info(bag: str, as_json: bool) -> None:
+def info(bag: tuple[Path, ...], as_json: bool) -> None:
     """Summarise a log: format, time span, topics with counts and rates, likely camera topics.
+
+    LOG...: a log, or all parts of one split recording (summarised as one log).
 
     Example: otas-logs info run.mcap
     """
     from otas_logs.sources.inspect import format_summary, inspect_log  # noqa: PLC0415
 
-    summary = inspect_log(bag)
+    summary = inspect_log(log_input_from(bag))
     if as_json:
         click.echo(json.dumps(summary.to_json_dict(), indent=2))
         for warning in summary.warnings:  # the report carries them; say them where people look
@@ -87,17 +98,19 @@ def sample(
 
 
 @cli.command()
-@click.argument("bag", type=click.Path(path_type=str))
+@log_argument
 @reader_options
 @click.option("--jsonl", is_flag=True, help="One JSON object per frame instead of a table.")
-def frames(bag: str, jsonl: bool, **params: object) -> None:
+def frames(bag: tuple[Path, ...], jsonl: bool, **params: object) -> None:
     """List the synchronised frames of a log: stamps, size, valid depth, pose.
+
+    LOG...: a log, or all parts of one split recording, read as one in time order.
 
     Example: otas-logs frames run.mcap --jsonl
     """
     from otas_logs.frames import FrameReader  # noqa: PLC0415
 
-    reader = FrameReader(bag, reader_options_from(params))  # type: ignore[arg-type]
+    reader = FrameReader(log_input_from(bag), reader_options_from(params))
     if not jsonl:
         click.echo(f"{'stamp_ns':>20}  {'depth dt ms':>11}  {'size':>9}  {'depth':>6}  position (world)")
     for frame in reader:

@@ -9,6 +9,8 @@ from pathlib import Path
 import click
 
 from otas_logs.cli_options import (
+    log_argument,
+    log_input_from,
     model_options,
     model_setup,
     parse_size,
@@ -25,7 +27,7 @@ __all__ = ["bench_map", "map_command", "query"]
 
 
 @click.command("map")
-@click.argument("bag", type=click.Path(path_type=Path))
+@log_argument
 @click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output map MCAP file.")
 @click.option("--rrd", type=click.Path(path_type=Path), help="Also write a Rerun recording here.")
 @model_options
@@ -37,7 +39,7 @@ __all__ = ["bench_map", "map_command", "query"]
 @click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 @reader_options
 def map_command(
-    bag: Path,
+    bag: tuple[Path, ...],
     out: Path,
     rrd: Path | None,
     positive: tuple[str, ...],
@@ -50,15 +52,15 @@ def map_command(
 ) -> None:
     """Build a language-queryable 3D voxel map from a log with depth and poses (OTAS Spatial).
 
-    Keyframe gating (--min-translation-m, --min-rotation-deg, --stride) picks the views.
+    LOG...: a log, or all parts of one split recording, read as one. Keyframe gating
+    (--min-translation-m, --min-rotation-deg, --stride) picks the views.
 
     Example: otas-logs map run.mcap -o run.map.mcap --rrd run.map.rrd --prompt tree --negative sky
     """
     from otas_logs.jobs.map import MapRequest, build_map  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
-    if not bag.exists():
-        raise UsageError(f"{bag}: log not found")
+    log = log_input_from(bag)
     params = {**params, "preset": params["preset"] or "spatial"}
     extra = (f"spatial.voxel_size_m={voxel_m}",) if voxel_m is not None else ()
     setup = model_setup(params, extra + window_override(window))
@@ -66,7 +68,7 @@ def map_command(
         click.echo(f"note: {setup.preset.name}: the map does not use the SAM 2.1 refiner", err=True)
     prompts = prompt_set(setup, positive, negative, classes_path)
     encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
-    request = MapRequest(bag, out, rrd, overwrite=overwrite)
+    request = MapRequest(log, out, rrd, overwrite=overwrite)
     report = build_map(request, setup.preset, encoders, prompts, reader_options_from(params))
     for warning in report.read.warnings if report.read else ():
         click.echo(f"warning: {warning}", err=True)

@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING
 import click
 
 from otas_logs.cli_options import (
+    log_argument,
+    log_input_from,
     model_options,
     model_setup,
     prompt_options,
@@ -144,7 +146,7 @@ def _warm_typestore() -> None:
 
 
 @click.command()
-@click.argument("bag", type=click.Path(path_type=Path))
+@log_argument
 @click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output MCAP file.")
 @click.option("--rrd", type=click.Path(path_type=Path), help="Also write a Rerun recording here.")
 @model_options
@@ -156,7 +158,7 @@ def _warm_typestore() -> None:
 @click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 @reader_options
 def annotate(
-    bag: Path,
+    bag: tuple[Path, ...],
     out: Path,
     rrd: Path | None,
     positive: tuple[str, ...],
@@ -169,18 +171,19 @@ def annotate(
 ) -> None:
     """Annotate a log: OTAS masks, similarity maps, overlays and tokens as new /otas/ topics in an MCAP.
 
+    LOG...: a log, or all parts of one split recording (e.g. run_0.bag run_1.bag), read as one.
+
     Example: otas-logs annotate run.mcap -o run.otas.mcap --rrd run.rrd --prompt "gravel road" --negative sky
     """
     from otas_logs.jobs.annotate import AnnotateRequest  # noqa: PLC0415
     from otas_logs.jobs.annotate import annotate as run_annotate  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
+    log = log_input_from(bag)
     setup = model_setup(params)
     prompts = prompt_set(setup, positive, negative, classes_path)
-    request = AnnotateRequest(bag, out, rrd, not no_passthrough, overwrite, batch_size)
+    request = AnnotateRequest(log, out, rrd, not no_passthrough, overwrite, batch_size)
     options = reader_options_from(params)
-    if not bag.exists():
-        raise UsageError(f"{bag}: log not found")
     if prompts is None:
         click.echo("no prompts: writing /otas/tokens only (prompt later: `otas-logs prompt`)", err=True)
     encoders = build_encoders(setup.preset, setup.weights, setup.runtime)

@@ -19,10 +19,13 @@ if TYPE_CHECKING:
     from otas_logs.frames import ReaderOptions
     from otas_logs.models.runtime import Runtime
     from otas_logs.models.weights import WeightsSource
+    from otas_logs.sources.log_input import LogInput
     from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
     "ModelSetup",
+    "log_argument",
+    "log_input_from",
     "model_options",
     "model_setup",
     "parse_size",
@@ -43,6 +46,21 @@ def parse_size(value: str) -> tuple[int, int]:
     if not (16 <= width <= 8192 and 16 <= height <= 8192):
         raise UsageError(f"--size {value!r}: width and height must be between 16 and 8192 pixels")
     return width, height
+
+
+def log_argument(command: Callable[..., None]) -> Callable[..., None]:
+    """``LOG...``: a log, or every part of one split recording (read as one log, in time order)."""
+    return click.argument("bag", metavar="LOG...", nargs=-1, required=True, type=click.Path(path_type=Path))(
+        command
+    )
+
+
+def log_input_from(parts: tuple[Path, ...]) -> LogInput:
+    """The log the command reads: every part exists and all share a format (checked before any
+    model loads)."""
+    from otas_logs.sources.log_input import as_log_input  # noqa: PLC0415
+
+    return as_log_input(parts)
 
 
 def reader_options(command: Callable[..., None]) -> Callable[..., None]:

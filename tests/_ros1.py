@@ -39,29 +39,62 @@ def noetic_messages(source: Path) -> Iterator[tuple[str, str, int, Any]]:
             yield connection.topic, connection.msgtype, timestamp, out
 
 
-def write_noetic_bag(source: Path, out: Path) -> Path:
+POSE_TOPICS = {
+    "/pose": "geometry_msgs/msg/PoseStamped",
+    "/amcl_pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "/vicon": "geometry_msgs/msg/TransformStamped",
+}
+
+
+def with_pose_topics(messages: Iterator[tuple[str, str, int, Any]]) -> Iterator[tuple[str, str, int, Any]]:
+    """Each ``/odom`` message also as PoseStamped, PoseWithCovarianceStamped and TransformStamped
+    (the odometry's pose of its child frame, header and seq kept), built in the Noetic types."""
+    types = noetic_store().types
+    for topic, msgtype, timestamp, msg in messages:
+        yield topic, msgtype, timestamp, msg
+        if topic != "/odom":
+            continue
+        pose = msg.pose.pose
+        p, q = pose.position, pose.orientation
+        translation = types["geometry_msgs/msg/Vector3"](x=p.x, y=p.y, z=p.z)
+        transform = types["geometry_msgs/msg/Transform"](translation=translation, rotation=q)
+        built = {
+            "/pose": types[POSE_TOPICS["/pose"]](header=msg.header, pose=pose),
+            "/amcl_pose": types[POSE_TOPICS["/amcl_pose"]](header=msg.header, pose=msg.pose),
+            "/vicon": types[POSE_TOPICS["/vicon"]](
+                header=msg.header, child_frame_id=msg.child_frame_id, transform=transform
+            ),
+        }
+        for name, pose_msg in built.items():
+            yield name, POSE_TOPICS[name], timestamp, pose_msg
+
+
+def write_noetic_bag(source: Path, out: Path, *, pose_topics: bool = False) -> Path:
+    """The source recording in a ROS 1 bag; ``pose_topics``: with :func:`with_pose_topics`."""
     from rosbags.rosbag1 import Writer
 
     noetic = noetic_store()
+    messages = noetic_messages(source)
     with Writer(out) as writer:
         connections: dict[str, Any] = {}
-        for topic, msgtype, timestamp, msg in noetic_messages(source):
+        for topic, msgtype, timestamp, msg in with_pose_topics(messages) if pose_topics else messages:
             if topic not in connections:
                 connections[topic] = writer.add_connection(topic, msgtype, typestore=noetic)
             writer.write(connections[topic], timestamp, noetic.serialize_ros1(msg, msgtype))
     return out
 
 
-def write_ros1_mcap(source: Path, out: Path) -> Path:
+def write_ros1_mcap(source: Path, out: Path, *, pose_topics: bool = False) -> Path:
     """ROS 1 messages in MCAP (profile ``ros1``, ``ros1msg`` schemas), as mcap's ROS 1 tools write."""
     from mcap.writer import Writer
 
     noetic = noetic_store()
+    messages = noetic_messages(source)
     with open(out, "wb") as stream:
         writer = Writer(stream)
         writer.start(profile="ros1", library="tests")
         channels: dict[str, int] = {}
-        for topic, msgtype, timestamp, msg in noetic_messages(source):
+        for topic, msgtype, timestamp, msg in with_pose_topics(messages) if pose_topics else messages:
             if topic not in channels:
                 text, _ = noetic.generate_msgdef(msgtype, ros_version=1)
                 name = msgtype.replace("/msg/", "/")

@@ -66,6 +66,41 @@ def sample_ros1_mcap(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory)
     return write_ros1_mcap(sample_bag, tmp_path_factory.mktemp("ros1mcap") / "sample_ros1.mcap")
 
 
+# The sample recording split over three files, as recorders split it (tests/_split.py).
+
+
+@pytest.fixture(scope="session")
+def split_noetic_bags(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """``rosbag record --split``: run_0.bag, run_1.bag, run_2.bag in the Noetic definitions."""
+    from tests._split import write_split_noetic_bags
+
+    return write_split_noetic_bags(sample_bag, tmp_path_factory.mktemp("split_ros1"))
+
+
+@pytest.fixture(scope="session")
+def split_mcaps(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """run_0.mcap, run_1.mcap, run_2.mcap, each with its own schemas, channels and metadata."""
+    from tests._split import write_split_mcaps
+
+    return write_split_mcaps(sample_bag, tmp_path_factory.mktemp("split_mcap"))
+
+
+@pytest.fixture(scope="session")
+def split_db3_folder(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A rosbag2 folder with three .db3 storage files and one metadata.yaml."""
+    from tests._split import write_split_rosbag2
+
+    return write_split_rosbag2(sample_bag, tmp_path_factory.mktemp("split_ros2") / "run", storage="sqlite3")
+
+
+@pytest.fixture(scope="session")
+def split_mcap_folder(sample_bag: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A rosbag2 folder with three .mcap storage files and one metadata.yaml."""
+    from tests._split import write_split_rosbag2
+
+    return write_split_rosbag2(sample_bag, tmp_path_factory.mktemp("split_ros2") / "run", storage="mcap")
+
+
 def _ros2_bag(sample_bag: Path, out: Path, storage: StoragePlugin) -> Path:
     store = get_typestore(Stores.ROS2_HUMBLE)
     with AnyReader([sample_bag]) as reader, Rosbag2Writer(out, version=8, storage_plugin=storage) as writer:

@@ -18,9 +18,10 @@ from otas_logs.frames.assembler import FrameAssembler
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, FrameBatch, ReadReport
 from otas_logs.frames.topics import resolve_topics
-from otas_logs.sources.detect import LogFormat, detect_log_format
+from otas_logs.sources.detect import LogFormat
+from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
 from otas_logs.sources.messages import MessageStream
-from otas_logs.sources.summary import LogSummary, TopicSummary
+from otas_logs.sources.summary import LogSummary, TopicSummary, merge_summaries
 
 __all__ = ["FrameReader", "read_frame_batches", "read_frames", "same_size_batches"]
 
@@ -29,42 +30,52 @@ T = TypeVar("T")
 _DONE = object()
 
 
-def _topic_list(path: Path, fmt: LogFormat) -> tuple[tuple[TopicSummary, ...], int | None]:
+def _topic_list(log: LogInput) -> tuple[tuple[TopicSummary, ...], int | None]:
     """Topics with types and rates; cheap for indexed MCAP (the summary), a connection list otherwise."""
+    parts = [_part_topic_list(path, log.format) for path in log.parts]
+    if not log.is_split:
+        return parts[0].topics, parts[0].start_ns
+    merged = merge_summaries(str(log), parts)
+    return merged.topics, merged.start_ns
+
+
+def _part_topic_list(path: Path, fmt: LogFormat) -> LogSummary:
     if fmt is LogFormat.MCAP:
         from otas_logs.sources.mcap_scan import scan_mcap  # noqa: PLC0415
 
-        summary = scan_mcap(path)
-        return summary.topics, summary.start_ns
+        return scan_mcap(path)
     from otas_logs.sources.rosbags_scan import open_rosbags_reader  # noqa: PLC0415
 
     reader = open_rosbags_reader(path, fmt)
     try:
-        duration = max(reader.duration, 1)
+        start, duration = reader.start_time, max(reader.duration, 1)
         topics = tuple(
-            TopicSummary(c.topic, c.msgtype, c.msgcount, reader.start_time, reader.start_time + duration)
-            for c in reader.connections
+            TopicSummary(c.topic, c.msgtype, c.msgcount, start, start + duration) for c in reader.connections
         )
-        return topics, reader.start_time
     finally:
         reader.close()
+    return LogSummary(
+        str(path), fmt.value, None, None, True, sum(t.count for t in topics), start, None, topics
+    )
 
 
 class FrameReader:
     """Iterate once over a log's frames; :attr:`report` says what was used and skipped."""
 
     def __init__(
-        self, path: str | Path, options: ReaderOptions | None = None, *, summary: LogSummary | None = None
+        self, log: LogLike, options: ReaderOptions | None = None, *, summary: LogSummary | None = None
     ) -> None:
-        """``summary``: the log's ``inspect_log`` result when the caller has one (saves a second scan)."""
-        self.path = Path(path)
+        """``log``: a path, or the parts of one split recording (read as one log, in time order).
+        ``summary``: the log's ``inspect_log`` result when the caller has one (saves a second scan)."""
+        self.log = as_log_input(log)
+        self.path = self.log.path
+        self.format = self.log.format
         self.options = options or ReaderOptions()
-        self.format = detect_log_format(self.path)
         if summary is not None:
             topics, start_ns = summary.topics, summary.start_ns
         else:
-            topics, start_ns = _topic_list(self.path, self.format)
-        self.topics = resolve_topics(self.path, topics, self.options, start_ns)
+            topics, start_ns = _topic_list(self.log)
+        self.topics = resolve_topics(str(self.log), topics, self.options, start_ns)
         self.report = ReadReport(topics=self.topics.sources)
 
     def __iter__(self) -> Iterator[Frame]:
@@ -98,7 +109,7 @@ class FrameReader:
 
         try:
             assembler = FrameAssembler(self.topics, self.options, self.report)
-            stream = MessageStream(self.path, self.format, self.topics.all)
+            stream = MessageStream(self.log, self.topics.all)
             for message in stream:
                 for frame in assembler.push(message):
                     if not put(frame):
@@ -118,22 +129,22 @@ class FrameReader:
 
     def _nothing_read(self, assembler: FrameAssembler) -> str:
         if not assembler.first_errors:
-            return f"{self.path}: no frames on {self.topics.rgb!r} in the selected range"
+            return f"{self.log}: no frames on {self.topics.rgb!r} in the selected range"
         reasons = "; ".join(
             f"{self.report.skipped[r]} frames: {detail}" for r, detail in assembler.first_errors.items()
         )
-        return f"{self.path}: no frame could be assembled ({reasons})"
+        return f"{self.log}: no frame could be assembled ({reasons})"
 
 
-def read_frames(path: str | Path, options: ReaderOptions | None = None) -> Iterator[Frame]:
-    yield from FrameReader(path, options)
+def read_frames(log: LogLike, options: ReaderOptions | None = None) -> Iterator[Frame]:
+    yield from FrameReader(log, options)
 
 
 def read_frame_batches(
-    path: str | Path, batch_size: int, options: ReaderOptions | None = None
+    log: LogLike, batch_size: int, options: ReaderOptions | None = None
 ) -> Iterator[FrameBatch]:
     batch: list[Frame] = []
-    for frame in FrameReader(path, options):
+    for frame in FrameReader(log, options):
         batch.append(frame)
         if len(batch) == batch_size:
             yield FrameBatch(tuple(batch))

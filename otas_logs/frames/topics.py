@@ -52,7 +52,7 @@ def _info_for(image_topic: str, infos: list[str]) -> str | None:
 
 
 def _require(
-    path: Path, topics: dict[str, TopicSummary], name: str | None, flag: str, kinds: frozenset[str]
+    path: str | Path, topics: dict[str, TopicSummary], name: str | None, flag: str, kinds: frozenset[str]
 ) -> str | None:
     if name is None or name == "":
         return name
@@ -67,7 +67,7 @@ def _require(
     return name
 
 
-def _one(path: Path, role: str, flag: str, names: list[str]) -> str:
+def _one(path: str | Path, role: str, flag: str, names: list[str]) -> str:
     if len(names) == 1:
         return names[0]
     if not names:
@@ -75,7 +75,7 @@ def _one(path: Path, role: str, flag: str, names: list[str]) -> str:
     raise UsageError(f"{path}: several {role} topics ({', '.join(names)}); choose one with {flag}")
 
 
-def _pick_rgb(path: Path, summary: tuple[TopicSummary, ...]) -> str:
+def _pick_rgb(path: str | Path, summary: tuple[TopicSummary, ...]) -> str:
     candidates = list(find_candidates(summary).rgb)
     # X and X/compressed are one camera: prefer the raw stream
     deduped = [
@@ -86,7 +86,7 @@ def _pick_rgb(path: Path, summary: tuple[TopicSummary, ...]) -> str:
     return _one(path, "colour image", "--rgb", deduped)
 
 
-def _pick_depth(path: Path, summary: tuple[TopicSummary, ...], rgb: str) -> str | None:
+def _pick_depth(path: str | Path, summary: tuple[TopicSummary, ...], rgb: str) -> str | None:
     candidates = list(find_candidates(summary).depth)
     root = rgb.strip("/").split("/")[0]
     same_camera = [c for c in candidates if c.strip("/").split("/")[0] == root] or candidates
@@ -99,7 +99,7 @@ def _pick_depth(path: Path, summary: tuple[TopicSummary, ...], rgb: str) -> str 
 
 
 def resolve_topics(
-    path: Path, summary: tuple[TopicSummary, ...], options: ReaderOptions, start_ns: int | None
+    path: str | Path, summary: tuple[TopicSummary, ...], options: ReaderOptions, start_ns: int | None
 ) -> ResolvedTopics:
     by_name = {t.topic: t for t in summary}
     infos = [t.topic for t in summary if normalize_type_name(t.type) == "sensor_msgs/CameraInfo"]

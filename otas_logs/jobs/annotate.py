@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from otas_logs.config.preset import Preset
-from otas_logs.errors import InputNotFoundError, UsageError
+from otas_logs.errors import UsageError
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, same_size_batches
 from otas_logs.frames.records import Frame, ReadReport
@@ -30,6 +30,7 @@ from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.inspect import inspect_log
+from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
 from otas_logs.sources.raw_messages import iter_raw_messages, mcap_extras
 from otas_logs.sources.summary import LogSummary
 from otas_logs.stages.pipeline import Otas2D
@@ -42,7 +43,7 @@ PROVENANCE_RECORD = "otas_provenance"
 
 @dataclass(frozen=True)
 class AnnotateRequest:
-    bag: Path
+    bag: LogLike  # a path, or the parts of one split recording
     out: Path
     rrd: Path | None = None
     passthrough: bool = True
@@ -87,16 +88,16 @@ def annotate(
 ) -> AnnotateReport:
     """``on_labels(frame, labels)`` sees every labelled frame (``label --format mcap`` writes its
     dataset from it, so the models run once)."""
-    _check_paths(request)
-    summary = inspect_log(request.bag)
+    log = _check_paths(request)
+    summary = inspect_log(log)
     _check_topic_collisions(summary)
-    reader = FrameReader(request.bag, reader_options, summary=summary)
+    reader = FrameReader(log, reader_options, summary=summary)
     provenance = build_provenance(
         command="annotate",
         preset=preset,
         encoders=encoders,
         prompts=prompts,
-        input_path=request.bag,
+        input_path=log,
         input_summary=summary.to_json_dict(),
         extra={"reader_topics": reader.topics.sources.__dict__, "passthrough": request.passthrough},
     )
@@ -119,7 +120,7 @@ def annotate(
         mcap = Ros2McapWriter(stream)
         writer = AnnotationWriter(
             mcap,
-            iter_raw_messages(request.bag),
+            iter_raw_messages(log),
             topics=AnnotationTopics.for_prompts(prompts),
             prompts=prompts,
             language_model=encoders.language.model_id,
@@ -149,7 +150,7 @@ def annotate(
         report.model_seconds = sum(pipeline.times.seconds.values())
         report.counts = writer.close()
         if request.passthrough:
-            copy_extras(mcap, request.bag)
+            copy_extras(mcap, log)
         mcap.add_metadata(PROVENANCE_RECORD, metadata_record(provenance))
         mcap.finish()
         if recording is not None:
@@ -158,7 +159,7 @@ def annotate(
     return report
 
 
-def copy_extras(mcap: Ros2McapWriter, source: Path, *, skip: frozenset[str] = frozenset()) -> None:
+def copy_extras(mcap: Ros2McapWriter, source: LogLike, *, skip: frozenset[str] = frozenset()) -> None:
     """Copy the input's metadata and attachments, so the output stays a superset of the input."""
     metadata, attachments = mcap_extras(source)
     for record in metadata:
@@ -168,11 +169,12 @@ def copy_extras(mcap: Ros2McapWriter, source: Path, *, skip: frozenset[str] = fr
         mcap.add_attachment(a.name, a.media_type, bytes(a.data), log_time_ns=a.log_time)
 
 
-def _check_paths(request: AnnotateRequest) -> None:
-    if not request.bag.exists():
-        raise InputNotFoundError(f"{request.bag}: log not found")
+def _check_paths(request: AnnotateRequest) -> LogInput:
+    """The input log, once every part exists and no output would overwrite one."""
+    log = as_log_input(request.bag)  # a missing part is an InputNotFoundError naming it
     outputs = [request.out] + ([request.rrd] if request.rrd is not None else [])
-    check_job_outputs(request.bag, outputs, overwrite=request.overwrite)
+    check_job_outputs(list(log.parts), outputs, overwrite=request.overwrite)
+    return log
 
 
 def _check_topic_collisions(summary: LogSummary) -> None:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from otas_logs.config.preset import Preset, SpatialConfig
-from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
+from otas_logs.errors import InputLogError, UsageError
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, same_size_batches
 from otas_logs.frames.records import Frame, ReadReport
@@ -40,6 +40,7 @@ from otas_logs.sinks.voxel_map import (
     voxel_map_msg,
 )
 from otas_logs.sources.inspect import inspect_log
+from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.stages.spatial import OtasSpatial, SpatialTimes
 from otas_logs.stages.voxel_scores import VoxelScores, score_voxels
@@ -50,7 +51,7 @@ __all__ = ["MapReport", "MapRequest", "build_map", "write_map_mcap"]
 
 @dataclass(frozen=True)
 class MapRequest:
-    bag: Path
+    bag: LogLike  # a path, or the parts of one split recording
     out: Path
     rrd: Path | None = None
     overwrite: bool = False
@@ -88,23 +89,21 @@ def build_map(
     prompts: PromptSet | None,
     reader_options: ReaderOptions | None = None,
 ) -> MapReport:
-    _check_paths(request)
-    summary = inspect_log(request.bag)
+    log = _check_paths(request)
+    summary = inspect_log(log)
     options = reader_options or ReaderOptions()
     if options.depth_topic == "" or not options.with_pose:
         raise UsageError("a map needs depth and camera poses: do not switch them off")
-    reader = FrameReader(request.bag, options, summary=summary)
+    reader = FrameReader(log, options, summary=summary)
     if reader.topics.depth is None:
-        raise InputLogError(
-            f"{request.bag}: no depth topic found; a map needs depth (name it with --depth-topic)"
-        )
+        raise InputLogError(f"{log}: no depth topic found; a map needs depth (name it with --depth-topic)")
     spatial = preset.spatial or SpatialConfig()
     provenance = build_provenance(
         command="map",
         preset=preset,
         encoders=encoders,
         prompts=prompts,
-        input_path=request.bag,
+        input_path=log,
         input_summary=summary.to_json_dict(),
         extra={"reader_topics": reader.topics.sources.__dict__, "window": spatial.window},
     )
@@ -134,7 +133,7 @@ def build_map(
                 advance()
             last = batch[-1]
         if last is None:
-            raise InputLogError(f"{request.bag}: no keyframe with depth and pose was read")
+            raise InputLogError(f"{log}: no keyframe with depth and pose was read")
         voxels = pipeline.finish()
         scores = score_voxels(voxels.features, prompts, encoders.text) if prompts is not None else None
         world = last.world_frame or "world"
@@ -201,8 +200,9 @@ def _labelled(scores: VoxelScores | None) -> dict[str, int]:
     return {name: int((labels == i + 1).sum()) for i, name in enumerate(scores.class_names)}
 
 
-def _check_paths(request: MapRequest) -> None:
-    if not request.bag.exists():
-        raise InputNotFoundError(f"{request.bag}: log not found")
+def _check_paths(request: MapRequest) -> LogInput:
+    """The input log, once every part exists and no output would overwrite one."""
+    log = as_log_input(request.bag)  # a missing part is an InputNotFoundError naming it
     outputs = [request.out] + ([request.rrd] if request.rrd is not None else [])
-    check_job_outputs(request.bag, outputs, overwrite=request.overwrite)
+    check_job_outputs(list(log.parts), outputs, overwrite=request.overwrite)
+    return log

@@ -10,6 +10,7 @@ from typing import Any
 from otas_logs.config.preset import Preset
 from otas_logs.models.build import EncoderSet, software_version
 from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING
+from otas_logs.sources.log_input import LogInput
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["build_provenance", "metadata_record", "run_provenance"]
@@ -38,7 +39,7 @@ def build_provenance(
     preset: Preset,
     encoders: EncoderSet,
     prompts: PromptSet | None,
-    input_path: Path,
+    input_path: Path | LogInput,
     input_summary: dict[str, Any] | None,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
@@ -48,11 +49,19 @@ def build_provenance(
             command=command, preset=preset, prompts=prompts, random_weights=encoders.weights.is_random
         ),
         **encoders.provenance(),
-        "input_file": input_path.name,
-        "input_path": str(input_path),
+        **_input_names(input_path),
         "input_summary": input_summary,
         **(extra or {}),
     }
+
+
+def _input_names(log: Path | LogInput) -> dict[str, Any]:
+    if isinstance(log, Path):
+        return {"input_file": log.name, "input_path": str(log)}
+    names = {"input_file": log.path.name, "input_path": str(log.path)}
+    if log.is_split:  # a split recording: every part, in the order given
+        names["input_parts"] = [str(p) for p in log.parts]
+    return names
 
 
 def metadata_record(provenance: dict[str, Any]) -> dict[str, str]:

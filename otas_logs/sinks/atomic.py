@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from otas_logs.errors import OutputExistsError, UsageError
@@ -24,10 +24,14 @@ def check_output_path(path: Path, *, overwrite: bool) -> None:
         raise OutputExistsError(f"{path}: output exists (use --overwrite to replace it)")
 
 
-def check_job_outputs(source: Path, outputs: list[Path], *, overwrite: bool, what: str = "input log") -> None:
-    """Before any work: no output may be the input or another output, nor exist unless ``overwrite``."""
+def check_job_outputs(
+    source: Path | Sequence[Path], outputs: list[Path], *, overwrite: bool, what: str = "input log"
+) -> None:
+    """Before any work: no output may be an input (any part of a split log) or another output, nor
+    exist unless ``overwrite``."""
+    inputs = {p.resolve() for p in ([source] if isinstance(source, Path) else source)}
     for out in outputs:
-        if out.resolve() == source.resolve():
+        if out.resolve() in inputs:
             raise UsageError(f"{out}: output would overwrite the {what}")
         check_output_path(out, overwrite=overwrite)
     if len({out.resolve() for out in outputs}) != len(outputs):

@@ -5,23 +5,28 @@ from __future__ import annotations
 import datetime as dt
 from pathlib import Path
 
-from otas_logs.sources.detect import LogFormat, detect_log_format
-from otas_logs.sources.summary import LogSummary
+from otas_logs.sources.detect import LogFormat
+from otas_logs.sources.log_input import LogLike, as_log_input
+from otas_logs.sources.summary import LogSummary, merge_summaries
 
 __all__ = ["format_summary", "inspect_log"]
 
 
-def inspect_log(path: str | Path) -> LogSummary:
-    """Summarise the log at ``path`` (MCAP, ROS 1 bag, ROS 2 bag folder or .db3)."""
-    log_path = Path(path)
-    fmt = detect_log_format(log_path)
+def inspect_log(log: LogLike) -> LogSummary:
+    """Summarise a log (MCAP, ROS 1 bag, ROS 2 bag folder or .db3), or the parts of a split one."""
+    source = as_log_input(log)
+    summaries = [_inspect_part(p, source.format) for p in source.parts]
+    return summaries[0] if not source.is_split else merge_summaries(str(source), summaries)
+
+
+def _inspect_part(path: Path, fmt: LogFormat) -> LogSummary:
     if fmt is LogFormat.MCAP:
         from otas_logs.sources.mcap_scan import scan_mcap  # noqa: PLC0415 - import only what is read
 
-        return scan_mcap(log_path)
+        return scan_mcap(path)
     from otas_logs.sources.rosbags_scan import scan_rosbags  # noqa: PLC0415
 
-    return scan_rosbags(log_path, fmt)
+    return scan_rosbags(path, fmt)
 
 
 def _utc(stamp_ns: int) -> str:
@@ -36,6 +41,8 @@ def format_summary(summary: LogSummary) -> str:
         x for x in (profile, summary.library, "indexed" if summary.indexed else "not indexed") if x
     )
     lines = [f"path:      {summary.path}", f"format:    {summary.format} ({details})"]
+    if summary.parts:
+        lines.append(f"parts:     {len(summary.parts)} files read as one log, merged in log-time order")
     if summary.start_ns is not None and summary.end_ns is not None:
         span = (summary.end_ns - summary.start_ns) / 1e9
         lines.append(f"messages:  {summary.message_count} over {span:.3f} s")

@@ -40,7 +40,7 @@ _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_MESSAGE_INDEX =
     0x06,
     0x07,
 )
-_OP_ATTACHMENT_INDEX, _OP_METADATA_INDEX, _OP_DATA_END = 0x0A, 0x0D, 0x0F
+_OP_ATTACHMENT_INDEX, _OP_STATISTICS, _OP_METADATA_INDEX, _OP_DATA_END = 0x0A, 0x0B, 0x0D, 0x0F
 
 
 @dataclass(frozen=True)
@@ -120,13 +120,22 @@ class SummaryRecords:
     channels: dict[int, object]  # mcap.records.Channel by id
     metadata: list[object]  # mcap.records.Metadata, in file order
     attachments: list[object]  # mcap.records.Attachment, in file order
+    start_ns: int | None = None  # the first message's log time, from the statistics record
 
 
 def read_summary(path: str | Path) -> SummaryRecords | None:
     """Schemas, channels, metadata and attachments of an MCAP file from its summary; None when the
     file has no summary section (incomplete)."""
     from mcap.data_stream import ReadDataStream  # noqa: PLC0415
-    from mcap.records import Attachment, AttachmentIndex, Channel, Metadata, MetadataIndex, Schema  # noqa: PLC0415
+    from mcap.records import (  # noqa: PLC0415
+        Attachment,
+        AttachmentIndex,
+        Channel,
+        Metadata,
+        MetadataIndex,
+        Schema,
+        Statistics,
+    )
 
     path = Path(path)
     with open(path, "rb") as stream:
@@ -145,6 +154,7 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
         stream.seek(summary_start)
         section = stream.read(size - 8 - 29 - summary_start)
         schemas, channels, metadata_at, attachments_at = {}, {}, [], []
+        start_ns = None
         pos = 0
         while pos + 9 <= len(section):
             opcode, length = _RECORD_HEAD.unpack_from(section, pos)
@@ -155,6 +165,9 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
             elif opcode == _OP_CHANNEL:
                 channel = Channel.read(body)
                 channels[channel.id] = channel
+            elif opcode == _OP_STATISTICS:
+                stats = Statistics.read(body)
+                start_ns = stats.message_start_time if stats.message_count else None
             elif opcode == _OP_METADATA_INDEX:
                 metadata_at.append(MetadataIndex.read(body).offset)
             elif opcode == _OP_ATTACHMENT_INDEX:
@@ -162,7 +175,7 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
             pos += 9 + length
         metadata = [_record_at(stream, offset, Metadata) for offset in metadata_at]
         attachments = [_record_at(stream, offset, Attachment) for offset in attachments_at]
-    return SummaryRecords(schemas, channels, metadata, attachments)
+    return SummaryRecords(schemas, channels, metadata, attachments, start_ns)
 
 
 def require_summary(path: str | Path) -> SummaryRecords:

@@ -3,6 +3,7 @@
 MCAP is read with the mcap library (indexed: chunk by chunk in log-time order; unindexed or
 truncated: streamed from the start, with a warning of what was recovered) and decoded with
 mcap_ros2 (cdr) or rosbags (ROS 1 messages in MCAP). ROS 1 bags and ROS 2 bags go through rosbags.
+The parts of a split recording are merged in log-time order (``sources.log_input``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from otas_logs.errors import InputLogError, SchemaError
-from otas_logs.sources.detect import LogFormat, detect_log_format
+from otas_logs.sources.detect import LogFormat
+from otas_logs.sources.log_input import LogInput, LogLike, as_log_input, merge_parts
 
 __all__ = ["LogMessage", "MessageStream", "open_message_stream"]
 
@@ -37,23 +39,29 @@ class LogMessage:
 class MessageStream:
     """Iterate once over the messages of ``topics``; ``warnings`` fills in while iterating."""
 
-    def __init__(self, path: Path, fmt: LogFormat, topics: Iterable[str]) -> None:
-        self.path = path
-        self.format = fmt
+    def __init__(self, log: LogInput, topics: Iterable[str]) -> None:
+        self.log = log
         self.topics = frozenset(topics)
         self.warnings: list[str] = []
 
+    @property
+    def format(self) -> LogFormat:
+        return self.log.format
+
     def __iter__(self) -> Iterator[LogMessage]:
+        return merge_parts(self.log, self._part, lambda m: m.log_time_ns)
+
+    def _part(self, path: Path) -> Iterator[LogMessage]:
         if self.format is LogFormat.MCAP:
             from otas_logs.sources.mcap_messages import iter_mcap  # noqa: PLC0415
 
-            return iter_mcap(self.path, self.topics, self.warnings)
-        return _iter_rosbags(self.path, self.format, self.topics)
+            return iter_mcap(path, self.topics, self.warnings)
+        return _iter_rosbags(path, self.format, self.topics)
 
 
-def open_message_stream(path: str | Path, topics: Iterable[str]) -> MessageStream:
-    log_path = Path(path)
-    return MessageStream(log_path, detect_log_format(log_path), topics)
+def open_message_stream(log: LogLike, topics: Iterable[str]) -> MessageStream:
+    """The messages of ``topics`` in ``log`` (a path, or the parts of one split recording)."""
+    return MessageStream(as_log_input(log), topics)
 
 
 def open_any_reader(path: Path, fmt: LogFormat) -> Any:

@@ -2,11 +2,13 @@
 
 MCAP messages are copied exactly, except ROS 1 ones (``ros1`` encoding); ROS 2 bag messages are CDR
 already and get a rosbag2-style schema. ROS 1 messages, from ``.bag`` files or MCAP, become ROS 2
-messages (``ros.ros1_to_ros2``): the output is a ROS 2 MCAP.
+messages (``ros.ros1_to_ros2``): the output is a ROS 2 MCAP. The parts of a split recording are
+merged in log-time order.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -14,7 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from otas_logs.errors import InputLogError, SchemaError
-from otas_logs.sources.detect import LogFormat, detect_log_format
+from otas_logs.sources.detect import LogFormat
+from otas_logs.sources.log_input import LogLike, as_log_input, merge_parts
 
 __all__ = ["RawMessage", "iter_raw_messages", "mcap_extras"]
 
@@ -50,14 +53,18 @@ class RawMessage:
     data: bytes
 
 
-def iter_raw_messages(path: str | Path) -> Iterator[RawMessage]:
+def iter_raw_messages(log: LogLike) -> Iterator[RawMessage]:
     """All messages in log-time order (file order for unindexed MCAP, which is what it recovers)."""
-    path = Path(path)
-    fmt = detect_log_format(path)
-    if fmt is LogFormat.MCAP:
-        yield from _iter_mcap(path)
-    else:
-        yield from _iter_rosbags(path, fmt)
+    source = as_log_input(log)
+    if source.format is LogFormat.MCAP:
+        yield from merge_parts(source, _iter_mcap, lambda m: m.log_time_ns)
+        return
+    merged = merge_parts(source, lambda p: _iter_rosbags(p, source.format), lambda m: m.log_time_ns)
+    if not source.is_split:
+        yield from merged
+        return
+    for sequence, message in enumerate(merged):  # one count over all parts, as one recording has
+        yield dataclasses.replace(message, sequence=sequence)
 
 
 def _iter_mcap(path: Path) -> Iterator[RawMessage]:
@@ -140,15 +147,28 @@ def _iter_rosbags(path: Path, fmt: LogFormat) -> Iterator[RawMessage]:
         reader.close()
 
 
-def mcap_extras(path: str | Path) -> tuple[list, list]:
-    """The metadata and attachment records of an MCAP file (empty for other containers)."""
+def mcap_extras(log: LogLike) -> tuple[list, list]:
+    """The metadata and attachment records of an MCAP log (empty for other containers); of a split
+    recording, those of every part, each distinct record once (recorders repeat them per part)."""
+    source = as_log_input(log)
+    if source.format is not LogFormat.MCAP:
+        return [], []
+    metadata: dict[tuple, Any] = {}
+    attachments: dict[tuple, Any] = {}
+    for path in source.parts:
+        part_metadata, part_attachments = _part_extras(path)
+        for m in part_metadata:
+            metadata.setdefault((m.name, tuple(sorted(m.metadata.items()))), m)
+        for a in part_attachments:
+            attachments.setdefault((a.name, a.media_type, a.log_time, bytes(a.data)), a)
+    return list(metadata.values()), list(attachments.values())
+
+
+def _part_extras(path: Path) -> tuple[list, list]:
     from mcap.reader import make_reader  # noqa: PLC0415
 
     from otas_logs.sources.mcap_chunks import read_summary  # noqa: PLC0415
 
-    path = Path(path)
-    if detect_log_format(path) is not LogFormat.MCAP:
-        return [], []
     try:
         summary = read_summary(path)  # from the summary's indexes: no scan of the chunk indexes
         if summary is not None:

@@ -5,9 +5,10 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
+from otas_logs.errors import SchemaError
 from otas_logs.ros.typestore import normalize_type_name
 
-__all__ = ["Candidates", "LogSummary", "TopicStats", "TopicSummary", "find_candidates"]
+__all__ = ["Candidates", "LogSummary", "TopicStats", "TopicSummary", "find_candidates", "merge_summaries"]
 
 IMAGE_TYPES = frozenset({"sensor_msgs/Image", "sensor_msgs/CompressedImage"})
 CAMERA_INFO_TYPES = frozenset({"sensor_msgs/CameraInfo"})
@@ -87,6 +88,7 @@ class LogSummary:
     attachments: tuple[str, ...] = ()
     metadata: tuple[str, ...] = ()
     warnings: tuple[str, ...] = field(default=())
+    parts: tuple[str, ...] = ()  # the files of a split recording, in the order given; () for one file
 
     @property
     def candidates(self) -> Candidates:
@@ -127,7 +129,48 @@ class LogSummary:
             "attachments": list(self.attachments),
             "metadata": list(self.metadata),
             "warnings": list(self.warnings),
+            "parts": list(self.parts),
         }
+
+
+def merge_summaries(name: str, parts: list[LogSummary]) -> LogSummary:
+    """One summary of a recording split into ``parts``: counts add up, spans join; a topic with
+    different types in two parts is an error (those parts are not one recording)."""
+    topics: dict[str, tuple[TopicSummary, TopicStats]] = {}
+    for part in parts:
+        for t in part.topics:
+            known = topics.get(t.topic)
+            if known is None:
+                known = topics[t.topic] = (t, TopicStats())
+            elif normalize_type_name(known[0].type) != normalize_type_name(t.type):
+                first = next(p.path for p in parts if any(x.topic == t.topic for x in p.topics))
+                raise SchemaError(
+                    f"{part.path}: topic {t.topic!r} is {t.type or '(no schema)'}, but "
+                    f"{known[0].type or '(no schema)'} in {first}: these files are not parts of one log"
+                )
+            if t.count and t.first_ns is not None and t.last_ns is not None:
+                known[1].add_span(t.first_ns, t.last_ns, t.count)
+    merged = tuple(
+        TopicSummary(name_, first.type, stats.count, stats.first_ns, stats.last_ns, first.message_encoding)
+        for name_, (first, stats) in sorted(topics.items())
+    )
+    starts = [p.start_ns for p in parts if p.start_ns is not None]
+    ends = [p.end_ns for p in parts if p.end_ns is not None]
+    return LogSummary(
+        path=name,
+        format=parts[0].format,
+        profile=parts[0].profile,
+        library=parts[0].library,
+        indexed=all(p.indexed for p in parts),
+        message_count=sum(p.message_count for p in parts),
+        start_ns=min(starts) if starts else None,
+        end_ns=max(ends) if ends else None,
+        topics=merged,
+        attachments=tuple(dict.fromkeys(a for p in parts for a in p.attachments)),
+        metadata=tuple(dict.fromkeys(m for p in parts for m in p.metadata)),
+        warnings=tuple(w for p in parts for w in p.warnings),
+        parts=tuple(p.path for p in parts),
+    )
 
 
 def find_candidates(topics: tuple[TopicSummary, ...]) -> Candidates:

@@ -47,3 +47,26 @@ def test_poses_from_a_ros1_odometry_topic(sample_noetic_bag, sample_bag):
     assert len(ours) == len(expected) == 4
     for a, b in zip(ours, expected, strict=True):
         np.testing.assert_allclose(a.world_from_camera, b.world_from_camera, atol=1e-9)
+
+
+@pytest.mark.parametrize("container", ["bag", "mcap"])
+@pytest.mark.parametrize("topic", ["/pose", "/amcl_pose", "/vicon"])
+def test_poses_from_ros1_pose_topics_of_every_type(container, topic, sample_bag, tmp_path):
+    """PoseStamped, PoseWithCovarianceStamped and TransformStamped in the Noetic definitions, in a
+    .bag and as ros1 messages in MCAP, give the poses the ROS 2 recording's /odom gives."""
+    from otas_logs.frames.options import ReaderOptions
+    from otas_logs.sources import inspect_log
+    from tests._ros1 import POSE_TOPICS, write_noetic_bag, write_ros1_mcap
+
+    if container == "bag":
+        log = write_noetic_bag(sample_bag, tmp_path / "poses.bag", pose_topics=True)
+    else:
+        log = write_ros1_mcap(sample_bag, tmp_path / "poses.mcap", pose_topics=True)
+    types = {t.topic: t.type for t in inspect_log(log).topics}
+    assert types[topic].replace("/msg/", "/") == POSE_TOPICS[topic].replace("/msg/", "/")
+    child = None if topic == "/vicon" else "base_link"  # the odometry's child frame
+    ours = list(FrameReader(log, ReaderOptions(pose_topic=topic, pose_child_frame=child, max_frames=4)))
+    expected = list(FrameReader(sample_bag, ReaderOptions(pose_topic="/odom", max_frames=4)))
+    assert len(ours) == len(expected) == 4
+    for a, b in zip(ours, expected, strict=True):
+        np.testing.assert_allclose(a.world_from_camera, b.world_from_camera, atol=1e-9)

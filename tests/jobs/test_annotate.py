@@ -354,3 +354,36 @@ def test_ros1_logs_annotate_into_a_ros2_mcap_everyone_reads(fixture, request, tm
     np.testing.assert_array_equal(infos[0].k, first.k)
     entities = {chunk.entity_path for chunk in rr.chunk.McapReader(str(out)).stream().to_chunks()}
     assert "/otas/road/mask" in entities and "/camera/color/camera_info" in entities
+
+
+@pytest.mark.parametrize("fixture", ["split_noetic_bags", "split_mcaps"])
+def test_a_split_recording_annotates_into_one_mcap(fixture, sample_bag, request, tmp_path):
+    """The parts, named in any order, give one output with every input message once, in time
+    order, every frame annotated, and the parts named in its provenance."""
+    from otas_logs.frames import FrameReader
+    from otas_logs.sources import inspect_log
+
+    parts = request.getfixturevalue(fixture)
+    out = tmp_path / "run.otas.mcap"
+    args = ["annotate", *map(str, reversed(parts)), "-o", str(out), *RANDOM, "--prompt", "road"]
+    assert main(args) == 0
+    counts = {t.topic: t.count for t in inspect_log(out).topics}
+    whole = {t.topic: t.count for t in inspect_log(sample_bag).topics}
+    assert {t: counts[t] for t in whole} == whole
+    assert counts["/otas/road/mask"] == 12
+    with open(out, "rb") as stream:
+        times = [m.log_time for _, _, m in make_reader(stream).iter_messages(log_time_order=False)]
+    assert times == sorted(times)
+    assert len(list(FrameReader(out))) == 12
+    provenance = metadata(out)["otas_provenance"]
+    assert json.loads(provenance["input_parts"]) == [str(p) for p in parts]
+    if fixture == "split_mcaps":  # the parts' metadata, each distinct record once
+        assert metadata(out)["recorder"] == {"name": "tests split recorder", "robot": "sample"}
+
+
+def test_an_output_onto_any_part_of_a_split_log_is_refused(split_mcaps, tmp_path, capsys):
+    before = split_mcaps[1].read_bytes()
+    args = ["annotate", *map(str, split_mcaps), "-o", str(split_mcaps[1]), "--overwrite", *RANDOM]
+    assert main(args) == 2
+    assert "run_1.mcap: output would overwrite the input log" in capsys.readouterr().err
+    assert split_mcaps[1].read_bytes() == before

@@ -340,7 +340,7 @@ def test_bad_inputs_give_one_line_errors(sample_bag, mapped, tmp_path, capsys):
     out, _ = mapped
     runs = [
         (["map", str(sample_bag), "-o", str(tmp_path / "a.mcap"), *RANDOM, "--depth", ""], "needs depth"),
-        (["map", str(tmp_path / "none.mcap"), "-o", str(tmp_path / "b.mcap"), *RANDOM], "not found"),
+        (["map", str(tmp_path / "none.mcap"), "-o", str(tmp_path / "b.mcap"), *RANDOM], "no such file"),
         (["query", str(sample_bag), *RANDOM, "--prompt", "road"], "not an otas-logs map"),
         (["query", str(out), *RANDOM], "nothing to query"),
         (["query", str(out), *RANDOM, "--prompt", "road", "-o", str(out)], "overwrite the map"),
@@ -411,3 +411,14 @@ def test_a_genuine_ros1_bag_is_mapped(sample_noetic_bag, tmp_path):
     args = ["map", str(sample_noetic_bag), "-o", str(out), *RANDOM, "--max-frames", "3"]
     assert main([*args, "--set", "alignment.grid_size=16", "--prompt", "tree"]) == 0
     assert json.loads(metadata(out)["otas_provenance"]["map"])["keyframes"] == 3
+
+
+def test_a_split_ros1_recording_is_mapped_as_one_log(split_noetic_bags, tmp_path):
+    """Keyframes come from every part; those in later parts are posed with the first part's
+    /tf_static."""
+    out = tmp_path / "split.map.mcap"
+    args = ["map", *map(str, split_noetic_bags), "-o", str(out), *RANDOM, "--stride", "5"]
+    assert main([*args, "--set", "alignment.grid_size=16", "--prompt", "tree"]) == 0
+    provenance = metadata(out)["otas_provenance"]
+    assert json.loads(provenance["map"])["keyframes"] == 3  # frames 0, 5, 10: one in each part
+    assert len(json.loads(provenance["input_parts"])) == 3

@@ -178,6 +178,23 @@ def test_cli_text_report(sample_bag, capsys):
     assert "rgb:" in out and "pose:" in out
 
 
+def test_cli_summarises_split_parts_as_one_log(split_noetic_bags, sample_bag, capsys):
+    assert main(["info", *map(str, reversed(split_noetic_bags))]) == 0
+    out = capsys.readouterr().out
+    assert "parts:     3 files read as one log" in out
+    assert f"messages:  {inspect_log(sample_bag).message_count} over" in out
+    assert main(["info", *map(str, split_noetic_bags), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["parts"] == [str(p) for p in split_noetic_bags]
+    assert report["format"] == "rosbag1" and report["candidates"]["rgb"] == [COLOR]
+
+
+def test_cli_refuses_parts_of_different_formats_in_one_line(split_noetic_bags, sample_bag, capsys):
+    assert main(["info", str(split_noetic_bags[0]), str(sample_bag)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sample.mcap: mcap, but" in err[0] and "must share a format" in err[0]
+
+
 @pytest.mark.parametrize(
     ("content", "code", "message"),
     [

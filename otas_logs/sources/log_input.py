@@ -1,0 +1,147 @@
+"""One log: a file, a rosbag2 folder, or the parts of one recording split over several files.
+
+ROS 1 ``rosbag record --split`` writes ``run_0.bag, run_1.bag, ...``; MCAP recorders and bare
+``.db3`` files split the same way. Parts given together are read as one log: their messages are
+merged in log-time order, whatever order the parts were named in. A rosbag2 folder whose
+``metadata.yaml`` lists several storage files is one part (rosbags reads its files in sequence).
+
+Parts are opened only when the merge reaches their first message, so a recording split into
+a hundred files holds one or two of them open at a time.
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TypeVar, Union
+
+from otas_logs.errors import InputLogError, UsageError
+from otas_logs.sources.detect import LogFormat, detect_log_format
+
+__all__ = ["LogInput", "LogLike", "as_log_input", "merge_in_time", "merge_parts", "part_start_ns"]
+
+T = TypeVar("T")
+P = TypeVar("P")
+
+
+@dataclass(frozen=True)
+class LogInput:
+    """The parts of one log (one part for an unsplit log), all of one container format; from
+    :func:`as_log_input`, the parts are in time order (by their first message)."""
+
+    parts: tuple[Path, ...]
+    format: LogFormat
+
+    @property
+    def path(self) -> Path:
+        """The first part as named: what single-file messages and output names refer to."""
+        return self.parts[0]
+
+    @property
+    def is_split(self) -> bool:
+        return len(self.parts) > 1
+
+    def __str__(self) -> str:
+        if len(self.parts) <= 3:
+            return " + ".join(str(p) for p in self.parts)
+        return f"{self.parts[0]} + {len(self.parts) - 1} more parts"
+
+
+LogLike = Union[str, "os.PathLike[str]", Sequence[Union[str, "os.PathLike[str]"]], LogInput]
+
+
+def as_log_input(log: LogLike) -> LogInput:
+    """A :class:`LogInput` from a path, several paths (the parts of one recording, in any order) or
+    a LogInput."""
+    if isinstance(log, LogInput):
+        return log
+    paths = [Path(log)] if isinstance(log, (str, os.PathLike)) else [Path(p) for p in log]
+    if not paths:
+        raise UsageError("no log given")
+    seen: dict[Path, Path] = {}
+    for path in paths:
+        key = path.resolve()
+        if key in seen:
+            raise UsageError(f"{path}: named twice among the parts of one log")
+        seen[key] = path
+    formats = [detect_log_format(p) for p in paths]
+    for path, fmt in zip(paths, formats, strict=True):
+        if fmt is not formats[0]:
+            raise InputLogError(
+                f"{path}: {fmt.value}, but {paths[0]} is {formats[0].value}: "
+                "the parts of one log must share a format"
+            )
+    if len(paths) > 1:
+        starts = [part_start_ns(p, formats[0]) for p in paths]
+        order = sorted(range(len(paths)), key=lambda i: (starts[i] is None, starts[i] or 0, i))
+        paths = [paths[i] for i in order]
+    return LogInput(tuple(paths), formats[0])
+
+
+def part_start_ns(path: Path, fmt: LogFormat) -> int | None:
+    """The first log time of one part, from its index (no message is read); None when unknown."""
+    if fmt is LogFormat.MCAP:
+        from otas_logs.sources.mcap_chunks import read_summary  # noqa: PLC0415
+
+        try:
+            summary = read_summary(path)
+        except (OSError, ValueError, InputLogError):
+            return None  # damaged: the reader says so when it opens the part
+        return None if summary is None else summary.start_ns
+    from otas_logs.sources.rosbags_scan import open_rosbags_reader  # noqa: PLC0415
+
+    reader = open_rosbags_reader(path, fmt)
+    try:
+        return reader.start_time if reader.message_count else None
+    finally:
+        reader.close()
+
+
+def merge_parts(
+    log: LogInput, open_part: Callable[[Path], Iterator[T]], time_ns: Callable[[T], int]
+) -> Iterator[T]:
+    """The items of every part of ``log`` in ``time_ns`` order; see :func:`merge_in_time`."""
+    if not log.is_split:
+        return open_part(log.path)
+    starts = [part_start_ns(p, log.format) for p in log.parts]
+    return merge_in_time(list(zip(log.parts, starts, strict=True)), open_part, time_ns)
+
+
+def merge_in_time(
+    parts: Sequence[tuple[P, int | None]], open_part: Callable[[P], Iterator[T]], time_ns: Callable[[T], int]
+) -> Iterator[T]:
+    """The items of ``parts`` (each with its start time, None if unknown) in ``time_ns`` order;
+    ties go to the earlier-starting part. Each part's items must be in time order.
+
+    A part is opened once the merge reaches its start time (one whose start is unknown, at once),
+    and the parts still open are closed when the consumer stops early.
+    """
+    waiting = sorted(parts, key=lambda part: (part[1] is not None, part[1] or 0))
+    heap: list[tuple[int, int, T, Iterator[T]]] = []
+    rank = 0
+    try:
+        while heap or waiting:
+            # open every part that starts before the next item already in hand
+            while waiting and (not heap or waiting[0][1] is None or waiting[0][1] <= heap[0][0]):
+                items = open_part(waiting.pop(0)[0])
+                first = next(items, None)
+                if first is not None:
+                    heapq.heappush(heap, (time_ns(first), rank, first, items))
+                    rank += 1
+            if not heap:
+                continue
+            _, part_rank, item, items = heap[0]
+            yield item
+            following = next(items, None)
+            if following is None:
+                heapq.heappop(heap)
+            else:
+                heapq.heapreplace(heap, (time_ns(following), part_rank, following, items))
+    finally:
+        for *_, items in heap:
+            close = getattr(items, "close", None)
+            if close is not None:
+                close()
