@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "LANGUAGE_ENCODERS",
+    "MAX_PROMPTS",
     "REFINERS",
     "VISION_ENCODERS",
     "AlignmentConfig",
@@ -45,6 +46,11 @@ __all__ = [
 VISION_ENCODERS = ("dinov2_vits14_reg4",)
 LANGUAGE_ENCODERS = ("clip_vitb16_openai",)
 REFINERS = ("none", "sam2.1_hiera_t", "sam2.1_hiera_l")
+
+# Distinct prompt texts (positives and negatives of every class) one run may encode. CLIP's text
+# encoder takes about 0.1 s a prompt on a CPU core, and a class's score is a mean over its prompts,
+# so thousands of them say no more than a few; docs/annotate.md states the limit.
+MAX_PROMPTS = 1024
 
 # The fixed choices of the method; the first value of each is the reference code's behaviour and
 # the default of every paper preset (docs/parity.md lists where each comes from).
@@ -238,15 +244,28 @@ def _preset_path(name_or_path: str) -> Path | Traversable:
     return candidate
 
 
-def _check(ok: bool, origin: object, key: str, message: str) -> None:
+_UNSET = object()
+
+
+def _check(ok: bool, origin: object, key: str, message: str, value: object = _UNSET) -> None:
     if not ok:
-        raise PipelineConfigError(f"{origin(key)}: {key} {message}")  # type: ignore[operator]
+        got = "" if value is _UNSET else f", got {value!r}"
+        raise PipelineConfigError(f"{origin(key)}: {key} {message}{got}")  # type: ignore[operator]
+
+
+def _in_range(p: Preset, origin: object, key: str, ok: Callable[[Any], bool], message: str) -> None:
+    """Check the value at dotted ``key`` of the preset; the error names the key and the value."""
+    section, name = key.split(".")
+    value = getattr(getattr(p, section), name)
+    _check(ok(value), origin, key, message, value)
 
 
 def validate_classes(classes: Sequence[ClassPrompt], origin: object, key: str) -> None:
     """Names unique and non-empty, at least one prompt each, colours RGB bytes."""
     names = [c.name for c in classes]
     _check(len(names) <= 254, origin, key, f"has {len(names)} classes; labels are uint8, at most 254")
+    texts = len({t for c in classes for t in (*c.prompts, *c.negatives)})
+    _check(texts <= MAX_PROMPTS, origin, key, f"has {texts} distinct prompts; at most {MAX_PROMPTS} per run")
     _check(len(set(names)) == len(names), origin, key, f"has duplicate names {names}")
     for i, c in enumerate(classes):
         _check(bool(c.name.strip()), origin, f"{key}[{i}].name", "must not be empty")
@@ -275,14 +294,28 @@ def _validate(p: Preset, origin: object) -> None:
         "encoders.language_short_side_px",
         "must be a positive multiple of 16",
     )
-    _check(1 <= a.grid_size <= 256, origin, "alignment.grid_size", "must be in 1..256")
-    _check(1 <= a.clusters <= 255, origin, "alignment.clusters", "must be in 1..255 (labels are uint8)")
-    _check(1 <= a.pca_components <= 384, origin, "alignment.pca_components", "must be in 1..384")
-    _check(a.clusters <= a.grid_size**2, origin, "alignment.clusters", "must not exceed grid_size squared")
-    _check(a.kmeans_iterations >= 1, origin, "alignment.kmeans_iterations", "must be at least 1")
-    _check(a.kmeans_tolerance >= 0, origin, "alignment.kmeans_tolerance", "must not be negative")
-    _check(0 <= a.seed < 2**32, origin, "alignment.seed", "must be in 0..2**32 - 1 (a RandomState seed)")
-    _check(pr.min_range > 0, origin, "prompts.min_range", "must be positive")
+    # every float key is finite already (config.strict); here: the ranges that mean something
+    checks: list[tuple[str, Callable[[Any], bool], str]] = [
+        ("alignment.grid_size", lambda v: 1 <= v <= 256, "must be in 1..256"),
+        ("alignment.clusters", lambda v: 1 <= v <= 255, "must be in 1..255 (labels are uint8)"),
+        ("alignment.pca_components", lambda v: 1 <= v <= 384, "must be in 1..384"),
+        ("alignment.clusters", lambda v: v <= a.grid_size**2, "must not exceed grid_size squared"),
+        ("alignment.kmeans_iterations", lambda v: v >= 1, "must be at least 1"),
+        ("alignment.kmeans_tolerance", lambda v: v >= 0, "must not be negative"),
+        ("alignment.seed", lambda v: 0 <= v < 2**32, "must be in 0..2**32 - 1 (a RandomState seed)"),
+        ("prompts.min_range", lambda v: v > 0, "must be positive"),
+        ("refine.mask_logit", lambda v: v > 0, "must be positive"),
+        ("runtime.batch_size", lambda v: v >= 1, "must be at least 1"),
+    ]
+    if p.spatial is not None:
+        checks += [
+            ("spatial.voxel_size_m", lambda v: v > 0, "must be positive"),
+            ("spatial.max_depth_m", lambda v: v > 0, "must be positive"),
+            ("spatial.position_weight", lambda v: v >= 0, "must not be negative"),
+            ("spatial.window", lambda v: v >= 0, "must be 0 (all keyframes) or more"),
+        ]
+    for key, ok, message in checks:
+        _in_range(p, origin, key, ok, message)
     _check("{}" in pr.template, origin, "prompts.template", "must contain {} where the prompt goes")
     _check(
         not (pr.positive and pr.classes),
@@ -292,9 +325,3 @@ def _validate(p: Preset, origin: object) -> None:
     )
     validate_classes(pr.classes, origin, "prompts.classes")
     _check(p.refine.refiner in REFINERS, origin, "refine.refiner", f"must be one of {REFINERS}")
-    _check(p.runtime.batch_size >= 1, origin, "runtime.batch_size", "must be at least 1")
-    if p.spatial is not None:
-        _check(p.spatial.voxel_size_m > 0, origin, "spatial.voxel_size_m", "must be positive")
-        _check(p.spatial.max_depth_m > 0, origin, "spatial.max_depth_m", "must be positive")
-        _check(p.spatial.position_weight >= 0, origin, "spatial.position_weight", "must not be negative")
-        _check(p.spatial.window >= 0, origin, "spatial.window", "must be 0 (all keyframes) or more")

@@ -1,12 +1,15 @@
 """Strict conversion of parsed TOML tables into frozen dataclasses.
 
 Unknown keys and wrong types are errors that name the file and the dotted key, so a typo in a
-preset never silently falls back to a default.
+preset never silently falls back to a default. Every float key must be finite: TOML spells
+``nan`` and ``inf``, and no setting means anything with them (a NaN threshold compares false
+everywhere, a NaN tolerance never converges).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -71,6 +74,8 @@ def _scalar(hint: Any, value: Any, origin: Origin, dotted: str) -> Any:
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise _type_error(origin, dotted, _TYPE_WORDS[float], value)
+        if not math.isfinite(value):
+            raise _type_error(origin, dotted, "a finite number", value)
         return float(value)
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):

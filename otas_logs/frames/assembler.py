@@ -3,11 +3,18 @@
 Each colour image waits (in log time, at most ``wait_s``) until its depth partner is settled
 (a depth stamped beyond its stamp plus the slop has arrived), its pose is covered by the TF
 samples, and a camera info is known; then it is matched and emitted. Buffers are pruned as the
-log advances, so memory depends on the wait window, not on the log's length.
+log advances, so memory depends on the wait window, not on the log's length; each is also bounded
+by count, since a log whose times or stamps never advance (all zero) would never prune them:
+beyond ``max_pending`` waiting images the oldest is assembled without waiting, and beyond their
+bounds the oldest depth images and camera infos are dropped, each counted in the report.
+
+Transforms and poses with NaN, inf or a zero quaternion are ignored and counted, so a pose is
+never NaN; a transform that would close a loop in the TF tree stops the read (TfCycleError).
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -26,7 +33,7 @@ from otas_logs.frames.registration import (
     undistort_rgb,
     undistorted,
 )
-from otas_logs.frames.tf_buffer import TfBuffer, TfLookupError
+from otas_logs.frames.tf_buffer import TfBuffer, TfCycleError, TfLookupError
 from otas_logs.frames.topics import ResolvedTopics
 from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.geometry.series import ExtrapolationError
@@ -46,6 +53,11 @@ class _Pending:
     msg: Any
 
 
+def _pending_bound(rate_hz: float, wait_s: float) -> int:
+    """Twice the images one wait window holds at the colour rate, within 16..256."""
+    return min(max(math.ceil(2 * wait_s * rate_hz), 16), 256)
+
+
 class FrameAssembler:
     """Feed messages with :meth:`push`; frames come out in stamp order; call :meth:`finish` last."""
 
@@ -57,17 +69,20 @@ class FrameAssembler:
         self.slop_ns = round(slop_ms * 1e6)
         self.wait_ns = round(options.wait_s * _SECOND)
         self.tf = TfBuffer(tolerance_ns=round(options.tf_tolerance_ms * 1e6))
+        self.max_pending = options.max_pending or _pending_bound(rate, options.wait_s)
         self._pending: deque[_Pending] = deque()
-        self._depth = StampedBuffer()
+        # depth and infos may come faster than colour: room for 4 stamps per waiting image
+        self._depth = StampedBuffer(4 * self.max_pending)
         self._used_depth: set[int] = set()
-        self._infos = StampedBuffer()
-        self._depth_infos = StampedBuffer()
+        self._infos = StampedBuffer(4 * self.max_pending)
+        self._depth_infos = StampedBuffer(4 * self.max_pending)
         self._clock_ns = 0
         self._newest_rgb_ns: int | None = None
         self._accepted = 0
         self._emitted = 0
         self._last_key: np.ndarray | None = None
         self.first_errors: dict[str, str] = {}
+        self.note_details: dict[str, str] = {}  # the first instance of a report note, for warnings
         self.pose_child = options.pose_child_frame
         self._early_poses: list[tuple[str, int, RigidTransform]] = []
         self.world_frame = options.world_frame
@@ -90,21 +105,27 @@ class FrameAssembler:
             self._add_rgb(message)
         elif topic == t.depth:
             msg = message.decoded()
-            self._depth.add(stamp_of(msg), msg)
+            self._bounded(self._depth.add(stamp_of(msg), msg), f"depth images dropped on {topic}")
         elif topic in t.tf:
-            self._add_tf(message.decoded(), static=topic == "/tf_static")
+            self._add_tf(topic, message.decoded(), static=topic == "/tf_static")
         elif topic == t.pose:
             self._add_pose(message.decoded())
         if topic == t.camera_info:
             msg = message.decoded()
-            self._infos.add(stamp_of(msg), (intrinsics_of(msg), msg.header.frame_id))
+            entry = (intrinsics_of(msg), msg.header.frame_id)
+            self._bounded(self._infos.add(stamp_of(msg), entry), f"camera infos dropped on {topic}")
         if topic == t.depth_camera_info:
             msg = message.decoded()
-            self._depth_infos.add(stamp_of(msg), (intrinsics_of(msg), msg.header.frame_id))
+            entry = (intrinsics_of(msg), msg.header.frame_id)
+            self._bounded(self._depth_infos.add(stamp_of(msg), entry), f"camera infos dropped on {topic}")
         yield from self._drain(final=False)
 
     def finish(self) -> Iterator[Frame]:
         yield from self._drain(final=True)
+
+    def note_warnings(self) -> list[str]:
+        """One line per kind of unusable input seen, with its count and its first instance."""
+        return [f"{self.report.notes[w]} {w} (first: {d})" for w, d in self.note_details.items()]
 
     def _add_rgb(self, message: LogMessage) -> None:
         msg = message.decoded()
@@ -114,7 +135,7 @@ class FrameAssembler:
         if self.pose_child is None and self.topics.pose:
             self.pose_child = msg.header.frame_id
             for parent, pose_stamp, transform in self._early_poses:
-                self.tf.add(parent, self.pose_child, pose_stamp, transform, static=False)
+                self._add_pose_edge(parent, self.pose_child, pose_stamp, transform)
             self._early_poses.clear()
         if (self._start_ns is not None and stamp < self._start_ns) or (
             self._end_ns is not None and stamp >= self._end_ns
@@ -127,13 +148,40 @@ class FrameAssembler:
         else:
             self._pending.append(pending)
 
-    def _add_tf(self, msg: Any, *, static: bool) -> None:
+    def _bounded(self, dropped: int, what: str) -> None:
+        """Count what a buffer's bound dropped (only when stamps stop advancing, or a topic floods)."""
+        if dropped:
+            self.report.note(f"{what}: over {4 * self.max_pending} buffered (stamps not advancing?)", dropped)
+
+    def _usable(self, topic: str, edge: str, transform: RigidTransform) -> bool:
+        problem = transform.problem()
+        if problem is not None:
+            what = f"transforms ignored on {topic}: NaN, inf or a zero quaternion"
+            self.report.note(what)
+            self.note_details.setdefault(what, f"{topic} {edge}: {problem}")
+        return problem is None
+
+    def _add_tf(self, topic: str, msg: Any, *, static: bool) -> None:
         for t in msg.transforms:
             if self.topics.pose and not static:
                 continue  # a pose topic replaces the dynamic TF
-            self.tf.add(
-                t.header.frame_id, t.child_frame_id, stamp_of(t), transform_of(t.transform), static=static
-            )
+            parent, child, transform = t.header.frame_id, t.child_frame_id, transform_of(t.transform)
+            if not self._usable(topic, f"{parent} -> {child}", transform):
+                continue
+            if parent.lstrip("/") == child.lstrip("/"):  # tf2 ignores these too
+                self.report.note(f"transforms ignored on {topic}: a frame to itself ({child!r})")
+                continue
+            try:
+                dropped = self.tf.add(parent, child, stamp_of(t), transform, static=static)
+            except TfCycleError as err:
+                raise TfCycleError(f"{topic}: {err}") from err
+            self._tf_dropped(dropped)
+
+    def _tf_dropped(self, dropped: int) -> None:
+        if dropped:
+            limit = self.tf.max_samples
+            what = f"TF samples dropped: over {limit} buffered per edge (stamps not advancing?)"
+            self.report.note(what, dropped)
 
     def _add_pose(self, msg: Any) -> None:
         kind = self.topics.pose_type
@@ -145,9 +193,17 @@ class FrameAssembler:
             pose = msg.pose.pose if kind == "geometry_msgs/PoseWithCovarianceStamped" else msg.pose
             child, transform = self.pose_child, pose_of(pose)
             if child is None:  # the camera's own pose, once the first image names its frame
-                self._early_poses.append((msg.header.frame_id, stamp_of(msg), transform))
+                if self._usable(str(self.topics.pose), msg.header.frame_id, transform):
+                    self._early_poses.append((msg.header.frame_id, stamp_of(msg), transform))
                 return
-        self.tf.add(msg.header.frame_id, child, stamp_of(msg), transform, static=False)
+        if self._usable(str(self.topics.pose), f"{msg.header.frame_id} -> {child}", transform):
+            self._add_pose_edge(msg.header.frame_id, child, stamp_of(msg), transform)
+
+    def _add_pose_edge(self, parent: str, child: str, stamp_ns: int, transform: RigidTransform) -> None:
+        try:
+            self._tf_dropped(self.tf.add(parent, child, stamp_ns, transform, static=False))
+        except TfCycleError as err:
+            raise TfCycleError(f"{self.topics.pose}: {err}") from err
 
     # -- output ------------------------------------------------------------------------------
     def _settled(self, head: _Pending) -> bool:
@@ -165,8 +221,19 @@ class FrameAssembler:
             return world is not None and self.tf.covers(world, frame_id, head.stamp_ns)
         return True
 
+    def _due(self, *, final: bool) -> bool:
+        if final or self._settled(self._pending[0]):
+            return True
+        if len(self._pending) > self.max_pending:  # log time is not advancing: do not wait forever
+            self.report.note(
+                f"frames assembled without waiting their {self.options.wait_s:g} s: "
+                f"over {self.max_pending} colour images waiting (log times not advancing?)"
+            )
+            return True
+        return False
+
     def _drain(self, *, final: bool) -> Iterator[Frame]:
-        while self._pending and not self.done and (final or self._settled(self._pending[0])):
+        while self._pending and not self.done and self._due(final=final):
             head = self._pending.popleft()
             frame = self._assemble(head)
             if frame is not None:
@@ -174,7 +241,10 @@ class FrameAssembler:
         # nothing older than the oldest frame still to come can be needed again
         oldest = self._pending[0].stamp_ns if self._pending else self._newest_rgb_ns
         if oldest is not None:
-            self._depth.prune(oldest - self.slop_ns, keep_one=False)
+            depth_cut = oldest - self.slop_ns
+            self._depth.prune(depth_cut, keep_one=False)
+            if self._used_depth and min(self._used_depth) < depth_cut:  # a long log would grow the set
+                self._used_depth = {s for s in self._used_depth if s >= depth_cut}
             self._infos.prune(oldest, keep_one=True)
             self._depth_infos.prune(oldest, keep_one=True)
             self.tf.prune(oldest - self.wait_ns)
@@ -196,6 +266,10 @@ class FrameAssembler:
             )
             return None
         intrinsics, _ = self._infos.items[info_index]
+        problem = intrinsics.problem()
+        if problem is not None:
+            self._skip("invalid camera info", f"camera info {self.topics.camera_info!r}: {problem}")
+            return None
         depth_index = None
         if self.topics.depth:
             depth_index = self._depth.nearest(head.stamp_ns, self.slop_ns)
@@ -224,11 +298,15 @@ class FrameAssembler:
                 raise TfLookupError(
                     f"camera frame {frame_id!r} is not in the TF tree and no --world-frame was given"
                 )
-            return self.tf.lookup(world, frame_id, head.stamp_ns).matrix()
+            pose = self.tf.lookup(world, frame_id, head.stamp_ns).matrix()
         except TfLookupError as err:
             self._skip("no TF path", str(err))
         except ExtrapolationError as err:
             self._skip("pose outside the TF time range", str(err))
+        else:
+            if np.isfinite(pose).all():  # unusable samples never enter the buffer; this is a guard
+                return pose
+            self._skip("non-finite pose", f"{world} -> {frame_id} at {head.stamp_ns} ns: {pose.tolist()}")
         return None
 
     def _keep(self, pose: np.ndarray | None) -> bool:
@@ -263,6 +341,15 @@ class FrameAssembler:
                 if self.topics.rgb_type == "sensor_msgs/CompressedImage"
                 else images.image_to_rgb(head.msg)
             )
+            # before the depth: a depth in the image's grid is not in the info's grid either, and
+            # would be reported as unregistered
+            if (rgb.shape[1], rgb.shape[0]) != (intrinsics.width, intrinsics.height):
+                self._skip(
+                    "image size differs from camera info",
+                    f"{self.topics.rgb!r} is {rgb.shape[1]}x{rgb.shape[0]} but camera info "
+                    f"{self.topics.camera_info!r} says {intrinsics.width}x{intrinsics.height}",
+                )
+                return None
             depth_m, depth_stamp = None, None
             if depth_index is not None:
                 depth_stamp = self._depth.stamps[depth_index]
@@ -270,12 +357,6 @@ class FrameAssembler:
         except OtasError as err:
             self._skip("undecodable image", str(err))
             raise
-        if (rgb.shape[1], rgb.shape[0]) != (intrinsics.width, intrinsics.height):
-            self._skip(
-                "image size differs from camera info",
-                f"{rgb.shape[1]}x{rgb.shape[0]} vs {intrinsics.width}x{intrinsics.height}",
-            )
-            return None
         if self.options.undistort and any(intrinsics.distortion):
             rgb = undistort_rgb(rgb, intrinsics)
             depth_m = None if depth_m is None else undistort_depth(depth_m, intrinsics)
@@ -316,11 +397,20 @@ class FrameAssembler:
         info_index = self._depth_infos.at_or_before(depth_stamp)
         if info_index is None:
             size = f"{depth_m.shape[1]}x{depth_m.shape[0]}"
+            if depth_frame.lstrip("/") == color_frame.lstrip("/"):  # same camera, another size
+                raise InputLogError(
+                    f"depth {self.topics.depth!r} is {size} but the colour image and its camera info "
+                    f"{self.topics.camera_info!r} are {color.width}x{color.height} (same frame "
+                    f"{color_frame!r}); the depth has no camera info of its own to reproject it with"
+                )
             raise InputLogError(
                 f"depth {self.topics.depth!r} ({depth_frame!r}, {size}) is not registered to {color_frame!r} "
                 "and has no camera info of its own to reproject it with"
             )
         depth_intrinsics = self._depth_infos.items[info_index][0]
+        problem = depth_intrinsics.problem()
+        if problem is not None:
+            raise InputLogError(f"depth camera info {self.topics.depth_camera_info!r}: {problem}")
         color_from_depth = self.tf.lookup(color_frame, depth_frame, depth_stamp).matrix()
         if is_registered(depth_intrinsics, color, color_from_depth):
             return depth_m

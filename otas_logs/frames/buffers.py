@@ -49,16 +49,29 @@ def pose_of(p: Any) -> RigidTransform:
 
 
 class StampedBuffer:
-    """Messages sorted by header stamp, for nearest and latest-before lookups."""
+    """Messages sorted by header stamp, for nearest and latest-before lookups.
 
-    def __init__(self) -> None:
+    At most ``limit`` items: pruning follows the stamps, and stamps that never advance (all zero,
+    say) would otherwise keep every message of the log.
+    """
+
+    def __init__(self, limit: int | None = None) -> None:
+        if limit is not None and limit < 1:
+            raise ValueError(f"StampedBuffer limit must be at least 1, got {limit}")
+        self.limit = limit
         self.stamps: list[int] = []
         self.items: list[Any] = []
 
-    def add(self, stamp_ns: int, item: Any) -> None:
+    def add(self, stamp_ns: int, item: Any) -> int:
+        """Insert in stamp order; returns how many of the oldest-stamped items the bound dropped."""
         i = bisect.bisect_right(self.stamps, stamp_ns)
         self.stamps.insert(i, stamp_ns)
         self.items.insert(i, item)
+        over = 0 if self.limit is None else len(self.stamps) - self.limit
+        if over > 0:
+            del self.stamps[:over]
+            del self.items[:over]
+        return max(over, 0)
 
     def prune(self, before_ns: int, *, keep_one: bool) -> None:
         i = bisect.bisect_left(self.stamps, before_ns) - (1 if keep_one else 0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from otas_logs.errors import UsageError
@@ -30,15 +31,26 @@ class ReaderOptions:
     tf_tolerance_ms: float = 0.0
     wait_s: float = 2.0  # how far (log time) to look ahead for a frame's depth, info and pose
     queue_size: int = 8
+    # colour images waiting for their partners at most; None: twice the wait window at the colour
+    # rate, 16..256. Bounds memory when log times never advance (the wait never ends).
+    max_pending: int | None = None
 
     def __post_init__(self) -> None:
         if self.stride < 1:
             raise UsageError(f"--stride {self.stride}: must be at least 1")
         if self.max_frames is not None and self.max_frames < 1:
             raise UsageError(f"--max-frames {self.max_frames}: must be at least 1")
+        if self.max_pending is not None and self.max_pending < 1:
+            raise UsageError(f"max_pending {self.max_pending}: must be at least 1")
         for name in ("slop_ms", "max_depth_m", "min_translation_m", "min_rotation_deg", "tf_tolerance_ms"):
             value = getattr(self, name)
-            if value is not None and value < 0:
-                raise UsageError(f"--{name.replace('_', '-')} {value}: must not be negative")
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                raise UsageError(f"--{name.replace('_', '-')} {value}: must be a finite number, not negative")
+        if self.max_depth_m == 0:  # every depth pixel would be invalid
+            raise UsageError("--max-depth-m 0: must be positive")
+        for name in ("start_s", "end_s", "wait_s"):
+            value = getattr(self, name)
+            if value is not None and not math.isfinite(value):
+                raise UsageError(f"--{name.removesuffix('_s')} {value}: must be a finite number")
         if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
             raise UsageError(f"--end {self.end_s} must be after --start {self.start_s}")

@@ -120,6 +120,7 @@ class FrameReader:
                 if not put(frame):
                     return
             self.report.warnings.extend(stream.warnings)
+            self.report.warnings.extend(assembler.note_warnings())
             if self.report.frames == 0:
                 put(InputLogError(self._nothing_read(assembler)))
                 return
@@ -131,7 +132,8 @@ class FrameReader:
         if not assembler.first_errors:
             return f"{self.log}: no frames on {self.topics.rgb!r} in the selected range"
         reasons = "; ".join(
-            f"{self.report.skipped[r]} frames: {detail}" for r, detail in assembler.first_errors.items()
+            [f"{self.report.skipped[r]} frames: {detail}" for r, detail in assembler.first_errors.items()]
+            + assembler.note_warnings()  # e.g. every transform NaN: why the TF had no path
         )
         return f"{self.log}: no frame could be assembled ({reasons})"
 

@@ -53,17 +53,27 @@ class FrameBatch:
 
 @dataclass
 class ReadReport:
-    """What the reader used and what it skipped, with reasons and counts."""
+    """What the reader used and what it skipped, with reasons and counts.
+
+    ``skipped`` counts colour frames that were not emitted; ``notes`` counts everything else the
+    reader set aside or did out of order (unusable transforms, buffers over their bound), each
+    phrased as a count's noun, e.g. "transforms ignored on /tf: NaN, inf or a zero quaternion".
+    """
 
     topics: SourceTopics | None = None
     frames: int = 0
     skipped: Counter[str] = field(default_factory=Counter)
+    notes: Counter[str] = field(default_factory=Counter)
     warnings: list[str] = field(default_factory=list)
 
     def skip(self, reason: str) -> None:
         self.skipped[reason] += 1
 
+    def note(self, what: str, count: int = 1) -> None:
+        self.notes[what] += count
+
     def describe(self) -> str:
         parts = [f"{self.frames} frames"]
         parts += [f"{count} skipped: {reason}" for reason, count in sorted(self.skipped.items())]
+        parts += [f"{count} {what}" for what, count in sorted(self.notes.items())]
         return "; ".join(parts)

@@ -2,7 +2,10 @@
 
 Static transforms hold at all times. Dynamic edges are interpolated (linear translation, slerp
 rotation) and never extrapolated beyond ``tolerance_ns``. ``prune`` drops samples no pending
-lookup can need, so a long log does not grow the buffer.
+lookup can need, so a long log does not grow the buffer; each dynamic edge also keeps at most
+``max_samples`` (stamps that never reach the pruning cut would otherwise grow it). A transform that
+would close a loop in the tree is a :class:`TfCycleError`: every lookup through a loop would
+meet itself and give a wrong pose.
 """
 
 from __future__ import annotations
@@ -10,15 +13,22 @@ from __future__ import annotations
 import bisect
 from dataclasses import dataclass, field
 
-from otas_logs.errors import OtasError
+from otas_logs.errors import InputLogError, OtasError
 from otas_logs.geometry.series import ExtrapolationError, sample_at
 from otas_logs.geometry.transforms import RigidTransform
 
-__all__ = ["TfBuffer", "TfLookupError"]
+__all__ = ["TfBuffer", "TfCycleError", "TfLookupError"]
+
+# 10 s of a 1 kHz transform: far more than a lookup window needs, a few MB per edge.
+MAX_EDGE_SAMPLES = 10_000
 
 
 class TfLookupError(OtasError):
     """Two frames are not connected in the TF tree, or a frame is unknown."""
+
+
+class TfCycleError(InputLogError):
+    """A transform would make a frame its own ancestor; the message names the frames of the loop."""
 
 
 @dataclass
@@ -26,17 +36,23 @@ class _DynamicEdge:
     stamps_ns: list[int] = field(default_factory=list)
     transforms: list[RigidTransform] = field(default_factory=list)
 
-    def add(self, stamp_ns: int, transform: RigidTransform) -> None:
+    def add(self, stamp_ns: int, transform: RigidTransform, limit: int) -> int:
+        """Insert in stamp order; returns how many of the oldest samples the bound dropped."""
         if not self.stamps_ns or stamp_ns > self.stamps_ns[-1]:
             self.stamps_ns.append(stamp_ns)
             self.transforms.append(transform)
-            return
-        i = bisect.bisect_left(self.stamps_ns, stamp_ns)
-        if i < len(self.stamps_ns) and self.stamps_ns[i] == stamp_ns:
-            self.transforms[i] = transform  # a repeated stamp replaces the sample
-            return
-        self.stamps_ns.insert(i, stamp_ns)
-        self.transforms.insert(i, transform)
+        else:
+            i = bisect.bisect_left(self.stamps_ns, stamp_ns)
+            if i < len(self.stamps_ns) and self.stamps_ns[i] == stamp_ns:
+                self.transforms[i] = transform  # a repeated stamp replaces the sample
+                return 0
+            self.stamps_ns.insert(i, stamp_ns)
+            self.transforms.insert(i, transform)
+        over = len(self.stamps_ns) - limit
+        if over > 0:
+            del self.stamps_ns[:over]
+            del self.transforms[:over]
+        return max(over, 0)
 
     def prune(self, before_ns: int) -> None:
         # keep the last sample before the cut: lookups just after it interpolate from there
@@ -49,21 +65,38 @@ class _DynamicEdge:
 class TfBuffer:
     """Transforms between named frames; ``lookup(target, source, t)`` returns ``target_from_source``."""
 
-    def __init__(self, *, tolerance_ns: int = 0) -> None:
+    def __init__(self, *, tolerance_ns: int = 0, max_samples: int = MAX_EDGE_SAMPLES) -> None:
         self.tolerance_ns = tolerance_ns
+        self.max_samples = max_samples
         self._parent: dict[str, str] = {}
         self._static: dict[str, RigidTransform] = {}
         self._dynamic: dict[str, _DynamicEdge] = {}
 
-    def add(self, parent: str, child: str, stamp_ns: int, transform: RigidTransform, *, static: bool) -> None:
-        """Record ``parent_from_child`` at ``stamp_ns`` (ignored for static transforms)."""
+    def add(self, parent: str, child: str, stamp_ns: int, transform: RigidTransform, *, static: bool) -> int:
+        """Record ``parent_from_child`` at ``stamp_ns`` (ignored for static transforms).
+
+        Returns how many old samples of the edge its bound dropped; raises TfCycleError when
+        ``child`` is already an ancestor of ``parent`` (or is ``parent``)."""
         parent, child = parent.lstrip("/"), child.lstrip("/")  # tf2 drops leading slashes
+        if self._parent.get(child) != parent:  # a new edge: the only way a loop can form
+            self._refuse_cycle(parent, child)
         self._parent[child] = parent
         if static:
             self._static[child] = transform
             self._dynamic.pop(child, None)
-        else:
-            self._dynamic.setdefault(child, _DynamicEdge()).add(stamp_ns, transform)
+            return 0
+        return self._dynamic.setdefault(child, _DynamicEdge()).add(stamp_ns, transform, self.max_samples)
+
+    def _refuse_cycle(self, parent: str, child: str) -> None:
+        ancestors = [parent]  # parent, its parent, ...: the tree has no loop yet, so this ends
+        while ancestors[-1] != child and ancestors[-1] in self._parent:
+            ancestors.append(self._parent[ancestors[-1]])
+        if ancestors[-1] == child:
+            loop = " -> ".join([*reversed(ancestors), child])
+            raise TfCycleError(
+                f"TF cycle: {loop} (each frame the parent of the next); "
+                f"the transform {parent} -> {child} would make {child!r} its own ancestor"
+            )
 
     @property
     def frames(self) -> set[str]:

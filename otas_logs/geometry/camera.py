@@ -6,6 +6,7 @@ are pixel centres, as in OpenCV and ROS ``CameraInfo``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,20 @@ class CameraIntrinsics:
     cy: float
     distortion_model: str = "plumb_bob"
     distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def problem(self) -> str | None:
+        """Why frames cannot be projected with these intrinsics (an empty size, a zero, negative or
+        non-finite K, non-finite distortion), or None when they can."""
+        if self.width <= 0 or self.height <= 0:
+            return f"image size {self.width}x{self.height} is empty"
+        k = f"K has fx={self.fx:g}, fy={self.fy:g}, cx={self.cx:g}, cy={self.cy:g}"
+        if not all(math.isfinite(v) for v in (self.fx, self.fy, self.cx, self.cy)):
+            return f"{k}: not finite"
+        if self.fx <= 0 or self.fy <= 0:
+            return f"{k}: focal lengths must be positive"
+        if not all(math.isfinite(v) for v in self.distortion):
+            return f"distortion D = {list(self.distortion)} is not finite"
+        return None
 
     @property
     def k(self) -> np.ndarray:

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -128,6 +129,19 @@ class RigidTransform:
         quat = quat_multiply(np.asarray(self.rotation_xyzw), np.asarray(child_from_grandchild.rotation_xyzw))
         return RigidTransform(_vec3(translation), _quat(quat / np.linalg.norm(quat)))
 
+    def problem(self) -> str | None:
+        """Why the transform cannot be used (NaN or inf, a zero quaternion), or None when it can.
+
+        A zero quaternion has no rotation to normalise to; NaN would spread to every pose
+        composed with it."""
+        if not all(math.isfinite(v) for v in self.translation_m):
+            return f"translation {_text(self.translation_m)} is not finite"
+        if not all(math.isfinite(v) for v in self.rotation_xyzw):
+            return f"quaternion {_text(self.rotation_xyzw)} is not finite"
+        if math.hypot(*self.rotation_xyzw) < 1e-9:
+            return f"quaternion {_text(self.rotation_xyzw)} has zero length"
+        return None
+
     def inverse(self) -> RigidTransform:
         rotation_t = quat_to_matrix(np.asarray(self.rotation_xyzw)).T
         x, y, z, w = self.rotation_xyzw
@@ -144,6 +158,10 @@ def interpolate_transform(a: RigidTransform, b: RigidTransform, alpha: float) ->
 
 def _vec3(values: np.ndarray) -> Vec3:
     return (float(values[0]), float(values[1]), float(values[2]))
+
+
+def _text(values: tuple[float, ...]) -> str:
+    return "(" + ", ".join(f"{v:g}" for v in values) + ")"
 
 
 def _quat(values: np.ndarray) -> Quat:

@@ -121,6 +121,7 @@ def build_map(
         gated = options.min_translation_m > 0 or options.min_rotation_deg > 0
         pipeline = OtasSpatial(preset, encoders, expected_keyframes=None if gated else expected)
         poses: list[tuple[int, np.ndarray]] = []
+        with_depth = 0  # keyframes with any valid depth pixel, for the error when nothing is mapped
         last: Frame | None = None
         # frames the reader could not complete (no depth or pose) are in its report
         keyframes = (f for f in reader if f.depth_m is not None and f.world_from_camera is not None)
@@ -128,6 +129,7 @@ def build_map(
             pipeline.add(batch)
             for frame in batch:
                 poses.append((frame.stamp_ns, frame.world_from_camera))
+                with_depth += frame.valid_depth_fraction > 0
                 if recording is not None:
                     recording.log_keyframe(frame)
                 advance()
@@ -135,6 +137,12 @@ def build_map(
         if last is None:
             raise InputLogError(f"{log}: no keyframe with depth and pose was read")
         voxels = pipeline.finish()
+        if len(voxels) == 0:  # an empty map is no map: all depth NaN, zero or beyond the range
+            raise InputLogError(
+                f"{log}: no valid depth to map: {with_depth} of {len(poses)} keyframes on "
+                f"{reader.topics.depth!r} have any valid depth pixel, and no cell has a depth within "
+                f"spatial.max_depth_m = {spatial.max_depth_m:g} m"
+            )
         scores = score_voxels(voxels.features, prompts, encoders.text) if prompts is not None else None
         world = last.world_frame or "world"
         provenance["map"] = {

@@ -37,6 +37,10 @@ __all__ = ["ClipEncoder", "build_clip", "read_openai_checkpoint"]
 # Entries OpenAI's archive carries that are hyper-parameters, not weights.
 _OPENAI_EXTRA_KEYS = ("input_resolution", "context_length", "vocab_size")
 
+# Prompts per pass of the text transformer: its activations grow with the batch (tens of MB a
+# prompt), so a thousand prompts in one pass took 4 GB; batches keep the peak to a few hundred MB.
+TEXT_BATCH = 64
+
 
 class ClipEncoder:
     """Dense language tokens for images and L2-normalised text embeddings, cached by prompt."""
@@ -104,14 +108,15 @@ class ClipEncoder:
         return dense.reshape(batch, h, w, -1)
 
     def encode_text(self, prompts: Sequence[str]) -> torch.Tensor:
-        """(P, 512) float32 L2-normalised embeddings; each distinct prompt is encoded once."""
+        """(P, 512) float32 L2-normalised embeddings; each distinct prompt is encoded once, in
+        batches of at most ``TEXT_BATCH``."""
         missing = [p for p in dict.fromkeys(prompts) if p not in self._text_cache]
-        if missing:
-            tokens = self._tokenizer(missing).to(self.runtime.device)
+        for start in range(0, len(missing), TEXT_BATCH):
+            batch = missing[start : start + TEXT_BATCH]
+            tokens = self._tokenizer(batch).to(self.runtime.device)
             with self.runtime.inference():
                 embedded = self.model.encode_text(tokens)
-            embedded = F.normalize(embedded.float(), dim=-1)
-            self._text_cache.update(zip(missing, embedded, strict=True))
+            self._text_cache.update(zip(batch, F.normalize(embedded.float(), dim=-1), strict=True))
         if not prompts:
             return torch.zeros(0, self.embed_dim, device=self.runtime.device)
         return torch.stack([self._text_cache[p] for p in prompts])

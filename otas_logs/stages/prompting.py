@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from otas_logs.config.classes import ClassesFile
-from otas_logs.config.preset import PromptConfig
+from otas_logs.config.preset import MAX_PROMPTS, PromptConfig
 from otas_logs.errors import PipelineConfigError, ShapeError
 from otas_logs.models.protocols import TextEncoder
 
@@ -74,6 +74,14 @@ class PromptSet:
     min_range: float = 0.05
     multi_class: bool = False  # True: named classes and a label map; False: one positive set
     upsampling: str = "nearest"  # masks from the d x d cells (nearest) or bilinear scores
+
+    def __post_init__(self) -> None:
+        count = len(self.texts())  # every way in: --prompt, --classes, presets, stored prompts
+        if count > MAX_PROMPTS:
+            raise PipelineConfigError(
+                f"{count} distinct prompts (positives and negatives of {len(self.classes)} classes, "
+                f"template applied): at most {MAX_PROMPTS} per run"
+            )
 
     @classmethod
     def single(

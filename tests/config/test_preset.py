@@ -197,3 +197,36 @@ def test_no_refine_drops_the_refiner_and_classes_load(tmp_path):
 def test_unknown_preset_names_the_known_ones():
     with pytest.raises(PipelineConfigError, match=r"unknown preset 'tiny'.*small"):
         load_preset("tiny")
+
+
+@pytest.mark.parametrize(
+    ("setting", "message"),
+    [
+        ("prompts.threshold=nan", r"prompts\.threshold must be a finite number, got nan"),
+        ("prompts.threshold=inf", r"prompts\.threshold must be a finite number, got inf"),
+        ("prompts.absolute_threshold=-inf", r"prompts\.absolute_threshold must be a finite number, got -inf"),
+        ("alignment.kmeans_tolerance=nan", r"alignment\.kmeans_tolerance must be a finite number, got nan"),
+        ("alignment.kmeans_tolerance=-1", r"alignment\.kmeans_tolerance must not be negative, got -1\.0"),
+        ("spatial.max_depth_m=-1", r"spatial\.max_depth_m must be positive, got -1\.0"),
+        ("spatial.voxel_size_m=inf", r"spatial\.voxel_size_m must be a finite number, got inf"),
+        ("refine.mask_logit=nan", r"refine\.mask_logit must be a finite number, got nan"),
+        ("refine.mask_logit=0", r"refine\.mask_logit must be positive, got 0\.0"),
+        ("alignment.clusters=0", r"alignment\.clusters must be in 1\.\.255 \(labels are uint8\), got 0"),
+    ],
+)
+def test_non_finite_and_out_of_range_values_name_the_key_and_the_value(setting, message):
+    """Before: NaN and inf thresholds and logits were accepted, and range errors gave no value."""
+    with pytest.raises(PipelineConfigError, match=rf"^--set {setting}: {message}$"):
+        load_preset("spatial", [setting])
+
+
+def test_non_finite_values_in_a_file_name_the_file(tmp_path):
+    path = tmp_path / "nan.toml"
+    path.write_text(
+        'name = "x"\n[alignment]\ngrid_size = 8\nclusters = 4\npca_components = 4\n'
+        "[prompts]\nthreshold = nan\n"
+    )
+    with pytest.raises(
+        PipelineConfigError, match=r"nan\.toml: prompts\.threshold must be a finite number, got nan"
+    ):
+        load_preset(str(path))

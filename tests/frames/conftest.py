@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from mcap.reader import make_reader
 
 from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.geometry.transforms import RigidTransform, quat_from_rpy
 from otas_logs.ros import messages as msgs
+from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sample import SampleRig
 from otas_logs.sample.render import render_view
 from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
@@ -87,3 +91,33 @@ def write_custom_bag(
                 w.write(DEPTH2_INFO, msgs.camera_info_msg(stamp, DEPTH2_FRAME, depth2), log_time_ns=stamp + 6)
         w.finish()
     return rig
+
+
+# (message, log time) -> the message to write (edited in place or new) and its log time
+Edit = Callable[[Any, int], tuple[Any, int]]
+
+
+def rewrite_bag(
+    src: Path, dst: Path, edits: dict[str, Edit], *, drop: tuple[str, ...] = (), log_time: int | None = None
+) -> Path:
+    """A copy of a ROS 2 MCAP with the messages of some topics edited, some topics dropped, and
+    optionally every log time replaced by ``log_time``; untouched messages keep their bytes."""
+    store = ros2_typestore()
+    with open(src, "rb") as stream, open(dst, "wb") as out:
+        reader = make_reader(stream)
+        writer = Ros2McapWriter(out)
+        for channel in reader.get_summary().channels.values():
+            if channel.topic not in drop:
+                schema = reader.get_summary().schemas[channel.schema_id]
+                qos = channel.metadata.get("offered_qos_profiles", "")
+                writer.add_topic(channel.topic, schema.name, **({"qos": qos} if qos else {}))
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if channel.topic in drop:
+                continue
+            data, when = bytes(message.data), message.log_time
+            if channel.topic in edits:
+                msg, when = edits[channel.topic](store.deserialize_cdr(data, schema.name), when)
+                data = bytes(store.serialize_cdr(msg, schema.name))
+            writer.write_raw(channel.topic, data, log_time_ns=when if log_time is None else log_time)
+        writer.finish()
+    return dst

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from otas_logs.frames.tf_buffer import TfBuffer, TfLookupError
+from otas_logs.frames.tf_buffer import TfBuffer, TfCycleError, TfLookupError
 from otas_logs.geometry.series import ExtrapolationError
 from otas_logs.geometry.transforms import RigidTransform, quat_from_rpy
 
@@ -63,3 +63,20 @@ def test_covers_and_prune(buffer):
     buffer.prune(650)
     assert buffer.lookup("odom", "base", 650).translation_m[0] == pytest.approx(6.5)
     assert not buffer.can_lookup("odom", "base", 400)
+
+
+def test_a_transform_closing_a_loop_is_refused_naming_the_frames(buffer):
+    """Before: the chain walk went round the loop and every lookup through it was the identity."""
+    with pytest.raises(TfCycleError, match=r"TF cycle: odom -> base -> camera -> odom"):
+        buffer.add("camera", "odom", 0, _tf(1.0), static=True)
+    with pytest.raises(TfCycleError, match=r"TF cycle: base -> base"):
+        buffer.add("base", "base", 300, _tf(1.0), static=False)
+    buffer.add("map", "base", 300, _tf(1.0), static=False)  # reparenting without a loop is fine
+    assert buffer.root("camera") == "map"
+
+
+def test_dynamic_edges_are_bounded_by_count_whatever_the_stamps():
+    tf = TfBuffer(max_samples=5)
+    dropped = [tf.add("odom", "base", 1000 + t, _tf(t), static=False) for t in range(8)]
+    assert dropped == [0] * 5 + [1] * 3
+    assert not tf.can_lookup("odom", "base", 1002) and tf.lookup("odom", "base", 1007).translation_m[0] == 7.0

@@ -422,3 +422,24 @@ def test_a_split_ros1_recording_is_mapped_as_one_log(split_noetic_bags, tmp_path
     provenance = metadata(out)["otas_provenance"]
     assert json.loads(provenance["map"])["keyframes"] == 3  # frames 0, 5, 10: one in each part
     assert len(json.loads(provenance["input_parts"])) == 3
+
+
+def test_a_log_without_valid_depth_is_an_error_not_an_empty_map(sample_bag, tmp_path, capsys):
+    """Before: depth all invalid (0 in 16UC1, NaN in 32FC1) wrote a 0-voxel map with exit 0."""
+    from tests.frames.conftest import rewrite_bag
+
+    def no_depth(msg, when):
+        msg.data = np.zeros_like(msg.data)
+        return msg, when
+
+    depth = "/camera/aligned_depth_to_color/image_raw"
+    path = rewrite_bag(sample_bag, tmp_path / "no_depth.mcap", {depth: no_depth})
+    out = tmp_path / "empty.map.mcap"
+    args = ["map", str(path), "-o", str(out), *RANDOM, "--no-refine", "--max-frames", "2"]
+    assert main([*args, "--set", "alignment.grid_size=16"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err == (
+        f"error: {path}: no valid depth to map: 0 of 2 keyframes on '{depth}' have any valid depth "
+        "pixel, and no cell has a depth within spatial.max_depth_m = 100 m"
+    )
+    assert not out.exists()

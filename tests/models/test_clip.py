@@ -142,3 +142,25 @@ def test_text_embeddings_are_normalised_and_cached_by_prompt(random_encoders):
         direct = F.normalize(clip.model.encode_text(tokens), dim=-1)[0]
     assert torch.allclose(direct, first[1], atol=1e-6)
     assert clip.encode_text([]).shape == (0, 512)
+
+
+def test_many_prompts_are_encoded_in_bounded_batches_without_autograd(random_encoders, cpu, monkeypatch):
+    """Before: every missing prompt went through the text transformer in one pass (4 GB for 1000)."""
+    from otas_logs.models.clip import TEXT_BATCH, ClipEncoder
+
+    model = random_encoders.language.model
+    sizes = []
+
+    def spy(tokens):  # stands in for the transformer: 150 real prompts take minutes on a CPU
+        sizes.append(tokens.shape[0])
+        assert torch.is_inference_mode_enabled()
+        return torch.randn(tokens.shape[0], 512)
+
+    monkeypatch.setattr(model, "encode_text", spy)
+    clip = ClipEncoder(model, cpu, short_side_px=224, normalization="imagenet", model_id="test")
+    prompts = [f"prompt {i}" for i in range(2 * TEXT_BATCH + 22)]
+    embedded = clip.encode_text(prompts + prompts[:5])
+    assert sizes == [TEXT_BATCH, TEXT_BATCH, 22] and TEXT_BATCH <= 64
+    assert embedded.shape == (len(prompts) + 5, 512) and clip.cached_prompts == len(prompts)
+    assert torch.allclose(embedded.norm(dim=-1), torch.ones(len(prompts) + 5), atol=1e-5)
+    assert torch.equal(embedded[0], embedded[len(prompts)])

@@ -7,6 +7,7 @@ import torch
 import torch.nn.functional as F
 
 from otas_logs.config.preset import ClassPrompt, PromptConfig
+from otas_logs.errors import PipelineConfigError
 from otas_logs.stages.prompting import (
     BACKGROUND_LABEL,
     PALETTE,
@@ -146,3 +147,25 @@ def test_image_labels_are_upsampled_with_cell_centres_on_pixel_centres():
     labels = assign_classes(upsample_scores(grid, 8, 12), (0.5,))
     assert labels.shape == (1, 8, 12)
     assert labels[0, :4].eq(0).all() and labels[0, 4:].eq(1).all()  # symmetric split, no half-cell shift
+
+
+def test_prompt_count_per_run_is_limited_with_a_clear_error(tmp_path):
+    """Before: any number was accepted; 3000 prompts took minutes of text encoding."""
+    from otas_logs.config.classes import load_classes
+    from otas_logs.config.preset import MAX_PROMPTS
+
+    assert len(PromptSet.single([f"p{i}" for i in range(MAX_PROMPTS - 1)], ["sky"]).texts()) == MAX_PROMPTS
+    with pytest.raises(
+        PipelineConfigError, match=f"{MAX_PROMPTS + 1} distinct prompts .* at most {MAX_PROMPTS}"
+    ):
+        PromptSet.single([f"p{i}" for i in range(MAX_PROMPTS)], ["sky"])
+    config = PromptConfig(template="a photo of {}")
+    with pytest.raises(PipelineConfigError, match=f"at most {MAX_PROMPTS} per run"):
+        PromptSet.from_config(config, positive=[f"p{i}" for i in range(MAX_PROMPTS + 1)])
+    path = tmp_path / "many.toml"
+    names = ", ".join(f'"p{i}"' for i in range(MAX_PROMPTS + 1))
+    path.write_text(f'[[class]]\nname = "road"\nprompts = [{names}]\n')
+    with pytest.raises(
+        PipelineConfigError, match=rf"many\.toml: class has {MAX_PROMPTS + 1} distinct prompts"
+    ):
+        load_classes(path)
