@@ -195,6 +195,9 @@ class FrameAssembler:
             if child is None:  # the camera's own pose, once the first image names its frame
                 if self._usable(str(self.topics.pose), msg.header.frame_id, transform):
                     self._early_poses.append((msg.header.frame_id, stamp_of(msg), transform))
+                    if len(self._early_poses) > 4 * self.max_pending:  # a long log with no image yet
+                        del self._early_poses[0]
+                        self.report.note(f"poses dropped on {self.topics.pose}: before any colour image")
                 return
         if self._usable(str(self.topics.pose), f"{msg.header.frame_id} -> {child}", transform):
             self._add_pose_edge(msg.header.frame_id, child, stamp_of(msg), transform)

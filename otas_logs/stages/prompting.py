@@ -11,6 +11,7 @@ none passes get label 0 (background / unknown), class i gets label i + 1.
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -76,7 +77,13 @@ class PromptSet:
     upsampling: str = "nearest"  # masks from the d x d cells (nearest) or bilinear scores
 
     def __post_init__(self) -> None:
-        count = len(self.texts())  # every way in: --prompt, --classes, presets, stored prompts
+        # every way in: --prompt, --classes, presets, stored prompts, query's --threshold
+        for c in self.classes:
+            if not math.isfinite(c.threshold):  # NaN compares false everywhere: no cell would pass
+                raise PipelineConfigError(
+                    f"class {c.name!r}: threshold {c.threshold} must be a finite number"
+                )
+        count = len(self.texts())
         if count > MAX_PROMPTS:
             raise PipelineConfigError(
                 f"{count} distinct prompts (positives and negatives of {len(self.classes)} classes, "

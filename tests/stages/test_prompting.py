@@ -169,3 +169,15 @@ def test_prompt_count_per_run_is_limited_with_a_clear_error(tmp_path):
         PipelineConfigError, match=rf"many\.toml: class has {MAX_PROMPTS + 1} distinct prompts"
     ):
         load_classes(path)
+
+
+def test_a_non_finite_threshold_is_refused_however_it_is_set():
+    """Before: query --threshold nan (a replaced class threshold) labelled nothing, silently."""
+    import dataclasses
+    import math
+
+    prompts = PromptSet.single(["road"], ["sky"])
+    for value in (math.nan, math.inf):
+        classes = tuple(dataclasses.replace(c, threshold=value) for c in prompts.classes)
+        with pytest.raises(PipelineConfigError, match=f"class 'road': threshold {value} must be a finite"):
+            dataclasses.replace(prompts, classes=classes)
