@@ -2,9 +2,10 @@
 
 The dataset folder holds ``images/``, ``masks/``, ``coco/``, ``annotated/`` (per log),
 ``classes.json``, ``labelmap.txt`` (CVAT), ``manifest.jsonl`` and ``job.json`` (parameters, their
-hash, per-log status). Each log is labelled by :func:`label_log` into ``.staging/<stem>`` and moved
-into place when done, then ``job.json`` is rewritten: an interrupted job resumes by redoing only
-the logs not marked done, and a changed configuration is refused unless ``overwrite``.
+hash, per-log status and published outputs). Each log is labelled by :func:`label_log` into
+``.staging/<stem>`` and moved into place when done, then ``job.json`` is rewritten: an interrupted
+job resumes by redoing only the logs not marked done, and a changed configuration is refused unless
+``overwrite``. A run holds the dataset's lock; what it may delete is in :mod:`label_dataset`.
 """
 
 from __future__ import annotations
@@ -14,15 +15,21 @@ import dataclasses
 import glob
 import hashlib
 import json
-import os
-import shutil
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from otas_logs.config.preset import Preset
-from otas_logs.errors import InputNotFoundError, UsageError
-from otas_logs.jobs.label_log import IGNORE_ID, LogResult, LogTask, label_log
+from otas_logs.errors import InputNotFoundError, OutputExistsError, UsageError
+from otas_logs.jobs.label_dataset import (
+    check_new_dataset,
+    dataset_lock,
+    owned,
+    publish,
+    reset,
+    write_atomic,
+)
+from otas_logs.jobs.label_log import IGNORE_ID, LogResult, LogTask, label_log, safe_stem
 from otas_logs.models.build import software_version
 from otas_logs.models.weights import WeightsSource
 from otas_logs.stages.prompting import PromptSet
@@ -117,9 +124,22 @@ def run_label_job(
     backend: Callable[[list[LogTask]], Iterator[LogResult]] | None = None,
     on_result: Callable[[LogResult, int, int], None] | None = None,
 ) -> LabelReport:
-    """Label every log not yet done; ``backend`` maps tasks to results (default: in-process)."""
+    """Label every log not yet done; ``backend`` maps tasks to results (default: in-process).
+
+    The dataset is locked for the whole run: a second run on it is refused at once."""
     logs = find_logs(job.inputs, exclude=job.dataset)
     stems = _stems(logs)
+    with dataset_lock(job.dataset):
+        return _run(job, logs, stems, backend, on_result)
+
+
+def _run(
+    job: LabelJob,
+    logs: list[Path],
+    stems: list[str],
+    backend: Callable[[list[LogTask]], Iterator[LogResult]] | None,
+    on_result: Callable[[LogResult, int, int], None] | None,
+) -> LabelReport:
     state = _open_job(job)
     report = LabelReport()
     tasks = []
@@ -128,7 +148,9 @@ def run_label_job(
         if entry is not None and entry["status"] == "done":
             report.skipped.append(stem)
             continue
-        state["logs"][stem] = {"path": str(log), "status": "pending"}
+        # what an earlier run published for this log stays recorded: it may be replaced
+        outputs = owned(stem, entry) if entry is not None else []
+        state["logs"][stem] = {"path": str(log), "status": "pending", "outputs": outputs}
         tasks.append(
             LogTask(
                 log,
@@ -148,10 +170,9 @@ def run_label_job(
     if backend is None:  # in-process: a frame progress bar per log
         tasks = [dataclasses.replace(t, show_progress=True) for t in tasks]
     run = backend or (lambda ts: (label_log(t) for t in ts))
-    for done, result in enumerate(run(tasks), start=1):
-        if result.status == "done":
-            _publish(job.dataset, result.stem)
-        entry = state["logs"][result.stem]
+    for done, labelled in enumerate(run(tasks), start=1):
+        entry = state["logs"][labelled.stem]
+        result = _publish(job.dataset, labelled, entry, lambda: _write_job(job.dataset, state))
         entry.update(
             status=result.status,
             frames=result.frames,
@@ -170,10 +191,17 @@ def run_label_job(
 
 
 def _stems(logs: list[Path]) -> list[str]:
-    stems = [p.name.removesuffix(p.suffix) if p.is_file() else p.name for p in logs]
-    if len(set(stems)) != len(stems):
-        clash = sorted({s for s in stems if stems.count(s) > 1})
-        raise UsageError(f"several logs share the name {clash[0]!r}: datasets key logs by name; rename one")
+    """Each log's name in the dataset: a safe file-name component, unique even where the file
+    system ignores case (``Run`` and ``run`` would share a folder there)."""
+    stems = [safe_stem(p.name.removesuffix(p.suffix) if p.is_file() else p.name) for p in logs]
+    seen: dict[str, Path] = {}
+    for log, stem in zip(logs, stems, strict=True):
+        other = seen.setdefault(stem.casefold(), log)
+        if other != log:
+            raise UsageError(
+                f"{other} and {log} share the name {stem!r} in the dataset (logs are keyed by name); "
+                "rename one"
+            )
     return stems
 
 
@@ -186,12 +214,16 @@ def _open_job(job: LabelJob) -> dict:
         "logs": {},
     }
     if not path.exists():
-        job.dataset.mkdir(parents=True, exist_ok=True)
+        check_new_dataset(job.dataset)
         return fresh
     try:
         state = json.loads(path.read_text(encoding="utf-8"))
-    except ValueError as err:
-        raise UsageError(f"{path}: not a readable job file ({err}); remove it or use --overwrite") from err
+    except (OSError, ValueError) as err:
+        raise UsageError(
+            f"{path}: not a readable job file ({err}); move the dataset away or use another -o"
+        ) from err
+    if not isinstance(state, dict) or not isinstance(state.get("logs"), dict):
+        raise UsageError(f"{path}: not a label job file; move the dataset away or use another -o")
     if state.get("config_hash") == job.config_hash():
         return state
     if not job.overwrite:
@@ -199,39 +231,25 @@ def _open_job(job: LabelJob) -> dict:
             f"{path}: the dataset was made with another configuration (hash {state.get('config_hash')}, "
             f"now {job.config_hash()}); use --overwrite to relabel it, or another -o"
         )
-    for name in ("images", "masks", "coco", "annotated", ".staging", ".job", "manifest.jsonl", "job.json"):
-        target = job.dataset / name
-        if target.is_dir():
-            shutil.rmtree(target)
-        elif target.exists():
-            target.unlink()
+    # --overwrite removes what job.json records as the job's own, never the whole folder's names:
+    # the dataset may sit in a folder with the user's files (-o .)
+    reset(job.dataset, state["logs"])
     return fresh
 
 
-def _publish(dataset: Path, stem: str) -> None:
-    """Move a finished staging folder into the dataset, replacing an earlier partial copy."""
-    staging = dataset / ".staging" / stem
-    for kind in ("images", "masks"):
-        _replace(staging / kind / stem, dataset / kind / stem)
-    for kind, suffix in (("coco", ".json"), ("annotated", ".mcap")):
-        _replace(staging / kind / f"{stem}{suffix}", dataset / kind / f"{stem}{suffix}")
-    _replace(staging / "manifest.jsonl", dataset / ".job" / "manifest" / f"{stem}.jsonl")
-    shutil.rmtree(staging)
-
-
-def _replace(source: Path, target: Path) -> None:
-    if not source.exists():
-        return
-    target.parent.mkdir(parents=True, exist_ok=True)
-    if target.is_dir():
-        shutil.rmtree(target)
-    os.replace(source, target)
+def _publish(dataset: Path, result: LogResult, entry: dict, save: Callable[[], None]) -> LogResult:
+    """Move a finished log into place; a target the job did not write fails the log, not the job."""
+    if result.status != "done":
+        return result
+    try:
+        publish(dataset, result.stem, entry, save)
+    except OutputExistsError as err:
+        return dataclasses.replace(result, status="failed", error=str(err))
+    return result
 
 
 def _write_job(dataset: Path, state: dict) -> None:
-    tmp = dataset / ".job.json.partial"
-    tmp.write_text(json.dumps(state, indent=2, sort_keys=True), encoding="utf-8")
-    os.replace(tmp, dataset / "job.json")
+    write_atomic(dataset / "job.json", json.dumps(state, indent=2, sort_keys=True))
 
 
 def _write_manifest(dataset: Path, state: dict) -> None:
@@ -240,9 +258,7 @@ def _write_manifest(dataset: Path, state: dict) -> None:
         part = dataset / ".job" / "manifest" / f"{stem}.jsonl"
         if part.exists():
             rows += part.read_text(encoding="utf-8").splitlines()
-    tmp = dataset / ".manifest.jsonl.partial"
-    tmp.write_text("".join(r + "\n" for r in rows), encoding="utf-8")
-    os.replace(tmp, dataset / "manifest.jsonl")
+    write_atomic(dataset / "manifest.jsonl", "".join(r + "\n" for r in rows))
 
 
 def _write_classes(dataset: Path, prompts: PromptSet) -> None:
@@ -258,7 +274,7 @@ def _write_classes(dataset: Path, prompts: PromptSet) -> None:
         for i, c in enumerate(prompts.classes)
     ]
     doc = {"background_id": 0, "ignore_id": IGNORE_ID, "classes": classes}
-    (dataset / "classes.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
+    write_atomic(dataset / "classes.json", json.dumps(doc, indent=2))
     lines = ["# label:color_rgb:parts:actions", "background:0,0,0::"]
     lines += [f"{c.name}:{','.join(map(str, c.color))}::" for c in prompts.classes]
-    (dataset / "labelmap.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_atomic(dataset / "labelmap.txt", "\n".join(lines) + "\n")

@@ -4,7 +4,8 @@ as a Ray task.
 ``label_log`` reads one log's colour frames (no depth or poses needed), runs OTAS 2D with the job's
 classes and writes, under the task's own staging folder only:
 - ``images/<stem>/<stamp_ns>.jpg`` and ``masks/<stem>/<stamp_ns>.png`` (uint8: 0 background,
-  1..N the classes in the classes file's order, 255 ignore);
+  1..N the classes in the classes file's order, 255 ignore); a stamp seen again in the log gets
+  ``<stamp_ns>-1``, ``-2``, ... so that every frame has its own files;
 - ``coco/<stem>.json`` (RLE masks per class and image) when ``coco`` is asked for;
 - ``annotated/<stem>.mcap`` (the ``annotate`` output) when ``mcap`` is asked for;
 - ``manifest.jsonl``: one line per labelled frame.
@@ -14,10 +15,12 @@ The caller moves a finished staging folder into the dataset, so a crash leaves n
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import shutil
 import time
 import traceback
+import unicodedata
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,13 +28,34 @@ from pathlib import Path
 import numpy as np
 
 from otas_logs.config.preset import Preset
+from otas_logs.errors import UsageError
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.models.weights import WeightsSource
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["IGNORE_ID", "LogResult", "LogTask", "label_log"]
+__all__ = ["IGNORE_ID", "LogResult", "LogTask", "is_safe_stem", "label_log", "safe_stem"]
 
 IGNORE_ID = 255
+_UNSAFE = set('/\\:*?"<>|')  # path separators and what Windows file systems refuse
+_MAX_STEM_BYTES = 200  # room for the suffixes (".jsonl") under the usual 255-byte name limit
+
+
+def safe_stem(name: str) -> str:
+    """A log's name as one portable file-name component: unsafe and control characters and leading
+    dots (``.``, ``..``, hidden names) become ``_``; a long name is cut and given a hash."""
+    stem = "".join("_" if c in _UNSAFE or unicodedata.category(c)[0] == "C" else c for c in name)
+    dots = len(stem) - len(stem.lstrip("."))
+    stem = "_" * dots + stem[dots:] or "_"
+    if len(stem.encode("utf-8")) > _MAX_STEM_BYTES:
+        digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:12]
+        stem = stem.encode("utf-8")[: _MAX_STEM_BYTES - 13].decode("utf-8", "ignore") + "-" + digest
+    return stem
+
+
+def is_safe_stem(stem: str) -> bool:
+    return safe_stem(stem) == stem
+
+
 _ENCODERS: dict[tuple, object] = {}  # per process: built once, reused for every log of the job
 
 
@@ -48,6 +72,11 @@ class LogTask:
     every_s: float | None = None
     stride: int = 1
     show_progress: bool = False  # a frame progress bar (in-process runs: workers would interleave)
+
+    def __post_init__(self) -> None:
+        # the stem names folders in the dataset: ".." or "a/b" would write (and delete) outside it
+        if not is_safe_stem(self.stem):
+            raise UsageError(f"{self.log}: {self.stem!r} is not a safe log name (use safe_stem)")
 
 
 @dataclass(frozen=True)
@@ -68,6 +97,7 @@ def label_log(task: LogTask, encoders: object | None = None) -> LogResult:
             shutil.rmtree(task.staging)
         frames, warnings = _label(task, encoders or _encoders_for(task))
     except Exception as err:  # a failing log must not stop the others: record it
+        shutil.rmtree(task.staging, ignore_errors=True)  # its own folder: no half log left behind
         message = f"{type(err).__name__}: {err}".splitlines()[0] if str(err) else type(err).__name__
         if not _is_expected(err):
             message += f" ({traceback.extract_tb(err.__traceback__)[-1].name})"
@@ -163,13 +193,15 @@ class _DatasetWriter:
         self.masks.mkdir(parents=True)
         self.coco = _Coco(task.prompts) if "coco" in task.formats else None
         self.rows: list[dict] = []
+        self.names: set[str] = set()
 
     def add(self, frame: object, labels: object) -> None:
         import cv2  # noqa: PLC0415
 
         labels = np.asarray(labels, dtype=np.uint8)
         stamp, stem = frame.stamp_ns, self.task.stem  # type: ignore[attr-defined]
-        image_path, mask_path = self.images / f"{stamp}.jpg", self.masks / f"{stamp}.png"
+        name = self._name(stamp)
+        image_path, mask_path = self.images / f"{name}.jpg", self.masks / f"{name}.png"
         bgr = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)  # type: ignore[attr-defined]
         if not (
             cv2.imwrite(str(image_path), bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
@@ -190,6 +222,16 @@ class _DatasetWriter:
         )
         if self.coco is not None:
             self.coco.add(self.rows[-1], labels)
+
+    def _name(self, stamp: int) -> str:
+        """The stamp, or ``<stamp>-<n>`` for its n-th repeat: logs do repeat header stamps, and a
+        shared name would overwrite a frame's files and give two manifest rows one image."""
+        name, repeat = str(stamp), 0
+        while name in self.names:
+            repeat += 1
+            name = f"{stamp}-{repeat}"
+        self.names.add(name)
+        return name
 
     def finish(self) -> None:
         staging = self.task.staging
