@@ -9,6 +9,7 @@ Messages name the file, topic or value involved.
 from __future__ import annotations
 
 __all__ = [
+    "ImageSizeError",
     "InputLogError",
     "InputNotFoundError",
     "JobFailedError",
@@ -20,6 +21,7 @@ __all__ = [
     "SchemaError",
     "ShapeError",
     "UsageError",
+    "one_line",
 ]
 
 
@@ -49,6 +51,20 @@ class InputLogError(OtasError):
 
 class SchemaError(OtasError):
     """A message definition is missing or a message cannot be decoded or encoded with it."""
+
+
+class ImageSizeError(SchemaError):
+    """A compressed image's header declares a size it may not be decoded at; frame readers skip the
+    frame and count it under :attr:`reason`."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+def one_line(err: BaseException) -> str:
+    """A third-party error's text on one line (YAML and OpenCV errors span several)."""
+    return " ".join(str(err).split()) or type(err).__name__
 
 
 class ShapeError(OtasError):

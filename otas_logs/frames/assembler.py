@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from otas_logs.errors import InputLogError, OtasError
+from otas_logs.errors import ImageSizeError, InputLogError, OtasError
 from otas_logs.frames.buffers import StampedBuffer, intrinsics_of, pose_of, stamp_of, transform_of
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, ReadReport
@@ -259,7 +259,7 @@ class FrameAssembler:
     ) -> Frame | None:
         try:
             rgb = (
-                images.compressed_to_rgb(head.msg)
+                images.compressed_to_rgb(head.msg, expected_size=(intrinsics.width, intrinsics.height))
                 if self.topics.rgb_type == "sensor_msgs/CompressedImage"
                 else images.image_to_rgb(head.msg)
             )
@@ -267,6 +267,9 @@ class FrameAssembler:
             if depth_index is not None:
                 depth_stamp = self._depth.stamps[depth_index]
                 depth_m = self._depth_in_color(self._depth.items[depth_index], intrinsics, head, depth_stamp)
+        except ImageSizeError as err:  # told by the header alone: nothing was decoded
+            self._skip(err.reason, str(err))
+            return None
         except OtasError as err:
             self._skip("undecodable image", str(err))
             raise

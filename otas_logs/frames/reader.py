@@ -128,12 +128,14 @@ class FrameReader:
             put(err)
 
     def _nothing_read(self, assembler: FrameAssembler) -> str:
+        # the CLI prints the warnings only after a read that succeeds: a truncation must be said here
+        warned = "".join(f"; {w}" for w in self.report.warnings)
         if not assembler.first_errors:
-            return f"{self.log}: no frames on {self.topics.rgb!r} in the selected range"
+            return f"{self.log}: no frames on {self.topics.rgb!r} in the selected range{warned}"
         reasons = "; ".join(
             f"{self.report.skipped[r]} frames: {detail}" for r, detail in assembler.first_errors.items()
         )
-        return f"{self.log}: no frame could be assembled ({reasons})"
+        return f"{self.log}: no frame could be assembled ({reasons}){warned}"
 
 
 def read_frames(log: LogLike, options: ReaderOptions | None = None) -> Iterator[Frame]:

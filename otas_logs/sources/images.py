@@ -11,9 +11,20 @@ from typing import Any
 
 import numpy as np
 
-from otas_logs.errors import SchemaError
+from otas_logs.errors import ImageSizeError, SchemaError
 
-__all__ = ["compressed_to_depth_m", "compressed_to_rgb", "image_to_depth_m", "image_to_rgb"]
+__all__ = [
+    "MAX_IMAGE_PIXELS",
+    "compressed_size",
+    "compressed_to_depth_m",
+    "compressed_to_rgb",
+    "image_to_depth_m",
+    "image_to_rgb",
+]
+
+# The most pixels a compressed image may declare (an 8K frame has 33 M). A tiny PNG can declare
+# 30000x30000, which OpenCV would decode into gigabytes; its own limit is 2^30 pixels.
+MAX_IMAGE_PIXELS = 1 << 26
 
 # ROS Bayer names vs OpenCV's (cv_bridge's mapping: OpenCV names the pattern from the second row)
 _BAYER = {
@@ -76,10 +87,12 @@ def image_to_rgb(msg: Any) -> np.ndarray:
 
     if encoding in _BAYER:
         mosaic = np.ascontiguousarray(_rows(msg, 1, "colour"))
-        return cv2.cvtColor(mosaic, getattr(cv2, _BAYER[encoding]))
+        return _cv(lambda: cv2.cvtColor(mosaic, getattr(cv2, _BAYER[encoding])), encoding)
     if encoding in _YUV:
+        if int(msg.width) % 2:  # two pixels share one chroma pair
+            raise SchemaError(f"{encoding!r} image {msg.width}x{msg.height}: the width must be even")
         packed = np.ascontiguousarray(_rows(msg, 2, "colour")).reshape(int(msg.height), int(msg.width), 2)
-        return cv2.cvtColor(packed, getattr(cv2, _YUV[encoding]))
+        return _cv(lambda: cv2.cvtColor(packed, getattr(cv2, _YUV[encoding])), encoding)
     raise SchemaError(f"unsupported colour image encoding {encoding!r}")
 
 
@@ -112,14 +125,20 @@ def image_to_depth_m(msg: Any, *, max_depth_m: float | None = None) -> np.ndarra
     return _invalid_to_nan(values.astype(np.float32), max_depth_m)
 
 
-def compressed_to_rgb(msg: Any) -> np.ndarray:
-    """RGB uint8 (H, W, 3) from a jpeg or png ``sensor_msgs/CompressedImage``."""
+def compressed_to_rgb(msg: Any, *, expected_size: tuple[int, int] | None = None) -> np.ndarray:
+    """RGB uint8 (H, W, 3) from a jpeg or png ``sensor_msgs/CompressedImage``.
+
+    ``expected_size`` (width, height), from the camera info: a png or jpeg whose header declares
+    another size raises :class:`ImageSizeError` before anything is decoded, as does one beyond
+    :data:`MAX_IMAGE_PIXELS`."""
     import cv2  # noqa: PLC0415
 
     fmt = str(msg.format).lower()
     if "compresseddepth" in fmt:
         raise SchemaError(f"CompressedImage format {msg.format!r} is depth, not colour")
-    bgr = cv2.imdecode(_raw(msg.data), cv2.IMREAD_COLOR)
+    data = _raw(msg.data)
+    _check_size(data, msg.format, expected_size)
+    bgr = _cv(lambda: cv2.imdecode(data, cv2.IMREAD_COLOR), msg.format)
     if bgr is None:
         raise SchemaError(f"CompressedImage with format {msg.format!r}: data is not a decodable jpeg or png")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)  # not bgr[..., ::-1]: that copy costs ~2 ms at VGA
@@ -145,7 +164,9 @@ def compressed_to_depth_m(msg: Any, *, max_depth_m: float | None = None) -> np.n
     if raw.size <= _COMPRESSED_DEPTH_HEADER.size:
         raise SchemaError(f"compressedDepth message of {raw.size} bytes is too short")
     _, quant_a, quant_b = _COMPRESSED_DEPTH_HEADER.unpack(raw[: _COMPRESSED_DEPTH_HEADER.size].tobytes())
-    values = cv2.imdecode(raw[_COMPRESSED_DEPTH_HEADER.size :], cv2.IMREAD_UNCHANGED)
+    payload = raw[_COMPRESSED_DEPTH_HEADER.size :]
+    _check_size(payload, fmt, None)
+    values = _cv(lambda: cv2.imdecode(payload, cv2.IMREAD_UNCHANGED), fmt)
     if values is None or values.dtype != np.uint16 or values.ndim != 2:
         raise SchemaError(f"compressedDepth ({fmt!r}): payload is not a 16-bit single-channel PNG")
     if fmt.split(";", maxsplit=1)[0].strip() == "32FC1":
@@ -154,3 +175,73 @@ def compressed_to_depth_m(msg: Any, *, max_depth_m: float | None = None) -> np.n
     else:
         depth_m = values.astype(np.float32) / np.float32(1000.0)
     return _invalid_to_nan(depth_m.astype(np.float32), max_depth_m)
+
+
+def _cv(call: Any, what: str) -> Any:
+    """An OpenCV call whose error (several lines, with a source path) becomes a one-line SchemaError."""
+    import cv2  # noqa: PLC0415
+
+    try:
+        return call()
+    except cv2.error as err:
+        raise SchemaError(f"{what!r} image: OpenCV cannot convert it ({err.err})") from err
+
+
+def _check_size(data: np.ndarray, fmt: str, expected_size: tuple[int, int] | None) -> None:
+    if data.size == 0:
+        raise SchemaError(f"CompressedImage with format {fmt!r} has no data")
+    size = compressed_size(data.tobytes())  # compressed: small next to what decoding allocates
+    if size is None:
+        return  # another codec, or a header OpenCV will reject on its own
+    width, height = size
+    if width * height > MAX_IMAGE_PIXELS:
+        raise ImageSizeError(
+            "image too large",
+            f"CompressedImage ({fmt!r}) declares {width}x{height} pixels, more than the limit of "
+            f"{MAX_IMAGE_PIXELS} (not decoded)",
+        )
+    if expected_size is not None and (width, height) != tuple(expected_size):
+        raise ImageSizeError(
+            "image size differs from camera info",
+            f"{width}x{height} vs {expected_size[0]}x{expected_size[1]}",
+        )
+
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+# JPEG start-of-frame markers (baseline, progressive, lossless, arithmetic); C4, C8, CC are not frames
+_JPEG_SOF = frozenset({0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF})
+
+
+def compressed_size(head: bytes) -> tuple[int, int] | None:
+    """(width, height) from a png's IHDR or a jpeg's start-of-frame segment, read from the first
+    bytes of the data; None for other data or when the header is not found there."""
+    if head.startswith(_PNG_SIGNATURE) and head[12:16] == b"IHDR" and len(head) >= 24:
+        width, height = struct.unpack_from(">II", head, 16)
+        return width, height
+    if head.startswith(b"\xff\xd8"):
+        return _jpeg_size(head)
+    return None
+
+
+def _jpeg_size(head: bytes) -> tuple[int, int] | None:
+    pos = 2
+    while pos + 4 <= len(head):
+        if head[pos] != 0xFF:
+            return None
+        marker = head[pos + 1]
+        if marker == 0xFF:  # fill byte
+            pos += 1
+            continue
+        if marker in (0x01, *range(0xD0, 0xD8)):  # markers without a length
+            pos += 2
+            continue
+        (length,) = struct.unpack_from(">H", head, pos + 2)
+        if marker in _JPEG_SOF:
+            if pos + 9 > len(head):
+                return None
+            height, width = struct.unpack_from(">HH", head, pos + 5)
+            return width, height
+        if marker == 0xDA:  # start of scan before any frame header
+            return None
+        pos += 2 + length
+    return None

@@ -92,12 +92,21 @@ def iter_chunks(path: str | Path) -> Iterator[InputChunk]:
     with open(path, "rb") as stream:
         if stream.read(8) != _MAGIC:
             raise InputLogError(f"{path}: not an MCAP file")
+        size = path.stat().st_size
         while True:
+            offset = stream.tell()
             head = stream.read(9)
             if len(head) < 9:
                 raise InputLogError(f"{path}: the file ends inside its data section (truncated?)")
             opcode, length = _RECORD_HEAD.unpack(head)
+            if offset + 9 + length > size:  # before reading (allocating) what the record declares
+                raise InputLogError(
+                    f"{path}: the record at byte {offset} declares {length} bytes, past the end of the file "
+                    "(truncated or damaged)"
+                )
             if opcode == _OP_MESSAGE_INDEX and pending is not None:
+                if length < 2:
+                    raise InputLogError(f"{path}: a damaged message index record at byte {offset}")
                 pending[1].add(_CHANNEL_ID.unpack(stream.read(2))[0])
                 stream.seek(length - 2, 1)
                 continue
@@ -105,7 +114,7 @@ def iter_chunks(path: str | Path) -> Iterator[InputChunk]:
                 yield InputChunk(path, pending[0], frozenset(pending[1]) or None)
                 pending = None
             if opcode == _OP_CHUNK:
-                pending = (_chunk(path, stream.read(length)), set())
+                pending = (_chunk(path, offset, stream.read(length)), set())
             elif opcode in (_OP_DATA_END, _OP_FOOTER):
                 return
             else:
@@ -164,7 +173,11 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
                 schemas[schema.id] = schema
             elif opcode == _OP_CHANNEL:
                 channel = Channel.read(body)
-                channels[channel.id] = channel
+                if channels.setdefault(channel.id, channel) != channel:  # mcap would keep the last
+                    raise InputLogError(
+                        f"{path}: channel id {channel.id} is defined twice in the summary, as "
+                        f"{channels[channel.id].topic!r} and {channel.topic!r} (damaged)"
+                    )
             elif opcode == _OP_STATISTICS:
                 stats = Statistics.read(body)
                 start_ns = stats.message_start_time if stats.message_count else None
@@ -173,33 +186,40 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
             elif opcode == _OP_ATTACHMENT_INDEX:
                 attachments_at.append(AttachmentIndex.read(body).offset)
             pos += 9 + length
-        metadata = [_record_at(stream, offset, Metadata) for offset in metadata_at]
-        attachments = [_record_at(stream, offset, Attachment) for offset in attachments_at]
+        metadata = [_record_at(stream, size, offset, Metadata) for offset in metadata_at]
+        attachments = [_record_at(stream, size, offset, Attachment) for offset in attachments_at]
     return SummaryRecords(schemas, channels, metadata, attachments, start_ns)
 
 
 def require_summary(path: str | Path) -> SummaryRecords:
     """:func:`read_summary`, with one-line errors for a damaged or incomplete file."""
+    from mcap.exceptions import McapError  # noqa: PLC0415
+
     try:
         summary = read_summary(path)
-    except (OSError, ValueError, struct.error) as err:  # mcap's record readers raise these
+    except (OSError, ValueError, struct.error, McapError) as err:  # mcap's record readers raise these
         raise InputLogError(f"{path}: cannot read its summary section ({err})") from err
     if summary is None:
         raise InputLogError(f"{path}: no summary section (an incomplete file?); annotate the log again")
     return summary
 
 
-def _record_at(stream: IO[bytes], offset: int, record_type: type) -> object:
+def _record_at(stream: IO[bytes], size: int, offset: int, record_type: type) -> object:
     from mcap.data_stream import ReadDataStream  # noqa: PLC0415
 
     stream.seek(offset)
     _, length = _RECORD_HEAD.unpack(stream.read(9))
+    if offset + 9 + length > size:  # an index pointing past the end: struct.error below, not a huge read
+        raise struct.error(f"the {record_type.__name__.lower()} record at byte {offset} runs past the end")
     return record_type.read(ReadDataStream(io.BytesIO(stream.read(length))))
 
 
-def _chunk(path: Path, body: bytes) -> object:
+def _chunk(path: Path, offset: int, body: bytes) -> object:
     from mcap.records import Chunk  # noqa: PLC0415
 
+    from otas_logs.sources.mcap_checks import check_chunk  # noqa: PLC0415
+
+    check_chunk(path, offset, body[:160], len(body))  # the sizes it declares, before decompressing
     try:
         start, end, size, crc, name_length = struct.unpack_from("<QQQII", body, 0)
         name = body[32 : 32 + name_length].decode()
@@ -229,10 +249,8 @@ def _decompress(path: Path, chunk: object) -> bytes:
 
             return zstandard.decompress(data, chunk.uncompressed_size)  # type: ignore[attr-defined]
     except Exception as err:  # lz4 and zstandard have their own error types for bad data
-        raise InputLogError(f"{path}: a chunk does not decompress ({err})") from err
-    if compression:
-        raise InputLogError(f"{path}: unsupported chunk compression {compression!r}")
-    return data
+        raise InputLogError(f"{path}: a chunk does not decompress ({type(err).__name__}: {err})") from err
+    return data  # check_chunk refused other compressions
 
 
 def _walk(path: Path, data: bytes) -> OpenedChunk:

@@ -11,7 +11,8 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Channel, Schema
 
-from otas_logs.errors import InputLogError, SchemaError
+from otas_logs.errors import InputLogError, OtasError, SchemaError, one_line
+from otas_logs.sources.mcap_checks import check_indexed, check_stream, mcap_errors
 from otas_logs.sources.messages import LogMessage
 
 __all__ = ["iter_mcap"]
@@ -27,8 +28,14 @@ def iter_mcap(path: Path, topics: frozenset[str], warnings: list[str]) -> Iterat
             summary, reason = None, f"summary unreadable ({type(err).__name__})"
         else:
             reason = "no summary section" if summary is None else "no chunk index"
-        try:
-            if summary is not None and summary.chunk_indexes:
+        indexed = summary is not None and bool(summary.chunk_indexes)
+        # before mcap allocates what the file declares or looks up ids it never checks
+        if indexed:
+            check_indexed(path, stream, summary)
+        else:
+            check_stream(path, stream)
+        with mcap_errors(path):
+            if indexed:
                 # log_time_order=True streams chunk by chunk; False would load every message first
                 for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
                     yield decoders.message(schema, channel, message.log_time, message.data)
@@ -37,8 +44,6 @@ def iter_mcap(path: Path, topics: frozenset[str], warnings: list[str]) -> Iterat
             yield from _stream(
                 path, stream, topics=topics, decoders=decoders, reason=reason, warnings=warnings
             )
-        except ValueError as err:  # mcap's CRCValidationError is a ValueError
-            raise InputLogError(f"{path}: CRC check failed, the file is corrupt ({err})") from err
 
 
 def _stream(
@@ -72,15 +77,32 @@ class _Decoders:
 
     def __init__(self, path: Path) -> None:
         self._path = path
-        self._by_channel: dict[int, Callable[[bytes], Any]] = {}
+        self._by_channel: dict[int, tuple[Channel, Callable[[bytes], Any]]] = {}
 
     def message(self, schema: Schema | None, channel: Channel, log_time_ns: int, data: bytes) -> LogMessage:
-        decode = self._by_channel.get(channel.id)
-        if decode is None:
-            decode = self._by_channel[channel.id] = self._make(schema, channel)
-        return LogMessage(channel.topic, schema.name if schema else "", log_time_ns, data, decode)
+        known = self._by_channel.get(channel.id)
+        if known is None:
+            known = self._by_channel[channel.id] = (channel, self._make(schema, channel))
+        elif known[0] is not channel and known[0] != channel:  # a stream redefined the id
+            raise InputLogError(
+                f"{self._path}: channel id {channel.id} is defined twice, as {known[0].topic!r} and "
+                f"{channel.topic!r}; the file is damaged or was merged wrongly"
+            )
+        return LogMessage(channel.topic, schema.name if schema else "", log_time_ns, data, known[1])
 
     def _make(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
+        try:
+            return self._decoder(schema, channel)
+        except OtasError:
+            raise
+        except Exception as err:  # mcap_ros2 and rosbags raise their own types on a bad definition
+            name = schema.name if schema else ""
+            raise SchemaError(
+                f"{self._path}: topic {channel.topic!r}: the definition of {name!r} does not parse "
+                f"({type(err).__name__}: {one_line(err)})"
+            ) from err
+
+    def _decoder(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
         if schema is None:
             raise SchemaError(f"{self._path}: topic {channel.topic!r} has no schema, cannot decode it")
         if channel.message_encoding == "cdr" and schema.encoding == "ros2msg":

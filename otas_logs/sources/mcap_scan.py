@@ -31,7 +31,8 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
-from otas_logs.errors import InputLogError
+from otas_logs.errors import InputLogError, one_line
+from otas_logs.sources.mcap_checks import check_indexed, check_stream, mcap_errors
 from otas_logs.sources.summary import LogSummary, TopicStats, TopicSummary
 
 __all__ = ["scan_mcap"]
@@ -48,8 +49,10 @@ def scan_mcap(path: Path) -> LogSummary:
         if summary is not None and summary.statistics is not None:
             stats = summary.statistics
             if stats.message_count == 0 or (summary.chunk_indexes and _all_chunks_indexed(summary)):
+                # what the messages' read trusts: refused here, before any command starts work
+                check_indexed(path, stream, summary)
                 return _from_index(path, stream, header, summary, stats)
-        stream.seek(0)
+        check_stream(path, stream)
         return _from_stream(path, stream, problem)
 
 
@@ -77,7 +80,8 @@ def _from_index(
     per_channel = {cid: TopicStats() for cid in summary.channels}
     for chunk_index in summary.chunk_indexes:
         stream.seek(chunk_index.chunk_start_offset + chunk_index.chunk_length)
-        for record in _message_indexes(stream.read(chunk_index.message_index_length)):
+        block = stream.read(chunk_index.message_index_length)  # check_indexed: inside the file
+        for record in _message_indexes(path, chunk_index.chunk_start_offset, block):
             if record.records:
                 times = [t for t, _ in record.records]
                 entry = per_channel.setdefault(record.channel_id, TopicStats())
@@ -104,15 +108,21 @@ def _from_index(
     )
 
 
-def _message_indexes(block: bytes) -> Iterator[MessageIndex]:
+def _message_indexes(path: Path, chunk_at: int, block: bytes) -> Iterator[MessageIndex]:
     """The MessageIndex records of the block that follows a chunk (opcode, length, body each)."""
     data = ReadDataStream(io.BytesIO(block))
     while data.count < len(block):
-        opcode, length = data.read1(), data.read8()
-        if opcode == Opcode.MESSAGE_INDEX:
-            yield MessageIndex.read(data)
-        else:
-            data.read(length)
+        try:
+            opcode, length = data.read1(), data.read8()
+            body = ReadDataStream(io.BytesIO(data.read(length)))
+            record = MessageIndex.read(body) if opcode == Opcode.MESSAGE_INDEX else None
+        except (McapError, struct.error, ValueError) as err:
+            raise InputLogError(
+                f"{path}: the message index after the chunk at byte {chunk_at} is damaged "
+                f"({type(err).__name__}: {one_line(err)})"
+            ) from err
+        if record is not None:
+            yield record
 
 
 def _topic(channel: Channel, schemas: dict[int, Schema], stats: TopicStats, count: int) -> TopicSummary:
@@ -127,6 +137,16 @@ def _topic(channel: Channel, schemas: dict[int, Schema], stats: TopicStats, coun
     )
 
 
+def _define(path: Path, channels: dict[int, Channel], channel: Channel) -> None:
+    """A channel record: a second one with the same id must not name another topic or type."""
+    known = channels.setdefault(channel.id, channel)
+    if known != channel:
+        raise InputLogError(
+            f"{path}: channel id {channel.id} is defined twice, as {known.topic!r} and "
+            f"{channel.topic!r}; the file is damaged or was merged wrongly"
+        )
+
+
 def _from_stream(path: Path, stream: IO[bytes], problem: str) -> LogSummary:
     """One pass over the records; stops cleanly at a truncated or corrupt tail."""
     header: Header | None = None
@@ -136,26 +156,25 @@ def _from_stream(path: Path, stream: IO[bytes], problem: str) -> LogSummary:
     attachments: list[str] = []
     metadata: list[str] = []
     complete, stop_reason = True, ""
-    try:
-        for record in StreamReader(stream, validate_crcs=True).records:
-            if isinstance(record, Message):
-                per_channel.setdefault(record.channel_id, TopicStats()).add(record.log_time)
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-            elif isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Header):
-                header = record
-            elif isinstance(record, Attachment):
-                attachments.append(record.name)
-            elif isinstance(record, Metadata):
-                metadata.append(record.name)
-    except EndOfFile:
-        complete, stop_reason = False, "the file is truncated (it ends mid-record)"
-    except (McapError, struct.error) as err:
-        complete, stop_reason = False, f"a corrupt record stopped the read ({err})"
-    except ValueError as err:  # mcap's CRCValidationError is a ValueError
-        raise InputLogError(f"{path}: CRC check failed, the file is corrupt ({err})") from err
+    with mcap_errors(path):  # a CRC mismatch, text that is not UTF-8, a chunk that does not decompress
+        try:
+            for record in StreamReader(stream, validate_crcs=True).records:
+                if isinstance(record, Message):
+                    per_channel.setdefault(record.channel_id, TopicStats()).add(record.log_time)
+                elif isinstance(record, Channel):
+                    _define(path, channels, record)
+                elif isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Header):
+                    header = record
+                elif isinstance(record, Attachment):
+                    attachments.append(record.name)
+                elif isinstance(record, Metadata):
+                    metadata.append(record.name)
+        except EndOfFile:
+            complete, stop_reason = False, "the file is truncated (it ends mid-record)"
+        except (McapError, struct.error) as err:
+            complete, stop_reason = False, f"a corrupt record stopped the read ({one_line(err)})"
     total = sum(s.count for s in per_channel.values())
     if complete:
         warning = f"{path.name}: {problem}; read by streaming the whole file ({total} messages)"

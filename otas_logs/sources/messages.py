@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from otas_logs.errors import InputLogError, SchemaError
+from otas_logs.errors import InputLogError, SchemaError, one_line
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input, merge_parts
 
@@ -33,7 +33,9 @@ class LogMessage:
         try:
             return self.decode(self.data)
         except Exception as err:  # decoders raise their own types on malformed data
-            raise SchemaError(f"{self.topic}: cannot decode {self.type_name} message ({err})") from err
+            raise SchemaError(
+                f"{self.topic}: cannot decode {self.type_name} message ({one_line(err)})"
+            ) from err
 
 
 class MessageStream:
@@ -72,7 +74,7 @@ def open_any_reader(path: Path, fmt: LogFormat) -> Any:
         reader = AnyReader([path])
         reader.open()
     except Exception as err:  # rosbags reader errors, sqlite and YAML errors
-        raise InputLogError(f"{path}: cannot be read as {fmt.value} ({err})") from err
+        raise InputLogError(f"{path}: cannot be read as {fmt.value} ({one_line(err)})") from err
     return reader
 
 
@@ -87,7 +89,7 @@ def _iter_rosbags(path: Path, fmt: LogFormat, topics: frozenset[str]) -> Iterato
                     connection.topic, connection.msgtype, timestamp_ns, raw, decoders[connection.id]
                 )
         except (struct.error, ValueError, OSError) as err:
-            raise InputLogError(f"{path}: corrupt {fmt.value} data ({err})") from err
+            raise InputLogError(f"{path}: corrupt {fmt.value} data ({one_line(err)})") from err
     finally:
         reader.close()
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from otas_logs.errors import InputLogError, SchemaError
+from otas_logs.errors import InputLogError, OtasError, SchemaError, one_line
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogLike, as_log_input, merge_parts
 
@@ -71,7 +71,9 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
     from mcap.exceptions import McapError  # noqa: PLC0415
     from mcap.reader import NonSeekingReader, SeekingReader  # noqa: PLC0415
 
-    channels: dict[int, tuple[RawChannel, Callable[[bytes], bytes]]] = {}
+    from otas_logs.sources.mcap_checks import check_indexed, check_stream, describe  # noqa: PLC0415
+
+    channels: dict[int, tuple[Any, RawChannel, Callable[[bytes], bytes]]] = {}
     with open(path, "rb") as stream:
         try:
             reader = SeekingReader(stream, validate_crcs=True)
@@ -79,16 +81,23 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
         except (McapError, ValueError, OSError, struct.error):
             summary = None
         indexed = summary is not None and bool(summary.chunk_indexes)
-        if not indexed:
-            stream.seek(0)
+        if indexed:
+            check_indexed(path, stream, summary)
+        else:
+            check_stream(path, stream)
             reader = NonSeekingReader(stream, validate_crcs=True)
         try:
             # file order without an index: log-time order would load the whole file first
             for schema, channel, message in reader.iter_messages(log_time_order=indexed):
                 known = channels.get(channel.id)
                 if known is None:
-                    known = channels[channel.id] = _mcap_channel(channel, schema)
-                raw, convert = known
+                    known = channels[channel.id] = (channel, *_mcap_channel(path, channel, schema))
+                elif known[0] is not channel and known[0] != channel:  # a stream redefined the id
+                    raise InputLogError(
+                        f"{path}: channel id {channel.id} is defined twice, as {known[0].topic!r} and "
+                        f"{channel.topic!r}; the file is damaged or was merged wrongly"
+                    )
+                _, raw, convert = known
                 yield RawMessage(
                     raw,
                     message.log_time,
@@ -96,19 +105,34 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
                     message.sequence,
                     convert(bytes(message.data)),
                 )
-        except (McapError, struct.error):
-            return  # a truncated tail: the frame reader already warned about it; keep what was read
-        except ValueError as err:  # CRC mismatch
-            raise InputLogError(f"{path}: CRC check failed, the file is corrupt ({err})") from err
+        except (McapError, struct.error) as err:
+            if indexed:  # checked before: not a truncated tail but damage
+                raise describe(path, err) from err
+            # a truncated tail: the frame reader already warned about it; keep what was read
+        except OtasError:
+            raise
+        except Exception as err:  # CRC mismatch, text that is not UTF-8, a chunk that does not decompress
+            mapped = describe(path, err)
+            if mapped is None:
+                raise
+            raise mapped from err
 
 
-def _mcap_channel(channel: Any, schema: Any | None) -> tuple[RawChannel, Callable[[bytes], bytes]]:
+def _mcap_channel(
+    path: Path, channel: Any, schema: Any | None
+) -> tuple[RawChannel, Callable[[bytes], bytes]]:
     """The channel as copied, and what its messages go through: nothing, or ROS 1 to ROS 2."""
     if not (channel.message_encoding == "ros1" and schema is not None and schema.encoding == "ros1msg"):
         return RawChannel.from_mcap(channel, schema), _unchanged
     from otas_logs.ros.ros1_to_ros2 import Ros1ToRos2, ros1_store_from_schema  # noqa: PLC0415
 
-    store, msgtype = ros1_store_from_schema(schema.name, schema.data.decode())
+    try:
+        store, msgtype = ros1_store_from_schema(schema.name, schema.data.decode())
+    except Exception as err:  # rosbags' parser raises its own types on a bad definition
+        raise SchemaError(
+            f"{path}: topic {channel.topic!r}: the definition of {schema.name!r} does not parse "
+            f"({type(err).__name__}: {one_line(err)})"
+        ) from err
     converter = Ros1ToRos2(store)
     text = converter.schema_text(msgtype)
     raw = RawChannel(channel.topic, "cdr", dict(channel.metadata), msgtype, "ros2msg", text.encode())

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from otas_logs.errors import InputLogError
+from otas_logs.errors import InputLogError, one_line
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.summary import LogSummary, TopicStats, TopicSummary
 
@@ -29,7 +29,7 @@ def open_rosbags_reader(path: Path, fmt: LogFormat) -> Any:
             reader = Rosbag2Reader(path)
         reader.open()
     except Exception as err:  # rosbags raises ReaderError and friends, sqlite errors, YAML errors
-        raise InputLogError(f"{path}: cannot be read as {fmt.value} ({err})") from err
+        raise InputLogError(f"{path}: cannot be read as {fmt.value} ({one_line(err)})") from err
     return reader
 
 
@@ -42,7 +42,7 @@ def scan_rosbags(path: Path, fmt: LogFormat) -> LogSummary:
             for connection, timestamp_ns, _raw in reader.messages():
                 per_topic[connection.topic].add(timestamp_ns)
         except Exception as err:  # a damaged chunk or row surfaces only while reading
-            raise InputLogError(f"{path}: corrupt {fmt.value} data ({err})") from err
+            raise InputLogError(f"{path}: corrupt {fmt.value} data ({one_line(err)})") from err
         storage = getattr(reader, "storage_plugin", None) or (
             "sqlite3" if fmt is LogFormat.ROSBAG2_SQLITE else None
         )

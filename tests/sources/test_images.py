@@ -1,14 +1,26 @@
 from __future__ import annotations
 
 import struct
+import zlib
 from types import SimpleNamespace
 
 import cv2
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
 
-from otas_logs.errors import SchemaError
-from otas_logs.sources.images import compressed_to_depth_m, compressed_to_rgb, image_to_depth_m, image_to_rgb
+from otas_logs.errors import ImageSizeError, SchemaError
+from otas_logs.frames import FrameReader
+from otas_logs.sources import images
+from otas_logs.sources.images import (
+    compressed_size,
+    compressed_to_depth_m,
+    compressed_to_rgb,
+    image_to_depth_m,
+    image_to_rgb,
+)
+from tests._bagdata import copy_channels
 
 RNG = np.random.default_rng(0)
 RGB = RNG.integers(0, 256, size=(6, 8, 3), dtype=np.uint8)
@@ -145,3 +157,66 @@ def test_compressed_depth_16uc1_and_32fc1():
     np.testing.assert_allclose(depth, truth, rtol=1e-3, equal_nan=True)
     with pytest.raises(SchemaError, match="RVL"):
         compressed_to_depth_m(_compressed_depth(mm, "16UC1; compressedDepth rvl"))
+
+
+def _png_header(width: int, height: int, bit_depth: int = 1) -> bytes:
+    """A PNG's signature and IHDR (grey), then an IDAT far too short for the size it declares."""
+    ihdr = struct.pack(">IIBBBBB", width, height, bit_depth, 0, 0, 0, 0)
+    chunk = struct.pack(">I", len(ihdr)) + b"IHDR" + ihdr + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr))
+    idat = zlib.compress(bytes(4096))
+    return b"\x89PNG\r\n\x1a\n" + chunk + struct.pack(">I", len(idat)) + b"IDAT" + idat
+
+
+def test_sizes_come_from_png_and_jpeg_headers():
+    for ext in (".png", ".jpg"):
+        _, data = cv2.imencode(ext, np.zeros((37, 53, 3), np.uint8))
+        assert compressed_size(data.tobytes()) == (53, 37), ext
+    assert compressed_size(_png_header(30000, 30000)) == (30000, 30000)
+    assert compressed_size(b"RIFF....WEBP") is None
+
+
+def test_a_decompression_bomb_is_refused_from_its_header(monkeypatch):
+    with pytest.raises(ImageSizeError, match="declares 30000x30000 pixels, more than the limit") as caught:
+        compressed_to_rgb(SimpleNamespace(format="png", data=_png_header(30000, 30000)))
+    assert caught.value.reason == "image too large"
+    _, png = cv2.imencode(".png", np.zeros((20, 30, 3), np.uint8))
+    msg = SimpleNamespace(format="png", data=png.tobytes())
+    with pytest.raises(ImageSizeError, match="30x20 vs 64x48") as caught:
+        compressed_to_rgb(msg, expected_size=(64, 48))
+    assert caught.value.reason == "image size differs from camera info"
+    monkeypatch.setattr(images, "MAX_IMAGE_PIXELS", 599)  # the limit is the module's constant
+    with pytest.raises(ImageSizeError, match="limit of 599"):
+        compressed_to_rgb(msg)
+    depth = SimpleNamespace(format="16UC1; compressedDepth png", data=bytes(12) + png.tobytes())
+    with pytest.raises(ImageSizeError, match="limit of 599"):
+        compressed_to_depth_m(depth)
+
+
+def test_opencv_failures_are_one_line_schema_errors():
+    with pytest.raises(SchemaError, match="has no data"):
+        compressed_to_rgb(SimpleNamespace(format="jpeg", data=b""))
+    odd = SimpleNamespace(height=2, width=3, encoding="yuyv", is_bigendian=0, step=6, data=bytes(12))
+    with pytest.raises(SchemaError, match="'yuyv' image 3x2: the width must be even") as caught:
+        image_to_rgb(odd)
+    assert "\n" not in str(caught.value)
+
+
+def test_frames_with_bomb_headers_are_skipped_and_counted(sample_bag_compressed, tmp_path):
+    bombed = tmp_path / "bomb.mcap"
+    png = _png_header(9000, 8000)  # 72 M pixels: over the limit (OpenCV would allocate 216 MB)
+    with open(sample_bag_compressed, "rb") as stream, open(bombed, "wb") as out:
+        reader = make_reader(stream)
+        writer = Writer(out)
+        writer.start(profile="ros2", library="test")
+        ids = copy_channels(reader.get_summary(), writer)
+        replaced = 0
+        for _, channel, message in reader.iter_messages():
+            data = message.data
+            if channel.topic.endswith("/compressed") and replaced < 3:
+                at = data.index(b"\xff\xd8")  # the jpeg, after its uint8[] length
+                data, replaced = data[: at - 4] + struct.pack("<I", len(png)) + png, replaced + 1
+            writer.add_message(ids[channel.id], message.log_time, data, message.publish_time)
+        writer.finish()
+    frames = FrameReader(bombed)
+    assert len(list(frames)) == len(list(FrameReader(sample_bag_compressed))) - 3
+    assert frames.report.skipped["image too large"] == 3

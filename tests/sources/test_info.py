@@ -221,3 +221,19 @@ def test_cli_truncated_file_warns_and_succeeds(sample_bag, tmp_path, capsys):
     report = json.loads(captured.out)
     assert report["warnings"] and "complete messages recovered" in report["warnings"][0]
     assert "warning:" in captured.err
+
+
+def test_cli_bad_rosbag2_metadata_is_one_line(sample_db3_folder, tmp_path, capsys):
+    import shutil
+
+    from otas_logs.sources.messages import open_message_stream
+
+    folder = tmp_path / "bag"
+    shutil.copytree(sample_db3_folder, folder)
+    (folder / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  version: [5,\n  storage: {\n")
+    assert main(["info", str(folder)]) == 1
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith(f"error: {folder}: cannot be read as rosbag2")
+    with pytest.raises(InputLogError, match="cannot be read as rosbag2") as caught:
+        list(open_message_stream(folder, [COLOR]))
+    assert "\n" not in str(caught.value)
