@@ -29,6 +29,7 @@ __all__ = [
     "READ_ERRORS",
     "check_chunk",
     "check_indexed",
+    "check_same_channel",
     "check_stream",
     "describe",
     "mcap_errors",
@@ -186,12 +187,19 @@ class _Definitions:
         if known == record:
             return
         if opcode == _OP_CHANNEL:
-            raise InputLogError(
-                f"{self._path}: channel id {record.id} is defined twice, as {known.topic!r} and "
-                f"{record.topic!r}; the file is damaged or was merged wrongly"
-            )
+            check_same_channel(self._path, known, record)
         raise InputLogError(
             f"{self._path}: schema id {record.id} is defined twice, as {known.name!r} and {record.name!r}"
+        )
+
+
+def check_same_channel(path: Path, known: Any, channel: Any) -> None:
+    """Refuse a second channel record with a known id that defines another channel (mcap would keep
+    one of the two, and a topic would vanish or take the other's messages)."""
+    if known is not channel and known != channel:
+        raise InputLogError(
+            f"{path}: channel id {channel.id} is defined twice, as {known.topic!r} and "
+            f"{channel.topic!r}; the file is damaged or was merged wrongly"
         )
 
 

@@ -146,6 +146,8 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
         Statistics,
     )
 
+    from otas_logs.sources.mcap_checks import check_same_channel  # noqa: PLC0415
+
     path = Path(path)
     with open(path, "rb") as stream:
         if stream.read(8) != _MAGIC:
@@ -173,11 +175,7 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
                 schemas[schema.id] = schema
             elif opcode == _OP_CHANNEL:
                 channel = Channel.read(body)
-                if channels.setdefault(channel.id, channel) != channel:  # mcap would keep the last
-                    raise InputLogError(
-                        f"{path}: channel id {channel.id} is defined twice in the summary, as "
-                        f"{channels[channel.id].topic!r} and {channel.topic!r} (damaged)"
-                    )
+                check_same_channel(path, channels.setdefault(channel.id, channel), channel)
             elif opcode == _OP_STATISTICS:
                 stats = Statistics.read(body)
                 start_ns = stats.message_start_time if stats.message_count else None

@@ -11,8 +11,8 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Channel, Schema
 
-from otas_logs.errors import InputLogError, OtasError, SchemaError, one_line
-from otas_logs.sources.mcap_checks import check_indexed, check_stream, mcap_errors
+from otas_logs.errors import OtasError, SchemaError, one_line
+from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream, mcap_errors
 from otas_logs.sources.messages import LogMessage
 
 __all__ = ["iter_mcap"]
@@ -83,11 +83,8 @@ class _Decoders:
         known = self._by_channel.get(channel.id)
         if known is None:
             known = self._by_channel[channel.id] = (channel, self._make(schema, channel))
-        elif known[0] is not channel and known[0] != channel:  # a stream redefined the id
-            raise InputLogError(
-                f"{self._path}: channel id {channel.id} is defined twice, as {known[0].topic!r} and "
-                f"{channel.topic!r}; the file is damaged or was merged wrongly"
-            )
+        else:  # a stream may redefine the id
+            check_same_channel(self._path, known[0], channel)
         return LogMessage(channel.topic, schema.name if schema else "", log_time_ns, data, known[1])
 
     def _make(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:

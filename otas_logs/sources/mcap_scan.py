@@ -32,7 +32,7 @@ from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
 from otas_logs.errors import InputLogError, one_line
-from otas_logs.sources.mcap_checks import check_indexed, check_stream, mcap_errors
+from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream, mcap_errors
 from otas_logs.sources.summary import LogSummary, TopicStats, TopicSummary
 
 __all__ = ["scan_mcap"]
@@ -137,16 +137,6 @@ def _topic(channel: Channel, schemas: dict[int, Schema], stats: TopicStats, coun
     )
 
 
-def _define(path: Path, channels: dict[int, Channel], channel: Channel) -> None:
-    """A channel record: a second one with the same id must not name another topic or type."""
-    known = channels.setdefault(channel.id, channel)
-    if known != channel:
-        raise InputLogError(
-            f"{path}: channel id {channel.id} is defined twice, as {known.topic!r} and "
-            f"{channel.topic!r}; the file is damaged or was merged wrongly"
-        )
-
-
 def _from_stream(path: Path, stream: IO[bytes], problem: str) -> LogSummary:
     """One pass over the records; stops cleanly at a truncated or corrupt tail."""
     header: Header | None = None
@@ -162,7 +152,7 @@ def _from_stream(path: Path, stream: IO[bytes], problem: str) -> LogSummary:
                 if isinstance(record, Message):
                     per_channel.setdefault(record.channel_id, TopicStats()).add(record.log_time)
                 elif isinstance(record, Channel):
-                    _define(path, channels, record)
+                    check_same_channel(path, channels.setdefault(record.id, record), record)
                 elif isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Header):

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from otas_logs.errors import InputLogError, OtasError, SchemaError, one_line
+from otas_logs.errors import InputLogError, SchemaError, one_line
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogLike, as_log_input, merge_parts
 
@@ -71,7 +71,7 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
     from mcap.exceptions import McapError  # noqa: PLC0415
     from mcap.reader import NonSeekingReader, SeekingReader  # noqa: PLC0415
 
-    from otas_logs.sources.mcap_checks import check_indexed, check_stream, describe  # noqa: PLC0415
+    from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream  # noqa: PLC0415
 
     channels: dict[int, tuple[Any, RawChannel, Callable[[bytes], bytes]]] = {}
     with open(path, "rb") as stream:
@@ -86,36 +86,36 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
         else:
             check_stream(path, stream)
             reader = NonSeekingReader(stream, validate_crcs=True)
-        try:
-            # file order without an index: log-time order would load the whole file first
-            for schema, channel, message in reader.iter_messages(log_time_order=indexed):
-                known = channels.get(channel.id)
-                if known is None:
-                    known = channels[channel.id] = (channel, *_mcap_channel(path, channel, schema))
-                elif known[0] is not channel and known[0] != channel:  # a stream redefined the id
-                    raise InputLogError(
-                        f"{path}: channel id {channel.id} is defined twice, as {known[0].topic!r} and "
-                        f"{channel.topic!r}; the file is damaged or was merged wrongly"
-                    )
-                _, raw, convert = known
-                yield RawMessage(
-                    raw,
-                    message.log_time,
-                    message.publish_time,
-                    message.sequence,
-                    convert(bytes(message.data)),
-                )
-        except (McapError, struct.error) as err:
-            if indexed:  # checked before: not a truncated tail but damage
-                raise describe(path, err) from err
-            # a truncated tail: the frame reader already warned about it; keep what was read
-        except OtasError:
+        for schema, channel, message in _records(path, reader, indexed=indexed):
+            known = channels.get(channel.id)
+            if known is None:
+                known = channels[channel.id] = (channel, *_mcap_channel(path, channel, schema))
+            else:  # a stream may redefine the id
+                check_same_channel(path, known[0], channel)
+            _, raw, convert = known
+            yield RawMessage(
+                raw, message.log_time, message.publish_time, message.sequence, convert(bytes(message.data))
+            )
+
+
+def _records(path: Path, reader: Any, *, indexed: bool) -> Iterator[tuple[Any, Any, Any]]:
+    """mcap's (schema, channel, message) tuples; what it raises on damaged data as one line."""
+    from mcap.exceptions import McapError  # noqa: PLC0415
+
+    from otas_logs.sources.mcap_checks import describe  # noqa: PLC0415
+
+    try:
+        # file order without an index: log-time order would load the whole file first
+        yield from reader.iter_messages(log_time_order=indexed)
+    except (McapError, struct.error) as err:
+        if indexed:  # its chunks were checked: not a truncated tail but damage
+            raise describe(path, err) from err
+        # a truncated tail: the frame reader already warned about it; keep what was read
+    except Exception as err:  # CRC mismatch, text that is not UTF-8, a chunk that does not decompress
+        mapped = describe(path, err)
+        if mapped is None:
             raise
-        except Exception as err:  # CRC mismatch, text that is not UTF-8, a chunk that does not decompress
-            mapped = describe(path, err)
-            if mapped is None:
-                raise
-            raise mapped from err
+        raise mapped from err
 
 
 def _mcap_channel(

@@ -236,18 +236,23 @@ def test_a_message_definition_that_does_not_parse_is_a_schema_error(tmp_path, en
             READERS["passthrough"](path)
 
 
-def test_frames_of_a_file_with_a_huge_chunk_size_fail_in_one_line(sample_bag, tmp_path, capsys):
+@pytest.fixture
+def huge_chunk_bag(sample_bag, tmp_path) -> tuple[Path, int]:
+    """The sample recording with its second chunk declaring 2^64 - 1 uncompressed bytes."""
     _, index = _chunk_index_fields(sample_bag, 1)
     data = bytearray(sample_bag.read_bytes())
-    at = index.chunk_start_offset + 9 + 16
+    at = index.chunk_start_offset + 9 + 16  # the chunk record's uncompressed size
     data[at : at + 8] = struct.pack("<Q", 2**64 - 1)
     damaged = tmp_path / "huge.mcap"
     damaged.write_bytes(bytes(data))
+    return damaged, index.chunk_start_offset
+
+
+def test_frames_of_a_file_with_a_huge_chunk_size_fail_in_one_line(huge_chunk_bag, capsys):
+    damaged, chunk_at = huge_chunk_bag
     assert main(["frames", str(damaged)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [err[0]] and err[0].startswith(
-        f"error: {damaged}: the chunk at byte {index.chunk_start_offset}"
-    )
+    assert err == [err[0]] and err[0].startswith(f"error: {damaged}: the chunk at byte {chunk_at} declares")
 
 
 def test_a_truncated_file_says_so_when_no_frame_is_left(sample_bag, tmp_path, capsys):
@@ -259,3 +264,14 @@ def test_a_truncated_file_says_so_when_no_frame_is_left(sample_bag, tmp_path, ca
     assert main(["frames", str(cut)]) == 1
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert "truncated" in line and "0 complete messages recovered" in line
+
+
+def test_annotate_of_a_damaged_file_fails_in_one_line(huge_chunk_bag, tmp_path, capsys):
+    from tests.jobs._mcap import RANDOM
+
+    damaged, chunk_at = huge_chunk_bag
+    out = tmp_path / "out.mcap"
+    assert main(["annotate", str(damaged), "-o", str(out), *RANDOM, "--prompt", "road"]) == 1
+    errors = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert errors == [errors[0]] and errors[0].startswith(f"error: {damaged}: the chunk at byte {chunk_at}")
+    assert not out.exists()
