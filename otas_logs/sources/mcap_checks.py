@@ -35,8 +35,9 @@ __all__ = [
     "mcap_errors",
 ]
 
-# The largest chunk we decompress: mcap's own limit on a record's length
-MAX_CHUNK_BYTES = 1 << 32
+# The largest uncompressed size a compressed chunk may declare. Recorders write chunks of 1-8 MB
+# (one message more than their threshold); mcap-python holds each chunk whole while reading it.
+MAX_CHUNK_BYTES = 1 << 30
 # Bounds on how much a compressed byte can expand: a zstd RLE block of 128 KiB takes 4 bytes, an
 # lz4 match grows by at most 255 bytes per input byte. A larger declared size is damage.
 _MAX_RATIO = {"zstd": 32768, "lz4": 256}
@@ -74,11 +75,16 @@ def check_chunk(path: Path, offset: int, head: bytes, record_length: int) -> Non
         )
     if not compression:
         return
-    limit = min(MAX_CHUNK_BYTES, _MAX_RATIO[compression] * data_length + 65536)
-    if size > limit:
+    possible = _MAX_RATIO[compression] * data_length + 65536
+    if size > possible:
         raise InputLogError(
-            f"{where} declares an uncompressed size of {size} bytes from {data_length} {compression} bytes "
-            f"(at most {limit} is possible or allowed; damaged)"
+            f"{where} declares an uncompressed size of {size} bytes, more than {data_length} {compression} "
+            f"bytes can hold (at most {possible}; damaged)"
+        )
+    if size > MAX_CHUNK_BYTES:
+        raise InputLogError(
+            f"{where} declares an uncompressed size of {size} bytes, over the limit of {MAX_CHUNK_BYTES} "
+            "(otas_logs.sources.mcap_checks.MAX_CHUNK_BYTES)"
         )
     framed = _frame_size(compression, head[40 + name_length :])
     if framed is not None and framed > size:

@@ -83,8 +83,9 @@ class _Decoders:
         known = self._by_channel.get(channel.id)
         if known is None:
             known = self._by_channel[channel.id] = (channel, self._make(schema, channel))
-        else:  # a stream may redefine the id
+        elif known[0] is not channel:  # a stream may repeat or redefine the id
             check_same_channel(self._path, known[0], channel)
+            known = self._by_channel[channel.id] = (channel, known[1])  # the next compare is by identity
         return LogMessage(channel.topic, schema.name if schema else "", log_time_ns, data, known[1])
 
     def _make(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:

@@ -90,8 +90,9 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
             known = channels.get(channel.id)
             if known is None:
                 known = channels[channel.id] = (channel, *_mcap_channel(path, channel, schema))
-            else:  # a stream may redefine the id
+            elif known[0] is not channel:  # a stream may repeat or redefine the id
                 check_same_channel(path, known[0], channel)
+                known = channels[channel.id] = (channel, *known[1:])  # the next compare is by identity
             _, raw, convert = known
             yield RawMessage(
                 raw, message.log_time, message.publish_time, message.sequence, convert(bytes(message.data))

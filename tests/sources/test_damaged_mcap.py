@@ -163,6 +163,18 @@ def test_a_zstd_frame_declaring_a_terabyte_is_refused(tmp_path):
     _refused(damaged, "its zstd frame declares 1099511627776 bytes, the chunk 1[0-9]+ \\(damaged\\)")
 
 
+def test_chunks_over_the_size_limit_are_refused(tmp_path, monkeypatch):
+    from otas_logs.sources import mcap_checks
+
+    records = messages(50)
+    path = indexed_file(tmp_path / "big.mcap", [("zstd", zstandard.compress(records), len(records))])
+    assert len(READERS["passthrough"](path)) == 50
+    monkeypatch.setattr(mcap_checks, "MAX_CHUNK_BYTES", len(records) - 1)
+    _refused(
+        path, f"declares an uncompressed size of {len(records)} bytes, over the limit of {len(records) - 1}"
+    )
+
+
 def test_bad_lz4_data_is_a_decompression_error(tmp_path):
     records = messages()
     frame = lz4.frame.compress(records)
