@@ -118,7 +118,7 @@ def check_indexed(path: Path, stream: IO[bytes], summary: Any) -> None:
         if channel.schema_id and channel.schema_id not in summary.schemas:
             raise InputLogError(
                 f"{path}: channel {channel.id} ({channel.topic!r}) names schema id {channel.schema_id}, "
-                "which the file does not define (damaged)"
+                "which the summary section does not define (damaged)"
             )
     for index in summary.chunk_indexes:
         _check_index_channels(path, index, summary.channels)
