@@ -240,7 +240,7 @@ def _jpeg_size(head: bytes) -> tuple[int, int] | None:
             if pos + 9 > len(head):
                 return None
             height, width = struct.unpack_from(">HH", head, pos + 5)
-            return width, height
+            return (width, height) if height else None  # 0: the height comes later, in a DNL segment
         if marker == 0xDA:  # start of scan before any frame header
             return None
         pos += 2 + length

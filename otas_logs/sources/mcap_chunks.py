@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-from otas_logs.errors import InputLogError
+from otas_logs.errors import InputLogError, one_line
 
 __all__ = [
     "ChunkMessage",
@@ -196,7 +196,7 @@ def require_summary(path: str | Path) -> SummaryRecords:
     try:
         summary = read_summary(path)
     except (OSError, ValueError, struct.error, McapError) as err:  # mcap's record readers raise these
-        raise InputLogError(f"{path}: cannot read its summary section ({err})") from err
+        raise InputLogError(f"{path}: cannot read its summary section ({one_line(err)})") from err
     if summary is None:
         raise InputLogError(f"{path}: no summary section (an incomplete file?); annotate the log again")
     return summary
@@ -247,7 +247,9 @@ def _decompress(path: Path, chunk: object) -> bytes:
 
             return zstandard.decompress(data, chunk.uncompressed_size)  # type: ignore[attr-defined]
     except Exception as err:  # lz4 and zstandard have their own error types for bad data
-        raise InputLogError(f"{path}: a chunk does not decompress ({type(err).__name__}: {err})") from err
+        raise InputLogError(
+            f"{path}: a chunk does not decompress ({type(err).__name__}: {one_line(err)})"
+        ) from err
     return data  # check_chunk refused other compressions
 
 

@@ -63,7 +63,7 @@ def _stream(
             count += 1
             yield decoders.message(schema, channel, message.log_time, message.data)
     except (EndOfFile, McapError, struct.error) as err:
-        what = "truncated" if isinstance(err, EndOfFile) else f"corrupt ({err})"
+        what = "truncated" if isinstance(err, EndOfFile) else f"corrupt ({one_line(err)})"
         warnings.append(
             f"{path.name}: {reason}; read by streaming; the file is {what}: "
             f"{count} complete messages recovered on the selected topics"

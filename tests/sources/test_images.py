@@ -173,6 +173,11 @@ def test_sizes_come_from_png_and_jpeg_headers():
         assert compressed_size(data.tobytes()) == (53, 37), ext
     assert compressed_size(_png_header(30000, 30000)) == (30000, 30000)
     assert compressed_size(b"RIFF....WEBP") is None
+    _, jpeg = cv2.imencode(".jpg", np.zeros((37, 53, 3), np.uint8))
+    data = bytearray(jpeg.tobytes())
+    sof = data.index(b"\xff\xc0")
+    data[sof + 5 : sof + 7] = bytes(2)  # height 0: given later by a DNL segment, so not known here
+    assert compressed_size(bytes(data)) is None
 
 
 def test_a_decompression_bomb_is_refused_from_its_header(monkeypatch):
