@@ -6,10 +6,13 @@ when it runs, so ``--help`` and the log-inspection commands start fast.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import signal
 import sys
+import threading
 import traceback
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import click
@@ -20,6 +23,7 @@ from otas_logs.cli_label import label
 from otas_logs.cli_map import bench_map, map_command, query
 from otas_logs.cli_models import annotate, bench_prompt, features, prompt, weights
 from otas_logs.cli_options import (
+    FiniteFloat,
     log_argument,
     log_input_from,
     model_options,
@@ -29,6 +33,7 @@ from otas_logs.cli_options import (
     reader_options_from,
 )
 from otas_logs.errors import OtasError
+from otas_logs.terminal import printable
 
 __all__ = ["main"]
 
@@ -58,7 +63,7 @@ def info(bag: tuple[Path, ...], as_json: bool) -> None:
     if as_json:
         click.echo(json.dumps(summary.to_json_dict(), indent=2))
         for warning in summary.warnings:  # the report carries them; say them where people look
-            click.echo(f"warning: {warning}", err=True)
+            click.echo(f"warning: {printable(warning)}", err=True)
     else:
         click.echo(format_summary(summary))
 
@@ -71,9 +76,7 @@ def info(bag: tuple[Path, ...], as_json: bool) -> None:
 @click.option("--size", default="640x480", show_default=True, help="Image size WIDTHxHEIGHT.")
 @click.option("--compressed", is_flag=True, help="Write JPEG CompressedImage instead of raw rgb8.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world and the noise.")
-@click.option(
-    "--rate-hz", type=click.FloatRange(0.5, 120.0), default=10.0, show_default=True, help="Camera rate."
-)
+@click.option("--rate-hz", type=FiniteFloat(0.5, 120.0), default=10.0, show_default=True, help="Camera rate.")
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
 def sample(
     out: str, frames: int, size: str, compressed: bool, seed: int, rate_hz: float, overwrite: bool
@@ -133,11 +136,10 @@ def frames(bag: tuple[Path, ...], jsonl: bool, **params: object) -> None:
         size = f"{frame.intrinsics.width}x{frame.intrinsics.height}"
         click.echo(f"{frame.stamp_ns:>20}  {dt:>11}  {size:>9}  {frame.valid_depth_fraction:6.1%}  {where}")
     for warning in reader.report.warnings:
-        click.echo(f"warning: {warning}", err=True)
+        click.echo(f"warning: {printable(warning)}", err=True)
     t = reader.topics
-    click.echo(
-        f"{reader.report.describe()} (rgb {t.rgb}, depth {t.depth or '-'}, info {t.camera_info})", err=True
-    )
+    topics = f"rgb {t.rgb}, depth {t.depth or '-'}, info {t.camera_info}"
+    click.echo(f"{reader.report.describe()} ({printable(topics)})", err=True)
 
 
 @cli.group(invoke_without_command=True)
@@ -204,18 +206,56 @@ bench.add_command(bench_prompt, "prompt")
 bench.add_command(bench_map, "map")
 
 
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP, raised in the main thread so that cleanups run as they do for Ctrl-C.
+
+    A BaseException, like KeyboardInterrupt, so that no ``except Exception`` swallows it."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+_TERMINATING = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+def _raise_terminated(signum: int, _frame: object) -> None:
+    for other in _TERMINATING:  # a repeated signal must not cut the cleanup short (SIGKILL still can)
+        signal.signal(other, signal.SIG_IGN)
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def _signals_as_exceptions() -> Iterator[None]:
+    """SIGTERM / SIGHUP raise :class:`Terminated`; SIGXFSZ is ignored, so that a file-size limit is
+    an EFBIG error naming the output instead of a core dump. Restored afterwards."""
+    if threading.current_thread() is not threading.main_thread():  # only it may set handlers
+        yield
+        return
+    previous = {signum: signal.signal(signum, _raise_terminated) for signum in _TERMINATING}
+    if hasattr(signal, "SIGXFSZ"):
+        previous[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the exit code (0 ok, 1 runtime failure, 2 usage error)."""
+    """Run the CLI; returns the exit code (0 ok, 1 runtime failure, 2 usage error, 128 + N for
+    signal N: 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP)."""
     args = list(sys.argv[1:] if argv is None else argv) or ["--help"]
     try:
-        cli.main(args=args, prog_name="otas-logs", standalone_mode=False)
+        with _signals_as_exceptions():
+            cli.main(args=args, prog_name="otas-logs", standalone_mode=False)
     except click.exceptions.Exit as err:
         return err.exit_code
-    except (Exception, KeyboardInterrupt, click.exceptions.Abort) as err:
+    except (Exception, KeyboardInterrupt, Terminated, click.exceptions.Abort) as err:
         code, message = _describe(err)
         if "--debug" in args and not isinstance(err, click.ClickException):
             traceback.print_exc()
-        click.echo(f"error: {message}", err=True)
+        click.echo(f"error: {printable(message)}", err=True)  # one line, whatever a file name holds
         return code
     return 0
 
@@ -228,4 +268,8 @@ def _describe(err: BaseException) -> tuple[int, str]:
         return err.exit_code, err.format_message()
     if isinstance(err, (KeyboardInterrupt, click.exceptions.Abort)):
         return 130, "interrupted"
+    if isinstance(err, Terminated):
+        return 128 + err.signum, f"terminated by {signal.Signals(err.signum).name}"
+    if isinstance(err, OSError) and err.filename is not None:  # a file the library did not expect
+        return 1, f"{err.filename}: {err.strerror or err}"
     return 1, f"internal error: {type(err).__name__}: {err} (rerun with --debug for a traceback)"

@@ -7,7 +7,14 @@ from pathlib import Path
 
 import click
 
-from otas_logs.cli_options import model_options, model_setup, prompt_set, window_option, window_override
+from otas_logs.cli_options import (
+    check_outputs,
+    model_options,
+    model_setup,
+    prompt_set,
+    window_option,
+    window_override,
+)
 from otas_logs.errors import UsageError
 
 __all__ = ["eval_command"]
@@ -33,6 +40,7 @@ _DEFAULT_PRESETS = {"orfd": "orfd", "rellis": "rellis", "log": "small"}
 @window_option
 @click.option("--report", type=click.Path(path_type=Path), help="Write the markdown table here.")
 @click.option("--json", "json_path", type=click.Path(path_type=Path), help="Write the results as JSON here.")
+@click.option("--overwrite", is_flag=True, help="Replace the --report and --json files if they exist.")
 def eval_command(
     dataset: Path,
     fmt: str,
@@ -45,6 +53,7 @@ def eval_command(
     window: int | None,
     report: Path | None,
     json_path: Path | None,
+    overwrite: bool,
     **params: object,
 ) -> None:
     """Evaluate OTAS against ground truth: IoU, F-score, precision, recall per class, pooled over all
@@ -65,6 +74,8 @@ def eval_command(
         raise UsageError("--3d needs --format log (a log with depth, poses and a ground-truth topic)")
     default = "spatial" if three_d else _DEFAULT_PRESETS[fmt]
     names = [n.strip() for n in compare.split(",") if n.strip()] if compare else [params["preset"] or default]
+    outputs = [report, json_path]
+    check_outputs([dataset], outputs, overwrite=overwrite, config=[*names, classes_path], what="dataset")
     runs = []
     for name in names:
         setup = model_setup({**params, "preset": name}, window_override(window) if three_d else ())
@@ -105,10 +116,13 @@ def eval_command(
         runs.append(run)
     text = markdown_report(runs)
     click.echo(text)
-    for path, content in (
-        (report, text),
-        (json_path, json.dumps([r.to_json_dict() for r in runs], indent=2)),
-    ):
-        if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(content, encoding="utf-8")
+    _write_text(report, text, overwrite=overwrite)
+    _write_text(json_path, json.dumps([r.to_json_dict() for r in runs], indent=2), overwrite=overwrite)
+
+
+def _write_text(path: Path | None, content: str, *, overwrite: bool) -> None:
+    from otas_logs.sinks.atomic import atomic_output  # noqa: PLC0415
+
+    if path is not None:
+        with atomic_output(path, overwrite=overwrite) as temporary:
+            temporary.write_text(content, encoding="utf-8")

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli_options import model_options, model_setup, prompt_set
+from otas_logs.cli_options import FiniteFloat, model_options, model_setup, prompt_set
 from otas_logs.errors import JobFailedError, UsageError
 
 if TYPE_CHECKING:
@@ -27,9 +28,7 @@ __all__ = ["label"]
 @click.option(
     "--format", "formats", default="png", show_default=True, help="Comma-separated: png, coco, mcap."
 )
-@click.option(
-    "--every-s", type=click.FloatRange(min=0, min_open=True), help="At most one frame per this many s."
-)
+@click.option("--every-s", type=FiniteFloat(min=0, min_open=True), help="At most one frame per this many s.")
 @click.option("--stride", type=click.IntRange(min=1), default=1, show_default=True, help="Every N-th frame.")
 @click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True, help="Local processes.")
 @click.option(
@@ -65,6 +64,7 @@ def label(
         raise UsageError(f"--format {formats!r}: choose from {', '.join(FORMATS)}")
     if every_s is not None and stride != 1:
         raise UsageError("--every-s and --stride exclude each other")
+    _check_dataset_path(dataset, inputs, [params["preset"], classes_path])
     setup = model_setup(params)
     prompts = prompt_set(setup, (), (), classes_path)
     if prompts is None:  # a classes file always has classes; kept for the type checker
@@ -101,6 +101,20 @@ def label(
         raise JobFailedError(
             f"{len(report.failed)} of {len(report.results)} logs failed: {names} (see {dataset}/job.json)"
         )
+
+
+def _check_dataset_path(dataset: Path, inputs: tuple[str, ...], config: list[object]) -> None:
+    """-o names a folder of its own: not an input nor a --classes / --preset file, and no log
+    input inside it (--overwrite empties its subfolders, and the logs under it are not searched)."""
+    root = Path(os.path.realpath(dataset))
+    for item, is_log in [*((i, True) for i in inputs), *((str(c), False) for c in config if c)]:
+        if not Path(item).exists():  # globs and preset names: the job expands them, and skips the dataset
+            continue
+        real = Path(os.path.realpath(item))
+        if real == root:
+            raise UsageError(f"-o {dataset}: is the input {item}; the dataset needs a folder of its own")
+        if is_log and real.is_relative_to(root):
+            raise UsageError(f"{item}: an input inside the dataset folder {dataset} (-o must name another)")
 
 
 def _cuda_count() -> int:

@@ -9,6 +9,8 @@ from pathlib import Path
 import click
 
 from otas_logs.cli_options import (
+    FiniteFloat,
+    check_outputs,
     log_argument,
     log_input_from,
     model_options,
@@ -32,9 +34,7 @@ __all__ = ["bench_map", "map_command", "query"]
 @click.option("--rrd", type=click.Path(path_type=Path), help="Also write a Rerun recording here.")
 @model_options
 @prompt_options
-@click.option(
-    "--voxel-m", type=click.FloatRange(min=0.01), help="Voxel size in metres (default: the preset's)."
-)
+@click.option("--voxel-m", type=FiniteFloat(min=0.01), help="Voxel size in metres (default: the preset's).")
 @window_option
 @click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 @reader_options
@@ -61,6 +61,7 @@ def map_command(
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
     log = log_input_from(bag)
+    check_outputs(log.parts, [out, rrd], overwrite=overwrite, config=[params["preset"], classes_path])
     params = {**params, "preset": params["preset"] or "spatial"}
     extra = (f"spatial.voxel_size_m={voxel_m}",) if voxel_m is not None else ()
     setup = model_setup(params, extra + window_override(window))
@@ -86,7 +87,7 @@ def map_command(
 @model_options
 @prompt_options
 @click.option(
-    "--threshold", type=float, help="Threshold for every class (default: the preset's or the file's)."
+    "--threshold", type=FiniteFloat(), help="Threshold for every class (default: the preset's or the file's)."
 )
 @click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 def query(
@@ -110,6 +111,8 @@ def query(
 
     if not map_path.exists():
         raise UsageError(f"{map_path}: map not found")
+    config = [params["preset"], classes_path]
+    check_outputs([map_path], [out, rrd, ply], overwrite=overwrite, config=config, what="map")
     provenance = map_provenance(map_path)
     stored = provenance.get("preset_config")
     default = (f"{map_path} (its preset)", stored) if isinstance(stored, dict) else None

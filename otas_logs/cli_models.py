@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import click
 
 from otas_logs.cli_options import (
+    check_outputs,
     log_argument,
     log_input_from,
     model_options,
@@ -58,11 +59,11 @@ def features(
     """
     from otas_logs.jobs.features import compute_features, describe, read_rgb_image, write_features  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
-    from otas_logs.sinks.atomic import check_output_path  # noqa: PLC0415
 
+    config = [params["preset"]]
+    check_outputs([Path(image)], [Path(out)], overwrite=overwrite, config=config, what="input image")
     extra = (f"encoders.clip_normalization={clip_normalization}",) if clip_normalization else ()
     setup = model_setup(params, extra)
-    check_output_path(Path(out), overwrite=overwrite)
     rgb = read_rgb_image(image)
     prompts = prompt_set(setup, positive, negative, None)
     encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
@@ -180,6 +181,7 @@ def annotate(
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
     log = log_input_from(bag)
+    check_outputs(log.parts, [out, rrd], overwrite=overwrite, config=[params["preset"], classes_path])
     setup = model_setup(params)
     prompts = prompt_set(setup, positive, negative, classes_path)
     request = AnnotateRequest(log, out, rrd, not no_passthrough, overwrite, batch_size)
@@ -223,6 +225,7 @@ def prompt(
 
     if not annotated.exists():
         raise UsageError(f"{annotated}: log not found")
+    check_outputs([annotated], [out], overwrite=overwrite, config=[params["preset"], classes_path])
     provenance = read_provenance(annotated)
     stored = provenance.get("preset_config")
     default = (f"{annotated} (its preset)", stored) if isinstance(stored, dict) else None

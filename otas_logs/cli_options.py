@@ -5,7 +5,8 @@ Only click is imported at start-up; each helper imports the library when a comma
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -23,7 +24,9 @@ if TYPE_CHECKING:
     from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
+    "FiniteFloat",
     "ModelSetup",
+    "check_outputs",
     "log_argument",
     "log_input_from",
     "model_options",
@@ -36,6 +39,22 @@ __all__ = [
     "window_option",
     "window_override",
 ]
+
+
+class FiniteFloat(click.FloatRange):
+    """A float option, optionally in a range, that refuses nan and inf (click's FloatRange accepts
+    nan: every comparison with it is false)."""
+
+    name = "float"
+
+    def _describe_range(self) -> str:
+        return "" if self.min is None and self.max is None else super()._describe_range()
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        number = super().convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return number
 
 
 def parse_size(value: str) -> tuple[int, int]:
@@ -63,8 +82,27 @@ def log_input_from(parts: tuple[Path, ...]) -> LogInput:
     return as_log_input(parts)
 
 
+def check_outputs(
+    inputs: Sequence[Path],
+    outputs: Sequence[Path | None],
+    *,
+    overwrite: bool,
+    config: Sequence[object] = (),
+    what: str = "input log",
+) -> None:
+    """Before any model loads: no output may be an input (``inputs``, or a --preset / --classes
+    file among ``config``) or another output, nor exist unless --overwrite."""
+    from otas_logs.sinks.atomic import check_job_outputs  # noqa: PLC0415
+
+    named = [p for p in outputs if p is not None]
+    check_job_outputs(list(inputs), named, overwrite=overwrite, what=what)
+    files = [Path(str(c)) for c in config if c and Path(str(c)).is_file()]  # a preset name is no file
+    check_job_outputs(files, named, overwrite=overwrite, what="preset or classes file")
+
+
 def reader_options(command: Callable[..., None]) -> Callable[..., None]:
     """The topic, pose and selection options shared by every command that reads frames."""
+    finite = FiniteFloat()
     options = [
         click.option("--rgb", "rgb_topic", help="Colour image topic (default: auto-detect)."),
         click.option("--depth", "depth_topic", help="Depth image topic (default: auto-detect; '' for none)."),
@@ -76,21 +114,21 @@ def reader_options(command: Callable[..., None]) -> Callable[..., None]:
         click.option("--world-frame", help="World frame of the poses (default: the TF root)."),
         click.option("--no-pose", is_flag=True, help="Do not resolve camera poses."),
         click.option(
-            "--slop-ms", type=float, help="Colour-depth stamp tolerance (default: half a colour period)."
+            "--slop-ms", type=finite, help="Colour-depth stamp tolerance (default: half a colour period)."
         ),
-        click.option("--max-depth-m", type=float, help="Depth beyond this becomes invalid (NaN)."),
-        click.option("--tf-tolerance-ms", type=float, default=0.0, help="Allowed TF extrapolation."),
+        click.option("--max-depth-m", type=finite, help="Depth beyond this becomes invalid (NaN)."),
+        click.option("--tf-tolerance-ms", type=finite, default=0.0, help="Allowed TF extrapolation."),
         click.option("--undistort", is_flag=True, help="Undistort colour and depth when D is non-zero."),
         click.option(
-            "--start", "start_s", type=float, help="Seconds from the log start (or absolute epoch seconds)."
+            "--start", "start_s", type=finite, help="Seconds from the log start (or absolute epoch seconds)."
         ),
         click.option(
-            "--end", "end_s", type=float, help="Seconds from the log start (or absolute epoch seconds)."
+            "--end", "end_s", type=finite, help="Seconds from the log start (or absolute epoch seconds)."
         ),
         click.option("--stride", type=int, default=1, show_default=True, help="Keep every Nth frame."),
         click.option("--max-frames", type=int, help="Stop after N frames."),
-        click.option("--min-translation-m", type=float, default=0.0, help="Keyframes: minimum motion."),
-        click.option("--min-rotation-deg", type=float, default=0.0, help="Keyframes: minimum rotation."),
+        click.option("--min-translation-m", type=finite, default=0.0, help="Keyframes: minimum motion."),
+        click.option("--min-rotation-deg", type=finite, default=0.0, help="Keyframes: minimum rotation."),
     ]
     for option in reversed(options):
         command = option(command)

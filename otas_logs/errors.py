@@ -14,6 +14,7 @@ __all__ = [
     "JobFailedError",
     "ModelLoadError",
     "OtasError",
+    "OutputError",
     "OutputExistsError",
     "PipelineConfigError",
     "ResourceError",
@@ -37,6 +38,11 @@ class UsageError(OtasError):
 
 class OutputExistsError(UsageError):
     """An output path exists and ``--overwrite`` was not given."""
+
+
+class OutputError(OtasError):
+    """An output cannot be written: a folder without write permission, a full disk, a file-size
+    limit."""
 
 
 class InputNotFoundError(UsageError):

@@ -48,6 +48,7 @@ def write_bench_log(
     from otas_logs.ros import messages as msgs  # noqa: PLC0415
     from otas_logs.sample import SampleOptions, SampleRig  # noqa: PLC0415
     from otas_logs.sample.trajectory import OPTICAL_FRAME  # noqa: PLC0415
+    from otas_logs.sinks.atomic import atomic_output  # noqa: PLC0415
     from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter  # noqa: PLC0415
 
     rig = SampleRig.build(SampleOptions(frames=frames, width=width, height=height))
@@ -60,8 +61,8 @@ def write_bench_log(
         np.where(np.isfinite(v.depth_m) & (v.depth_m < 20), np.round(v.depth_m * 1000), 0).astype(np.uint16)
         for v in views
     ]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as stream:
+    # atomic: an interrupted run must not leave a partial log that the next run would reuse
+    with atomic_output(path) as temporary, open(temporary, "wb") as stream:
         w = Ros2McapWriter(stream)
         w.add_topic("/tf_static", "tf2_msgs/msg/TFMessage", qos=QOS_LATCHED)
         w.add_topic("/tf", "tf2_msgs/msg/TFMessage")

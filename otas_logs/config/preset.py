@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import string
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -171,7 +172,7 @@ def load_preset(name_or_path: str, overrides: Sequence[str] = (), *, refine: boo
     path = _preset_path(name_or_path)
     try:
         table = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as err:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise PipelineConfigError(f"{path}: not valid TOML: {err}") from err
     return preset_from_table(table, overrides, source=str(path), refine=refine)
 
@@ -238,6 +239,16 @@ def _preset_path(name_or_path: str) -> Path | Traversable:
     return candidate
 
 
+def _fills(template: str) -> bool:
+    """Whether ``template.format(prompt)`` works, with exactly one ``{}`` and no other field."""
+    try:
+        fields = [f for _, f, _, _ in string.Formatter().parse(template) if f is not None]
+        template.format("prompt")
+    except (IndexError, KeyError, ValueError, AttributeError, TypeError):
+        return False
+    return fields == [""]
+
+
 def _check(ok: bool, origin: object, key: str, message: str) -> None:
     if not ok:
         raise PipelineConfigError(f"{origin(key)}: {key} {message}")  # type: ignore[operator]
@@ -284,6 +295,7 @@ def _validate(p: Preset, origin: object) -> None:
     _check(0 <= a.seed < 2**32, origin, "alignment.seed", "must be in 0..2**32 - 1 (a RandomState seed)")
     _check(pr.min_range > 0, origin, "prompts.min_range", "must be positive")
     _check("{}" in pr.template, origin, "prompts.template", "must contain {} where the prompt goes")
+    _check(_fills(pr.template), origin, "prompts.template", "must hold one {} and no other {...} field")
     _check(
         not (pr.positive and pr.classes),
         origin,

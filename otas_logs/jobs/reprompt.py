@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from otas_logs.config.preset import Preset, RefineConfig
-from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
+from otas_logs.errors import InputLogError, InputNotFoundError
 from otas_logs.jobs.annotate import PROVENANCE_RECORD, copy_extras
 from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed, TokenFrame
 from otas_logs.jobs.provenance import metadata_record, run_provenance
@@ -28,7 +28,7 @@ from otas_logs.models.preprocess import to_image_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
 from otas_logs.progress import frame_progress
 from otas_logs.sinks.annotations import PREFIX, TOKENS_TOPIC, AnnotationTopics, FrameAnnotation
-from otas_logs.sinks.atomic import atomic_output, check_output_path
+from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sources.mcap_chunks import require_summary
 from otas_logs.stages.pipeline import ScoredBatch, score_alignment
@@ -73,9 +73,7 @@ def reprompt(
 ) -> PromptReport:
     if not request.annotated.exists():
         raise InputNotFoundError(f"{request.annotated}: log not found")
-    if request.out.resolve() == request.annotated.resolve():
-        raise UsageError(f"{request.out}: output would overwrite the input log")
-    check_output_path(request.out, overwrite=request.overwrite)
+    check_job_outputs(request.annotated, [request.out], overwrite=request.overwrite)
     source = read_provenance(request.annotated)
     rgb_topic = source.get("reader_topics", {}).get("rgb")
     random = weights == "random"

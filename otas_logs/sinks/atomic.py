@@ -1,19 +1,36 @@
 """Write outputs under a temporary name and rename them only once complete.
 
-An interrupted run (exception, Ctrl-C) leaves nothing under the final name, and an existing
-output is never touched unless overwriting was asked for.
+An interrupted run (exception, Ctrl-C, SIGTERM) leaves nothing under the final name, and an
+existing output is never touched unless overwriting was asked for. A write the system refuses
+(permissions, a full disk, a file-size limit) is one error naming the output.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from otas_logs.errors import OutputExistsError, UsageError
+from otas_logs.errors import OtasError, OutputError, OutputExistsError, UsageError
 
 __all__ = ["atomic_output", "check_job_outputs", "check_output_path"]
+
+# what the system answers when an output cannot be written, as opposed to an unreadable input
+_WRITE_ERRNOS = frozenset(
+    {
+        errno.EACCES,
+        errno.EPERM,
+        errno.EROFS,
+        errno.ENOSPC,
+        errno.EDQUOT,
+        errno.EFBIG,
+        errno.ENOTDIR,
+        errno.EEXIST,
+        errno.ENAMETOOLONG,
+    }
+)
 
 
 def check_output_path(path: Path, *, overwrite: bool) -> None:
@@ -25,17 +42,28 @@ def check_output_path(path: Path, *, overwrite: bool) -> None:
 
 
 def check_job_outputs(
-    source: Path | Sequence[Path], outputs: list[Path], *, overwrite: bool, what: str = "input log"
+    source: Path | Sequence[Path], outputs: Sequence[Path], *, overwrite: bool, what: str = "input log"
 ) -> None:
-    """Before any work: no output may be an input (any part of a split log) or another output, nor
-    exist unless ``overwrite``."""
-    inputs = {p.resolve() for p in ([source] if isinstance(source, Path) else source)}
+    """Before any work: no output may be an input (any part of a split log; by name, symlink or
+    hard link) or another output, nor exist unless ``overwrite``."""
+    inputs = [source] if isinstance(source, Path) else list(source)
     for out in outputs:
-        if out.resolve() in inputs:
+        if any(_same_file(out, p) for p in inputs):
             raise UsageError(f"{out}: output would overwrite the {what}")
         check_output_path(out, overwrite=overwrite)
-    if len({out.resolve() for out in outputs}) != len(outputs):
-        raise UsageError(f"the outputs {', '.join(map(str, outputs))} must name different files")
+    for i, out in enumerate(outputs):
+        if any(_same_file(out, other) for other in outputs[:i]):
+            raise UsageError(f"the outputs {', '.join(map(str, outputs))} must name different files")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    # realpath, unlike Path.resolve, does not raise on a symlink loop
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # either does not exist (yet)
+        return False
 
 
 @contextlib.contextmanager
@@ -43,11 +71,39 @@ def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False) -> I
     """Yield a temporary path beside ``path``; rename it to ``path`` when the block succeeds."""
     final = Path(path)
     check_output_path(final, overwrite=overwrite)
-    final.parent.mkdir(parents=True, exist_ok=True)
     temporary = final.with_name(f".{final.name}.partial-{os.getpid()}")
     try:
+        final.parent.mkdir(parents=True, exist_ok=True)
         yield temporary
         os.replace(temporary, final)
+    except Exception as err:
+        refused = None if isinstance(err, OtasError) else _write_error(err, final, temporary)
+        if refused is None:
+            raise
+        raise OutputError(_describe_write_error(refused, final, temporary)) from err
     finally:
-        with contextlib.suppress(FileNotFoundError):
+        with contextlib.suppress(OSError):
             temporary.unlink()
+
+
+def _write_error(err: BaseException, final: Path, temporary: Path) -> OSError | None:
+    """The OSError behind ``err`` (directly, or re-raised by a writer thread) that refused writing
+    this output, if any."""
+    ours = {str(final), str(temporary), *map(str, final.parents)}
+    seen: set[int] = set()
+    cause: BaseException | None = err
+    while cause is not None and id(cause) not in seen:
+        seen.add(id(cause))
+        if isinstance(cause, OSError) and cause.errno in _WRITE_ERRNOS:
+            if cause.filename is None or str(cause.filename) in ours:
+                return cause
+        cause = cause.__cause__ or cause.__context__
+    return None
+
+
+def _describe_write_error(err: OSError, final: Path, temporary: Path) -> str:
+    reason = err.strerror or os.strerror(err.errno or 0)
+    if err.errno == errno.EFBIG:
+        reason += ": the file-size limit (ulimit -f) was reached"
+    where = "" if err.filename in (None, str(final), str(temporary)) else f" ({err.filename})"
+    return f"{final}: cannot be written: {reason}{where}"

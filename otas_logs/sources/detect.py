@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import enum
+import errno
+import os
+import stat
 from pathlib import Path
 
 from otas_logs.errors import InputLogError, InputNotFoundError
 
-__all__ = ["LogFormat", "detect_log_format"]
+__all__ = ["LogFormat", "detect_log_format", "require_log_path"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
@@ -21,11 +24,36 @@ class LogFormat(str, enum.Enum):
     ROSBAG2_FOLDER = "rosbag2"  # a bag folder with metadata.yaml (sqlite3 or mcap storage)
 
 
+_KINDS = {
+    stat.S_IFIFO: "a FIFO (named pipe)",
+    stat.S_IFSOCK: "a socket",
+    stat.S_IFCHR: "a character device",
+    stat.S_IFBLK: "a block device",
+}
+
+
+def require_log_path(path: Path) -> int:
+    """The mode of ``path`` if it is a regular file or a folder (through symlinks); otherwise an
+    error saying what it is. Reading a FIFO or a terminal would wait forever."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            raise InputLogError(f"{path}: a symlink loop (links that point back at themselves)") from err
+        if err.errno in (errno.ENOENT, errno.ENOTDIR):
+            if path.is_symlink():
+                raise InputNotFoundError(f"{path}: a broken symlink (to {os.readlink(path)})") from err
+            raise InputNotFoundError(f"{path}: no such file or directory") from err
+        raise InputLogError(f"{path}: cannot be read ({err.strerror})") from err
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        raise InputLogError(f"{path}: {_KINDS.get(stat.S_IFMT(mode), 'a special file')}, not a log file")
+    return mode
+
+
 def detect_log_format(path: Path) -> LogFormat:
     """The format of ``path``, or a one-line error naming the path and what is wrong."""
-    if not path.exists():
-        raise InputNotFoundError(f"{path}: no such file or directory")
-    if path.is_dir():
+    mode = require_log_path(path)
+    if stat.S_ISDIR(mode):
         if (path / "metadata.yaml").is_file():
             return LogFormat.ROSBAG2_FOLDER
         raise InputLogError(f"{path}: a folder, but not a rosbag2 bag (no metadata.yaml in it)")

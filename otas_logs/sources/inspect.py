@@ -8,6 +8,7 @@ from pathlib import Path
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogLike, as_log_input
 from otas_logs.sources.summary import LogSummary, merge_summaries
+from otas_logs.terminal import printable
 
 __all__ = ["format_summary", "inspect_log"]
 
@@ -35,12 +36,13 @@ def _utc(stamp_ns: int) -> str:
 
 
 def format_summary(summary: LogSummary) -> str:
-    """A human-readable multi-line report."""
+    """A human-readable multi-line report; names from the log have their control characters escaped
+    (an escape sequence in a topic name must not reach the terminal)."""
     profile = f"profile {summary.profile or '(none)'}"
     details = ", ".join(
         x for x in (profile, summary.library, "indexed" if summary.indexed else "not indexed") if x
     )
-    lines = [f"path:      {summary.path}", f"format:    {summary.format} ({details})"]
+    lines = [f"path:      {printable(summary.path)}", f"format:    {summary.format} ({printable(details)})"]
     if summary.parts:
         lines.append(f"parts:     {len(summary.parts)} files read as one log, merged in log-time order")
     if summary.start_ns is not None and summary.end_ns is not None:
@@ -51,23 +53,22 @@ def format_summary(summary: LogSummary) -> str:
     else:
         lines.append(f"messages:  {summary.message_count}")
     lines.append(f"topics:    {len(summary.topics)}")
-    if summary.topics:
-        width = max(len(t.topic) for t in summary.topics)
-        type_width = max(len(t.type or "(no schema)") for t in summary.topics)
-        for t in summary.topics:
+    rows = [(printable(t.topic), printable(t.type or "(no schema)"), t) for t in summary.topics]
+    if rows:
+        width = max(len(topic) for topic, _, _ in rows)
+        type_width = max(len(kind) for _, kind, _ in rows)
+        for topic, kind, t in rows:
             rate = f"{t.rate_hz:8.2f} Hz" if t.rate_hz is not None else "       - Hz"
-            lines.append(
-                f"  {t.topic:<{width}}  {t.type or '(no schema)':<{type_width}}  {t.count:>8}  {rate}"
-            )
+            lines.append(f"  {topic:<{width}}  {kind:<{type_width}}  {t.count:>8}  {rate}")
     if summary.attachments:
-        lines.append(f"attachments: {', '.join(summary.attachments)}")
+        lines.append(f"attachments: {printable(', '.join(summary.attachments))}")
     if summary.metadata:
-        lines.append(f"metadata:  {', '.join(summary.metadata)}")
+        lines.append(f"metadata:  {printable(', '.join(summary.metadata))}")
     candidates = summary.candidates
     lines.append("candidates:")
     for role in ("rgb", "depth", "camera_info", "pose"):
         names = getattr(candidates, role)
-        lines.append(f"  {role + ':':<13}{', '.join(names) if names else '(none found)'}")
+        lines.append(f"  {role + ':':<13}{printable(', '.join(names)) if names else '(none found)'}")
     for warning in summary.warnings:
-        lines.append(f"warning:   {warning}")
+        lines.append(f"warning:   {printable(warning)}")
     return "\n".join(lines)

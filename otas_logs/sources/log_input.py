@@ -63,7 +63,7 @@ def as_log_input(log: LogLike) -> LogInput:
         raise UsageError("no log given")
     seen: dict[Path, Path] = {}
     for path in paths:
-        key = path.resolve()
+        key = Path(os.path.realpath(path))  # unlike resolve(), no error on a symlink loop
         if key in seen:
             raise UsageError(f"{path}: named twice among the parts of one log")
         seen[key] = path

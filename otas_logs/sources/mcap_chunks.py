@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import IO
 
 from otas_logs.errors import InputLogError
+from otas_logs.sources.detect import require_log_path
 
 __all__ = [
     "ChunkMessage",
@@ -180,6 +181,7 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
 
 def require_summary(path: str | Path) -> SummaryRecords:
     """:func:`read_summary`, with one-line errors for a damaged or incomplete file."""
+    require_log_path(Path(path))  # a missing file, a FIFO, a symlink loop: say so, never wait
     try:
         summary = read_summary(path)
     except (OSError, ValueError, struct.error) as err:  # mcap's record readers raise these

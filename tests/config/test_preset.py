@@ -197,3 +197,22 @@ def test_no_refine_drops_the_refiner_and_classes_load(tmp_path):
 def test_unknown_preset_names_the_known_ones():
     with pytest.raises(PipelineConfigError, match=r"unknown preset 'tiny'.*small"):
         load_preset("tiny")
+
+
+def test_a_preset_that_is_not_utf8_is_a_config_error(tmp_path):
+    path = tmp_path / "latin1.toml"
+    path.write_bytes('name = "caf\xe9"\n'.encode("latin-1"))
+    with pytest.raises(PipelineConfigError, match=r"latin1\.toml: not valid TOML: 'utf-8' codec"):
+        load_preset(str(path))
+
+
+@pytest.mark.parametrize("template", ["{}{}", "{}{", "a {} {name}", "{} }", "{{}}", "{:{}}"])
+def test_prompt_templates_that_cannot_be_filled_are_refused(template):
+    with pytest.raises(PipelineConfigError, match=r"--set prompts\.template=.*: prompts\.template must"):
+        load_preset("small", [f"prompts.template={template}"])
+
+
+def test_prompt_templates_with_escaped_braces_work():
+    for template in ("a {} photo", "{{tag}} {}", "{} {{x}}"):
+        preset = load_preset("small", [f"prompts.template={template}"])
+        assert preset.prompts.template.format("road")  # fills without error

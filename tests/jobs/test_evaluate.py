@@ -82,6 +82,14 @@ def test_the_cli_writes_the_report_and_json(sample_bag, tmp_path, capsys):
     assert "RANDOM WEIGHTS" in text and "| small | road |" in text and "| TP | FP | FN |" in text
     (run,) = json.loads(as_json.read_text())
     assert run["frames"] == 3 and run["classes"][0]["name"] == "road" and run["random_weights"] is True
+    capsys.readouterr()
+    before = report.read_bytes()
+    assert main(args) == 2  # the overwrite rule, before any model loads
+    assert capsys.readouterr().err == f"error: {report}: output exists (use --overwrite to replace it)\n"
+    assert report.read_bytes() == before
+    assert main([*args[:-5], "1", *args[-4:], "--overwrite"]) == 0
+    assert json.loads(as_json.read_text())[0]["frames"] == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["classes.toml", "r.json", "r.md"]
 
 
 def test_without_classes_every_class_of_the_log_is_scored(sample_bag, sample_ros1_bag, tmp_path, capsys):

@@ -221,3 +221,23 @@ def test_cli_truncated_file_warns_and_succeeds(sample_bag, tmp_path, capsys):
     report = json.loads(captured.out)
     assert report["warnings"] and "complete messages recovered" in report["warnings"][0]
     assert "warning:" in captured.err
+
+
+def test_names_from_the_log_cannot_drive_the_terminal(tmp_path, capsys):
+    path = tmp_path / "hostile.mcap"
+    with open(path, "wb") as out:
+        writer = Writer(out)
+        writer.start(profile="", library="test\x1b[2J")
+        channel = writer.register_channel("/cam\x1b[31m\x1b]0;title\x07", "json", 0)
+        writer.add_message(channel, log_time=1000, data=b"{}", publish_time=0)
+        writer.add_attachment(create_time=0, log_time=0, name="a\x1b[8mhidden", media_type="x", data=b"")
+        writer.add_metadata("m\u202eta", {"k": "v"})
+        writer.finish()
+    assert main(["info", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "\x1b" not in text and "\x07" not in text and "\u202e" not in text
+    assert "/cam\\x1b[31m\\x1b]0;title\\x07" in text and "test\\x1b[2J" in text
+    assert "attachments: a\\x1b[8mhidden" in text and "metadata:  m\\u202eta" in text
+    assert main(["info", str(path), "--json"]) == 0  # JSON escapes them itself, and keeps the names
+    topics = json.loads(capsys.readouterr().out)["topics"]
+    assert [t["topic"] for t in topics] == ["/cam\x1b[31m\x1b]0;title\x07"]
