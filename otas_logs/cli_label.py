@@ -11,6 +11,7 @@ import click
 
 from otas_logs.cli_options import FiniteFloat, model_options, model_setup, prompt_set
 from otas_logs.errors import JobFailedError, UsageError
+from otas_logs.terminal import printable
 
 if TYPE_CHECKING:
     from otas_logs.jobs.label_log import LogResult
@@ -92,7 +93,7 @@ def label(
         elapsed = time.perf_counter() - started
         eta = elapsed / done * (total - done)
         head = f"[{done}/{total} logs, {elapsed:.0f} s, ETA {eta:.0f} s]"
-        click.echo(f"{head} {r.stem}: {r.status}, {r.frames} frames{rate}", err=True)
+        click.echo(f"{head} {printable(f'{r.stem}: {r.status}')}, {r.frames} frames{rate}", err=True)
 
     report = run_label_job(job, backend=backend, on_result=progress)
     click.echo(report.table())

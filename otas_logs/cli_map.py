@@ -24,6 +24,7 @@ from otas_logs.cli_options import (
     window_override,
 )
 from otas_logs.errors import UsageError
+from otas_logs.terminal import printable
 
 __all__ = ["bench_map", "map_command", "query"]
 
@@ -72,7 +73,7 @@ def map_command(
     request = MapRequest(log, out, rrd, overwrite=overwrite)
     report = build_map(request, setup.preset, encoders, prompts, reader_options_from(params))
     for warning in report.read.warnings if report.read else ():
-        click.echo(f"warning: {warning}", err=True)
+        click.echo(f"warning: {printable(warning)}", err=True)
     click.echo(report.describe())
     if setup.weights.is_random:
         click.echo("RANDOM WEIGHTS: the map checks the pipeline, its labels are not results", err=True)

@@ -23,6 +23,7 @@ from otas_logs.cli_options import (
     reader_options_from,
 )
 from otas_logs.errors import UsageError
+from otas_logs.terminal import printable
 
 if TYPE_CHECKING:
     pass
@@ -191,7 +192,7 @@ def annotate(
     encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
     report = run_annotate(request, setup.preset, encoders, prompts, options)
     for warning in report.read.warnings if report.read else ():
-        click.echo(f"warning: {warning}", err=True)
+        click.echo(f"warning: {printable(warning)}", err=True)
     click.echo(report.describe())
     if setup.weights.is_random:
         click.echo("RANDOM WEIGHTS: the masks check the pipeline, they are not results", err=True)

@@ -272,3 +272,16 @@ def test_error_messages_escape_control_characters(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "\x1b" not in err and "\x07" not in err and err.count("\n") == 1
     assert "evil\\x1b]0;pwned\\x07\\x0aname.mcap: not an MCAP file" in err
+
+
+def test_an_unexpected_file_error_names_the_file_and_handlers_are_restored(sample_bag, monkeypatch, capsys):
+    from otas_logs.sources import inspect
+
+    def refuse(_log):
+        raise PermissionError(13, "Permission denied", "/data/run.mcap")
+
+    monkeypatch.setattr(inspect, "inspect_log", refuse)
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGHUP, signal.SIGXFSZ)}
+    assert main(["info", str(sample_bag)]) == 1
+    assert capsys.readouterr().err == "error: /data/run.mcap: Permission denied\n"
+    assert {s: signal.getsignal(s) for s in before} == before
