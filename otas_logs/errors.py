@@ -15,6 +15,7 @@ __all__ = [
     "JobFailedError",
     "ModelLoadError",
     "OtasError",
+    "OutputError",
     "OutputExistsError",
     "PipelineConfigError",
     "ResourceError",
@@ -39,6 +40,11 @@ class UsageError(OtasError):
 
 class OutputExistsError(UsageError):
     """An output path exists and ``--overwrite`` was not given."""
+
+
+class OutputError(OtasError):
+    """An output cannot be written: a folder without write permission, a full disk, a file-size
+    limit."""
 
 
 class InputNotFoundError(UsageError):

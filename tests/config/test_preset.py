@@ -230,3 +230,22 @@ def test_non_finite_values_in_a_file_name_the_file(tmp_path):
         PipelineConfigError, match=r"nan\.toml: prompts\.threshold must be a finite number, got nan"
     ):
         load_preset(str(path))
+
+
+def test_a_preset_that_is_not_utf8_is_a_config_error(tmp_path):
+    path = tmp_path / "latin1.toml"
+    path.write_bytes('name = "caf\xe9"\n'.encode("latin-1"))
+    with pytest.raises(PipelineConfigError, match=r"latin1\.toml: not valid TOML: 'utf-8' codec"):
+        load_preset(str(path))
+
+
+@pytest.mark.parametrize("template", ["{}{}", "{}{", "a {} {name}", "{} }", "{{}}", "{:{}}"])
+def test_prompt_templates_that_cannot_be_filled_are_refused(template):
+    with pytest.raises(PipelineConfigError, match=r"--set prompts\.template=.*: prompts\.template must"):
+        load_preset("small", [f"prompts.template={template}"])
+
+
+def test_prompt_templates_with_escaped_braces_work():
+    for template in ("a {} photo", "{{tag}} {}", "{} {{x}}"):
+        preset = load_preset("small", [f"prompts.template={template}"])
+        assert preset.prompts.template.format("road")  # fills without error
