@@ -202,4 +202,5 @@ def test_a_max_depth_that_leaves_no_depth_is_a_usage_error(sample_bag, capsys, v
     with pytest.raises(UsageError, match=f"--max-depth-m {float(value)!r}|--max-depth-m 0"):
         ReaderOptions(max_depth_m=float(value))
     assert main(["frames", str(sample_bag), "--max-depth-m", value]) == 2
-    assert capsys.readouterr().err.startswith("error: --max-depth-m")
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "--max-depth-m" in err[0]
