@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from otas_logs.errors import ImageSizeError, InputLogError, OtasError
+from otas_logs.errors import ImageSizeError, InputLogError, OtasError, SchemaError
 from otas_logs.frames.buffers import StampedBuffer, intrinsics_of, pose_of, stamp_of, transform_of
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, ReadReport
@@ -364,7 +364,11 @@ class FrameAssembler:
             self._skip("undecodable image", str(err))
             raise
         if self.options.undistort and any(intrinsics.distortion):
-            rgb = undistort_rgb(rgb, intrinsics)
+            try:
+                rgb = undistort_rgb(rgb, intrinsics)
+            except SchemaError as err:  # D unusable for this model: the frame cannot be undistorted
+                self._skip("cannot undistort", f"camera info {self.topics.camera_info!r}: {err}")
+                return None
             depth_m = None if depth_m is None else undistort_depth(depth_m, intrinsics)
             intrinsics = undistorted(intrinsics)
         frame = Frame(

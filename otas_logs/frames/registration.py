@@ -41,16 +41,26 @@ def register_depth(
     return flat.reshape(color_intrinsics.height, color_intrinsics.width).astype(np.float32)
 
 
+# how many coefficients OpenCV's undistortion takes, per ROS distortion model
+_COEFFICIENTS = {"equidistant": (4,), "plumb_bob": (4, 5, 8, 12, 14), "rational_polynomial": (8, 12, 14)}
+
+
 def _maps(intrinsics: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
     import cv2  # noqa: PLC0415
 
-    k, d = intrinsics.k, np.asarray(intrinsics.distortion, dtype=np.float64)
-    size = (intrinsics.width, intrinsics.height)
-    if intrinsics.distortion_model == "equidistant":
-        return cv2.fisheye.initUndistortRectifyMap(k, d[:4], np.eye(3), k, size, cv2.CV_32FC1)
-    if intrinsics.distortion_model in ("plumb_bob", "rational_polynomial"):
+    model, d = intrinsics.distortion_model, np.asarray(intrinsics.distortion, dtype=np.float64)
+    if model not in _COEFFICIENTS:
+        raise SchemaError(f"cannot undistort distortion model {model!r}")
+    if len(d) not in _COEFFICIENTS[model]:
+        counts = ", ".join(map(str, _COEFFICIENTS[model]))
+        raise SchemaError(f"distortion model {model!r} with {len(d)} coefficients in D (expected: {counts})")
+    k, size = intrinsics.k, (intrinsics.width, intrinsics.height)
+    try:
+        if model == "equidistant":
+            return cv2.fisheye.initUndistortRectifyMap(k, d, np.eye(3), k, size, cv2.CV_32FC1)
         return cv2.initUndistortRectifyMap(k, d, np.eye(3), k, size, cv2.CV_32FC1)
-    raise SchemaError(f"cannot undistort distortion model {intrinsics.distortion_model!r}")
+    except cv2.error as err:  # OpenCV's message spans lines and names its own source file
+        raise SchemaError(f"OpenCV cannot undistort with K and D of this camera info ({err.code})") from err
 
 
 def undistorted(intrinsics: CameraIntrinsics) -> CameraIntrinsics:

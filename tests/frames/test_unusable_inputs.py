@@ -204,3 +204,21 @@ def test_a_max_depth_that_leaves_no_depth_is_a_usage_error(sample_bag, capsys, v
     assert main(["frames", str(sample_bag), "--max-depth-m", value]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "--max-depth-m" in err[0]
+
+
+@pytest.mark.parametrize(
+    ("model", "count"), [("plumb_bob", 1), ("plumb_bob", 10000), ("rational_polynomial", 5)]
+)
+def test_undistort_with_a_d_opencv_cannot_take_skips_in_one_line(sample_bag, tmp_path, capsys, model, count):
+    """Before: OpenCV's multi-line assertion as an internal error."""
+
+    def odd_d(msg, when):
+        msg.d, msg.distortion_model = np.full(count, 0.01), model
+        return msg, when
+
+    log = rewrite_bag(sample_bag, tmp_path / "d.mcap", {INFO: odd_d})
+    assert main(["frames", str(log), "--undistort"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "internal error" not in err[0]
+    assert f"distortion model '{model}' with {count} coefficients in D" in err[0] and INFO in err[0]
+    assert len(list(FrameReader(log))) == 12  # without --undistort, D is not needed
