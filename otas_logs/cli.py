@@ -32,7 +32,7 @@ from otas_logs.cli_options import (
     reader_options,
     reader_options_from,
 )
-from otas_logs.errors import OtasError
+from otas_logs.errors import OtasError, UsageError
 from otas_logs.terminal import printable
 
 __all__ = ["main"]
@@ -156,6 +156,7 @@ def bench(ctx: click.Context, model_size: str, model_frames: int, as_json: bool,
     Example: otas-logs bench --preset small --weights random --device cpu --size 1280x720
     """
     if ctx.invoked_subcommand is not None:
+        _refuse_group_options(ctx, ctx.invoked_subcommand)
         return
     from otas_logs.bench.model_bench import format_bench, run_model_bench  # noqa: PLC0415
 
@@ -165,6 +166,21 @@ def bench(ctx: click.Context, model_size: str, model_frames: int, as_json: bool,
         setup.preset, setup.weights, setup.runtime, width=width, height=height, frames=model_frames
     )
     click.echo(json.dumps(result.to_json_dict(), indent=2) if as_json else format_bench(result))
+
+
+def _refuse_group_options(ctx: click.Context, subcommand: str) -> None:
+    """The group's options configure the model benchmark only; a subcommand would silently drop them."""
+    given = [
+        param.opts[0]
+        for param in ctx.command.params
+        if param.name is not None
+        and ctx.get_parameter_source(param.name) is not click.core.ParameterSource.DEFAULT
+    ]
+    if given:
+        raise UsageError(
+            f"bench {' '.join(given)}: options of the model benchmark, not of 'bench {subcommand}'; "
+            f"give them after '{subcommand}' (see otas-logs bench {subcommand} --help)"
+        )
 
 
 @bench.command("reader")

@@ -87,3 +87,13 @@ def test_map_bench_splits_the_stages_for_each_view_count(random_encoders):
         assert set(r.stage_seconds) == {"encoders", "geometry", "clustering", "pooling", "voxelisation"}
         assert r.voxels > 0 and r.seconds >= sum(r.stage_seconds.values()) * 0.5
     assert "views/s" in format_map_bench(results)
+
+
+def test_bench_group_options_before_a_subcommand_are_refused_not_dropped(capsys):
+    """Before: `bench --preset nope map` ran the map benchmark with its default preset, exit 0."""
+    from otas_logs.cli import main
+
+    assert main(["bench", "--preset", "nope", "--frames", "2", "map", "--views", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bench --preset --frames: options of the model benchmark" in err[0]
+    assert "after 'map'" in err[0]

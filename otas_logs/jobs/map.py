@@ -96,7 +96,7 @@ def build_map(
         raise UsageError("a map needs depth and camera poses: do not switch them off")
     reader = FrameReader(log, options, summary=summary)
     if reader.topics.depth is None:
-        raise InputLogError(f"{log}: no depth topic found; a map needs depth (name it with --depth-topic)")
+        raise InputLogError(f"{log}: no depth topic found; a map needs depth (name it with --depth)")
     spatial = preset.spatial or SpatialConfig()
     provenance = build_provenance(
         command="map",

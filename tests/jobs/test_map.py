@@ -443,3 +443,17 @@ def test_a_log_without_valid_depth_is_an_error_not_an_empty_map(sample_bag, tmp_
         "pixel, and no cell has a depth within spatial.max_depth_m = 100 m"
     )
     assert not out.exists()
+
+
+def test_a_log_without_depth_names_the_flag_that_exists(sample_bag, tmp_path, capsys):
+    from otas_logs.cli import cli
+    from tests.frames.conftest import rewrite_bag
+
+    log = rewrite_bag(
+        sample_bag, tmp_path / "nodepth.mcap", {}, drop=("/camera/aligned_depth_to_color/image_raw",)
+    )
+    assert main(["map", str(log), "-o", str(tmp_path / "m.mcap"), *RANDOM]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    flag = err.rsplit("name it with ", 1)[1].rstrip(")")
+    assert "no depth topic found" in err and flag == "--depth"
+    assert any(flag in p.opts for p in cli.commands["map"].params)
