@@ -1,11 +1,134 @@
-"""otas-logs: open-vocabulary semantic annotation of robot logs."""
+"""otas-logs: open-vocabulary semantic annotation of robot logs.
+
+The public API (``docs/python-api.md``) is exported lazily: a name's module is imported when the
+name is first used, so ``import otas_logs`` (and the CLI's ``--help`` and ``info``) import no torch.
+"""
 
 from __future__ import annotations
 
-__all__ = ["__version__"]
+from importlib import import_module
+from typing import Any
+
+# name -> the module that defines it
+_EXPORTS = {
+    # logs: one file, a rosbag2 folder, or the parts of a split recording
+    "LogInput": "otas_logs.sources.log_input",
+    "as_log_input": "otas_logs.sources.log_input",
+    "inspect_log": "otas_logs.sources.inspect",
+    "format_summary": "otas_logs.sources.inspect",
+    "LogSummary": "otas_logs.sources.summary",
+    "write_sample_bag": "otas_logs.sample",
+    "SampleOptions": "otas_logs.sample",
+    # frames
+    "FrameReader": "otas_logs.frames.reader",
+    "read_frames": "otas_logs.frames.reader",
+    "ReaderOptions": "otas_logs.frames.options",
+    "Frame": "otas_logs.frames.records",
+    "ReadReport": "otas_logs.frames.records",
+    # presets, models, prompts
+    "Preset": "otas_logs.config.preset",
+    "load_preset": "otas_logs.config.preset",
+    "preset_names": "otas_logs.config.preset",
+    "load_classes": "otas_logs.config.classes",
+    "ModelSetup": "otas_logs.models.setup",
+    "resolve_models": "otas_logs.models.setup",
+    "EncoderSet": "otas_logs.models.build",
+    "build_encoders": "otas_logs.models.build",
+    "build_text_encoder": "otas_logs.models.build",
+    "build_refiner": "otas_logs.models.build",
+    "WeightsSource": "otas_logs.models.weights",
+    "Runtime": "otas_logs.models.runtime",
+    "PromptSet": "otas_logs.stages.prompting",
+    # OTAS 2D on images
+    "Otas2D": "otas_logs.stages.pipeline",
+    # jobs
+    "AnnotateRequest": "otas_logs.jobs.annotate",
+    "AnnotateReport": "otas_logs.jobs.annotate",
+    "annotate": "otas_logs.jobs.annotate",
+    "PromptRequest": "otas_logs.jobs.reprompt",
+    "read_provenance": "otas_logs.jobs.reprompt",
+    "reprompt": "otas_logs.jobs.reprompt",
+    "MapRequest": "otas_logs.jobs.map",
+    "build_map": "otas_logs.jobs.map",
+    "QueryRequest": "otas_logs.jobs.query",
+    "map_provenance": "otas_logs.jobs.query",
+    "query_map": "otas_logs.jobs.query",
+    "LabelJob": "otas_logs.jobs.label",
+    "run_label_job": "otas_logs.jobs.label",
+    "ray_tasks": "otas_logs.jobs.label_backends",
+    "worker_processes": "otas_logs.jobs.label_backends",
+    "evaluate": "otas_logs.jobs.evaluate",
+    "evaluate_map": "otas_logs.jobs.evaluate",
+    # errors
+    "OtasError": "otas_logs.errors",
+    "UsageError": "otas_logs.errors",
+    "InputLogError": "otas_logs.errors",
+    "SchemaError": "otas_logs.errors",
+    "PipelineConfigError": "otas_logs.errors",
+    "ModelLoadError": "otas_logs.errors",
+}
+
+# the same names as _EXPORTS (tests/test_api.py checks it), spelled out for linters
+__all__ = [
+    "AnnotateReport",
+    "AnnotateRequest",
+    "EncoderSet",
+    "Frame",
+    "FrameReader",
+    "InputLogError",
+    "LabelJob",
+    "LogInput",
+    "LogSummary",
+    "MapRequest",
+    "ModelLoadError",
+    "ModelSetup",
+    "Otas2D",
+    "OtasError",
+    "PipelineConfigError",
+    "Preset",
+    "PromptRequest",
+    "PromptSet",
+    "QueryRequest",
+    "ReadReport",
+    "ReaderOptions",
+    "Runtime",
+    "SampleOptions",
+    "SchemaError",
+    "UsageError",
+    "WeightsSource",
+    "__version__",
+    "annotate",
+    "as_log_input",
+    "build_encoders",
+    "build_map",
+    "build_refiner",
+    "build_text_encoder",
+    "evaluate",
+    "evaluate_map",
+    "format_summary",
+    "inspect_log",
+    "load_classes",
+    "load_preset",
+    "map_provenance",
+    "preset_names",
+    "query_map",
+    "ray_tasks",
+    "read_frames",
+    "read_provenance",
+    "reprompt",
+    "resolve_models",
+    "run_label_job",
+    "worker_processes",
+    "write_sample_bag",
+]
 
 
-def __getattr__(name: str) -> str:
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is not None:
+        value = getattr(import_module(module), name)
+        globals()[name] = value  # later lookups skip this function
+        return value
     # the version is the installed distribution's (read on first use, not at import)
     if name == "__version__":
         from importlib.metadata import PackageNotFoundError, version  # noqa: PLC0415
@@ -15,3 +138,7 @@ def __getattr__(name: str) -> str:
         except PackageNotFoundError:  # run from a source tree that was never installed
             return "0+unknown"
     raise AttributeError(f"module 'otas_logs' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return __all__

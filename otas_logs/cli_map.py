@@ -115,9 +115,7 @@ def query(
     config = [params["preset"], classes_path]
     check_outputs([map_path], [out, rrd, ply], overwrite=overwrite, config=config, what="map")
     provenance = map_provenance(map_path)
-    stored = provenance.get("preset_config")
-    default = (f"{map_path} (its preset)", stored) if isinstance(stored, dict) else None
-    setup = model_setup(params, default_preset=default, made_with=(map_path, provenance))
+    setup = model_setup(params, made_with=(map_path, provenance))
     prompts = prompt_set(setup, positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to query: give --prompt TEXT or --classes FILE")

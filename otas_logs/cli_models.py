@@ -228,10 +228,8 @@ def prompt(
         raise UsageError(f"{annotated}: log not found")
     check_outputs([annotated], [out], overwrite=overwrite, config=[params["preset"], classes_path])
     provenance = read_provenance(annotated)
-    stored = provenance.get("preset_config")
-    default = (f"{annotated} (its preset)", stored) if isinstance(stored, dict) else None
     # the annotating preset and weights unless --preset / --weights
-    setup = model_setup(params, default_preset=default, made_with=(annotated, provenance))
+    setup = model_setup(params, made_with=(annotated, provenance))
     prompts = prompt_set(setup, positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to prompt for: give --prompt TEXT or --classes FILE")
@@ -276,9 +274,7 @@ def bench_prompt(
     from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
 
     provenance = read_provenance(annotated)
-    stored = provenance.get("preset_config")
-    default = (f"{annotated} (its preset)", stored) if isinstance(stored, dict) else None
-    setup = model_setup(params, default_preset=default, made_with=(annotated, provenance))
+    setup = model_setup(params, made_with=(annotated, provenance))
     prompts = prompt_set(setup, positive, negative, None)
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
     result = run_prompt_bench(

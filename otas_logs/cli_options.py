@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -16,16 +15,13 @@ import click
 from otas_logs.errors import UsageError
 
 if TYPE_CHECKING:
-    from otas_logs.config.preset import Preset
     from otas_logs.frames import ReaderOptions
-    from otas_logs.models.runtime import Runtime
-    from otas_logs.models.weights import WeightsSource
+    from otas_logs.models.setup import ModelSetup
     from otas_logs.sources.log_input import LogInput
     from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
     "FiniteFloat",
-    "ModelSetup",
     "check_outputs",
     "log_argument",
     "log_input_from",
@@ -174,54 +170,26 @@ def model_options(command: Callable[..., None]) -> Callable[..., None]:
     return command
 
 
-@dataclass(frozen=True)
-class ModelSetup:
-    """The preset, weights source and runtime a model command's options name."""
-
-    preset: Preset
-    weights: WeightsSource
-    runtime: Runtime
-
-
 def model_setup(
-    params: dict[str, object],
+    params: Mapping[str, object],
     extra_overrides: tuple[str, ...] = (),
     *,
-    default_preset: tuple[str, dict] | None = None,  # (where from, table) used when --preset is absent
     made_with: tuple[Path, Mapping[str, Any]] | None = None,  # an input and its provenance
 ) -> ModelSetup:
-    """The preset, weights and runtime of a model command; with ``made_with``, the weights that
-    made that input unless --weights is given (see :func:`otas_logs.models.weights.stored_weights`)."""
-    from otas_logs.config.preset import load_preset, preset_from_table  # noqa: PLC0415
-    from otas_logs.models.runtime import Runtime, resolve_device  # noqa: PLC0415
-    from otas_logs.models.weights import parse_weights  # noqa: PLC0415
+    """The preset, weights and runtime a model command's options name; without --preset and
+    --weights, those that made ``made_with`` (see :func:`otas_logs.models.setup.resolve_models`)."""
+    from otas_logs.models.setup import resolve_models  # noqa: PLC0415
 
-    overrides = (*params["overrides"], *extra_overrides)  # type: ignore[misc]
-    refine = not params["no_refine"]
-    if params["preset"] is None and default_preset is not None:
-        preset = preset_from_table(default_preset[1], overrides, source=default_preset[0], refine=refine)
-    else:
-        preset = load_preset(str(params["preset"] or "small"), overrides, refine=refine)
-    from otas_logs.models.catalog import models_for  # noqa: PLC0415
-
-    e = preset.encoders
-    if params["weights_text"] is None and made_with is not None:
-        from otas_logs.models.weights import stored_weights  # noqa: PLC0415
-
-        text_and_refiner = models_for(e.vision, e.language, preset.refine.refiner)[1:]
-        weights_source = stored_weights(made_with[1], made_with[0], text_and_refiner)
-    else:
-        weights_source = parse_weights(str(params["weights_text"] or "hub"))
-    if weights_source.kind == "auto":
-        from otas_logs.models.weights import resolve_auto  # noqa: PLC0415
-
-        weights_source = resolve_auto(weights_source, models_for(e.vision, e.language, preset.refine.refiner))
-    device_text = str(params["device"])
-    if device_text == "auto":
-        import torch  # noqa: PLC0415
-
-        device_text = "cuda" if torch.cuda.is_available() else "cpu"
-    return ModelSetup(preset, weights_source, Runtime(resolve_device(device_text), preset.runtime.precision))
+    overrides = tuple(str(o) for o in params["overrides"]) + extra_overrides  # type: ignore[attr-defined]
+    preset = params["preset"]
+    return resolve_models(
+        None if preset is None and made_with is not None else str(preset or "small"),
+        overrides=overrides,
+        refine=not params["no_refine"],
+        weights=None if params["weights_text"] is None else str(params["weights_text"]),
+        device=str(params["device"]),
+        made_with=made_with,
+    )
 
 
 def window_option(command: Callable[..., None]) -> Callable[..., None]:
@@ -256,15 +224,4 @@ def prompt_set(
     setup: ModelSetup, positive: tuple[str, ...], negative: tuple[str, ...], classes_path: str | None
 ) -> PromptSet | None:
     """The prompts of a command's --prompt / --negative / --classes options over the preset's."""
-    from otas_logs.config.classes import load_classes  # noqa: PLC0415
-    from otas_logs.stages.prompting import PromptSet  # noqa: PLC0415
-
-    if positive and classes_path:
-        raise UsageError("--prompt and --classes exclude each other: one positive set, or named classes")
-    classes = load_classes(classes_path) if classes_path else None
-    prompts = PromptSet.from_config(
-        setup.preset.prompts, positive=positive, negative=negative, classes_file=classes
-    )
-    if prompts is None and negative:
-        raise UsageError("--negative needs positive prompts: add --prompt TEXT or --classes FILE")
-    return prompts
+    return setup.prompts(positive, negative, classes_path)

@@ -44,6 +44,18 @@ def test_documented_commands_run(doc, tmp_path, monkeypatch, capsys):
         assert main(argv[1:]) == 0, f"{doc.name}: {command!r} failed: {capsys.readouterr().err}"
 
 
+def _python_blocks(path: Path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", path.read_text(), re.DOTALL)
+
+
+@pytest.mark.parametrize("doc", [d for d in DOCS if _python_blocks(d)], ids=lambda p: p.name)
+def test_documented_python_runs(doc, tmp_path, monkeypatch):
+    """Each ```python block runs as written, in order, in one folder (later blocks use earlier files)."""
+    monkeypatch.chdir(tmp_path)
+    for i, block in enumerate(_python_blocks(doc)):
+        exec(compile(block, f"{doc.name}[python block {i}]", "exec"), {"__name__": "__docs__"})
+
+
 def test_readme_lists_every_command():
     readme = (ROOT / "README.md").read_text()
     for name in cli.commands:

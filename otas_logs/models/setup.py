@@ -1,0 +1,127 @@
+"""What a model run uses: the preset, the weights source and the runtime, resolved once.
+
+The library and the CLI resolve them the same way: ``device="auto"`` is CUDA when available, else
+the CPU; ``weights="auto"`` is the hub when its caches hold every model or it answers, else seeded
+random weights (with a warning); with ``made_with``, the weights that made a stored output are
+taken (seeded random, the hub, or the same checkpoint folder checked by SHA-256).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from otas_logs.config.preset import Preset
+    from otas_logs.models.build import EncoderSet
+    from otas_logs.models.runtime import Runtime
+    from otas_logs.models.weights import WeightsSource
+    from otas_logs.stages.prompting import PromptSet
+
+__all__ = ["ModelSetup", "resolve_models"]
+
+
+@dataclass(frozen=True)
+class ModelSetup:
+    """The preset, weights source and runtime of one model run; :meth:`build` loads the models."""
+
+    preset: Preset
+    weights: WeightsSource
+    runtime: Runtime
+
+    def build(self, *, refiner: bool = True, warn: bool = True) -> EncoderSet:
+        """The preset's encoders (and its SAM 2.1 refiner unless ``refiner`` is False)."""
+        from otas_logs.models.build import build_encoders  # noqa: PLC0415
+
+        preset = self.preset if refiner else self.preset.without_refiner()
+        return build_encoders(preset, self.weights, self.runtime, warn=warn)
+
+    def prompts(
+        self,
+        positive: Sequence[str] = (),
+        negative: Sequence[str] = (),
+        classes: str | Path | None = None,
+    ) -> PromptSet | None:
+        """The run's prompts: ``positive`` (one class) or a ``classes`` TOML file (named classes),
+        over the preset's own; ``negative`` replaces the shared negatives. None: nothing to prompt."""
+        from otas_logs.config.classes import load_classes  # noqa: PLC0415
+        from otas_logs.errors import UsageError  # noqa: PLC0415
+        from otas_logs.stages.prompting import PromptSet  # noqa: PLC0415
+
+        if positive and classes:
+            raise UsageError("--prompt and --classes exclude each other: one positive set, or named classes")
+        named = load_classes(str(classes)) if classes else None
+        prompts = PromptSet.from_config(
+            self.preset.prompts, positive=tuple(positive), negative=tuple(negative), classes_file=named
+        )
+        if prompts is None and negative:
+            raise UsageError("--negative needs positive prompts: add --prompt TEXT or --classes FILE")
+        return prompts
+
+
+def resolve_models(
+    preset: str | Preset | None = None,
+    *,
+    overrides: Sequence[str] = (),
+    refine: bool = True,
+    weights: str | WeightsSource | None = None,
+    device: str = "auto",
+    made_with: tuple[Path, Mapping[str, Any]] | None = None,
+) -> ModelSetup:
+    """Resolve a run's models.
+
+    - ``preset``: a name, a .toml path or a :class:`Preset`, with ``--set``-style ``overrides``;
+      None: the preset that made ``made_with``, if it recorded one, else ``small``.
+    - ``weights``: ``hub``, ``random``, ``auto``, a checkpoint folder or a :class:`WeightsSource`;
+      None: the weights that made ``made_with``, else the hub.
+    - ``made_with``: ``(path, provenance)`` of a stored output (an annotated log, a map) that this
+      run re-prompts or queries.
+    """
+    source = _preset(preset, overrides, refine=refine, made_with=made_with)
+    from otas_logs.models.runtime import Runtime, resolve_device  # noqa: PLC0415
+
+    weights_source = _weights(source, weights, made_with)
+    return ModelSetup(
+        source, weights_source, Runtime(resolve_device(_device(device)), source.runtime.precision)
+    )
+
+
+def _preset(
+    preset: str | Preset | None,
+    overrides: Sequence[str],
+    *,
+    refine: bool,
+    made_with: tuple[Path, Mapping[str, Any]] | None,
+) -> Preset:
+    from otas_logs.config.preset import Preset, load_preset, preset_from_table  # noqa: PLC0415
+
+    if isinstance(preset, Preset):
+        return preset_from_table(preset.to_dict(), overrides, source=f"preset {preset.name!r}", refine=refine)
+    stored = made_with[1].get("preset_config") if made_with is not None else None
+    if preset is None and isinstance(stored, dict) and made_with is not None:
+        return preset_from_table(stored, overrides, source=f"{made_with[0]} (its preset)", refine=refine)
+    return load_preset(preset or "small", overrides, refine=refine)
+
+
+def _weights(
+    preset: Preset, weights: str | WeightsSource | None, made_with: tuple[Path, Mapping[str, Any]] | None
+) -> WeightsSource:
+    from otas_logs.models.catalog import models_for  # noqa: PLC0415
+    from otas_logs.models.weights import WeightsSource, parse_weights, resolve_auto, stored_weights  # noqa: PLC0415
+
+    e = preset.encoders
+    specs = models_for(e.vision, e.language, preset.refine.refiner)
+    if weights is None and made_with is not None:
+        return stored_weights(made_with[1], made_with[0], specs[1:])  # the text model and refiner
+    source = weights if isinstance(weights, WeightsSource) else parse_weights(weights or "hub")
+    return resolve_auto(source, specs) if source.kind == "auto" else source
+
+
+def _device(text: str) -> str:
+    if text != "auto":
+        return text
+    import torch  # noqa: PLC0415
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
