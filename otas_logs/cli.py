@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import signal
 import sys
 import threading
@@ -263,7 +264,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal N: 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP)."""
     args = list(sys.argv[1:] if argv is None else argv) or ["--help"]
     try:
-        with _signals_as_exceptions():
+        with _signals_as_exceptions(), _library_messages():
             cli.main(args=args, prog_name="otas-logs", standalone_mode=False)
     except click.exceptions.Exit as err:
         return err.exit_code
@@ -274,6 +275,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         click.echo(f"error: {printable(message)}", err=True)  # one line, whatever a file name holds
         return code
     return 0
+
+
+class _StderrLines(logging.Handler):
+    """The library's log records as the CLI's lines: ``warning: ...`` for warnings, plain otherwise."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        prefix = "warning: " if record.levelno >= logging.WARNING else ""
+        click.echo(f"{prefix}{printable(record.getMessage())}", err=True)
+
+
+@contextlib.contextmanager
+def _library_messages() -> Iterator[None]:
+    """Show the library's messages (``logging`` under ``otas_logs``) while a command runs."""
+    logger, handler = logging.getLogger("otas_logs"), _StderrLines(logging.INFO)
+    level, propagate = logger.level, logger.propagate
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    logger.propagate = False  # shown once, here, not again by a root handler
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+        logger.propagate = propagate
 
 
 def _describe(err: BaseException) -> tuple[int, str]:

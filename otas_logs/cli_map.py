@@ -60,6 +60,7 @@ def map_command(
     """
     from otas_logs.jobs.map import MapRequest, build_map  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
+    from otas_logs.progress import frame_progress  # noqa: PLC0415
 
     log = log_input_from(bag)
     check_outputs(log.parts, [out, rrd], overwrite=overwrite, config=[params["preset"], classes_path])
@@ -71,7 +72,8 @@ def map_command(
     prompts = prompt_set(setup, positive, negative, classes_path)
     encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
     request = MapRequest(log, out, rrd, overwrite=overwrite)
-    report = build_map(request, setup.preset, encoders, prompts, reader_options_from(params))
+    options = reader_options_from(params)
+    report = build_map(request, setup.preset, encoders, prompts, options, progress=frame_progress)
     for warning in report.read.warnings if report.read else ():
         click.echo(f"warning: {printable(warning)}", err=True)
     click.echo(report.describe())

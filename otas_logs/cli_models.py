@@ -180,6 +180,7 @@ def annotate(
     from otas_logs.jobs.annotate import AnnotateRequest  # noqa: PLC0415
     from otas_logs.jobs.annotate import annotate as run_annotate  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
+    from otas_logs.progress import frame_progress  # noqa: PLC0415
 
     log = log_input_from(bag)
     check_outputs(log.parts, [out, rrd], overwrite=overwrite, config=[params["preset"], classes_path])
@@ -190,7 +191,7 @@ def annotate(
     if prompts is None:
         click.echo("no prompts: writing /otas/tokens only (prompt later: `otas-logs prompt`)", err=True)
     encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
-    report = run_annotate(request, setup.preset, encoders, prompts, options)
+    report = run_annotate(request, setup.preset, encoders, prompts, options, progress=frame_progress)
     for warning in report.read.warnings if report.read else ():
         click.echo(f"warning: {printable(warning)}", err=True)
     click.echo(report.describe())
@@ -223,6 +224,7 @@ def prompt(
     """
     from otas_logs.jobs.reprompt import PromptRequest, read_provenance, reprompt  # noqa: PLC0415
     from otas_logs.models.build import build_refiner, build_text_encoder  # noqa: PLC0415
+    from otas_logs.progress import frame_progress  # noqa: PLC0415
 
     if not annotated.exists():
         raise UsageError(f"{annotated}: log not found")
@@ -237,7 +239,10 @@ def prompt(
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
     refiner = build_refiner(setup.preset, setup.weights, setup.runtime)
     request = PromptRequest(annotated, out, overwrite, passthrough=not no_passthrough)
-    report = reprompt(request, setup.preset, text, prompts, weights=setup.weights.describe(), refiner=refiner)
+    weights = setup.weights.describe()
+    report = reprompt(
+        request, setup.preset, text, prompts, weights=weights, refiner=refiner, progress=frame_progress
+    )
     click.echo(report.describe())
 
 

@@ -1,17 +1,29 @@
-"""Progress display for long work: frames done, frames/s and ETA on stderr (tqdm)."""
+"""Progress of long work. Jobs take a :data:`Progress` factory and report each frame to what it
+yields; by default nothing is shown (:func:`no_progress`). The CLI passes :func:`frame_progress`:
+frames done, frames/s and ETA on stderr (tqdm)."""
 
 from __future__ import annotations
 
 import contextlib
 import sys
 from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from otas_logs.frames.options import ReaderOptions
     from otas_logs.sources.summary import LogSummary
 
-__all__ = ["frame_progress", "frames_to_expect"]
+__all__ = ["Progress", "frame_progress", "frames_to_expect", "no_progress"]
+
+# (expected frame count or None, what is being done) -> a context yielding "one more frame done"
+Progress = Callable[[int | None, str], AbstractContextManager[Callable[[], None]]]
+
+
+@contextlib.contextmanager
+def no_progress(total: int | None, description: str) -> Iterator[Callable[[], None]]:
+    """The library's default: progress goes nowhere."""
+    yield lambda: None
 
 
 @contextlib.contextmanager

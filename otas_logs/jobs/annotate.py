@@ -24,7 +24,7 @@ from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.jobs.provenance import build_provenance, metadata_record
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
 from otas_logs.models.build import EncoderSet
-from otas_logs.progress import frame_progress, frames_to_expect
+from otas_logs.progress import Progress, frames_to_expect, no_progress
 from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, FrameAnnotation
 from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
@@ -85,9 +85,10 @@ def annotate(
     reader_options: ReaderOptions | None = None,
     *,
     on_labels: Callable[[Frame, np.ndarray], None] | None = None,
+    progress: Progress | None = None,
 ) -> AnnotateReport:
     """``on_labels(frame, labels)`` sees every labelled frame (``label --format mcap`` writes its
-    dataset from it, so the models run once)."""
+    dataset from it, so the models run once); ``progress`` is told of every frame written."""
     log = _check_paths(request)
     summary = inspect_log(log)
     _check_topic_collisions(summary)
@@ -116,7 +117,7 @@ def annotate(
             recording = RerunRecording(
                 tmp_rrd, recording_id=str(uuid.uuid4()), prompts=prompts, provenance=provenance
             )
-        advance = stack.enter_context(frame_progress(total, "annotate"))
+        advance = stack.enter_context((progress or no_progress)(total, "annotate"))
         mcap = Ros2McapWriter(stream)
         writer = AnnotationWriter(
             mcap,

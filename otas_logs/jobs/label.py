@@ -167,8 +167,6 @@ def _run(
         )
     _write_job(job.dataset, state)
     _write_classes(job.dataset, job.prompts)
-    if backend is None:  # in-process: a frame progress bar per log
-        tasks = [dataclasses.replace(t, show_progress=True) for t in tasks]
     run = backend or (lambda ts: (label_log(t) for t in ts))
     for done, labelled in enumerate(run(tasks), start=1):
         entry = state["logs"][labelled.stem]

@@ -25,7 +25,7 @@ from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.jobs.annotate import PROVENANCE_RECORD
 from otas_logs.jobs.provenance import build_provenance, metadata_record
 from otas_logs.models.build import EncoderSet
-from otas_logs.progress import frame_progress, frames_to_expect
+from otas_logs.progress import Progress, frames_to_expect, no_progress
 from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.map_recording import MapRecording
 from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
@@ -88,6 +88,8 @@ def build_map(
     encoders: EncoderSet,
     prompts: PromptSet | None,
     reader_options: ReaderOptions | None = None,
+    *,
+    progress: Progress | None = None,
 ) -> MapReport:
     log = _check_paths(request)
     summary = inspect_log(log)
@@ -117,7 +119,7 @@ def build_map(
             recording = MapRecording(tmp_rrd, recording_id=str(uuid.uuid4()), provenance=provenance)
             stack.callback(recording.close)  # also on failure, before the temporary is removed
         expected = frames_to_expect(summary, reader.topics.rgb, options)
-        advance = stack.enter_context(frame_progress(expected, "map"))
+        advance = stack.enter_context((progress or no_progress)(expected, "map"))
         gated = options.min_translation_m > 0 or options.min_rotation_deg > 0
         pipeline = OtasSpatial(preset, encoders, expected_keyframes=None if gated else expected)
         poses: list[tuple[int, np.ndarray]] = []

@@ -26,7 +26,7 @@ from otas_logs.jobs.provenance import metadata_record, run_provenance
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
 from otas_logs.models.preprocess import to_image_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
-from otas_logs.progress import frame_progress
+from otas_logs.progress import Progress, no_progress
 from otas_logs.sinks.annotations import PREFIX, TOKENS_TOPIC, AnnotationTopics, FrameAnnotation
 from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
@@ -70,6 +70,7 @@ def reprompt(
     *,
     weights: str,
     refiner: MaskRefiner | None = None,
+    progress: Progress | None = None,
 ) -> PromptReport:
     if not request.annotated.exists():
         raise InputNotFoundError(f"{request.annotated}: log not found")
@@ -101,7 +102,7 @@ def reprompt(
     with contextlib.ExitStack() as stack:
         tmp = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
         stream = stack.enter_context(open(tmp, "wb"))
-        advance = stack.enter_context(frame_progress(None, "prompt"))
+        advance = stack.enter_context((progress or no_progress)(None, "prompt"))
         mcap = Ros2McapWriter(stream)
         for cid in sorted(source_log.kept):  # the input's ids, which its copied chunks refer to
             mcap.add_foreign_topic(source_log.channels[cid], channel_id=cid)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
+import logging
 import os
-import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +16,8 @@ import torch
 
 from otas_logs.errors import InputNotFoundError, ModelLoadError
 from otas_logs.models.catalog import ModelSpec
+
+_log = logging.getLogger("otas_logs")  # the CLI shows these on stderr; a library user decides
 
 __all__ = [
     "RANDOM_WEIGHTS_WARNING",
@@ -75,10 +77,7 @@ def resolve_auto(
         return source
     if all(hub_cached(spec) is not None for spec in specs) or _hub_reachable(probe_s):
         return WeightsSource(kind="hub", seed=source.seed)
-    print(
-        "warning: --weights auto: no cached weights and the hub is unreachable: using RANDOM weights",
-        file=sys.stderr,
-    )
+    _log.warning("--weights auto: no cached weights and the hub is unreachable: using RANDOM weights")
     return WeightsSource(kind="random", seed=source.seed)
 
 
@@ -182,10 +181,11 @@ def hub_cached(spec: ModelSpec) -> str | None:
 
 def announce_hub_download(spec: ModelSpec) -> None:
     if not os.environ.get("HF_HUB_OFFLINE") and hub_cached(spec) is None:
-        print(
-            f"{spec.name}: not in the hub cache, downloading {spec.hub_repo} "
+        _log.info(
+            "%s: not in the hub cache, downloading %s "
             "(set HF_HUB_OFFLINE=1 to fail at once on machines without internet)",
-            file=sys.stderr,
+            spec.name,
+            spec.hub_repo,
         )
 
 
@@ -233,4 +233,4 @@ def seeded(seed: int) -> Iterator[None]:
 
 
 def warn_random_weights() -> None:
-    print(RANDOM_WEIGHTS_WARNING, file=sys.stderr)
+    _log.warning(RANDOM_WEIGHTS_WARNING.removeprefix("warning: "))

@@ -387,3 +387,30 @@ def test_an_output_onto_any_part_of_a_split_log_is_refused(split_mcaps, tmp_path
     assert main(args) == 2
     assert "run_1.mcap: output would overwrite the input log" in capsys.readouterr().err
     assert split_mcaps[1].read_bytes() == before
+
+
+def test_the_library_shows_nothing_and_tells_the_callers_progress(
+    sample_bag, random_encoders, tmp_path, capsys
+):
+    """Progress reaches the caller through the factory it passes; the library itself prints nothing."""
+    import contextlib
+
+    from otas_logs.config import load_preset
+    from otas_logs.frames import ReaderOptions
+    from otas_logs.jobs.annotate import AnnotateRequest, annotate
+    from otas_logs.stages.prompting import PromptSet
+
+    calls: list = []
+
+    @contextlib.contextmanager
+    def progress(total, what):
+        calls.append((total, what))
+        yield lambda: calls.append("frame")
+
+    prompts = PromptSet.single(("road",), ("sky",))
+    preset = load_preset("small", ["alignment.grid_size=16"], refine=False)
+    args = (AnnotateRequest(sample_bag, tmp_path / "a.mcap"), preset, random_encoders, prompts)
+    annotate(*args, ReaderOptions(max_frames=3), progress=progress)
+    assert calls == [(3, "annotate"), "frame", "frame", "frame"]
+    annotate(AnnotateRequest(sample_bag, tmp_path / "b.mcap"), *args[1:], ReaderOptions(max_frames=2))
+    assert capsys.readouterr().err == ""

@@ -80,21 +80,30 @@ def test_weights_check_cli_names_what_is_missing(tmp_path, capsys):
     assert "weights fetch" in captured.err and captured.err.count("\n") == 1
 
 
-def test_random_weights_are_announced(capsys, cpu):
+def test_random_weights_are_announced_as_a_library_warning(caplog, capsys, cpu):
+    """The library logs (logger ``otas_logs``) and prints nothing itself; the CLI shows the record
+    as the ``warning: ...`` line it always printed."""
+    from otas_logs.cli import _library_messages
     from otas_logs.models.weights import warn_random_weights
 
-    warn_random_weights()
-    assert RANDOM_WEIGHTS_WARNING in capsys.readouterr().err
+    with caplog.at_level("WARNING", logger="otas_logs"):
+        warn_random_weights()
+    assert [r.getMessage() for r in caplog.records] == [RANDOM_WEIGHTS_WARNING.removeprefix("warning: ")]
+    assert capsys.readouterr().err == ""
+    with _library_messages():
+        warn_random_weights()
+    assert capsys.readouterr().err == RANDOM_WEIGHTS_WARNING + "\n"
 
 
-def test_auto_weights_fall_back_to_random_loudly_when_offline(monkeypatch, capsys):
+def test_auto_weights_fall_back_to_random_loudly_when_offline(monkeypatch, caplog):
     from otas_logs.models.weights import resolve_auto
 
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     specs = models_for("dinov2_vits14_reg4", "clip_vitb16_openai", "none")
-    resolved = resolve_auto(parse_weights("auto"), specs)
+    with caplog.at_level("WARNING", logger="otas_logs"):
+        resolved = resolve_auto(parse_weights("auto"), specs)
     assert resolved.kind == "random"
-    assert "RANDOM weights" in capsys.readouterr().err
+    assert "RANDOM weights" in caplog.text
     assert resolve_auto(parse_weights("hub"), specs).kind == "hub"  # only auto is resolved
 
 
