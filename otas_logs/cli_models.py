@@ -28,7 +28,7 @@ from otas_logs.terminal import printable
 if TYPE_CHECKING:
     pass
 
-__all__ = ["annotate", "features", "prompt", "weights"]
+__all__ = ["annotate", "bench_prompt", "features", "prompt", "weights"]
 
 
 @click.command()

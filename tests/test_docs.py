@@ -70,3 +70,31 @@ def test_architecture_names_every_module():
         rel = module.relative_to(ROOT / "otas_logs")
         name = rel.name if len(rel.parts) == 1 else rel.as_posix().split("/", 1)[1]
         assert f"`{name}`" in text or f"`otas_logs/{rel.as_posix()}`" in text, f"architecture.md misses {rel}"
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def test_every_name_imported_across_modules_is_in_its_modules_all():
+    """A name another module of the package imports is part of its module's interface: in __all__."""
+    import ast
+
+    trees = {_module_name(p): ast.parse(p.read_text()) for p in (ROOT / "otas_logs").rglob("*.py")}
+    exported: dict[str, set[str]] = {}
+    for name, tree in trees.items():
+        for node in tree.body:
+            targets = node.targets if isinstance(node, ast.Assign) else []
+            if any(isinstance(t, ast.Name) and t.id == "__all__" for t in targets):
+                exported[name] = {e.value for e in node.value.elts}  # type: ignore[attr-defined]
+    missing = []
+    for name, tree in trees.items():
+        for node in ast.walk(tree):
+            if not (isinstance(node, ast.ImportFrom) and node.level == 0 and node.module in trees):
+                continue
+            for alias in node.names:
+                submodule = f"{node.module}.{alias.name}" in trees
+                if not submodule and alias.name not in exported.get(node.module, set()):
+                    missing.append(f"{node.module}.{alias.name} (imported by {name})")
+    assert not missing, "not in __all__: " + ", ".join(sorted(set(missing)))

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["BenchResult", "run_reader_bench", "write_bench_log"]
+__all__ = ["BenchResult", "peak_rss_mb", "run_reader_bench", "write_bench_log"]
 
 COLOR = "/camera/color/image_raw"
 DEPTH = "/camera/aligned_depth_to_color/image_raw"

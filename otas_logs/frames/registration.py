@@ -7,7 +7,7 @@ import numpy as np
 from otas_logs.errors import SchemaError
 from otas_logs.geometry.camera import CameraIntrinsics, backproject_depth
 
-__all__ = ["is_registered", "register_depth", "undistort_depth", "undistort_rgb"]
+__all__ = ["is_registered", "register_depth", "undistort_depth", "undistort_rgb", "undistorted"]
 
 
 def is_registered(

@@ -36,7 +36,7 @@ from otas_logs.sources.summary import LogSummary
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["AnnotateReport", "AnnotateRequest", "annotate"]
+__all__ = ["PROVENANCE_RECORD", "AnnotateReport", "AnnotateRequest", "annotate", "copy_extras"]
 
 PROVENANCE_RECORD = "otas_provenance"
 

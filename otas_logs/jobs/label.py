@@ -34,7 +34,7 @@ from otas_logs.models.build import software_version
 from otas_logs.models.weights import WeightsSource
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["LabelJob", "LabelReport", "find_logs", "run_label_job"]
+__all__ = ["FORMATS", "LabelJob", "LabelReport", "find_logs", "run_label_job"]
 
 FORMATS = ("png", "coco", "mcap")
 _LOG_SUFFIXES = (".mcap", ".bag", ".db3")

@@ -12,7 +12,13 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 __all__ = [
+    "GRASS",
+    "ROAD",
+    "ROCK",
     "SEMANTIC_CLASSES",
+    "SKY",
+    "TREE",
+    "WATER",
     "Puddle",
     "Road",
     "Rock",

@@ -24,12 +24,14 @@ from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
     "IMAGE_TYPE",
+    "PREFIX",
     "TOKENS_TOPIC",
     "TOKENS_TYPE",
     "AnnotationTopics",
     "FrameAnnotation",
     "alignment_from_tokens",
     "frame_messages",
+    "overlay_message",
     "tokens_msg",
 ]
 

@@ -18,7 +18,7 @@ from otas_logs.errors import InputLogError, SchemaError, one_line
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input, merge_parts
 
-__all__ = ["LogMessage", "MessageStream", "open_message_stream"]
+__all__ = ["LogMessage", "MessageStream", "open_any_reader", "open_message_stream"]
 
 
 @dataclass(frozen=True)

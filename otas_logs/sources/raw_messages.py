@@ -19,7 +19,7 @@ from otas_logs.errors import InputLogError, SchemaError, one_line
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogLike, as_log_input, merge_parts
 
-__all__ = ["RawMessage", "iter_raw_messages", "mcap_extras"]
+__all__ = ["RawChannel", "RawMessage", "iter_raw_messages", "mcap_extras"]
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from otas_logs.errors import InputLogError, one_line
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.summary import LogSummary, TopicStats, TopicSummary
 
-__all__ = ["scan_rosbags"]
+__all__ = ["open_rosbags_reader", "scan_rosbags"]
 
 
 def open_rosbags_reader(path: Path, fmt: LogFormat) -> Any:

@@ -8,7 +8,16 @@ from dataclasses import dataclass, field
 from otas_logs.errors import SchemaError
 from otas_logs.ros.typestore import normalize_type_name
 
-__all__ = ["Candidates", "LogSummary", "TopicStats", "TopicSummary", "find_candidates", "merge_summaries"]
+__all__ = [
+    "IMAGE_TYPES",
+    "POSE_TYPES",
+    "Candidates",
+    "LogSummary",
+    "TopicStats",
+    "TopicSummary",
+    "find_candidates",
+    "merge_summaries",
+]
 
 IMAGE_TYPES = frozenset({"sensor_msgs/Image", "sensor_msgs/CompressedImage"})
 CAMERA_INFO_TYPES = frozenset({"sensor_msgs/CameraInfo"})

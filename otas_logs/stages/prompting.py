@@ -26,11 +26,14 @@ from otas_logs.models.protocols import TextEncoder
 
 __all__ = [
     "BACKGROUND_LABEL",
+    "PALETTE",
+    "PromptClass",
     "PromptSet",
     "assign_classes",
     "cell_scores",
     "cluster_scores",
     "normalise_scores",
+    "topic_safe",
 ]
 
 BACKGROUND_LABEL = 0
