@@ -46,7 +46,7 @@ _EXPORTS = {
     "AnnotateReport": "otas_logs.jobs.annotate",
     "annotate": "otas_logs.jobs.annotate",
     "PromptRequest": "otas_logs.jobs.reprompt",
-    "read_provenance": "otas_logs.jobs.reprompt",
+    "read_provenance": "otas_logs.jobs.provenance",
     "reprompt": "otas_logs.jobs.reprompt",
     "MapRequest": "otas_logs.jobs.map",
     "build_map": "otas_logs.jobs.map",

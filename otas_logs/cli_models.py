@@ -222,7 +222,8 @@ def prompt(
 
     Example: otas-logs prompt run.otas.mcap -o run.puddles.mcap --prompt puddle --negative road
     """
-    from otas_logs.jobs.reprompt import PromptRequest, read_provenance, reprompt  # noqa: PLC0415
+    from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
+    from otas_logs.jobs.reprompt import PromptRequest, reprompt  # noqa: PLC0415
     from otas_logs.models.build import build_refiner, build_text_encoder  # noqa: PLC0415
     from otas_logs.progress import frame_progress  # noqa: PLC0415
 
@@ -275,7 +276,7 @@ def bench_prompt(
     Example: otas-logs bench prompt run.otas.mcap --weights random --device cpu
     """
     from otas_logs.bench.prompt_bench import format_prompt_bench, run_prompt_bench  # noqa: PLC0415
-    from otas_logs.jobs.reprompt import read_provenance  # noqa: PLC0415
+    from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
     from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
 
     provenance = read_provenance(annotated)

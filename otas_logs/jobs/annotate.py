@@ -21,8 +21,8 @@ from otas_logs.errors import UsageError
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, same_size_batches
 from otas_logs.frames.records import Frame, ReadReport
-from otas_logs.jobs.provenance import build_provenance, metadata_record
-from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
+from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metadata_record
+from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
 from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, FrameAnnotation
@@ -31,14 +31,12 @@ from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.inspect import inspect_log
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
-from otas_logs.sources.raw_messages import iter_raw_messages, mcap_extras
+from otas_logs.sources.raw_messages import iter_raw_messages
 from otas_logs.sources.summary import LogSummary
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["PROVENANCE_RECORD", "AnnotateReport", "AnnotateRequest", "annotate", "copy_extras"]
-
-PROVENANCE_RECORD = "otas_provenance"
+__all__ = ["AnnotateReport", "AnnotateRequest", "annotate"]
 
 
 @dataclass(frozen=True)
@@ -158,16 +156,6 @@ def annotate(
             recording.close()
     report.seconds = time.perf_counter() - start
     return report
-
-
-def copy_extras(mcap: Ros2McapWriter, source: LogLike, *, skip: frozenset[str] = frozenset()) -> None:
-    """Copy the input's metadata and attachments, so the output stays a superset of the input."""
-    metadata, attachments = mcap_extras(source)
-    for record in metadata:
-        if record.name not in skip:
-            mcap.add_metadata(record.name, dict(record.metadata))
-    for a in attachments:
-        mcap.add_attachment(a.name, a.media_type, bytes(a.data), log_time_ns=a.log_time)
 
 
 def _check_paths(request: AnnotateRequest) -> LogInput:

@@ -22,31 +22,21 @@ from otas_logs.errors import InputLogError, UsageError
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, same_size_batches
 from otas_logs.frames.records import Frame, ReadReport
-from otas_logs.jobs.annotate import PROVENANCE_RECORD
-from otas_logs.jobs.provenance import build_provenance, metadata_record
+from otas_logs.jobs.provenance import build_provenance
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
 from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.map_recording import MapRecording
-from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
 from otas_logs.sinks.voxel_map import (
-    CLOUD_TOPIC,
-    TRAJECTORY_TOPIC,
-    VOXELS_TOPIC,
-    VOXELS_TYPE,
-    cloud_array,
-    point_cloud_msg,
-    trajectory_msg,
-    voxel_map_msg,
+    write_map_mcap,
 )
 from otas_logs.sources.inspect import inspect_log
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.stages.spatial import OtasSpatial, SpatialTimes
 from otas_logs.stages.voxel_scores import VoxelScores, score_voxels
-from otas_logs.stages.voxels import VoxelMap
 
-__all__ = ["MapReport", "MapRequest", "build_map", "write_map_mcap"]
+__all__ = ["MapReport", "MapRequest", "build_map"]
 
 
 @dataclass(frozen=True)
@@ -174,33 +164,6 @@ def build_map(
     report.times, report.voxels = pipeline.times, len(voxels)
     report.labelled = _labelled(scores)
     return report
-
-
-def write_map_mcap(
-    stream: object,
-    voxels: VoxelMap,
-    scores: VoxelScores | None,
-    *,
-    poses: list[tuple[int, np.ndarray]],
-    provenance: dict,
-    language_model: str,
-    stamp_ns: int,
-    log_time_ns: int,
-    world_frame: str,
-) -> None:
-    """The map MCAP: cloud, voxel vectors and trajectory (latched topics, one message each)."""
-    mcap = Ros2McapWriter(stream)  # type: ignore[arg-type]
-    mcap.add_topic(CLOUD_TOPIC, "sensor_msgs/msg/PointCloud2", qos=QOS_LATCHED)
-    mcap.add_topic(VOXELS_TOPIC, VOXELS_TYPE, qos=QOS_LATCHED)
-    mcap.add_topic(TRAJECTORY_TOPIC, "nav_msgs/msg/Path", qos=QOS_LATCHED)
-    cloud = point_cloud_msg(cloud_array(voxels, scores), stamp_ns, world_frame)
-    mcap.write(CLOUD_TOPIC, cloud, log_time_ns=log_time_ns)
-    mcap.write(
-        VOXELS_TOPIC, voxel_map_msg(voxels, stamp_ns, world_frame, language_model), log_time_ns=log_time_ns
-    )
-    mcap.write(TRAJECTORY_TOPIC, trajectory_msg(poses, stamp_ns, world_frame), log_time_ns=log_time_ns)
-    mcap.add_metadata(PROVENANCE_RECORD, metadata_record(provenance))
-    mcap.finish()
 
 
 def _labelled(scores: VoxelScores | None) -> dict[str, int]:

@@ -8,12 +8,17 @@ from pathlib import Path
 from typing import Any
 
 from otas_logs.config.preset import Preset
+from otas_logs.errors import InputLogError
 from otas_logs.models.build import EncoderSet, software_version
 from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING
 from otas_logs.sources.log_input import LogInput
+from otas_logs.sources.mcap_chunks import require_summary
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["build_provenance", "metadata_record", "run_provenance"]
+__all__ = ["PROVENANCE_RECORD", "build_provenance", "metadata_record", "read_provenance", "run_provenance"]
+
+# the MCAP metadata record every otas-logs output carries
+PROVENANCE_RECORD = "otas_provenance"
 
 
 def run_provenance(
@@ -70,3 +75,18 @@ def metadata_record(provenance: dict[str, Any]) -> dict[str, str]:
         k: v if isinstance(v, str) else json.dumps(v, default=str, sort_keys=True)
         for k, v in provenance.items()
     }
+
+
+def read_provenance(path: Path) -> dict:
+    """The ``otas_provenance`` record of an annotated MCAP, JSON values decoded."""
+    for record in require_summary(path).metadata:
+        if record.name == PROVENANCE_RECORD:
+            return {k: _maybe_json(v) for k, v in record.metadata.items()}
+    raise InputLogError(f"{path}: not an otas-logs annotated MCAP (no {PROVENANCE_RECORD} metadata)")
+
+
+def _maybe_json(value: str) -> object:
+    try:
+        return json.loads(value)
+    except ValueError:
+        return value

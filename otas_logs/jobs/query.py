@@ -19,9 +19,7 @@ import numpy as np
 
 from otas_logs.config.preset import Preset
 from otas_logs.errors import InputLogError, InputNotFoundError
-from otas_logs.jobs.map import write_map_mcap
-from otas_logs.jobs.provenance import run_provenance
-from otas_logs.jobs.reprompt import read_provenance
+from otas_logs.jobs.provenance import PROVENANCE_RECORD, metadata_record, read_provenance, run_provenance
 from otas_logs.models.protocols import TextEncoder
 from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sinks.atomic import atomic_output, check_job_outputs
@@ -32,6 +30,7 @@ from otas_logs.sinks.voxel_map import (
     VOXELS_TYPE,
     cloud_array,
     voxel_map_from_msg,
+    write_map_mcap,
     write_ply,
 )
 from otas_logs.sources.mcap_chunks import require_summary
@@ -160,7 +159,7 @@ def query_map(
                     stored.voxels,
                     scores,
                     poses=stored.poses,
-                    provenance=provenance,
+                    metadata={PROVENANCE_RECORD: metadata_record(provenance)},
                     language_model=stored.language_model,
                     stamp_ns=stored.stamp_ns,
                     log_time_ns=stored.log_time_ns,

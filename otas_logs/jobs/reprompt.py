@@ -9,7 +9,6 @@ replaced by the new ones.
 from __future__ import annotations
 
 import contextlib
-import json
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -20,21 +19,19 @@ import torch
 
 from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.errors import InputLogError, InputNotFoundError
-from otas_logs.jobs.annotate import PROVENANCE_RECORD, copy_extras
 from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed, TokenFrame
-from otas_logs.jobs.provenance import metadata_record, run_provenance
-from otas_logs.jobs.writer import AnnotationWriter, WriteCounts
+from otas_logs.jobs.provenance import PROVENANCE_RECORD, metadata_record, read_provenance, run_provenance
+from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.preprocess import to_image_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
 from otas_logs.progress import Progress, no_progress
 from otas_logs.sinks.annotations import PREFIX, TOKENS_TOPIC, AnnotationTopics, FrameAnnotation
 from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
-from otas_logs.sources.mcap_chunks import require_summary
 from otas_logs.stages.pipeline import ScoredBatch, score_alignment
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["PromptReport", "PromptRequest", "read_provenance", "reprompt"]
+__all__ = ["PromptReport", "PromptRequest", "reprompt"]
 
 
 @dataclass(frozen=True)
@@ -202,18 +199,3 @@ def _refine(
     refined = scored.labels.clone()
     refined[index] = scored.select(index).refined(images, refiner, config)
     return refined
-
-
-def read_provenance(path: Path) -> dict:
-    """The ``otas_provenance`` record of an annotated MCAP, JSON values decoded."""
-    for record in require_summary(path).metadata:
-        if record.name == PROVENANCE_RECORD:
-            return {k: _maybe_json(v) for k, v in record.metadata.items()}
-    raise InputLogError(f"{path}: not an otas-logs annotated MCAP (no {PROVENANCE_RECORD} metadata)")
-
-
-def _maybe_json(value: str) -> object:
-    try:
-        return json.loads(value)
-    except ValueError:
-        return value

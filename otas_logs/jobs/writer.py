@@ -21,10 +21,11 @@ from otas_logs.sinks.annotations import AnnotationTopics, FrameAnnotation, frame
 from otas_logs.sinks.mcap_file import VerbatimChunk
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
-from otas_logs.sources.raw_messages import RawMessage
+from otas_logs.sources.log_input import LogLike
+from otas_logs.sources.raw_messages import RawMessage, mcap_extras
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["LANE_ANNOTATIONS", "LANE_INPUT", "LANE_TOKENS", "AnnotationWriter", "WriteCounts"]
+__all__ = ["LANE_ANNOTATIONS", "LANE_INPUT", "LANE_TOKENS", "AnnotationWriter", "WriteCounts", "copy_extras"]
 
 _DONE = object()
 # Copied input, annotations and tokens never share a chunk: re-prompting copies the input's chunks
@@ -209,3 +210,13 @@ class AnnotationWriter:
                 lane=LANE_INPUT,
             )
             self.counts.passthrough += 1
+
+
+def copy_extras(mcap: Ros2McapWriter, source: LogLike, *, skip: frozenset[str] = frozenset()) -> None:
+    """Copy the input's metadata and attachments, so the output stays a superset of the input."""
+    metadata, attachments = mcap_extras(source)
+    for record in metadata:
+        if record.name not in skip:
+            mcap.add_metadata(record.name, dict(record.metadata))
+    for a in attachments:
+        mcap.add_attachment(a.name, a.media_type, bytes(a.data), log_time_ns=a.log_time)

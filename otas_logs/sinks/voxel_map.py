@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ from otas_logs.errors import InputLogError
 from otas_logs.geometry.transforms import RigidTransform
 from otas_logs.ros import messages as msgs
 from otas_logs.ros.typestore import ros2_typestore
+from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
 from otas_logs.stages.voxel_scores import VoxelScores
 from otas_logs.stages.voxels import VoxelMap, pack_voxel_keys
 
@@ -33,6 +35,7 @@ __all__ = [
     "trajectory_msg",
     "voxel_map_from_msg",
     "voxel_map_msg",
+    "write_map_mcap",
     "write_ply",
 ]
 
@@ -159,3 +162,32 @@ def write_ply(stream: Any, cloud: np.ndarray) -> None:
     header.append("end_header")
     stream.write(("\n".join(header) + "\n").encode("ascii"))
     stream.write(out.tobytes())
+
+
+def write_map_mcap(
+    stream: object,
+    voxels: VoxelMap,
+    scores: VoxelScores | None,
+    *,
+    poses: list[tuple[int, np.ndarray]],
+    metadata: Mapping[str, Mapping[str, str]],
+    language_model: str,
+    stamp_ns: int,
+    log_time_ns: int,
+    world_frame: str,
+) -> None:
+    """The map MCAP: cloud, voxel vectors and trajectory (latched topics, one message each), and
+    the ``metadata`` records (name -> string values)."""
+    mcap = Ros2McapWriter(stream)  # type: ignore[arg-type]
+    mcap.add_topic(CLOUD_TOPIC, "sensor_msgs/msg/PointCloud2", qos=QOS_LATCHED)
+    mcap.add_topic(VOXELS_TOPIC, VOXELS_TYPE, qos=QOS_LATCHED)
+    mcap.add_topic(TRAJECTORY_TOPIC, "nav_msgs/msg/Path", qos=QOS_LATCHED)
+    cloud = point_cloud_msg(cloud_array(voxels, scores), stamp_ns, world_frame)
+    mcap.write(CLOUD_TOPIC, cloud, log_time_ns=log_time_ns)
+    mcap.write(
+        VOXELS_TOPIC, voxel_map_msg(voxels, stamp_ns, world_frame, language_model), log_time_ns=log_time_ns
+    )
+    mcap.write(TRAJECTORY_TOPIC, trajectory_msg(poses, stamp_ns, world_frame), log_time_ns=log_time_ns)
+    for name, values in metadata.items():
+        mcap.add_metadata(name, dict(values))
+    mcap.finish()
