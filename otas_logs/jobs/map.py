@@ -22,7 +22,7 @@ from otas_logs.errors import InputLogError, UsageError
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, same_size_batches
 from otas_logs.frames.records import Frame, ReadReport
-from otas_logs.jobs.provenance import build_provenance
+from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metadata_record
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
 from otas_logs.sinks.atomic import atomic_output, check_job_outputs
@@ -150,7 +150,7 @@ def build_map(
                 voxels,
                 scores,
                 poses=poses,
-                provenance=provenance,
+                metadata={PROVENANCE_RECORD: metadata_record(provenance)},
                 language_model=encoders.language.model_id,
                 stamp_ns=last.stamp_ns,
                 log_time_ns=last.rgb_log_time_ns,
