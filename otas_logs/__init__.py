@@ -22,6 +22,7 @@ _EXPORTS = {
     # frames
     "FrameReader": "otas_logs.frames.reader",
     "read_frames": "otas_logs.frames.reader",
+    "same_size_batches": "otas_logs.frames.reader",
     "ReaderOptions": "otas_logs.frames.options",
     "Frame": "otas_logs.frames.records",
     "ReadReport": "otas_logs.frames.records",
@@ -118,6 +119,7 @@ __all__ = [
     "reprompt",
     "resolve_models",
     "run_label_job",
+    "same_size_batches",
     "worker_processes",
     "write_sample_bag",
 ]

@@ -122,7 +122,7 @@ def frames(bag: tuple[Path, ...], jsonl: bool, **params: object) -> None:
         if jsonl:
             record = {
                 "stamp_ns": frame.stamp_ns,
-                "rgb_stamp_ns": frame.rgb_stamp_ns,
+                "rgb_stamp_ns": frame.stamp_ns,  # the colour stamp is the frame's
                 "depth_stamp_ns": frame.depth_stamp_ns,
                 "info_stamp_ns": frame.info_stamp_ns,
                 "width": frame.intrinsics.width,

@@ -2,7 +2,7 @@
 
 from otas_logs.config.preset import (
     AlignmentConfig,
-    ClassPrompt,
+    ClassSpec,
     EncoderConfig,
     Preset,
     PromptConfig,
@@ -15,7 +15,7 @@ from otas_logs.config.preset import (
 
 __all__ = [
     "AlignmentConfig",
-    "ClassPrompt",
+    "ClassSpec",
     "EncoderConfig",
     "Preset",
     "PromptConfig",

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import tomllib
 
-from otas_logs.config.preset import ClassPrompt, validate_classes
+from otas_logs.config.preset import ClassSpec, validate_classes
 from otas_logs.config.strict import from_table
 from otas_logs.errors import InputNotFoundError, PipelineConfigError
 
@@ -29,7 +29,7 @@ __all__ = ["ClassesFile", "load_classes"]
 class ClassesFile:
     path: Path
     negatives: tuple[str, ...]
-    classes: tuple[ClassPrompt, ...]
+    classes: tuple[ClassSpec, ...]
 
 
 def load_classes(path: str | Path) -> ClassesFile:
@@ -53,6 +53,6 @@ def load_classes(path: str | Path) -> ClassesFile:
     entries = table.get("class", [])
     if not isinstance(entries, list) or not entries or not all(isinstance(e, dict) for e in entries):
         raise PipelineConfigError(f"{path}: needs at least one [[class]] table with name and prompts")
-    classes = tuple(from_table(ClassPrompt, e, origin, f"class[{i}].") for i, e in enumerate(entries))
+    classes = tuple(from_table(ClassSpec, e, origin, f"class[{i}].") for i, e in enumerate(entries))
     validate_classes(classes, origin, "class")
     return ClassesFile(path=path, negatives=tuple(negatives), classes=classes)

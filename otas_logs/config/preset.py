@@ -29,7 +29,7 @@ __all__ = [
     "REFINERS",
     "VISION_ENCODERS",
     "AlignmentConfig",
-    "ClassPrompt",
+    "ClassSpec",
     "EncoderConfig",
     "Preset",
     "PromptConfig",
@@ -95,7 +95,7 @@ class AlignmentConfig:
 
 
 @dataclass(frozen=True)
-class ClassPrompt:
+class ClassSpec:
     """One named class; the same keys as a ``--classes`` file's ``[[class]]`` tables."""
 
     name: str
@@ -109,7 +109,7 @@ class ClassPrompt:
 class PromptConfig:
     positive: tuple[str, ...] = ()
     negative: tuple[str, ...] = ()  # shared by every class in multi-class mode
-    classes: tuple[ClassPrompt, ...] = ()
+    classes: tuple[ClassSpec, ...] = ()
     template: str = "{}"
     normalization: Normalization = "minmax"
     threshold: float = 0.5  # on the min-max normalised score
@@ -271,7 +271,7 @@ def _in_range(p: Preset, origin: object, key: str, ok: Callable[[Any], bool], me
     _check(ok(value), origin, key, message, value)
 
 
-def validate_classes(classes: Sequence[ClassPrompt], origin: object, key: str) -> None:
+def validate_classes(classes: Sequence[ClassSpec], origin: object, key: str) -> None:
     """Names unique and non-empty, at least one prompt each, colours RGB bytes."""
     names = [c.name for c in classes]
     _check(len(names) <= 254, origin, key, f"has {len(names)} classes; labels are uint8, at most 254")

@@ -29,8 +29,8 @@ from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet, topic_sa
 __all__ = [
     "RELLIS_INPUT_PX",
     "RELLIS_ONTOLOGY",
+    "EvalProtocol",
     "EvalSample",
-    "Protocol",
     "ground_truth_by_stamp",
     "log_class_lookup",
     "log_classes",
@@ -73,7 +73,7 @@ class EvalSample:
 
 
 @dataclass(frozen=True)
-class Protocol:
+class EvalProtocol:
     """What a dataset format scores: its classes, how predictions map to them, the prompts."""
 
     name: str
@@ -89,7 +89,7 @@ class Protocol:
         return np.where(labels > 0, labels - 1, 254).astype(np.uint8)
 
 
-def orfd_protocol(root: Path, split: str, config: PromptConfig | None = None) -> Protocol:
+def orfd_protocol(root: Path, split: str, config: PromptConfig | None = None) -> EvalProtocol:
     folder = root / split
     if not folder.is_dir():
         raise InputNotFoundError(
@@ -120,10 +120,10 @@ def orfd_protocol(root: Path, split: str, config: PromptConfig | None = None) ->
             blue = gt[..., 0] if gt.ndim == 3 else gt  # OpenCV is BGR: channel 0 is blue
             yield EvalSample(str(truth_path), rgb, _checked(truth_path, rgb, (blue > 200).astype(np.uint8)))
 
-    return Protocol("orfd", ("rest", "traversable"), ("traversable",), prompts, samples())
+    return EvalProtocol("orfd", ("rest", "traversable"), ("traversable",), prompts, samples())
 
 
-def rellis_protocol(root: Path, split: str, config: PromptConfig | None = None) -> Protocol:
+def rellis_protocol(root: Path, split: str, config: PromptConfig | None = None) -> EvalProtocol:
     pairs = _rellis_pairs(root, split)
     names = tuple(RELLIS_ONTOLOGY.values())
     lookup = np.full(256, IGNORE, dtype=np.uint8)
@@ -142,7 +142,7 @@ def rellis_protocol(root: Path, split: str, config: PromptConfig | None = None) 
             truth = _checked(truth_path, rgb, lookup[ids])
             yield EvalSample(str(truth_path), *_square(rgb, truth, RELLIS_INPUT_PX))
 
-    return Protocol("rellis", names, RELLIS_REPORTED, prompts, samples())
+    return EvalProtocol("rellis", names, RELLIS_REPORTED, prompts, samples())
 
 
 def _square(rgb: np.ndarray, truth: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -191,7 +191,7 @@ def _rellis_pairs(root: Path, split: str) -> list[tuple[Path, Path]]:
 
 def log_protocol(
     path: Path, prompts: PromptSet | None, gt_topic: str, config: PromptConfig | None = None
-) -> Protocol:
+) -> EvalProtocol:
     """``prompts`` None: every class of the log's metadata (see :func:`log_classes`)."""
     from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
 
@@ -209,7 +209,7 @@ def log_protocol(
                 )
 
     names = (*prompts.class_names, "other")
-    return Protocol("log", names, prompts.class_names, prompts, samples())
+    return EvalProtocol("log", names, prompts.class_names, prompts, samples())
 
 
 def log_classes(path: Path, config: PromptConfig | None = None) -> PromptSet:

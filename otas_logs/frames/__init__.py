@@ -4,18 +4,16 @@ from __future__ import annotations
 
 from otas_logs.frames.options import ReaderOptions as ReaderOptions
 from otas_logs.frames.reader import FrameReader as FrameReader
-from otas_logs.frames.reader import read_frame_batches as read_frame_batches
 from otas_logs.frames.reader import read_frames as read_frames
+from otas_logs.frames.reader import same_size_batches as same_size_batches
 from otas_logs.frames.records import Frame as Frame
-from otas_logs.frames.records import FrameBatch as FrameBatch
 from otas_logs.frames.records import ReadReport as ReadReport
 
 __all__ = [
     "Frame",
-    "FrameBatch",
     "FrameReader",
     "ReadReport",
     "ReaderOptions",
-    "read_frame_batches",
     "read_frames",
+    "same_size_batches",
 ]

@@ -380,7 +380,6 @@ class FrameAssembler:
             world_from_camera=pose,
             frame_id=head.msg.header.frame_id,
             world_frame=self.world_frame if pose is not None else None,
-            rgb_stamp_ns=head.stamp_ns,
             depth_stamp_ns=depth_stamp,
             info_stamp_ns=info_stamp,
             topics=self._sources,

@@ -16,14 +16,14 @@ from typing import TypeVar
 from otas_logs.errors import InputLogError
 from otas_logs.frames.assembler import FrameAssembler
 from otas_logs.frames.options import ReaderOptions
-from otas_logs.frames.records import Frame, FrameBatch, ReadReport
+from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.frames.topics import resolve_topics
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
 from otas_logs.sources.messages import MessageStream
 from otas_logs.sources.summary import LogSummary, TopicSummary, merge_summaries
 
-__all__ = ["FrameReader", "read_frame_batches", "read_frames", "same_size_batches"]
+__all__ = ["FrameReader", "read_frames", "same_size_batches"]
 
 T = TypeVar("T")
 
@@ -142,19 +142,6 @@ class FrameReader:
 
 def read_frames(log: LogLike, options: ReaderOptions | None = None) -> Iterator[Frame]:
     yield from FrameReader(log, options)
-
-
-def read_frame_batches(
-    log: LogLike, batch_size: int, options: ReaderOptions | None = None
-) -> Iterator[FrameBatch]:
-    batch: list[Frame] = []
-    for frame in FrameReader(log, options):
-        batch.append(frame)
-        if len(batch) == batch_size:
-            yield FrameBatch(tuple(batch))
-            batch = []
-    if batch:
-        yield FrameBatch(tuple(batch))
 
 
 def same_size_batches(items: Iterable[T], size: int) -> Iterator[list[T]]:

@@ -9,7 +9,7 @@ import numpy as np
 
 from otas_logs.geometry.camera import CameraIntrinsics
 
-__all__ = ["Frame", "FrameBatch", "ReadReport", "SourceTopics"]
+__all__ = ["Frame", "ReadReport", "SourceTopics"]
 
 
 @dataclass(frozen=True)
@@ -32,7 +32,6 @@ class Frame:
     world_from_camera: np.ndarray | None  # (4, 4) float64, camera = optical frame
     frame_id: str
     world_frame: str | None
-    rgb_stamp_ns: int
     depth_stamp_ns: int | None
     info_stamp_ns: int
     topics: SourceTopics
@@ -41,14 +40,6 @@ class Frame:
     @property
     def valid_depth_fraction(self) -> float:
         return 0.0 if self.depth_m is None else float(np.isfinite(self.depth_m).mean())
-
-
-@dataclass(frozen=True)
-class FrameBatch:
-    frames: tuple[Frame, ...]
-
-    def __len__(self) -> int:
-        return len(self.frames)
 
 
 @dataclass

@@ -12,7 +12,7 @@ import numpy as np
 
 from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.errors import InputLogError
-from otas_logs.eval.datasets import Protocol
+from otas_logs.eval.datasets import EvalProtocol
 from otas_logs.eval.metrics import SegmentationScores
 from otas_logs.eval.report import EvalRun
 from otas_logs.frames.reader import FrameReader, same_size_batches
@@ -24,7 +24,7 @@ __all__ = ["evaluate", "evaluate_map"]
 
 
 def evaluate(
-    protocol: Protocol,
+    protocol: EvalProtocol,
     preset: Preset,
     encoders: EncoderSet,
     *,

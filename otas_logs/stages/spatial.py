@@ -41,24 +41,11 @@ from otas_logs.stages.window_memory import WindowMemory
 __all__ = [
     "OtasSpatial",
     "SpatialTimes",
-    "WindowAlignment",
-    "align_window",
     "cluster_window",
     "pool_window",
     "position_features",
     "spatial_tokens",
 ]
-
-
-@dataclass(frozen=True)
-class WindowAlignment:
-    """The valid cells of a window, M of them, with their frame, cluster and pooled vector."""
-
-    frame: torch.Tensor  # (M,) int64, index in the window
-    labels: torch.Tensor  # (M,) int64 cluster ids shared by the window's frames
-    points_world_m: torch.Tensor  # (M, 3)
-    colors_rgb: torch.Tensor  # (M, 3)
-    features: torch.Tensor  # (M, E): the pooled vector of the cell's (frame, cluster)
 
 
 @dataclass
@@ -115,20 +102,6 @@ def pool_window(
     sums.index_add_(0, groups, language[valid].float())
     counts = torch.bincount(groups, minlength=size).clamp_min(1)
     return F.normalize(sums / counts[:, None], dim=-1)[groups]
-
-
-def align_window(
-    visual: torch.Tensor, language: torch.Tensor, geometry: CellGeometry, preset: Preset
-) -> WindowAlignment:
-    """:func:`cluster_window` then :func:`pool_window`."""
-    frames, labels = cluster_window(visual, geometry, preset)
-    valid = geometry.valid
-    if frames.numel() == 0:
-        valid = torch.zeros_like(valid)
-    features = pool_window(language, valid, frames, labels, preset.alignment.clusters)
-    return WindowAlignment(
-        frames, labels, geometry.points_world_m[valid], geometry.colors_rgb[valid], features
-    )
 
 
 class OtasSpatial:

@@ -23,7 +23,6 @@ __all__ = [
     "VoxelMap",
     "pack_voxel_indices",
     "pack_voxel_keys",
-    "scatter_mean",
     "unpack_voxel_keys",
     "voxel_indices",
 ]
@@ -84,15 +83,6 @@ def pack_voxel_keys(
 def unpack_voxel_keys(keys: torch.Tensor) -> torch.Tensor:
     """(V,) keys -> (V, 3) int64 voxel indices."""
     return torch.stack([(keys >> (2 * _BITS)) & _MASK, (keys >> _BITS) & _MASK, keys & _MASK], -1) - _OFFSET
-
-
-def scatter_mean(values: torch.Tensor, keys: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(M, C) values grouped by (M,) keys -> (unique keys (U,), means (U, C), counts (U,))."""
-    unique, inverse = torch.unique(keys, return_inverse=True)
-    sums = torch.zeros(unique.numel(), values.shape[1], dtype=torch.float64, device=values.device)
-    sums.index_add_(0, inverse, values.double())
-    counts = torch.bincount(inverse, minlength=unique.numel())
-    return unique, (sums / counts[:, None]).to(values.dtype), counts
 
 
 class VoxelGrid:

@@ -10,7 +10,7 @@ import pytest
 
 from otas_logs.cli import main
 from otas_logs.errors import InputLogError, OtasError, UsageError
-from otas_logs.frames import FrameReader, ReaderOptions, read_frame_batches
+from otas_logs.frames import FrameReader, ReaderOptions, same_size_batches
 from otas_logs.sample import SampleRig
 from tests.conftest import SMALL
 from tests.frames.conftest import DEPTH2_TOPIC, write_custom_bag
@@ -31,7 +31,7 @@ def test_poses_and_depth_match_the_generator(sample_frames):
     rig = SampleRig.build(SMALL)
     assert len(frames) == SMALL.frames and reader.report.skipped == {}
     for i, frame in enumerate(frames):
-        assert frame.stamp_ns == rig.color_stamp_ns(i) == frame.rgb_stamp_ns == frame.info_stamp_ns
+        assert frame.stamp_ns == rig.color_stamp_ns(i) == frame.info_stamp_ns
         assert frame.depth_stamp_ns == rig.depth_stamp_ns(i)
         truth = rig.world_from_camera(frame.stamp_ns)
         np.testing.assert_allclose(frame.world_from_camera[:3, 3], truth[:3, 3], atol=1e-6)
@@ -99,7 +99,7 @@ def test_selection_stride_limits_and_keyframes(sample_bag):
         for a, b in itertools.pairwise(frames)
     ]
     assert len(frames) < SMALL.frames and min(moves) >= 0.4 and reader.report.skipped["not a keyframe"] > 0
-    assert [len(b) for b in read_frame_batches(sample_bag, 5)] == [5, 5, 2]
+    assert [len(b) for b in same_size_batches(FrameReader(sample_bag), 5)] == [5, 5, 2]
     no_pose, _ = _frames(sample_bag, with_pose=False, depth_topic="")
     assert no_pose[0].world_from_camera is None and no_pose[0].depth_m is None
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from otas_logs.config import load_preset
-from otas_logs.frames import read_frame_batches
+from otas_logs.frames import FrameReader, same_size_batches
 from otas_logs.models.protocols import DenseLanguageEncoder, TextEncoder, VisionEncoder
 from otas_logs.sample.scene import ROAD, TREE
 from otas_logs.stages.pipeline import Otas2D
@@ -34,9 +34,9 @@ def _iou(pred, truth):
 def _run(sample_bag, preset, encoders, prompts):
     pipeline = Otas2D(preset, encoders, prompts)
     results = []
-    for batch in read_frame_batches(sample_bag, 4):
-        out = pipeline.run([f.rgb for f in batch.frames])
-        results += [(f.stamp_ns, seg) for f, seg in zip(batch.frames, out.segmentations, strict=True)]
+    for batch in same_size_batches(FrameReader(sample_bag), 4):
+        out = pipeline.run([f.rgb for f in batch])
+        results += [(f.stamp_ns, seg) for f, seg in zip(batch, out.segmentations, strict=True)]
     return results
 
 
@@ -81,7 +81,7 @@ def test_batched_results_equal_frame_by_frame_results(sample_bag, oracle):
     _, encoders = oracle
     preset = load_preset("small", refine=False)
     prompts = PromptSet.single(("road",), ("sky", "grass"))
-    frames = [f for batch in read_frame_batches(sample_bag, 4) for f in batch.frames][:3]
+    frames = list(FrameReader(sample_bag))[:3]
     batched = Otas2D(preset, encoders, prompts).run([f.rgb for f in frames])
     for i, frame in enumerate(frames):
         single = Otas2D(preset, encoders, prompts).run([frame.rgb])

@@ -6,7 +6,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from otas_logs.config.preset import ClassPrompt, PromptConfig
+from otas_logs.config.preset import ClassSpec, PromptConfig
 from otas_logs.errors import PipelineConfigError
 from otas_logs.stages.prompting import (
     BACKGROUND_LABEL,
@@ -110,8 +110,8 @@ def test_prompt_set_from_classes_with_shared_and_own_negatives_thresholds_and_co
     config = PromptConfig(
         negative=("thing",),
         classes=(
-            ClassPrompt("Road", ("road", "gravel"), negatives=("grass",)),
-            ClassPrompt("tall tree", ("tree",), threshold=0.8, color=(1, 2, 3)),
+            ClassSpec("Road", ("road", "gravel"), negatives=("grass",)),
+            ClassSpec("tall tree", ("tree",), threshold=0.8, color=(1, 2, 3)),
         ),
         threshold=0.5,
     )

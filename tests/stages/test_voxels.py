@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from otas_logs.errors import ShapeError
-from otas_logs.stages.voxels import VoxelGrid, pack_voxel_keys, scatter_mean, unpack_voxel_keys
+from otas_logs.stages.voxels import VoxelGrid, pack_voxel_keys, unpack_voxel_keys
 
 
 def test_pack_unpack_round_trip_with_negative_and_extreme_indices():
@@ -55,18 +55,6 @@ def _brute_groups(keys, rows):
     for key, row in zip(keys.tolist(), rows.numpy().astype(np.float64), strict=True):
         groups[key].append(row)
     return {key: np.mean(group, 0) for key, group in groups.items()}, {k: len(g) for k, g in groups.items()}
-
-
-def test_scatter_mean_matches_brute_force_groups():
-    points, features, _ = _cloud(0)
-    keys = pack_voxel_keys(points, 1.0)
-    unique, means, counts = scatter_mean(features, keys)
-    expected_means, expected_counts = _brute_groups(keys, features)
-    assert len(unique) == 8
-    assert unique.tolist() == sorted(expected_means)
-    assert counts.tolist() == [expected_counts[k] for k in unique.tolist()]
-    assert counts.sum() == len(points)
-    np.testing.assert_allclose(means.numpy(), [expected_means[k] for k in unique.tolist()], atol=1e-6)
 
 
 def _grid(points, features, colors, windows, position="centre"):
