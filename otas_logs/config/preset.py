@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import tomllib
 
+from otas_logs.config.label_ids import MAX_CLASSES
 from otas_logs.config.strict import from_table
 from otas_logs.errors import InputNotFoundError, PipelineConfigError
 
@@ -274,7 +275,12 @@ def _in_range(p: Preset, origin: object, key: str, ok: Callable[[Any], bool], me
 def validate_classes(classes: Sequence[ClassSpec], origin: object, key: str) -> None:
     """Names unique and non-empty, at least one prompt each, colours RGB bytes."""
     names = [c.name for c in classes]
-    _check(len(names) <= 254, origin, key, f"has {len(names)} classes; labels are uint8, at most 254")
+    _check(
+        len(names) <= MAX_CLASSES,
+        origin,
+        key,
+        f"has {len(names)} classes; labels are uint8, at most {MAX_CLASSES}",
+    )
     texts = len({t for c in classes for t in (*c.prompts, *c.negatives)})
     _check(texts <= MAX_PROMPTS, origin, key, f"has {texts} distinct prompts; at most {MAX_PROMPTS} per run")
     _check(len(set(names)) == len(names), origin, key, f"has duplicate names {names}")

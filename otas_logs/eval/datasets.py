@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from otas_logs.config.label_ids import IGNORE_ID, NO_CLASS_ID
 from otas_logs.config.preset import PromptConfig
 from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
 from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet, topic_safe
@@ -39,7 +40,6 @@ __all__ = [
     "rellis_protocol",
 ]
 
-IGNORE = 255
 RELLIS_ONTOLOGY = {  # RELLIS-3D image label ids (void, 0, is ignored)
     1: "dirt",
     3: "grass",
@@ -83,10 +83,10 @@ class EvalProtocol:
     samples: Iterator[EvalSample]
 
     def predicted_classes(self, labels: np.ndarray) -> np.ndarray:
-        """OTAS labels (0 none, i + 1 prompt class i) -> protocol class indices (254: none)."""
+        """OTAS labels (0 none, i + 1 prompt class i) -> protocol class indices (NO_CLASS_ID: none)."""
         if self.name == "orfd":  # one positive class: background is the "rest" class 0
             return (labels > 0).astype(np.uint8)
-        return np.where(labels > 0, labels - 1, 254).astype(np.uint8)
+        return np.where(labels > 0, labels - 1, NO_CLASS_ID).astype(np.uint8)
 
 
 def orfd_protocol(root: Path, split: str, config: PromptConfig | None = None) -> EvalProtocol:
@@ -126,7 +126,7 @@ def orfd_protocol(root: Path, split: str, config: PromptConfig | None = None) ->
 def rellis_protocol(root: Path, split: str, config: PromptConfig | None = None) -> EvalProtocol:
     pairs = _rellis_pairs(root, split)
     names = tuple(RELLIS_ONTOLOGY.values())
-    lookup = np.full(256, IGNORE, dtype=np.uint8)
+    lookup = np.full(256, IGNORE_ID, dtype=np.uint8)
     for index, class_id in enumerate(RELLIS_ONTOLOGY):
         lookup[class_id] = index
     classes = tuple(

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from otas_logs.config.label_ids import IGNORE_ID
 from otas_logs.errors import ShapeError
 
 __all__ = ["ClassCounts", "ClassMetrics", "SegmentationScores", "ratios"]
@@ -60,7 +61,7 @@ class SegmentationScores:
     """Accumulates (predicted, ground-truth) label maps whose values are class indices 0..C-1."""
 
     class_names: tuple[str, ...]
-    ignore_index: int = 255
+    ignore_index: int = IGNORE_ID
     counts: dict[str, ClassCounts] = field(default_factory=dict)
     frame_ratios: dict[str, list[dict[str, float]]] = field(default_factory=dict)
     frames: int = 0

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from otas_logs.config.label_ids import IGNORE_ID
 from otas_logs.frames.records import Frame
 from otas_logs.stages.cells import cell_geometry, cell_index
 from otas_logs.stages.voxels import VoxelMap, pack_voxel_keys
@@ -41,7 +42,7 @@ class VoxelVotes:
             index = cell_index(*truth.shape, self.d).numpy().reshape(-1)
             counts = np.zeros((self.d * self.d, 256), np.int64)
             np.add.at(counts, (index, truth.reshape(-1)), 1)
-            counts[:, 255] = 0  # ignored pixels do not vote
+            counts[:, IGNORE_ID] = 0  # ignored pixels do not vote
             cell_class = counts[:, : self.classes].argmax(1)
             valid = geometry.valid[0].numpy() & (counts[:, : self.classes].sum(1) > 0)
             self._points.append(geometry.points_world_m[0][torch.from_numpy(valid)])
@@ -54,7 +55,7 @@ class VoxelVotes:
             keys = pack_voxel_keys(torch.cat(self._points), voxels.voxel_size_m, voxels.origin_m)
             for key, c in zip(keys.tolist(), np.concatenate(self._classes).tolist(), strict=True):
                 votes.setdefault(key, np.zeros(self.classes, np.int64))[c] += 1
-        out = np.full(len(voxels), 255, dtype=np.uint8)
+        out = np.full(len(voxels), IGNORE_ID, dtype=np.uint8)
         for i, key in enumerate(voxels.keys.tolist()):
             found = votes.get(key)
             if found is not None:

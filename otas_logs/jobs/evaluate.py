@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from otas_logs.config.label_ids import NO_CLASS_ID
 from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.errors import InputLogError
 from otas_logs.eval.datasets import EvalProtocol
@@ -91,7 +92,7 @@ def evaluate_map(
         raise InputLogError(f"{path}: no frame with ground truth, depth and a pose to map")
     voxels = pipeline.finish()
     labels = score_voxels(voxels.features, prompts, encoders.text).labels.cpu().numpy()
-    predicted = np.where(labels > 0, labels - 1, 254).astype(np.uint8)
+    predicted = np.where(labels > 0, labels - 1, NO_CLASS_ID).astype(np.uint8)
     scores = SegmentationScores(names)
     scores.add(predicted[None], votes.labels_for(voxels)[None])  # the whole map as one "frame"
     seconds = sum(pipeline.times.seconds.values())

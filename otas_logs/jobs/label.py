@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from otas_logs.config.label_ids import BACKGROUND_ID, IGNORE_ID
 from otas_logs.config.preset import Preset
 from otas_logs.errors import InputNotFoundError, OutputExistsError, UsageError
 from otas_logs.jobs.label_dataset import (
@@ -29,7 +30,7 @@ from otas_logs.jobs.label_dataset import (
     reset,
     write_atomic,
 )
-from otas_logs.jobs.label_log import IGNORE_ID, LogResult, LogTask, label_log, safe_stem
+from otas_logs.jobs.label_log import LogResult, LogTask, label_log, safe_stem
 from otas_logs.models.build import software_version
 from otas_logs.models.weights import WeightsSource
 from otas_logs.stages.prompting import PromptSet
@@ -271,7 +272,7 @@ def _write_classes(dataset: Path, prompts: PromptSet) -> None:
         }
         for i, c in enumerate(prompts.classes)
     ]
-    doc = {"background_id": 0, "ignore_id": IGNORE_ID, "classes": classes}
+    doc = {"background_id": BACKGROUND_ID, "ignore_id": IGNORE_ID, "classes": classes}
     write_atomic(dataset / "classes.json", json.dumps(doc, indent=2))
     lines = ["# label:color_rgb:parts:actions", "background:0,0,0::"]
     lines += [f"{c.name}:{','.join(map(str, c.color))}::" for c in prompts.classes]

@@ -33,9 +33,8 @@ from otas_logs.frames.options import ReaderOptions
 from otas_logs.models.weights import WeightsSource
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["IGNORE_ID", "LogResult", "LogTask", "is_safe_stem", "label_log", "safe_stem"]
+__all__ = ["LogResult", "LogTask", "is_safe_stem", "label_log", "safe_stem"]
 
-IGNORE_ID = 255
 _UNSAFE = set('/\\:*?"<>|')  # path separators and what Windows file systems refuse
 _MAX_STEM_BYTES = 200  # room for the suffixes (".jsonl") under the usual 255-byte name limit
 
