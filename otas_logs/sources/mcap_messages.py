@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import NonSeekingReader, SeekingReader
@@ -15,40 +16,57 @@ from otas_logs.errors import OtasError, SchemaError, one_line
 from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream, mcap_errors
 from otas_logs.sources.messages import LogMessage
 
-__all__ = ["iter_mcap"]
+__all__ = ["OpenedMcap", "iter_mcap", "open_mcap"]
+
+
+@dataclass(frozen=True)
+class OpenedMcap:
+    """An MCAP file ready to iterate: by its index when it has a usable one, else by streaming."""
+
+    reader: SeekingReader | NonSeekingReader
+    indexed: bool
+    reason: str  # why it is streamed, when it is
+
+
+def open_mcap(path: Path, stream: IO[bytes]) -> OpenedMcap:
+    """The one way messages are read from an MCAP file (frames and passthrough copies alike): the
+    summary when it has chunk indexes, else a stream from the start. Either way the file's records
+    are checked first, before mcap allocates what the file declares or looks up ids it never checks."""
+    try:
+        seeking = SeekingReader(stream, validate_crcs=True)
+        summary = seeking.get_summary()
+    except (McapError, ValueError, OSError, struct.error) as err:
+        summary, reason = None, f"summary unreadable ({type(err).__name__})"
+    else:
+        reason = "no summary section" if summary is None else "no chunk index"
+    if summary is not None and summary.chunk_indexes:
+        check_indexed(path, stream, summary)
+        return OpenedMcap(seeking, True, "")
+    check_stream(path, stream)
+    stream.seek(0)
+    return OpenedMcap(NonSeekingReader(stream, validate_crcs=True), False, reason)
 
 
 def iter_mcap(path: Path, topics: frozenset[str], warnings: list[str]) -> Iterator[LogMessage]:
     decoders = _Decoders(path)
     with open(path, "rb") as stream:
-        try:
-            reader = SeekingReader(stream, validate_crcs=True)
-            summary = reader.get_summary()
-        except (McapError, ValueError, OSError, struct.error) as err:
-            summary, reason = None, f"summary unreadable ({type(err).__name__})"
-        else:
-            reason = "no summary section" if summary is None else "no chunk index"
-        indexed = summary is not None and bool(summary.chunk_indexes)
-        # before mcap allocates what the file declares or looks up ids it never checks
-        if indexed:
-            check_indexed(path, stream, summary)
-        else:
-            check_stream(path, stream)
+        opened = open_mcap(path, stream)
         with mcap_errors(path):
-            if indexed:
+            if opened.indexed:
                 # log_time_order=True streams chunk by chunk; False would load every message first
-                for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+                for schema, channel, message in opened.reader.iter_messages(
+                    topics=topics, log_time_order=True
+                ):
                     yield decoders.message(schema, channel, message.log_time, message.data)
                 return
-            stream.seek(0)
             yield from _stream(
-                path, stream, topics=topics, decoders=decoders, reason=reason, warnings=warnings
+                path, opened.reader, topics=topics, decoders=decoders, reason=opened.reason, warnings=warnings
             )
 
 
 def _stream(
     path: Path,
-    stream: Any,
+    reader: NonSeekingReader,
     *,
     topics: frozenset[str],
     decoders: _Decoders,
@@ -56,7 +74,6 @@ def _stream(
     warnings: list[str],
 ) -> Iterator[LogMessage]:
     count = 0
-    reader = NonSeekingReader(stream, validate_crcs=True)
     try:
         # file order: streaming in log-time order would sort (and hold) the whole file
         for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):

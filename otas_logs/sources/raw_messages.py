@@ -68,24 +68,13 @@ def iter_raw_messages(log: LogLike) -> Iterator[RawMessage]:
 
 
 def _iter_mcap(path: Path) -> Iterator[RawMessage]:
-    from mcap.exceptions import McapError  # noqa: PLC0415
-    from mcap.reader import NonSeekingReader, SeekingReader  # noqa: PLC0415
-
-    from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream  # noqa: PLC0415
+    from otas_logs.sources.mcap_checks import check_same_channel  # noqa: PLC0415
+    from otas_logs.sources.mcap_messages import open_mcap  # noqa: PLC0415
 
     channels: dict[int, tuple[Any, RawChannel, Callable[[bytes], bytes]]] = {}
     with open(path, "rb") as stream:
-        try:
-            reader = SeekingReader(stream, validate_crcs=True)
-            summary = reader.get_summary()
-        except (McapError, ValueError, OSError, struct.error):
-            summary = None
-        indexed = summary is not None and bool(summary.chunk_indexes)
-        if indexed:
-            check_indexed(path, stream, summary)
-        else:
-            check_stream(path, stream)
-            reader = NonSeekingReader(stream, validate_crcs=True)
+        opened = open_mcap(path, stream)
+        reader, indexed = opened.reader, opened.indexed
         for schema, channel, message in _records(path, reader, indexed=indexed):
             known = channels.get(channel.id)
             if known is None:
