@@ -100,8 +100,8 @@ def eval_command(
         elif fmt == "rellis":
             protocol = datasets.rellis_protocol(dataset, split, setup.preset.prompts)
         else:
-            prompts = prompt_set(setup, (), (), classes_path)
-            protocol = datasets.log_protocol(dataset, prompts, gt_topic, setup.preset.prompts)
+            given = prompt_set(setup, (), (), classes_path)  # None: every class the log names
+            protocol = datasets.log_protocol(dataset, given, gt_topic, setup.preset.prompts)
         encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
         run = evaluate(
             protocol,

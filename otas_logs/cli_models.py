@@ -280,6 +280,8 @@ def bench_prompt(
     default = (f"{annotated} (its preset)", stored) if isinstance(stored, dict) else None
     setup = model_setup(params, default_preset=default, made_with=(annotated, provenance))
     prompts = prompt_set(setup, positive, negative, None)
+    if prompts is None:  # --prompt has a default, so never; kept for the type checker
+        raise UsageError("nothing to prompt for: give --prompt TEXT")
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
     result = run_prompt_bench(
         annotated,

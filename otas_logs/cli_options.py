@@ -139,7 +139,7 @@ def reader_options_from(params: dict[str, object]) -> ReaderOptions:
     from otas_logs.frames import ReaderOptions  # noqa: PLC0415
 
     names = {f for f in ReaderOptions.__dataclass_fields__}
-    values = {k: v for k, v in params.items() if k in names}
+    values: dict[str, Any] = {k: v for k, v in params.items() if k in names}  # click checked their types
     values["with_pose"] = not params.get("no_pose", False)
     return ReaderOptions(**values)
 
@@ -196,7 +196,9 @@ def model_setup(
     from otas_logs.models.runtime import Runtime, resolve_device  # noqa: PLC0415
     from otas_logs.models.weights import parse_weights  # noqa: PLC0415
 
-    overrides = (*params["overrides"], *extra_overrides)  # type: ignore[misc]
+    given = params["overrides"]
+    assert isinstance(given, tuple), "click passes a multiple option as a tuple"
+    overrides = (*given, *extra_overrides)
     refine = not params["no_refine"]
     if params["preset"] is None and default_preset is not None:
         preset = preset_from_table(default_preset[1], overrides, source=default_preset[0], refine=refine)

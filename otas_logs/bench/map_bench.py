@@ -49,6 +49,7 @@ def bench_views(count: int, width: int, height: int, *, distinct: int = 4) -> li
     frames = []
     for i in range(count):
         view = rendered[i % distinct]
+        assert view.rgb is not None, "rendered with_color"
         stamp = rig.color_stamp_ns(i)
         depth = np.where(np.isfinite(view.depth_m), view.depth_m, np.nan).astype(np.float32)
         frames.append(

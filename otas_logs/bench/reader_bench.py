@@ -13,8 +13,12 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from otas_logs.geometry.transforms import RigidTransform
 
 __all__ = ["BenchResult", "run_reader_bench", "write_bench_log"]
 
@@ -53,9 +57,13 @@ def write_bench_log(
 
     rig = SampleRig.build(SampleOptions(frames=frames, width=width, height=height))
     views = [rig.render(rig.color_stamp_ns(i), with_color=True) for i in range(distinct)]
+    rgbs = []
+    for v in views:
+        assert v.rgb is not None, "rendered with_color"
+        rgbs.append(v.rgb)
     color_topic = f"{COLOR}/compressed" if compressed else COLOR
     jpegs = [
-        cv2.imencode(".jpg", v.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes() for v in views
+        cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes() for rgb in rgbs
     ]
     depths = [
         np.where(np.isfinite(v.depth_m) & (v.depth_m < 20), np.round(v.depth_m * 1000), 0).astype(np.uint16)
@@ -74,7 +82,7 @@ def write_bench_log(
         statics.append((start, "camera_link", OPTICAL_FRAME, rig.link_from_optical))
         w.write("/tf_static", msgs.tf_message_msg(statics), log_time_ns=start)
         tf = iter(zip(rig.odom_from_base.stamps_ns, rig.odom_from_base.transforms, strict=True))
-        pending_tf = next(tf)
+        pending_tf: tuple[int, RigidTransform] | None = next(tf)
         for i in range(frames):
             stamp = rig.color_stamp_ns(i)
             while pending_tf is not None and pending_tf[0] <= stamp + 100_000_000:
@@ -90,7 +98,7 @@ def write_bench_log(
                     stamp, OPTICAL_FRAME, jpegs[k], "rgb8; jpeg compressed bgr8"
                 )
             else:
-                color = msgs.image_msg(stamp, OPTICAL_FRAME, views[k].rgb, "rgb8")
+                color = msgs.image_msg(stamp, OPTICAL_FRAME, rgbs[k], "rgb8")
             w.write(color_topic, color, log_time_ns=stamp + 15_000_000)
             w.write(
                 "/camera/color/camera_info",
@@ -123,7 +131,9 @@ def _baseline(path: Path) -> int:
                 np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3).copy()
                 frames += 1
             else:
-                cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)[..., ::-1].copy()
+                bgr = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
+                assert bgr is not None, "the bench log's own JPEGs decode"
+                bgr[..., ::-1].copy()
                 frames += 1
     return frames
 

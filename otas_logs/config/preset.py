@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import tomllib
 
-from otas_logs.config.strict import from_table
+from otas_logs.config.strict import Origin, from_table
 from otas_logs.errors import InputNotFoundError, PipelineConfigError
 
 if TYPE_CHECKING:
@@ -258,20 +258,20 @@ def _fills(template: str) -> bool:
     return fields == [""]
 
 
-def _check(ok: bool, origin: object, key: str, message: str, value: object = _UNSET) -> None:
+def _check(ok: bool, origin: Origin, key: str, message: str, value: object = _UNSET) -> None:
     if not ok:
         got = "" if value is _UNSET else f", got {value!r}"
-        raise PipelineConfigError(f"{origin(key)}: {key} {message}{got}")  # type: ignore[operator]
+        raise PipelineConfigError(f"{origin(key)}: {key} {message}{got}")
 
 
-def _in_range(p: Preset, origin: object, key: str, ok: Callable[[Any], bool], message: str) -> None:
+def _in_range(p: Preset, origin: Origin, key: str, ok: Callable[[Any], bool], message: str) -> None:
     """Check the value at dotted ``key`` of the preset; the error names the key and the value."""
     section, name = key.split(".")
     value = getattr(getattr(p, section), name)
     _check(ok(value), origin, key, message, value)
 
 
-def validate_classes(classes: Sequence[ClassPrompt], origin: object, key: str) -> None:
+def validate_classes(classes: Sequence[ClassPrompt], origin: Origin, key: str) -> None:
     """Names unique and non-empty, at least one prompt each, colours RGB bytes."""
     names = [c.name for c in classes]
     _check(len(names) <= 254, origin, key, f"has {len(names)} classes; labels are uint8, at most 254")
@@ -287,7 +287,7 @@ def validate_classes(classes: Sequence[ClassPrompt], origin: object, key: str) -
         _check(ok, origin, f"{key}[{i}].color", "must be three integers 0..255 (RGB)")
 
 
-def _validate(p: Preset, origin: object) -> None:
+def _validate(p: Preset, origin: Origin) -> None:
     e, a, pr = p.encoders, p.alignment, p.prompts
     _check(e.vision in VISION_ENCODERS, origin, "encoders.vision", f"must be one of {VISION_ENCODERS}")
     _check(

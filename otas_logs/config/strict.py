@@ -13,13 +13,16 @@ import math
 import types
 import typing
 from collections.abc import Callable, Mapping
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from otas_logs.errors import PipelineConfigError
 
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
 __all__ = ["Origin", "from_table"]
 
-T = TypeVar("T")
+T = TypeVar("T", bound="DataclassInstance")
 
 # Maps a dotted key to where its value came from ("small.toml", "--set alignment.clusters=8").
 Origin = Callable[[str], str]
@@ -30,7 +33,7 @@ _TYPE_WORDS = {int: "an integer", float: "a number", str: "a string", bool: "tru
 def from_table(cls: type[T], table: Mapping[str, Any], origin: Origin, prefix: str = "") -> T:
     """Build dataclass ``cls`` from ``table``; every key must be a field and every value its type."""
     hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in table:
         if key not in fields:
             dotted = prefix + key
@@ -47,7 +50,7 @@ def from_table(cls: type[T], table: Mapping[str, Any], origin: Origin, prefix: s
 
 
 def _convert(hint: Any, value: Any, origin: Origin, dotted: str) -> Any:
-    if dataclasses.is_dataclass(hint):
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):  # a hint is a class, never an instance
         if not isinstance(value, Mapping):
             raise _type_error(origin, dotted, "a table", value)
         return from_table(hint, value, origin, dotted + ".")

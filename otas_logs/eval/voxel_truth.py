@@ -30,6 +30,7 @@ class VoxelVotes:
     def add(self, frames: Sequence[Frame], truths: Sequence[np.ndarray]) -> None:
         """Keyframes (with depth and pose) and their (H, W) ground-truth class indices (255 ignore)."""
         for frame, truth in zip(frames, truths, strict=True):
+            assert frame.depth_m is not None and frame.world_from_camera is not None, "keyframes carry both"
             geometry = cell_geometry(
                 torch.from_numpy(frame.depth_m[None]),
                 torch.from_numpy(frame.rgb[None]),
@@ -38,7 +39,8 @@ class VoxelVotes:
                 self.d,
                 max_depth_m=self.max_depth_m,
             )
-            index = cell_index(*truth.shape, self.d).numpy().reshape(-1)
+            height, width = truth.shape
+            index = cell_index(height, width, self.d).numpy().reshape(-1)
             counts = np.zeros((self.d * self.d, 256), np.int64)
             np.add.at(counts, (index, truth.reshape(-1)), 1)
             counts[:, 255] = 0  # ignored pixels do not vote

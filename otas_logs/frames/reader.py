@@ -11,7 +11,9 @@ import queue
 import threading
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import TypeVar
+from typing import Protocol, TypeVar
+
+import numpy as np
 
 from otas_logs.errors import InputLogError
 from otas_logs.frames.assembler import FrameAssembler
@@ -25,7 +27,13 @@ from otas_logs.sources.summary import LogSummary, TopicSummary, merge_summaries
 
 __all__ = ["FrameReader", "read_frame_batches", "read_frames", "same_size_batches"]
 
-T = TypeVar("T")
+
+class _HasRgb(Protocol):
+    @property
+    def rgb(self) -> np.ndarray: ...
+
+
+T = TypeVar("T", bound=_HasRgb)
 
 _DONE = object()
 
@@ -92,7 +100,8 @@ class FrameReader:
                     return
                 if isinstance(item, BaseException):
                     raise item
-                yield item  # type: ignore[misc]
+                assert isinstance(item, Frame)  # the producer puts frames, errors and _DONE only
+                yield item
         finally:
             stop.set()
             worker.join(timeout=5.0)
@@ -162,7 +171,7 @@ def same_size_batches(items: Iterable[T], size: int) -> Iterator[list[T]]:
     of image size starts a new group, since encoders take one size per batch."""
     batch: list[T] = []
     for item in items:
-        if batch and item.rgb.shape != batch[0].rgb.shape:  # type: ignore[attr-defined]
+        if batch and item.rgb.shape != batch[0].rgb.shape:
             yield batch
             batch = []
         batch.append(item)

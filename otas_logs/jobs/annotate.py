@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,7 +33,7 @@ from otas_logs.sources.inspect import inspect_log
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
 from otas_logs.sources.raw_messages import iter_raw_messages, mcap_extras
 from otas_logs.sources.summary import LogSummary
-from otas_logs.stages.pipeline import Otas2D
+from otas_logs.stages.pipeline import FrameSegmentation, Otas2D
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["AnnotateReport", "AnnotateRequest", "annotate"]
@@ -132,7 +132,7 @@ def annotate(
         pipeline = Otas2D(preset, encoders, prompts, full_similarity=True)
         for batch in same_size_batches(reader, batch_size):
             result = pipeline.run([f.rgb for f in batch])
-            segs = result.segmentations or [None] * len(batch)
+            segs: Sequence[FrameSegmentation | None] = result.segmentations or [None] * len(batch)
             for frame, alignment, seg in zip(batch, result.alignments, segs, strict=True):
                 annotation = FrameAnnotation(
                     stamp_ns=frame.stamp_ns,

@@ -12,6 +12,7 @@ import queue
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -102,7 +103,7 @@ class AnnotatedInput:
                 continue  # old annotations: never decompressed
             opened = chunk.open(validate_crc=ids is None or not ids.isdisjoint(checked))
             if opened.only_messages and all(m.channel_id in self.kept for m in opened.messages):
-                feed.put(VerbatimChunk(chunk.chunk, opened.index()))  # type: ignore[arg-type]
+                feed.put(VerbatimChunk(chunk.chunk, opened.index()))
             else:
                 for m in opened.messages:
                     if m.channel_id in self.kept:
@@ -132,7 +133,7 @@ class AnnotatedInput:
         image: ChunkMessage | None,
         expected: tuple[str, int],
     ) -> TokenFrame:
-        msg = self._store.deserialize_cdr(bytes(m.data), TOKENS_TYPE)
+        msg: Any = self._store.deserialize_cdr(bytes(m.data), TOKENS_TYPE)  # the store's own class
         if (msg.language_model, int(msg.embed_dim)) != expected:
             raise InputLogError(
                 f"{self.path}: {TOKENS_TOPIC} holds {msg.embed_dim}-d vectors of {msg.language_model!r}; "
@@ -162,7 +163,7 @@ class _SchemaDecoders:
         from mcap_ros2.decoder import DecoderFactory  # noqa: PLC0415
 
         self._factory = DecoderFactory()
-        self._decoders: dict[tuple[str, bytes], object] = {}
+        self._decoders: dict[tuple[str, bytes], Callable[[bytes], Any] | None] = {}
 
     def rgb(self, raw: RawMessage) -> tuple[int, np.ndarray]:
         from mcap.records import Schema  # noqa: PLC0415
@@ -175,7 +176,7 @@ class _SchemaDecoders:
         decoder = self._decoders[key]
         if decoder is None:
             raise InputLogError(f"{ch.topic}: cannot decode {ch.schema_name} ({ch.message_encoding})")
-        msg = decoder(raw.data)  # type: ignore[operator]
+        msg = decoder(raw.data)
         stamp = stamp_of(msg)
         if ch.schema_name.endswith("CompressedImage"):
             return stamp, images.compressed_to_rgb(msg)

@@ -87,7 +87,8 @@ def write_features(features: FeatureArrays, out: str | Path, *, overwrite: bool 
     payload["provenance"] = np.array(json.dumps(features.provenance))
     payload["random_weights"] = np.array(bool(features.provenance.get("random_weights")))
     with atomic_output(out, overwrite=overwrite) as temporary, temporary.open("wb") as handle:
-        np.savez_compressed(handle, **payload)
+        # numpy's stub matches **kwds against allow_pickle (a bool) too; no array has that name
+        np.savez_compressed(handle, **payload)  # type: ignore[arg-type]
     return out
 
 

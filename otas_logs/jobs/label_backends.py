@@ -13,9 +13,15 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import TYPE_CHECKING
 
 from otas_logs.errors import UsageError
 from otas_logs.jobs.label_log import LogResult, LogTask, label_log
+
+if TYPE_CHECKING:
+    from multiprocessing.queues import Queue
+
+    from ray import ObjectRef
 
 __all__ = ["Backend", "in_process", "ray_tasks", "worker_processes"]
 
@@ -66,8 +72,8 @@ def _result_or_failure(get: Callable[[], LogResult], task: LogTask) -> LogResult
         )
 
 
-def _init_worker(slots: object, gpus: int, threads: int) -> None:
-    slot = slots.get()  # type: ignore[attr-defined]
+def _init_worker(slots: Queue[int], gpus: int, threads: int) -> None:
+    slot = slots.get()
     if gpus:
         os.environ["CUDA_VISIBLE_DEVICES"] = str(slot % gpus)  # before any CUDA call in this process
     import torch  # noqa: PLC0415
@@ -96,7 +102,12 @@ def ray_tasks(address: str | None, *, num_cpus: int | None = None, retries: int 
             pending = list(refs)
             while pending:
                 done, pending = ray.wait(pending, num_returns=1)
-                yield _result_or_failure(lambda ref=done[0]: ray.get(ref), refs[done[0]])
+                ref: ObjectRef[LogResult] = done[0]  # ray.wait does not keep the result type
+
+                def fetch(ref: ObjectRef[LogResult] = ref) -> LogResult:
+                    return ray.get(ref)
+
+                yield _result_or_failure(fetch, refs[ref])
         finally:
             if started:
                 ray.shutdown()

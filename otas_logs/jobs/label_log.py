@@ -21,9 +21,10 @@ import shutil
 import time
 import traceback
 import unicodedata
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -32,6 +33,10 @@ from otas_logs.errors import UsageError
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.models.weights import WeightsSource
 from otas_logs.stages.prompting import PromptSet
+
+if TYPE_CHECKING:
+    from otas_logs.frames.records import Frame
+    from otas_logs.models.build import EncoderSet
 
 __all__ = ["IGNORE_ID", "LogResult", "LogTask", "is_safe_stem", "label_log", "safe_stem"]
 
@@ -56,7 +61,7 @@ def is_safe_stem(stem: str) -> bool:
     return safe_stem(stem) == stem
 
 
-_ENCODERS: dict[tuple, object] = {}  # per process: built once, reused for every log of the job
+_ENCODERS: dict[tuple, EncoderSet] = {}  # per process: built once, reused for every log of the job
 
 
 @dataclass(frozen=True)
@@ -89,7 +94,7 @@ class LogResult:
     warnings: tuple[str, ...] = field(default_factory=tuple)
 
 
-def label_log(task: LogTask, encoders: object | None = None) -> LogResult:
+def label_log(task: LogTask, encoders: EncoderSet | None = None) -> LogResult:
     """Label one log; any failure is returned as a ``failed`` result with its one-line error."""
     start = time.perf_counter()
     try:
@@ -111,7 +116,7 @@ def _is_expected(err: Exception) -> bool:
     return isinstance(err, OtasError)
 
 
-def _encoders_for(task: LogTask) -> object:
+def _encoders_for(task: LogTask) -> EncoderSet:
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
     from otas_logs.models.runtime import Runtime, resolve_device  # noqa: PLC0415
 
@@ -123,7 +128,7 @@ def _encoders_for(task: LogTask) -> object:
     return _ENCODERS[key]
 
 
-def _label(task: LogTask, encoders: object) -> tuple[int, tuple[str, ...]]:
+def _label(task: LogTask, encoders: EncoderSet) -> tuple[int, tuple[str, ...]]:
     """Both paths run the models once per frame; with ``mcap`` the annotate job does it and hands
     each frame's labels over, so the annotated MCAP holds every frame the stride keeps."""
     out = _DatasetWriter(task)
@@ -138,17 +143,19 @@ def _label(task: LogTask, encoders: object) -> tuple[int, tuple[str, ...]]:
     return len(out.rows), warnings
 
 
-def _label_frames(task: LogTask, encoders: object, out: _DatasetWriter, select: _Spacing) -> tuple[str, ...]:
+def _label_frames(
+    task: LogTask, encoders: EncoderSet, out: _DatasetWriter, select: _Spacing
+) -> tuple[str, ...]:
     from otas_logs.frames.reader import FrameReader, same_size_batches  # noqa: PLC0415
     from otas_logs.progress import frame_progress  # noqa: PLC0415
     from otas_logs.stages.pipeline import Otas2D  # noqa: PLC0415
 
     reader = FrameReader(task.log, ReaderOptions(depth_topic="", with_pose=False, stride=task.stride))
-    pipeline = Otas2D(task.preset, encoders, task.prompts)  # type: ignore[arg-type]
+    pipeline = Otas2D(task.preset, encoders, task.prompts)
     progress = frame_progress(None, f"label {task.stem}") if task.show_progress else contextlib.nullcontext()
     with progress as advance:
 
-        def selected() -> Iterator[object]:
+        def selected() -> Iterator[Frame]:
             for frame in reader:
                 if select(frame):
                     if advance is not None:
@@ -170,8 +177,8 @@ class _Spacing:
         self.every_ns = None if every_s is None else every_s * 1e9
         self.last_ns: int | None = None
 
-    def __call__(self, frame: object) -> bool:
-        stamp = frame.stamp_ns  # type: ignore[attr-defined]
+    def __call__(self, frame: Frame) -> bool:
+        stamp = frame.stamp_ns
         if (
             self.every_ns is not None
             and self.last_ns is not None
@@ -195,14 +202,14 @@ class _DatasetWriter:
         self.rows: list[dict] = []
         self.names: set[str] = set()
 
-    def add(self, frame: object, labels: object) -> None:
+    def add(self, frame: Frame, labels: np.ndarray) -> None:
         import cv2  # noqa: PLC0415
 
         labels = np.asarray(labels, dtype=np.uint8)
-        stamp, stem = frame.stamp_ns, self.task.stem  # type: ignore[attr-defined]
+        stamp, stem = frame.stamp_ns, self.task.stem
         name = self._name(stamp)
         image_path, mask_path = self.images / f"{name}.jpg", self.masks / f"{name}.png"
-        bgr = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)  # type: ignore[attr-defined]
+        bgr = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)
         if not (
             cv2.imwrite(str(image_path), bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
             and cv2.imwrite(str(mask_path), labels)
@@ -242,7 +249,9 @@ class _DatasetWriter:
             out.writelines(json.dumps(r, sort_keys=True) + "\n" for r in self.rows)
 
 
-def _annotated_mcap(task: LogTask, encoders: object, on_labels: object) -> tuple[str, ...]:
+def _annotated_mcap(
+    task: LogTask, encoders: EncoderSet, on_labels: Callable[[Frame, np.ndarray], None]
+) -> tuple[str, ...]:
     from otas_logs.jobs.annotate import AnnotateRequest, annotate  # noqa: PLC0415
 
     out = task.staging / "annotated" / f"{task.stem}.mcap"
@@ -253,7 +262,7 @@ def _annotated_mcap(task: LogTask, encoders: object, on_labels: object) -> tuple
         encoders,
         task.prompts,
         options,
-        on_labels=on_labels,  # type: ignore[arg-type]
+        on_labels=on_labels,
     )
     return tuple(report.read.warnings) if report.read is not None else ()
 

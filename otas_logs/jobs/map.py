@@ -14,6 +14,7 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
@@ -128,6 +129,7 @@ def build_map(
         for batch in same_size_batches(keyframes, preset.runtime.batch_size):
             pipeline.add(batch)
             for frame in batch:
+                assert frame.world_from_camera is not None  # keyframes have one
                 poses.append((frame.stamp_ns, frame.world_from_camera))
                 with_depth += frame.valid_depth_fraction > 0
                 if recording is not None:
@@ -175,7 +177,7 @@ def build_map(
 
 
 def write_map_mcap(
-    stream: object,
+    stream: IO[bytes],
     voxels: VoxelMap,
     scores: VoxelScores | None,
     *,
@@ -187,7 +189,7 @@ def write_map_mcap(
     world_frame: str,
 ) -> None:
     """The map MCAP: cloud, voxel vectors and trajectory (latched topics, one message each)."""
-    mcap = Ros2McapWriter(stream)  # type: ignore[arg-type]
+    mcap = Ros2McapWriter(stream)
     mcap.add_topic(CLOUD_TOPIC, "sensor_msgs/msg/PointCloud2", qos=QOS_LATCHED)
     mcap.add_topic(VOXELS_TOPIC, VOXELS_TYPE, qos=QOS_LATCHED)
     mcap.add_topic(TRAJECTORY_TOPIC, "nav_msgs/msg/Path", qos=QOS_LATCHED)

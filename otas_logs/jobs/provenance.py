@@ -58,7 +58,7 @@ def build_provenance(
 def _input_names(log: Path | LogInput) -> dict[str, Any]:
     if isinstance(log, Path):
         return {"input_file": log.name, "input_path": str(log)}
-    names = {"input_file": log.path.name, "input_path": str(log.path)}
+    names: dict[str, Any] = {"input_file": log.path.name, "input_path": str(log.path)}
     if log.is_split:  # a split recording: every part, in the order given
         names["input_parts"] = [str(p) for p in log.parts]
     return names

@@ -111,10 +111,10 @@ def read_map(path: Path) -> StoredMap:
     if VOXELS_TOPIC not in found:
         raise InputLogError(f"{path}: no {VOXELS_TOPIC} message (not an otas-logs map)")
     message, data = found[VOXELS_TOPIC]
-    msg = store.deserialize_cdr(data, VOXELS_TYPE)
+    msg: Any = store.deserialize_cdr(data, VOXELS_TYPE)  # rosbags: object, of the store's own class
     poses = []
     if TRAJECTORY_TOPIC in found:
-        path_msg = store.deserialize_cdr(found[TRAJECTORY_TOPIC][1], "nav_msgs/msg/Path")
+        path_msg: Any = store.deserialize_cdr(found[TRAJECTORY_TOPIC][1], "nav_msgs/msg/Path")
         poses = [(_stamp(p.header), _pose_matrix(p.pose)) for p in path_msg.poses]
     return StoredMap(
         voxels=voxel_map_from_msg(msg, path, _origin(provenance)),
@@ -134,7 +134,7 @@ def query_map(
     check_job_outputs(request.map_path, outputs, overwrite=request.overwrite, what="map")
     start = time.perf_counter()
     stored = read_map(request.map_path)
-    model, dim = getattr(text, "model_id", ""), int(getattr(text, "embed_dim", 0))
+    model, dim = text.model_id, text.embed_dim
     if (stored.language_model, stored.voxels.features.shape[1]) != (model, dim):
         raise InputLogError(
             f"{request.map_path}: the map holds {stored.voxels.features.shape[1]}-d vectors of "

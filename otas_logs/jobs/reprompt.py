@@ -79,7 +79,7 @@ def reprompt(
     random = weights == "random"
     provenance = {
         **run_provenance(command="prompt", preset=preset, prompts=prompts, random_weights=random),
-        "language_model": getattr(text, "model_id", ""),
+        "language_model": text.model_id,
         "refiner_model": refiner.model_id if refiner is not None else "none",
         "weights": weights,
         "random_weights": random,
@@ -111,7 +111,7 @@ def reprompt(
             iter(feed),
             topics=topics,
             prompts=prompts,
-            language_model=getattr(text, "model_id", ""),
+            language_model=text.model_id,
             recording=None,
             keep_topic=keep,
             on_frame=advance,
@@ -120,7 +120,7 @@ def reprompt(
         )
         stack.callback(writer.abort)
         stack.callback(feed.close)  # before the abort: a writer waiting on the feed is released
-        expected = (getattr(text, "model_id", ""), int(getattr(text, "embed_dim", 0)))
+        expected = (text.model_id, text.embed_dim)
         if refiner is None:  # small tensors: the second core is the writer's
             stack.enter_context(_intra_op_threads(1))
         for batch in source_log.token_batches(
@@ -182,22 +182,26 @@ def _score(
         label_np, full = label_maps.cpu().numpy(), scored.full.cpu().numpy()
         for j, i in enumerate(members):
             out[i] = (label_np[j], full[j])
-    return out  # type: ignore[return-value]
+    scored_frames = [o for o in out if o is not None]
+    assert len(scored_frames) == len(out), "every frame is in one group"
+    return scored_frames
 
 
 def _refine(
     scored: ScoredBatch, rgbs: list[np.ndarray | None], refiner: MaskRefiner, config: RefineConfig
 ) -> torch.Tensor:
     # frames without their colour image cannot be refined and keep the unrefined masks
-    need = [
-        j
-        for j in range(scored.labels.shape[0])
-        if rgbs[j] is not None and (config.mask_prompt != "binary_mask" or bool((scored.labels[j] > 0).any()))
-    ]
+    need: list[int] = []
+    need_rgbs: list[np.ndarray] = []
+    for j in range(scored.labels.shape[0]):
+        rgb = rgbs[j]
+        if rgb is not None and (config.mask_prompt != "binary_mask" or bool((scored.labels[j] > 0).any())):
+            need.append(j)
+            need_rgbs.append(rgb)
     if not need:
         return scored.labels
     index = torch.tensor(need)
-    images = to_image_batch([rgbs[j] for j in need], scored.full.device)
+    images = to_image_batch(need_rgbs, scored.full.device)
     refined = scored.labels.clone()
     refined[index] = scored.select(index).refined(images, refiner, config)
     return refined

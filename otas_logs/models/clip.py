@@ -12,10 +12,12 @@ import logging
 import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
 
+from otas_logs.config.preset import ClipGrid, ClipNormalization, ResizeKernel
 from otas_logs.errors import ModelLoadError
 from otas_logs.models.catalog import ModelSpec
 from otas_logs.models.pos_embed import resize_grid_pos_embed
@@ -32,6 +34,9 @@ from otas_logs.models.preprocess import (
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
 
+if TYPE_CHECKING:
+    from open_clip import CLIP  # open_clip ships no type information: Any to mypy
+
 __all__ = ["ClipEncoder", "build_clip", "read_openai_checkpoint"]
 
 # Entries OpenAI's archive carries that are hyper-parameters, not weights.
@@ -47,14 +52,14 @@ class ClipEncoder:
 
     def __init__(
         self,
-        model: torch.nn.Module,
+        model: CLIP,
         runtime: Runtime,
         *,
         short_side_px: int,
-        normalization: str,
+        normalization: ClipNormalization,
         model_id: str,
-        grid_rule: str = "floor",
-        resize_kernel: str = "bilinear",
+        grid_rule: ClipGrid = "floor",
+        resize_kernel: ResizeKernel = "bilinear",
     ) -> None:
         import open_clip  # noqa: PLC0415
 
@@ -132,9 +137,9 @@ def build_clip(
     runtime: Runtime,
     *,
     short_side_px: int,
-    normalization: str,
-    grid_rule: str = "floor",
-    resize_kernel: str = "bilinear",
+    normalization: ClipNormalization,
+    grid_rule: ClipGrid = "floor",
+    resize_kernel: ResizeKernel = "bilinear",
 ) -> ClipEncoder:
     import open_clip  # noqa: PLC0415
 

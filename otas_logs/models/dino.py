@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 import torch
 
+from otas_logs.config.preset import PosEmbedResize, ResizeKernel
 from otas_logs.errors import ModelLoadError
 from otas_logs.models.catalog import ModelSpec
 from otas_logs.models.pos_embed import OFFSET_RULE, PosEmbedRule, pos_embed_rule, resize_grid_pos_embed
 from otas_logs.models.preprocess import IMAGENET_MEAN, IMAGENET_STD, check_image_batch, normalize, resize
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
+
+if TYPE_CHECKING:
+    from timm.models.vision_transformer import VisionTransformer
 
 __all__ = ["Dinov2Encoder", "build_dinov2", "load_meta_dinov2_checkpoint"]
 
@@ -19,13 +26,13 @@ class Dinov2Encoder:
 
     def __init__(
         self,
-        model: torch.nn.Module,
+        model: VisionTransformer,
         runtime: Runtime,
         *,
         input_size_px: int,
         model_id: str,
         pos_rule: PosEmbedRule = OFFSET_RULE,
-        resize_kernel: str = "bilinear",
+        resize_kernel: ResizeKernel = "bilinear",
     ) -> None:
         self.model = model.to(runtime.device).eval()
         self.runtime = runtime
@@ -52,11 +59,13 @@ class Dinov2Encoder:
     def forward_tokens(self, x: torch.Tensor) -> torch.Tensor:
         """Normalised (B, 3, h*14, w*14) input -> (B, h, w, C) tokens, the original positional rule."""
         m = self.model
+        pos_embed, cls_token = m.pos_embed, m.cls_token
+        assert pos_embed is not None and cls_token is not None, "DINOv2 has a class token and positions"
         patches = m.patch_embed.proj(x)  # (B, C, h, w)
         batch, channels, h, w = patches.shape
         tokens = m.patch_embed.norm(patches.flatten(2).transpose(1, 2))
-        tokens = tokens + resize_grid_pos_embed(m.pos_embed[0], h, w, self.pos_rule).to(tokens.dtype)
-        prefix = [m.cls_token.expand(batch, -1, -1)]
+        tokens = tokens + resize_grid_pos_embed(pos_embed[0], h, w, self.pos_rule).to(tokens.dtype)
+        prefix = [cls_token.expand(batch, -1, -1)]
         if m.reg_token is not None:
             prefix.append(m.reg_token.expand(batch, -1, -1))
         seq = m.norm_pre(torch.cat([*(p.to(tokens.dtype) for p in prefix), tokens], dim=1))
@@ -70,18 +79,21 @@ def build_dinov2(
     runtime: Runtime,
     *,
     input_size_px: int,
-    pos_embed: str = "offset",
-    resize_kernel: str = "bilinear",
+    pos_embed: PosEmbedResize = "offset",
+    resize_kernel: ResizeKernel = "bilinear",
 ) -> Dinov2Encoder:
     import timm  # noqa: PLC0415  (heavy; only when a model is built)
+    from timm.models.vision_transformer import VisionTransformer  # noqa: PLC0415
 
     if source.kind == "hub":
         model = from_hub(spec, source, lambda: timm.create_model(spec.hub_id, pretrained=True, num_classes=0))
     else:
         with seeded(source.seed):
             model = timm.create_model(spec.architecture, pretrained=False, num_classes=0)
-        if source.kind == "dir":
-            load_meta_dinov2_checkpoint(model, local_checkpoint(spec, source))
+    if not isinstance(model, VisionTransformer):  # every DINOv2 of the catalog is one
+        raise ModelLoadError(f"{spec.architecture}: timm built a {type(model).__name__}, not a ViT")
+    if source.kind == "dir":
+        load_meta_dinov2_checkpoint(model, local_checkpoint(spec, source))
     return Dinov2Encoder(
         model,
         runtime,
@@ -92,7 +104,7 @@ def build_dinov2(
     )
 
 
-def load_meta_dinov2_checkpoint(model: torch.nn.Module, path: object) -> None:
+def load_meta_dinov2_checkpoint(model: VisionTransformer, path: Path) -> None:
     """Meta's plain state dict (``dinov2_vits14_reg4_pretrain.pth``), mapped by timm's filter."""
     from timm.models.vision_transformer import checkpoint_filter_fn  # noqa: PLC0415
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from otas_logs.config.preset import PosEmbedResize
 from otas_logs.errors import ShapeError
 
 __all__ = ["EXACT_RULE", "OFFSET_RULE", "PosEmbedRule", "pos_embed_rule", "resize_grid_pos_embed"]
@@ -30,7 +31,7 @@ OFFSET_RULE = PosEmbedRule(offset=0.1, antialias=False)
 EXACT_RULE = PosEmbedRule(offset=0.0, antialias=True)
 
 
-def pos_embed_rule(name: str) -> PosEmbedRule:
+def pos_embed_rule(name: PosEmbedResize) -> PosEmbedRule:
     """The rule a preset's ``encoders.dino_pos_embed`` names: ``offset`` or ``exact``."""
     rules = {"offset": OFFSET_RULE, "exact": EXACT_RULE}
     if name not in rules:
@@ -61,10 +62,13 @@ def resize_grid_pos_embed(
     grid = grid_pos.float().reshape(1, n_train, n_train, channels).permute(0, 3, 1, 2)
     if rule.offset:
         scale = ((height + rule.offset) / n_train, (width + rule.offset) / n_train)
-        size = {"scale_factor": scale}
+        out = F.interpolate(
+            grid, scale_factor=scale, mode="bicubic", align_corners=False, antialias=rule.antialias
+        )
     else:
-        size = {"size": (height, width)}
-    out = F.interpolate(grid, mode="bicubic", align_corners=False, antialias=rule.antialias, **size)
+        out = F.interpolate(
+            grid, size=(height, width), mode="bicubic", align_corners=False, antialias=rule.antialias
+        )
     if out.shape[-2:] != (height, width):
         raise ShapeError("resized positional embedding", f"(C, {height}, {width})", tuple(out.shape[1:]))
     return out.permute(0, 2, 3, 1).reshape(height * width, channels).to(grid_pos.dtype)

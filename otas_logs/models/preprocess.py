@@ -8,6 +8,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from otas_logs.config.preset import ClipGrid, ResizeKernel
 from otas_logs.errors import ShapeError
 
 __all__ = [
@@ -44,7 +45,7 @@ def check_image_batch(images: torch.Tensor) -> None:
         raise ShapeError("images", "(B, 3, H, W)", tuple(images.shape))
 
 
-def resize(images: torch.Tensor, height: int, width: int, kernel: str = "bilinear") -> torch.Tensor:
+def resize(images: torch.Tensor, height: int, width: int, kernel: ResizeKernel = "bilinear") -> torch.Tensor:
     """Antialiased resize of a (B, 3, H, W) batch in [0, 1].
 
     ``bilinear`` is the reference's input path, torchvision's ``Resize`` on a PIL image: on CPU it
@@ -79,7 +80,9 @@ def _pillow_bilinear(images: torch.Tensor, height: int, width: int) -> torch.Ten
 
     levels = images.mul(255.0).round_().clamp_(0.0, 255.0).to(torch.uint8).permute(0, 2, 3, 1)
     frames = levels.contiguous().numpy()
-    out = np.stack([np.asarray(Image.fromarray(f).resize((width, height), Image.BILINEAR)) for f in frames])
+    out = np.stack(
+        [np.asarray(Image.fromarray(f).resize((width, height), Image.Resampling.BILINEAR)) for f in frames]
+    )
     return torch.from_numpy(out).permute(0, 3, 1, 2).float().div_(255.0)
 
 
@@ -92,7 +95,7 @@ def resize_float(images: torch.Tensor, height: int, width: int) -> torch.Tensor:
 
 
 def short_side_size(
-    height: int, width: int, short_px: int, multiple: int, rule: str = "floor"
+    height: int, width: int, short_px: int, multiple: int, rule: ClipGrid = "floor"
 ) -> tuple[int, int]:
     """The (height, width) in pixels of an aspect-keeping resize with the short side at ``short_px``.
 

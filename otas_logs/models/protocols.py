@@ -46,6 +46,7 @@ class DenseLanguageEncoder(Protocol):
 class TextEncoder(Protocol):
     """E_text: prompt strings to L2-normalised embeddings (implementations cache by text)."""
 
+    model_id: str  # stored with the annotations; re-prompting and queries check it
     embed_dim: int
 
     def encode_text(self, prompts: Sequence[str]) -> torch.Tensor:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import torch
 
+from otas_logs.config.preset import Precision
 from otas_logs.errors import UsageError
 
 __all__ = ["Runtime", "resolve_device"]
@@ -29,7 +30,7 @@ def resolve_device(text: str) -> torch.device:
 @dataclass(frozen=True)
 class Runtime:
     device: torch.device
-    precision: str = "auto"  # auto | fp32 | bf16
+    precision: Precision = "auto"
 
     @property
     def autocast_dtype(self) -> torch.dtype | None:

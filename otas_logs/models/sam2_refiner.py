@@ -9,6 +9,7 @@ prompts arrive as logits on SAM's 256x256 mask-prompt grid (``stages.refine.prom
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
@@ -25,6 +26,9 @@ from otas_logs.models.preprocess import (
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
 
+if TYPE_CHECKING:
+    from sam2.modeling.sam2_base import SAM2Base  # sam2 ships no type information: Any to mypy
+
 __all__ = ["Sam2Embedding", "Sam2Refiner", "build_sam2_refiner"]
 
 
@@ -36,7 +40,7 @@ class Sam2Embedding:
 
 
 class Sam2Refiner:
-    def __init__(self, model: torch.nn.Module, runtime: Runtime, *, model_id: str) -> None:
+    def __init__(self, model: SAM2Base, runtime: Runtime, *, model_id: str) -> None:
         self.model = model.to(runtime.device).eval()
         self.runtime = runtime
         self.model_id = model_id
@@ -55,9 +59,8 @@ class Sam2Refiner:
                 feats[-1] = feats[-1] + m.no_mem_embed
         batch = x.shape[0]
         maps = [f.permute(1, 2, 0).reshape(batch, -1, *size) for f, size in zip(feats, sizes, strict=True)]
-        return Sam2Embedding(
-            image_embed=maps[-1], high_res=tuple(maps[:-1]), image_hw=tuple(images.shape[-2:])
-        )
+        height, width = images.shape[-2:]
+        return Sam2Embedding(image_embed=maps[-1], high_res=tuple(maps[:-1]), image_hw=(height, width))
 
     def refine(self, embedding: object, frame: int, logits: torch.Tensor) -> torch.Tensor:
         """(M, s, s) mask-prompt logits of frame ``frame`` -> (M, H, W) bool refined masks."""

@@ -149,7 +149,9 @@ def stored_weights(provenance: Mapping[str, Any], source: Path, specs: Sequence[
             f"{source}: was made with the checkpoints in {directory}, which is not there any more; "
             "pass --weights DIR with the same files (or --weights hub)"
         )
-    hashes = record.get("weights_files") if isinstance(record.get("weights_files"), dict) else {}
+    hashes = record.get("weights_files")
+    if not isinstance(hashes, dict):
+        hashes = {}
     for spec in specs:
         expected, path = hashes.get(spec.local_file), directory / spec.local_file
         if expected is not None and path.is_file() and file_sha256(path) != expected:

@@ -216,12 +216,13 @@ def _tf_static(rig: SampleRig) -> object:
 
 
 def _color(rig: SampleRig, i: int, view: RenderedView) -> object:
-    stamp = rig.color_stamp_ns(i)
+    stamp, rgb = rig.color_stamp_ns(i), view.rgb
+    assert rgb is not None, "colour frames are rendered with_color"
     if not rig.options.compressed:
-        return msgs.image_msg(stamp, OPTICAL_FRAME, view.rgb, "rgb8")
+        return msgs.image_msg(stamp, OPTICAL_FRAME, rgb, "rgb8")
     import cv2  # noqa: PLC0415 - only the compressed variant needs OpenCV
 
-    ok, jpeg = cv2.imencode(".jpg", view.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])
+    ok, jpeg = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])
     if not ok:
         raise RuntimeError("OpenCV failed to encode a JPEG frame")
     return msgs.compressed_image_msg(stamp, OPTICAL_FRAME, jpeg.tobytes(), T.JPEG_FORMAT)

@@ -6,6 +6,7 @@ z-depth. Each primitive is tested only on the pixel rectangle its bounding box p
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +19,9 @@ __all__ = ["Hits", "Surface", "cast_rays"]
 MAX_DISTANCE_M = 2000.0  # ground hits beyond this count as sky (the horizon)
 _CULL_DISTANCE_M = 150.0  # primitives farther than this from the camera are skipped
 _EPS = 1e-9
+
+# A primitive's ray test: (origin, dirs) -> (ray parameter of the hit or inf, surface normal).
+_RayTest = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 class Surface:
@@ -73,7 +77,7 @@ def cast_rays(
     return Hits(depth, surface, normal, points)
 
 
-def _primitives(scene: Scene, origin: np.ndarray):
+def _primitives(scene: Scene, origin: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray, int, _RayTest]]:
     for tree in scene.trees:
         if np.hypot(tree.x_m - origin[0], tree.y_m - origin[1]) > _CULL_DISTANCE_M:
             continue
@@ -94,7 +98,7 @@ def _primitives(scene: Scene, origin: np.ndarray):
         yield centre - radii, centre + radii, Surface.ROCK, _ellipsoid_test(centre, radii)
 
 
-def _ellipsoid_test(centre: np.ndarray, radii: np.ndarray):
+def _ellipsoid_test(centre: np.ndarray, radii: np.ndarray) -> _RayTest:
     def test(origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         oc = (origin - centre) / radii
         d = dirs / radii
@@ -113,7 +117,7 @@ def _ellipsoid_test(centre: np.ndarray, radii: np.ndarray):
     return test
 
 
-def _cylinder_test(x_m: float, y_m: float, radius_m: float, height_m: float):
+def _cylinder_test(x_m: float, y_m: float, radius_m: float, height_m: float) -> _RayTest:
     def test(origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ox, oy = origin[0] - x_m, origin[1] - y_m
         dx, dy = dirs[..., 0], dirs[..., 1]

@@ -52,18 +52,20 @@ class Road:
     phase_rad: tuple[float, float]
     half_width_m: float
 
-    def centre_y_m(self, x_m: np.ndarray) -> np.ndarray:
-        return sum(
+    def centre_y_m(self, x_m: float | np.ndarray) -> np.ndarray:
+        first, second = (
             a * np.sin(2 * np.pi * np.asarray(x_m) / wl + ph)
             for a, wl, ph in zip(self.amplitude_m, self.wavelength_m, self.phase_rad, strict=True)
         )
+        return first + second
 
-    def slope(self, x_m: np.ndarray) -> np.ndarray:
+    def slope(self, x_m: float | np.ndarray) -> np.ndarray:
         """dy/dx of the centreline."""
-        return sum(
+        first, second = (
             a * 2 * np.pi / wl * np.cos(2 * np.pi * np.asarray(x_m) / wl + ph)
             for a, wl, ph in zip(self.amplitude_m, self.wavelength_m, self.phase_rad, strict=True)
         )
+        return first + second
 
     def lateral_offset_m(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         """Signed distance from the centreline, measured across the road (gentle-curve approximation)."""

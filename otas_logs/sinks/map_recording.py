@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from otas_logs.frames.records import Frame
+from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.sinks.rerun_recording import log_camera, open_stream
 from otas_logs.stages.voxel_scores import VoxelScores
 from otas_logs.stages.voxels import VoxelMap
@@ -49,7 +50,7 @@ class MapRecording:
             provenance=provenance,
             warning="RANDOM WEIGHTS: this map checks the pipeline; its labels are not results.",
         )
-        self._intrinsics = None
+        self._intrinsics: CameraIntrinsics | None = None
         self._closed = False
 
     def log_keyframe(self, frame: Frame) -> None:

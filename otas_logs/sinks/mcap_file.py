@@ -74,7 +74,9 @@ class _OpenChunk:
     end_ns: int = 0
     count: int = 0
 
-    def add(self, channel_id: int, log_time: int, publish_time: int, sequence: int, data: bytes) -> None:
+    def add(
+        self, channel_id: int, log_time: int, publish_time: int, sequence: int, data: bytes | memoryview
+    ) -> None:
         if not self.count:
             self.start_ns = self.end_ns = log_time
         self.index[channel_id].append((log_time, len(self.data)))
@@ -99,7 +101,8 @@ class _OpenChunk:
 
 
 def encode_chunk(
-    messages: Sequence[tuple[int, int, int, int, bytes]], compression: CompressionType = CompressionType.LZ4
+    messages: Sequence[tuple[int, int, int, int, bytes | memoryview]],
+    compression: CompressionType = CompressionType.LZ4,
 ) -> VerbatimChunk:
     """A finished chunk of ``(channel_id, log_time, publish_time, sequence, data)`` messages, for
     :meth:`McapFileWriter.add_chunk`; pure, so another thread can do the compressing."""
@@ -173,7 +176,14 @@ class McapFileWriter:
 
     # -- messages ------------------------------------------------------------------------------
     def add_message(
-        self, channel_id: int, *, log_time: int, publish_time: int, sequence: int, data: bytes, lane: str = ""
+        self,
+        channel_id: int,
+        *,
+        log_time: int,
+        publish_time: int,
+        sequence: int,
+        data: bytes | memoryview,
+        lane: str = "",
     ) -> None:
         """Append to the open chunk of ``lane``; a message of another lane closes the open chunk."""
         if channel_id not in self._channels:
@@ -346,4 +356,4 @@ def _compress(data: bytes | bytearray, compression: CompressionType) -> tuple[by
         import zstandard  # noqa: PLC0415
 
         return zstandard.compress(data), "zstd"
-    return data, ""
+    return bytes(data), ""  # mcap's Chunk holds bytes

@@ -104,7 +104,7 @@ class Ros2McapWriter:
     def write_raw(
         self,
         topic: str,
-        data: bytes,
+        data: bytes | memoryview,
         *,
         log_time_ns: int,
         publish_time_ns: int | None = None,
@@ -125,7 +125,9 @@ class Ros2McapWriter:
             lane=lane,
         )
 
-    def encode_chunk(self, messages: list[tuple[str, bytes]], *, log_time_ns: int) -> VerbatimChunk:
+    def encode_chunk(
+        self, messages: list[tuple[str, bytes | memoryview]], *, log_time_ns: int
+    ) -> VerbatimChunk:
         """Serialised messages of declared topics as one finished chunk (callable on any thread,
         for :meth:`write_chunk` on the writing one)."""
         return encode_chunk(

@@ -85,7 +85,7 @@ class RerunRecording:
                 for i, c in enumerate(prompts.classes)
             ]
             self.rec.log(IMAGE, rr.AnnotationContext(infos), static=True)
-        self._intrinsics = None
+        self._intrinsics: CameraIntrinsics | None = None
 
     def log_frame(self, frame: Frame, labels: np.ndarray | None, similarity: np.ndarray | None) -> None:
         """``labels``: (H, W) uint8; ``similarity``: (C, d, d) normalised scores."""

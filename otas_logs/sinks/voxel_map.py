@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -64,16 +65,24 @@ def cloud_array(voxels: VoxelMap, scores: VoxelScores | None) -> np.ndarray:
     return out
 
 
+def _structured(dtype: np.dtype) -> tuple[tuple[str, ...], MappingProxyType[str, tuple[Any, ...]]]:
+    """The field names and (dtype, offset) of a structured dtype (every point cloud's)."""
+    names, fields = dtype.names, dtype.fields
+    assert names is not None and fields is not None, f"not a structured dtype: {dtype}"
+    return names, fields
+
+
 def point_cloud_msg(cloud: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
     t = ros2_typestore().types
+    names, dtype_fields = _structured(cloud.dtype)
     fields = [
         t["sensor_msgs/msg/PointField"](
             name=name,
-            offset=cloud.dtype.fields[name][1],
-            datatype=_POINT_FIELD[cloud.dtype.fields[name][0]],
+            offset=dtype_fields[name][1],
+            datatype=_POINT_FIELD[dtype_fields[name][0]],
             count=1,
         )
-        for name in cloud.dtype.names
+        for name in names
     ]
     return t["sensor_msgs/msg/PointCloud2"](
         header=msgs.header_msg(stamp_ns, frame_id),
@@ -146,16 +155,18 @@ def trajectory_msg(poses: list[tuple[int, np.ndarray]], stamp_ns: int, frame_id:
 def write_ply(stream: Any, cloud: np.ndarray) -> None:
     """Binary little-endian PLY of the cloud, colour as ``red green blue`` (uchar) for other tools."""
     rgb = cloud["rgb"].view(np.uint32)
-    fields = [(n, cloud.dtype.fields[n][0]) for n in cloud.dtype.names if n != "rgb"]
+    names, dtype_fields = _structured(cloud.dtype)
+    fields = [(n, dtype_fields[n][0]) for n in names if n != "rgb"]
     fields[3:3] = [("red", "u1"), ("green", "u1"), ("blue", "u1")]
     out = np.zeros(len(cloud), dtype=np.dtype(fields))
-    for name in cloud.dtype.names:
+    for name in names:
         if name != "rgb":
             out[name] = cloud[name]
     out["red"], out["green"], out["blue"] = (rgb >> 16) & 255, (rgb >> 8) & 255, rgb & 255
     ply_types = {"<f4": "float", "<u4": "uint", "|u1": "uchar"}
     header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(out)}"]
-    header += [f"property {ply_types[out.dtype.fields[n][0].str]} {n}" for n in out.dtype.names]
+    out_names, out_fields = _structured(out.dtype)
+    header += [f"property {ply_types[out_fields[n][0].str]} {n}" for n in out_names]
     header.append("end_header")
     stream.write(("\n".join(header) + "\n").encode("ascii"))
     stream.write(out.tobytes())

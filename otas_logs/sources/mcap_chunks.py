@@ -13,10 +13,13 @@ import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING, TypeVar
 
 from otas_logs.errors import InputLogError, one_line
 from otas_logs.sources.detect import require_log_path
+
+if TYPE_CHECKING:
+    from mcap.records import Attachment, Channel, Chunk, Metadata, Schema
 
 __all__ = [
     "ChunkMessage",
@@ -42,6 +45,8 @@ _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_MESSAGE_INDEX =
     0x07,
 )
 _OP_ATTACHMENT_INDEX, _OP_STATISTICS, _OP_METADATA_INDEX, _OP_DATA_END = 0x0A, 0x0B, 0x0D, 0x0F
+
+_Record = TypeVar("_Record", "Metadata", "Attachment")
 
 
 @dataclass(frozen=True)
@@ -69,12 +74,12 @@ class OpenedChunk:
 @dataclass(frozen=True)
 class InputChunk:
     path: Path
-    chunk: object  # mcap.records.Chunk, still compressed
+    chunk: Chunk  # still compressed
     channel_ids: frozenset[int] | None  # from the message indexes; None when the file has none
 
     def open(self, *, validate_crc: bool) -> OpenedChunk:
         data = _decompress(self.path, self.chunk)
-        crc = self.chunk.uncompressed_crc  # type: ignore[attr-defined]
+        crc = self.chunk.uncompressed_crc
         if validate_crc and crc and zlib.crc32(data) != crc:
             raise InputLogError(f"{self.path}: CRC check failed, the file is corrupt (a chunk)")
         return _walk(self.path, data)
@@ -86,7 +91,6 @@ def iter_chunks(path: str | Path) -> Iterator[InputChunk]:
 
     One read per record: mcap's StreamReader parses every message index entry field by field,
     which costs more than the rest of a re-prompting pass."""
-    from mcap.records import Chunk  # noqa: PLC0415
 
     path = Path(path)
     pending: tuple[Chunk, set[int]] | None = None
@@ -126,10 +130,10 @@ def iter_chunks(path: str | Path) -> Iterator[InputChunk]:
 class SummaryRecords:
     """The summary section's definitions and extras, without parsing its chunk indexes."""
 
-    schemas: dict[int, object]  # mcap.records.Schema by id
-    channels: dict[int, object]  # mcap.records.Channel by id
-    metadata: list[object]  # mcap.records.Metadata, in file order
-    attachments: list[object]  # mcap.records.Attachment, in file order
+    schemas: dict[int, Schema]  # by id
+    channels: dict[int, Channel]  # by id
+    metadata: list[Metadata]  # in file order
+    attachments: list[Attachment]  # in file order
     start_ns: int | None = None  # the first message's log time, from the statistics record
 
 
@@ -165,7 +169,10 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
             raise InputLogError(f"{path}: the footer points its summary outside the file (damaged)")
         stream.seek(summary_start)
         section = stream.read(size - 8 - 29 - summary_start)
-        schemas, channels, metadata_at, attachments_at = {}, {}, [], []
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        metadata_at: list[int] = []
+        attachments_at: list[int] = []
         start_ns = None
         pos = 0
         while pos + 9 <= len(section):
@@ -204,7 +211,7 @@ def require_summary(path: str | Path) -> SummaryRecords:
     return summary
 
 
-def _record_at(stream: IO[bytes], size: int, offset: int, record_type: type) -> object:
+def _record_at(stream: IO[bytes], size: int, offset: int, record_type: type[_Record]) -> _Record:
     from mcap.data_stream import ReadDataStream  # noqa: PLC0415
 
     stream.seek(offset)
@@ -214,7 +221,7 @@ def _record_at(stream: IO[bytes], size: int, offset: int, record_type: type) -> 
     return record_type.read(ReadDataStream(io.BytesIO(stream.read(length))))
 
 
-def _chunk(path: Path, offset: int, body: bytes) -> object:
+def _chunk(path: Path, offset: int, body: bytes) -> Chunk:
     from mcap.records import Chunk  # noqa: PLC0415
 
     from otas_logs.sources.mcap_checks import check_chunk  # noqa: PLC0415
@@ -229,16 +236,16 @@ def _chunk(path: Path, offset: int, body: bytes) -> object:
     data = memoryview(body)[40 + name_length : 40 + name_length + data_length]  # no copy
     return Chunk(
         compression=name,
-        data=data,
+        data=data,  # type: ignore[arg-type]  # a memoryview into the record, not a copy; read as bytes
         message_start_time=start,
-        message_end_time=end,  # type: ignore[arg-type]
+        message_end_time=end,
         uncompressed_crc=crc,
         uncompressed_size=size,
     )
 
 
-def _decompress(path: Path, chunk: object) -> bytes:
-    compression, data = chunk.compression, chunk.data  # type: ignore[attr-defined]
+def _decompress(path: Path, chunk: Chunk) -> bytes:
+    compression, data = chunk.compression, chunk.data
     try:
         if compression == "lz4":
             import lz4.frame  # noqa: PLC0415
@@ -247,7 +254,7 @@ def _decompress(path: Path, chunk: object) -> bytes:
         if compression == "zstd":
             import zstandard  # noqa: PLC0415
 
-            return zstandard.decompress(data, chunk.uncompressed_size)  # type: ignore[attr-defined]
+            return zstandard.decompress(data, chunk.uncompressed_size)
     except Exception as err:  # lz4 and zstandard have their own error types for bad data
         raise InputLogError(
             f"{path}: a chunk does not decompress ({type(err).__name__}: {one_line(err)})"

@@ -13,11 +13,15 @@ import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from otas_logs.errors import InputLogError, SchemaError, one_line
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogLike, as_log_input, merge_parts
+
+if TYPE_CHECKING:
+    from mcap.reader import McapReader
+    from mcap.records import Channel, Message, Schema
 
 __all__ = ["RawMessage", "iter_raw_messages", "mcap_extras"]
 
@@ -32,7 +36,7 @@ class RawChannel:
     schema_data: bytes
 
     @classmethod
-    def from_mcap(cls, channel: Any, schema: Any | None) -> RawChannel:
+    def from_mcap(cls, channel: Channel, schema: Schema | None) -> RawChannel:
         """From mcap's Channel and Schema records (schema None: a schemaless channel)."""
         return cls(
             channel.topic,
@@ -73,10 +77,10 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
 
     from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream  # noqa: PLC0415
 
-    channels: dict[int, tuple[Any, RawChannel, Callable[[bytes], bytes]]] = {}
+    channels: dict[int, tuple[Channel, RawChannel, Callable[[bytes], bytes]]] = {}
     with open(path, "rb") as stream:
         try:
-            reader = SeekingReader(stream, validate_crcs=True)
+            reader: McapReader = SeekingReader(stream, validate_crcs=True)
             summary = reader.get_summary()
         except (McapError, ValueError, OSError, struct.error):
             summary = None
@@ -99,7 +103,9 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
             )
 
 
-def _records(path: Path, reader: Any, *, indexed: bool) -> Iterator[tuple[Any, Any, Any]]:
+def _records(
+    path: Path, reader: McapReader, *, indexed: bool
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
     """mcap's (schema, channel, message) tuples; what it raises on damaged data as one line."""
     from mcap.exceptions import McapError  # noqa: PLC0415
 
@@ -110,7 +116,10 @@ def _records(path: Path, reader: Any, *, indexed: bool) -> Iterator[tuple[Any, A
         yield from reader.iter_messages(log_time_order=indexed)
     except (McapError, struct.error) as err:
         if indexed:  # its chunks were checked: not a truncated tail but damage
-            raise describe(path, err) from err
+            damage = describe(path, err)
+            if damage is None:  # never: both types are read errors
+                raise
+            raise damage from err
         # a truncated tail: the frame reader already warned about it; keep what was read
     except Exception as err:  # CRC mismatch, text that is not UTF-8, a chunk that does not decompress
         mapped = describe(path, err)
@@ -120,7 +129,7 @@ def _records(path: Path, reader: Any, *, indexed: bool) -> Iterator[tuple[Any, A
 
 
 def _mcap_channel(
-    path: Path, channel: Any, schema: Any | None
+    path: Path, channel: Channel, schema: Schema | None
 ) -> tuple[RawChannel, Callable[[bytes], bytes]]:
     """The channel as copied, and what its messages go through: nothing, or ROS 1 to ROS 2."""
     if not (channel.message_encoding == "ros1" and schema is not None and schema.encoding == "ros1msg"):

@@ -7,22 +7,26 @@ are dropped at once and nothing is deserialised, so memory stays flat.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from otas_logs.errors import InputLogError, one_line
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.summary import LogSummary, TopicStats, TopicSummary
 
+if TYPE_CHECKING:
+    from rosbags.rosbag1 import Reader as Rosbag1Reader
+    from rosbags.rosbag2 import Reader as Rosbag2Reader
+
 __all__ = ["scan_rosbags"]
 
 
-def open_rosbags_reader(path: Path, fmt: LogFormat) -> Any:
+def open_rosbags_reader(path: Path, fmt: LogFormat) -> Rosbag1Reader | Rosbag2Reader:
     """An opened rosbags reader for a ROS 1 bag or a ROS 2 bag; errors name the path."""
     try:
         if fmt is LogFormat.ROSBAG1:
             from rosbags.rosbag1 import Reader as Rosbag1Reader  # noqa: PLC0415
 
-            reader = Rosbag1Reader(path)
+            reader: Rosbag1Reader | Rosbag2Reader = Rosbag1Reader(path)
         else:
             from rosbags.rosbag2 import Reader as Rosbag2Reader  # noqa: PLC0415
 

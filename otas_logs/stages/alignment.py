@@ -9,7 +9,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from otas_logs.config.preset import AlignmentConfig
+from otas_logs.config.preset import AlignmentConfig, ClipLookup
 from otas_logs.errors import ShapeError
 from otas_logs.stages.kmeans import cluster
 from otas_logs.stages.reduce import pca_reduce
@@ -72,7 +72,7 @@ def floor_lookup(source: int, size: int, device: torch.device | str = "cpu") -> 
     return index.clamp(max=source - 1).long()
 
 
-def clip_to_grid(features: torch.Tensor, size: int, lookup: str) -> torch.Tensor:
+def clip_to_grid(features: torch.Tensor, size: int, lookup: ClipLookup) -> torch.Tensor:
     """(B, h, w, E) dense CLIP features -> (B, size, size, E) by ``floor`` index lookup (the
     reference) or pixel-centred ``nearest-exact``."""
     if features.ndim != 4:

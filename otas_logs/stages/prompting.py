@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from otas_logs.config.classes import ClassesFile
-from otas_logs.config.preset import MAX_PROMPTS, PromptConfig
+from otas_logs.config.preset import MAX_PROMPTS, MaskUpsampling, Normalization, PromptConfig
 from otas_logs.errors import PipelineConfigError, ShapeError
 from otas_logs.models.protocols import TextEncoder
 
@@ -71,10 +71,10 @@ class PromptClass:
 @dataclass(frozen=True)
 class PromptSet:
     classes: tuple[PromptClass, ...]
-    normalization: str = "minmax"
+    normalization: Normalization = "minmax"
     min_range: float = 0.05
     multi_class: bool = False  # True: named classes and a label map; False: one positive set
-    upsampling: str = "nearest"  # masks from the d x d cells (nearest) or bilinear scores
+    upsampling: MaskUpsampling = "nearest"  # masks from the d x d cells (nearest) or bilinear scores
 
     def __post_init__(self) -> None:
         # every way in: --prompt, --classes, presets, stored prompts, query's --threshold
@@ -92,10 +92,18 @@ class PromptSet:
 
     @classmethod
     def single(
-        cls, positives: Sequence[str], negatives: Sequence[str] = (), threshold: float = 0.5, **kw: object
+        cls,
+        positives: Sequence[str],
+        negatives: Sequence[str] = (),
+        threshold: float = 0.5,
+        *,
+        normalization: Normalization = "minmax",
+        min_range: float = 0.05,
+        upsampling: MaskUpsampling = "nearest",
     ) -> PromptSet:
         name = topic_safe(positives[0])
-        return cls((PromptClass(name, tuple(positives), tuple(negatives), threshold, PALETTE[0]),), **kw)
+        only = PromptClass(name, tuple(positives), tuple(negatives), threshold, PALETTE[0])
+        return cls((only,), normalization=normalization, min_range=min_range, upsampling=upsampling)
 
     @classmethod
     def from_config(
@@ -112,16 +120,19 @@ class PromptSet:
         nothing to prompt for.
         """
         fill = config.template.format
-        mode = {
-            "normalization": config.normalization,
-            "min_range": config.min_range,
-            "upsampling": config.mask_upsampling,
-        }
+        normalization, min_range, upsampling = config.normalization, config.min_range, config.mask_upsampling
         if positive or (config.positive and not config.classes and classes_file is None):
-            shared = [fill(t) for t in (negative or config.negative)]
+            shared = tuple(fill(t) for t in (negative or config.negative))
             raw = positive or config.positive
             texts = [fill(t) for t in raw]
-            single = cls.single(texts, shared, config.mode_threshold, **mode)
+            single = cls.single(
+                texts,
+                shared,
+                config.mode_threshold,
+                normalization=normalization,
+                min_range=min_range,
+                upsampling=upsampling,
+            )
             named = dataclasses.replace(single.classes[0], name=topic_safe(raw[0]))  # not the template
             return dataclasses.replace(single, classes=(named,))
         if classes_file is not None:
@@ -134,14 +145,23 @@ class PromptSet:
         built = []
         for i, c in enumerate(specs):
             own = tuple(t for t in dict.fromkeys(fill(n) for n in c.negatives) if t not in shared)
-            color = tuple(c.color) if c.color is not None else PALETTE[i % len(PALETTE)]
+            color = PALETTE[i % len(PALETTE)]
+            if c.color is not None:  # three integers 0..255 (checked when the classes were read)
+                red, green, blue = c.color
+                color = (red, green, blue)
             threshold = config.mode_threshold if c.threshold is None else c.threshold
             positives = tuple(fill(t) for t in c.prompts)
-            built.append(PromptClass(topic_safe(c.name), positives, shared + own, threshold, color))  # type: ignore[arg-type]
+            built.append(PromptClass(topic_safe(c.name), positives, shared + own, threshold, color))
         names = [b.name for b in built]
         if len(set(names)) != len(names):
             raise PipelineConfigError(f"class names collide once made topic-safe: {names}")
-        return cls(tuple(built), multi_class=True, **mode)
+        return cls(
+            tuple(built),
+            normalization=normalization,
+            min_range=min_range,
+            multi_class=True,
+            upsampling=upsampling,
+        )
 
     @property
     def class_names(self) -> tuple[str, ...]:
@@ -203,7 +223,7 @@ def cell_scores(scores: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     return torch.gather(scores, 2, flat).reshape(batch, classes, *labels.shape[1:])
 
 
-def normalise_scores(scores: torch.Tensor, mode: str, min_range: float = 0.05) -> torch.Tensor:
+def normalise_scores(scores: torch.Tensor, mode: Normalization, min_range: float = 0.05) -> torch.Tensor:
     """Per-image, per-class normalisation of (B, C, ...) score maps."""
     if mode == "absolute":
         return scores

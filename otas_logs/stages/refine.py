@@ -18,6 +18,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from otas_logs.config.preset import MaskPrompt
 from otas_logs.errors import ShapeError
 from otas_logs.models.protocols import MaskRefiner
 from otas_logs.stages.prompting import BACKGROUND_LABEL
@@ -67,7 +68,9 @@ def upsample_labels(labels: torch.Tensor, height: int, width: int) -> torch.Tens
     return labels[:, rows[:, None], cols[None, :]]
 
 
-def prompt_logits(prompts: torch.Tensor, size: int, mode: str, mask_logit: float = 10.0) -> torch.Tensor:
+def prompt_logits(
+    prompts: torch.Tensor, size: int, mode: MaskPrompt, mask_logit: float = 10.0
+) -> torch.Tensor:
     """(M, h, w) mask prompts in [0, 1] -> (M, size, size) SAM mask-prompt logits (see the module)."""
     if prompts.ndim != 3:
         raise ShapeError("prompts", "(M, h, w)", tuple(prompts.shape))
@@ -82,7 +85,7 @@ def prompt_logits(prompts: torch.Tensor, size: int, mode: str, mask_logit: float
 
 
 def class_prompts(
-    normalised: torch.Tensor, labels: torch.Tensor, cell_labels: torch.Tensor, mode: str
+    normalised: torch.Tensor, labels: torch.Tensor, cell_labels: torch.Tensor, mode: MaskPrompt
 ) -> torch.Tensor:
     """One frame's (C, h, w) mask prompts: (C, d, d) normalised scores, (H, W) image labels and
     (d, d) cell labels (both 0 background, i + 1 class i)."""
@@ -102,7 +105,7 @@ def refine_labels(
     *,
     refiner: MaskRefiner,
     embedding: object,
-    mode: str,
+    mode: MaskPrompt,
     mask_logit: float = 10.0,
 ) -> torch.Tensor:
     """Refine every class of every frame; overlaps go to the class with the higher score.

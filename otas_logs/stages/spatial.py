@@ -172,7 +172,9 @@ class OtasSpatial:
         for f in frames:
             if f.depth_m is None or f.world_from_camera is None:
                 raise UsageError(f"frame {f.index}: the map needs depth and a camera pose")
-        sizes = {f.rgb.shape[:2] for f in frames} | ({self._size} if self._pending else set())
+        sizes = {f.rgb.shape[:2] for f in frames}
+        if self._pending and self._size is not None:
+            sizes.add(self._size)
         if len(sizes) != 1:
             raise UsageError(f"keyframes of several sizes {sorted(sizes)} in one window; map one camera")
         self._check_memory(len(frames), *frames[0].rgb.shape[:2])
@@ -233,8 +235,13 @@ class OtasSpatial:
         self.times.windows += 1
 
     def _geometry(self, frames: Sequence[Frame], d: int) -> CellGeometry:
-        depth = torch.from_numpy(np.stack([f.depth_m for f in frames])).to(self.device)
+        depths, world_from_cameras = [], []
+        for f in frames:
+            assert f.depth_m is not None and f.world_from_camera is not None  # checked when added
+            depths.append(f.depth_m)
+            world_from_cameras.append(f.world_from_camera)
+        depth = torch.from_numpy(np.stack(depths)).to(self.device)
         rgb = torch.from_numpy(np.stack([f.rgb for f in frames])).to(self.device)
         k = torch.from_numpy(np.stack([f.intrinsics.k for f in frames])).to(self.device)
-        poses = torch.from_numpy(np.stack([f.world_from_camera for f in frames])).to(self.device)
+        poses = torch.from_numpy(np.stack(world_from_cameras)).to(self.device)
         return cell_geometry(depth, rgb, k, poses, d, max_depth_m=self.spatial.max_depth_m)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from otas_logs.config.preset import VoxelOrigin, VoxelPosition
 from otas_logs.errors import ShapeError
 
 __all__ = [
@@ -104,7 +105,7 @@ class VoxelGrid:
         embed_dim: int,
         device: torch.device | str = "cpu",
         *,
-        origin: str = "world",
+        origin: VoxelOrigin = "world",
     ) -> None:
         if not voxel_size_m > 0:
             raise ValueError(f"voxel size must be positive, got {voxel_size_m}")
@@ -165,7 +166,7 @@ class VoxelGrid:
         out.index_add_(0, where, sums)
         return out
 
-    def finish(self, position: str = "centroid") -> VoxelMap:
+    def finish(self, position: VoxelPosition = "centroid") -> VoxelMap:
         """The averaged map; ``position``: each voxel's point is its ``centroid`` or its ``centre``."""
         if position not in ("centroid", "centre"):
             raise ValueError(f"voxel position must be 'centroid' or 'centre', got {position!r}")
