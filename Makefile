@@ -36,6 +36,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check otas_logs tests
+	$(BIN)/python -m mypy otas_logs
 
 clean:
 	rm -rf $(VENV) $(DEMO)
