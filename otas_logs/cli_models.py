@@ -282,6 +282,8 @@ def bench_prompt(
     provenance = read_provenance(annotated)
     setup = model_setup(params, made_with=(annotated, provenance))
     prompts = prompt_set(setup, positive, negative, None)
+    if prompts is None:  # --prompt has a default, so never; kept for the type checker
+        raise UsageError("nothing to prompt for: give --prompt TEXT")
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
     result = run_prompt_bench(
         annotated,

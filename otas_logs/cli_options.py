@@ -135,7 +135,7 @@ def reader_options_from(params: dict[str, object]) -> ReaderOptions:
     from otas_logs.frames import ReaderOptions  # noqa: PLC0415
 
     names = {f for f in ReaderOptions.__dataclass_fields__}
-    values = {k: v for k, v in params.items() if k in names}
+    values: dict[str, Any] = {k: v for k, v in params.items() if k in names}  # click checked their types
     values["with_pose"] = not params.get("no_pose", False)
     return ReaderOptions(**values)
 
@@ -180,7 +180,9 @@ def model_setup(
     --weights, those that made ``made_with`` (see :func:`otas_logs.models.setup.resolve_models`)."""
     from otas_logs.models.setup import resolve_models  # noqa: PLC0415
 
-    overrides = tuple(str(o) for o in params["overrides"]) + extra_overrides  # type: ignore[attr-defined]
+    given = params["overrides"]
+    assert isinstance(given, tuple), "click passes a multiple option as a tuple"
+    overrides = tuple(str(o) for o in given) + extra_overrides
     preset = params["preset"]
     return resolve_models(
         None if preset is None and made_with is not None else str(preset or "small"),

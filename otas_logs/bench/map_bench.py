@@ -49,22 +49,22 @@ def bench_views(count: int, width: int, height: int, *, distinct: int = 4) -> li
     frames = []
     for i in range(count):
         view = rendered[i % distinct]
+        assert view.rgb is not None, "rendered with_color"
         stamp = rig.color_stamp_ns(i)
         depth = np.where(np.isfinite(view.depth_m), view.depth_m, np.nan).astype(np.float32)
         frames.append(
             Frame(
-                i,
-                stamp,
-                view.rgb,
-                depth,
-                rig.intrinsics,
-                rig.world_from_camera(stamp),
-                "camera",
-                "odom",
-                stamp,
-                stamp,
-                stamp,
-                topics,
+                index=i,
+                stamp_ns=stamp,
+                rgb=view.rgb,
+                depth_m=depth,
+                intrinsics=rig.intrinsics,
+                world_from_camera=rig.world_from_camera(stamp),
+                frame_id="camera",
+                world_frame="odom",
+                depth_stamp_ns=stamp,
+                info_stamp_ns=stamp,
+                topics=topics,
             )
         )
     return frames

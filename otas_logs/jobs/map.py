@@ -120,6 +120,7 @@ def build_map(
         for batch in same_size_batches(keyframes, preset.runtime.batch_size):
             pipeline.add(batch)
             for frame in batch:
+                assert frame.world_from_camera is not None  # keyframes have one
                 poses.append((frame.stamp_ns, frame.world_from_camera))
                 with_depth += frame.valid_depth_fraction > 0
                 if recording is not None:

@@ -66,7 +66,7 @@ def iter_mcap(path: Path, topics: frozenset[str], warnings: list[str]) -> Iterat
 
 def _stream(
     path: Path,
-    reader: NonSeekingReader,
+    reader: SeekingReader | NonSeekingReader,
     *,
     topics: frozenset[str],
     decoders: _Decoders,
