@@ -83,7 +83,7 @@ def test_weights_check_cli_names_what_is_missing(tmp_path, capsys):
 def test_random_weights_are_announced_as_a_library_warning(caplog, capsys, cpu):
     """The library logs (logger ``otas_logs``) and prints nothing itself; the CLI shows the record
     as the ``warning: ...`` line it always printed."""
-    from otas_logs.cli import _library_messages
+    from otas_logs.cli.app import _library_messages
     from otas_logs.models.weights import warn_random_weights
 
     with caplog.at_level("WARNING", logger="otas_logs"):

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from otas_logs.cli_options import (
+from otas_logs.cli.options import (
     check_outputs,
     model_options,
     model_setup,

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli_options import (
+from otas_logs.cli.options import (
     check_outputs,
     log_argument,
     log_input_from,

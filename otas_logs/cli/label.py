@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli_options import FiniteFloat, model_options, model_setup, prompt_set
+from otas_logs.cli.options import FiniteFloat, model_options, model_setup, prompt_set
 from otas_logs.errors import JobFailedError, UsageError
 from otas_logs.terminal import printable
 

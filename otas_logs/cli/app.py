@@ -19,11 +19,11 @@ from pathlib import Path
 import click
 
 from otas_logs import __version__
-from otas_logs.cli_eval import eval_command
-from otas_logs.cli_label import label
-from otas_logs.cli_map import bench_map, map_command, query
-from otas_logs.cli_models import annotate, bench_prompt, features, prompt, weights
-from otas_logs.cli_options import (
+from otas_logs.cli.eval import eval_command
+from otas_logs.cli.label import label
+from otas_logs.cli.map import bench_map, map_command, query
+from otas_logs.cli.models import annotate, bench_prompt, features, prompt, weights
+from otas_logs.cli.options import (
     FiniteFloat,
     log_argument,
     log_input_from,
@@ -36,7 +36,7 @@ from otas_logs.cli_options import (
 from otas_logs.errors import OtasError, UsageError
 from otas_logs.terminal import printable
 
-__all__ = ["main"]
+__all__ = ["cli", "main"]
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from otas_logs.cli_options import (
+from otas_logs.cli.options import (
     FiniteFloat,
     check_outputs,
     log_argument,
