@@ -24,7 +24,7 @@ import unicodedata
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -38,7 +38,9 @@ if TYPE_CHECKING:
     from otas_logs.frames.records import Frame
     from otas_logs.models.build import EncoderSet
 
-__all__ = ["LogResult", "LogTask", "is_safe_stem", "label_log", "safe_stem"]
+__all__ = ["LogResult", "LogStatus", "LogTask", "is_safe_stem", "label_log", "safe_stem"]
+
+LogStatus = Literal["done", "failed"]
 
 _UNSAFE = set('/\\:*?"<>|')  # path separators and what Windows file systems refuse
 _MAX_STEM_BYTES = 200  # room for the suffixes (".jsonl") under the usual 255-byte name limit
@@ -86,7 +88,7 @@ class LogTask:
 @dataclass(frozen=True)
 class LogResult:
     stem: str
-    status: str  # "done" or "failed"
+    status: LogStatus
     frames: int = 0
     seconds: float = 0.0
     error: str | None = None

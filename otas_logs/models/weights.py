@@ -10,17 +10,20 @@ import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 import torch
 
 from otas_logs.errors import InputNotFoundError, ModelLoadError
 from otas_logs.models.catalog import ModelSpec
 
+WeightsKind = Literal["hub", "dir", "random", "auto"]  # auto: resolved to hub or random before use
+
 _log = logging.getLogger("otas_logs")  # the CLI shows these on stderr; a library user decides
 
 __all__ = [
     "RANDOM_WEIGHTS_WARNING",
+    "WeightsKind",
     "WeightsSource",
     "announce_hub_download",
     "file_sha256",
@@ -47,7 +50,7 @@ RANDOM_WEIGHTS_WARNING = (
 
 @dataclass(frozen=True)
 class WeightsSource:
-    kind: str  # "hub", "dir" or "random"
+    kind: WeightsKind
     directory: Path | None = None
     seed: int = 0
 
@@ -61,8 +64,9 @@ class WeightsSource:
 
 def parse_weights(text: str, *, seed: int = 0) -> WeightsSource:
     """``hub``, ``random``, ``auto`` (see :func:`resolve_auto`) or a folder of checkpoint files."""
-    if text in ("hub", "random", "auto"):
-        return WeightsSource(kind=text, seed=seed)
+    named: dict[str, WeightsKind] = {"hub": "hub", "random": "random", "auto": "auto"}
+    if text in named:
+        return WeightsSource(kind=named[text], seed=seed)
     directory = Path(text)
     if not directory.is_dir():
         raise InputNotFoundError(f"--weights {text}: not 'hub', 'random', 'auto' or an existing folder")
