@@ -185,7 +185,7 @@ def model_setup(
     overrides = tuple(str(o) for o in given) + extra_overrides
     preset = params["preset"]
     return resolve_models(
-        None if preset is None and made_with is not None else str(preset or "small"),
+        None if preset is None else str(preset or "small"),  # None: the input's preset, else small
         overrides=overrides,
         refine=not params["no_refine"],
         weights=None if params["weights_text"] is None else str(params["weights_text"]),

@@ -34,6 +34,8 @@ class LogInput:
 
     parts: tuple[Path, ...]
     format: LogFormat
+    # each part's first log time (None: unknown), read once from the indexes; () when not read yet
+    starts_ns: tuple[int | None, ...] = ()
 
     @property
     def path(self) -> Path:
@@ -74,11 +76,11 @@ def as_log_input(log: LogLike) -> LogInput:
                 f"{path}: {fmt.value}, but {paths[0]} is {formats[0].value}: "
                 "the parts of one log must share a format"
             )
-    if len(paths) > 1:
-        starts = [part_start_ns(p, formats[0]) for p in paths]
-        order = sorted(range(len(paths)), key=lambda i: (starts[i] is None, starts[i] or 0, i))
-        paths = [paths[i] for i in order]
-    return LogInput(tuple(paths), formats[0])
+    if len(paths) == 1:
+        return LogInput((paths[0],), formats[0])
+    starts = [part_start_ns(p, formats[0]) for p in paths]
+    order = sorted(range(len(paths)), key=lambda i: (starts[i] is None, starts[i] or 0, i))
+    return LogInput(tuple(paths[i] for i in order), formats[0], tuple(starts[i] for i in order))
 
 
 def part_start_ns(path: Path, fmt: LogFormat) -> int | None:
@@ -106,7 +108,7 @@ def merge_parts(
     """The items of every part of ``log`` in ``time_ns`` order; see :func:`merge_in_time`."""
     if not log.is_split:
         return open_part(log.path)
-    starts = [part_start_ns(p, log.format) for p in log.parts]
+    starts = log.starts_ns or tuple(part_start_ns(p, log.format) for p in log.parts)
     return merge_in_time(list(zip(log.parts, starts, strict=True)), open_part, time_ns)
 
 
