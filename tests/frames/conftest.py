@@ -121,3 +121,13 @@ def rewrite_bag(
             writer.write_raw(channel.topic, data, log_time_ns=when if log_time is None else log_time)
         writer.finish()
     return dst
+
+
+def assert_same_frames(ours: list, expected: list, *, count: int = 12) -> None:
+    """Two reads of one recording give the same frames: stamps, intrinsics, pixels, depth, poses."""
+    assert len(ours) == len(expected) == count
+    for a, b in zip(ours, expected, strict=True):
+        assert a.stamp_ns == b.stamp_ns and a.intrinsics == b.intrinsics
+        np.testing.assert_array_equal(a.rgb, b.rgb)
+        np.testing.assert_array_equal(a.depth_m, b.depth_m)
+        np.testing.assert_allclose(a.world_from_camera, b.world_from_camera, atol=1e-9)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from otas_logs.frames import FrameReader
+from tests.frames.conftest import assert_same_frames
 
 
 def _frames(path):
@@ -29,13 +30,7 @@ def test_ros1_logs_give_the_frames_of_the_recording(fixture, reference, request)
         with AnyReader([log]) as reader:
             info = next(c for c in reader.connections if c.msgtype == "sensor_msgs/msg/CameraInfo")
             assert "float64[9] K" in info.msgdef.data and "uint32 seq" in info.msgdef.data
-    ours, expected = _frames(log), _frames(request.getfixturevalue(reference))
-    assert len(ours) == len(expected) == 12
-    for a, b in zip(ours, expected, strict=True):
-        assert a.stamp_ns == b.stamp_ns and a.intrinsics == b.intrinsics
-        np.testing.assert_array_equal(a.rgb, b.rgb)
-        np.testing.assert_array_equal(a.depth_m, b.depth_m)
-        np.testing.assert_allclose(a.world_from_camera, b.world_from_camera, atol=1e-9)
+    assert_same_frames(_frames(log), _frames(request.getfixturevalue(reference)))
 
 
 def test_poses_from_a_ros1_odometry_topic(sample_noetic_bag, sample_bag):

@@ -7,15 +7,7 @@ import numpy as np
 import pytest
 
 from otas_logs.frames import FrameReader, ReaderOptions
-
-
-def _assert_same_frames(ours, expected):
-    assert len(ours) == len(expected) == 12
-    for a, b in zip(ours, expected, strict=True):
-        assert a.stamp_ns == b.stamp_ns and a.intrinsics == b.intrinsics
-        np.testing.assert_array_equal(a.rgb, b.rgb)
-        np.testing.assert_array_equal(a.depth_m, b.depth_m)
-        np.testing.assert_allclose(a.world_from_camera, b.world_from_camera, atol=1e-9)
+from tests.frames.conftest import assert_same_frames
 
 
 @pytest.mark.parametrize("fixture", ["split_noetic_bags", "split_mcaps"])
@@ -23,7 +15,7 @@ def test_split_parts_named_in_any_order_read_as_the_whole_recording(fixture, sam
     parts = request.getfixturevalue(fixture)
     assert len(parts) == 3
     whole = list(FrameReader(sample_bag))
-    _assert_same_frames(list(FrameReader([parts[1], parts[2], parts[0]])), whole)
+    assert_same_frames(list(FrameReader([parts[1], parts[2], parts[0]])), whole)
 
 
 def test_later_parts_see_the_static_transforms_of_the_first(split_noetic_bags, sample_bag):
@@ -44,7 +36,7 @@ def test_later_parts_see_the_static_transforms_of_the_first(split_noetic_bags, s
 def test_a_rosbag2_folder_with_several_storage_files_is_one_log(fixture, sample_bag, request):
     folder = request.getfixturevalue(fixture)
     assert len([p for p in folder.iterdir() if p.name != "metadata.yaml"]) == 3
-    _assert_same_frames(list(FrameReader(folder)), list(FrameReader(sample_bag)))
+    assert_same_frames(list(FrameReader(folder)), list(FrameReader(sample_bag)))
 
 
 def test_errors_about_a_split_log_name_its_parts(split_mcaps):
