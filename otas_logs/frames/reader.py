@@ -52,7 +52,7 @@ def _part_topic_list(path: Path, fmt: LogFormat) -> LogSummary:
         from otas_logs.sources.mcap_scan import scan_mcap  # noqa: PLC0415
 
         return scan_mcap(path)
-    from otas_logs.sources.rosbags_scan import open_rosbags_reader  # noqa: PLC0415
+    from otas_logs.sources.rosbags_io import open_rosbags_reader  # noqa: PLC0415
 
     reader = open_rosbags_reader(path, fmt)
     try:

@@ -93,7 +93,7 @@ def part_start_ns(path: Path, fmt: LogFormat) -> int | None:
         except (OSError, ValueError, InputLogError):
             return None  # damaged: the reader says so when it opens the part
         return None if summary is None else summary.start_ns
-    from otas_logs.sources.rosbags_scan import open_rosbags_reader  # noqa: PLC0415
+    from otas_logs.sources.rosbags_io import open_rosbags_reader  # noqa: PLC0415
 
     reader = open_rosbags_reader(path, fmt)
     try:

@@ -8,17 +8,17 @@ The parts of a split recording are merged in log-time order (``sources.log_input
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from otas_logs.errors import InputLogError, SchemaError, one_line
+from otas_logs.errors import SchemaError, one_line
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input, merge_parts
+from otas_logs.sources.rosbags_io import open_rosbags_reader, rosbags_messages
 
-__all__ = ["LogMessage", "MessageStream", "open_any_reader", "open_message_stream"]
+__all__ = ["LogMessage", "MessageStream", "open_message_stream"]
 
 
 @dataclass(frozen=True)
@@ -66,30 +66,13 @@ def open_message_stream(log: LogLike, topics: Iterable[str]) -> MessageStream:
     return MessageStream(as_log_input(log), topics)
 
 
-def open_any_reader(path: Path, fmt: LogFormat) -> Any:
-    """An opened rosbags ``AnyReader`` (ROS 1 bag, ROS 2 bag); errors name the path."""
-    from rosbags.highlevel import AnyReader  # noqa: PLC0415
-
-    try:
-        reader = AnyReader([path])
-        reader.open()
-    except Exception as err:  # rosbags reader errors, sqlite and YAML errors
-        raise InputLogError(f"{path}: cannot be read as {fmt.value} ({one_line(err)})") from err
-    return reader
-
-
 def _iter_rosbags(path: Path, fmt: LogFormat, topics: frozenset[str]) -> Iterator[LogMessage]:
-    reader = open_any_reader(path, fmt)
+    reader = open_rosbags_reader(path, fmt, decode=True)
     try:
         connections = [c for c in reader.connections if c.topic in topics]
         decoders = {c.id: _rosbags_decoder(reader, c.msgtype) for c in connections}
-        try:
-            for connection, timestamp_ns, raw in reader.messages(connections=connections):
-                yield LogMessage(
-                    connection.topic, connection.msgtype, timestamp_ns, raw, decoders[connection.id]
-                )
-        except (struct.error, ValueError, OSError) as err:
-            raise InputLogError(f"{path}: corrupt {fmt.value} data ({one_line(err)})") from err
+        for connection, timestamp_ns, raw in rosbags_messages(reader, path, fmt, connections):
+            yield LogMessage(connection.topic, connection.msgtype, timestamp_ns, raw, decoders[connection.id])
     finally:
         reader.close()
 

@@ -23,6 +23,8 @@ if TYPE_CHECKING:
     from mcap.reader import McapReader
     from mcap.records import Channel, Message, Schema
 
+    from otas_logs.ros.ros1_to_ros2 import Ros1ToRos2
+
 __all__ = ["RawChannel", "RawMessage", "iter_raw_messages", "mcap_extras"]
 
 
@@ -145,9 +147,9 @@ def _unchanged(data: bytes) -> bytes:
 def _iter_rosbags(path: Path, fmt: LogFormat) -> Iterator[RawMessage]:
     from otas_logs.ros.msgdef import rosbag2_message_definition  # noqa: PLC0415
     from otas_logs.ros.ros1_to_ros2 import Ros1ToRos2  # noqa: PLC0415
-    from otas_logs.sources.messages import open_any_reader  # noqa: PLC0415
+    from otas_logs.sources.rosbags_io import open_rosbags_reader, rosbags_messages  # noqa: PLC0415
 
-    reader = open_any_reader(path, fmt)
+    reader = open_rosbags_reader(path, fmt, decode=True)
     ros1 = Ros1ToRos2(reader.typestore) if fmt is LogFormat.ROSBAG1 else None
     try:
         channels: dict[int, RawChannel] = {}
@@ -161,13 +163,20 @@ def _iter_rosbags(path: Path, fmt: LogFormat) -> Iterator[RawMessage]:
             except SchemaError:
                 raise SchemaError(f"{path}: {c.topic}: no definition for {c.msgtype}") from None
             channels[c.id] = RawChannel(c.topic, "cdr", {}, c.msgtype, "ros2msg", text.encode())
-        for seq, (connection, timestamp_ns, raw) in enumerate(reader.messages()):
-            data = ros1.convert(connection.msgtype, raw) if ros1 is not None else bytes(raw)
+        for seq, (connection, timestamp_ns, raw) in enumerate(rosbags_messages(reader, path, fmt)):
+            data = _ros1_as_cdr(ros1, path, connection, raw) if ros1 is not None else bytes(raw)
             yield RawMessage(channels[connection.id], timestamp_ns, timestamp_ns, seq, data)
-    except (struct.error, ValueError, OSError) as err:
-        raise InputLogError(f"{path}: corrupt {fmt.value} data ({err})") from err
     finally:
         reader.close()
+
+
+def _ros1_as_cdr(ros1: Ros1ToRos2, path: Path, connection: Any, raw: bytes) -> bytes:
+    try:
+        return ros1.convert(connection.msgtype, raw)
+    except (struct.error, ValueError, IndexError) as err:  # a message shorter than its type says
+        raise InputLogError(
+            f"{path}: {connection.topic}: corrupt {connection.msgtype} message ({one_line(err)})"
+        ) from err
 
 
 def mcap_extras(log: LogLike) -> tuple[list, list]:
