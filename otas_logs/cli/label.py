@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from pathlib import Path
@@ -80,7 +81,9 @@ def label(
     elif workers > 1:
         backend = worker_processes(workers, _cuda_count() if device.startswith("cuda") else 0)
     else:
-        backend = in_process
+        from otas_logs.progress import frame_progress  # noqa: PLC0415
+
+        backend = functools.partial(in_process, progress=frame_progress)
     if setup.weights.is_random:
         from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING  # noqa: PLC0415
 

@@ -104,7 +104,7 @@ def weights_fetch(directory: Path, presets: tuple[str, ...]) -> None:
     """
     from otas_logs.models.fetch import fetch_weights  # noqa: PLC0415
 
-    fetch_weights(_specs(presets), directory, on_file=lambda m: click.echo(m, err=True))
+    fetch_weights(_specs(presets), directory, progress=True, on_file=lambda m: click.echo(m, err=True))
     click.echo(f"use: --weights {directory}", err=True)
 
 

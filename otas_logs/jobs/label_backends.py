@@ -8,7 +8,6 @@ retried when a worker dies; every node must see the dataset folder (a shared fil
 
 from __future__ import annotations
 
-import dataclasses
 import multiprocessing
 import os
 from collections.abc import Callable, Iterator
@@ -17,6 +16,7 @@ from typing import TYPE_CHECKING
 
 from otas_logs.errors import UsageError
 from otas_logs.jobs.label_log import LogResult, LogTask, label_log
+from otas_logs.progress import Progress, no_progress
 
 if TYPE_CHECKING:
     from multiprocessing.queues import Queue
@@ -28,10 +28,11 @@ __all__ = ["Backend", "in_process", "ray_tasks", "worker_processes"]
 Backend = Callable[[list[LogTask]], Iterator[LogResult]]
 
 
-def in_process(tasks: list[LogTask]) -> Iterator[LogResult]:
-    """One log after the other in this process, each with a frame progress bar."""
+def in_process(tasks: list[LogTask], progress: Progress = no_progress) -> Iterator[LogResult]:
+    """One log after the other in this process; ``progress`` is told of each log's frames (the
+    other backends report per log only: bars from several workers would interleave)."""
     for task in tasks:
-        yield label_log(dataclasses.replace(task, show_progress=True))
+        yield label_log(task, progress=progress)
 
 
 def worker_processes(workers: int, gpus: int = 0) -> Backend:

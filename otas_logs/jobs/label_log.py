@@ -14,7 +14,6 @@ The caller moves a finished staging folder into the dataset, so a crash leaves n
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import shutil
@@ -32,6 +31,7 @@ from otas_logs.config.preset import Preset
 from otas_logs.errors import UsageError
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.models.weights import WeightsSource
+from otas_logs.progress import Progress, no_progress
 from otas_logs.stages.prompting import PromptSet
 
 if TYPE_CHECKING:
@@ -77,7 +77,6 @@ class LogTask:
     formats: frozenset[str] = frozenset({"png"})
     every_s: float | None = None
     stride: int = 1
-    show_progress: bool = False  # a frame progress bar (in-process runs: workers would interleave)
 
     def __post_init__(self) -> None:
         # the stem names folders in the dataset: ".." or "a/b" would write (and delete) outside it
@@ -95,13 +94,16 @@ class LogResult:
     warnings: tuple[str, ...] = field(default_factory=tuple)
 
 
-def label_log(task: LogTask, encoders: EncoderSet | None = None) -> LogResult:
-    """Label one log; any failure is returned as a ``failed`` result with its one-line error."""
+def label_log(
+    task: LogTask, encoders: EncoderSet | None = None, progress: Progress = no_progress
+) -> LogResult:
+    """Label one log; any failure is returned as a ``failed`` result with its one-line error.
+    ``progress`` is told of each frame the models see (``otas_logs.progress``)."""
     start = time.perf_counter()
     try:
         if task.staging.exists():
             shutil.rmtree(task.staging)
-        frames, warnings = _label(task, encoders or _encoders_for(task))
+        frames, warnings = _label(task, encoders or _encoders_for(task), progress)
     except Exception as err:  # a failing log must not stop the others: record it
         shutil.rmtree(task.staging, ignore_errors=True)  # its own folder: no half log left behind
         message = f"{type(err).__name__}: {err}".splitlines()[0] if str(err) else type(err).__name__
@@ -129,38 +131,35 @@ def _encoders_for(task: LogTask) -> EncoderSet:
     return _ENCODERS[key]
 
 
-def _label(task: LogTask, encoders: EncoderSet) -> tuple[int, tuple[str, ...]]:
+def _label(task: LogTask, encoders: EncoderSet, progress: Progress) -> tuple[int, tuple[str, ...]]:
     """Both paths run the models once per frame; with ``mcap`` the annotate job does it and hands
     each frame's labels over, so the annotated MCAP holds every frame the stride keeps."""
     out = _DatasetWriter(task)
     select = _Spacing(task.every_s)
     if "mcap" in task.formats:
         warnings = _annotated_mcap(
-            task, encoders, lambda f, labels: out.add(f, labels) if select(f) else None
+            task, encoders, lambda f, labels: out.add(f, labels) if select(f) else None, progress
         )
     else:
-        warnings = _label_frames(task, encoders, out, select)
+        warnings = _label_frames(task, encoders, out, select, progress)
     out.finish()
     return len(out.rows), warnings
 
 
 def _label_frames(
-    task: LogTask, encoders: EncoderSet, out: _DatasetWriter, select: _Spacing
+    task: LogTask, encoders: EncoderSet, out: _DatasetWriter, select: _Spacing, progress: Progress
 ) -> tuple[str, ...]:
     from otas_logs.frames.reader import FrameReader, same_size_batches  # noqa: PLC0415
-    from otas_logs.progress import frame_progress  # noqa: PLC0415
     from otas_logs.stages.pipeline import Otas2D  # noqa: PLC0415
 
     reader = FrameReader(task.log, ReaderOptions(depth_topic="", with_pose=False, stride=task.stride))
     pipeline = Otas2D(task.preset, encoders, task.prompts)
-    progress = frame_progress(None, f"label {task.stem}") if task.show_progress else contextlib.nullcontext()
-    with progress as advance:
+    with progress(None, f"label {task.stem}") as advance:
 
         def selected() -> Iterator[Frame]:
             for frame in reader:
                 if select(frame):
-                    if advance is not None:
-                        advance()
+                    advance()
                     yield frame
 
         for batch in same_size_batches(selected(), task.preset.runtime.batch_size):
@@ -251,7 +250,7 @@ class _DatasetWriter:
 
 
 def _annotated_mcap(
-    task: LogTask, encoders: EncoderSet, on_labels: Callable[[Frame, np.ndarray], None]
+    task: LogTask, encoders: EncoderSet, on_labels: Callable[[Frame, np.ndarray], None], progress: Progress
 ) -> tuple[str, ...]:
     from otas_logs.jobs.annotate import AnnotateRequest, annotate  # noqa: PLC0415
 
@@ -264,6 +263,7 @@ def _annotated_mcap(
         task.prompts,
         options,
         on_labels=on_labels,
+        progress=progress,
     )
     return tuple(report.read.warnings) if report.read is not None else ()
 

@@ -52,12 +52,13 @@ def fetch_weights(
     directory: Path,
     *,
     urls: Mapping[str, str] | None = None,
-    progress: bool = True,
+    progress: bool = False,
     on_file: Callable[[str], None] = lambda _message: None,
 ) -> list[Path]:
     """Download each missing original file into ``directory`` (atomically; SHA-256 checked where known).
 
-    ``urls`` replaces the download address of named models (mirrors, tests).
+    ``urls`` replaces the download address of named models (mirrors, tests); ``progress`` lets torch
+    draw its download bar on stderr (the CLI's choice; the library is quiet by default).
     """
     import torch.hub  # noqa: PLC0415
 

@@ -298,3 +298,35 @@ def test_a_genuine_ros1_bag_is_labelled(sample_noetic_bag, tmp_path):
     (entry,) = job["logs"].values()
     assert entry["status"] == "done" and entry["frames"] == 2
     assert len(list((dataset / "masks").rglob("*.png"))) == 2
+
+
+def test_in_process_labelling_tells_the_callers_progress_of_each_frame(logs, tmp_path, capsys):
+    """The in-process backend reports every labelled frame to the caller's progress factory
+    (the CLI's tqdm bar); the library itself prints nothing."""
+    import contextlib
+    import functools
+
+    import otas_logs
+
+    folder, _classes = logs
+    calls: list = []
+
+    @contextlib.contextmanager
+    def progress(total, what):
+        calls.append(what)
+        yield lambda: calls.append("frame")
+
+    setup = otas_logs.resolve_models("small", refine=False, weights="random", device="cpu")
+    job = otas_logs.LabelJob(
+        inputs=(str(folder / "fine.mcap"),),
+        dataset=tmp_path / "ds",
+        preset=setup.preset,
+        prompts=setup.prompts(["road"]),
+        weights=setup.weights,
+        stride=3,
+    )
+    report = otas_logs.run_label_job(job, backend=functools.partial(otas_logs.in_process, progress=progress))
+    assert not report.failed
+    assert calls == ["label fine", "frame", "frame", "frame", "frame"]  # 12 frames, stride 3
+    assert len((tmp_path / "ds" / "manifest.jsonl").read_text().splitlines()) == 4
+    assert capsys.readouterr().err == ""
