@@ -11,7 +11,6 @@ from otas_logs.cli.options import (
     check_outputs,
     model_options,
     model_setup,
-    prompt_set,
     window_option,
     window_override,
 )
@@ -80,7 +79,7 @@ def eval_command(
     for name in names:
         setup = model_setup({**params, "preset": name}, window_override(window) if three_d else ())
         if three_d:
-            prompts = prompt_set(setup, (), (), classes_path) or datasets.log_classes(
+            prompts = setup.prompts(classes=classes_path) or datasets.log_classes(
                 dataset, setup.preset.prompts
             )
             encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
@@ -100,7 +99,7 @@ def eval_command(
         elif fmt == "rellis":
             protocol = datasets.rellis_protocol(dataset, split, setup.preset.prompts)
         else:
-            given = prompt_set(setup, (), (), classes_path)  # None: every class the log names
+            given = setup.prompts(classes=classes_path)  # None: every class the log names
             protocol = datasets.log_protocol(dataset, given, gt_topic, setup.preset.prompts)
         encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
         run = evaluate(

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli.options import FiniteFloat, model_options, model_setup, prompt_set
+from otas_logs.cli.options import FiniteFloat, model_options, model_setup
 from otas_logs.errors import JobFailedError, UsageError
 from otas_logs.terminal import printable
 
@@ -68,7 +68,7 @@ def label(
         raise UsageError("--every-s and --stride exclude each other")
     _check_dataset_path(dataset, inputs, [params["preset"], classes_path])
     setup = model_setup(params)
-    prompts = prompt_set(setup, (), (), classes_path)
+    prompts = setup.prompts(classes=classes_path)
     if prompts is None:  # a classes file always has classes; kept for the type checker
         raise UsageError(f"{classes_path}: no classes")
     device = str(setup.runtime.device)

@@ -17,7 +17,6 @@ from otas_logs.cli.options import (
     model_setup,
     parse_size,
     prompt_options,
-    prompt_set,
     reader_options,
     reader_options_from,
     window_option,
@@ -69,7 +68,7 @@ def map_command(
     setup = model_setup(params, extra + window_override(window))
     if setup.preset.refine.refiner != "none":
         click.echo(f"note: {setup.preset.name}: the map does not use the SAM 2.1 refiner", err=True)
-    prompts = prompt_set(setup, positive, negative, classes_path)
+    prompts = setup.prompts(positive, negative, classes_path)
     encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
     request = MapRequest(log, out, rrd, overwrite=overwrite)
     options = reader_options_from(params)
@@ -118,7 +117,7 @@ def query(
     check_outputs([map_path], [out, rrd, ply], overwrite=overwrite, config=config, what="map")
     provenance = map_provenance(map_path)
     setup = model_setup(params, made_with=(map_path, provenance))
-    prompts = prompt_set(setup, positive, negative, classes_path)
+    prompts = setup.prompts(positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to query: give --prompt TEXT or --classes FILE")
     if threshold is not None:

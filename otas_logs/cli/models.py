@@ -18,7 +18,6 @@ from otas_logs.cli.options import (
     model_options,
     model_setup,
     prompt_options,
-    prompt_set,
     reader_options,
     reader_options_from,
 )
@@ -66,7 +65,7 @@ def features(
     extra = (f"encoders.clip_normalization={clip_normalization}",) if clip_normalization else ()
     setup = model_setup(params, extra)
     rgb = read_rgb_image(image)
-    prompts = prompt_set(setup, positive, negative, None)
+    prompts = setup.prompts(positive, negative)
     encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
     result = compute_features(rgb, setup.preset, encoders, prompts, source=str(image))
     write_features(result, out, overwrite=overwrite)
@@ -185,7 +184,7 @@ def annotate(
     log = log_input_from(bag)
     check_outputs(log.parts, [out, rrd], overwrite=overwrite, config=[params["preset"], classes_path])
     setup = model_setup(params)
-    prompts = prompt_set(setup, positive, negative, classes_path)
+    prompts = setup.prompts(positive, negative, classes_path)
     request = AnnotateRequest(log, out, rrd, not no_passthrough, overwrite, batch_size)
     options = reader_options_from(params)
     if prompts is None:
@@ -233,7 +232,7 @@ def prompt(
     provenance = read_provenance(annotated)
     # the annotating preset and weights unless --preset / --weights
     setup = model_setup(params, made_with=(annotated, provenance))
-    prompts = prompt_set(setup, positive, negative, classes_path)
+    prompts = setup.prompts(positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to prompt for: give --prompt TEXT or --classes FILE")
     _warm_typestore()
@@ -281,7 +280,7 @@ def bench_prompt(
 
     provenance = read_provenance(annotated)
     setup = model_setup(params, made_with=(annotated, provenance))
-    prompts = prompt_set(setup, positive, negative, None)
+    prompts = setup.prompts(positive, negative)
     if prompts is None:  # --prompt has a default, so never; kept for the type checker
         raise UsageError("nothing to prompt for: give --prompt TEXT")
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)

@@ -18,7 +18,6 @@ if TYPE_CHECKING:
     from otas_logs.frames import ReaderOptions
     from otas_logs.models.setup import ModelSetup
     from otas_logs.sources.log_input import LogInput
-    from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
     "FiniteFloat",
@@ -29,7 +28,6 @@ __all__ = [
     "model_setup",
     "parse_size",
     "prompt_options",
-    "prompt_set",
     "reader_options",
     "reader_options_from",
     "window_option",
@@ -209,7 +207,7 @@ def window_override(window: int | None) -> tuple[str, ...]:
 
 
 def prompt_options(command: Callable[..., None]) -> Callable[..., None]:
-    """--prompt, --negative and --classes, for the commands that take prompts (see prompt_set)."""
+    """--prompt, --negative and --classes, for the commands that take prompts (see ModelSetup.prompts)."""
     options = [
         click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable)."),
         click.option(
@@ -220,10 +218,3 @@ def prompt_options(command: Callable[..., None]) -> Callable[..., None]:
     for option in reversed(options):
         command = option(command)
     return command
-
-
-def prompt_set(
-    setup: ModelSetup, positive: tuple[str, ...], negative: tuple[str, ...], classes_path: str | None
-) -> PromptSet | None:
-    """The prompts of a command's --prompt / --negative / --classes options over the preset's."""
-    return setup.prompts(positive, negative, classes_path)

@@ -26,11 +26,11 @@ from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
 from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, FrameAnnotation
-from otas_logs.sinks.atomic import atomic_output, check_job_outputs
+from otas_logs.sinks.atomic import atomic_output, checked_log_input
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.inspect import inspect_log
-from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
+from otas_logs.sources.log_input import LogLike
 from otas_logs.sources.raw_messages import iter_raw_messages
 from otas_logs.sources.summary import LogSummary
 from otas_logs.stages.pipeline import FrameSegmentation, Otas2D
@@ -87,7 +87,7 @@ def annotate(
 ) -> AnnotateReport:
     """``on_labels(frame, labels)`` sees every labelled frame (``label --format mcap`` writes its
     dataset from it, so the models run once); ``progress`` is told of every frame written."""
-    log = _check_paths(request)
+    log = checked_log_input(request.bag, [request.out, request.rrd], overwrite=request.overwrite)
     summary = inspect_log(log)
     _check_topic_collisions(summary)
     reader = FrameReader(log, reader_options, summary=summary)
@@ -156,14 +156,6 @@ def annotate(
             recording.close()
     report.seconds = time.perf_counter() - start
     return report
-
-
-def _check_paths(request: AnnotateRequest) -> LogInput:
-    """The input log, once every part exists and no output would overwrite one."""
-    log = as_log_input(request.bag)  # a missing part is an InputNotFoundError naming it
-    outputs = [request.out] + ([request.rrd] if request.rrd is not None else [])
-    check_job_outputs(list(log.parts), outputs, overwrite=request.overwrite)
-    return log
 
 
 def _check_topic_collisions(summary: LogSummary) -> None:

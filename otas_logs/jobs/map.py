@@ -25,13 +25,13 @@ from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metadata_record
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
-from otas_logs.sinks.atomic import atomic_output, check_job_outputs
+from otas_logs.sinks.atomic import atomic_output, checked_log_input
 from otas_logs.sinks.map_recording import MapRecording
 from otas_logs.sinks.voxel_map import (
     write_map_mcap,
 )
 from otas_logs.sources.inspect import inspect_log
-from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
+from otas_logs.sources.log_input import LogLike
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.stages.spatial import OtasSpatial, SpatialTimes
 from otas_logs.stages.voxel_scores import VoxelScores, score_voxels
@@ -81,7 +81,7 @@ def build_map(
     *,
     progress: Progress | None = None,
 ) -> MapReport:
-    log = _check_paths(request)
+    log = checked_log_input(request.bag, [request.out, request.rrd], overwrite=request.overwrite)
     summary = inspect_log(log)
     options = reader_options or ReaderOptions()
     if options.depth_topic == "" or not options.with_pose:
@@ -172,11 +172,3 @@ def _labelled(scores: VoxelScores | None) -> dict[str, int]:
         return {}
     labels = scores.labels.cpu().numpy()
     return {name: int((labels == i + 1).sum()) for i, name in enumerate(scores.class_names)}
-
-
-def _check_paths(request: MapRequest) -> LogInput:
-    """The input log, once every part exists and no output would overwrite one."""
-    log = as_log_input(request.bag)  # a missing part is an InputNotFoundError naming it
-    outputs = [request.out] + ([request.rrd] if request.rrd is not None else [])
-    check_job_outputs(list(log.parts), outputs, overwrite=request.overwrite)
-    return log

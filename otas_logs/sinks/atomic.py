@@ -12,10 +12,14 @@ import errno
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from otas_logs.errors import OtasError, OutputError, OutputExistsError, UsageError
 
-__all__ = ["atomic_output", "check_job_outputs", "check_output_path"]
+if TYPE_CHECKING:
+    from otas_logs.sources.log_input import LogInput, LogLike
+
+__all__ = ["atomic_output", "check_job_outputs", "check_output_path", "checked_log_input"]
 
 # what the system answers when an output cannot be written, as opposed to an unreadable input
 _WRITE_ERRNOS = frozenset(
@@ -54,6 +58,16 @@ def check_job_outputs(
     for i, out in enumerate(outputs):
         if any(_same_file(out, other) for other in outputs[:i]):
             raise UsageError(f"the outputs {', '.join(map(str, outputs))} must name different files")
+
+
+def checked_log_input(log: LogLike, outputs: Sequence[Path | None], *, overwrite: bool) -> LogInput:
+    """The input log of a job writing ``outputs`` (None: not asked for), once every part exists (a
+    missing one is an ``InputNotFoundError`` naming it) and no output would overwrite one."""
+    from otas_logs.sources.log_input import as_log_input  # noqa: PLC0415
+
+    checked = as_log_input(log)
+    check_job_outputs(list(checked.parts), [p for p in outputs if p is not None], overwrite=overwrite)
+    return checked
 
 
 def _same_file(a: Path, b: Path) -> bool:
