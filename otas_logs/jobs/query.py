@@ -88,7 +88,8 @@ def map_provenance(path: Path) -> dict:
 
 def read_map(path: Path) -> StoredMap:
     """The voxel map and trajectory of a ``map`` output."""
-    from mcap.reader import make_reader  # noqa: PLC0415
+    from otas_logs.sources.mcap_checks import mcap_errors  # noqa: PLC0415
+    from otas_logs.sources.mcap_messages import open_mcap  # noqa: PLC0415
 
     if not path.exists():
         raise InputNotFoundError(f"{path}: map not found")
@@ -99,14 +100,11 @@ def read_map(path: Path) -> StoredMap:
     provenance = read_provenance(path)
     store = ros2_typestore()
     found: dict[str, Any] = {}
-    try:
-        with open(path, "rb") as stream:
-            for _, channel, message in make_reader(stream).iter_messages(
-                topics=[VOXELS_TOPIC, TRAJECTORY_TOPIC]
-            ):
+    with open(path, "rb") as stream:
+        opened = open_mcap(path, stream)  # checks the records before mcap trusts what they declare
+        with mcap_errors(path):
+            for _, channel, message in opened.reader.iter_messages(topics=[VOXELS_TOPIC, TRAJECTORY_TOPIC]):
                 found[channel.topic] = (message, bytes(message.data))
-    except Exception as err:  # mcap raises several types for damaged files
-        raise InputLogError(f"{path}: cannot read the map ({err})") from err
     if VOXELS_TOPIC not in found:
         raise InputLogError(f"{path}: no {VOXELS_TOPIC} message (not an otas-logs map)")
     message, data = found[VOXELS_TOPIC]

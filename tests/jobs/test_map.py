@@ -457,3 +457,21 @@ def test_a_log_without_depth_names_the_flag_that_exists(sample_bag, tmp_path, ca
     flag = err.rsplit("name it with ", 1)[1].rstrip(")")
     assert "no depth topic found" in err and flag == "--depth"
     assert any(flag in p.opts for p in cli.commands["map"].params)
+
+
+def test_a_damaged_map_is_one_line_naming_it(mapped, tmp_path, capsys):
+    """The voxel chunk's bytes damaged (the summary intact): query says the file is corrupt."""
+    from mcap.reader import make_reader
+
+    out, _ = mapped
+    data = bytearray(out.read_bytes())
+    with open(out, "rb") as stream:
+        chunk = make_reader(stream).get_summary().chunk_indexes[0]
+    middle = chunk.chunk_start_offset + chunk.chunk_length // 2
+    data[middle : middle + 64] = bytes(64)
+    damaged = tmp_path / "damaged.map.mcap"
+    damaged.write_bytes(bytes(data))
+    assert main(["query", str(damaged), *RANDOM, "--prompt", "tree", "-o", str(tmp_path / "q.mcap")]) == 1
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error")]
+    assert len(err) == 1 and err[0].startswith(f"error: {damaged}: ") and "corrupt" in err[0], err
+    assert not (tmp_path / "q.mcap").exists()
