@@ -150,6 +150,11 @@ def _warm_typestore() -> None:
 @log_argument
 @click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output MCAP file.")
 @click.option("--rrd", type=click.Path(path_type=Path), help="Also write a Rerun recording here.")
+@click.option(
+    "--foxglove-layout",
+    type=click.Path(path_type=Path),
+    help="Also write a Foxglove layout (.json) with panels for this run's topics here.",
+)
 @model_options
 @prompt_options
 @click.option(
@@ -162,6 +167,7 @@ def annotate(
     bag: tuple[Path, ...],
     out: Path,
     rrd: Path | None,
+    foxglove_layout: Path | None,
     positive: tuple[str, ...],
     negative: tuple[str, ...],
     classes_path: str | None,
@@ -175,6 +181,8 @@ def annotate(
     LOG...: a log, or all parts of one split recording (e.g. run_0.bag run_1.bag), read as one.
 
     Example: otas-logs annotate run.mcap -o run.otas.mcap --rrd run.rrd --prompt "gravel road" --negative sky
+
+    --foxglove-layout run.layout.json: import it in Foxglove (Layouts > Import) to see run.otas.mcap.
     """
     from otas_logs.jobs.annotate import AnnotateRequest  # noqa: PLC0415
     from otas_logs.jobs.annotate import annotate as run_annotate  # noqa: PLC0415
@@ -182,10 +190,11 @@ def annotate(
     from otas_logs.progress import frame_progress  # noqa: PLC0415
 
     log = log_input_from(bag)
-    check_outputs(log.parts, [out, rrd], overwrite=overwrite, config=[params["preset"], classes_path])
+    outputs = [out, rrd, foxglove_layout]
+    check_outputs(log.parts, outputs, overwrite=overwrite, config=[params["preset"], classes_path])
     setup = model_setup(params)
     prompts = setup.prompts(positive, negative, classes_path)
-    request = AnnotateRequest(log, out, rrd, not no_passthrough, overwrite, batch_size)
+    request = AnnotateRequest(log, out, rrd, not no_passthrough, overwrite, batch_size, foxglove_layout)
     options = reader_options_from(params)
     if prompts is None:
         click.echo("no prompts: writing /otas/tokens only (prompt later: `otas-logs prompt`)", err=True)

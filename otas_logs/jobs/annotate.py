@@ -27,6 +27,7 @@ from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
 from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, FrameAnnotation
 from otas_logs.sinks.atomic import atomic_output, checked_log_input
+from otas_logs.sinks.foxglove_layout import LayoutTopics, layout_text
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.inspect import inspect_log
@@ -47,6 +48,7 @@ class AnnotateRequest:
     passthrough: bool = True
     overwrite: bool = False
     batch_size: int | None = None  # None: the preset's runtime.batch_size
+    foxglove_layout: Path | None = None  # also write a Foxglove layout for the output here
 
 
 @dataclass
@@ -58,6 +60,7 @@ class AnnotateReport:
     model_seconds: float = 0.0
     counts: WriteCounts = field(default_factory=WriteCounts)
     read: ReadReport | None = None
+    foxglove_layout: Path | None = None
 
     def describe(self) -> str:
         fps = self.frames / self.seconds if self.seconds else 0.0
@@ -70,6 +73,8 @@ class AnnotateReport:
         ]
         if self.rrd is not None:
             lines.append(f"wrote {self.rrd}")
+        if self.foxglove_layout is not None:
+            lines.append(f"wrote {self.foxglove_layout} (Foxglove: Layouts > Import from file)")
         if self.read is not None:
             lines.append(f"frames read: {self.read.describe()}")
         return "\n".join(lines)
@@ -87,7 +92,8 @@ def annotate(
 ) -> AnnotateReport:
     """``on_labels(frame, labels)`` sees every labelled frame (``label --format mcap`` writes its
     dataset from it, so the models run once); ``progress`` is told of every frame written."""
-    log = checked_log_input(request.bag, [request.out, request.rrd], overwrite=request.overwrite)
+    outputs = [request.out, request.rrd, request.foxglove_layout]
+    log = checked_log_input(request.bag, outputs, overwrite=request.overwrite)
     summary = inspect_log(log)
     _check_topic_collisions(summary)
     reader = FrameReader(log, reader_options, summary=summary)
@@ -103,12 +109,20 @@ def annotate(
     camera_topics = {reader.topics.rgb, reader.topics.camera_info}
     keep = (lambda _t: True) if request.passthrough else camera_topics.__contains__
     total = frames_to_expect(summary, reader.topics.rgb, reader_options)
-    report = AnnotateReport(out=request.out, rrd=request.rrd, read=reader.report)
+    report = AnnotateReport(
+        out=request.out, rrd=request.rrd, read=reader.report, foxglove_layout=request.foxglove_layout
+    )
+    camera_frames: list[str] = []  # the first frame's camera frame: the layout's 3D panel follows it
     batch_size = request.batch_size or preset.runtime.batch_size
     start = time.perf_counter()
     with contextlib.ExitStack() as stack:
         tmp_mcap = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
         stream = stack.enter_context(open(tmp_mcap, "wb"))
+        tmp_layout = None
+        if request.foxglove_layout is not None:
+            tmp_layout = stack.enter_context(
+                atomic_output(request.foxglove_layout, overwrite=request.overwrite)
+            )
         recording = None
         if request.rrd is not None:
             tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
@@ -146,6 +160,7 @@ def annotate(
                 if on_labels is not None and seg is not None:
                     on_labels(frame, seg.labels)
             report.frames += len(batch)
+            camera_frames[:] = camera_frames or [batch[0].frame_id]
         report.model_seconds = sum(pipeline.times.seconds.values())
         report.counts = writer.close()
         if request.passthrough:
@@ -154,6 +169,15 @@ def annotate(
         mcap.finish()
         if recording is not None:
             recording.close()
+        if tmp_layout is not None:
+            layout = LayoutTopics(
+                AnnotationTopics.for_prompts(prompts),
+                rgb=reader.topics.rgb,
+                depth=reader.topics.depth if request.passthrough else None,  # else not copied
+                camera_info=reader.topics.camera_info,
+                camera_frame=camera_frames[0] if camera_frames else None,
+            )
+            tmp_layout.write_text(layout_text(layout), encoding="utf-8")
     report.seconds = time.perf_counter() - start
     return report
 
