@@ -37,9 +37,13 @@ _DEFAULT_PRESETS = {"orfd": "orfd", "rellis": "rellis", "log": "small"}
     "--3d", "three_d", is_flag=True, help="--format log: map the log and score its voxels (OTAS Spatial)."
 )
 @window_option
-@click.option("--report", type=click.Path(path_type=Path), help="Write the markdown table here.")
+@click.option(
+    "--report",
+    type=click.Path(path_type=Path),
+    help="Write the markdown table here, and the threshold sweep beside it (NAME.sweep.csv, .png).",
+)
 @click.option("--json", "json_path", type=click.Path(path_type=Path), help="Write the results as JSON here.")
-@click.option("--overwrite", is_flag=True, help="Replace the --report and --json files if they exist.")
+@click.option("--overwrite", is_flag=True, help="Replace the --report, --json and sweep files if they exist.")
 def eval_command(
     dataset: Path,
     fmt: str,
@@ -62,6 +66,7 @@ def eval_command(
     """
     from otas_logs.eval import datasets  # noqa: PLC0415
     from otas_logs.eval.report import markdown_report  # noqa: PLC0415
+    from otas_logs.eval.sweep import sweep_paths, write_sweep  # noqa: PLC0415
     from otas_logs.jobs.evaluate import evaluate, evaluate_map  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
@@ -73,7 +78,10 @@ def eval_command(
         raise UsageError("--3d needs --format log (a log with depth, poses and a ground-truth topic)")
     default = "spatial" if three_d else _DEFAULT_PRESETS[fmt]
     names = [n.strip() for n in compare.split(",") if n.strip()] if compare else [params["preset"] or default]
-    outputs = [report, json_path]
+    # the sweep's files go beside the report, or beside the JSON without one; 3D has no sweep
+    base = report or json_path
+    sweep_files = None if base is None or three_d else sweep_paths(base)
+    outputs = [report, json_path, *(sweep_files or ())]
     check_outputs([dataset], outputs, overwrite=overwrite, config=[*names, classes_path], what="dataset")
     runs = []
     for name in names:
@@ -109,14 +117,20 @@ def eval_command(
             config=setup.preset.name,
             dataset=dataset.name,
             max_frames=max_frames,
+            sweep=sweep_files is not None,
         )
         if run.frames == 0:
             raise UsageError(f"{dataset}: no frame with ground truth was read")
         runs.append(run)
-    text = markdown_report(runs)
+    names_of_files = [p.name for p in sweep_files] if sweep_files else []
+    text = markdown_report(runs, sweep_files=names_of_files)
     click.echo(text)
     _write_text(report, text, overwrite=overwrite)
     _write_text(json_path, json.dumps([r.to_json_dict() for r in runs], indent=2), overwrite=overwrite)
+    if sweep_files is not None:
+        swept = [(r.config, r.sweep) for r in runs if r.sweep is not None]
+        write_sweep(swept, *sweep_files, overwrite=overwrite)
+        click.echo(f"wrote {sweep_files[0]} and {sweep_files[1]}", err=True)
 
 
 def _write_text(path: Path | None, content: str, *, overwrite: bool) -> None:

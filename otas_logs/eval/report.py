@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from otas_logs.eval.metrics import ClassMetrics
+
+if TYPE_CHECKING:
+    from otas_logs.eval.sweep import SweepResult
 
 __all__ = ["EvalRun", "markdown_report"]
 
@@ -21,6 +26,7 @@ class EvalRun:
     model_seconds: float
     metrics: tuple[ClassMetrics, ...]
     random_weights: bool
+    sweep: SweepResult | None = None  # the threshold sweep, when asked for
 
     @property
     def frames_per_s(self) -> float:
@@ -36,15 +42,52 @@ class EvalRun:
             "frames_per_s": self.frames_per_s,
             "random_weights": self.random_weights,
             "classes": [m.to_json_dict() for m in self.metrics],
+            **({} if self.sweep is None else {"best_thresholds": self.best_thresholds()}),
         }
+
+    def best_thresholds(self) -> dict[str, float | None]:
+        """Per class, the sweep's threshold with the best IoU (None: IoU never defined)."""
+        if self.sweep is None:
+            return {}
+        best = {name: self.sweep.best(name) for name in self.sweep.counts}
+        return {name: None if i is None else self.sweep.thresholds[i] for name, i in best.items()}
 
 
 def _pct(value: float) -> str:
     return "-" if math.isnan(value) else f"{100 * value:.2f}"
 
 
-def markdown_report(runs: list[EvalRun]) -> str:
-    """Per class: pooled IoU / F / precision / recall, the per-frame mean IoU, fps; then the counts."""
+def _sweep_lines(runs: Sequence[EvalRun], files: Sequence[str]) -> list[str]:
+    lines = [
+        "",
+        "## Threshold sweep",
+        "",
+        "| config | class | preset threshold | IoU there | best-IoU threshold | best IoU |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        if r.sweep is None:
+            continue
+        for name in r.sweep.counts:
+            metrics, best, own = r.sweep.metrics(name), r.sweep.best(name), r.sweep.preset_index(name)
+            cells = [
+                "-" if own is None else f"{r.sweep.thresholds[own]:g}",
+                "-" if own is None else _pct(metrics[own]["iou"]),
+                "-" if best is None else f"{r.sweep.thresholds[best]:g}",
+                "-" if best is None else _pct(metrics[best]["iou"]),
+            ]
+            lines.append(f"| {r.config} | {name} | {' | '.join(cells)} |")
+    lines += ["", "One threshold for every class, on the normalised similarity maps of the same run."]
+    if any(r.sweep is not None and r.sweep.refined for r in runs):
+        lines.append("The sweep's masks are not refined (SAM 2.1 runs once, at the preset threshold).")
+    if files:
+        lines.append(f"Every threshold: {', '.join(files)}.")
+    return lines
+
+
+def markdown_report(runs: list[EvalRun], *, sweep_files: Sequence[str] = ()) -> str:
+    """Per class: pooled IoU / F / precision / recall, the per-frame mean IoU, fps; then the counts,
+    and the threshold sweep's best thresholds when the runs have one (``sweep_files``: its files)."""
     lines = [f"# otas-logs eval: {runs[0].dataset} ({runs[0].protocol})", ""]
     if any(r.random_weights for r in runs):
         lines += ["**RANDOM WEIGHTS: these numbers check the harness; they are not results.**", ""]
@@ -70,4 +113,6 @@ def markdown_report(runs: list[EvalRun]) -> str:
         lines += [
             f"| {r.config} | {m.name} | {m.tp} | {m.fp} | {m.fn} | {m.frames_present} |" for m in r.metrics
         ]
+    if any(r.sweep is not None for r in runs):
+        lines += _sweep_lines(runs, sweep_files)
     return "\n".join(lines) + "\n"

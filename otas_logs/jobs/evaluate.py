@@ -16,6 +16,7 @@ from otas_logs.errors import InputLogError
 from otas_logs.eval.datasets import EvalProtocol
 from otas_logs.eval.metrics import SegmentationScores
 from otas_logs.eval.report import EvalRun
+from otas_logs.eval.sweep import ThresholdSweep
 from otas_logs.frames.reader import FrameReader, same_size_batches
 from otas_logs.models.build import EncoderSet
 from otas_logs.stages.pipeline import Otas2D
@@ -33,10 +34,19 @@ def evaluate(
     dataset: str,
     max_frames: int | None = None,
     on_frame: Callable[[], None] | None = None,
+    sweep: bool = False,
 ) -> EvalRun:
-    """Score every sample of ``protocol`` (up to ``max_frames``) with ``preset``."""
-    pipeline = Otas2D(preset, encoders, protocol.prompts)
+    """Score every sample of ``protocol`` (up to ``max_frames``) with ``preset``; ``sweep``: also
+    score the masks of every threshold of :data:`SWEEP_THRESHOLDS` from the same similarity maps."""
+    prompts = protocol.prompts
+    bilinear = prompts.upsampling != "nearest"  # its sweep thresholds the image-sized maps
+    pipeline = Otas2D(preset, encoders, prompts, full_similarity=sweep and bilinear)
     scores = SegmentationScores(protocol.class_names)
+    sweeper = (
+        ThresholdSweep(prompts, protocol.class_names, protocol.reported, protocol.predicted_classes)
+        if sweep
+        else None
+    )
     model_seconds = 0.0
     for batch in same_size_batches(itertools.islice(protocol.samples, max_frames), preset.runtime.batch_size):
         start = time.perf_counter()
@@ -44,6 +54,8 @@ def evaluate(
         model_seconds += time.perf_counter() - start
         for sample, seg in zip(batch, result.segmentations or [], strict=True):
             scores.add(protocol.predicted_classes(np.asarray(seg.labels)), sample.truth)
+            if sweeper is not None:
+                sweeper.add(seg, sample.truth)
             if on_frame is not None:
                 on_frame()
     return EvalRun(
@@ -54,6 +66,7 @@ def evaluate(
         model_seconds,
         tuple(scores.result(protocol.reported)),
         encoders.weights.is_random,
+        None if sweeper is None else sweeper.result(),
     )
 
 

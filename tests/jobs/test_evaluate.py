@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from otas_logs.cli import main
 from tests.jobs._mcap import decoded, header_ns
@@ -89,7 +90,8 @@ def test_the_cli_writes_the_report_and_json(sample_bag, tmp_path, capsys):
     assert report.read_bytes() == before
     assert main([*args[:-5], "1", *args[-4:], "--overwrite"]) == 0
     assert json.loads(as_json.read_text())[0]["frames"] == 1
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["classes.toml", "r.json", "r.md"]
+    names = ["classes.toml", "r.json", "r.md", "r.sweep.csv", "r.sweep.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == names
 
 
 def test_without_classes_every_class_of_the_log_is_scored(sample_bag, sample_ros1_bag, tmp_path, capsys):
@@ -199,3 +201,82 @@ def test_the_paper_protocols_default_to_their_presets(tmp_path):
     assert run["config"] == "rellis" and run["frames"] == 1
     dirt = next(m for m in run["classes"] if m["name"] == "dirt")
     assert dirt["tp"] + dirt["fn"] == 1024 * 1024  # every pixel is dirt, scored at 1024 x 1024
+
+
+def test_the_sweep_reuses_the_similarity_and_scores_the_report_at_the_preset_threshold(sample_bag, cpu):
+    from otas_logs.config import load_preset
+    from otas_logs.eval.datasets import log_protocol
+    from otas_logs.eval.sweep import SWEEP_THRESHOLDS
+    from otas_logs.jobs.evaluate import evaluate
+    from tests._bagdata import read_bag
+    from tests.stages._oracle import oracle_encoders
+
+    encoders = oracle_encoders(read_bag(sample_bag), cpu)
+    preset = load_preset("small", refine=False)
+    protocol = log_protocol(sample_bag, _prompts(), "/ground_truth/semantic")
+    run = evaluate(protocol, preset, encoders, config="small", dataset="sample", max_frames=4, sweep=True)
+    sweep = run.sweep
+    assert (
+        sweep is not None and sweep.thresholds == SWEEP_THRESHOLDS and set(sweep.counts) == {"road", "tree"}
+    )
+    for m in run.metrics:
+        at = sweep.preset_index(m.name)
+        assert sweep.thresholds[at] == 0.5 and sweep.counts[m.name][at] == (m.tp, m.fp, m.fn)
+        ious = [r["iou"] for r in sweep.metrics(m.name)]
+        assert sweep.best(m.name) == int(np.nanargmax(ious))
+        assert run.best_thresholds()[m.name] == sweep.thresholds[sweep.best(m.name)]
+    road = sweep.counts["road"]
+    assert road[0][1] >= road[-1][1] and road[-1][0] == 0  # threshold 1: nothing passes (strictly above)
+
+
+def _sweep_args(sample_bag, classes, *outputs):
+    base = ["eval", str(sample_bag), "--format", "log", "--classes", str(classes), "--weights", "random"]
+    return [*base, "--device", "cpu", "--no-refine", "--max-frames", "2", *outputs]
+
+
+def test_the_cli_writes_the_sweep_beside_the_report(sample_bag, tmp_path, capsys):
+    import csv
+
+    import cv2
+
+    from otas_logs.eval.sweep import CSV_COLUMNS, SWEEP_THRESHOLDS
+
+    classes = tmp_path / "classes.toml"
+    classes.write_text(
+        '[[class]]\nname = "road"\nprompts = ["road"]\nthreshold = 0.55\n'
+        '[[class]]\nname = "tree"\nprompts = ["tree"]\nthreshold = 0.55\n'
+    )
+    report, as_json = tmp_path / "drive.eval.md", tmp_path / "drive.eval.json"
+    args = _sweep_args(sample_bag, classes, "--report", str(report), "--json", str(as_json))
+    assert main(args) == 0
+    table = tmp_path / "drive.eval.sweep.csv"
+    with open(table, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert tuple(rows[0]) == CSV_COLUMNS
+    thresholds = sorted({*SWEEP_THRESHOLDS, 0.55})
+    assert [(r["class"], float(r["threshold"])) for r in rows] == [
+        (c, t) for c in ("road", "tree") for t in thresholds
+    ]
+    (run,) = json.loads(as_json.read_text())
+    for m in run["classes"]:
+        mine = [r for r in rows if r["class"] == m["name"]]
+        (own,) = [r for r in mine if r["preset_threshold"] == "1"]
+        assert float(own["threshold"]) == 0.55
+        assert (int(own["tp"]), int(own["fp"]), int(own["fn"])) == (m["tp"], m["fp"], m["fn"])
+        if own["iou"]:
+            assert float(own["iou"]) == pytest.approx(m["pooled"]["iou"], abs=1e-6)
+        ious = [float(r["iou"]) if r["iou"] else np.nan for r in mine]
+        (best,) = [i for i, r in enumerate(mine) if r["best_iou"] == "1"]
+        assert best == int(np.nanargmax(ious))
+        assert run["best_thresholds"][m["name"]] == float(mine[best]["threshold"])
+    assert "## Threshold sweep" in report.read_text() and "drive.eval.sweep.png" in report.read_text()
+    image = cv2.imread(str(tmp_path / "drive.eval.sweep.png"))
+    assert image is not None and image.shape[0] >= 300 and image.shape[1] >= 2 * 400
+    capsys.readouterr()
+    before = table.read_bytes()
+    assert main(_sweep_args(sample_bag, classes, "--json", str(tmp_path / "drive.eval.x"))) == 2
+    assert capsys.readouterr().err == f"error: {table}: output exists (use --overwrite to replace it)\n"
+    assert table.read_bytes() == before
+    assert main(_sweep_args(sample_bag, classes, "--json", str(tmp_path / "only.json"))) == 0
+    assert (tmp_path / "only.sweep.csv").is_file() and (tmp_path / "only.sweep.png").is_file()
+    assert not list(tmp_path.glob(".*partial*"))
