@@ -8,6 +8,7 @@ classes and writes, under the task's own staging folder only:
   ``<stamp_ns>-1``, ``-2``, ... so that every frame has its own files;
 - ``coco/<stem>.json`` (RLE masks per class and image) when ``coco`` is asked for;
 - ``annotated/<stem>.mcap`` (the ``annotate`` output) when ``mcap`` is asked for;
+- ``contact_sheets/<stem>.png``: up to 16 frames spread over the log with their masks and a legend;
 - ``manifest.jsonl``: one line per labelled frame.
 The caller moves a finished staging folder into the dataset, so a crash leaves no half log behind.
 """
@@ -242,11 +243,28 @@ class _DatasetWriter:
 
     def finish(self) -> None:
         staging = self.task.staging
+        self._contact_sheet()
         if self.coco is not None:
             (staging / "coco").mkdir()
             (staging / "coco" / f"{self.task.stem}.json").write_text(json.dumps(self.coco.to_json()))
         with open(staging / "manifest.jsonl", "w", encoding="utf-8") as out:
             out.writelines(json.dumps(r, sort_keys=True) + "\n" for r in self.rows)
+
+    def _contact_sheet(self) -> None:
+        """From the frames already written (no frame is kept in memory for it)."""
+        import cv2  # noqa: PLC0415
+
+        from otas_logs.sinks.contact_sheet import contact_sheet, sample_indices  # noqa: PLC0415
+
+        rows = [self.rows[i] for i in sample_indices(len(self.rows))]
+        staging = self.task.staging
+        rgbs = [cv2.cvtColor(cv2.imread(str(staging / r["image"])), cv2.COLOR_BGR2RGB) for r in rows]
+        labels = [cv2.imread(str(staging / r["mask"]), cv2.IMREAD_UNCHANGED) for r in rows]
+        sheet = contact_sheet(rgbs, labels, self.task.prompts)
+        path = staging / "contact_sheets" / f"{self.task.stem}.png"
+        path.parent.mkdir()
+        if not cv2.imwrite(str(path), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
+            raise OSError(f"{path}: cannot write the contact sheet (disk full?)")
 
 
 def _annotated_mcap(

@@ -330,3 +330,55 @@ def test_in_process_labelling_tells_the_callers_progress_of_each_frame(logs, tmp
     assert calls == ["label fine", "frame", "frame", "frame", "frame"]  # 12 frames, stride 3
     assert len((tmp_path / "ds" / "manifest.jsonl").read_text().splitlines()) == 4
     assert capsys.readouterr().err == ""
+
+
+def test_each_log_has_a_contact_sheet_of_its_frames_and_masks(dataset):
+    from otas_logs.sinks.contact_sheet import LEGEND_HEIGHT, cell_size, grid_shape, sample_indices
+    from otas_logs.sinks.overlay import overlay_labels
+
+    job = json.loads((dataset / "job.json").read_text())
+    rows = [json.loads(line) for line in (dataset / "manifest.jsonl").read_text().splitlines()]
+    colors = [tuple(c["color"]) for c in json.loads((dataset / "classes.json").read_text())["classes"]]
+    assert sorted(p.name for p in (dataset / "contact_sheets").iterdir()) == [
+        f"{s}.png" for s in sorted(job["logs"])
+    ]
+    for stem, entry in job["logs"].items():
+        assert f"contact_sheets/{stem}.png" in entry["outputs"]
+        sheet = cv2.cvtColor(cv2.imread(str(dataset / "contact_sheets" / f"{stem}.png")), cv2.COLOR_BGR2RGB)
+        mine = [r for r in rows if r["log"] == stem]
+        shown = [mine[i] for i in sample_indices(len(mine))]
+        first = cv2.imread(str(dataset / shown[0]["image"]))
+        (width, height), (grid_rows, cols) = cell_size(first), grid_shape(len(shown))
+        assert sheet.shape == (grid_rows * height + LEGEND_HEIGHT, cols * width, 3)
+        image = cv2.cvtColor(cv2.imread(str(dataset / shown[-1]["image"])), cv2.COLOR_BGR2RGB)
+        mask = cv2.imread(str(dataset / shown[-1]["mask"]), cv2.IMREAD_UNCHANGED)
+        small = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
+        small_mask = cv2.resize(mask, (width, height), interpolation=cv2.INTER_NEAREST)
+        r, c = divmod(len(shown) - 1, cols)
+        cell = sheet[r * height : (r + 1) * height, c * width : (c + 1) * width].astype(int)
+        np.testing.assert_array_equal(cell, overlay_labels(small, small_mask, colors))
+        for label, color in enumerate(colors, start=1):
+            where = small_mask == label
+            if where.any():  # the class colour is blended in half, exactly where its label is
+                blend = (small[where].astype(int) + np.asarray(color)) / 2
+                assert np.abs(cell[where] - blend).max() <= 1
+        np.testing.assert_array_equal(cell[small_mask == 0], small[small_mask == 0])
+        legend = sheet[grid_rows * height :].reshape(-1, 3)
+        assert all((legend == np.asarray(color)).all(1).any() for color in colors)  # the swatches
+
+
+def test_overwrite_and_reruns_keep_one_contact_sheet_per_log(sample_bag, tmp_path):
+    folder = tmp_path / "logs"
+    folder.mkdir()
+    (folder / "one.mcap").write_bytes(sample_bag.read_bytes())
+    classes = tmp_path / "classes.toml"
+    classes.write_text(CLASSES)
+    out = tmp_path / "ds"
+    args = ("--stride", "6")
+    assert _label(folder, classes, out, *args) == 0
+    first = (out / "contact_sheets" / "one.png").read_bytes()
+    assert _label(folder, classes, out, *args) == 0  # done: nothing redone
+    assert _label(folder, classes, out, *args, "--overwrite") == 0
+    assert [p.name for p in (out / "contact_sheets").iterdir()] == ["one.png"]
+    assert (out / "contact_sheets" / "one.png").read_bytes() == first
+    assert not (out / ".staging").exists()
