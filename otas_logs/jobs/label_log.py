@@ -258,13 +258,22 @@ class _DatasetWriter:
 
         rows = [self.rows[i] for i in sample_indices(len(self.rows))]
         staging = self.task.staging
-        rgbs = [cv2.cvtColor(cv2.imread(str(staging / r["image"])), cv2.COLOR_BGR2RGB) for r in rows]
-        labels = [cv2.imread(str(staging / r["mask"]), cv2.IMREAD_UNCHANGED) for r in rows]
+        rgbs = [cv2.cvtColor(_read(staging / r["image"], cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB) for r in rows]
+        labels = [_read(staging / r["mask"], cv2.IMREAD_UNCHANGED) for r in rows]
         sheet = contact_sheet(rgbs, labels, self.task.prompts)
         path = staging / "contact_sheets" / f"{self.task.stem}.png"
         path.parent.mkdir()
         if not cv2.imwrite(str(path), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
             raise OSError(f"{path}: cannot write the contact sheet (disk full?)")
+
+
+def _read(path: Path, flags: int) -> np.ndarray:
+    import cv2  # noqa: PLC0415
+
+    image = cv2.imread(str(path), flags)
+    if image is None:
+        raise OSError(f"{path}: cannot read back the frame just written")
+    return np.asarray(image)
 
 
 def _annotated_mcap(
