@@ -14,6 +14,7 @@ __all__ = [
     "InputNotFoundError",
     "JobFailedError",
     "ModelLoadError",
+    "NotAnnotatedError",
     "OtasError",
     "OutputError",
     "OutputExistsError",
@@ -53,6 +54,10 @@ class InputNotFoundError(UsageError):
 
 class InputLogError(OtasError):
     """A log file or folder cannot be read: empty, corrupt or of an unknown format."""
+
+
+class NotAnnotatedError(InputLogError):
+    """An MCAP without the ``/otas/tokens`` an ``otas-logs annotate`` run writes (tune, prompt)."""
 
 
 class SchemaError(OtasError):

@@ -33,6 +33,7 @@ from otas_logs.cli.options import (
     reader_options,
     reader_options_from,
 )
+from otas_logs.cli.tune import tune
 from otas_logs.errors import OtasError, UsageError
 from otas_logs.terminal import printable
 
@@ -217,7 +218,7 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
         click.echo(f"{kind:>6} reader / baseline time: {reader.seconds / baseline.seconds:.2f}x")
 
 
-for _command in (features, weights, annotate, prompt, map_command, query, label, eval_command):
+for _command in (features, weights, annotate, prompt, map_command, query, label, eval_command, tune):
     cli.add_command(_command)
 bench.add_command(bench_prompt, "prompt")
 bench.add_command(bench_map, "map")

@@ -1,0 +1,88 @@
+"""``otas-logs tune``: the local prompt-tuning page over an annotated log (otas_logs.tune)."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import click
+
+from otas_logs.cli.options import check_outputs, model_options, model_setup
+from otas_logs.errors import UsageError
+
+if TYPE_CHECKING:
+    from otas_logs.models.protocols import MaskRefiner
+    from otas_logs.models.setup import ModelSetup
+
+__all__ = ["tune"]
+
+
+@click.command()
+@click.argument("annotated", type=click.Path(path_type=Path))
+@click.option(
+    "-o",
+    "--out",
+    type=click.Path(path_type=Path),
+    help="The --classes TOML file the page saves (default: ANNOTATED's name with .classes.toml).",
+)
+@click.option(
+    "--frames", type=click.IntRange(1, 1000), default=32, show_default=True, help="Frames in the sample."
+)
+@click.option(
+    "--port", type=click.IntRange(0, 65535), default=0, help="Port on 127.0.0.1 (default: a free one)."
+)
+@model_options
+@click.option("--overwrite", is_flag=True, help="Let the page replace OUT if it exists.")
+def tune(
+    annotated: Path, out: Path | None, frames: int, port: int, overwrite: bool, **params: object
+) -> None:
+    """Choose prompts on a local web page: masks over a sample of an annotated log update as you type.
+
+    Serves on 127.0.0.1 until Ctrl-C; the page saves a --classes file for annotate, prompt and label.
+
+    Example: otas-logs tune run.otas.mcap --frames 32 -o run.classes.toml
+    """
+    from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
+    from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
+    from otas_logs.tune.server import TuneServer, create_app  # noqa: PLC0415
+    from otas_logs.tune.session import TuneSession, load_sample, require_tokens  # noqa: PLC0415
+
+    if not annotated.exists():
+        raise UsageError(f"{annotated}: log not found")
+    out = out or annotated.with_name(annotated.name.removesuffix(".mcap") + ".classes.toml")
+    check_outputs([annotated], [out], overwrite=overwrite, config=[params["preset"]])
+    require_tokens(annotated)
+    provenance = read_provenance(annotated)
+    setup = model_setup(params, made_with=(annotated, provenance))  # the annotating preset and weights
+    text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
+    sample = load_sample(annotated, text, frames)
+    # built on the page's first refinement request: start-up stays fast
+    refiner = functools.partial(_refiner, setup) if setup.preset.refine.refiner != "none" else None
+    why = "--no-refine was given" if params["no_refine"] else _no_refiner_reason()
+    session = TuneSession(
+        sample, setup.preset, text, refiner=refiner, refine_unavailable=why, source=annotated
+    )
+    server = TuneServer(create_app(session, out=out, overwrite=overwrite), port)
+    click.echo(f"{len(sample)} frames of {annotated.name} loaded; saving to {out}")
+    click.echo(f"open {server.url}   (Ctrl-C to stop)")
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:  # the way to stop a server: not an error
+        click.echo("stopped", err=True)
+
+
+def _refiner(setup: ModelSetup) -> MaskRefiner:
+    from otas_logs.models.build import build_refiner  # noqa: PLC0415
+
+    built = build_refiner(setup.preset, setup.weights, setup.runtime)
+    if built is None:  # the preset named one when the page was made
+        raise UsageError("the preset names no refiner")
+    return built
+
+
+def _no_refiner_reason() -> str:
+    return (
+        "the log was annotated without a SAM 2.1 refiner; to refine here, name one: "
+        "--set refine.refiner=sam2.1_hiera_t"
+    )

@@ -1,0 +1,402 @@
+"""The state behind ``otas-logs tune``: a sample of an annotated log's frames held in memory, scored
+against the classes the page sends, and saved as a ``--classes`` file.
+
+Pure Python (no Flask): the page's server calls :meth:`TuneSession.masks` on every edit, so the
+sample's tokens are stacked once per frame size and the text encoder's vectors are cached per
+prompt string; a keystroke costs one text pass for the new string at most, then the same scoring
+as ``annotate`` and ``prompt`` (:func:`otas_logs.stages.pipeline.score_alignment`).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from otas_logs.config.classes import ClassesFile
+from otas_logs.config.preset import ClassSpec, Preset, validate_classes
+from otas_logs.errors import NotAnnotatedError, PipelineConfigError, UsageError
+from otas_logs.sinks.annotations import TOKENS_TOPIC
+
+if TYPE_CHECKING:
+    import torch
+
+    from otas_logs.jobs.annotated_input import TokenFrame
+    from otas_logs.models.protocols import MaskRefiner, TextEncoder
+    from otas_logs.stages.prompting import PromptSet
+
+__all__ = [
+    "DEFAULT_FRAMES",
+    "MaskResult",
+    "TuneSession",
+    "TuneState",
+    "classes_toml",
+    "composite_png",
+    "frame_jpeg",
+    "load_sample",
+    "require_tokens",
+    "save_classes",
+    "spread_indices",
+    "state_from_json",
+]
+
+DEFAULT_FRAMES = 32
+_DISPLAY_WIDTH = 640  # masks sent wider than this are downsampled: the page shows thumbnails
+_TEXT_CACHE = 4096  # prompt strings kept; a session types far fewer
+
+
+@dataclass(frozen=True)
+class TuneState:
+    """What the page edits: shared negatives and named classes (the keys of a ``--classes`` file)."""
+
+    negatives: tuple[str, ...]
+    classes: tuple[ClassSpec, ...]
+
+
+@dataclass(frozen=True)
+class MaskResult:
+    labels: tuple[np.ndarray, ...]  # per sample frame (H, W) uint8: 0 background, i + 1 class i
+    colors: tuple[tuple[int, int, int], ...]  # per class, as scored
+    coverage: dict[str, float]  # class name -> fraction of the sample's pixels
+    compute_ms: float
+    refined: int | None = None  # the sample index refined by SAM 2.1, if any
+
+
+def spread_indices(total: int, count: int) -> list[int]:
+    """``count`` indices spread evenly over ``range(total)``, first and last included."""
+    if total <= count:
+        return list(range(total))
+    return sorted({round(i * (total - 1) / (count - 1)) for i in range(count)} if count > 1 else {0})
+
+
+def load_sample(path: Path, text: TextEncoder, frames: int = DEFAULT_FRAMES) -> list[TokenFrame]:
+    """Up to ``frames`` token frames (with their colour images) spread over an annotated MCAP."""
+    from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed  # noqa: PLC0415
+    from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
+
+    if frames < 1:
+        raise UsageError(f"--frames {frames}: at least 1")
+    source = AnnotatedInput(path, lambda _topic: False)  # nothing is copied: the feed stays empty
+    if source.channel_id(TOKENS_TOPIC) is None:
+        raise NotAnnotatedError(
+            f"{path}: no {TOKENS_TOPIC} topic (annotate the log first: otas-logs annotate)"
+        )
+    rgb_topic = read_provenance(path).get("reader_topics", {}).get("rgb")
+    total = _message_count(path, TOKENS_TOPIC)
+    wanted = set(spread_indices(total, frames)) if total is not None else None
+    kept: list[TokenFrame] = []
+    expected = (text.model_id, text.embed_dim)
+    for i, frame in enumerate(_token_frames(source, CopyFeed(), rgb_topic, expected)):
+        if wanted is None or i in wanted:
+            kept.append(frame)
+    if not kept:
+        raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} messages (annotate the log first)")
+    if wanted is None:  # no statistics record: every frame was read, keep a spread of them
+        kept = [kept[i] for i in spread_indices(len(kept), frames)]
+    return kept
+
+
+def require_tokens(path: Path) -> None:
+    """Refuse a file that is no MCAP, or one without ``/otas/tokens``, before any model loads."""
+    from otas_logs.sources.mcap_chunks import require_summary  # noqa: PLC0415
+
+    if not any(ch.topic == TOKENS_TOPIC for ch in require_summary(path).channels.values()):
+        raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} topic (annotate the log first: otas-logs annotate)")
+
+
+def _token_frames(source: Any, feed: Any, rgb_topic: str | None, expected: tuple[str, int]) -> Any:
+    for batch in source.token_batches(feed, rgb_topic, 1, expected):
+        yield from batch
+
+
+def _message_count(path: Path, topic: str) -> int | None:
+    """Messages on ``topic`` from the summary's statistics record; None when the file has none."""
+    from mcap.reader import make_reader  # noqa: PLC0415
+
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    if summary is None or summary.statistics is None:
+        return None
+    ids = [cid for cid, ch in summary.channels.items() if ch.topic == topic]
+    counts = summary.statistics.channel_message_counts
+    return sum(counts.get(cid, 0) for cid in ids) if ids else None
+
+
+def state_from_json(data: object) -> TuneState:
+    """The page's JSON (``{"negatives": [...], "classes": [{name, prompts, negatives, threshold,
+    color}]}``) as a state; classes without a prompt yet (being typed) are left out."""
+    if not isinstance(data, dict):
+        raise PipelineConfigError("expected a JSON object with negatives and classes")
+    negatives = _strings(data.get("negatives", []), "negatives")
+    entries = data.get("classes", [])
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        raise PipelineConfigError("classes must be a list of objects")
+    classes = []
+    for i, entry in enumerate(entries):
+        prompts = _strings(entry.get("prompts", []), f"class[{i}].prompts")
+        if not prompts:
+            continue
+        threshold = entry.get("threshold")
+        if threshold is not None and (isinstance(threshold, bool) or not isinstance(threshold, int | float)):
+            raise PipelineConfigError(f"class[{i}].threshold must be a number, got {threshold!r}")
+        color = entry.get("color")
+        if color is not None and (
+            not isinstance(color, list) or len(color) != 3 or not all(isinstance(c, int) for c in color)
+        ):
+            raise PipelineConfigError(f"class[{i}].color must be three integers 0..255, got {color!r}")
+        name = str(entry.get("name") or "").strip() or prompts[0]
+        classes.append(
+            ClassSpec(
+                name=name,
+                prompts=prompts,
+                negatives=_strings(entry.get("negatives", []), f"class[{i}].negatives"),
+                threshold=None if threshold is None else float(threshold),
+                color=None if color is None else tuple(color),
+            )
+        )
+    if classes:  # the rules a --classes file is held to, so that what is saved loads
+        validate_classes(tuple(classes), lambda _key: "the page's classes", "class")
+    return TuneState(negatives, tuple(classes))
+
+
+def _strings(value: object, key: str) -> tuple[str, ...]:
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise PipelineConfigError(f"{key} must be a list of strings, got {value!r}")
+    return tuple(dict.fromkeys(v.strip() for v in value if v.strip()))  # in order, no repeats
+
+
+def classes_toml(state: TuneState, preset: Preset) -> str:
+    """``state`` as a ``--classes`` file (docs/annotate.md "Classes"); thresholds written out, so the
+    file means the same under another preset."""
+    from otas_logs.stages.prompting import PALETTE  # noqa: PLC0415
+
+    if not state.classes:
+        raise UsageError("nothing to save: add a class with at least one prompt")
+    lines = ["# written by otas-logs tune", f"negatives = {_toml_list(state.negatives)}", ""]
+    for i, c in enumerate(state.classes):
+        threshold = preset.prompts.mode_threshold if c.threshold is None else c.threshold
+        color = c.color if c.color is not None else PALETTE[i % len(PALETTE)]
+        lines += [
+            "[[class]]",
+            f"name = {_toml_string(c.name)}",
+            f"prompts = {_toml_list(c.prompts)}",
+            f"negatives = {_toml_list(c.negatives)}",
+            f"threshold = {float(threshold)!r}",
+            f"color = [{', '.join(str(int(v)) for v in color)}]",
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def _toml_string(text: str) -> str:
+    # JSON's escapes are TOML basic-string escapes; DEL is the one character TOML wants escaped too
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
+def _toml_list(items: Sequence[str]) -> str:
+    return "[" + ", ".join(_toml_string(t) for t in items) + "]"
+
+
+class _CachedText:
+    """A text encoder that encodes each prompt string once: typing repeats most of them."""
+
+    def __init__(self, text: TextEncoder) -> None:
+        self._text = text
+        self.model_id, self.embed_dim = text.model_id, text.embed_dim
+        self._vectors: dict[str, torch.Tensor] = {}
+
+    def encode_text(self, prompts: Sequence[str]) -> torch.Tensor:
+        import torch  # noqa: PLC0415
+
+        new = [p for p in dict.fromkeys(prompts) if p not in self._vectors]
+        if new:
+            if len(self._vectors) + len(new) > _TEXT_CACHE:
+                self._vectors.clear()
+            for p, v in zip(new, self._text.encode_text(new), strict=True):
+                self._vectors[p] = v.detach().float().cpu()
+        if not prompts:
+            return torch.zeros(0, self.embed_dim)
+        return torch.stack([self._vectors[p] for p in prompts])
+
+
+@dataclass(frozen=True)
+class _Group:
+    """Sample frames of one image size and grid, stacked once for batched scoring."""
+
+    members: tuple[int, ...]
+    size: tuple[int, int]  # (height, width)
+    labels: torch.Tensor  # (B, d, d) int64
+    pooled: torch.Tensor  # (B, k, E) float32
+
+
+class TuneSession:
+    """A sample of token frames and how they score against the page's classes.
+
+    ``refiner`` builds the SAM 2.1 refiner on first use (None: the preset names none, and
+    ``refine_unavailable`` says why). Calls are serialised: the server answers from several threads.
+    """
+
+    def __init__(
+        self,
+        frames: Sequence[TokenFrame],
+        preset: Preset,
+        text: TextEncoder,
+        *,
+        refiner: Callable[[], MaskRefiner] | None = None,
+        refine_unavailable: str = "the preset names no refiner",
+        source: Path | None = None,
+    ) -> None:
+        if not frames:
+            raise NotAnnotatedError(f"{source or 'the log'}: no token frames to tune on")
+        self.frames = tuple(frames)
+        self.preset = preset
+        self.source = source
+        self._text = _CachedText(text)
+        self._make_refiner = refiner
+        self._refiner: MaskRefiner | None = None
+        self.refine_unavailable = None if refiner is not None else refine_unavailable
+        self._embeddings: dict[int, object] = {}
+        self._lock = threading.Lock()
+        self._groups = _groups(self.frames)
+
+    @property
+    def can_refine(self) -> bool:
+        return self._make_refiner is not None
+
+    def prompt_set(self, state: TuneState) -> PromptSet | None:
+        """The state as ``prompt --classes`` would read it: the preset's template and normalisation."""
+        from otas_logs.stages.prompting import PromptSet  # noqa: PLC0415
+
+        if not state.classes:
+            return None
+        named = ClassesFile(path=Path("tune"), negatives=state.negatives, classes=state.classes)
+        return PromptSet.from_config(self.preset.prompts, classes_file=named)
+
+    def masks(self, state: TuneState, *, refine: int | None = None) -> MaskResult:
+        """Every sample frame's label map for ``state``; with ``refine``, that frame's refined by SAM 2.1."""
+        with self._lock:
+            start = time.perf_counter()
+            prompts = self.prompt_set(state)
+            if prompts is None:
+                empty = tuple(np.zeros(f.image_size[::-1], np.uint8) for f in self.frames)
+                return MaskResult(empty, (), {}, (time.perf_counter() - start) * 1e3)
+            labels = self._score(prompts, refine)
+            coverage = _coverage(labels, prompts.class_names)
+            colors = tuple(c.color for c in prompts.classes)
+            named = {p.name: s.name for p, s in zip(prompts.classes, state.classes, strict=True)}
+            coverage = {named[k]: v for k, v in coverage.items()}  # the names the page shows
+            elapsed = (time.perf_counter() - start) * 1e3
+            return MaskResult(tuple(labels), colors, coverage, elapsed, refine)
+
+    def _score(self, prompts: PromptSet, refine: int | None) -> list[np.ndarray]:
+        from otas_logs.stages.pipeline import score_alignment  # noqa: PLC0415
+
+        out: list[np.ndarray | None] = [None] * len(self.frames)
+        for group in self._groups:
+            scored = score_alignment(group.labels, group.pooled, prompts, self._text, image_size=group.size)
+            maps = scored.labels.cpu().numpy()
+            for j, i in enumerate(group.members):
+                out[i] = maps[j]
+                if i == refine:
+                    out[i] = self._refined(scored, j, i)
+        return [o if o is not None else np.zeros((1, 1), np.uint8) for o in out]
+
+    def _refined(self, scored: Any, j: int, index: int) -> np.ndarray:
+        import torch  # noqa: PLC0415
+
+        from otas_logs.models.preprocess import to_image_batch  # noqa: PLC0415
+        from otas_logs.stages.refine import refine_labels  # noqa: PLC0415
+
+        frame = self.frames[index]
+        if self._make_refiner is None:
+            raise UsageError(f"refinement is off: {self.refine_unavailable}")
+        if frame.rgb is None:
+            raise UsageError(f"frame {index}: its colour image is not in the log, it cannot be refined")
+        if self._refiner is None:
+            self._refiner = self._make_refiner()
+        one = scored.select(torch.tensor([j]))
+        if index not in self._embeddings:  # SAM's image pass is the slow part: once per frame
+            self._embeddings = {index: self._refiner.embed(to_image_batch([frame.rgb], one.full.device))}
+        config = self.preset.refine
+        labels = refine_labels(
+            one.labels,
+            one.cell_labels,
+            one.normalised,
+            one.full,
+            refiner=self._refiner,
+            embedding=self._embeddings[index],
+            mode=config.mask_prompt,
+            mask_logit=config.mask_logit,
+        )
+        return labels[0].cpu().numpy()
+
+
+def _groups(frames: Sequence[TokenFrame]) -> tuple[_Group, ...]:
+    import torch  # noqa: PLC0415
+
+    members: dict[tuple, list[int]] = {}
+    for i, f in enumerate(frames):
+        members.setdefault((f.image_size, f.alignment.labels.shape, f.alignment.pooled.shape), []).append(i)
+    groups = []
+    for (size, _, _), index in members.items():
+        labels = np.stack([frames[i].alignment.labels for i in index]).astype(np.int64)
+        pooled = np.stack([frames[i].alignment.pooled for i in index]).astype(np.float32)
+        groups.append(
+            _Group(tuple(index), (size[1], size[0]), torch.from_numpy(labels), torch.from_numpy(pooled))
+        )
+    return tuple(groups)
+
+
+def _coverage(labels: Sequence[np.ndarray], names: Sequence[str]) -> dict[str, float]:
+    counts = np.zeros(len(names) + 1, np.int64)
+    for lab in labels:
+        counts += np.bincount(lab.ravel(), minlength=len(names) + 1)[: len(names) + 1]
+    total = max(int(counts.sum()), 1)
+    return {name: float(counts[i + 1]) / total for i, name in enumerate(names)}
+
+
+def composite_png(labels: np.ndarray, colors: Sequence[tuple[int, int, int]]) -> bytes:
+    """One frame's classes as an RGBA PNG (transparent background), at most ``_DISPLAY_WIDTH`` wide."""
+    import cv2  # noqa: PLC0415
+
+    step = -(-labels.shape[1] // _DISPLAY_WIDTH)  # nearest downsampling keeps the class edges crisp
+    small = labels[::step, ::step] if step > 1 else labels
+    lut = np.zeros((256, 4), np.uint8)
+    for i, (red, green, blue) in enumerate(colors):
+        lut[i + 1] = (blue, green, red, 255)  # OpenCV writes BGRA
+    ok, png = cv2.imencode(".png", lut[small], [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise PipelineConfigError("could not encode a mask as PNG")
+    return png.tobytes()
+
+
+def frame_jpeg(frame: TokenFrame) -> bytes:
+    """A sample frame's colour image (black when the log lacks it) as a JPEG, as wide as its masks."""
+    import cv2  # noqa: PLC0415
+
+    rgb = frame.rgb_or_black()
+    step = -(-rgb.shape[1] // _DISPLAY_WIDTH)
+    small = rgb[::step, ::step] if step > 1 else rgb
+    ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(small[:, :, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 85])
+    if not ok:
+        raise PipelineConfigError("could not encode a frame as JPEG")
+    return jpeg.tobytes()
+
+
+def save_classes(
+    state: TuneState, preset: Preset, out: Path, *, inputs: Sequence[Path] = (), overwrite: bool = False
+) -> Path:
+    """Write ``state`` to ``out`` as a ``--classes`` file, atomically; never over one of ``inputs``."""
+    from otas_logs.sinks.atomic import atomic_output, check_job_outputs  # noqa: PLC0415
+
+    text = classes_toml(state, preset)
+    check_job_outputs(list(inputs), [out], overwrite=overwrite)
+    with atomic_output(out, overwrite=overwrite) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return out
