@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -65,6 +66,7 @@ def tune(
     )
     server = TuneServer(create_app(session, out=out, overwrite=overwrite), port)
     click.echo(f"{len(sample)} frames of {annotated.name} loaded; saving to {out}")
+    logging.getLogger("werkzeug").setLevel(logging.WARNING)  # no line per request
     click.echo(f"open {server.url}   (Ctrl-C to stop)")
     try:
         server.serve_forever()

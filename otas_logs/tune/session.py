@@ -84,9 +84,7 @@ def load_sample(path: Path, text: TextEncoder, frames: int = DEFAULT_FRAMES) -> 
         raise UsageError(f"--frames {frames}: at least 1")
     source = AnnotatedInput(path, lambda _topic: False)  # nothing is copied: the feed stays empty
     if source.channel_id(TOKENS_TOPIC) is None:
-        raise NotAnnotatedError(
-            f"{path}: no {TOKENS_TOPIC} topic (annotate the log first: otas-logs annotate)"
-        )
+        raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} topic (run otas-logs annotate first)")
     rgb_topic = read_provenance(path).get("reader_topics", {}).get("rgb")
     total = _message_count(path, TOKENS_TOPIC)
     wanted = set(spread_indices(total, frames)) if total is not None else None
@@ -107,7 +105,7 @@ def require_tokens(path: Path) -> None:
     from otas_logs.sources.mcap_chunks import require_summary  # noqa: PLC0415
 
     if not any(ch.topic == TOKENS_TOPIC for ch in require_summary(path).channels.values()):
-        raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} topic (annotate the log first: otas-logs annotate)")
+        raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} topic (run otas-logs annotate first)")
 
 
 def _token_frames(source: Any, feed: Any, rgb_topic: str | None, expected: tuple[str, int]) -> Any:
