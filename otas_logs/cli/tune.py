@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 from pathlib import Path
@@ -68,10 +69,11 @@ def tune(
     click.echo(f"{len(sample)} frames of {annotated.name} loaded; saving to {out}")
     logging.getLogger("werkzeug").setLevel(logging.WARNING)  # no line per request
     click.echo(f"open {server.url}   (Ctrl-C to stop)")
-    try:
+    # Ctrl-C is the way to stop a server, not an error (werkzeug ends serve_forever on it quietly);
+    # SIGTERM raises Terminated through it: exit 143, the socket closed on the way
+    with contextlib.suppress(KeyboardInterrupt):
         server.serve_forever()
-    except KeyboardInterrupt:  # the way to stop a server: not an error
-        click.echo("stopped", err=True)
+    click.echo("stopped", err=True)
 
 
 def _refiner(setup: ModelSetup) -> MaskRefiner:

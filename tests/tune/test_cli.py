@@ -1,0 +1,74 @@
+"""``otas-logs tune`` on the command line: one-line errors, the printed URL, a clean stop."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import urllib.request
+
+import pytest
+
+from otas_logs.cli import main
+from tests.jobs._mcap import RANDOM
+
+
+@pytest.fixture(scope="module")
+def random_annotated(sample_bag, tmp_path_factory):
+    out = tmp_path_factory.mktemp("tune_cli") / "run.otas.mcap"
+    assert main(["annotate", str(sample_bag), "-o", str(out), *RANDOM, "--max-frames", "3"]) == 0
+    return out
+
+
+def test_bad_inputs_are_one_line_errors(sample_bag, oracle_annotated, tmp_path, capsys):
+    junk = tmp_path / "junk.mcap"
+    junk.write_text("not an mcap")
+    annotated = oracle_annotated[0]
+    cases = [
+        ([str(sample_bag)], 1, "no /otas/tokens topic"),
+        ([str(junk)], 1, "junk.mcap"),
+        ([str(tmp_path / "missing.mcap")], 2, "log not found"),
+        ([str(annotated), "-o", str(annotated)], 2, "would overwrite the input log"),
+    ]
+    for args, code, message in cases:
+        assert main(["tune", *args]) == code, args
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and err.count("\n") == 1 and message in err, err
+
+
+@pytest.mark.parametrize(
+    ("signum", "code", "last_line"),
+    [(signal.SIGINT, 0, "stopped"), (signal.SIGTERM, 143, "error: terminated by SIGTERM")],
+)
+def test_the_server_prints_its_url_and_stops_cleanly(random_annotated, tmp_path, signum, code, last_line):
+    out = tmp_path / "chosen.toml"
+    command = [
+        sys.executable,
+        "-m",
+        "otas_logs",
+        "tune",
+        str(random_annotated),
+        "--frames",
+        "2",
+        "-o",
+        str(out),
+    ]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        lines = [proc.stdout.readline() for _ in range(2)]
+        assert lines[1].startswith("open http://127.0.0.1:"), lines
+        url = lines[1].split()[1]
+        with urllib.request.urlopen(url + "api/info", timeout=30) as response:
+            info = json.load(response)
+        assert len(info["frames"]) == 2 and info["out"] == str(out) and not info["refine"]
+        assert "annotated without a SAM 2.1 refiner" in info["refine_unavailable"]
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == code, err
+    assert err.strip().splitlines()[-1] == last_line and "Traceback" not in err
+    assert not out.exists()
