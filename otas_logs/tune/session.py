@@ -10,8 +10,10 @@ as ``annotate`` and ``prompt`` (:func:`otas_logs.stages.pipeline.score_alignment
 from __future__ import annotations
 
 import json
+import struct
 import threading
 import time
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,11 +35,13 @@ if TYPE_CHECKING:
 
 __all__ = [
     "DEFAULT_FRAMES",
+    "DISPLAY_WIDTH",
     "MaskResult",
     "TuneSession",
     "TuneState",
     "classes_toml",
     "composite_png",
+    "display_size",
     "frame_jpeg",
     "load_sample",
     "require_tokens",
@@ -47,7 +51,9 @@ __all__ = [
 ]
 
 DEFAULT_FRAMES = 32
-_DISPLAY_WIDTH = 640  # masks sent wider than this are downsampled: the page shows thumbnails
+# Masks are scored at most this wide (the cells' classes resampled to fewer pixels; the page shows
+# thumbnails): a quarter of a 640 x 480 frame's pixels, which keeps 32 frames interactive on a CPU.
+DISPLAY_WIDTH = 320
 _TEXT_CACHE = 4096  # prompt strings kept; a session types far fewer
 
 
@@ -277,12 +283,13 @@ class TuneSession:
         return PromptSet.from_config(self.preset.prompts, classes_file=named)
 
     def masks(self, state: TuneState, *, refine: int | None = None) -> MaskResult:
-        """Every sample frame's label map for ``state``; with ``refine``, that frame's refined by SAM 2.1."""
+        """Every sample frame's label map for ``state`` at :func:`display_size` (coverage counts those
+        pixels); with ``refine``, that frame is scored at full size, refined by SAM 2.1, resampled."""
         with self._lock:
             start = time.perf_counter()
             prompts = self.prompt_set(state)
             if prompts is None:
-                empty = tuple(np.zeros(f.image_size[::-1], np.uint8) for f in self.frames)
+                empty = tuple(np.zeros(display_size(*f.image_size[::-1]), np.uint8) for f in self.frames)
                 return MaskResult(empty, (), {}, (time.perf_counter() - start) * 1e3)
             labels = self._score(prompts, refine)
             coverage = _coverage(labels, prompts.class_names)
@@ -297,18 +304,18 @@ class TuneSession:
 
         out: list[np.ndarray | None] = [None] * len(self.frames)
         for group in self._groups:
-            scored = score_alignment(group.labels, group.pooled, prompts, self._text, image_size=group.size)
+            shown = display_size(*group.size)
+            scored = score_alignment(group.labels, group.pooled, prompts, self._text, image_size=shown)
             maps = scored.labels.cpu().numpy()
             for j, i in enumerate(group.members):
                 out[i] = maps[j]
                 if i == refine:
-                    out[i] = self._refined(scored, j, i)
+                    out[i] = _resized(self._refined(prompts, group, j, i), shown)
         return [o if o is not None else np.zeros((1, 1), np.uint8) for o in out]
 
-    def _refined(self, scored: Any, j: int, index: int) -> np.ndarray:
-        import torch  # noqa: PLC0415
-
+    def _refined(self, prompts: PromptSet, group: _Group, j: int, index: int) -> np.ndarray:
         from otas_logs.models.preprocess import to_image_batch  # noqa: PLC0415
+        from otas_logs.stages.pipeline import score_alignment  # noqa: PLC0415
         from otas_logs.stages.refine import refine_labels  # noqa: PLC0415
 
         frame = self.frames[index]
@@ -318,7 +325,10 @@ class TuneSession:
             raise UsageError(f"frame {index}: its colour image is not in the log, it cannot be refined")
         if self._refiner is None:
             self._refiner = self._make_refiner()
-        one = scored.select(torch.tensor([j]))
+        # SAM refines at the image's size, as annotate and prompt do
+        one = score_alignment(
+            group.labels[j : j + 1], group.pooled[j : j + 1], prompts, self._text, image_size=group.size
+        )
         if index not in self._embeddings:  # SAM's image pass is the slow part: once per frame
             self._embeddings = {index: self._refiner.embed(to_image_batch([frame.rgb], one.full.device))}
         config = self.preset.refine
@@ -333,6 +343,14 @@ class TuneSession:
             mask_logit=config.mask_logit,
         )
         return labels[0].cpu().numpy()
+
+
+def _resized(labels: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    import cv2  # noqa: PLC0415
+
+    if labels.shape == size:
+        return labels
+    return cv2.resize(labels, (size[1], size[0]), interpolation=cv2.INTER_NEAREST)
 
 
 def _groups(frames: Sequence[TokenFrame]) -> tuple[_Group, ...]:
@@ -360,28 +378,49 @@ def _coverage(labels: Sequence[np.ndarray], names: Sequence[str]) -> dict[str, f
 
 
 def composite_png(labels: np.ndarray, colors: Sequence[tuple[int, int, int]]) -> bytes:
-    """One frame's classes as an RGBA PNG (transparent background), at most ``_DISPLAY_WIDTH`` wide."""
-    import cv2  # noqa: PLC0415
+    """One frame's label map as an indexed-colour PNG: the classes' colours, background transparent.
 
-    step = -(-labels.shape[1] // _DISPLAY_WIDTH)  # nearest downsampling keeps the class edges crisp
-    small = labels[::step, ::step] if step > 1 else labels
-    lut = np.zeros((256, 4), np.uint8)
-    for i, (red, green, blue) in enumerate(colors):
-        lut[i + 1] = (blue, green, red, 255)  # OpenCV writes BGRA
-    ok, png = cv2.imencode(".png", lut[small], [cv2.IMWRITE_PNG_COMPRESSION, 1])
-    if not ok:
-        raise PipelineConfigError("could not encode a mask as PNG")
-    return png.tobytes()
+    Written by hand because it is one byte per pixel and a zlib pass: ~40x faster than an RGBA
+    PNG from OpenCV, which was most of a keystroke's time over 32 frames."""
+    height, width = labels.shape
+    palette = np.zeros((256, 3), np.uint8)
+    palette[1 : len(colors) + 1] = np.asarray(colors, np.uint8).reshape(-1, 3)
+    alpha = bytes([0] + [255] * len(colors))  # tRNS: entries past it are opaque, never used
+    rows = np.zeros((height, width + 1), np.uint8)  # each row starts with filter type 0 (none)
+    rows[:, 1:] = labels
+    return b"".join(
+        [
+            b"\x89PNG\r\n\x1a\n",
+            _png_chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 3, 0, 0, 0)),
+            _png_chunk(b"PLTE", palette[: max(len(colors) + 1, 1)].tobytes()),
+            _png_chunk(b"tRNS", alpha),
+            _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), 1)),
+            _png_chunk(b"IEND", b""),
+        ]
+    )
+
+
+def _png_chunk(tag: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+
+
+def display_size(height: int, width: int) -> tuple[int, int]:
+    """(height, width) the page's masks are scored and sent at: at most ``DISPLAY_WIDTH`` wide."""
+    if width <= DISPLAY_WIDTH:
+        return height, width
+    return max(1, round(height * DISPLAY_WIDTH / width)), DISPLAY_WIDTH
 
 
 def frame_jpeg(frame: TokenFrame) -> bytes:
-    """A sample frame's colour image (black when the log lacks it) as a JPEG, as wide as its masks."""
+    """A sample frame's colour image (black when the log lacks it) as a JPEG, at most 960 px wide: the
+    page loads it once and scales its masks over it."""
     import cv2  # noqa: PLC0415
 
     rgb = frame.rgb_or_black()
-    step = -(-rgb.shape[1] // _DISPLAY_WIDTH)
-    small = rgb[::step, ::step] if step > 1 else rgb
-    ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(small[:, :, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 85])
+    height, width = rgb.shape[:2]
+    if width > 960:
+        rgb = cv2.resize(rgb, (960, max(1, round(height * 960 / width))), interpolation=cv2.INTER_AREA)
+    ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(rgb[:, :, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 85])
     if not ok:
         raise PipelineConfigError("could not encode a frame as JPEG")
     return jpeg.tobytes()
