@@ -48,6 +48,8 @@ def test_the_wheel_ships_presets_and_message_definitions(tmp_path):
     for msg in (ROOT / "schemas").glob("*/msg/*.msg"):
         assert f"otas_logs/schemas/{msg.relative_to(ROOT / 'schemas')}" in names
     assert "otas_logs/py.typed" in names and "otas_logs/stages/kmeans.py" in names
+    for page in (ROOT / "otas_logs" / "tune" / "static").iterdir():  # the tune page, no external assets
+        assert f"otas_logs/tune/static/{page.name}" in names
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
     assert "otas-logs = otas_logs.cli:main" in zipfile.ZipFile(wheel).read(entry_points).decode()
 

@@ -72,3 +72,12 @@ def test_the_server_prints_its_url_and_stops_cleanly(random_annotated, tmp_path,
     assert proc.returncode == code, err
     assert err.strip().splitlines()[-1] == last_line and "Traceback" not in err
     assert not out.exists()
+
+
+def test_help_imports_neither_flask_nor_torch():
+    code = (
+        "import sys\nfrom otas_logs.cli import main\nmain(['tune', '--help'])\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('flask', 'werkzeug', 'torch')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "127.0.0.1" in out.stdout and out.stdout.splitlines()[-1] == "[]"
