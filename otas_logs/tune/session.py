@@ -9,11 +9,10 @@ as ``annotate`` and ``prompt`` (:func:`otas_logs.stages.pipeline.score_alignment
 
 from __future__ import annotations
 
+import io
 import json
-import struct
 import threading
 import time
-import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -380,28 +379,17 @@ def _coverage(labels: Sequence[np.ndarray], names: Sequence[str]) -> dict[str, f
 def composite_png(labels: np.ndarray, colors: Sequence[tuple[int, int, int]]) -> bytes:
     """One frame's label map as an indexed-colour PNG: the classes' colours, background transparent.
 
-    Written by hand because it is one byte per pixel and a zlib pass: ~40x faster than an RGBA
-    PNG from OpenCV, which was most of a keystroke's time over 32 frames."""
-    height, width = labels.shape
-    palette = np.zeros((256, 3), np.uint8)
-    palette[1 : len(colors) + 1] = np.asarray(colors, np.uint8).reshape(-1, 3)
-    alpha = bytes([0] + [255] * len(colors))  # tRNS: entries past it are opaque, never used
-    rows = np.zeros((height, width + 1), np.uint8)  # each row starts with filter type 0 (none)
-    rows[:, 1:] = labels
-    return b"".join(
-        [
-            b"\x89PNG\r\n\x1a\n",
-            _png_chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 3, 0, 0, 0)),
-            _png_chunk(b"PLTE", palette[: max(len(colors) + 1, 1)].tobytes()),
-            _png_chunk(b"tRNS", alpha),
-            _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), 1)),
-            _png_chunk(b"IEND", b""),
-        ]
-    )
+    Indexed (one byte per pixel, Pillow, fastest zlib level): ~0.3 ms for 320x240, where an RGBA PNG
+    from OpenCV took 3.3 ms, most of a keystroke's time over 32 frames."""
+    from PIL import Image  # noqa: PLC0415
 
-
-def _png_chunk(tag: bytes, data: bytes) -> bytes:
-    return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+    palette = np.zeros((len(colors) + 1, 3), np.uint8)
+    palette[1:] = np.asarray(colors, np.uint8).reshape(-1, 3)
+    image = Image.fromarray(np.ascontiguousarray(labels, np.uint8), mode="P")
+    image.putpalette(palette.tobytes())
+    out = io.BytesIO()
+    image.save(out, format="PNG", compress_level=1, transparency=0)  # index 0, background: transparent
+    return out.getvalue()
 
 
 def display_size(height: int, width: int) -> tuple[int, int]:
