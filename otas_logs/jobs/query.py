@@ -165,7 +165,9 @@ def query_map(
                 )
         if request.rrd is not None:
             tmp = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
-            recording = MapRecording(tmp, recording_id=str(uuid.uuid4()), provenance=provenance)
+            recording = MapRecording(
+                tmp, recording_id=str(uuid.uuid4()), provenance=provenance, keyframes=False
+            )
             trajectory = np.array([p[:3, 3] for _, p in stored.poses]).reshape(-1, 3)
             recording.log_map(stored.voxels, scores, [c.color for c in prompts.classes], trajectory)
             recording.close()

@@ -3,7 +3,8 @@
 Static entities: ``world/map/rgb``, ``world/map/features_pca`` (a 3-component PCA of the voxel
 vectors as colours) and ``world/map/labels`` (class ids with an annotation context) as Points3D at
 the voxel centres; ``world/trajectory``: the keyframe camera path. On the ``stamp`` timeline (the
-keyframes' header stamps, ns): ``world/camera`` pose, its pinhole and colour image.
+keyframes' header stamps, ns): ``world/camera`` pose, its pinhole and colour image. The file's
+default blueprint (``blueprints.map_blueprint``) shows the rgb layer and hides the other two.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import torch
 
 from otas_logs.frames.records import Frame
 from otas_logs.geometry.camera import CameraIntrinsics
+from otas_logs.sinks.blueprints import MAP_LABELS, MAP_PCA, MAP_RGB, TRAJECTORY, map_blueprint
 from otas_logs.sinks.rerun_recording import log_camera, open_stream
 from otas_logs.stages.voxel_scores import VoxelScores
 from otas_logs.stages.voxels import VoxelMap
@@ -39,7 +41,10 @@ def feature_pca_colors(features: torch.Tensor) -> np.ndarray:
 
 
 class MapRecording:
-    def __init__(self, path: Path, *, recording_id: str, provenance: dict[str, Any]) -> None:
+    def __init__(
+        self, path: Path, *, recording_id: str, provenance: dict[str, Any], keyframes: bool = True
+    ) -> None:
+        """``keyframes``: whether ``log_keyframe`` will be called (the layout has a keyframe view)."""
         import rerun as rr  # noqa: PLC0415
 
         self._rr = rr
@@ -49,6 +54,7 @@ class MapRecording:
             title="otas-logs voxel map",
             provenance=provenance,
             warning="RANDOM WEIGHTS: this map checks the pipeline; its labels are not results.",
+            blueprint=map_blueprint(keyframes=keyframes),
         )
         self._intrinsics: CameraIntrinsics | None = None
         self._closed = False
@@ -67,14 +73,13 @@ class MapRecording:
         rr, rec = self._rr, self.rec
         centers = voxels.points_m.cpu().numpy()
         radius = voxels.voxel_size_m / 2
-        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log(
-            "world/map/rgb",
+            MAP_RGB,
             rr.Points3D(centers, colors=voxels.colors_rgb.cpu().numpy(), radii=radius),
             static=True,
         )
         rec.log(
-            "world/map/features_pca",
+            MAP_PCA,
             rr.Points3D(centers, colors=feature_pca_colors(voxels.features), radii=radius),
             static=True,
         )
@@ -84,11 +89,11 @@ class MapRecording:
                 rr.AnnotationInfo(id=i + 1, label=name, color=color)
                 for i, (name, color) in enumerate(zip(scores.class_names, colors_by_class, strict=True))
             ]
-            rec.log("world/map/labels", rr.AnnotationContext(infos), static=True)
+            rec.log(MAP_LABELS, rr.AnnotationContext(infos), static=True)
             labels = scores.labels.cpu().numpy().astype(np.uint16)
-            rec.log("world/map/labels", rr.Points3D(centers, class_ids=labels, radii=radius), static=True)
+            rec.log(MAP_LABELS, rr.Points3D(centers, class_ids=labels, radii=radius), static=True)
         if len(trajectory_m) > 1:
-            rec.log("world/trajectory", rr.LineStrips3D([trajectory_m]), static=True)
+            rec.log(TRAJECTORY, rr.LineStrips3D([trajectory_m]), static=True)
 
     def close(self) -> None:
         """Flush and detach the file (idempotent)."""

@@ -1,12 +1,19 @@
 """The Rerun recording of an annotation run: an explicit stream saved to a file, no viewer needed.
 
 Timelines come from the log: ``stamp`` (the colour image's header stamp, ns) and ``frame``
-(sequence); the SDK's wall-clock ``log_time`` is switched off. Entities:
+(sequence); the SDK's wall-clock ``log_time`` is switched off. Entities (paths in
+``sinks.blueprints``):
+- ``world``: right-handed, z up (ROS world frames);
 - ``world/camera``: the camera pose (``world_from_camera``) when known;
 - ``world/camera/image``: pinhole intrinsics (RDF optical frame) and the static annotation context;
-- ``world/camera/image/{rgb,depth,segmentation}``: the frame, depth in metres, class ids;
-- ``similarity/<class>``: the d x d normalised score map; ``coverage/<class>``: % of pixels;
+- ``world/camera/image/{rgb,depth,segmentation}``: the frame, depth in metres, class ids (drawn at
+  half opacity over the colour);
+- ``world/camera/points``: every 4th depth pixel back-projected, coloured from the frame;
+- ``world/trajectory``: the camera positions as one static line, written on close;
+- ``similarity/<class>``: the normalised score map upsampled to the frame, as a turbo heat map;
+- ``coverage/<class>``: % of pixels, drawn in the class colour;
 - ``otas/provenance``: what made the recording (a JSON text document, static).
+The file's default blueprint (``blueprints.annotation_blueprint``) lays these out.
 """
 
 from __future__ import annotations
@@ -15,31 +22,63 @@ import json
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from otas_logs.frames.records import Frame
 from otas_logs.geometry.camera import CameraIntrinsics
+from otas_logs.sinks.blueprints import (
+    CAMERA,
+    DEPTH,
+    IMAGE,
+    POINTS,
+    PROVENANCE,
+    RGB,
+    SEGMENTATION,
+    TRAJECTORY,
+    WORLD,
+    annotation_blueprint,
+    coverage_path,
+    similarity_path,
+)
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["CAMERA", "IMAGE", "RerunRecording", "log_camera", "open_stream"]
+__all__ = [
+    "CAMERA",
+    "IMAGE",
+    "RerunRecording",
+    "depth_points",
+    "heat_map",
+    "log_camera",
+    "open_stream",
+]
 
-CAMERA = "world/camera"
-IMAGE = f"{CAMERA}/image"
+POINT_STRIDE = 4  # every 4th pixel each way: 1/16 of the depth, enough to see the scene in 3D
+SEGMENTATION_OPACITY = 0.5  # the colour stays readable under the classes
 
 
 def open_stream(
-    path: Path, *, recording_id: str, title: str, provenance: dict[str, Any], warning: str
+    path: Path,
+    *,
+    recording_id: str,
+    title: str,
+    provenance: dict[str, Any],
+    warning: str,
+    blueprint: Any = None,
 ) -> Any:
-    """A recording stream saved to ``path``, log time from the log only, provenance as a document;
-    ``warning`` is shown in bold when the provenance says random weights."""
+    """A recording stream saved to ``path`` with ``blueprint`` as its default layout, log time from
+    the log only, provenance as a document; ``warning`` is shown in bold when the provenance says
+    random weights."""
     import rerun as rr  # noqa: PLC0415
 
     rec = rr.RecordingStream("otas-logs", recording_id=recording_id)
     rec.set_log_time_enabled(False)  # log time, never the wall clock
-    rec.save(str(path))
+    # save's default_blueprint writes a Blueprint store into the file; send_blueprint after save does not
+    rec.save(str(path), default_blueprint=blueprint)
     heading = f"# {title}\n\n" + (f"**{warning}**\n\n" if provenance.get("random_weights") else "")
     text = heading + "```json\n" + json.dumps(provenance, indent=2, default=str) + "\n```\n"
-    rec.log("otas/provenance", rr.TextDocument(text, media_type="text/markdown"), static=True)
+    rec.log(PROVENANCE, rr.TextDocument(text, media_type="text/markdown"), static=True)
+    rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     return rec
 
 
@@ -59,8 +98,31 @@ def log_camera(rec: Any, frame: Frame, previous: CameraIntrinsics | None) -> Cam
             image_from_camera=k.k, width=k.width, height=k.height, camera_xyz=rr.ViewCoordinates.RDF
         )
         rec.log(IMAGE, pinhole)
-    rec.log(f"{IMAGE}/rgb", rr.Image(frame.rgb, color_model="RGB").compress(jpeg_quality=85))
+    rec.log(RGB, rr.Image(frame.rgb, color_model="RGB").compress(jpeg_quality=85))
     return k
+
+
+def heat_map(scores: np.ndarray, height: int, width: int) -> np.ndarray:
+    """A (d, d) score map -> (height, width, 3) uint8 RGB: bilinearly upsampled to the frame, scores
+    clipped to 0..1 (the minmax normalisation's range, so colours compare across frames), turbo."""
+    full = cv2.resize(scores.astype(np.float32), (width, height), interpolation=cv2.INTER_LINEAR)
+    grey = np.round(np.clip(full, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return cv2.applyColorMap(grey, cv2.COLORMAP_TURBO)[:, :, ::-1]  # OpenCV's BGR to RGB
+
+
+def depth_points(
+    depth_m: np.ndarray, rgb: np.ndarray, k: CameraIntrinsics, stride: int = POINT_STRIDE
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every ``stride``-th pixel with a finite, positive depth -> ((N, 3) float32 points in the
+    optical frame, (N, 3) uint8 colours from ``rgb``)."""
+    z = depth_m[::stride, ::stride].astype(np.float32)
+    v, u = np.mgrid[0 : depth_m.shape[0] : stride, 0 : depth_m.shape[1] : stride].astype(np.float32)
+    valid = np.isfinite(z) & (z > 0)
+    z = z[valid]
+    x = (u[valid] - k.cx) / k.fx * z
+    y = (v[valid] - k.cy) / k.fy * z
+    colours = rgb[::stride, ::stride][valid]
+    return np.stack([x, y, z], axis=1), np.ascontiguousarray(colours, dtype=np.uint8)
 
 
 class RerunRecording:
@@ -71,12 +133,14 @@ class RerunRecording:
 
         self._rr = rr
         self.prompts = prompts
+        classes = prompts.classes if prompts is not None else ()
         self.rec = open_stream(
             path,
             recording_id=recording_id,
             title="otas-logs annotation",
             provenance=provenance,
             warning="RANDOM WEIGHTS: these masks check the pipeline; they are not segmentation results.",
+            blueprint=annotation_blueprint([c.name for c in classes]),
         )
         if prompts is not None:
             infos = [rr.AnnotationInfo(id=0, label="background", color=(0, 0, 0))]
@@ -85,22 +149,35 @@ class RerunRecording:
                 for i, c in enumerate(prompts.classes)
             ]
             self.rec.log(IMAGE, rr.AnnotationContext(infos), static=True)
+        for c in classes:  # the plot's series in the class colours, not the viewer's palette
+            self.rec.log(coverage_path(c.name), rr.SeriesLines(colors=[c.color], names=[c.name]), static=True)
         self._intrinsics: CameraIntrinsics | None = None
+        self._positions: list[np.ndarray] = []
 
     def log_frame(self, frame: Frame, labels: np.ndarray | None, similarity: np.ndarray | None) -> None:
         """``labels``: (H, W) uint8; ``similarity``: (C, d, d) normalised scores."""
         rr, rec = self._rr, self.rec
         self._intrinsics = log_camera(rec, frame, self._intrinsics)
+        if frame.world_from_camera is not None:
+            self._positions.append(frame.world_from_camera[:3, 3].copy())
         if frame.depth_m is not None:
             depth = np.nan_to_num(frame.depth_m, nan=0.0, posinf=0.0).astype(np.float32)
-            rec.log(f"{IMAGE}/depth", rr.DepthImage(depth, meter=1.0))
+            rec.log(DEPTH, rr.DepthImage(depth, meter=1.0, colormap="turbo"))
+            if frame.depth_m.shape == frame.rgb.shape[:2]:  # registered depth: the colours belong
+                xyz, colours = depth_points(depth, frame.rgb, frame.intrinsics)
+                rec.log(POINTS, rr.Points3D(xyz, colors=colours, radii=rr.Radius.ui_points(2.0)))
         if labels is None or self.prompts is None or similarity is None:
             return
-        rec.log(f"{IMAGE}/segmentation", rr.SegmentationImage(labels))
+        rec.log(SEGMENTATION, rr.SegmentationImage(labels, opacity=SEGMENTATION_OPACITY))
+        height, width = frame.rgb.shape[:2]
         for i, c in enumerate(self.prompts.classes):
-            rec.log(f"similarity/{c.name}", rr.Image(similarity[i].astype(np.float32), color_model="L"))
-            rec.log(f"coverage/{c.name}", rr.Scalars(100.0 * float(np.mean(labels == i + 1))))
+            heat = heat_map(similarity[i], height, width)
+            rec.log(similarity_path(c.name), rr.Image(heat, color_model="RGB").compress(jpeg_quality=85))
+            rec.log(coverage_path(c.name), rr.Scalars(100.0 * float(np.mean(labels == i + 1))))
 
     def close(self) -> None:
+        rr = self._rr
+        if len(self._positions) > 1:  # one static line: cheap, and the whole path shows at any time
+            self.rec.log(TRAJECTORY, rr.LineStrips3D([np.stack(self._positions)]), static=True)
         self.rec.flush()
         self.rec.disconnect()
