@@ -105,7 +105,7 @@ def annotation_blueprint(class_names: Sequence[str]) -> Any:
         column_shares=[2, 2, 1],
     )
     return rrb.Blueprint(
-        rrb.Vertical(top, bottom, row_shares=[3, 2]),
+        rrb.Vertical(top, bottom, row_shares=[1, 1]),
         rrb.TimePanel(state="collapsed"),
         collapse_panels=False,
     )

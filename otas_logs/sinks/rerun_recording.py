@@ -143,7 +143,8 @@ class RerunRecording:
             blueprint=annotation_blueprint([c.name for c in classes]),
         )
         if prompts is not None:
-            infos = [rr.AnnotationInfo(id=0, label="background", color=(0, 0, 0))]
+            # background fully transparent: only the classes tint the colour image under them
+            infos = [rr.AnnotationInfo(id=0, label="background", color=(0, 0, 0, 0))]
             infos += [
                 rr.AnnotationInfo(id=i + 1, label=c.name, color=c.color)
                 for i, c in enumerate(prompts.classes)
