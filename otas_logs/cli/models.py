@@ -212,13 +212,19 @@ def annotate(
 @click.command()
 @click.argument("annotated", type=click.Path(path_type=Path))
 @click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output MCAP file.")
+@click.option(
+    "--rrd",
+    type=click.Path(path_type=Path),
+    help="Also write a Rerun recording of the new annotations here (reads the log's camera frames).",
+)
 @model_options
 @prompt_options
 @click.option("--no-passthrough", is_flag=True, help="Copy only the camera stream and the tokens.")
-@click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
+@click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 def prompt(
     annotated: Path,
     out: Path,
+    rrd: Path | None,
     positive: tuple[str, ...],
     negative: tuple[str, ...],
     classes_path: str | None,
@@ -228,7 +234,7 @@ def prompt(
 ) -> None:
     """Answer new prompts over an annotated log from its /otas/tokens: text encoder only, no image pass.
 
-    Example: otas-logs prompt run.otas.mcap -o run.puddles.mcap --prompt puddle --negative road
+    Example: otas-logs prompt run.otas.mcap -o run.puddles.mcap --rrd run.puddles.rrd --prompt puddle
     """
     from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
     from otas_logs.jobs.reprompt import PromptRequest, reprompt  # noqa: PLC0415
@@ -237,7 +243,7 @@ def prompt(
 
     if not annotated.exists():
         raise UsageError(f"{annotated}: log not found")
-    check_outputs([annotated], [out], overwrite=overwrite, config=[params["preset"], classes_path])
+    check_outputs([annotated], [out, rrd], overwrite=overwrite, config=[params["preset"], classes_path])
     provenance = read_provenance(annotated)
     # the annotating preset and weights unless --preset / --weights
     setup = model_setup(params, made_with=(annotated, provenance))
@@ -247,12 +253,14 @@ def prompt(
     _warm_typestore()
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
     refiner = build_refiner(setup.preset, setup.weights, setup.runtime)
-    request = PromptRequest(annotated, out, overwrite, passthrough=not no_passthrough)
+    request = PromptRequest(annotated, out, overwrite, passthrough=not no_passthrough, rrd=rrd)
     weights = setup.weights.describe()
     report = reprompt(
         request, setup.preset, text, prompts, weights=weights, refiner=refiner, progress=frame_progress
     )
     click.echo(report.describe())
+    if rrd is not None:
+        click.echo(f"open with: rerun {rrd}")
 
 
 @click.command("prompt")

@@ -3,13 +3,15 @@
 No DINO or CLIP image pass: each frame's stored label map and pooled vectors are scored against
 the new prompts with the text encoder, then upsampled and thresholded exactly as ``annotate`` does.
 Everything else of the input is copied; its old mask, similarity, label and overlay topics are
-replaced by the new ones.
+replaced by the new ones. With ``rrd``, a Rerun recording like annotate's is written too, from the
+camera frames the annotated log still holds (``reprompt_frames``).
 """
 
 from __future__ import annotations
 
 import contextlib
 import time
+import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +23,7 @@ from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.errors import InputLogError, InputNotFoundError
 from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed, TokenFrame
 from otas_logs.jobs.provenance import PROVENANCE_RECORD, metadata_record, read_provenance, run_provenance
+from otas_logs.jobs.reprompt_frames import RecordingFrames
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.preprocess import to_image_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
@@ -28,6 +31,7 @@ from otas_logs.progress import Progress, no_progress
 from otas_logs.sinks.annotations import PREFIX, TOKENS_TOPIC, AnnotationTopics, FrameAnnotation
 from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
+from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.stages.pipeline import ScoredBatch, score_alignment
 from otas_logs.stages.prompting import PromptSet
 
@@ -41,12 +45,15 @@ class PromptRequest:
     overwrite: bool = False
     batch_size: int = 8  # small batches keep the writer thread busy from the first frames on
     passthrough: bool = True  # False: only the camera stream, the tokens and the new annotations
+    rrd: Path | None = None  # also a Rerun recording of the new annotations here
 
 
 @dataclass
 class PromptReport:
     out: Path
+    rrd: Path | None = None
     frames: int = 0
+    camera_frames: int = 0  # recording entries with the reader's frame (depth, pose), the rest 2D only
     seconds: float = 0.0
     counts: WriteCounts = field(default_factory=WriteCounts)
 
@@ -56,6 +63,10 @@ class PromptReport:
             f"re-prompted {self.frames} frames in {self.seconds:.2f} s ({fps:.1f} frames/s)\n"
             f"wrote {self.out}: {self.counts.passthrough} messages copied, "
             f"{sum(self.counts.annotations.values())} new annotation messages"
+        ) + (
+            ""
+            if self.rrd is None
+            else f"\nwrote {self.rrd}: {self.camera_frames} of {self.frames} frames with their camera frame"
         )
 
 
@@ -71,7 +82,8 @@ def reprompt(
 ) -> PromptReport:
     if not request.annotated.exists():
         raise InputNotFoundError(f"{request.annotated}: log not found")
-    check_job_outputs(request.annotated, [request.out], overwrite=request.overwrite)
+    outputs = [request.out] if request.rrd is None else [request.out, request.rrd]
+    check_job_outputs(request.annotated, outputs, overwrite=request.overwrite)
     source = read_provenance(request.annotated)
     rgb_topic = source.get("reader_topics", {}).get("rgb")
     random = weights == "random"
@@ -93,12 +105,22 @@ def reprompt(
             return topic in camera
         return topic == TOKENS_TOPIC or not topic.startswith(PREFIX + "/")
 
-    report = PromptReport(out=request.out)
+    report = PromptReport(out=request.out, rrd=request.rrd)
     start = time.perf_counter()
     source_log = AnnotatedInput(request.annotated, keep)
     with contextlib.ExitStack() as stack:
+        frames, recording = None, None
+        if request.rrd is not None:  # the reader is built first: a log without a camera fails at once
+            present = {ch.topic for ch in source_log.channels.values()}
+            frames = RecordingFrames(request.annotated, source.get("reader_topics"), present)
+            stack.callback(frames.close)
         tmp = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
         stream = stack.enter_context(open(tmp, "wb"))
+        if request.rrd is not None:
+            tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
+            recording = RerunRecording(
+                tmp_rrd, recording_id=str(uuid.uuid4()), prompts=prompts, provenance=provenance
+            )
         advance = stack.enter_context((progress or no_progress)(None, "prompt"))
         mcap = Ros2McapWriter(stream)
         for cid in sorted(source_log.kept):  # the input's ids, which its copied chunks refer to
@@ -110,7 +132,7 @@ def reprompt(
             topics=topics,
             prompts=prompts,
             language_model=text.model_id,
-            recording=None,
+            recording=recording,
             keep_topic=keep,
             on_frame=advance,
             write_tokens=False,
@@ -125,12 +147,14 @@ def reprompt(
             feed, rgb_topic, request.batch_size, expected, check_rgb=refiner is not None
         ):
             scored = _score(batch, prompts, text, refiner, preset.refine)
-            for tf, (labels, sim) in zip(batch, scored, strict=True):
+            for tf, (labels, sim, cells) in zip(batch, scored, strict=True):
                 annotation = FrameAnnotation(
                     tf.stamp_ns, tf.log_time_ns, tf.frame_id, tf.rgb_or_black(), tf.alignment, labels, sim
                 )
+                frame = frames.frame_for(tf) if frames is not None else None
                 # masks and similarity maps compressed here, the overlay drawn on the writer's thread
-                writer.submit(None, annotation, None, writer.chunk_for(annotation))
+                # (and the recording: its heat maps from the d x d scores, as annotate's)
+                writer.submit(frame, annotation, cells, writer.chunk_for(annotation))
             report.frames += len(batch)
         if report.frames == 0:
             raise InputLogError(f"{request.annotated}: no {TOKENS_TOPIC} messages (annotate the log first)")
@@ -139,6 +163,9 @@ def reprompt(
         copy_extras(mcap, request.annotated, skip=frozenset({PROVENANCE_RECORD}))
         mcap.add_metadata(PROVENANCE_RECORD, metadata_record(provenance))
         mcap.finish()
+        if recording is not None and frames is not None:
+            recording.close()
+            report.camera_frames = frames.matched
     report.seconds = time.perf_counter() - start
     return report
 
@@ -159,13 +186,14 @@ def _score(
     text: TextEncoder,
     refiner: MaskRefiner | None = None,
     refine: RefineConfig | None = None,
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Group frames of one size and grid, score them together (the same math as annotate).
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Group frames of one size and grid, score them together (the same math as annotate): per
+    frame (labels (H, W), normalised scores (C, H, W), normalised scores (C, d, d)).
 
     With a refiner, the frames that have their colour image are refined (with the ``binary_mask``
     prompt rule only those with at least one non-empty class mask, as annotate does).
     """
-    out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(batch)
+    out: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = [None] * len(batch)
     groups: dict[tuple, list[int]] = {}
     for i, tf in enumerate(batch):
         groups.setdefault((tf.image_size, tf.alignment.labels.shape, tf.alignment.pooled.shape), []).append(i)
@@ -178,8 +206,9 @@ def _score(
             config = refine or RefineConfig()
             label_maps = _refine(scored, [batch[i].rgb for i in members], refiner, config)
         label_np, full = label_maps.cpu().numpy(), scored.full.cpu().numpy()
+        cells = scored.normalised.cpu().numpy()
         for j, i in enumerate(members):
-            out[i] = (label_np[j], full[j])
+            out[i] = (label_np[j], full[j], cells[j])
     scored_frames = [o for o in out if o is not None]
     assert len(scored_frames) == len(out), "every frame is in one group"
     return scored_frames
