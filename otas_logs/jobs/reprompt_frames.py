@@ -51,6 +51,10 @@ class RecordingFrames:
 
     def __init__(self, path: Path, reader_topics: Mapping[str, Any] | None, present: set[str]) -> None:
         options = recorded_reader_options(reader_topics, present)
+        for role in ("rgb", "camera_info"):  # said here: the reader's hints name annotate's flags
+            topic = (reader_topics or {}).get(role)
+            if isinstance(topic, str) and topic not in present:
+                raise InputLogError(f"{path}: --rrd needs the camera topic {topic!r}, which the log lacks")
         try:
             self.reader = FrameReader(path, options)
         except OtasError as err:  # before any work: the recording cannot have its camera

@@ -180,3 +180,163 @@ def test_prompt_takes_the_checkpoint_folder_that_made_the_log_and_checks_it(samp
     shutil.rmtree(folder)
     assert main(["prompt", str(annotated), "-o", str(tmp_path / "y.mcap"), *common]) == 1
     assert "not there any more" in capsys.readouterr().err
+
+
+CLASSES = (
+    '[[class]]\nname = "puddle"\nprompts = ["puddle"]\n'
+    '[[class]]\nname = "grass"\nprompts = ["grass"]\ncolor = [0, 200, 0]\n'
+)
+
+
+def _rrd_segmentations(rrd):
+    """{stamp ns: (H, W) class ids} of ``world/camera/image/segmentation``, and the coverage series' names."""
+    import numpy as np
+    import pyarrow as pa
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(str(rrd))
+    assert len(reader.blueprints()) == 1 and len(reader.recordings()) == 1
+    segmentations, series = {}, set()
+    for chunk in reader.stream(store=reader.recordings()[0]).to_chunks():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == "/world/camera/image/segmentation":
+            stamps = batch.column("stamp").cast(pa.int64()).to_pylist()
+            formats = batch.column("SegmentationImage:format").to_pylist()
+            buffers = batch.column("SegmentationImage:buffer").to_pylist()
+            for stamp, fmt, buf in zip(stamps, formats, buffers, strict=True):
+                assert stamp not in segmentations  # one per frame
+                shape = (fmt[0]["height"], fmt[0]["width"])
+                segmentations[stamp] = np.asarray(buf[0], np.uint8).reshape(shape)
+        if "SeriesLines:names" in batch.schema.names:
+            series.update(batch.column("SeriesLines:names").to_pylist()[-1])
+    return segmentations, series
+
+
+def _labels(path):
+    import numpy as np
+
+    return {
+        header_ns(msg.header): np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width)
+        for *_, msg in decoded(path, ["/otas/labels"])
+    }
+
+
+def _verify(rrd):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    rerun = Path(sys.executable).with_name("rerun")
+    proc = subprocess.run(
+        [str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, check=False
+    )
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_prompt_rrd_records_the_new_classes_as_annotate_does(annotated, tmp_path, capsys):
+    import numpy as np
+
+    out, annotate_rrd = annotated
+    classes = tmp_path / "classes.toml"
+    classes.write_text(CLASSES)
+    new, rrd = tmp_path / "new.mcap", tmp_path / "new.rrd"
+    args = ["prompt", str(out), "-o", str(new), "--rrd", str(rrd), *RANDOM, "--classes", str(classes)]
+    assert main(args) == 0
+    assert "12 of 12 frames with their camera frame" in capsys.readouterr().out
+    _verify(rrd)
+    segmentations, series = _rrd_segmentations(rrd)
+    labels = _labels(new)
+    assert len(labels) == 12 and sorted(segmentations) == sorted(labels)
+    for stamp, ids in labels.items():
+        np.testing.assert_array_equal(segmentations[stamp], ids)
+    assert series == {"puddle", "grass"}
+    # the same entities as annotate's recording, the camera ones included (depth, pose, points)
+    import rerun as rr
+
+    def entities(path):
+        return {c.entity_path for c in rr.chunk.RrdReader(str(path)).stream().to_chunks()}
+
+    expected = {e.replace("gravel_road", "puddle") for e in entities(annotate_rrd)}
+    assert expected <= entities(rrd)
+    assert {"/world/camera", "/world/camera/image/depth", "/world/camera/points", "/world/trajectory"} <= (
+        entities(rrd)
+    )
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporaries left
+
+
+def test_prompt_rrd_of_a_log_without_depth_or_tf_still_records_every_frame(annotated, tmp_path):
+    """A --no-passthrough output keeps only the colour image, its camera info and the tokens."""
+    out, _ = annotated
+    slim, again, rrd = tmp_path / "slim.mcap", tmp_path / "again.mcap", tmp_path / "again.rrd"
+    assert main(["prompt", str(out), "-o", str(slim), *RANDOM, "--prompt", "road", "--no-passthrough"]) == 0
+    assert (
+        main(["prompt", str(slim), "-o", str(again), "--rrd", str(rrd), *RANDOM, "--prompt", "puddle"]) == 0
+    )
+    _verify(rrd)
+    segmentations, series = _rrd_segmentations(rrd)
+    masks = {header_ns(m.header): bytes(m.data) for *_, m in decoded(again, ["/otas/puddle/mask"])}
+    assert len(segmentations) == len(masks) == 12 and series == {"puddle"}
+    for stamp, ids in segmentations.items():
+        assert ((ids == 1).astype("uint8") * 255).tobytes() == masks[stamp]
+
+
+def test_prompt_refuses_an_rrd_that_is_the_output_or_the_input(annotated, tmp_path, capsys):
+    out, _ = annotated
+    new = tmp_path / "x.mcap"
+    for rrd, says in ((new, "must name different files"), (out, "would overwrite the input log")):
+        capsys.readouterr()
+        assert main(["prompt", str(out), "-o", str(new), "--rrd", str(rrd), *RANDOM, "--prompt", "road"]) != 0
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0], err
+    assert not new.exists()
+
+
+def test_a_failed_recording_leaves_no_rrd_and_no_mcap(annotated, tmp_path, monkeypatch, capsys):
+    from otas_logs.sinks.rerun_recording import RerunRecording
+
+    def fail(*_args):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(RerunRecording, "log_frame", fail)
+    out, _ = annotated
+    new, rrd = tmp_path / "x.mcap", tmp_path / "x.rrd"
+    assert main(["prompt", str(out), "-o", str(new), "--rrd", str(rrd), *RANDOM, "--prompt", "road"]) != 0
+    assert "disk on fire" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def _without(source, target, topic):
+    """A copy of ``source`` without ``topic`` (its metadata, the provenance, kept)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(source, "rb") as src, open(target, "wb") as dst:
+        reader = make_reader(src)
+        writer = Writer(dst)
+        writer.start(profile="ros2")
+        ids = {}
+        for schema, channel, message in reader.iter_messages():
+            if channel.topic == topic:
+                continue
+            if channel.id not in ids:
+                schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
+                )
+            writer.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, dict(record.metadata))
+        writer.finish()
+
+
+def test_prompt_rrd_of_a_log_without_camera_info_is_one_line_and_writes_nothing(annotated, tmp_path, capsys):
+    out, _ = annotated
+    blind = tmp_path / "blind.mcap"
+    _without(out, blind, "/camera/color/camera_info")
+    new, rrd = tmp_path / "x.mcap", tmp_path / "x.rrd"
+    capsys.readouterr()
+    assert main(["prompt", str(blind), "-o", str(new), "--rrd", str(rrd), *RANDOM, "--prompt", "road"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith(f"error: {blind}: --rrd needs the camera topic '/camera/color/camera_info'"), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["blind.mcap"]
+    assert main(["prompt", str(blind), "-o", str(new), *RANDOM, "--prompt", "road"]) == 0  # no frames read
