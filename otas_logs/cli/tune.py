@@ -65,7 +65,12 @@ def tune(
     session = TuneSession(
         sample, setup.preset, text, refiner=refiner, refine_unavailable=why, source=annotated
     )
-    server = TuneServer(create_app(session, out=out, overwrite=overwrite), port)
+    warning = (
+        "RANDOM WEIGHTS: these masks check the page and its speed; they are not segmentation results"
+        if setup.weights.is_random
+        else ""
+    )
+    server = TuneServer(create_app(session, out=out, overwrite=overwrite, warning=warning), port)
     click.echo(f"{len(sample)} frames of {annotated.name} loaded; saving to {out}")
     logging.getLogger("werkzeug").setLevel(logging.WARNING)  # no line per request
     click.echo(f"open {server.url}   (Ctrl-C to stop)")

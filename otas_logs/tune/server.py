@@ -29,9 +29,10 @@ HOST = "127.0.0.1"  # the page writes files: never reachable from another machin
 STATIC = Path(__file__).resolve().parent / "static"
 
 
-def create_app(session: TuneSession, *, out: Path, overwrite: bool = False) -> Flask:
+def create_app(session: TuneSession, *, out: Path, overwrite: bool = False, warning: str = "") -> Flask:
     """The page and its API over ``session``; saving writes ``out`` (replacing a file only with
-    ``overwrite``, or one this app wrote itself)."""
+    ``overwrite``, or one this app wrote itself). ``warning`` is shown as a banner over the page
+    (random weights: the masks are not results)."""
     from flask import Flask, Response, jsonify, request  # noqa: PLC0415
 
     app = Flask("otas_logs.tune", static_folder=str(STATIC), static_url_path="/static")
@@ -54,6 +55,7 @@ def create_app(session: TuneSession, *, out: Path, overwrite: bool = False) -> F
         p = session.preset.prompts
         return jsonify(
             source=session.source.name if session.source is not None else "",
+            warning=warning,
             frames=[
                 {"stamp_ns": f.stamp_ns, "width": f.image_size[0], "height": f.image_size[1]}
                 for f in session.frames

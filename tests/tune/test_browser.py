@@ -160,3 +160,19 @@ def test_refinement_on_the_selected_frame(browser, session, tmp_path):
     finally:
         page.close()
         server.stop()
+
+
+def test_the_page_shows_the_random_weights_warning_only_when_given(browser, session, tmp_path):
+    """Masks from random weights are not results: the page says so in a banner, as the CLI does."""
+    for warning in ("RANDOM WEIGHTS: not results", ""):
+        server = TuneServer(create_app(session, out=tmp_path / "w.toml", warning=warning)).start()
+        page = browser.new_page()
+        try:
+            page.goto(server.url)
+            page.wait_for_selector("body[data-ready='1']")
+            banner = page.locator("#warning")
+            assert banner.is_visible() == bool(warning)
+            assert banner.inner_text() == warning
+        finally:
+            page.close()
+            server.stop()

@@ -65,6 +65,7 @@ def test_the_server_prints_its_url_and_stops_cleanly(random_annotated, tmp_path,
             info = json.load(response)
         assert len(info["frames"]) == 2 and info["out"] == str(out) and not info["refine"]
         assert "annotated without a SAM 2.1 refiner" in info["refine_unavailable"]
+        assert info["warning"].startswith("RANDOM WEIGHTS")  # the log was annotated with random weights
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=30)
     finally:

@@ -143,6 +143,10 @@ async function save() {
 async function start() {
   info = await (await fetch("/api/info")).json();
   $("source").textContent = info.source;
+  if (info.warning) {
+    $("warning").textContent = info.warning;
+    $("warning").hidden = false;
+  }
   $("out").textContent = info.out;
   info.frames.forEach((_, i) => {
     const view = frameView(i, false);
