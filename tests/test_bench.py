@@ -97,3 +97,29 @@ def test_bench_group_options_before_a_subcommand_are_refused_not_dropped(capsys)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bench --preset --frames: options of the model benchmark" in err[0]
     assert "after 'map'" in err[0]
+
+
+def test_bench_all_quick_prints_one_table_of_every_benchmark(tmp_path, monkeypatch, capsys):
+    import json
+    import tempfile
+
+    monkeypatch.chdir(tmp_path)
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where the suite's temporary folder goes
+    assert main(["bench", "all", "--device", "cpu", "--quick", "--json"]) == 0
+    captured = capsys.readouterr()
+    rows = json.loads(captured.out)
+    assert [(r["benchmark"], r["batch"]) for r in rows[:2]] == [("model", 1), ("model", 4)]
+    assert {r["benchmark"] for r in rows} == {"model", "map", "annotate"}
+    assert all(r["frames_per_s"] > 0 and r["peak_mb"] > 0 for r in rows)
+    assert "end-to-end/model" in rows[-1]["note"] and "no refinement" in rows[0]["note"]
+    assert "random weights" in captured.err and captured.err.count("bench all: ") == len(rows)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tmp"]  # nothing in the working folder
+    assert not list(scratch.glob("otas-bench-*"))  # its temporary folder is gone (torch keeps caches there)
+
+    from otas_logs.bench.suite import SuiteRow, format_suite
+
+    table = format_suite([SuiteRow(**r) for r in rows]).splitlines()
+    assert table[0].split()[:6] == ["benchmark", "preset", "refine", "batch", "precision", "size"]
+    assert len(table) == len(rows) + 1 and table[3].startswith("map")

@@ -14,13 +14,20 @@ import torch
 
 from otas_logs.bench.reader_bench import peak_rss_mb
 from otas_logs.config.preset import Preset
-from otas_logs.models.build import build_encoders
+from otas_logs.models.build import EncoderSet, build_encoders
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.weights import WeightsSource
 from otas_logs.stages.pipeline import STAGES, Otas2D
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["BENCH_PROMPTS", "ModelBenchResult", "format_bench", "run_model_bench", "synthetic_frames"]
+__all__ = [
+    "BENCH_PROMPTS",
+    "ModelBenchResult",
+    "bench_encoders",
+    "format_bench",
+    "run_model_bench",
+    "synthetic_frames",
+]
 
 BENCH_PROMPTS = PromptSet.single(("road", "gravel"), ("sky", "grass"))
 
@@ -62,6 +69,14 @@ def run_model_bench(
     preset: Preset, weights: WeightsSource, runtime: Runtime, *, width: int, height: int, frames: int
 ) -> ModelBenchResult:
     encoders = build_encoders(preset, weights, runtime)
+    return bench_encoders(preset, encoders, width=width, height=height, frames=frames)
+
+
+def bench_encoders(
+    preset: Preset, encoders: EncoderSet, *, width: int, height: int, frames: int
+) -> ModelBenchResult:
+    """:func:`run_model_bench` with loaded models, so that one load serves several batch sizes."""
+    runtime, weights = encoders.runtime, encoders.weights
     batch = preset.runtime.batch_size
     images = synthetic_frames(min(frames, batch) * 2, width, height)
     pipeline = Otas2D(preset, encoders, BENCH_PROMPTS, profile=True)

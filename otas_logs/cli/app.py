@@ -218,6 +218,24 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
         click.echo(f"{kind:>6} reader / baseline time: {reader.seconds / baseline.seconds:.2f}x")
 
 
+@bench.command("all")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--quick", is_flag=True, help="A tiny version (about a minute on a 2-core CPU).")
+@click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON instead of a table.")
+def bench_all(device: str, quick: bool, as_json: bool) -> None:
+    """Every benchmark (2D presets, map, annotate end to end) with random weights, in one table.
+
+    Example: otas-logs bench all --device cuda
+    """
+    from otas_logs.bench.suite import SuiteRow, format_suite, run_bench_suite  # noqa: PLC0415
+
+    def progress(row: SuiteRow) -> None:
+        click.echo(f"bench all: {format_suite([row]).splitlines()[1]}", err=True)
+
+    rows = run_bench_suite(device=device, quick=quick, progress=progress)
+    click.echo(json.dumps([r.to_json_dict() for r in rows], indent=2) if as_json else format_suite(rows))
+
+
 for _command in (features, weights, annotate, prompt, map_command, query, label, eval_command, tune):
     cli.add_command(_command)
 bench.add_command(bench_prompt, "prompt")

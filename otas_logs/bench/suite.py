@@ -1,0 +1,289 @@
+"""``otas-logs bench all``: every benchmark in one run and one table.
+
+Full mode is sized for a GPU machine (the 2D presets with and without refinement, batch sizes
+1/4/16, fp32 and bf16 at 1280x720; the map for 10/50/250 views; annotate end to end on a generated
+720p log); ``quick`` is a tiny version that checks the whole suite runs on a CPU in about a minute.
+Weights are always seeded random (nothing is downloaded): the numbers are speed and memory only.
+Generated logs and outputs live in a temporary folder removed at the end.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import torch
+
+from otas_logs.bench.reader_bench import peak_rss_mb
+from otas_logs.models.runtime import Runtime
+from otas_logs.models.setup import ModelSetup, resolve_models
+
+if TYPE_CHECKING:
+    from otas_logs.models.build import EncoderSet
+
+__all__ = ["SuiteRow", "bf16_supported", "format_suite", "run_bench_suite"]
+
+# The annotate row's target: end-to-end time at most this many times the model time (issue 18).
+E2E_TARGET = 1.25
+
+
+@dataclass(frozen=True)
+class SuiteRow:
+    benchmark: str  # model, map or annotate
+    preset: str
+    refine: bool
+    batch: int
+    precision: str
+    size: str  # WIDTHxHEIGHT
+    frames_per_s: float  # views/s for the map
+    ms_per_frame: float
+    peak_mb: float | None  # CUDA peak of this row on a GPU, process peak RSS on the CPU
+    note: str = ""
+
+    def to_json_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What one suite run measures; ``quick`` shrinks every part of it."""
+
+    presets: tuple[str, ...]
+    refine: tuple[bool, ...]
+    batches: tuple[int, ...]
+    precisions: tuple[str, ...]
+    width: int
+    height: int
+    frames: int  # per model row, after one warm-up batch that is not counted
+    map_counts: tuple[int, ...]
+    map_size: tuple[int, int]
+    map_overrides: tuple[str, ...]
+    annotate_frames: int
+    note: str
+
+
+def bf16_supported(device: torch.device) -> bool:
+    """bf16 autocast is worth timing on CUDA, or on a CPU with native bf16 (AVX-512 BF16 or AMX);
+    elsewhere it is emulated and only slower."""
+    if device.type == "cuda":
+        return True
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:  # not Linux: no cheap way to tell, so do not claim it
+        return False
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
+def _plan(device: torch.device, quick: bool) -> _Plan:
+    from otas_logs.config.preset import load_preset, preset_names  # noqa: PLC0415
+
+    if quick:
+        return _Plan(
+            presets=("small",),
+            refine=(False,),
+            batches=(1, 4),
+            precisions=("fp32",),
+            width=160,
+            height=120,
+            frames=2,
+            map_counts=(2, 4),
+            map_size=(160, 120),
+            map_overrides=("alignment.grid_size=16", "runtime.batch_size=2"),
+            annotate_frames=6,
+            note="quick: no refinement (SAM on a CPU is too slow for a minute)",
+        )
+    # Every 2D preset; the spatial ones are measured by the map rows.
+    presets = tuple(n for n in preset_names() if load_preset(n).spatial is None)
+    return _Plan(
+        presets=("small", *(n for n in presets if n != "small")),
+        refine=(False, True),
+        batches=(1, 4, 16),
+        precisions=("fp32", "bf16") if bf16_supported(device) else ("fp32",),
+        width=1280,
+        height=720,
+        frames=32,
+        map_counts=(10, 50, 250),
+        map_size=(640, 480),  # the size of `bench map`, so the numbers compare
+        map_overrides=(),
+        annotate_frames=64,
+        note="",
+    )
+
+
+def run_bench_suite(
+    *,
+    device: str = "auto",
+    quick: bool = False,
+    work_dir: str | Path | None = None,
+    progress: Callable[[SuiteRow], None] | None = None,
+) -> list[SuiteRow]:
+    """Run every benchmark; ``progress`` sees each row as it is measured. The generated logs go to a
+    temporary folder (under ``work_dir`` if given) that is removed afterwards."""
+    report = progress or (lambda _row: None)
+    probe = resolve_models("small", weights="random", device=device)
+    plan = _plan(probe.runtime.device, quick)
+    rows: list[SuiteRow] = []
+    warned = [False]  # the random-weights warning once, not once per model load
+
+    def keep(row: SuiteRow) -> None:
+        rows.append(row)
+        report(row)
+
+    for row in _model_rows(plan, device, warned):
+        keep(row)
+    for row in _map_rows(plan, device, warned):
+        keep(row)
+    with tempfile.TemporaryDirectory(prefix="otas-bench-", dir=work_dir) as tmp:
+        keep(_annotate_row(plan, device, Path(tmp), warned))
+    return rows
+
+
+def _setup(preset: str, overrides: tuple[str, ...], device: str, *, refine: bool = False) -> ModelSetup:
+    return resolve_models(preset, overrides=overrides, refine=refine, weights="random", device=device)
+
+
+def _build(setup: ModelSetup, warned: list[bool], *, refine: bool) -> EncoderSet:
+    encoders = setup.build(refiner=refine, warn=not warned[0])
+    warned[0] = True
+    return encoders
+
+
+def _reset_peak(runtime: Runtime) -> None:
+    if runtime.device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(runtime.device)
+
+
+def _peak(runtime: Runtime) -> float:
+    if runtime.device.type == "cuda":
+        return torch.cuda.max_memory_allocated(runtime.device) / 2**20
+    return peak_rss_mb()
+
+
+def _model_rows(plan: _Plan, device: str, warned: list[bool]) -> Iterator[SuiteRow]:
+    from otas_logs.bench.model_bench import bench_encoders  # noqa: PLC0415
+
+    size = f"{plan.width}x{plan.height}"
+    for name in plan.presets:
+        for refine in plan.refine:
+            base = _setup(name, (), device, refine=refine)
+            if refine and base.preset.refine.refiner == "none":
+                continue  # the preset has no refiner: the row without refinement says it all
+            for precision in plan.precisions:
+                # One model load per precision; the batch size only changes how frames are grouped.
+                precision_set = (f"runtime.precision={precision}",)
+                encoders = _build(_setup(name, precision_set, device, refine=refine), warned, refine=refine)
+                for batch in plan.batches:
+                    preset = _setup(
+                        name, (*precision_set, f"runtime.batch_size={batch}"), device, refine=refine
+                    )
+                    r = bench_encoders(
+                        preset.preset,
+                        encoders,
+                        width=plan.width,
+                        height=plan.height,
+                        frames=plan.frames,
+                    )
+                    yield SuiteRow(
+                        "model",
+                        name,
+                        refine,
+                        batch,
+                        r.precision,
+                        size,
+                        r.frames_per_s,
+                        1000.0 / r.frames_per_s,
+                        r.peak_cuda_mb if r.peak_cuda_mb is not None else r.peak_rss_mb,
+                        plan.note if not refine else "",
+                    )
+                del encoders  # free the models before the next load (GPU memory)
+
+
+def _map_rows(plan: _Plan, device: str, warned: list[bool]) -> Iterator[SuiteRow]:
+    from otas_logs.bench.map_bench import run_map_bench  # noqa: PLC0415
+
+    setup = _setup("spatial", plan.map_overrides, device)
+    encoders = _build(setup, warned, refine=False)
+    width, height = plan.map_size
+    results = run_map_bench(setup.preset, encoders, list(plan.map_counts), width=width, height=height)
+    for r in results:
+        views_per_s = r.views / r.seconds
+        yield SuiteRow(
+            "map",
+            setup.preset.name,
+            False,
+            setup.preset.runtime.batch_size,
+            setup.runtime.precision_name,
+            f"{width}x{height}",
+            views_per_s,
+            1000.0 / views_per_s,
+            r.peak_cuda_mb if r.peak_cuda_mb is not None else r.peak_rss_mb,
+            f"{r.views} views, {r.voxels} voxels, d={r.grid_size}",
+        )
+
+
+def _annotate_row(plan: _Plan, device: str, tmp: Path, warned: list[bool]) -> SuiteRow:
+    from otas_logs.bench.model_bench import BENCH_PROMPTS  # noqa: PLC0415
+    from otas_logs.bench.reader_bench import write_bench_log  # noqa: PLC0415
+    from otas_logs.jobs.annotate import AnnotateRequest, annotate  # noqa: PLC0415
+
+    refine = not plan.note  # quick mode skips refinement here too
+    setup = _setup("small", (), device, refine=refine)
+    width, height = plan.width, plan.height
+    log = tmp / "bench.mcap"
+    write_bench_log(log, frames=plan.annotate_frames, width=width, height=height, compressed=True)
+    encoders = _build(setup, warned, refine=refine)
+    _reset_peak(setup.runtime)
+    report = annotate(AnnotateRequest(log, tmp / "annotated.mcap"), setup.preset, encoders, BENCH_PROMPTS)
+    ratio = report.seconds / report.model_seconds if report.model_seconds else float("inf")
+    verdict = "ok" if ratio <= E2E_TARGET else "over"
+    return SuiteRow(
+        "annotate",
+        "small",
+        refine,
+        setup.preset.runtime.batch_size,
+        setup.runtime.precision_name,
+        f"{width}x{height}",
+        report.frames / report.seconds,
+        1000.0 * report.seconds / report.frames,
+        _peak(setup.runtime),
+        f"{report.frames} frames, end-to-end/model {ratio:.2f} (target <= {E2E_TARGET}: {verdict})",
+    )
+
+
+_COLUMNS = ("benchmark", "preset", "refine", "batch", "precision", "size", "frames/s", "ms/frame", "peak MB")
+
+
+def _cells(row: SuiteRow) -> list[str]:
+    peak = "-" if row.peak_mb is None else f"{row.peak_mb:.0f}"
+    return [
+        row.benchmark,
+        row.preset,
+        "yes" if row.refine else "no",
+        str(row.batch),
+        row.precision,
+        row.size,
+        f"{row.frames_per_s:.2f}",
+        f"{row.ms_per_frame:.1f}",
+        peak,
+    ]
+
+
+def format_suite(rows: list[SuiteRow]) -> str:
+    """One aligned table; the note column is last and not padded (it is free text)."""
+    table = [list(_COLUMNS)] + [_cells(r) for r in rows]
+    widths = [max(len(line[i]) for line in table) for i in range(len(_COLUMNS))]
+    notes = ["note"] + [r.note for r in rows]
+    lines = []
+    for cells, note in zip(table, notes, strict=True):
+        lines.append(f"{_aligned(cells, widths)}  {note}".rstrip())
+    return "\n".join(lines)
+
+
+def _aligned(cells: list[str], widths: list[int]) -> str:
+    """Names left-aligned, numbers right-aligned."""
+    return "  ".join(
+        c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths, strict=True))
+    )
