@@ -123,3 +123,16 @@ def test_bench_all_quick_prints_one_table_of_every_benchmark(tmp_path, monkeypat
     table = format_suite([SuiteRow(**r) for r in rows]).splitlines()
     assert table[0].split()[:6] == ["benchmark", "preset", "refine", "batch", "precision", "size"]
     assert len(table) == len(rows) + 1 and table[3].startswith("map")
+
+
+def test_bench_all_full_plan_covers_the_2d_presets_batches_and_precisions():
+    import torch
+
+    from otas_logs.bench.suite import _plan
+    from otas_logs.config.preset import load_preset, preset_names
+
+    plan = _plan(torch.device("cpu"), quick=False)
+    two_d = {n for n in preset_names() if load_preset(n).spatial is None}
+    assert plan.presets[0] == "small" and set(plan.presets) == two_d and "spatial" not in plan.presets
+    assert plan.refine == (False, True) and plan.batches == (1, 4, 16) and plan.precisions[0] == "fp32"
+    assert (plan.width, plan.height, plan.map_counts) == (1280, 720, (10, 50, 250)) and plan.annotate_refine

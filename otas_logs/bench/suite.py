@@ -62,7 +62,8 @@ class _Plan:
     map_size: tuple[int, int]
     map_overrides: tuple[str, ...]
     annotate_frames: int
-    note: str
+    annotate_refine: bool
+    note: str  # on the model rows without refinement: what this mode leaves out
 
 
 def bf16_supported(device: torch.device) -> bool:
@@ -93,15 +94,17 @@ def _plan(device: torch.device, quick: bool) -> _Plan:
             map_size=(160, 120),
             map_overrides=("alignment.grid_size=16", "runtime.batch_size=2"),
             annotate_frames=6,
+            annotate_refine=False,
             note="quick: no refinement (SAM on a CPU is too slow for a minute)",
         )
     # Every 2D preset; the spatial ones are measured by the map rows.
     presets = tuple(n for n in preset_names() if load_preset(n).spatial is None)
+    bf16 = bf16_supported(device)
     return _Plan(
         presets=("small", *(n for n in presets if n != "small")),
         refine=(False, True),
         batches=(1, 4, 16),
-        precisions=("fp32", "bf16") if bf16_supported(device) else ("fp32",),
+        precisions=("fp32", "bf16") if bf16 else ("fp32",),
         width=1280,
         height=720,
         frames=32,
@@ -109,7 +112,8 @@ def _plan(device: torch.device, quick: bool) -> _Plan:
         map_size=(640, 480),  # the size of `bench map`, so the numbers compare
         map_overrides=(),
         annotate_frames=64,
-        note="",
+        annotate_refine=True,
+        note="" if bf16 else "bf16 skipped: this CPU has no native bf16",
     )
 
 
@@ -229,7 +233,7 @@ def _annotate_row(plan: _Plan, device: str, tmp: Path, warned: list[bool]) -> Su
     from otas_logs.bench.reader_bench import write_bench_log  # noqa: PLC0415
     from otas_logs.jobs.annotate import AnnotateRequest, annotate  # noqa: PLC0415
 
-    refine = not plan.note  # quick mode skips refinement here too
+    refine = plan.annotate_refine
     setup = _setup("small", (), device, refine=refine)
     width, height = plan.width, plan.height
     log = tmp / "bench.mcap"
