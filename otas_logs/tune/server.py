@@ -18,7 +18,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from otas_logs.errors import OtasError, UsageError
-from otas_logs.tune.session import TuneSession, composite_png, frame_jpeg, save_classes, state_from_json
+from otas_logs.tune.images import composite_png, frame_jpeg
+from otas_logs.tune.session import TuneSession
+from otas_logs.tune.state import save_classes, state_from_json
 
 if TYPE_CHECKING:
     from flask import Flask

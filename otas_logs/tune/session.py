@@ -9,8 +9,6 @@ as ``annotate`` and ``prompt`` (:func:`otas_logs.stages.pipeline.score_alignment
 
 from __future__ import annotations
 
-import io
-import json
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -21,9 +19,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from otas_logs.config.classes import ClassesFile
-from otas_logs.config.preset import ClassSpec, Preset, validate_classes
-from otas_logs.errors import NotAnnotatedError, PipelineConfigError, UsageError
+from otas_logs.config.preset import Preset
+from otas_logs.errors import NotAnnotatedError, UsageError
 from otas_logs.sinks.annotations import TOKENS_TOPIC
+from otas_logs.tune.images import display_size
+from otas_logs.tune.state import TuneState
 
 if TYPE_CHECKING:
     import torch
@@ -34,34 +34,15 @@ if TYPE_CHECKING:
 
 __all__ = [
     "DEFAULT_FRAMES",
-    "DISPLAY_WIDTH",
     "MaskResult",
     "TuneSession",
-    "TuneState",
-    "classes_toml",
-    "composite_png",
-    "display_size",
-    "frame_jpeg",
     "load_sample",
     "require_tokens",
-    "save_classes",
     "spread_indices",
-    "state_from_json",
 ]
 
 DEFAULT_FRAMES = 32
-# Masks are scored at most this wide (the cells' classes resampled to fewer pixels; the page shows
-# thumbnails): a quarter of a 640 x 480 frame's pixels, which keeps 32 frames interactive on a CPU.
-DISPLAY_WIDTH = 320
 _TEXT_CACHE = 4096  # prompt strings kept; a session types far fewer
-
-
-@dataclass(frozen=True)
-class TuneState:
-    """What the page edits: shared negatives and named classes (the keys of a ``--classes`` file)."""
-
-    negatives: tuple[str, ...]
-    classes: tuple[ClassSpec, ...]
 
 
 @dataclass(frozen=True)
@@ -129,81 +110,6 @@ def _message_count(path: Path, topic: str) -> int | None:
     ids = [cid for cid, ch in summary.channels.items() if ch.topic == topic]
     counts = summary.statistics.channel_message_counts
     return sum(counts.get(cid, 0) for cid in ids) if ids else None
-
-
-def state_from_json(data: object) -> TuneState:
-    """The page's JSON (``{"negatives": [...], "classes": [{name, prompts, negatives, threshold,
-    color}]}``) as a state; classes without a prompt yet (being typed) are left out."""
-    if not isinstance(data, dict):
-        raise PipelineConfigError("expected a JSON object with negatives and classes")
-    negatives = _strings(data.get("negatives", []), "negatives")
-    entries = data.get("classes", [])
-    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
-        raise PipelineConfigError("classes must be a list of objects")
-    classes = []
-    for i, entry in enumerate(entries):
-        prompts = _strings(entry.get("prompts", []), f"class[{i}].prompts")
-        if not prompts:
-            continue
-        threshold = entry.get("threshold")
-        if threshold is not None and (isinstance(threshold, bool) or not isinstance(threshold, int | float)):
-            raise PipelineConfigError(f"class[{i}].threshold must be a number, got {threshold!r}")
-        color = entry.get("color")
-        if color is not None and (
-            not isinstance(color, list) or len(color) != 3 or not all(isinstance(c, int) for c in color)
-        ):
-            raise PipelineConfigError(f"class[{i}].color must be three integers 0..255, got {color!r}")
-        name = str(entry.get("name") or "").strip() or prompts[0]
-        classes.append(
-            ClassSpec(
-                name=name,
-                prompts=prompts,
-                negatives=_strings(entry.get("negatives", []), f"class[{i}].negatives"),
-                threshold=None if threshold is None else float(threshold),
-                color=None if color is None else tuple(color),
-            )
-        )
-    if classes:  # the rules a --classes file is held to, so that what is saved loads
-        validate_classes(tuple(classes), lambda _key: "the page's classes", "class")
-    return TuneState(negatives, tuple(classes))
-
-
-def _strings(value: object, key: str) -> tuple[str, ...]:
-    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        raise PipelineConfigError(f"{key} must be a list of strings, got {value!r}")
-    return tuple(dict.fromkeys(v.strip() for v in value if v.strip()))  # in order, no repeats
-
-
-def classes_toml(state: TuneState, preset: Preset) -> str:
-    """``state`` as a ``--classes`` file (docs/annotate.md "Classes"); thresholds written out, so the
-    file means the same under another preset."""
-    from otas_logs.stages.prompting import PALETTE  # noqa: PLC0415
-
-    if not state.classes:
-        raise UsageError("nothing to save: add a class with at least one prompt")
-    lines = ["# written by otas-logs tune", f"negatives = {_toml_list(state.negatives)}", ""]
-    for i, c in enumerate(state.classes):
-        threshold = preset.prompts.mode_threshold if c.threshold is None else c.threshold
-        color = c.color if c.color is not None else PALETTE[i % len(PALETTE)]
-        lines += [
-            "[[class]]",
-            f"name = {_toml_string(c.name)}",
-            f"prompts = {_toml_list(c.prompts)}",
-            f"negatives = {_toml_list(c.negatives)}",
-            f"threshold = {float(threshold)!r}",
-            f"color = [{', '.join(str(int(v)) for v in color)}]",
-            "",
-        ]
-    return "\n".join(lines)
-
-
-def _toml_string(text: str) -> str:
-    # JSON's escapes are TOML basic-string escapes; DEL is the one character TOML wants escaped too
-    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
-
-
-def _toml_list(items: Sequence[str]) -> str:
-    return "[" + ", ".join(_toml_string(t) for t in items) + "]"
 
 
 class _CachedText:
@@ -374,54 +280,3 @@ def _coverage(labels: Sequence[np.ndarray], names: Sequence[str]) -> dict[str, f
         counts += np.bincount(lab.ravel(), minlength=len(names) + 1)[: len(names) + 1]
     total = max(int(counts.sum()), 1)
     return {name: float(counts[i + 1]) / total for i, name in enumerate(names)}
-
-
-def composite_png(labels: np.ndarray, colors: Sequence[tuple[int, int, int]]) -> bytes:
-    """One frame's label map as an indexed-colour PNG: the classes' colours, background transparent.
-
-    Indexed (one byte per pixel, Pillow, fastest zlib level): ~0.3 ms for 320x240, where an RGBA PNG
-    from OpenCV took 3.3 ms, most of a keystroke's time over 32 frames."""
-    from PIL import Image  # noqa: PLC0415
-
-    palette = np.zeros((len(colors) + 1, 3), np.uint8)
-    palette[1:] = np.asarray(colors, np.uint8).reshape(-1, 3)
-    image = Image.fromarray(np.ascontiguousarray(labels, np.uint8), mode="P")
-    image.putpalette(palette.tobytes())
-    out = io.BytesIO()
-    image.save(out, format="PNG", compress_level=1, transparency=0)  # index 0, background: transparent
-    return out.getvalue()
-
-
-def display_size(height: int, width: int) -> tuple[int, int]:
-    """(height, width) the page's masks are scored and sent at: at most ``DISPLAY_WIDTH`` wide."""
-    if width <= DISPLAY_WIDTH:
-        return height, width
-    return max(1, round(height * DISPLAY_WIDTH / width)), DISPLAY_WIDTH
-
-
-def frame_jpeg(frame: TokenFrame) -> bytes:
-    """A sample frame's colour image (black when the log lacks it) as a JPEG, at most 960 px wide: the
-    page loads it once and scales its masks over it."""
-    import cv2  # noqa: PLC0415
-
-    rgb = frame.rgb_or_black()
-    height, width = rgb.shape[:2]
-    if width > 960:
-        rgb = cv2.resize(rgb, (960, max(1, round(height * 960 / width))), interpolation=cv2.INTER_AREA)
-    ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(rgb[:, :, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 85])
-    if not ok:
-        raise PipelineConfigError("could not encode a frame as JPEG")
-    return jpeg.tobytes()
-
-
-def save_classes(
-    state: TuneState, preset: Preset, out: Path, *, inputs: Sequence[Path] = (), overwrite: bool = False
-) -> Path:
-    """Write ``state`` to ``out`` as a ``--classes`` file, atomically; never over one of ``inputs``."""
-    from otas_logs.sinks.atomic import atomic_output, check_job_outputs  # noqa: PLC0415
-
-    text = classes_toml(state, preset)
-    check_job_outputs(list(inputs), [out], overwrite=overwrite)
-    with atomic_output(out, overwrite=overwrite) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-    return out

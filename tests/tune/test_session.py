@@ -11,15 +11,9 @@ from otas_logs.errors import NotAnnotatedError, OutputExistsError, PipelineConfi
 from otas_logs.jobs.reprompt import PromptRequest, reprompt
 from otas_logs.sample.scene import SKY, TREE
 from otas_logs.stages.prompting import PromptSet
-from otas_logs.tune.session import (
-    TuneSession,
-    classes_toml,
-    composite_png,
-    load_sample,
-    save_classes,
-    spread_indices,
-    state_from_json,
-)
+from otas_logs.tune.images import composite_png
+from otas_logs.tune.session import TuneSession, load_sample, spread_indices
+from otas_logs.tune.state import classes_toml, save_classes, state_from_json
 from tests.jobs._mcap import decoded, header_ns
 
 STATE = {
