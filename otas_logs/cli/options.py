@@ -88,10 +88,9 @@ def check_outputs(
     file among ``config``) or another output, nor exist unless --overwrite."""
     from otas_logs.sinks.atomic import check_job_outputs  # noqa: PLC0415
 
-    named = [p for p in outputs if p is not None]
-    check_job_outputs(list(inputs), named, overwrite=overwrite, what=what)
+    check_job_outputs(list(inputs), outputs, overwrite=overwrite, what=what)
     files = [Path(str(c)) for c in config if c and Path(str(c)).is_file()]  # a preset name is no file
-    check_job_outputs(files, named, overwrite=overwrite, what="preset or classes file")
+    check_job_outputs(files, outputs, overwrite=overwrite, what="preset or classes file")
 
 
 def reader_options(command: Callable[..., None]) -> Callable[..., None]:

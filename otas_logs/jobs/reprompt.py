@@ -21,7 +21,7 @@ import torch
 
 from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.errors import InputLogError, InputNotFoundError
-from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed, TokenFrame
+from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed, TokenFrame, same_shape_groups
 from otas_logs.jobs.provenance import PROVENANCE_RECORD, metadata_record, read_provenance, run_provenance
 from otas_logs.jobs.reprompt_frames import RecordingFrames
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
@@ -82,8 +82,7 @@ def reprompt(
 ) -> PromptReport:
     if not request.annotated.exists():
         raise InputNotFoundError(f"{request.annotated}: log not found")
-    outputs = [request.out] if request.rrd is None else [request.out, request.rrd]
-    check_job_outputs(request.annotated, outputs, overwrite=request.overwrite)
+    check_job_outputs(request.annotated, [request.out, request.rrd], overwrite=request.overwrite)
     source = read_provenance(request.annotated)
     rgb_topic = source.get("reader_topics", {}).get("rgb")
     random = weights == "random"
@@ -163,7 +162,7 @@ def reprompt(
         copy_extras(mcap, request.annotated, skip=frozenset({PROVENANCE_RECORD}))
         mcap.add_metadata(PROVENANCE_RECORD, metadata_record(provenance))
         mcap.finish()
-        if recording is not None and frames is not None:
+        if recording is not None and frames is not None:  # both or neither: made together for --rrd
             recording.close()
             report.camera_frames = frames.matched
     report.seconds = time.perf_counter() - start
@@ -194,10 +193,7 @@ def _score(
     prompt rule only those with at least one non-empty class mask, as annotate does).
     """
     out: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = [None] * len(batch)
-    groups: dict[tuple, list[int]] = {}
-    for i, tf in enumerate(batch):
-        groups.setdefault((tf.image_size, tf.alignment.labels.shape, tf.alignment.pooled.shape), []).append(i)
-    for (size, _, _), members in groups.items():
+    for size, members in same_shape_groups(batch):
         labels = torch.from_numpy(np.stack([batch[i].alignment.labels for i in members]).astype(np.int64))
         pooled = torch.from_numpy(np.stack([batch[i].alignment.pooled for i in members]))
         scored = score_alignment(labels, pooled, prompts, text, image_size=(size[1], size[0]))

@@ -46,18 +46,23 @@ def check_output_path(path: Path, *, overwrite: bool) -> None:
 
 
 def check_job_outputs(
-    source: Path | Sequence[Path], outputs: Sequence[Path], *, overwrite: bool, what: str = "input log"
+    source: Path | Sequence[Path],
+    outputs: Sequence[Path | None],
+    *,
+    overwrite: bool,
+    what: str = "input log",
 ) -> None:
     """Before any work: no output may be an input (any part of a split log; by name, symlink or
-    hard link) or another output, nor exist unless ``overwrite``."""
+    hard link) or another output, nor exist unless ``overwrite``. None: an output not asked for."""
     inputs = [source] if isinstance(source, Path) else list(source)
-    for out in outputs:
+    named = [p for p in outputs if p is not None]
+    for out in named:
         if any(_same_file(out, p) for p in inputs):
             raise UsageError(f"{out}: output would overwrite the {what}")
         check_output_path(out, overwrite=overwrite)
-    for i, out in enumerate(outputs):
-        if any(_same_file(out, other) for other in outputs[:i]):
-            raise UsageError(f"the outputs {', '.join(map(str, outputs))} must name different files")
+    for i, out in enumerate(named):
+        if any(_same_file(out, other) for other in named[:i]):
+            raise UsageError(f"the outputs {', '.join(map(str, named))} must name different files")
 
 
 def checked_log_input(log: LogLike, outputs: Sequence[Path | None], *, overwrite: bool) -> LogInput:
@@ -66,7 +71,7 @@ def checked_log_input(log: LogLike, outputs: Sequence[Path | None], *, overwrite
     from otas_logs.sources.log_input import as_log_input  # noqa: PLC0415
 
     checked = as_log_input(log)
-    check_job_outputs(list(checked.parts), [p for p in outputs if p is not None], overwrite=overwrite)
+    check_job_outputs(list(checked.parts), outputs, overwrite=overwrite)
     return checked
 
 
