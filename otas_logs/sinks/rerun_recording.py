@@ -44,8 +44,6 @@ from otas_logs.sinks.blueprints import (
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
-    "CAMERA",
-    "IMAGE",
     "RerunRecording",
     "depth_points",
     "heat_map",
