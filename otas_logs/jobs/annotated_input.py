@@ -9,7 +9,7 @@ images and tokens are decoded from the chunks on the way.
 from __future__ import annotations
 
 import queue
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,7 +26,7 @@ from otas_logs.sources.mcap_chunks import ChunkMessage, iter_chunks, require_sum
 from otas_logs.sources.raw_messages import RawChannel, RawMessage
 from otas_logs.stages.alignment import FrameAlignment
 
-__all__ = ["AnnotatedInput", "CopyFeed", "TokenFrame"]
+__all__ = ["AnnotatedInput", "CopyFeed", "TokenFrame", "same_shape_groups"]
 
 _END = object()
 
@@ -43,6 +43,15 @@ class TokenFrame:
     def rgb_or_black(self) -> np.ndarray:
         width, height = self.image_size
         return self.rgb if self.rgb is not None else np.zeros((height, width, 3), dtype=np.uint8)
+
+
+def same_shape_groups(frames: Sequence[TokenFrame]) -> list[tuple[tuple[int, int], list[int]]]:
+    """``((width, height), indices)`` of the frames whose tokens stack (same image size, grid and
+    cluster count), in first-seen order: each group is scored as one batch."""
+    keys: dict[tuple, list[int]] = {}
+    for i, f in enumerate(frames):
+        keys.setdefault((f.image_size, f.alignment.labels.shape, f.alignment.pooled.shape), []).append(i)
+    return [(key[0], members) for key, members in keys.items()]
 
 
 class CopyFeed:

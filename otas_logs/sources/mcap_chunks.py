@@ -135,6 +135,7 @@ class SummaryRecords:
     metadata: list[Metadata]  # in file order
     attachments: list[Attachment]  # in file order
     start_ns: int | None = None  # the first message's log time, from the statistics record
+    message_counts: dict[int, int] | None = None  # per channel id, from it; None: no statistics record
 
 
 def read_summary(path: str | Path) -> SummaryRecords | None:
@@ -174,6 +175,7 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
         metadata_at: list[int] = []
         attachments_at: list[int] = []
         start_ns = None
+        message_counts = None
         pos = 0
         while pos + 9 <= len(section):
             opcode, length = _RECORD_HEAD.unpack_from(section, pos)
@@ -187,6 +189,7 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
             elif opcode == _OP_STATISTICS:
                 stats = Statistics.read(body)
                 start_ns = stats.message_start_time if stats.message_count else None
+                message_counts = dict(stats.channel_message_counts)
             elif opcode == _OP_METADATA_INDEX:
                 metadata_at.append(MetadataIndex.read(body).offset)
             elif opcode == _OP_ATTACHMENT_INDEX:
@@ -194,7 +197,7 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
             pos += 9 + length
         metadata = [_record_at(stream, size, offset, Metadata) for offset in metadata_at]
         attachments = [_record_at(stream, size, offset, Attachment) for offset in attachments_at]
-    return SummaryRecords(schemas, channels, metadata, attachments, start_ns)
+    return SummaryRecords(schemas, channels, metadata, attachments, start_ns, message_counts)
 
 
 def require_summary(path: str | Path) -> SummaryRecords:

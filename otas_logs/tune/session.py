@@ -101,15 +101,13 @@ def _token_frames(source: Any, feed: Any, rgb_topic: str | None, expected: tuple
 
 def _message_count(path: Path, topic: str) -> int | None:
     """Messages on ``topic`` from the summary's statistics record; None when the file has none."""
-    from mcap.reader import make_reader  # noqa: PLC0415
+    from otas_logs.sources.mcap_chunks import require_summary  # noqa: PLC0415
 
-    with open(path, "rb") as stream:
-        summary = make_reader(stream).get_summary()
-    if summary is None or summary.statistics is None:
+    summary = require_summary(path)
+    if summary.message_counts is None:
         return None
     ids = [cid for cid, ch in summary.channels.items() if ch.topic == topic]
-    counts = summary.statistics.channel_message_counts
-    return sum(counts.get(cid, 0) for cid in ids) if ids else None
+    return sum(summary.message_counts.get(cid, 0) for cid in ids) if ids else None
 
 
 class _CachedText:
@@ -124,9 +122,10 @@ class _CachedText:
         import torch  # noqa: PLC0415
 
         new = [p for p in dict.fromkeys(prompts) if p not in self._vectors]
+        if new and len(self._vectors) + len(new) > _TEXT_CACHE:
+            self._vectors.clear()  # every string of this call is encoded again, not only the new ones
+            new = list(dict.fromkeys(prompts))
         if new:
-            if len(self._vectors) + len(new) > _TEXT_CACHE:
-                self._vectors.clear()
             for p, v in zip(new, self._text.encode_text(new), strict=True):
                 self._vectors[p] = v.detach().float().cpu()
         if not prompts:
@@ -261,11 +260,10 @@ def _resized(labels: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 def _groups(frames: Sequence[TokenFrame]) -> tuple[_Group, ...]:
     import torch  # noqa: PLC0415
 
-    members: dict[tuple, list[int]] = {}
-    for i, f in enumerate(frames):
-        members.setdefault((f.image_size, f.alignment.labels.shape, f.alignment.pooled.shape), []).append(i)
+    from otas_logs.jobs.annotated_input import same_shape_groups  # noqa: PLC0415
+
     groups = []
-    for (size, _, _), index in members.items():
+    for size, index in same_shape_groups(frames):
         labels = np.stack([frames[i].alignment.labels for i in index]).astype(np.int64)
         pooled = np.stack([frames[i].alignment.pooled for i in index]).astype(np.float32)
         groups.append(

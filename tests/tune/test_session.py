@@ -159,3 +159,25 @@ def test_composites_are_transparent_where_no_class_is():
     labels[1, 2] = 1
     png = cv2.imdecode(np.frombuffer(composite_png(labels, [(255, 0, 0)]), np.uint8), cv2.IMREAD_UNCHANGED)
     assert png.shape == (4, 6, 4) and (png[..., 3] > 0).sum() == 1 and tuple(png[1, 2]) == (0, 0, 255, 255)
+
+
+def test_the_text_cache_refills_every_string_of_a_call_when_it_overflows(monkeypatch):
+    import torch
+
+    from otas_logs.tune import session as tune_session
+
+    class Counting:
+        model_id, embed_dim = "counting", 2
+        calls: list = []
+
+        def encode_text(self, prompts):
+            self.calls.append(list(prompts))
+            return torch.tensor([[float(len(p)), 1.0] for p in prompts])
+
+    monkeypatch.setattr(tune_session, "_TEXT_CACHE", 2)
+    text = tune_session._CachedText(Counting())
+    assert text.encode_text(["a", "bb"]).tolist() == [[1.0, 1.0], [2.0, 1.0]]
+    # "a" is cached, "ccc" is not and overflows the cache: both come back, "a" encoded again
+    assert text.encode_text(["a", "ccc"]).tolist() == [[1.0, 1.0], [3.0, 1.0]]
+    assert Counting.calls == [["a", "bb"], ["a", "ccc"]]
+    assert text.encode_text(["ccc"]).tolist() == [[3.0, 1.0]] and len(Counting.calls) == 2
