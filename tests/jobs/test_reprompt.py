@@ -90,26 +90,9 @@ def test_reprompting_copies_the_input_chunks_whole_and_drops_the_old_ones(annota
 
 def test_logs_with_mixed_chunks_are_reprompted_the_same(annotated, tmp_path):
     """Logs whose chunks mix topics (other writers, older otas-logs) are split, not copied."""
-    from mcap.reader import make_reader
-    from mcap.writer import Writer
-
     out, _ = annotated
     mixed = tmp_path / "mixed.mcap"
-    with open(out, "rb") as src, open(mixed, "wb") as dst:
-        reader = make_reader(src)
-        writer = Writer(dst, chunk_size=256 * 1024)  # mcap's writer: channel records inside chunks
-        writer.start(profile="ros2")
-        ids = {}
-        for schema, channel, message in reader.iter_messages():
-            if channel.id not in ids:
-                schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
-                ids[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
-                )
-            writer.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
-        for record in reader.iter_metadata():
-            writer.add_metadata(record.name, dict(record.metadata))
-        writer.finish()
+    _rewritten(out, mixed, chunk_size=256 * 1024)  # mcap's writer: channel records inside chunks
     assert any(_lane_mixed(topics) for topics, _ in _chunk_topics(mixed))
     a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
     for source, target in ((out, a), (mixed, b)):
@@ -305,18 +288,18 @@ def test_a_failed_recording_leaves_no_rrd_and_no_mcap(annotated, tmp_path, monke
     assert list(tmp_path.iterdir()) == []
 
 
-def _without(source, target, topic):
-    """A copy of ``source`` without ``topic`` (its metadata, the provenance, kept)."""
+def _rewritten(source, target, *, drop=None, chunk_size=1024 * 1024):
+    """``source`` rewritten by mcap's own writer (its metadata, the provenance, kept), less ``drop``."""
     from mcap.reader import make_reader
     from mcap.writer import Writer
 
     with open(source, "rb") as src, open(target, "wb") as dst:
         reader = make_reader(src)
-        writer = Writer(dst)
+        writer = Writer(dst, chunk_size=chunk_size)
         writer.start(profile="ros2")
         ids = {}
         for schema, channel, message in reader.iter_messages():
-            if channel.topic == topic:
+            if channel.topic == drop:
                 continue
             if channel.id not in ids:
                 schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
@@ -332,7 +315,7 @@ def _without(source, target, topic):
 def test_prompt_rrd_of_a_log_without_camera_info_is_one_line_and_writes_nothing(annotated, tmp_path, capsys):
     out, _ = annotated
     blind = tmp_path / "blind.mcap"
-    _without(out, blind, "/camera/color/camera_info")
+    _rewritten(out, blind, drop="/camera/color/camera_info")
     new, rrd = tmp_path / "x.mcap", tmp_path / "x.rrd"
     capsys.readouterr()
     assert main(["prompt", str(blind), "-o", str(new), "--rrd", str(rrd), *RANDOM, "--prompt", "road"]) == 1

@@ -166,12 +166,13 @@ def test_the_text_cache_refills_every_string_of_a_call_when_it_overflows(monkeyp
 
     from otas_logs.tune import session as tune_session
 
+    calls = []
+
     class Counting:
         model_id, embed_dim = "counting", 2
-        calls: list = []
 
         def encode_text(self, prompts):
-            self.calls.append(list(prompts))
+            calls.append(list(prompts))
             return torch.tensor([[float(len(p)), 1.0] for p in prompts])
 
     monkeypatch.setattr(tune_session, "_TEXT_CACHE", 2)
@@ -179,5 +180,5 @@ def test_the_text_cache_refills_every_string_of_a_call_when_it_overflows(monkeyp
     assert text.encode_text(["a", "bb"]).tolist() == [[1.0, 1.0], [2.0, 1.0]]
     # "a" is cached, "ccc" is not and overflows the cache: both come back, "a" encoded again
     assert text.encode_text(["a", "ccc"]).tolist() == [[1.0, 1.0], [3.0, 1.0]]
-    assert Counting.calls == [["a", "bb"], ["a", "ccc"]]
-    assert text.encode_text(["ccc"]).tolist() == [[3.0, 1.0]] and len(Counting.calls) == 2
+    assert calls == [["a", "bb"], ["a", "ccc"]]
+    assert text.encode_text(["ccc"]).tolist() == [[3.0, 1.0]] and len(calls) == 2
