@@ -13,13 +13,11 @@ import copy
 import json
 from dataclasses import dataclass
 from importlib import resources
-from pathlib import Path
 from typing import Any
 
 from otas_logs.sinks.annotations import AnnotationTopics
-from otas_logs.sinks.atomic import atomic_output
 
-__all__ = ["LayoutTopics", "foxglove_layout", "layout_text", "mosaic_leaves", "write_foxglove_layout"]
+__all__ = ["LayoutTopics", "foxglove_layout", "layout_text", "mosaic_leaves"]
 
 _TEMPLATE = "foxglove_layout.json"
 
@@ -118,9 +116,3 @@ def foxglove_layout(topics: LayoutTopics) -> dict[str, Any]:
 
 def layout_text(topics: LayoutTopics) -> str:
     return json.dumps(foxglove_layout(topics), indent=2) + "\n"
-
-
-def write_foxglove_layout(path: Path, topics: LayoutTopics, *, overwrite: bool = False) -> None:
-    """Write the layout to ``path`` atomically (an existing file only with ``overwrite``)."""
-    with atomic_output(path, overwrite=overwrite) as temporary:
-        temporary.write_text(layout_text(topics), encoding="utf-8")
