@@ -32,6 +32,7 @@ from otas_logs.models.preprocess import (
     short_side_size,
 )
 from otas_logs.models.runtime import Runtime
+from otas_logs.models.vit_blocks import clip_block
 from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
 
 if TYPE_CHECKING:
@@ -104,7 +105,7 @@ class ClipEncoder:
         tokens = tokens + resize_grid_pos_embed(pos[1:], h, w, square_input=square).to(tokens.dtype)
         seq = v.ln_pre(torch.cat([cls, tokens], dim=1))
         for block in v.transformer.resblocks[:-1]:
-            seq = block(seq)
+            seq = clip_block(seq, block)
         last = v.transformer.resblocks[-1]
         value_w = last.attn.in_proj_weight[2 * width :]
         value_b = last.attn.in_proj_bias[2 * width :]

@@ -13,6 +13,7 @@ from otas_logs.models.catalog import ModelSpec
 from otas_logs.models.pos_embed import OFFSET_RULE, PosEmbedRule, pos_embed_rule, resize_grid_pos_embed
 from otas_logs.models.preprocess import IMAGENET_MEAN, IMAGENET_STD, check_image_batch, normalize, resize
 from otas_logs.models.runtime import Runtime
+from otas_logs.models.vit_blocks import dinov2_block
 from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
 
 if TYPE_CHECKING:
@@ -69,7 +70,9 @@ class Dinov2Encoder:
         if m.reg_token is not None:
             prefix.append(m.reg_token.expand(batch, -1, -1))
         seq = m.norm_pre(torch.cat([*(p.to(tokens.dtype) for p in prefix), tokens], dim=1))
-        seq = m.norm(m.blocks(seq))
+        for block in m.blocks:
+            seq = dinov2_block(seq, block)
+        seq = m.norm(seq)
         return seq[:, m.num_prefix_tokens :].reshape(batch, h, w, channels)
 
 
