@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 from otas_logs.config.preset import Preset
 from otas_logs.models.catalog import CATALOG
 from otas_logs.models.protocols import DenseLanguageEncoder, MaskRefiner, TextEncoder, VisionEncoder
-from otas_logs.models.runtime import Runtime
+from otas_logs.models.runtime import Runtime, keep_freed_cpu_memory
 from otas_logs.models.weights import WeightsSource, file_sha256, warn_random_weights
 
 if TYPE_CHECKING:
@@ -58,6 +58,8 @@ def build_encoders(
     enc = preset.encoders
     if weights.is_random and warn:
         warn_random_weights()
+    if runtime.device.type == "cpu":
+        keep_freed_cpu_memory()
     vision = build_dinov2(
         CATALOG[enc.vision],
         weights,
