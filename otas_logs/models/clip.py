@@ -85,7 +85,8 @@ class ClipEncoder:
         return h_px // self.patch_px, w_px // self.patch_px  # the patch convolution drops the rest
 
     def encode_dense(self, images: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) RGB in [0, 1] -> (B, h, w, 512) float32 MaskCLIP features (not normalised)."""
+        """(B, 3, H, W) RGB, uint8 levels or float in [0, 1] -> (B, h, w, 512) float32 MaskCLIP
+        features (not normalised)."""
         check_image_batch(images)
         h_px, w_px = self.input_size(images.shape[2], images.shape[3])
         mean, std = (CLIP_MEAN, CLIP_STD) if self.normalization == "clip" else (IMAGENET_MEAN, IMAGENET_STD)

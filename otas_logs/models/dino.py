@@ -49,7 +49,8 @@ class Dinov2Encoder:
         return n, n
 
     def encode(self, images: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) RGB in [0, 1] -> (B, n, n, 384) float32 final-norm patch tokens."""
+        """(B, 3, H, W) RGB, uint8 levels or float in [0, 1] -> (B, n, n, 384) float32 final-norm
+        patch tokens."""
         check_image_batch(images)
         size = self.input_size_px
         x = normalize(resize(images, size, size, self.resize_kernel), IMAGENET_MEAN, IMAGENET_STD)

@@ -23,6 +23,8 @@ __all__ = [
     "rounded_bilinear",
     "short_side_size",
     "to_image_batch",
+    "to_uint8_batch",
+    "unit_float",
 ]
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -31,22 +33,45 @@ CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
 
 
-def to_image_batch(images: Sequence[np.ndarray] | np.ndarray, device: torch.device) -> torch.Tensor:
-    """(B, H, W, 3) uint8 RGB frames of one size -> (B, 3, H, W) float32 in [0, 1] on ``device``."""
+def to_uint8_batch(images: Sequence[np.ndarray] | np.ndarray, device: torch.device) -> torch.Tensor:
+    """(B, H, W, 3) uint8 RGB frames of one size -> (B, 3, H, W) uint8 on ``device``.
+
+    On the CPU a channels-first view of the stacked frames (no copy): the encoders' 8-bit resize
+    reads them as they are. To a GPU the bytes go through pinned memory, a quarter of the float
+    batch, and the copy is asynchronous.
+    """
     stacked = np.stack(list(images)) if not isinstance(images, np.ndarray) else images
     if stacked.ndim != 4 or stacked.shape[-1] != 3 or stacked.dtype != np.uint8:
         raise ShapeError("images", "(B, H, W, 3) uint8", stacked.shape)
-    batch = torch.from_numpy(np.ascontiguousarray(stacked)).to(device, non_blocking=True)
-    return batch.permute(0, 3, 1, 2).float().div_(255.0)
+    batch = torch.from_numpy(np.ascontiguousarray(stacked))
+    if device.type == "cuda":
+        batch = batch.pin_memory().to(device, non_blocking=True)
+    elif device.type != "cpu":
+        batch = batch.to(device)
+    return batch.permute(0, 3, 1, 2)
+
+
+def unit_float(images: torch.Tensor) -> torch.Tensor:
+    """A (B, 3, H, W) batch as float32 in [0, 1]: uint8 levels divided by 255, float unchanged."""
+    if images.dtype == torch.uint8:
+        return images.float().div_(255.0)
+    return images
+
+
+def to_image_batch(images: Sequence[np.ndarray] | np.ndarray, device: torch.device) -> torch.Tensor:
+    """(B, H, W, 3) uint8 RGB frames of one size -> (B, 3, H, W) float32 in [0, 1] on ``device``."""
+    return unit_float(to_uint8_batch(images, device))
 
 
 def check_image_batch(images: torch.Tensor) -> None:
     if images.ndim != 4 or images.shape[1] != 3:
         raise ShapeError("images", "(B, 3, H, W)", tuple(images.shape))
+    if images.dtype != torch.uint8 and not images.is_floating_point():
+        raise ShapeError("images", "uint8 levels or float in [0, 1]", tuple(images.shape))
 
 
 def resize(images: torch.Tensor, height: int, width: int, kernel: ResizeKernel = "bilinear") -> torch.Tensor:
-    """Antialiased resize of a (B, 3, H, W) batch in [0, 1].
+    """Antialiased resize of a (B, 3, H, W) batch, uint8 levels or float in [0, 1], to float in [0, 1].
 
     ``bilinear`` is the reference's input path, torchvision's ``Resize`` on a PIL image: on CPU it
     is Pillow's own 8-bit bilinear resampling, value for value (torch's uint8 kernel keeps fewer
@@ -55,15 +80,16 @@ def resize(images: torch.Tensor, height: int, width: int, kernel: ResizeKernel =
     ``bicubic`` works in float and is clamped back to [0, 1].
     """
     size = (height, width)
+    if kernel not in ("bilinear", "bicubic"):
+        raise ValueError(f"resize kernel must be 'bilinear' or 'bicubic', got {kernel!r}")
     if images.shape[-2:] == size:
-        return images
+        return unit_float(images)
+    if kernel == "bilinear" and images.device.type == "cpu":
+        return _pillow_bilinear(images, height, width)
+    images = unit_float(images)
     if kernel == "bicubic":
         out = F.interpolate(images, size=size, mode="bicubic", align_corners=False, antialias=True)
         return out.clamp_(0.0, 1.0)
-    if kernel != "bilinear":
-        raise ValueError(f"resize kernel must be 'bilinear' or 'bicubic', got {kernel!r}")
-    if images.device.type == "cpu":
-        return _pillow_bilinear(images, height, width)
     return rounded_bilinear(images, height, width)
 
 
@@ -78,8 +104,9 @@ def rounded_bilinear(images: torch.Tensor, height: int, width: int) -> torch.Ten
 def _pillow_bilinear(images: torch.Tensor, height: int, width: int) -> torch.Tensor:
     from PIL import Image  # noqa: PLC0415  (torchvision's dependency; only when resizing on CPU)
 
-    levels = images.mul(255.0).round_().clamp_(0.0, 255.0).to(torch.uint8).permute(0, 2, 3, 1)
-    frames = levels.contiguous().numpy()
+    if images.dtype != torch.uint8:  # float in [0, 1]: back to the 8-bit levels Pillow resamples
+        images = images.mul(255.0).round_().clamp_(0.0, 255.0).to(torch.uint8)
+    frames = images.permute(0, 2, 3, 1).contiguous().numpy()
     out = np.stack(
         [np.asarray(Image.fromarray(f).resize((width, height), Image.Resampling.BILINEAR)) for f in frames]
     )

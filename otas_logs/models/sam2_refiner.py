@@ -22,6 +22,7 @@ from otas_logs.models.preprocess import (
     check_image_batch,
     normalize,
     resize_float,
+    unit_float,
 )
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
@@ -49,7 +50,7 @@ class Sam2Refiner:
 
     def embed(self, images: torch.Tensor) -> Sam2Embedding:
         check_image_batch(images)
-        resized = resize_float(images, self.image_size, self.image_size)
+        resized = resize_float(unit_float(images), self.image_size, self.image_size)
         x = normalize(resized, IMAGENET_MEAN, IMAGENET_STD)
         m = self.model
         with self.runtime.inference():

@@ -13,7 +13,7 @@ import torch
 
 from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.models.build import EncoderSet
-from otas_logs.models.preprocess import to_image_batch
+from otas_logs.models.preprocess import to_uint8_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
 from otas_logs.stages.alignment import AlignmentBatch, FrameAlignment, align_tokens
 from otas_logs.stages.prompting import (
@@ -185,7 +185,7 @@ class Otas2D:
 
     def run(self, images: np.ndarray | list[np.ndarray], *, keep_features: bool = False) -> BatchResult:
         """(B, H, W, 3) uint8 RGB frames -> per-frame alignments and, with prompts, segmentations."""
-        batch = to_image_batch(images, self.encoders.runtime.device)
+        batch = to_uint8_batch(images, self.encoders.runtime.device)  # each model converts what it reads
         encoded = self.encode(batch)
         alignment = self.align(encoded)
         segmentations = self.segment(alignment, batch) if self.prompts is not None else None

@@ -30,7 +30,7 @@ from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.errors import ShapeError, UsageError
 from otas_logs.frames.records import Frame
 from otas_logs.models.build import EncoderSet
-from otas_logs.models.preprocess import to_image_batch
+from otas_logs.models.preprocess import to_uint8_batch
 from otas_logs.stages.alignment import clip_to_grid, to_grid
 from otas_logs.stages.cells import CellGeometry, cell_geometry
 from otas_logs.stages.kmeans import cluster
@@ -153,7 +153,7 @@ class OtasSpatial:
         self._check_memory(len(frames), *frames[0].rgb.shape[:2])
         self._size = frames[0].rgb.shape[:2]
         with self._timed("encoders"):
-            images = to_image_batch([f.rgb for f in frames], self.device)
+            images = to_uint8_batch([f.rgb for f in frames], self.device)
             vision = self.encoders.vision.encode(images)
             language = self.encoders.language.encode_dense(images)
         with self._timed("geometry"):

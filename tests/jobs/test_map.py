@@ -268,7 +268,8 @@ class _CellOracle:
 
         out = []
         for im in images:
-            labels = self.truth[image_key((im.permute(1, 2, 0) * 255).round().to(torch.uint8).numpy())]
+            assert im.dtype == torch.uint8, "the map passes the frames' bytes"
+            labels = self.truth[image_key(im.permute(1, 2, 0).numpy())]
             index = cell_index(*labels.shape, self.d).numpy().reshape(-1)
             votes = np.zeros((self.d * self.d, 8), np.int64)
             np.add.at(votes, (index, labels.reshape(-1)), 1)

@@ -7,12 +7,16 @@ import pytest
 import torch
 from PIL import Image
 
+from otas_logs.errors import ShapeError
 from otas_logs.models.preprocess import (
+    check_image_batch,
     resize,
     resize_float,
     rounded_bilinear,
     short_side_size,
     to_image_batch,
+    to_uint8_batch,
+    unit_float,
 )
 
 
@@ -79,3 +83,26 @@ def test_sam_inputs_are_resized_in_float_as_its_transforms_do():
 def test_short_side_sizes_of_both_rules(height, width, floor, rounded):
     assert short_side_size(height, width, 224, 16, "floor") == floor
     assert short_side_size(height, width, 224, 16, "round") == rounded
+
+
+def test_the_uint8_batch_is_a_channels_first_view_of_the_frames() -> None:
+    frames = np.stack([_frame(48, 64, seed) for seed in range(3)])
+    batch = to_uint8_batch(frames, torch.device("cpu"))
+    assert batch.shape == (3, 3, 48, 64) and batch.dtype == torch.uint8
+    assert batch.data_ptr() == torch.from_numpy(frames).data_ptr()  # no copy on the CPU
+    assert torch.equal(unit_float(batch), to_image_batch(frames, torch.device("cpu")))
+    with pytest.raises(ShapeError, match="uint8"):
+        to_uint8_batch(frames.astype(np.float32), torch.device("cpu"))
+
+
+@pytest.mark.parametrize("kernel", ["bilinear", "bicubic"])
+@pytest.mark.parametrize("target", [(224, 224), (224, 398), (48, 64)])
+def test_resizing_uint8_levels_equals_resizing_their_float_batch(kernel, target) -> None:
+    levels = to_uint8_batch(np.stack([_frame(48, 64, 1), _frame(48, 64, 2)]), torch.device("cpu"))
+    assert torch.equal(resize(levels, *target, kernel), resize(unit_float(levels), *target, kernel))
+    assert resize(levels, *target, kernel).dtype == torch.float32
+
+
+def test_an_integer_batch_other_than_uint8_is_refused() -> None:
+    with pytest.raises(ShapeError, match="uint8 levels or float"):
+        check_image_batch(torch.zeros(1, 3, 4, 4, dtype=torch.int32))

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from otas_logs.models.preprocess import short_side_size
+from otas_logs.models.preprocess import short_side_size, unit_float
 from otas_logs.sample.scene import SEMANTIC_CLASSES
 
 CLASS_NAMES = tuple(c.name for c in SEMANTIC_CLASSES)
@@ -33,8 +33,9 @@ class _GroundTruth:
         self.truth = truth
 
     def fractions(self, images: torch.Tensor, grid: tuple[int, int]) -> torch.Tensor:
-        """(B, 3, H, W) in [0, 1] -> (B, classes, gh, gw) class fractions per grid cell."""
-        keys = [image_key((im.permute(1, 2, 0) * 255).round().to(torch.uint8).numpy()) for im in images]
+        """(B, 3, H, W) uint8 or in [0, 1] -> (B, classes, gh, gw) class fractions per grid cell."""
+        levels = (unit_float(images) * 255).round().to(torch.uint8)
+        keys = [image_key(im.permute(1, 2, 0).numpy()) for im in levels]
         maps = torch.from_numpy(np.stack([self.truth[k] for k in keys])).long()
         one_hot = F.one_hot(maps, len(CLASS_NAMES)).permute(0, 3, 1, 2).float()
         return F.adaptive_avg_pool2d(one_hot, grid)
