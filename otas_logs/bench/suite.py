@@ -18,16 +18,13 @@ from typing import TYPE_CHECKING
 import torch
 
 from otas_logs.bench.reader_bench import peak_rss_mb
-from otas_logs.models.runtime import Runtime
+from otas_logs.models.runtime import Runtime, bf16_supported
 from otas_logs.models.setup import ModelSetup, resolve_models
 
 if TYPE_CHECKING:
     from otas_logs.models.build import EncoderSet
 
-__all__ = ["SuiteRow", "bf16_supported", "format_suite", "run_bench_suite"]
-
-# The annotate row's target: end-to-end time at most this many times the model time (issue 18).
-E2E_TARGET = 1.25
+__all__ = ["SuiteRow", "format_suite", "run_bench_suite"]
 
 
 @dataclass(frozen=True)
@@ -64,18 +61,6 @@ class _Plan:
     annotate_frames: int
     annotate_refine: bool
     note: str  # on the model rows without refinement: what this mode leaves out
-
-
-def bf16_supported(device: torch.device) -> bool:
-    """bf16 autocast is worth timing on CUDA, or on a CPU with native bf16 (AVX-512 BF16 or AMX);
-    elsewhere it is emulated and only slower."""
-    if device.type == "cuda":
-        return True
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:  # not Linux: no cheap way to tell, so do not claim it
-        return False
-    return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
 def _plan(device: torch.device, quick: bool) -> _Plan:
@@ -229,31 +214,34 @@ def _map_rows(plan: _Plan, device: str, warned: list[bool]) -> Iterator[SuiteRow
 
 
 def _annotate_row(plan: _Plan, device: str, tmp: Path, warned: list[bool]) -> SuiteRow:
+    from otas_logs.bench.annotate_bench import E2E_TARGET, run_annotate_bench  # noqa: PLC0415
     from otas_logs.bench.model_bench import BENCH_PROMPTS  # noqa: PLC0415
-    from otas_logs.bench.reader_bench import write_bench_log  # noqa: PLC0415
-    from otas_logs.jobs.annotate import AnnotateRequest, annotate  # noqa: PLC0415
 
     refine = plan.annotate_refine
     setup = _setup("small", (), device, refine=refine)
-    width, height = plan.width, plan.height
-    log = tmp / "bench.mcap"
-    write_bench_log(log, frames=plan.annotate_frames, width=width, height=height, compressed=True)
     encoders = _build(setup, warned, refine=refine)
     _reset_peak(setup.runtime)
-    report = annotate(AnnotateRequest(log, tmp / "annotated.mcap"), setup.preset, encoders, BENCH_PROMPTS)
-    ratio = report.seconds / report.model_seconds if report.model_seconds else float("inf")
-    verdict = "ok" if ratio <= E2E_TARGET else "over"
+    r = run_annotate_bench(
+        setup.preset,
+        encoders,
+        BENCH_PROMPTS,
+        frames=plan.annotate_frames,
+        width=plan.width,
+        height=plan.height,
+        work_dir=tmp,
+    )
+    verdict = "ok" if r.ratio <= E2E_TARGET else "over"
     return SuiteRow(
         "annotate",
         "small",
         refine,
-        setup.preset.runtime.batch_size,
-        setup.runtime.precision_name,
-        f"{width}x{height}",
-        report.frames / report.seconds,
-        1000.0 * report.seconds / report.frames,
+        r.batch_size,
+        r.precision,
+        f"{r.width}x{r.height}",
+        r.frames / r.end_to_end_s,
+        1000.0 * r.end_to_end_s / r.frames,
         _peak(setup.runtime),
-        f"{report.frames} frames, end-to-end/model {ratio:.2f} (target <= {E2E_TARGET}: {verdict})",
+        f"{r.frames} frames, end-to-end/model-only {r.ratio:.2f} (target <= {E2E_TARGET}: {verdict})",
     )
 
 

@@ -22,7 +22,15 @@ from otas_logs import __version__
 from otas_logs.cli.eval import eval_command
 from otas_logs.cli.label import label
 from otas_logs.cli.map import bench_map, map_command, query
-from otas_logs.cli.models import annotate, bench_prompt, features, prompt, weights
+from otas_logs.cli.models import (
+    annotate,
+    bench_annotate,
+    bench_precision,
+    bench_prompt,
+    features,
+    prompt,
+    weights,
+)
 from otas_logs.cli.options import (
     FiniteFloat,
     log_argument,
@@ -239,6 +247,8 @@ def bench_all(device: str, quick: bool, as_json: bool) -> None:
 for _command in (features, weights, annotate, prompt, map_command, query, label, eval_command, tune):
     cli.add_command(_command)
 bench.add_command(bench_prompt, "prompt")
+bench.add_command(bench_precision, "precision")
+bench.add_command(bench_annotate, "annotate")
 bench.add_command(bench_map, "map")
 
 

@@ -17,6 +17,7 @@ from otas_logs.cli.options import (
     log_input_from,
     model_options,
     model_setup,
+    parse_size,
     prompt_options,
     reader_options,
     reader_options_from,
@@ -25,9 +26,10 @@ from otas_logs.errors import UsageError
 from otas_logs.terminal import printable
 
 if TYPE_CHECKING:
-    pass
+    from otas_logs.config.preset import Precision
+    from otas_logs.models.build import EncoderSet
 
-__all__ = ["annotate", "bench_prompt", "features", "prompt", "weights"]
+__all__ = ["annotate", "bench_annotate", "bench_precision", "bench_prompt", "features", "prompt", "weights"]
 
 
 @click.command()
@@ -311,3 +313,77 @@ def bench_prompt(
         work_dir=work_dir,
     )
     click.echo(json.dumps(result.to_json_dict(), indent=2) if as_json else format_prompt_bench(result))
+
+
+@click.command("precision")
+@log_argument
+@reader_options
+@model_options
+@click.option("--prompt", "positive", multiple=True, default=("road", "gravel"), show_default=True)
+@click.option("--negative", multiple=True, default=("sky", "grass"), show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def bench_precision(
+    bag: tuple[Path, ...],
+    positive: tuple[str, ...],
+    negative: tuple[str, ...],
+    as_json: bool,
+    **params: object,
+) -> None:
+    """bf16 against fp32 on a log's frames: mask pixel agreement, token error, s/frame of each.
+
+    LOG...: a log (the first 8 frames unless --max-frames or --stride say otherwise).
+
+    Example: otas-logs bench precision out/sample.mcap --no-refine --weights random --device cpu
+    """
+    from otas_logs.bench.precision_bench import compare_precisions, format_precision_bench  # noqa: PLC0415
+    from otas_logs.frames import FrameReader  # noqa: PLC0415
+    from otas_logs.models.build import build_encoders  # noqa: PLC0415
+    from otas_logs.models.runtime import Runtime  # noqa: PLC0415
+
+    if params.get("max_frames") is None:
+        params = {**params, "max_frames": 8}
+    reader = FrameReader(log_input_from(bag), reader_options_from(params))
+    setup = model_setup(params)
+    prompts = setup.prompts(positive, negative)
+    if prompts is None:  # --prompt has a default, so never; kept for the type checker
+        raise UsageError("nothing to prompt for: give --prompt TEXT")
+    images = [frame.rgb for frame in reader]
+    warned: list[str] = []
+
+    def build(precision: Precision) -> EncoderSet:
+        warned.append(precision)
+        runtime = Runtime(setup.runtime.device, precision)
+        return build_encoders(setup.preset, setup.weights, runtime, warn=len(warned) == 1)
+
+    result = compare_precisions(setup.preset, build, images, prompts)
+    click.echo(json.dumps(result.to_json_dict(), indent=2) if as_json else format_precision_bench(result))
+
+
+@click.command("annotate")
+@model_options
+@click.option("--frames", type=click.IntRange(2, 100_000), default=200, show_default=True)
+@click.option("--size", default="640x480", show_default=True, help="Frame size WIDTHxHEIGHT.")
+@click.option(
+    "--dir",
+    "work_dir",
+    type=click.Path(path_type=Path),
+    default="out/bench",
+    show_default=True,
+    help="Where the generated log and its annotation are written (and deleted).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def bench_annotate(frames: int, size: str, work_dir: Path, as_json: bool, **params: object) -> None:
+    """annotate end to end against the models alone on a generated JPEG log: the I/O overhead ratio.
+
+    Example: otas-logs bench annotate --no-refine --weights random --device cpu --frames 200
+    """
+    from otas_logs.bench.annotate_bench import format_annotate_bench, run_annotate_bench  # noqa: PLC0415
+    from otas_logs.bench.model_bench import BENCH_PROMPTS  # noqa: PLC0415
+
+    width, height = parse_size(size)
+    setup = model_setup(params)
+    encoders = setup.build()
+    result = run_annotate_bench(
+        setup.preset, encoders, BENCH_PROMPTS, frames=frames, width=width, height=height, work_dir=work_dir
+    )
+    click.echo(json.dumps(result.to_json_dict(), indent=2) if as_json else format_annotate_bench(result))

@@ -9,13 +9,14 @@ import functools
 import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 
 from otas_logs.config.preset import Precision
 from otas_logs.errors import UsageError
 
-__all__ = ["Runtime", "keep_freed_cpu_memory", "resolve_device"]
+__all__ = ["Runtime", "bf16_supported", "keep_freed_cpu_memory", "resolve_device"]
 
 # glibc's mallopt parameters (malloc.h).
 _M_TRIM_THRESHOLD = -1
@@ -60,9 +61,33 @@ class Runtime:
                 with torch.autocast(self.device.type, dtype=dtype):
                     yield
 
+    def describe(self) -> str:
+        """What runs, for a one-line message: ``cpu, fp32`` (with the bf16 hint where it applies)."""
+        text = f"{self.device}, {self.precision_name}"
+        if self.autocast_dtype is None and self.device.type == "cpu" and bf16_supported(self.device):
+            text += " (native bf16 here: --set runtime.precision=bf16 is faster, other masks: docs/models.md)"
+        return text
+
     def synchronize(self) -> None:
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)
+
+
+def bf16_supported(device: torch.device) -> bool:
+    """bf16 autocast is worth it on CUDA, or on a CPU with native bf16 (AVX-512 BF16 or AMX);
+    elsewhere it is emulated and only slower."""
+    if device.type == "cuda":
+        return True
+    return _cpu_has_native_bf16()
+
+
+@functools.cache
+def _cpu_has_native_bf16() -> bool:
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:  # not Linux: no cheap way to tell, so do not claim it
+        return False
+    return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
 @functools.cache
