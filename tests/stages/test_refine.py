@@ -36,6 +36,18 @@ def test_upsampled_labels_are_the_cells_under_each_pixel():
     assert torch.equal(up[0].float(), expected[0, 0])  # the reference's call
 
 
+@pytest.mark.parametrize(
+    ("d", "height", "width"), [(16, 480, 640), (20, 575, 1023), (16, 720, 1280), (16, 9, 5)]
+)
+def test_upsampled_labels_equal_torch_nearest_at_frame_sizes(d, height, width):
+    cells = torch.randint(0, 5, (3, d, d), dtype=torch.uint8, generator=torch.Generator().manual_seed(d))
+    cells = cells.transpose(1, 2)  # a strided view, as a caller's slice may be
+    expected = torch.nn.functional.interpolate(cells[:, None].float(), size=(height, width), mode="nearest")
+    up = upsample_labels(cells, height, width)
+    assert up.shape == (3, height, width) and up.dtype == torch.uint8
+    assert torch.equal(up.float(), expected[:, 0])
+
+
 def test_continuous_prompt_logits_are_s_times_20_minus_10_clipped():
     s = torch.tensor([[[0.0, 1.0], [0.0, 1.0]], [[0.75, 0.75], [0.75, 0.75]]])
     logits = prompt_logits(s, 4, "continuous")
