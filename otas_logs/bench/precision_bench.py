@@ -49,6 +49,7 @@ class PrecisionBench:
     pixel_agreement: float  # fraction of all pixels with the same label in both precisions
     worst_frame_agreement: float
     worst_frame: int  # index in the frames given
+    fp32_coverage: float  # fraction of pixels fp32 labels as a class: near 0 or 1, agreement says little
     token_error: dict[str, float]  # relative L2 error of the bf16 tokens: dino, clip
 
     @property
@@ -94,6 +95,7 @@ def compare_precisions(
         pixel_agreement=float(np.mean(agreement)),
         worst_frame_agreement=agreement[worst],
         worst_frame=worst,
+        fp32_coverage=float(np.mean([np.mean(lab > 0) for lab in fp32.labels])),
         token_error={k: _relative_error(bf16.tokens[k], fp32.tokens[k]) for k in fp32.tokens},
     )
 
@@ -133,7 +135,7 @@ def format_precision_bench(r: PrecisionBench) -> str:
         f"{r.batch_size}, {r.device}, weights {r.weights}\n"
         f"s/frame: fp32 {r.fp32_s_per_frame:.3f}, bf16 {r.bf16_s_per_frame:.3f} ({r.speedup:.2f}x)\n"
         f"mask pixels agreeing: {r.pixel_agreement:.2%} (worst frame {r.worst_frame}: "
-        f"{r.worst_frame_agreement:.2%})\n"
+        f"{r.worst_frame_agreement:.2%}); fp32 labels {r.fp32_coverage:.1%} of the pixels as a class\n"
         f"token relative error of bf16: {errors}\n"
         f"bf16 could be the default here: {verdict}"
     )

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import functools
+import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -107,10 +110,25 @@ def _pillow_bilinear(images: torch.Tensor, height: int, width: int) -> torch.Ten
     if images.dtype != torch.uint8:  # float in [0, 1]: back to the 8-bit levels Pillow resamples
         images = images.mul(255.0).round_().clamp_(0.0, 255.0).to(torch.uint8)
     frames = images.permute(0, 2, 3, 1).contiguous().numpy()
-    out = np.stack(
-        [np.asarray(Image.fromarray(f).resize((width, height), Image.Resampling.BILINEAR)) for f in frames]
-    )
+
+    def one(frame: np.ndarray) -> np.ndarray:
+        return np.asarray(Image.fromarray(frame).resize((width, height), Image.Resampling.BILINEAR))
+
+    # Pillow resamples without the GIL: the frames of a batch go to as many threads as torch uses
+    # (the model's cores are idle meanwhile): both encoders' resizes of a 720p frame took 6.4-7.3 ms
+    # on one thread and 5.0 ms on two.
+    workers = min(len(frames), torch.get_num_threads())
+    out = np.stack(list(_resize_pool(workers).map(one, frames)) if workers > 1 else [one(f) for f in frames])
     return torch.from_numpy(out).permute(0, 3, 1, 2).float().div_(255.0)
+
+
+@functools.cache
+def _resize_pool(workers: int) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="otas-resize")
+
+
+if hasattr(os, "register_at_fork"):  # a forked child has none of the parent's threads: a new pool
+    os.register_at_fork(after_in_child=_resize_pool.cache_clear)
 
 
 def resize_float(images: torch.Tensor, height: int, width: int) -> torch.Tensor:

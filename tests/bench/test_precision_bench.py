@@ -63,6 +63,7 @@ def test_the_same_precision_twice_agrees_everywhere(oracle_case, cpu) -> None:
     assert result.frames == 12 and (result.width, result.height) == (images[0].shape[1], images[0].shape[0])
     assert result.pixel_agreement == 1.0 and result.worst_frame_agreement == 1.0
     assert result.token_error == {"dino": 0.0, "clip": 0.0}
+    assert 0.05 < result.fp32_coverage < 0.95  # the road: the agreement is about real masks
     assert result.bf16_could_be_default
 
 

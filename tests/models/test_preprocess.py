@@ -44,6 +44,16 @@ def test_bilinear_resize_is_pils(size, target):
     assert (diff == 0).all()
 
 
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_a_batch_is_resized_frame_by_frame_as_pil_does_on_any_number_of_threads(threads, monkeypatch):
+    frames = np.stack([_frame(120, 160, seed) for seed in range(5)])
+    monkeypatch.setattr(torch, "get_num_threads", lambda: threads)  # the width of the resize pool
+    ours = resize(to_uint8_batch(frames, torch.device("cpu")), 56, 72).mul(255).round().to(torch.uint8)
+    for frame, got in zip(frames, ours, strict=True):
+        pil = np.asarray(Image.fromarray(frame).resize((72, 56), Image.BILINEAR))
+        assert np.array_equal(got.permute(1, 2, 0).numpy(), pil)
+
+
 def test_the_float_kernel_for_other_devices_is_within_one_grey_level_of_pil():
     """What CUDA runs, checked here on CPU tensors: float bilinear rounded to 8 bits."""
     rgb = _frame(720, 1280, seed=2)
