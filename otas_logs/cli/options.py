@@ -181,7 +181,7 @@ def model_setup(
     assert isinstance(given, tuple), "click passes a multiple option as a tuple"
     overrides = tuple(str(o) for o in given) + extra_overrides
     preset = params["preset"]
-    setup = resolve_models(
+    return resolve_models(
         None if preset is None else str(preset or "small"),  # None: the input's preset, else small
         overrides=overrides,
         refine=not params["no_refine"],
@@ -189,8 +189,6 @@ def model_setup(
         device=str(params["device"]),
         made_with=made_with,
     )
-    click.echo(f"models: {setup.preset.name} on {setup.runtime.describe()}", err=True)
-    return setup
 
 
 def window_option(command: Callable[..., None]) -> Callable[..., None]:

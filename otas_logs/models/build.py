@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -15,6 +16,8 @@ if TYPE_CHECKING:
     from otas_logs.models.clip import ClipEncoder
 
 __all__ = ["EncoderSet", "build_encoders", "build_refiner", "build_text_encoder", "software_version"]
+
+_log = logging.getLogger("otas_logs")  # the CLI shows these on stderr; a library user decides
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,7 @@ def build_encoders(
         warn_random_weights()
     if runtime.device.type == "cpu":
         keep_freed_cpu_memory()
+    _log.info("models: %s on %s", preset.name, runtime.describe())
     vision = build_dinov2(
         CATALOG[enc.vision],
         weights,
@@ -80,6 +84,7 @@ def build_text_encoder(
     """Only the CLIP model (for re-prompting stored tokens): no DINO, no refiner."""
     if weights.is_random and warn:
         warn_random_weights()
+    _log.info("models: %s text encoder on %s", preset.name, runtime.describe())
     return _clip(preset, weights, runtime)
 
 

@@ -124,5 +124,8 @@ def test_bench_precision_runs_both_precisions_of_the_real_architectures(sample_b
     assert 0.0 < row["pixel_agreement"] <= 1.0
     assert 0.0 < row["token_error"]["dino"] < 0.1 and 0.0 < row["token_error"]["clip"] < 0.1  # bf16 ran
     assert row["fp32_s_per_frame"] > 0 and row["bf16_s_per_frame"] > 0
-    assert "random weights" in captured.err and "models: small on cpu, fp32" in captured.err
+    assert "random weights" in captured.err
+    assert (
+        "models: small on cpu, fp32" in captured.err and "models: small on cpu, bf16-autocast" in captured.err
+    )
     assert np.isclose(row["speedup"], row["fp32_s_per_frame"] / row["bf16_s_per_frame"])
