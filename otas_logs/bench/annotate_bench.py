@@ -8,7 +8,6 @@ models; the target is <= 1.25 (issue 18). One warm-up batch precedes both and is
 
 from __future__ import annotations
 
-import resource
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -58,7 +57,7 @@ def run_annotate_bench(
     work_dir: Path,
 ) -> AnnotateBench:
     """Generate a JPEG log of ``frames`` frames in ``work_dir``, then time both runs on it."""
-    from otas_logs.bench.reader_bench import write_bench_log  # noqa: PLC0415
+    from otas_logs.bench.reader_bench import peak_rss_mb, write_bench_log  # noqa: PLC0415
     from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
     from otas_logs.jobs.annotate import AnnotateRequest, annotate  # noqa: PLC0415
     from otas_logs.stages.pipeline import Otas2D  # noqa: PLC0415
@@ -93,7 +92,7 @@ def run_annotate_bench(
         model_only_s=model_only,
         end_to_end_s=report.seconds,
         models_in_run_s=report.model_seconds,
-        peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        peak_rss_mb=peak_rss_mb(),
     )
 
 

@@ -77,15 +77,18 @@ def compare_precisions(
         raise UsageError(f"bench precision: frames of several sizes {sorted({im.shape for im in images})}")
     fp32_encoders = build("fp32")
     fp32 = _run(preset, fp32_encoders, images, prompts)
+    weights, device = fp32_encoders.weights.describe(), str(fp32_encoders.runtime.device)
+    refiner = preset.refine.refiner if fp32_encoders.refiner is not None else "none"
+    del fp32_encoders  # one model set in memory at a time (large: SAM 2.1 Hiera-L twice otherwise)
     bf16 = _run(preset, build("bf16"), images, prompts)
     agreement = [float(np.mean(a == b)) for a, b in zip(fp32.labels, bf16.labels, strict=True)]
     worst = int(np.argmin(agreement))
     height, width = images[0].shape[:2]
     return PrecisionBench(
         preset=preset.name,
-        refiner=preset.refine.refiner if fp32_encoders.refiner is not None else "none",
-        weights=fp32_encoders.weights.describe(),
-        device=str(fp32_encoders.runtime.device),
+        refiner=refiner,
+        weights=weights,
+        device=device,
         frames=len(images),
         width=width,
         height=height,

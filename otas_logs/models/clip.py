@@ -51,6 +51,8 @@ TEXT_BATCH = 64
 class ClipEncoder:
     """Dense language tokens for images and L2-normalised text embeddings, cached by prompt."""
 
+    accepts_uint8 = True  # the 8-bit resize reads the frames' bytes (protocols)
+
     def __init__(
         self,
         model: CLIP,

@@ -25,6 +25,8 @@ __all__ = ["Dinov2Encoder", "build_dinov2", "load_meta_dinov2_checkpoint"]
 class Dinov2Encoder:
     """Patch tokens of a square ``input_size_px`` view of each frame (the image is squashed)."""
 
+    accepts_uint8 = True  # the 8-bit resize reads the frames' bytes (protocols)
+
     def __init__(
         self,
         model: VisionTransformer,

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import functools
 import os
+import threading
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 
@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from otas_logs.config.preset import ClipGrid, ResizeKernel
-from otas_logs.errors import ShapeError
+from otas_logs.errors import ShapeError, UsageError
 
 __all__ = [
     "CLIP_MEAN",
@@ -20,6 +20,7 @@ __all__ = [
     "IMAGENET_MEAN",
     "IMAGENET_STD",
     "check_image_batch",
+    "for_encoder",
     "normalize",
     "resize",
     "resize_float",
@@ -61,6 +62,12 @@ def unit_float(images: torch.Tensor) -> torch.Tensor:
     return images
 
 
+def for_encoder(images: torch.Tensor, model: object) -> torch.Tensor:
+    """``images`` as ``model`` takes them: uint8 levels if it says ``accepts_uint8``, else float in
+    [0, 1] (the protocols' contract, which an encoder of one's own may rely on)."""
+    return images if getattr(model, "accepts_uint8", False) else unit_float(images)
+
+
 def to_image_batch(images: Sequence[np.ndarray] | np.ndarray, device: torch.device) -> torch.Tensor:
     """(B, H, W, 3) uint8 RGB frames of one size -> (B, 3, H, W) float32 in [0, 1] on ``device``."""
     return unit_float(to_uint8_batch(images, device))
@@ -70,7 +77,7 @@ def check_image_batch(images: torch.Tensor) -> None:
     if images.ndim != 4 or images.shape[1] != 3:
         raise ShapeError("images", "(B, 3, H, W)", tuple(images.shape))
     if images.dtype != torch.uint8 and not images.is_floating_point():
-        raise ShapeError("images", "uint8 levels or float in [0, 1]", tuple(images.shape))
+        raise UsageError(f"images: dtype {images.dtype}; expected uint8 levels or float in [0, 1]")
 
 
 def resize(images: torch.Tensor, height: int, width: int, kernel: ResizeKernel = "bilinear") -> torch.Tensor:
@@ -117,18 +124,42 @@ def _pillow_bilinear(images: torch.Tensor, height: int, width: int) -> torch.Ten
     # Pillow resamples without the GIL: the frames of a batch go to as many threads as torch uses
     # (the model's cores are idle meanwhile): both encoders' resizes of a 720p frame took 6.4-7.3 ms
     # on one thread and 5.0 ms on two.
-    workers = min(len(frames), torch.get_num_threads())
-    out = np.stack(list(_resize_pool(workers).map(one, frames)) if workers > 1 else [one(f) for f in frames])
+    threads = torch.get_num_threads()
+    if len(frames) < 2 or threads < 2:
+        out = np.stack([one(f) for f in frames])
+    else:
+        out = np.stack(list(_RESIZE_POOL.get(threads).map(one, frames)))
     return torch.from_numpy(out).permute(0, 3, 1, 2).float().div_(255.0)
 
 
-@functools.cache
-def _resize_pool(workers: int) -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="otas-resize")
+class _Pool:
+    """One thread pool for the CPU resizes, made on first use with torch's thread count (and again
+    if that grows); a forked child, which has none of the parent's threads, makes its own."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._pool: ThreadPoolExecutor | None = None
+        self._workers = 0
+        self._fork_hook = False
+
+    def get(self, workers: int) -> ThreadPoolExecutor:
+        with self._lock:
+            if self._pool is None or self._workers < workers:
+                if self._pool is not None:
+                    self._pool.shutdown(wait=False)
+                self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="otas-resize")
+                self._workers = workers
+                if not self._fork_hook and hasattr(os, "register_at_fork"):
+                    os.register_at_fork(after_in_child=self._forget)
+                    self._fork_hook = True
+            return self._pool
+
+    def _forget(self) -> None:
+        self._lock = threading.Lock()
+        self._pool, self._workers = None, 0
 
 
-if hasattr(os, "register_at_fork"):  # a forked child has none of the parent's threads: a new pool
-    os.register_at_fork(after_in_child=_resize_pool.cache_clear)
+_RESIZE_POOL = _Pool()
 
 
 def resize_float(images: torch.Tensor, height: int, width: int) -> torch.Tensor:

@@ -1,9 +1,10 @@
 """The small interfaces the stages call, so another backbone (DINOv3, RADIO) or a test double fits.
 
-Every method takes a (B, 3, H, W) RGB batch on the encoder's device, uint8 levels (what the
-pipeline passes, so that no model converts what it does not read) or float in [0, 1]
-(``preprocess.unit_float`` makes either float), does its own resizing and normalisation, and
-returns float32 tensors on that device.
+Every method takes a (B, 3, H, W) float RGB batch in [0, 1] on the encoder's device, does its own
+resizing and normalisation, and returns float32 tensors on that device. An implementation with a
+true ``accepts_uint8`` attribute is given the frames' uint8 levels instead (the built-in encoders
+and SAM: their 8-bit resize reads the bytes, with no float batch made and converted back);
+``preprocess.for_encoder`` chooses.
 """
 
 from __future__ import annotations

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import ctypes.util
 import functools
+import os
+import platform
 import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -64,8 +65,8 @@ class Runtime:
     def describe(self) -> str:
         """What runs, for a one-line message: ``cpu, fp32`` (with the bf16 hint where it applies)."""
         text = f"{self.device}, {self.precision_name}"
-        if self.autocast_dtype is None and self.device.type == "cpu" and bf16_supported(self.device):
-            text += " (native bf16 here: --set runtime.precision=bf16 is faster, other masks: docs/models.md)"
+        if self.precision == "auto" and self.device.type == "cpu" and bf16_supported(self.device):
+            text += ' (native bf16 here: runtime.precision = "bf16" is faster, other masks: docs/models.md)'
         return text
 
     def synchronize(self) -> None:
@@ -96,19 +97,20 @@ def keep_freed_cpu_memory() -> bool:
 
     An encoder's activations are tens of MB each. glibc serves blocks that large with fresh
     ``mmap`` pages and unmaps them on free, so every layer of every batch page-faults its output
-    again, about 100,000 faults (0.2 s of kernel time) per CLIP batch of four 720p frames. With
-    ``mmap`` off and trimming only above 2 GB, the process reuses its pages: measured on the 2-core
-    CPU, the encoders took 7% less time for about 60-100 MB more peak RSS. Process-wide and
-    permanent, so it is done when CPU models are built, once; elsewhere than glibc it does nothing.
+    again: 20,000-660,000 faults per batch of 720p frames (0.2 s of kernel time for one CLIP batch
+    of four). With ``mmap`` off and trimming only above 2 GB the process reuses its pages (0-8,000
+    faults per batch once warm, as its heap still grows now and then): on the
+    2-core CPU the encoders took 7% less time for 60-185 MB more peak RSS. Process-wide and
+    permanent, so :func:`~otas_logs.models.build.build_encoders` does it once, for CPU models;
+    ``OTAS_KEEP_FREED_MEMORY=0`` in the environment leaves the allocator alone. Elsewhere than
+    glibc it does nothing (a preloaded jemalloc or tcmalloc ignores glibc's settings).
     """
-    if not sys.platform.startswith("linux"):
+    if os.environ.get("OTAS_KEEP_FREED_MEMORY", "1") == "0":
         return False
-    name = ctypes.util.find_library("c")
+    if not sys.platform.startswith("linux") or platform.libc_ver()[0] != "glibc":
+        return False
     try:
-        libc = ctypes.CDLL(name) if name else None
-        mallopt = getattr(libc, "mallopt", None)
-    except OSError:
-        return False
-    if mallopt is None:  # musl and others have no mallopt
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
         return False
     return bool(mallopt(_M_MMAP_MAX, 0)) and bool(mallopt(_M_TRIM_THRESHOLD, 2**31 - 1))

@@ -41,6 +41,8 @@ class Sam2Embedding:
 
 
 class Sam2Refiner:
+    accepts_uint8 = True  # embed converts to float itself (protocols)
+
     def __init__(self, model: SAM2Base, runtime: Runtime, *, model_id: str) -> None:
         self.model = model.to(runtime.device).eval()
         self.runtime = runtime

@@ -33,8 +33,10 @@ def is_plain_clip_block(block: nn.Module) -> bool:
     attn = getattr(block, "attn", None)
     mlp = getattr(block, "mlp", None)
     return (
-        attn is not None
+        not block.training  # dropout and the like: only inference is rewritten
+        and attn is not None
         and mlp is not None
+        and getattr(attn, "use_sdpa", False) is True
         and getattr(attn, "in_proj_weight", None) is not None
         and getattr(attn, "in_proj_bias", None) is not None
         and getattr(attn, "logit_scale", "missing") is None
@@ -43,8 +45,8 @@ def is_plain_clip_block(block: nn.Module) -> bool:
         and all(isinstance(getattr(block, n, None), nn.Identity) for n in ("ls_1", "ls_2"))
         and not hasattr(block, "ln_1_kv")
         and isinstance(getattr(mlp, "gelu", None), QuickGELU)
-        and isinstance(getattr(block, "ln_1", None), nn.LayerNorm)
-        and isinstance(getattr(block, "ln_2", None), nn.LayerNorm)
+        and _plain_layer_norm(getattr(block, "ln_1", None))
+        and _plain_layer_norm(getattr(block, "ln_2", None))
     )
 
 
@@ -52,9 +54,14 @@ def is_plain_dinov2_block(block: nn.Module) -> bool:
     """A timm ``Block`` as DINOv2 ViT-S/14 builds it: fused qkv with SDPA, exact GELU, layer scale."""
     attn = getattr(block, "attn", None)
     mlp = getattr(block, "mlp", None)
+    qkv = getattr(attn, "qkv", None)
     return (
-        attn is not None
+        not block.training
+        and attn is not None
         and mlp is not None
+        and isinstance(qkv, nn.Linear)
+        and qkv.bias is not None
+        and attn.num_heads * attn.head_dim == qkv.in_features == getattr(attn, "attn_dim", qkv.in_features)
         and getattr(attn, "fused_attn", False) is True
         and getattr(attn, "gate", None) is None
         and all(isinstance(getattr(attn, n, None), nn.Identity) for n in ("q_norm", "k_norm", "norm"))
@@ -63,9 +70,16 @@ def is_plain_dinov2_block(block: nn.Module) -> bool:
         and isinstance(getattr(mlp, "act", None), nn.GELU)
         and getattr(mlp.act, "approximate", None) == "none"
         and isinstance(getattr(mlp, "norm", None), nn.Identity)
-        and isinstance(getattr(block, "norm1", None), nn.LayerNorm)
-        and isinstance(getattr(block, "norm2", None), nn.LayerNorm)
+        and _plain_layer_norm(getattr(block, "norm1", None))
+        and _plain_layer_norm(getattr(block, "norm2", None))
     )
+
+
+def _plain_layer_norm(norm: object) -> bool:
+    """torch's LayerNorm, or a subclass that computes it the same way: open_clip's casts back to
+    the input dtype (a no-op in fp32, and the next linear casts under autocast), timm's may use its
+    fast-norm kernels, which are not F.layer_norm."""
+    return isinstance(norm, nn.LayerNorm) and not getattr(norm, "fast_norm", False)
 
 
 def _parts(block: nn.Module, *names: str) -> tuple[Any, ...]:

@@ -13,7 +13,7 @@ import torch
 
 from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.models.build import EncoderSet
-from otas_logs.models.preprocess import to_uint8_batch
+from otas_logs.models.preprocess import for_encoder, to_uint8_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
 from otas_logs.stages.alignment import AlignmentBatch, FrameAlignment, align_tokens
 from otas_logs.stages.prompting import (
@@ -84,7 +84,7 @@ class ScoredBatch:
 
     def refined(self, images: torch.Tensor, refiner: MaskRefiner, config: RefineConfig) -> torch.Tensor:
         """(B, H, W) uint8 labels refined by SAM 2.1 on ``images`` (B, 3, H, W), the preset's prompt rule."""
-        embedding = refiner.embed(images)  # once per frame, shared by its classes
+        embedding = refiner.embed(for_encoder(images, refiner))  # once per frame, shared by its classes
         return refine_labels(
             self.labels,
             self.cell_labels,
@@ -150,10 +150,11 @@ class Otas2D:
         self.times.seconds[stage] += time.perf_counter() - start
 
     def encode(self, images: torch.Tensor) -> EncodedBatch:
+        vision, language = self.encoders.vision, self.encoders.language
         with self._timed("dino"):
-            dino = self.encoders.vision.encode(images)
+            dino = vision.encode(for_encoder(images, vision))
         with self._timed("clip"):
-            clip = self.encoders.language.encode_dense(images)
+            clip = language.encode_dense(for_encoder(images, language))
         return EncodedBatch(dino_tokens=dino, clip_dense=clip)
 
     def align(self, encoded: EncodedBatch) -> AlignmentBatch:

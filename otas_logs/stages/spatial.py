@@ -30,7 +30,7 @@ from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.errors import ShapeError, UsageError
 from otas_logs.frames.records import Frame
 from otas_logs.models.build import EncoderSet
-from otas_logs.models.preprocess import to_uint8_batch
+from otas_logs.models.preprocess import for_encoder, to_uint8_batch
 from otas_logs.stages.alignment import clip_to_grid, to_grid
 from otas_logs.stages.cells import CellGeometry, cell_geometry
 from otas_logs.stages.kmeans import cluster
@@ -154,8 +154,8 @@ class OtasSpatial:
         self._size = frames[0].rgb.shape[:2]
         with self._timed("encoders"):
             images = to_uint8_batch([f.rgb for f in frames], self.device)
-            vision = self.encoders.vision.encode(images)
-            language = self.encoders.language.encode_dense(images)
+            vision = self.encoders.vision.encode(for_encoder(images, self.encoders.vision))
+            language = self.encoders.language.encode_dense(for_encoder(images, self.encoders.language))
         with self._timed("geometry"):
             geometry = self._geometry(frames, self.preset.alignment.grid_size)
         for i in range(len(frames)):

@@ -255,6 +255,7 @@ class _CellOracle:
 
     model_id = "oracle/cells"
     feature_dim = 8
+    accepts_uint8 = True  # asserted below: the map passes the frames' bytes
 
     def __init__(self, truth, d):
         self.truth, self.d = truth, d

@@ -7,7 +7,7 @@ import pytest
 import torch
 from PIL import Image
 
-from otas_logs.errors import ShapeError
+from otas_logs.errors import ShapeError, UsageError
 from otas_logs.models.preprocess import (
     check_image_batch,
     resize,
@@ -114,5 +114,5 @@ def test_resizing_uint8_levels_equals_resizing_their_float_batch(kernel, target)
 
 
 def test_an_integer_batch_other_than_uint8_is_refused() -> None:
-    with pytest.raises(ShapeError, match="uint8 levels or float"):
+    with pytest.raises(UsageError, match=r"dtype torch.int32; expected uint8 levels or float"):
         check_image_batch(torch.zeros(1, 3, 4, 4, dtype=torch.int32))

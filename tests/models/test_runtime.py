@@ -11,38 +11,51 @@ from otas_logs.config.preset import load_preset
 from otas_logs.models import build, dino
 from otas_logs.models.runtime import keep_freed_cpu_memory
 
-# CLIP on a batch of 8 frames of 720p, three times: the page faults of the last batch. Its blocks are
-# 33 MB, over the 32 MB glibc ever serves from its heap by itself: without kept memory, each batch
-# faults tens of thousands of pages again.
+# CLIP on 10 frames of 720p uint8 (as the pipeline passes them), three times: the page faults of the
+# last batch. Its MLP blocks are 41 MB, over the 32 MiB glibc ever serves from its heap by itself:
+# without kept memory each batch faults them in again.
 _ENCODE = """
 import resource, sys, torch
 import otas_logs
 import otas_logs.models.build as build
+from otas_logs.models.runtime import keep_freed_cpu_memory
 if sys.argv[1] == "plain":
     build.keep_freed_cpu_memory = lambda: False
 setup = otas_logs.resolve_models("small", refine=False, weights="random", device="cpu")
 clip = setup.build(warn=False).language
-images = torch.rand(8, 3, 720, 1280)
+images = torch.randint(0, 256, (10, 3, 720, 1280), dtype=torch.uint8)
 for _ in range(3):
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     clip.encode_dense(images)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+kept = sys.argv[1] == "keep" and keep_freed_cpu_memory()
+print(kept, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 """
 
 
-def _faults(mode: str) -> int:
+def _faults(mode: str) -> tuple[bool, int]:
     out = subprocess.run([sys.executable, "-c", _ENCODE, mode], capture_output=True, text=True, check=True)
-    return int(out.stdout.split()[-1])
+    kept, faults = out.stdout.split()[-2:]
+    return kept == "True", int(faults)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_with_kept_memory_the_encoder_reuses_its_pages_batch_after_batch() -> None:
-    assert _faults("keep") < 1_000
-    assert _faults("plain") > 5_000
+    kept, faults = _faults("keep")
+    if not kept:
+        pytest.skip("glibc's mallopt is not in effect here (another allocator, or OTAS_KEEP_FREED_MEMORY=0)")
+    plain = _faults("plain")[1]
+    # measured: 0-7,600 faults kept, 180,000-230,000 not (glibc's heap still grows now and then)
+    assert plain > 50_000 and faults < plain / 5
 
 
-def test_keeping_freed_memory_is_done_once() -> None:
-    assert keep_freed_cpu_memory() is keep_freed_cpu_memory()
+def test_the_environment_can_leave_the_allocator_alone(monkeypatch) -> None:
+    monkeypatch.setenv("OTAS_KEEP_FREED_MEMORY", "0")
+    keep_freed_cpu_memory.cache_clear()
+    try:
+        assert keep_freed_cpu_memory() is False
+    finally:
+        keep_freed_cpu_memory.cache_clear()
 
 
 def test_building_cpu_models_keeps_freed_memory(monkeypatch, cpu, random_weights) -> None:

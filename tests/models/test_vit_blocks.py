@@ -98,3 +98,23 @@ def test_a_block_of_another_shape_runs_as_the_module(dino_blocks) -> None:
 def test_tokens_of_the_wrong_width_are_a_shape_error(clip_blocks) -> None:
     with pytest.raises(ShapeError, match="tokens"), torch.inference_mode():
         clip_block(torch.zeros(1, 10, 384), clip_blocks[0])
+
+
+def test_training_blocks_and_manual_attention_are_left_to_the_module(clip_blocks, dino_blocks) -> None:
+    clip, dinov2 = clip_blocks[0], dino_blocks[0]
+    try:
+        clip.train()
+        dinov2.train()
+        assert not is_plain_clip_block(clip) and not is_plain_dinov2_block(dinov2)
+    finally:
+        clip.eval()
+        dinov2.eval()
+    clip.attn.use_sdpa = False  # open_clip's softmax path: other bits than SDPA
+    try:
+        assert not is_plain_clip_block(clip)
+        x = torch.randn(1, 10, 768)
+        with torch.inference_mode():
+            assert torch.equal(clip_block(x, clip), clip(x))
+    finally:
+        clip.attn.use_sdpa = True
+    assert is_plain_clip_block(clip)

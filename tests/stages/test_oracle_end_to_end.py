@@ -87,3 +87,40 @@ def test_batched_results_equal_frame_by_frame_results(sample_bag, oracle):
         single = Otas2D(preset, encoders, prompts).run([frame.rgb])
         np.testing.assert_array_equal(single.alignments[0].labels, batched.alignments[i].labels)
         np.testing.assert_array_equal(single.segmentations[0].labels, batched.segmentations[i].labels)
+
+
+class _Recording:
+    """An oracle encoder that records the dtype and range of what it is given."""
+
+    def __init__(self, inner, accepts_uint8: bool) -> None:
+        self.inner, self.seen = inner, []
+        if accepts_uint8:
+            self.accepts_uint8 = True
+        self.model_id, self.grid_size = inner.model_id, inner.grid_size
+        self.feature_dim = getattr(inner, "feature_dim", None)
+        self.embed_dim = getattr(inner, "embed_dim", None)
+
+    def encode(self, images):
+        self.seen.append((images.dtype, float(images.max())))
+        return self.inner.encode(images)
+
+    def encode_dense(self, images):
+        self.seen.append((images.dtype, float(images.max())))
+        return self.inner.encode_dense(images)
+
+
+@pytest.mark.parametrize("accepts_uint8", [False, True])
+def test_encoders_get_float_frames_unless_they_accept_uint8(sample_bag, cpu, accepts_uint8):
+    import torch
+
+    bag = read_bag(sample_bag)
+    encoders = oracle_encoders(bag, cpu)
+    vision = _Recording(encoders.vision, accepts_uint8)
+    language = _Recording(encoders.language, accepts_uint8)
+    encoders = dataclasses.replace(encoders, vision=vision, language=language)
+    frames = np.stack([bag.rgb[s] for s in sorted(bag.rgb)][:2])
+    Otas2D(load_preset("small", refine=False), encoders, None).run(frames)
+    expected = (torch.uint8, float(frames.max())) if accepts_uint8 else (torch.float32, frames.max() / 255.0)
+    for dtype, top in vision.seen + language.seen:
+        assert dtype == expected[0] and top == pytest.approx(expected[1])
+    assert len(vision.seen) == len(language.seen) == 1
