@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import pytest
+
 from otas_logs.bench.reader_bench import run_reader_bench, write_bench_log
 from otas_logs.cli import main
 from otas_logs.frames import FrameReader
@@ -136,3 +138,33 @@ def test_bench_all_full_plan_covers_the_2d_presets_batches_and_precisions():
     assert plan.presets[0] == "small" and set(plan.presets) == two_d and "spatial" not in plan.presets
     assert plan.refine == (False, True) and plan.batches == (1, 4, 16) and plan.precisions[0] == "fp32"
     assert (plan.width, plan.height, plan.map_counts) == (1280, 720, (10, 50, 250)) and plan.annotate_refine
+
+
+@pytest.mark.slow
+def test_gpu_bench_script_runs_on_a_cpu_with_quick(tmp_path):
+    """scripts/gpu-bench.sh: the table on stdout and in bench-all-*.txt in the caller's folder."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "gpu-bench.sh"
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    env = dict(os.environ, TMPDIR=str(scratch), PATH=f"{Path(sys.executable).parent}:{os.environ['PATH']}")
+    done = subprocess.run(
+        ["bash", str(script), "--device", "cpu", "--quick"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    saved = list(tmp_path.glob("bench-all-*.txt"))
+    assert len(saved) == 1 and saved[0].read_text() == done.stdout
+    table = done.stdout.splitlines()
+    assert table[0].split()[:3] == ["benchmark", "preset", "refine"]
+    assert {line.split()[0] for line in table[1:]} == {"model", "map", "annotate"}
+    assert f"table saved in {saved[0]}" in done.stderr

@@ -30,7 +30,7 @@ from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, 
 if TYPE_CHECKING:
     from sam2.modeling.sam2_base import SAM2Base  # sam2 ships no type information: Any to mypy
 
-__all__ = ["Sam2Embedding", "Sam2Refiner", "build_sam2_refiner"]
+__all__ = ["Sam2Embedding", "Sam2Refiner", "build_sam2_refiner", "image_features"]
 
 
 @dataclass(frozen=True)
@@ -56,11 +56,13 @@ class Sam2Refiner:
         x = normalize(resized, IMAGENET_MEAN, IMAGENET_STD)
         m = self.model
         with self.runtime.inference():
-            backbone = m.forward_image(x)
-            _, feats, _, sizes = m._prepare_backbone_features(backbone)
+            levels = image_features(m, x)[-m.num_feature_levels :]
+            # as SAM2Base._prepare_backbone_features and SAM2ImagePredictor.set_image: (HW, B, C)
+            feats = [f.flatten(2).permute(2, 0, 1) for f in levels]
             if m.directly_add_no_mem_embed:
                 feats[-1] = feats[-1] + m.no_mem_embed
         batch = x.shape[0]
+        sizes = [tuple(f.shape[-2:]) for f in levels]
         maps = [f.permute(1, 2, 0).reshape(batch, -1, *size) for f, size in zip(feats, sizes, strict=True)]
         height, width = images.shape[-2:]
         return Sam2Embedding(image_embed=maps[-1], high_res=tuple(maps[:-1]), image_hw=(height, width))
@@ -90,6 +92,37 @@ class Sam2Refiner:
         best = low_res[torch.arange(low_res.shape[0], device=low_res.device), iou.argmax(dim=1)]
         full = F.interpolate(best[:, None].float(), (height, width), mode="bilinear", align_corners=False)
         return full[:, 0] > 0.0  # as SAM2ImagePredictor: bilinear to the image, logits above 0
+
+
+def image_features(model: SAM2Base, x: torch.Tensor) -> list[torch.Tensor]:
+    """``SAM2Base.forward_image(x)["backbone_fpn"]``, bit for bit, without the positional encodings.
+
+    The FPN neck also returns a sine encoding per level, copied out of its cache for every image
+    (about 90 MB per 1024 px frame, 0.1 s of the 1.6 s image encoder on the 2-core CPU); only the
+    video memory attention reads them, never the mask decoder. Necks other than the released
+    configs' (sum fusion, nearest top-down) go through ``forward_image`` itself.
+    """
+    encoder = model.image_encoder
+    neck = encoder.neck
+    if type(neck).__name__ != "FpnNeck" or neck.fuse_type != "sum" or neck.fpn_interp_model != "nearest":
+        return list(model.forward_image(x)["backbone_fpn"])
+    levels = encoder.trunk(x)  # high to low resolution
+    last = len(neck.convs) - 1
+    out: list[torch.Tensor] = [x] * len(levels)
+    previous: torch.Tensor | None = None
+    for i in range(last, -1, -1):  # top-down, from the coarsest level
+        lateral = neck.convs[last - i](levels[i])
+        if i in neck.fpn_top_down_levels and previous is not None:
+            top_down = F.interpolate(previous.to(torch.float32), scale_factor=2.0, mode="nearest")
+            previous = lateral + top_down
+        else:
+            previous = lateral
+        out[i] = previous
+    features = out[: -encoder.scalp] if encoder.scalp > 0 else out
+    if model.use_high_res_features_in_sam:  # forward_image precomputes the decoder's projections
+        features[0] = model.sam_mask_decoder.conv_s0(features[0])
+        features[1] = model.sam_mask_decoder.conv_s1(features[1])
+    return features
 
 
 def build_sam2_refiner(spec: ModelSpec, source: WeightsSource, runtime: Runtime) -> Sam2Refiner:

@@ -57,3 +57,24 @@ def test_refine_takes_no_prompts_and_checks_shapes(sam_tiny):
     assert sam_tiny.refine(embedding, 0, torch.zeros(0, 256, 256)).shape == (0, 64, 80)
     with pytest.raises(ShapeError):
         sam_tiny.refine(embedding, 0, torch.zeros(1, 32, 32))
+
+
+def test_image_features_are_forward_images_bit_for_bit(sam_tiny, monkeypatch):
+    """The features without the neck's positional encodings equal sam2's own forward_image, and a
+    neck this rule does not know (average fusion) goes through forward_image itself."""
+    from otas_logs.models.sam2_refiner import image_features
+
+    torch.manual_seed(7)
+    x = torch.randn(1, 3, 1024, 1024)
+    model = sam_tiny.model
+    with torch.inference_mode():
+        theirs = model.forward_image(x)["backbone_fpn"]
+        ours = image_features(model, x)
+        assert len(ours) == len(theirs) == 3
+        for mine, expected in zip(ours, theirs, strict=True):
+            assert mine.shape == expected.shape and torch.equal(mine, expected)
+        monkeypatch.setattr(model.image_encoder.neck, "fuse_type", "avg")
+        averaged = model.forward_image(x)["backbone_fpn"]
+        assert not torch.equal(averaged[-1], theirs[-1])  # level 2 takes the top-down path
+        for mine, expected in zip(image_features(model, x), averaged, strict=True):
+            assert torch.equal(mine, expected)

@@ -7,7 +7,10 @@ project=$(pwd); otas="$project/.venv/bin"
 mkdir -p "$work"; cd "$work"
 if [ ! -x env/bin/python ]; then  # the scratch environment: the reference's dependencies, not ours
     python3 -m venv env
-    env/bin/pip install -q "torch==2.14.1" "torchvision==0.29.1" "setuptools<70" wheel
+    env/bin/pip install -q "torch==2.14.1" "torchvision==0.29.1" wheel
+    # the reference's CLIP imports pkg_resources.packaging (gone in setuptools 70); torch 2.14.1
+    # declares setuptools>=77 but runs with 69, so pip only warns about the conflict
+    env/bin/pip install -q "setuptools<70"
     SAM2_BUILD_CUDA=0 env/bin/pip install -q --no-build-isolation "sam2>=1.1"
     env/bin/pip install -q "scikit-learn==1.5.2" ftfy regex tqdm pillow opencv-python-headless
 fi
