@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import click
 
 from otas_logs.cli.options import (
+    bench_dir_option,
     check_outputs,
     log_argument,
     log_input_from,
@@ -271,14 +272,7 @@ def prompt(
 @click.option("--prompt", "positive", multiple=True, default=("puddle",), show_default=True, help="Prompt.")
 @click.option("--negative", multiple=True, default=("road",), show_default=True, help="Negative prompt.")
 @click.option("--repeat", type=click.IntRange(1, 100), default=3, show_default=True, help="Timed runs.")
-@click.option(
-    "--dir",
-    "work_dir",
-    type=click.Path(path_type=Path),
-    default="out/bench",
-    show_default=True,
-    help="Where each run's output is written (and deleted).",
-)
+@bench_dir_option("each run's output is")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def bench_prompt(
     annotated: Path,
@@ -363,14 +357,7 @@ def bench_precision(
 @model_options
 @click.option("--frames", type=click.IntRange(2, 100_000), default=200, show_default=True)
 @click.option("--size", default="640x480", show_default=True, help="Frame size WIDTHxHEIGHT.")
-@click.option(
-    "--dir",
-    "work_dir",
-    type=click.Path(path_type=Path),
-    default="out/bench",
-    show_default=True,
-    help="Where the generated log and its annotation are written (and deleted).",
-)
+@bench_dir_option("the generated log and its annotation are")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def bench_annotate(frames: int, size: str, work_dir: Path, as_json: bool, **params: object) -> None:
     """annotate end to end against the models alone on a generated JPEG log: the I/O overhead ratio.

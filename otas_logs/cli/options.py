@@ -21,6 +21,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FiniteFloat",
+    "bench_dir_option",
     "check_outputs",
     "log_argument",
     "log_input_from",
@@ -188,6 +189,18 @@ def model_setup(
         weights=None if params["weights_text"] is None else str(params["weights_text"]),
         device=str(params["device"]),
         made_with=made_with,
+    )
+
+
+def bench_dir_option(what: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """--dir: where a benchmark writes ``what``, deleted when it is done."""
+    return click.option(
+        "--dir",
+        "work_dir",
+        type=click.Path(path_type=Path),
+        default="out/bench",
+        show_default=True,
+        help=f"Where {what} written (and deleted).",
     )
 
 

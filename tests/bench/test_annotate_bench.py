@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -11,26 +12,7 @@ from otas_logs.cli import main
 
 def test_bench_annotate_times_both_runs_of_the_same_frames(tmp_path, capsys) -> None:
     work = tmp_path / "bench"
-    code = main(
-        [
-            "bench",
-            "annotate",
-            "--no-refine",
-            "--weights",
-            "random",
-            "--device",
-            "cpu",
-            "--frames",
-            "4",
-            "--size",
-            "160x120",
-            "--set",
-            "runtime.batch_size=2",
-            "--dir",
-            str(work),
-            "--json",
-        ]
-    )
+    code = _bench_annotate(work, frames=4, size="160x120", extra=("--json",))
     captured = capsys.readouterr()
     assert code == 0, captured.err
     row = json.loads(captured.out)
@@ -43,25 +25,14 @@ def test_bench_annotate_times_both_runs_of_the_same_frames(tmp_path, capsys) -> 
 
 
 def test_bench_annotate_prints_the_ratio_against_the_target(tmp_path, capsys) -> None:
-    code = main(
-        [
-            "bench",
-            "annotate",
-            "--no-refine",
-            "--weights",
-            "random",
-            "--device",
-            "cpu",
-            "--frames",
-            "2",
-            "--size",
-            "64x48",
-            "--set",
-            "runtime.batch_size=2",
-            "--dir",
-            str(tmp_path),
-        ]
-    )
+    code = _bench_annotate(tmp_path, frames=2, size="64x48")
     out = capsys.readouterr().out
     assert code == 0
     assert "end-to-end / model-only:" in out and "target <= 1.25" in out and "2 frames of 64x48" in out
+
+
+def _bench_annotate(work: Path, *, frames: int, size: str, extra: tuple[str, ...] = ()) -> int:
+    """``otas-logs bench annotate`` with random weights on the CPU, no refinement, batches of 2."""
+    common = ["--no-refine", "--weights", "random", "--device", "cpu", "--set", "runtime.batch_size=2"]
+    sized = ["--frames", str(frames), "--size", size, "--dir", str(work)]
+    return main(["bench", "annotate", *common, *sized, *extra])
