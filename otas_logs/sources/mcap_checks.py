@@ -52,7 +52,8 @@ _OP_SCHEMA, _OP_CHANNEL, _OP_CHUNK, _OP_DATA_END, _OP_FOOTER = 0x03, 0x04, 0x06,
 _CHUNK_HEAD_BYTES = 160  # the chunk's fields, a sane compression name and the frame header after them
 
 # what mcap raises on damaged data (zstandard and lz4 add their own, see describe)
-READ_ERRORS = (McapError, ValueError, KeyError, struct.error)
+# OverflowError: a length or offset from the file too large for a read or a seek
+READ_ERRORS = (McapError, ValueError, KeyError, struct.error, OverflowError)
 
 
 def check_chunk(path: Path, offset: int, head: bytes, record_length: int) -> None:
@@ -294,4 +295,5 @@ def _decompression_error(err: BaseException) -> bool:
             return True
     except ImportError:
         pass
-    return isinstance(err, RuntimeError) and str(err).startswith("LZ4F_")  # lz4 has no error type
+    # lz4 has no error type: "LZ4F_decompress failed ...", "Frame incomplete. LZ4F_decompress returned ..."
+    return isinstance(err, RuntimeError) and "LZ4F_" in str(err)

@@ -207,7 +207,7 @@ def require_summary(path: str | Path) -> SummaryRecords:
     require_log_path(Path(path))  # a missing file, a FIFO, a symlink loop: say so, never wait
     try:
         summary = read_summary(path)
-    except (OSError, ValueError, struct.error, McapError) as err:  # mcap's record readers raise these
+    except (OSError, ValueError, OverflowError, struct.error, McapError) as err:  # mcap's readers raise these
         raise InputLogError(f"{path}: cannot read its summary section ({one_line(err)})") from err
     if summary is None:
         raise InputLogError(f"{path}: no summary section (an incomplete file?); annotate the log again")

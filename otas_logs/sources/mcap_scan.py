@@ -43,7 +43,7 @@ def scan_mcap(path: Path) -> LogSummary:
         try:
             reader = SeekingReader(stream)
             header = reader.get_header()
-        except (McapError, ValueError, struct.error) as err:
+        except (McapError, ValueError, struct.error, OverflowError) as err:
             raise InputLogError(f"{path}: not a readable MCAP file ({err})") from err
         summary, problem = _try_summary(reader)
         if summary is not None and summary.statistics is not None:
@@ -59,7 +59,8 @@ def scan_mcap(path: Path) -> LogSummary:
 def _try_summary(reader: SeekingReader) -> tuple[Summary | None, str]:
     try:
         summary = reader.get_summary()
-    except (McapError, ValueError, OSError, struct.error) as err:  # garbage where the footer should be
+    # garbage where the footer should be
+    except (McapError, ValueError, OSError, struct.error, OverflowError) as err:
         return None, f"summary unreadable ({type(err).__name__})"
     if summary is None:
         return None, "no summary section"
@@ -114,9 +115,11 @@ def _message_indexes(path: Path, chunk_at: int, block: bytes) -> Iterator[Messag
     while data.count < len(block):
         try:
             opcode, length = data.read1(), data.read8()
+            if length > len(block) - data.count:  # a length past the block (up to 2**64) is no read size
+                raise McapError(f"a record of {length} bytes where {len(block) - data.count} are left")
             body = ReadDataStream(io.BytesIO(data.read(length)))
             record = MessageIndex.read(body) if opcode == Opcode.MESSAGE_INDEX else None
-        except (McapError, struct.error, ValueError) as err:
+        except (McapError, struct.error, ValueError, OverflowError) as err:
             raise InputLogError(
                 f"{path}: the message index after the chunk at byte {chunk_at} is damaged "
                 f"({type(err).__name__}: {one_line(err)})"

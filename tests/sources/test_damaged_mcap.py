@@ -182,6 +182,15 @@ def test_bad_lz4_data_is_a_decompression_error(tmp_path):
     _refused(damaged, "a chunk does not decompress \\(.*LZ4F_")
 
 
+def test_an_lz4_frame_cut_short_is_a_decompression_error(tmp_path):
+    # found by the fuzz campaign: lz4 says "Frame incomplete. LZ4F_decompress returned: N", which
+    # the check for its "LZ4F_..." messages missed (internal error)
+    records = messages()
+    frame = lz4.frame.compress(records)
+    damaged = indexed_file(tmp_path / "cut.mcap", [("lz4", frame[: len(frame) // 2], len(records))])
+    _refused(damaged, "a chunk does not decompress \\(.*Frame incomplete")
+
+
 def test_unknown_chunk_compression_is_named(tmp_path):
     records = messages()
     damaged = indexed_file(tmp_path / "brotli.mcap", [("brotli", records, len(records))])
@@ -213,6 +222,22 @@ def test_a_damaged_message_index_is_named(tmp_path, capsys):
     assert main(["info", str(damaged)]) == 1
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert line.startswith("error: ") and "message index" in line
+
+
+@pytest.mark.parametrize("length", [2**63, 2**64 - 1, 10**6])
+def test_a_message_index_length_past_its_block_is_named(tmp_path, length, capsys):
+    # found by the fuzz campaign on another CPU: a flipped high byte of the record length made
+    # info end in "OverflowError: cannot fit 'int' into an index-sized integer"
+    good = _writer_file(tmp_path / "good.mcap")
+    _, index = _chunk_index_fields(good)
+    data = bytearray(good.read_bytes())
+    at = min(index.message_index_offsets.values())  # its record: opcode, then the 8-byte length
+    data[at + 1 : at + 9] = struct.pack("<Q", length)
+    damaged = tmp_path / "index.mcap"
+    damaged.write_bytes(bytes(data))
+    assert main(["info", str(damaged)]) == 1
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("error: ") and "message index" in line and "internal" not in line
 
 
 def test_text_that_is_not_utf8_is_not_called_a_crc_failure(tmp_path):
