@@ -27,7 +27,9 @@ Quat = tuple[float, float, float, float]
 
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) of a quaternion (x, y, z, w); the quaternion is normalised first."""
-    x, y, z, w = np.asarray(quat_xyzw, dtype=np.float64) / np.linalg.norm(quat_xyzw)
+    q = np.asarray(quat_xyzw, dtype=np.float64)
+    # summed in one order, not by BLAS (whose kernels differ by CPU): the sample's poses are test data
+    x, y, z, w = q / np.float64(math.sqrt(float(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)))
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],

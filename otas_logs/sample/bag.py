@@ -20,6 +20,7 @@ from otas_logs.geometry.series import TransformSeries
 from otas_logs.geometry.transforms import RigidTransform, quat_to_matrix
 from otas_logs.ros import messages as msgs
 from otas_logs.sample import topics as T
+from otas_logs.sample.exact import transform
 from otas_logs.sample.render import RenderedView, render_view
 from otas_logs.sample.scene import SEMANTIC_CLASSES, Scene, build_scene
 from otas_logs.sample.trajectory import (
@@ -244,9 +245,10 @@ def _odometry(rig: SampleRig, i: int) -> object:
     before, after = rig.drive.odom_from_base(t_s - h), rig.drive.odom_from_base(t_s + h)
     rotation = quat_to_matrix(np.asarray(pose.rotation_xyzw))
     velocity = (np.asarray(after.translation_m) - np.asarray(before.translation_m)) / (2 * h)
-    delta = (
-        quat_to_matrix(np.asarray(after.rotation_xyzw)) @ quat_to_matrix(np.asarray(before.rotation_xyzw)).T
-    )
+    # after @ before.T, and the products below, in one summation order on every CPU: the sample's
+    # bytes are test data (exact.py)
+    rot_after, rot_before = (quat_to_matrix(np.asarray(p.rotation_xyzw)) for p in (after, before))
+    delta = transform(rot_after, rot_before)
     omega_world = np.array(
         [delta[2, 1] - delta[1, 2], delta[0, 2] - delta[2, 0], delta[1, 0] - delta[0, 1]]
     ) / (4 * h)
@@ -255,8 +257,8 @@ def _odometry(rig: SampleRig, i: int) -> object:
         WORLD_FRAME,
         BASE_FRAME,
         pose=pose,
-        linear_mps=rotation.T @ velocity,
-        angular_radps=rotation.T @ omega_world,
+        linear_mps=transform(velocity, rotation.T),
+        angular_radps=transform(omega_world, rotation.T),
     )
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from otas_logs.geometry.camera import CameraIntrinsics
+from otas_logs.sample.exact import dot, norm, transform
 from otas_logs.sample.scene import Scene
 
 __all__ = ["Hits", "Surface", "cast_rays"]
@@ -49,7 +50,7 @@ def cast_rays(
 ) -> Hits:
     """First hits of the pixel rays ``rays_camera`` (H, W, 3) cast from the camera pose."""
     rotation, origin = world_from_camera[:3, :3], world_from_camera[:3, 3]
-    dirs = rays_camera @ rotation.T
+    dirs = transform(rays_camera, rotation)
     h, w = rays_camera.shape[:2]
     depth = np.full((h, w), np.inf)
     surface = np.zeros((h, w), dtype=np.uint8)
@@ -102,16 +103,16 @@ def _ellipsoid_test(centre: np.ndarray, radii: np.ndarray) -> _RayTest:
     def test(origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         oc = (origin - centre) / radii
         d = dirs / radii
-        a = np.einsum("...i,...i->...", d, d)
-        b = 2.0 * (d @ oc)
-        c = float(oc @ oc) - 1.0
+        a = dot(d, d)
+        b = 2.0 * dot(d, oc)
+        c = float(dot(oc, oc)) - 1.0
         disc = b * b - 4.0 * a * c
         with np.errstate(invalid="ignore"):
             t = (-b - np.sqrt(disc)) / (2.0 * a)
         t = np.where((disc > 0) & (t > _EPS), t, np.inf)
         p = origin + dirs * np.where(np.isfinite(t), t, 0.0)[..., None]
         n = (p - centre) / radii**2
-        n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), _EPS)
+        n /= np.maximum(norm(n)[..., None], _EPS)
         return t, n
 
     return test
@@ -133,7 +134,7 @@ def _cylinder_test(x_m: float, y_m: float, radius_m: float, height_m: float) -> 
         n = np.zeros(dirs.shape)
         n[..., 0] = ox + t_hit * dx
         n[..., 1] = oy + t_hit * dy
-        n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), _EPS)
+        n /= np.maximum(norm(n)[..., None], _EPS)
         return t, n
 
     return test
@@ -144,7 +145,7 @@ def _screen_rect(
 ) -> tuple[int, int, int, int] | None:
     """Pixel rows/cols (r0, r1, c0, c1) covering a world box, or None if it is behind the camera."""
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    cam = corners @ camera_from_world[:3, :3].T + camera_from_world[:3, 3]
+    cam = transform(corners, camera_from_world[:3, :3]) + camera_from_world[:3, 3]
     if np.all(cam[:, 2] <= 0):
         return None
     if np.any(cam[:, 2] <= 1e-3):  # box straddles the image plane: test every pixel

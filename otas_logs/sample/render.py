@@ -11,13 +11,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from otas_logs.geometry.camera import CameraIntrinsics, pixel_rays
+from otas_logs.sample.exact import dot, norm, transform
 from otas_logs.sample.noise import fbm
 from otas_logs.sample.raycast import Hits, Surface, cast_rays
 from otas_logs.sample.scene import GRASS, ROAD, ROCK, SKY, TREE, WATER, Scene
 
 __all__ = ["RenderedView", "render_view"]
 
-_SUN = np.array([0.3, -0.4, 0.85]) / np.linalg.norm([0.3, -0.4, 0.85])
+_SUN = np.array([0.3, -0.4, 0.85]) / norm(np.array([0.3, -0.4, 0.85]))
 _HORIZON = np.array([0.80, 0.86, 0.92])
 _ZENITH = np.array([0.30, 0.50, 0.82])
 
@@ -45,7 +46,7 @@ def render_view(
     class_id = _classify(scene, hits)
     rgb = None
     if with_color:
-        dirs = rays @ world_from_camera[:3, :3].T
+        dirs = transform(rays, world_from_camera[:3, :3])
         rgb = _shade(
             scene, hits, class_id, dirs, origin=world_from_camera[:3, 3], noise_seed=sensor_noise_seed
         )
@@ -86,7 +87,7 @@ def _shade(
 ) -> np.ndarray:
     h, w = class_id.shape
     color = np.zeros((h, w, 3))
-    unit_dirs = dirs / np.linalg.norm(dirs, axis=-1, keepdims=True)
+    unit_dirs = dirs / norm(dirs)[..., None]
     sky = class_id == SKY
     color[sky] = _sky_color(scene, unit_dirs[sky], origin)
     lit = ~sky
@@ -98,12 +99,12 @@ def _shade(
         if np.any(sel):
             albedo[sel] = material(scene, points[sel], surfaces[sel])
     water = classes == WATER
-    diffuse = 0.45 + 0.7 * np.clip(normals @ _SUN, 0.0, None)
+    diffuse = 0.45 + 0.7 * np.clip(dot(normals, _SUN), 0.0, None)
     shaded = albedo * diffuse[:, None]
     if np.any(water):  # puddles mirror the sky
         mirrored = unit_dirs[lit][water] * np.array([1.0, 1.0, -1.0])
         shaded[water] = 0.45 * shaded[water] + 0.55 * _sky_color(scene, mirrored, origin)
-    distance = np.linalg.norm(points - origin, axis=-1)
+    distance = norm(points - origin)
     haze = 1.0 - np.exp(-distance / 450.0)
     color[lit] = shaded * (1 - haze[:, None]) + _HORIZON * haze[:, None]
     if noise_seed is not None:

@@ -6,6 +6,7 @@ The drive is analytic, but frames are rendered from poses interpolated out of th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,7 +56,7 @@ class Drive:
         """The analytic pose of ``base_link`` in ``odom`` at ``t_s`` seconds after the start."""
         x = self.x_at(t_s)
         y = float(self.road.centre_y_m(x))
-        yaw = float(np.arctan(self.road.slope(x)))
+        yaw = math.atan(float(self.road.slope(x)))  # libm: numpy's AVX-512 arctan rounds otherwise
         pitch = self.pitch_amplitude_rad * np.sin(2 * np.pi * t_s / 2.7)
         roll = self.roll_amplitude_rad * np.sin(2 * np.pi * t_s / 3.9 + 1.0)
         z = 0.01 * np.sin(2 * np.pi * t_s / 1.3)  # suspension travel
