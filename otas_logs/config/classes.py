@@ -16,11 +16,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import tomllib
-
+from otas_logs.config.bounded import parse_toml, read_config_text
+from otas_logs.config.label_ids import MAX_CLASSES
 from otas_logs.config.preset import ClassSpec, validate_classes
 from otas_logs.config.strict import from_table
-from otas_logs.errors import InputNotFoundError, PipelineConfigError
+from otas_logs.errors import PipelineConfigError
 
 __all__ = ["ClassesFile", "load_classes"]
 
@@ -34,12 +34,7 @@ class ClassesFile:
 
 def load_classes(path: str | Path) -> ClassesFile:
     path = Path(path)
-    if not path.is_file():
-        raise InputNotFoundError(f"{path}: classes file not found")
-    try:
-        table = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise PipelineConfigError(f"{path}: not valid TOML: {err}") from err
+    table = parse_toml(read_config_text(path, "classes file"), str(path))
 
     def origin(_key: str) -> str:
         return str(path)
@@ -53,6 +48,10 @@ def load_classes(path: str | Path) -> ClassesFile:
     entries = table.get("class", [])
     if not isinstance(entries, list) or not entries or not all(isinstance(e, dict) for e in entries):
         raise PipelineConfigError(f"{path}: needs at least one [[class]] table with name and prompts")
+    if len(entries) > MAX_CLASSES:  # before converting each: the limit is met at once
+        raise PipelineConfigError(
+            f"{path}: class has {len(entries)} classes; labels are uint8, at most {MAX_CLASSES}"
+        )
     classes = tuple(from_table(ClassSpec, e, origin, f"class[{i}].") for i, e in enumerate(entries))
     validate_classes(classes, origin, "class")
     return ClassesFile(path=path, negatives=tuple(negatives), classes=classes)

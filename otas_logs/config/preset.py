@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import tomllib
 
+from otas_logs.config.bounded import parse_toml, read_config_text
 from otas_logs.config.label_ids import MAX_CLASSES
 from otas_logs.config.strict import Origin, from_table
 from otas_logs.errors import InputNotFoundError, PipelineConfigError
@@ -26,7 +27,13 @@ if TYPE_CHECKING:
 
 __all__ = [
     "LANGUAGE_ENCODERS",
+    "MAX_BATCH_SIZE",
+    "MAX_CLUSTERS",
+    "MAX_GRID_SIZE",
+    "MAX_LANGUAGE_SHORT_SIDE_PX",
     "MAX_PROMPTS",
+    "MAX_TEMPLATE_CHARS",
+    "MAX_VISION_SIZE_PX",
     "REFINERS",
     "VISION_ENCODERS",
     "AlignmentConfig",
@@ -64,6 +71,12 @@ REFINERS = ("none", "sam2.1_hiera_t", "sam2.1_hiera_l")
 # encoder takes about 0.1 s a prompt on a CPU core, and a class's score is a mean over its prompts,
 # so thousands of them say no more than a few; docs/annotate.md states the limit.
 MAX_PROMPTS = 1024
+MAX_TEMPLATE_CHARS = 1000  # the prompt template (its CLIP tokens stop at 77)
+MAX_VISION_SIZE_PX = 1792  # DINOv2 input side: 128 x 128 patches
+MAX_LANGUAGE_SHORT_SIDE_PX = 2048  # CLIP input short side: 128 patches across
+MAX_BATCH_SIZE = 256
+MAX_GRID_SIZE = 256  # d
+MAX_CLUSTERS = 255  # k: cluster labels are uint8
 
 # The fixed choices of the method; the first value of each is the reference code's behaviour and
 # the default of every paper preset (docs/parity.md lists where each comes from).
@@ -188,11 +201,8 @@ def preset_names() -> list[str]:
 def load_preset(name_or_path: str, overrides: Sequence[str] = (), *, refine: bool = True) -> Preset:
     """Load a preset by name (``small``) or path, apply ``--set`` overrides, validate every field."""
     path = _preset_path(name_or_path)
-    try:
-        table = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise PipelineConfigError(f"{path}: not valid TOML: {err}") from err
-    return preset_from_table(table, overrides, source=str(path), refine=refine)
+    text = read_config_text(path, "preset file") if isinstance(path, Path) else path.read_text("utf-8")
+    return preset_from_table(parse_toml(text, str(path)), overrides, source=str(path), refine=refine)
 
 
 def preset_from_table(
@@ -228,16 +238,18 @@ def apply_overrides(table: Mapping[str, Any], overrides: Sequence[str]) -> tuple
             if not isinstance(child, dict):
                 raise PipelineConfigError(f"--set {text}: {part!r} is not a table")
             node = child
-        node[parts[-1]] = _parse_value(raw.strip())
+        node[parts[-1]] = _parse_value(raw.strip(), text)
         set_keys[key] = text
     return out, set_keys
 
 
-def _parse_value(raw: str) -> Any:
+def _parse_value(raw: str, text: str) -> Any:
     try:
-        return tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        return raw  # bare words: --set prompts.template=photo
+        return parse_toml(f"v = {raw}", f"--set {text}")["v"]
+    except PipelineConfigError as err:
+        if isinstance(err.__cause__, tomllib.TOMLDecodeError):
+            return raw  # bare words: --set prompts.template=photo
+        raise  # nested too deep, or too long
 
 
 def _deep_copy(table: Mapping[str, Any]) -> dict[str, Any]:
@@ -261,13 +273,16 @@ _UNSET = object()
 
 
 def _fills(template: str) -> bool:
-    """Whether ``template.format(prompt)`` works, with exactly one ``{}`` and no other field."""
+    """Whether ``template`` holds exactly one plain ``{}`` and no other field. Checked on the parsed
+    fields before anything is formatted: ``{:>300000000}`` pads to 300 MB, and escaped braces
+    (``{{}}``) contain the text ``{}`` without being a field."""
     try:
-        fields = [f for _, f, _, _ in string.Formatter().parse(template) if f is not None]
-        template.format("prompt")
-    except (IndexError, KeyError, ValueError, AttributeError, TypeError):
+        fields = [(f, spec, conv) for _, f, spec, conv in string.Formatter().parse(template) if f is not None]
+    except ValueError:  # an unmatched brace
         return False
-    return fields == [""]
+    if fields != [("", "", None)]:
+        return False
+    return len(template.format("prompt")) <= len(template) + len("prompt")  # the escapes only shrink it
 
 
 def _check(ok: bool, origin: Origin, key: str, message: str, value: object = _UNSET) -> None:
@@ -310,22 +325,30 @@ def _validate(p: Preset, origin: Origin) -> None:
     _check(
         e.language in LANGUAGE_ENCODERS, origin, "encoders.language", f"must be one of {LANGUAGE_ENCODERS}"
     )
+    # bounded: these size the encoders' inputs, and a value that needs tens of GB is refused
+    # here rather than killed by the kernel's out-of-memory killer mid-run
     _check(
-        e.vision_size_px >= 14 and e.vision_size_px % 14 == 0,
+        14 <= e.vision_size_px <= MAX_VISION_SIZE_PX and e.vision_size_px % 14 == 0,
         origin,
         "encoders.vision_size_px",
-        "must be a positive multiple of 14",
+        f"must be a multiple of 14 in 14..{MAX_VISION_SIZE_PX}",
+        e.vision_size_px,
     )
     _check(
-        e.language_short_side_px >= 16 and e.language_short_side_px % 16 == 0,
+        16 <= e.language_short_side_px <= MAX_LANGUAGE_SHORT_SIDE_PX and e.language_short_side_px % 16 == 0,
         origin,
         "encoders.language_short_side_px",
-        "must be a positive multiple of 16",
+        f"must be a multiple of 16 in 16..{MAX_LANGUAGE_SHORT_SIDE_PX}",
+        e.language_short_side_px,
     )
     # every float key is finite already (config.strict); here: the ranges that mean something
     checks: list[tuple[str, Callable[[Any], bool], str]] = [
-        ("alignment.grid_size", lambda v: 1 <= v <= 256, "must be in 1..256"),
-        ("alignment.clusters", lambda v: 1 <= v <= 255, "must be in 1..255 (labels are uint8)"),
+        ("alignment.grid_size", lambda v: 1 <= v <= MAX_GRID_SIZE, f"must be in 1..{MAX_GRID_SIZE}"),
+        (
+            "alignment.clusters",
+            lambda v: 1 <= v <= MAX_CLUSTERS,
+            f"must be in 1..{MAX_CLUSTERS} (labels are uint8)",
+        ),
         ("alignment.pca_components", lambda v: 1 <= v <= 384, "must be in 1..384"),
         ("alignment.clusters", lambda v: v <= a.grid_size**2, "must not exceed grid_size squared"),
         ("alignment.kmeans_iterations", lambda v: v >= 1, "must be at least 1"),
@@ -333,7 +356,7 @@ def _validate(p: Preset, origin: Origin) -> None:
         ("alignment.seed", lambda v: 0 <= v < 2**32, "must be in 0..2**32 - 1 (a RandomState seed)"),
         ("prompts.min_range", lambda v: v > 0, "must be positive"),
         ("refine.mask_logit", lambda v: v > 0, "must be positive"),
-        ("runtime.batch_size", lambda v: v >= 1, "must be at least 1"),
+        ("runtime.batch_size", lambda v: 1 <= v <= MAX_BATCH_SIZE, f"must be in 1..{MAX_BATCH_SIZE}"),
     ]
     if p.spatial is not None:
         checks += [
@@ -344,8 +367,20 @@ def _validate(p: Preset, origin: Origin) -> None:
         ]
     for key, ok, message in checks:
         _in_range(p, origin, key, ok, message)
-    _check("{}" in pr.template, origin, "prompts.template", "must contain {} where the prompt goes")
-    _check(_fills(pr.template), origin, "prompts.template", "must hold one {} and no other {...} field")
+    _check(
+        len(pr.template) <= MAX_TEMPLATE_CHARS,
+        origin,
+        "prompts.template",
+        f"must be at most {MAX_TEMPLATE_CHARS} characters (CLIP reads 77 tokens)",
+        f"{len(pr.template)} characters",
+    )
+    _check(
+        _fills(pr.template),
+        origin,
+        "prompts.template",
+        "must hold one plain {} where the prompt goes (no format spec, conversion or other field)",
+        pr.template,
+    )
     _check(
         not (pr.positive and pr.classes),
         origin,

@@ -66,3 +66,23 @@ def test_bad_classes_files_name_the_file_and_the_problem(tmp_path, text, message
 def test_a_missing_classes_file(tmp_path):
     with pytest.raises(InputNotFoundError, match="classes file not found"):
         load_classes(tmp_path / "none.toml")
+
+
+def test_classes_nested_too_deep_are_one_config_error(tmp_path):
+    path = tmp_path / "deep.toml"
+    path.write_text('[[class]]\nname = "a"\nprompts = ' + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(PipelineConfigError, match=r"deep\.toml: nested more than 32 levels deep$"):
+        load_classes(path)
+
+
+def test_too_many_classes_are_refused_before_they_are_read_one_by_one(tmp_path):
+    # 10**6 classes were parsed for 203 s before the class limit was met
+    table = '[[class]]\nname = "c{0}"\nprompts = ["c{0}"]\n'
+    path = tmp_path / "many.toml"
+    path.write_text("".join(table.format(i) for i in range(300)))
+    with pytest.raises(PipelineConfigError, match=r"many\.toml: class has 300 classes; .* at most 254"):
+        load_classes(path)
+    huge = tmp_path / "huge.toml"
+    huge.write_text("".join(table.format(i) for i in range(40_000)))
+    with pytest.raises(PipelineConfigError, match=r"huge\.toml: classes file of \d+ bytes; at most 1048576"):
+        load_classes(huge)

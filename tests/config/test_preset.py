@@ -249,3 +249,54 @@ def test_prompt_templates_with_escaped_braces_work():
     for template in ("a {} photo", "{{tag}} {}", "{} {{x}}"):
         preset = load_preset("small", [f"prompts.template={template}"])
         assert preset.prompts.template.format("road")  # fills without error
+
+
+DEEP = 5000  # tomllib ended in RecursionError (an internal error) at a few hundred levels
+
+
+@pytest.mark.parametrize("depth", [40, DEEP])
+def test_values_nested_too_deep_are_one_config_error(tmp_path, depth):
+    nested = "[" * depth + "]" * depth
+    path = tmp_path / "deep.toml"
+    path.write_text(f'name = "x"\n[alignment]\ngrid_size = 8\nclusters = 4\npca_components = 4\nx = {nested}')
+    with pytest.raises(PipelineConfigError, match=r"deep\.toml: nested more than 32 levels deep$"):
+        load_preset(str(path))
+    with pytest.raises(PipelineConfigError, match=r"^--set prompts\.positive=\[+.*: nested more than 32"):
+        load_preset("small", [f"prompts.positive={nested}"])
+
+
+def test_a_preset_file_over_the_size_bound_is_refused_before_it_is_parsed(tmp_path):
+    path = tmp_path / "big.toml"
+    path.write_text('name = "x"\n' + "# padding\n" * 120_000)
+    with pytest.raises(PipelineConfigError, match=r"big\.toml: preset file of \d+ bytes; at most 1048576"):
+        load_preset(str(path))
+
+
+@pytest.mark.parametrize(
+    ("setting", "message"),
+    [
+        ("encoders.vision_size_px=14000", r"encoders\.vision_size_px must be a multiple of 14 in 14\.\.1792"),
+        ("encoders.vision_size_px=0", r"encoders\.vision_size_px must be a multiple of 14 in 14\.\.1792"),
+        (
+            "encoders.language_short_side_px=16000",
+            r"encoders\.language_short_side_px must be a multiple of 16 in 16\.\.2048",
+        ),
+        ("runtime.batch_size=1000000", r"runtime\.batch_size must be in 1\.\.256, got 1000000"),
+    ],
+)
+def test_sizes_of_the_models_inputs_have_a_stated_range(setting, message):
+    """Before: values needing tens of GB were accepted, and the run was killed by memory."""
+    with pytest.raises(PipelineConfigError, match=rf"^--set {setting}: {message}"):
+        load_preset("small", [setting])
+
+
+@pytest.mark.parametrize("template", ["{{}}{:>300000000}", "{:>300000000}", "{!r}", "{:s}", "{0}"])
+def test_templates_with_a_format_spec_are_refused_without_formatting(template):
+    # {{}}{:>300000000} passed the old check (its escaped braces hold "{}") and made 300 MB prompts
+    with pytest.raises(PipelineConfigError, match=r"prompts\.template must hold one plain \{\}"):
+        load_preset("small", [f"prompts.template={template}"])
+
+
+def test_a_template_longer_than_clip_reads_is_refused():
+    with pytest.raises(PipelineConfigError, match=r"prompts\.template must be at most 1000 characters"):
+        load_preset("small", ["prompts.template=" + "a " * 600 + "{}"])
