@@ -6,7 +6,9 @@
 - ``POST /api/masks``: the page's classes -> one RGBA PNG per frame, per-class coverage, timings;
 - ``POST /api/save``: the classes written as the ``--classes`` file named on the command line.
 
-Flask is imported when the app is made, never at import time.
+Every request passes :func:`otas_logs.tune.guard.check_request` first (Host, Origin, the session's
+token); bodies are read by :func:`otas_logs.tune.guard.read_json`. Flask is imported when the app is
+made, never at import time.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from otas_logs.errors import OtasError, UsageError
+from otas_logs.tune import guard
 from otas_logs.tune.images import composite_png, frame_jpeg
 from otas_logs.tune.session import TuneSession
 from otas_logs.tune.state import save_classes, state_from_json
@@ -29,22 +32,36 @@ __all__ = ["HOST", "TuneServer", "create_app"]
 
 HOST = "127.0.0.1"  # the page writes files: never reachable from another machine
 STATIC = Path(__file__).resolve().parent / "static"
+TOKEN_KEY = "OTAS_TUNE_TOKEN"  # app.config: the session's token, for TuneServer.url
 
 
-def create_app(session: TuneSession, *, out: Path, overwrite: bool = False, warning: str = "") -> Flask:
+def create_app(
+    session: TuneSession, *, out: Path, overwrite: bool = False, warning: str = "", token: str | None = None
+) -> Flask:
     """The page and its API over ``session``; saving writes ``out`` (replacing a file only with
     ``overwrite``, or one this app wrote itself). ``warning`` is shown as a banner over the page
-    (random weights: the masks are not results)."""
+    (random weights: the masks are not results). Requests must carry ``token`` (default: a new
+    random one, in ``app.config[TOKEN_KEY]``)."""
     from flask import Flask, Response, jsonify, request  # noqa: PLC0415
 
     app = Flask("otas_logs.tune", static_folder=str(STATIC), static_url_path="/static")
+    app.config[TOKEN_KEY] = token = token or guard.new_token()
+    # a body sent without a length is read up to one byte over the limit, to be seen to be over
+    app.config["MAX_CONTENT_LENGTH"] = guard.MAX_BODY + 1
     jpegs: dict[int, bytes] = {}
     saved = {"ours": False}  # after the first save, saving again replaces our own file
     save_lock = threading.Lock()
 
+    @app.before_request
+    def _guard() -> None:
+        guard.check_request(request, token)
+
     @app.errorhandler(OtasError)
     def _otas_error(err: OtasError) -> Any:
-        return jsonify(error=str(err)), 400
+        status = err.status if isinstance(err, guard.RequestRefused) else 400
+        if request.path.startswith("/api/"):
+            return jsonify(error=str(err)), status
+        return Response(f"{status}: {err}\n", status, mimetype="text/plain")
 
     @app.get("/")
     def _index() -> Any:
@@ -81,9 +98,9 @@ def create_app(session: TuneSession, *, out: Path, overwrite: bool = False, warn
 
     @app.post("/api/masks")
     def _masks() -> Any:
-        body = request.get_json(silent=True) or {}
+        body = guard.read_json(request)
         refine = body.get("refine")
-        if refine is not None and (not isinstance(refine, int) or not 0 <= refine < len(session.frames)):
+        if refine is not None and (type(refine) is not int or not 0 <= refine < len(session.frames)):
             raise UsageError(f"refine: a frame index below {len(session.frames)}, got {refine!r}")
         result = session.masks(state_from_json(body), refine=refine)
         start = time.perf_counter()
@@ -103,7 +120,7 @@ def create_app(session: TuneSession, *, out: Path, overwrite: bool = False, warn
 
     @app.post("/api/save")
     def _save() -> Any:
-        state = state_from_json(request.get_json(silent=True) or {})
+        state = state_from_json(guard.read_json(request))
         inputs = [session.source] if session.source is not None else []
         with save_lock:
             path = save_classes(
@@ -128,11 +145,13 @@ class TuneServer:
                 f"--port {port}: cannot listen on {HOST}:{port} ({err.strerror or err})"
             ) from err
         self.port = int(self._server.server_port)
+        self._token = str(app.config[TOKEN_KEY])
         self._thread: threading.Thread | None = None
 
     @property
     def url(self) -> str:
-        return f"http://{HOST}:{self.port}/"
+        """The page's URL with the session's token: the one way in."""
+        return f"http://{HOST}:{self.port}/?{guard.TOKEN_PARAM}={self._token}"
 
     def serve_forever(self) -> None:
         """Serve in this thread until interrupted (Ctrl-C, SIGTERM) or :meth:`stop` from another."""

@@ -64,14 +64,14 @@ def spread_indices(total: int, count: int) -> list[int]:
 def load_sample(path: Path, text: TextEncoder, frames: int = DEFAULT_FRAMES) -> list[TokenFrame]:
     """Up to ``frames`` token frames (with their colour images) spread over an annotated MCAP."""
     from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed  # noqa: PLC0415
-    from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
+    from otas_logs.jobs.provenance import read_provenance, stored_reader_topics  # noqa: PLC0415
 
     if frames < 1:
         raise UsageError(f"--frames {frames}: at least 1")
     source = AnnotatedInput(path, lambda _topic: False)  # nothing is copied: the feed stays empty
     if source.channel_id(TOKENS_TOPIC) is None:
         raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} topic (run otas-logs annotate first)")
-    rgb_topic = read_provenance(path).get("reader_topics", {}).get("rgb")
+    rgb_topic = stored_reader_topics(read_provenance(path), path).get("rgb")
     total = _message_count(path, TOKENS_TOPIC)
     wanted = set(spread_indices(total, frames)) if total is not None else None
     kept: list[TokenFrame] = []

@@ -3,6 +3,9 @@
 The server runs in-process on a free port over the oracle-annotated sample log, so typing a class
 name of the sample scene must make the masks cover that class's ground-truth pixels. A missing
 chromium or Playwright fails these tests (with the reason); it is never a silent skip.
+
+Every wait is on the page's state (``window.tuneStats``, the DOM), never on time: a busy machine
+makes the page slower, not different. The timeout is long because it only matters on failure.
 """
 
 from __future__ import annotations
@@ -32,6 +35,11 @@ READ_MASK = """(i) => {
   return [canvas.height, canvas.width, bits];
 }"""
 SHOWS = "(word) => window.tuneStats.state !== null && window.tuneStats.state.includes(JSON.stringify(word))"
+# the masks shown are those of the slider's current value, answered after update n
+SHOWS_THRESHOLD = """(n) => window.tuneStats.updates > n && window.tuneStats.state !== null
+  && JSON.parse(window.tuneStats.state).classes[0].threshold
+     === Number(document.querySelector('.threshold').value)"""
+WAIT_MS = 120_000
 
 
 @pytest.fixture(scope="module")
@@ -49,16 +57,23 @@ def browser():
         browser.close()
 
 
-def _serve(session, out):
-    return TuneServer(create_app(session, out=out)).start()
+def _serve(session, out, **kwargs):
+    return TuneServer(create_app(session, out=out, **kwargs)).start()
+
+
+def _open(browser, server):
+    """A new page on the server's (tokened) URL, once the page has loaded its sample."""
+    page = browser.new_page()
+    page.set_default_timeout(WAIT_MS)
+    page.goto(server.url)
+    page.wait_for_selector("body[data-ready='1']")
+    return page
 
 
 @pytest.fixture
 def page(browser, session, tmp_path):
     server = _serve(session, tmp_path / "chosen.classes.toml")
-    page = browser.new_page()
-    page.goto(server.url)
-    page.wait_for_selector("body[data-ready='1']")
+    page = _open(browser, server)
     yield page
     page.close()
     server.stop()
@@ -106,7 +121,7 @@ def test_keystroke_to_masks_latency(page, session):
             " s.dispatchEvent(new Event('input', {bubbles: true})); }",
             threshold,
         )
-        page.wait_for_function("(n) => window.tuneStats.updates > n", arg=before)
+        page.wait_for_function(SHOWS_THRESHOLD, arg=before)
         stats = page.evaluate("window.tuneStats")
         server.append(stats["serverMs"] + stats["encodeMs"])
         e2e.append(stats["e2eMs"])
@@ -129,8 +144,11 @@ def test_classes_are_saved_as_a_classes_file(page, tmp_path):
     named = load_classes(tmp_path / "chosen.classes.toml")
     assert [(c.name, c.prompts) for c in named.classes] == [("trees", ("tree",)), ("water", ("water",))]
     assert named.negatives == ("grass", "sky") and named.classes[0].threshold == 0.5
+    page.locator(".class .name").first.fill("woods")
+    page.evaluate("document.getElementById('save-status').textContent = ''")  # the first save's
     page.click("#save")  # again: this page's own file is replaced
     page.wait_for_function("document.getElementById('save-status').textContent.includes('saved 2')")
+    assert [c.name for c in load_classes(tmp_path / "chosen.classes.toml").classes] == ["woods", "water"]
 
 
 def test_the_refinement_toggle_says_why_it_is_off(page):
@@ -143,17 +161,16 @@ def test_refinement_on_the_selected_frame(browser, session, tmp_path):
 
     refining = TuneSession(session.frames, session.preset, session._text, refiner=_HalfRefiner)
     server = _serve(refining, tmp_path / "x.toml")
-    page = browser.new_page()
+    page = _open(browser, server)
     try:
-        page.goto(server.url)
-        page.wait_for_selector("body[data-ready='1']")
         page.locator("#grid .frame").nth(3).click()
+        page.wait_for_function("document.querySelectorAll('#grid .frame')[3].classList.contains('active')")
         page.locator(".class .prompts").first.fill("sky")
         page.wait_for_function(SHOWS, arg="sky")
         plain = _masks(page, len(session.frames))
-        before = page.evaluate("window.tuneStats.updates")
         page.check("#refine")
-        page.wait_for_function("(n) => window.tuneStats.updates > n", arg=before)
+        # the answer to the refining request, not any update that was still on its way
+        page.wait_for_function(f"(word) => window.tuneStats.refined === 3 && ({SHOWS})(word)", arg="sky")
         refined = _masks(page, len(session.frames))
         assert not refined[3][:, refined.shape[2] // 2 :].any() and plain[3][:, plain.shape[2] // 2 :].any()
         assert np.array_equal(np.delete(plain, 3, 0), np.delete(refined, 3, 0))
@@ -165,14 +182,35 @@ def test_refinement_on_the_selected_frame(browser, session, tmp_path):
 def test_the_page_shows_the_random_weights_warning_only_when_given(browser, session, tmp_path):
     """Masks from random weights are not results: the page says so in a banner, as the CLI does."""
     for warning in ("RANDOM WEIGHTS: not results", ""):
-        server = TuneServer(create_app(session, out=tmp_path / "w.toml", warning=warning)).start()
-        page = browser.new_page()
+        server = _serve(session, tmp_path / "w.toml", warning=warning)
+        page = _open(browser, server)
         try:
-            page.goto(server.url)
-            page.wait_for_selector("body[data-ready='1']")
             banner = page.locator("#warning")
             assert banner.is_visible() == bool(warning)
             assert banner.inner_text() == warning
         finally:
             page.close()
             server.stop()
+
+
+def test_the_page_needs_the_printed_url_and_its_token(browser, session, tmp_path):
+    """Without the token the index is a 403 saying where to go; with it every request the page
+    makes (API calls, frame images) carries it: the page loads and saves."""
+    server = _serve(session, tmp_path / "t.toml")
+    page = browser.new_page()
+    page.set_default_timeout(WAIT_MS)
+    try:
+        refused = page.goto(server.url.split("?")[0])
+        assert refused.status == 403 and "open the URL that otas-logs tune printed" in page.inner_text("body")
+        page.goto(server.url)
+        page.wait_for_selector("body[data-ready='1']")
+        frames = "[...document.querySelectorAll('#grid .frame img:not(.mask)')]"
+        page.wait_for_function(f"{frames}.every((img) => img.naturalWidth > 0)")  # loaded with the token
+        page.locator(".class .prompts").first.fill("sky")
+        page.wait_for_function(SHOWS, arg="sky")
+        page.click("#save")
+        page.wait_for_function("document.getElementById('save-status').textContent.startsWith('saved 1')")
+        assert [c.name for c in load_classes(tmp_path / "t.toml").classes] == ["sky"]
+    finally:
+        page.close()
+        server.stop()

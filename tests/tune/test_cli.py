@@ -1,4 +1,4 @@
-"""``otas-logs tune`` on the command line: one-line errors, the printed URL, a clean stop."""
+"""``otas-logs tune`` on the command line: one-line errors, the printed (tokened) URL, a clean stop."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ import os
 import signal
 import subprocess
 import sys
+import urllib.error
+import urllib.parse
 import urllib.request
 
 import pytest
@@ -60,8 +62,15 @@ def test_the_server_prints_its_url_and_stops_cleanly(random_annotated, tmp_path,
     try:
         lines = [proc.stdout.readline() for _ in range(2)]
         assert lines[1].startswith("open http://127.0.0.1:"), lines
-        url = lines[1].split()[1]
-        with urllib.request.urlopen(url + "api/info", timeout=30) as response:
+        url = urllib.parse.urlsplit(lines[1].split()[1])
+        token = urllib.parse.parse_qs(url.query)["token"][0]
+        assert url.path == "/" and len(token) >= 32, lines
+        api = f"http://{url.netloc}/api/info"
+        with pytest.raises(urllib.error.HTTPError) as refused:  # the printed token is the way in
+            urllib.request.urlopen(api, timeout=30)
+        assert refused.value.code == 403
+        refused.value.close()
+        with urllib.request.urlopen(f"{api}?token={token}", timeout=30) as response:
             info = json.load(response)
         assert len(info["frames"]) == 2 and info["out"] == str(out) and not info["refine"]
         assert "annotated without a SAM 2.1 refiner" in info["refine_unavailable"]

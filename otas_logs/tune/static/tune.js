@@ -1,10 +1,26 @@
 // otas-logs tune: edits go to /api/masks (debounced, one request in flight, stale answers dropped);
-// window.tuneStats keeps the last timings for people and for the browser tests.
+// window.tuneStats keeps the last timings for people and for the browser tests. Every request
+// carries the session's token from the page's URL (docs/tune.md "Who can use it").
 "use strict";
 const DEBOUNCE_MS = 60;
+const TOKEN = new URLSearchParams(location.search).get("token") || "";
 const $ = (id) => document.getElementById(id);
 let info = null, selected = 0, timer = null, inFlight = false, pending = false, keyTime = 0;
-window.tuneStats = { updates: 0, serverMs: null, encodeMs: null, e2eMs: null, state: null, coverage: {} };
+window.tuneStats = {
+  updates: 0, serverMs: null, encodeMs: null, e2eMs: null, state: null, coverage: {}, refined: null,
+};
+
+async function api(path, body) {
+  const options = { headers: { "X-Otas-Token": TOKEN } };
+  if (body !== undefined) {
+    Object.assign(options, { method: "POST", body: JSON.stringify(body) });
+    options.headers["Content-Type"] = "application/json";
+  }
+  const response = await fetch(path, options);
+  const answer = await response.json().catch(() => ({ error: response.statusText }));
+  if (!response.ok) throw new Error(answer.error || response.statusText);
+  return answer;
+}
 
 function splitList(text) {
   return text.split(",").map((s) => s.trim()).filter((s) => s.length > 0);
@@ -66,17 +82,13 @@ async function update() {
   const body = state();
   if ($("refine").checked) body.refine = selected;
   try {
-    const response = await fetch("/api/masks", {
-      method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
-    });
-    const answer = await response.json();
-    if (!response.ok) throw new Error(answer.error || response.statusText);
+    const answer = await api("/api/masks", body);
     await showMasks(answer);
     $("error").textContent = "";
     const e2e = performance.now() - sentKey;
     Object.assign(window.tuneStats, {
       updates: window.tuneStats.updates + 1, serverMs: answer.compute_ms, encodeMs: answer.encode_ms,
-      e2eMs: e2e, state: JSON.stringify(body), coverage: answer.coverage,
+      e2eMs: e2e, state: JSON.stringify(body), coverage: answer.coverage, refined: answer.refined,
     });
     $("stats").textContent = `${info.frames.length} frames: scoring ${answer.compute_ms.toFixed(0)} ms, ` +
       `PNGs ${answer.encode_ms.toFixed(0)} ms, keystroke to masks ${e2e.toFixed(0)} ms`;
@@ -108,7 +120,9 @@ function frameView(i, big) {
   const div = document.createElement("div");
   div.className = "frame" + (big ? " big" : "");
   const photo = document.createElement("img");
-  photo.src = `/api/frame/${i}.jpg`;
+  photo.src = `/api/frame/${i}.jpg?token=${encodeURIComponent(TOKEN)}`;
+  // the frame's size before its image loads: no layout shift moves a thumbnail under the pointer
+  Object.assign(photo, { width: info.frames[i].width, height: info.frames[i].height });
   photo.alt = `frame ${i}`;
   const mask = document.createElement("img");
   mask.className = "mask";
@@ -129,11 +143,7 @@ function select(i) {
 async function save() {
   $("save-status").textContent = "saving...";
   try {
-    const response = await fetch("/api/save", {
-      method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(state()),
-    });
-    const answer = await response.json();
-    if (!response.ok) throw new Error(answer.error || response.statusText);
+    const answer = await api("/api/save", state());
     $("save-status").textContent = `saved ${answer.classes} classes to ${answer.saved}`;
   } catch (err) {
     $("save-status").textContent = "not saved: " + String(err.message || err);
@@ -141,7 +151,13 @@ async function save() {
 }
 
 async function start() {
-  info = await (await fetch("/api/info")).json();
+  try {
+    info = await api("/api/info");
+  } catch (err) {
+    $("stats").textContent = "";
+    $("error").textContent = String(err.message || err);
+    return;
+  }
   $("source").textContent = info.source;
   if (info.warning) {
     $("warning").textContent = info.warning;
