@@ -288,6 +288,21 @@ def _signals_as_exceptions() -> Iterator[None]:
             signal.signal(signum, handler)
 
 
+def _termination_behind(err: BaseException) -> BaseException:
+    """The :class:`Terminated` that ``err`` replaced, if any, else ``err``: code the signal's
+    exception unwinds through can raise another error on the way, e.g. ``RuntimeError: release
+    unlocked lock`` when it landed in ``threading``'s own locking as a thread started; the run
+    still ends as terminated, with 128 + N."""
+    seen: set[int] = set()
+    cause: BaseException | None = err
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, Terminated):
+            return cause
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return err
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (0 ok, 1 runtime failure, 2 usage error, 128 + N for
     signal N: 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP)."""
@@ -298,7 +313,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except click.exceptions.Exit as err:
         return err.exit_code
     except (Exception, KeyboardInterrupt, Terminated, click.exceptions.Abort) as err:
-        code, message = _describe(err)
+        code, message = _describe(_termination_behind(err))
         if "--debug" in args and not isinstance(err, click.ClickException):
             traceback.print_exc()
         click.echo(f"error: {printable(message)}", err=True)  # one line, whatever a file name holds

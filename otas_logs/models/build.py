@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 from otas_logs.config.preset import Preset
 from otas_logs.models.catalog import CATALOG
 from otas_logs.models.protocols import DenseLanguageEncoder, MaskRefiner, TextEncoder, VisionEncoder
-from otas_logs.models.runtime import Runtime, keep_freed_cpu_memory
+from otas_logs.models.runtime import Runtime, import_torch_dynamo, keep_freed_cpu_memory
 from otas_logs.models.weights import WeightsSource, file_sha256, warn_random_weights
 
 if TYPE_CHECKING:
@@ -64,6 +64,7 @@ def build_encoders(
     if runtime.device.type == "cpu":
         keep_freed_cpu_memory()
     _log.info("models: %s on %s", preset.name, runtime.describe())
+    import_torch_dynamo()  # before timm, open_clip and sam2 import it (through torchvision)
     vision = build_dinov2(
         CATALOG[enc.vision],
         weights,
@@ -85,6 +86,7 @@ def build_text_encoder(
     if weights.is_random and warn:
         warn_random_weights()
     _log.info("models: %s text encoder on %s", preset.name, runtime.describe())
+    import_torch_dynamo()
     return _clip(preset, weights, runtime)
 
 
@@ -92,6 +94,7 @@ def build_refiner(preset: Preset, weights: WeightsSource, runtime: Runtime) -> M
     """The preset's SAM 2.1 refiner, or None when it names none."""
     if preset.refine.refiner == "none":
         return None
+    import_torch_dynamo()
     from otas_logs.models.sam2_refiner import build_sam2_refiner  # noqa: PLC0415
 
     return build_sam2_refiner(CATALOG[preset.refine.refiner], weights, runtime)

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import os
-import threading
-from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
+import _thread
+from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 import numpy as np
 import torch
@@ -30,6 +29,9 @@ __all__ = [
     "to_uint8_batch",
     "unit_float",
 ]
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -124,42 +126,55 @@ def _pillow_bilinear(images: torch.Tensor, height: int, width: int) -> torch.Ten
     # Pillow resamples without the GIL: the frames of a batch go to as many threads as torch uses
     # (the model's cores are idle meanwhile): both encoders' resizes of a 720p frame took 6.4-7.3 ms
     # on one thread and 5.0 ms on two.
-    threads = torch.get_num_threads()
-    if len(frames) < 2 or threads < 2:
-        out = np.stack([one(f) for f in frames])
-    else:
-        out = np.stack(list(_RESIZE_POOL.get(threads).map(one, frames)))
+    out = np.stack(_map_on_threads(one, list(frames), torch.get_num_threads()))
     return torch.from_numpy(out).permute(0, 3, 1, 2).float().div_(255.0)
 
 
-class _Pool:
-    """One thread pool for the CPU resizes, made on first use with torch's thread count (and again
-    if that grows); a forked child, which has none of the parent's threads, makes its own."""
+def _map_on_threads(fn: Callable[[T], R], items: Sequence[T], threads: int) -> list[R]:
+    """``[fn(item) for item in items]`` on this thread and up to ``threads - 1`` threads started for
+    the call, waited for before it returns; a worker's exception is raised here.
 
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._pool: ThreadPoolExecutor | None = None
-        self._workers = 0
-        self._fork_hook = False
+    No pool: a ThreadPoolExecutor's idle workers are non-daemon threads that the interpreter joins
+    at exit, and a signal raised in ``Thread.start`` (which waits for the new thread) before the
+    pool registered its worker left one that nothing would wake: the process never exited. These
+    are ``_thread`` threads, which the interpreter never waits for, and none outlives the call, so
+    a forked child inherits nothing. They are not ``threading.Thread`` s either: the calling thread
+    only starts them and waits on a plain lock, both in C, so a signal's exception raised here
+    cannot land inside ``threading``'s own locking (a ``Condition`` left unlocked turns it into
+    "release unlocked lock"). A thread's start and wait cost 0.08 ms, a 720p frame's resize 4-13 ms.
+    """
+    width = min(threads, len(items))
+    if width < 2:
+        return [fn(item) for item in items]
+    results: dict[int, R] = {}
+    errors: dict[int, BaseException] = {}
 
-    def get(self, workers: int) -> ThreadPoolExecutor:
-        with self._lock:
-            if self._pool is None or self._workers < workers:
-                if self._pool is not None:
-                    self._pool.shutdown(wait=False)
-                self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="otas-resize")
-                self._workers = workers
-                if not self._fork_hook and hasattr(os, "register_at_fork"):
-                    os.register_at_fork(after_in_child=self._forget)
-                    self._fork_hook = True
-            return self._pool
+    # Thread k takes items k, k + width, ...: a batch's frames are one size, so the shares take the
+    # same time, and the threads share no lock that a signal could leave taken.
+    def share(k: int, done: _thread.LockType) -> None:
+        try:
+            for i in range(k, len(items), width):
+                results[i] = fn(items[i])
+        except BaseException as err:  # raised again on the caller's thread
+            errors[k] = err
+        finally:
+            done.release()
 
-    def _forget(self) -> None:
-        self._lock = threading.Lock()
-        self._pool, self._workers = None, 0
-
-
-_RESIZE_POOL = _Pool()
+    started: list[_thread.LockType] = []
+    try:
+        for k in range(1, width):
+            done = _thread.allocate_lock()
+            done.acquire()
+            _thread.start_new_thread(share, (k, done))
+            started.append(done)
+        for i in range(0, len(items), width):
+            results[i] = fn(items[i])
+    finally:  # the workers' shares are a few frames: waiting keeps them from outliving the call
+        for done in started:
+            done.acquire()
+    if errors:
+        raise errors[min(errors)]
+    return [results[i] for i in range(len(items))]
 
 
 def resize_float(images: torch.Tensor, height: int, width: int) -> torch.Tensor:

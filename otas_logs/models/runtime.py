@@ -8,6 +8,7 @@ import functools
 import os
 import platform
 import sys
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,11 +18,13 @@ import torch
 from otas_logs.config.preset import Precision
 from otas_logs.errors import UsageError
 
-__all__ = ["Runtime", "bf16_supported", "keep_freed_cpu_memory", "resolve_device"]
+__all__ = ["Runtime", "bf16_supported", "import_torch_dynamo", "keep_freed_cpu_memory", "resolve_device"]
 
 # glibc's mallopt parameters (malloc.h).
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_MAX = -4
+
+_INDUCTOR_CACHE = "TORCHINDUCTOR_CACHE_DIR"
 
 
 def resolve_device(text: str) -> torch.device:
@@ -114,3 +117,22 @@ def keep_freed_cpu_memory() -> bool:
     except (OSError, AttributeError):
         return False
     return bool(mallopt(_M_MMAP_MAX, 0)) and bool(mallopt(_M_TRIM_THRESHOLD, 2**31 - 1))
+
+
+def import_torch_dynamo() -> None:
+    """Import ``torch._dynamo`` without making the empty ``$TMPDIR/torchinductor_<user>`` folder.
+
+    torchvision imports it, and so do timm, open_clip and SAM 2.1; at import it makes torch's
+    compile cache folder (``DynamoCache`` in ``torch/_dynamo/package.py``), though nothing here
+    compiles. For that import only, torch's variable for the folder names the temporary directory
+    itself, which exists, so nothing is made (and nothing is left to remove if a signal ends the
+    import); then it is unset, so a later ``torch.compile`` has torch's default. A folder the user
+    chose with the variable is left to torch. :mod:`otas_logs.models.build` calls this first.
+    """
+    if "torch._dynamo" in sys.modules or _INDUCTOR_CACHE in os.environ:
+        return
+    os.environ[_INDUCTOR_CACHE] = tempfile.gettempdir()
+    try:
+        import torch._dynamo  # noqa: F401, PLC0415
+    finally:
+        os.environ.pop(_INDUCTOR_CACHE, None)

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import threading
+import time
+
 import numpy as np
 import pytest
 import torch
@@ -9,6 +14,7 @@ from PIL import Image
 
 from otas_logs.errors import ShapeError, UsageError
 from otas_logs.models.preprocess import (
+    _map_on_threads,
     check_image_batch,
     resize,
     resize_float,
@@ -116,3 +122,132 @@ def test_resizing_uint8_levels_equals_resizing_their_float_batch(kernel, target)
 def test_an_integer_batch_other_than_uint8_is_refused() -> None:
     with pytest.raises(UsageError, match=r"dtype torch.int32; expected uint8 levels or float"):
         check_image_batch(torch.zeros(1, 3, 4, 4, dtype=torch.int32))
+
+
+def test_the_resize_threads_end_with_the_call_and_are_none_that_exit_waits_for() -> None:
+    """The interpreter joins non-daemon ``threading`` threads at exit: these must not be any."""
+    seen: dict[int, bool] = {}
+
+    def slow(i: int) -> int:
+        time.sleep(0.02 * (i % 3))  # the calling thread's share, items 0 and 3, is the quickest
+        waited_for = {t.ident for t in threading.enumerate() if not t.daemon}
+        seen[threading.get_ident()] = threading.get_ident() in waited_for
+        return i
+
+    before = threading.enumerate()
+    assert _map_on_threads(slow, list(range(6)), 3) == list(range(6))
+    assert threading.enumerate() == before
+    main = threading.get_ident()
+    assert len(seen) == 3 and seen[main] and not any(v for ident, v in seen.items() if ident != main)
+
+
+@pytest.mark.parametrize("failing", [0, 4])  # a share of the calling thread, one of a started thread
+def test_an_error_in_a_share_of_the_frames_reaches_the_caller(failing) -> None:
+    def square(i: int) -> int:
+        if i == failing:
+            raise ValueError(f"item {i}")
+        return i * i
+
+    with pytest.raises(ValueError, match=f"item {failing}"):
+        _map_on_threads(square, list(range(7)), 3)
+    assert _map_on_threads(lambda i: i * i, list(range(7)), 3) == [i * i for i in range(7)]
+    assert _map_on_threads(lambda i: i * i, [5], 3) == [25]
+
+
+def _python(code: str) -> subprocess.CompletedProcess[str]:
+    command = [sys.executable, "-c", code]
+    return subprocess.run(command, check=False, capture_output=True, text=True, timeout=60)
+
+
+# The race that once left a run waiting forever at exit: the SIGTERM handler's exception raised
+# in the main thread as it started the first resize thread (a ThreadPoolExecutor's, whose
+# Thread.start waits for it, before the pool registered it), as the last thing the process did.
+# Either way of starting a thread is interrupted, whichever resize uses.
+_START_INTERRUPTED = """
+import _thread, threading
+import torch
+from otas_logs.models.preprocess import resize
+
+
+class Interrupt(BaseException):
+    pass
+
+
+def start_then_interrupt(start):
+    def started(*args):
+        start(*args)
+        raise Interrupt
+    return started
+
+
+_thread.start_new_thread = start_then_interrupt(_thread.start_new_thread)
+threading.Thread.start = start_then_interrupt(threading.Thread.start)
+torch.set_num_threads(2)
+try:
+    resize(torch.zeros(4, 3, 16, 20, dtype=torch.uint8), 8, 10)
+except Interrupt:
+    print("exiting", flush=True)
+"""
+
+
+def test_a_process_interrupted_while_starting_resize_threads_exits() -> None:
+    result = _python(_START_INTERRUPTED)
+    assert result.returncode == 0 and result.stdout == "exiting\n", result.stderr
+
+
+# Real signals raising in the main thread wherever they land in resizes, then a fork.
+_SIGNALLED = """
+import os, signal, sys, time
+import torch
+from otas_logs.models.preprocess import resize
+
+torch.set_num_threads(3)
+# frames too small for torch's own OpenMP threads, which a forked child cannot use
+frames = (torch.arange(6 * 3 * 16 * 20) % 251).to(torch.uint8).reshape(6, 3, 16, 20)
+expected = torch.cat([resize(frame[None], 8, 10) for frame in frames])
+
+
+class Interrupt(BaseException):
+    pass
+
+
+armed = False
+
+
+def interrupt(signum, frame):
+    global armed
+    if armed:  # once per resize, so that the handler never raises outside the try
+        armed = False
+        raise Interrupt
+
+
+signal.signal(signal.SIGALRM, interrupt)
+signal.setitimer(signal.ITIMER_REAL, 0.0007, 0.0007)
+caught = 0
+while caught < 40:
+    try:
+        armed = True
+        resize(frames, 8, 10)
+        armed = False
+    except Interrupt:
+        caught += 1
+signal.setitimer(signal.ITIMER_REAL, 0)
+assert torch.equal(resize(frames, 8, 10), expected)
+
+child = os.fork()
+if child == 0:
+    os._exit(0 if torch.equal(resize(frames, 8, 10), expected) else 3)
+deadline = time.monotonic() + 30
+while (status := os.waitpid(child, os.WNOHANG)) == (0, 0):
+    if time.monotonic() > deadline:
+        os.kill(child, signal.SIGKILL)
+        sys.exit("the forked child hung")
+    time.sleep(0.01)
+assert os.waitstatus_to_exitcode(status[1]) == 0, status
+print("exiting", flush=True)
+"""
+
+
+def test_resizes_interrupted_by_signals_anywhere_leave_a_process_that_forks_and_exits() -> None:
+    result = _python(_SIGNALLED)
+    assert result.returncode == 0 and result.stdout == "exiting\n", result.stderr
