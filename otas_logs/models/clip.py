@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -18,7 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from otas_logs.config.preset import ClipGrid, ClipNormalization, ResizeKernel
-from otas_logs.errors import ModelLoadError
+from otas_logs.errors import ModelLoadError, one_line
 from otas_logs.models.catalog import ModelSpec
 from otas_logs.models.pos_embed import resize_grid_pos_embed
 from otas_logs.models.preprocess import (
@@ -33,7 +32,7 @@ from otas_logs.models.preprocess import (
 )
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.vit_blocks import clip_block
-from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
+from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, read_checkpoint, seeded
 
 if TYPE_CHECKING:
     from open_clip import CLIP  # open_clip ships no type information: Any to mypy
@@ -161,7 +160,9 @@ def build_clip(
             try:
                 model.load_state_dict(read_openai_checkpoint(path), strict=True)
             except RuntimeError as err:
-                raise ModelLoadError(f"{path}: weights do not fit open_clip ViT-B-16: {err}") from err
+                raise ModelLoadError(
+                    f"{path}: weights do not fit open_clip ViT-B-16: {one_line(err)[:300]}"
+                ) from err
     model_id = f"open_clip/{spec.architecture}/{spec.hub_id}"
     return ClipEncoder(
         model,
@@ -175,23 +176,18 @@ def build_clip(
 
 
 def read_openai_checkpoint(path: Path) -> dict[str, torch.Tensor]:
-    """OpenAI's ``ViT-B-16.pt`` is a TorchScript archive: read its state dict, never run it.
+    """OpenAI's ``ViT-B-16.pt`` (a TorchScript archive) or a state dict saved with ``torch.save``,
+    read without running code: the archive's tensors through :mod:`otas_logs.models.torchscript`
+    (``torch.jit.load`` would run its TorchScript), a state dict with ``weights_only=True``."""
+    from otas_logs.models.torchscript import is_torchscript_archive, read_torchscript_tensors  # noqa: PLC0415
 
-    A plain state dict saved with ``torch.save`` is accepted too.
-    """
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FutureWarning)  # torch 2.x deprecates jit; reading still works
-            state = torch.jit.load(str(path), map_location="cpu").state_dict()
-    except (RuntimeError, ValueError):
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as err:  # unpickling errors have many types
-            raise ModelLoadError(f"{path}: neither a TorchScript archive nor a state dict: {err}") from err
-    state = dict(state.get("state_dict", state))
-    for key in _OPENAI_EXTRA_KEYS:
-        state.pop(key, None)
-    return {k: v.float() for k, v in state.items()}  # the archive is fp16; compute in fp32
+    state = read_torchscript_tensors(path) if is_torchscript_archive(path) else read_checkpoint(path)
+    if isinstance(state, dict) and isinstance(state.get("state_dict"), dict):
+        state = state["state_dict"]
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise ModelLoadError(f"{path}: not a CLIP state dict (names to tensors)")
+    state = {k: v for k, v in state.items() if k not in _OPENAI_EXTRA_KEYS}
+    return {str(k): v.float() for k, v in state.items()}  # the archive is fp16; compute in fp32
 
 
 @contextlib.contextmanager

@@ -8,13 +8,13 @@ from typing import TYPE_CHECKING
 import torch
 
 from otas_logs.config.preset import PosEmbedResize, ResizeKernel
-from otas_logs.errors import ModelLoadError
+from otas_logs.errors import ModelLoadError, one_line
 from otas_logs.models.catalog import ModelSpec
 from otas_logs.models.pos_embed import OFFSET_RULE, PosEmbedRule, pos_embed_rule, resize_grid_pos_embed
 from otas_logs.models.preprocess import IMAGENET_MEAN, IMAGENET_STD, check_image_batch, normalize, resize
 from otas_logs.models.runtime import Runtime
 from otas_logs.models.vit_blocks import dinov2_block
-from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
+from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, read_checkpoint, seeded
 
 if TYPE_CHECKING:
     from timm.models.vision_transformer import VisionTransformer
@@ -111,11 +111,15 @@ def build_dinov2(
 
 
 def load_meta_dinov2_checkpoint(model: VisionTransformer, path: Path) -> None:
-    """Meta's plain state dict (``dinov2_vits14_reg4_pretrain.pth``), mapped by timm's filter."""
+    """Meta's plain state dict (``dinov2_vits14_reg4_pretrain.pth``, read with ``weights_only=True``),
+    mapped by timm's filter."""
     from timm.models.vision_transformer import checkpoint_filter_fn  # noqa: PLC0415
 
+    state = read_checkpoint(path)
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(state, dict):
+            raise ValueError(f"it holds a {type(state).__name__}, not a state dict")
         model.load_state_dict(checkpoint_filter_fn(state, model), strict=True)
-    except (RuntimeError, KeyError, OSError, ValueError) as err:
-        raise ModelLoadError(f"{path}: not a DINOv2 ViT-S/14 reg4 checkpoint: {err}") from err
+    except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as err:
+        detail = one_line(err)[:300]
+        raise ModelLoadError(f"{path}: not a DINOv2 ViT-S/14 reg4 checkpoint: {detail}") from err

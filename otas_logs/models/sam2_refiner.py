@@ -9,12 +9,13 @@ prompts arrive as logits on SAM's 256x256 mask-prompt grid (``stages.refine.prom
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
 
-from otas_logs.errors import ModelLoadError, ShapeError
+from otas_logs.errors import ModelLoadError, ShapeError, one_line
 from otas_logs.models.catalog import ModelSpec
 from otas_logs.models.preprocess import (
     IMAGENET_MEAN,
@@ -25,7 +26,7 @@ from otas_logs.models.preprocess import (
     unit_float,
 )
 from otas_logs.models.runtime import Runtime
-from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, seeded
+from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, read_checkpoint, seeded
 
 if TYPE_CHECKING:
     from sam2.modeling.sam2_base import SAM2Base  # sam2 ships no type information: Any to mypy
@@ -126,17 +127,47 @@ def image_features(model: SAM2Base, x: torch.Tensor) -> list[torch.Tensor]:
 
 
 def build_sam2_refiner(spec: ModelSpec, source: WeightsSource, runtime: Runtime) -> Sam2Refiner:
-    from sam2.build_sam import build_sam2, build_sam2_hf  # noqa: PLC0415
-
+    """SAM 2.1 from the hub's or a folder's ``.pt`` checkpoint (a pickled state dict, read here with
+    ``weights_only=True`` whatever the ``sam2`` version does), or seeded random weights."""
     device = str(runtime.device)
     if source.kind == "hub":
-        model = from_hub(spec, source, lambda: build_sam2_hf(spec.hub_id, device=device))
+
+        def from_cache() -> SAM2Base:
+            from huggingface_hub import hf_hub_download  # noqa: PLC0415
+
+            return _build(spec, Path(hf_hub_download(spec.hub_repo, spec.hub_files[0])), device, 0)
+
+        model = from_hub(spec, source, from_cache)
     else:
-        checkpoint = str(local_checkpoint(spec, source)) if source.kind == "dir" else None
-        try:
-            with seeded(source.seed):  # only random initialisation draws from it
-                model = build_sam2(spec.architecture, checkpoint, device=device)
-        except Exception as err:  # hydra and checkpoint failures come in many types
-            what = f"{spec.name}: cannot build SAM 2.1 from {source.describe()}"
-            raise ModelLoadError(f"{what}: {err}") from err
+        checkpoint = local_checkpoint(spec, source) if source.kind == "dir" else None
+        model = _build(spec, checkpoint, device, source.seed)
     return Sam2Refiner(model, runtime, model_id=f"sam2/{spec.hub_id}")
+
+
+def _build(spec: ModelSpec, checkpoint: Path | None, device: str, seed: int) -> SAM2Base:
+    """The checkpoint's state dict (read first: a bad file fails before the build), the architecture
+    from sam2's config (random init from ``seed``), then the weights, strictly."""
+    from sam2.build_sam import build_sam2  # noqa: PLC0415
+
+    state = None if checkpoint is None else _read_state(checkpoint)
+    try:
+        with seeded(seed):  # only random initialisation draws from it
+            model = build_sam2(spec.architecture, None, device=device)
+    except Exception as err:  # hydra failures come in many types
+        what = f"{spec.name}: cannot build SAM 2.1 ({spec.architecture})"
+        raise ModelLoadError(f"{what}: {one_line(err)[:300]}") from err
+    if state is not None:
+        try:
+            model.load_state_dict(state, strict=True)
+        except RuntimeError as err:
+            detail = one_line(err)[:300]
+            raise ModelLoadError(f"{checkpoint}: weights do not fit {spec.name}: {detail}") from err
+    return model
+
+
+def _read_state(path: Path) -> dict[str, torch.Tensor]:
+    """Meta's checkpoint: ``{"model": state dict}``, unpickled with ``weights_only=True``."""
+    state = read_checkpoint(path)
+    if not isinstance(state, dict) or not isinstance(state.get("model"), dict):
+        raise ModelLoadError(f"{path}: not a SAM 2.1 checkpoint (no 'model' state dict)")
+    return state["model"]

@@ -3,7 +3,9 @@
 The library and the CLI resolve them the same way: ``device="auto"`` is CUDA when available, else
 the CPU; ``weights="auto"`` is the hub when its caches hold every model or it answers, else seeded
 random weights (with a warning); with ``made_with``, the weights that made a stored output are
-taken (seeded random, the hub, or the same checkpoint folder checked by SHA-256).
+taken when they load nothing from a path the output names (seeded random, the hub); an output made
+with a checkpoint folder needs ``--weights DIR``, whose files are checked against the SHA-256
+digests its provenance records before anything loads.
 """
 
 from __future__ import annotations
@@ -75,7 +77,9 @@ def resolve_models(
     - ``preset``: a name, a .toml path or a :class:`Preset`, with ``--set``-style ``overrides``;
       None: the preset that made ``made_with``, if it recorded one, else ``small``.
     - ``weights``: ``hub``, ``random``, ``auto``, a checkpoint folder or a :class:`WeightsSource`;
-      None: the weights that made ``made_with``, else the hub.
+      None: the weights that made ``made_with`` if they are random or the hub (a folder is never
+      taken from a file: :class:`~otas_logs.errors.ModelLoadError` names the files it needs), else
+      the hub. A folder given with ``made_with`` must hold the files it recorded (SHA-256).
     - ``made_with``: ``(path, provenance)`` of a stored output (an annotated log, a map) that this
       run re-prompts or queries.
     """
@@ -96,26 +100,42 @@ def _preset(
     made_with: tuple[Path, Mapping[str, Any]] | None,
 ) -> Preset:
     from otas_logs.config.preset import Preset, load_preset, preset_from_table  # noqa: PLC0415
+    from otas_logs.errors import InputLogError  # noqa: PLC0415
 
     if isinstance(preset, Preset):
         return preset_from_table(preset.to_dict(), overrides, source=f"preset {preset.name!r}", refine=refine)
-    stored = made_with[1].get("preset_config") if made_with is not None else None
-    if preset is None and isinstance(stored, dict) and made_with is not None:
-        return preset_from_table(stored, overrides, source=f"{made_with[0]} (its preset)", refine=refine)
-    return load_preset(preset or "small", overrides, refine=refine)
+    if preset is None and made_with is not None and "preset_config" in made_with[1]:
+        path, stored = made_with[0], made_with[1]["preset_config"]
+        if not isinstance(stored, dict):  # another preset would answer with other settings
+            text = repr(stored)
+            raise InputLogError(
+                f"{path}: provenance 'preset_config' must be a preset table, got "
+                f"{type(stored).__name__} {text[:60]}{'...' if len(text) > 60 else ''}"
+            )
+        return preset_from_table(stored, overrides, source=f"{path} (its preset)", refine=refine)
+    return load_preset(preset or "small", overrides, refine=refine)  # older outputs record none
 
 
 def _weights(
     preset: Preset, weights: str | WeightsSource | None, made_with: tuple[Path, Mapping[str, Any]] | None
 ) -> WeightsSource:
     from otas_logs.models.catalog import models_for  # noqa: PLC0415
-    from otas_logs.models.weights import WeightsSource, parse_weights, resolve_auto, stored_weights  # noqa: PLC0415
+    from otas_logs.models.weights import (  # noqa: PLC0415
+        WeightsSource,
+        check_stored_files,
+        parse_weights,
+        resolve_auto,
+        stored_weights,
+    )
 
     e = preset.encoders
     specs = models_for(e.vision, e.language, preset.refine.refiner)
     if weights is None and made_with is not None:
         return stored_weights(made_with[1], made_with[0], specs[1:])  # the text model and refiner
     source = weights if isinstance(weights, WeightsSource) else parse_weights(weights or "hub")
+    if made_with is not None and source.kind == "dir" and source.directory is not None:
+        # before anything loads: the user's folder must hold the files that made the input
+        check_stored_files(made_with[1], made_with[0], source.directory, specs[1:])
     return resolve_auto(source, specs) if source.kind == "auto" else source
 
 

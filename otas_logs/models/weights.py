@@ -1,4 +1,9 @@
-"""Where model weights come from: the libraries' hub caches, a local folder, or seeded random init."""
+"""Where model weights come from: the libraries' hub caches, a local folder, or seeded random init.
+
+A stored output's provenance says which weights made it, never where to load them from: its random
+seed and the hub are followed, a folder of checkpoints only when the user names it (``--weights
+DIR``), and then its files are checked against the SHA-256 digests the provenance records.
+"""
 
 from __future__ import annotations
 
@@ -10,11 +15,11 @@ import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal, TypeGuard, TypeVar
 
 import torch
 
-from otas_logs.errors import InputNotFoundError, ModelLoadError
+from otas_logs.errors import InputLogError, InputNotFoundError, ModelLoadError, one_line
 from otas_logs.models.catalog import ModelSpec
 
 WeightsKind = Literal["hub", "dir", "random", "auto"]  # auto: resolved to hub or random before use
@@ -26,12 +31,15 @@ __all__ = [
     "WeightsKind",
     "WeightsSource",
     "announce_hub_download",
+    "check_stored_files",
     "file_sha256",
     "from_hub",
     "hub_cached",
     "local_checkpoint",
     "missing_weights_error",
     "parse_weights",
+    "read_checkpoint",
+    "recorded_digests",
     "resolve_auto",
     "seeded",
     "stored_weights",
@@ -41,6 +49,9 @@ __all__ = [
 T = TypeVar("T")
 
 HUB_PROBE_S = 3.0  # how long to wait for the hub before saying it is unreachable
+
+SEED_MAX = 2**63 - 1  # torch.manual_seed packs a seed into a signed 64-bit integer
+SEEDS = "[0, 2**63-1]"
 
 RANDOM_WEIGHTS_WARNING = (
     "warning: --weights random: the models have seeded random weights; outputs check the pipeline "
@@ -134,35 +145,144 @@ def file_sha256(path: Path) -> str:
 
 
 def stored_weights(provenance: Mapping[str, Any], source: Path, specs: Sequence[ModelSpec]) -> WeightsSource:
-    """The weights an output was made with, from its provenance (or, without a record, that of the
-    output it was made from): seeded random weights, the hub, or the same checkpoint folder, whose
-    files of ``specs`` must still have the recorded SHA-256."""
-    record: Mapping[str, Any] = provenance
-    if "weights" not in record and isinstance(record.get("source_provenance"), dict):
-        record = record["source_provenance"]
-    text = str(record.get("weights", "hub"))
-    seed = record.get("weights_seed")
+    """The weights an output was made with (from its provenance or, without a record, that of the
+    output it was made from), where following them loads nothing from a path the file names: seeded
+    random weights or the hub. A folder of checkpoints is never followed: a file can name any folder,
+    and a checkpoint can be made to run code. The error names the files of ``specs`` and the SHA-256
+    digests that ``--weights DIR`` must hold."""
+    record = _weights_record(provenance)
+    text = record.get("weights", "hub")  # files older than the record were made with the hub
     if text == "random":
-        return WeightsSource(kind="random", seed=int(seed) if isinstance(seed, int) else 0)
-    if not text.startswith("dir:"):
+        return WeightsSource(kind="random", seed=_stored_seed(record.get("weights_seed"), source))
+    if text == "hub":
         return WeightsSource(kind="hub")
-    directory = Path(text.removeprefix("dir:"))
-    if not directory.is_dir():
+    if isinstance(text, str) and text.startswith("dir:"):
+        digests = recorded_digests(provenance, source)
+        needs = ", ".join(_described(spec.local_file, digests.get(spec.local_file)) for spec in specs)
         raise ModelLoadError(
-            f"{source}: was made with the checkpoints in {directory}, which is not there any more; "
-            "pass --weights DIR with the same files (or --weights hub)"
+            f"{source}: was made with a folder of checkpoints ({_shown(text)}), which is never loaded "
+            f"from where a file says: pass --weights DIR with {needs} (or --weights hub)"
         )
-    hashes = record.get("weights_files")
-    if not isinstance(hashes, dict):
-        hashes = {}
+    # an unknown kind is refused rather than read as the hub: other weights would answer otherwise
+    raise InputLogError(
+        f"{source}: provenance 'weights' is {_shown(text)}, not 'hub', 'random' or 'dir:...'; "
+        "pass --weights hub, random or DIR"
+    )
+
+
+def check_stored_files(
+    provenance: Mapping[str, Any], source: Path, directory: Path, specs: Sequence[ModelSpec]
+) -> None:
+    """Before ``--weights DIR`` loads anything for an output made with recorded checkpoint files:
+    each file of ``specs`` in ``directory`` must have the SHA-256 the provenance records. A file
+    without a recorded digest is the user's choice and loads (with a warning when the output was
+    made with a folder); a missing file is left to the loader, which names it and the remedies."""
+    digests = recorded_digests(provenance, source)
+    made_with_folder = str(_weights_record(provenance).get("weights", "")).startswith("dir:")
+    unchecked = []
     for spec in specs:
-        expected, path = hashes.get(spec.local_file), directory / spec.local_file
-        if expected is not None and path.is_file() and file_sha256(path) != expected:
+        path = directory / spec.local_file
+        expected = digests.get(spec.local_file)
+        if not path.is_file():
+            continue
+        if expected is None:
+            unchecked.append(spec.local_file)
+            continue
+        try:
+            actual = file_sha256(path)
+        except OSError as err:
+            raise ModelLoadError(f"{path}: cannot be read to check its SHA-256: {err.strerror}") from err
+        if actual != expected:
             raise ModelLoadError(
-                f"{source}: was made with {spec.local_file} of SHA-256 {expected[:12]}..., but "
-                f"{path} is another file; pass --weights with the checkpoints that made it"
+                f"{source}: was made with {spec.local_file} of SHA-256 {expected[:12]}..., but {path} "
+                f"has {actual[:12]}...; pass --weights with the checkpoints that made it"
             )
-    return WeightsSource(kind="dir", directory=directory)
+    if unchecked and made_with_folder:
+        _log.warning(
+            "%s: its provenance records no SHA-256 of %s: loading them from %s unchecked",
+            source,
+            ", ".join(unchecked),
+            directory,
+        )
+
+
+def recorded_digests(provenance: Mapping[str, Any], source: Path) -> dict[str, str]:
+    """File name -> SHA-256 of the checkpoint files that made an output (``weights_files``, from the
+    first record that has them: a ``prompt`` output's are those of the log it re-prompted)."""
+    record: Mapping[str, Any] | None = provenance
+    for _ in range(_MAX_CHAIN):
+        if record is None:
+            break
+        files = record.get("weights_files")
+        if isinstance(files, dict):
+            if not all(isinstance(k, str) and _is_sha256(v) for k, v in files.items()):
+                raise InputLogError(
+                    f"{source}: provenance 'weights_files' must map file names to SHA-256 digests, "
+                    f"got {_shown(files)}"
+                )
+            return dict(files)
+        nested = record.get("source_provenance")
+        record = nested if isinstance(nested, dict) else None
+    return {}
+
+
+_MAX_CHAIN = 16  # outputs made from outputs; read_provenance bounds the depth anyway
+
+
+def _weights_record(provenance: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The record that says which weights: the output's, or that of the output it was made from."""
+    record = provenance
+    for _ in range(_MAX_CHAIN):
+        nested = record.get("source_provenance")
+        if "weights" in record or not isinstance(nested, dict):
+            break
+        record = nested
+    return record
+
+
+def _stored_seed(value: object, source: Path) -> int:
+    if value is None:  # random weights recorded without a seed: the default one
+        return 0
+    if not _valid_seed(value):
+        raise InputLogError(
+            f"{source}: provenance 'weights_seed' is {_shown(value)}, not an integer in {SEEDS}"
+        )
+    return value
+
+
+def _valid_seed(value: object) -> TypeGuard[int]:
+    return type(value) is int and 0 <= value <= SEED_MAX  # bool is an int subclass: not a seed
+
+
+def _is_sha256(value: object) -> bool:
+    return isinstance(value, str) and len(value) == 64 and all(c in "0123456789abcdef" for c in value)
+
+
+def _described(name: str, digest: str | None) -> str:
+    return f"{name} (SHA-256 {digest[:12]}...)" if digest else f"{name} (no SHA-256 recorded)"
+
+
+def _shown(value: object) -> str:
+    """A value from a file on one line and short: repr escapes newlines and terminal controls."""
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def read_checkpoint(path: Path) -> object:
+    """A pickled checkpoint (``.pth``, ``.pt`` state dicts) through torch's weights-only unpickler:
+    tensors and plain containers; nothing the file names is imported or called."""
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # unpickling errors have many types
+        raise ModelLoadError(f"{path}: not a plain pickled checkpoint: {_unpickling_reason(err)}") from err
+
+
+def _unpickling_reason(err: Exception) -> str:
+    """torch's refusal without its advice to load with ``weights_only=False`` (which runs code)."""
+    paragraphs = [p for p in str(err).split("\n\n") if p.strip()]
+    if len(paragraphs) > 1 and paragraphs[0].startswith("Weights only load failed"):
+        return one_line(Exception(paragraphs[1]))[:200]
+    return (one_line(err).split(". ", maxsplit=1)[0] or type(err).__name__)[:200]
 
 
 def local_checkpoint(spec: ModelSpec, source: WeightsSource) -> Path:
@@ -233,6 +353,8 @@ def missing_weights_error(spec: ModelSpec, source: WeightsSource, detail: str) -
 @contextlib.contextmanager
 def seeded(seed: int) -> Iterator[None]:
     """Seed torch for a deterministic random init without disturbing the caller's RNG state."""
+    if not _valid_seed(seed):  # torch.manual_seed says "Overflow when unpacking long long"
+        raise ModelLoadError(f"weights seed {_shown(seed)}: not an integer in {SEEDS}")
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         yield

@@ -130,7 +130,9 @@ def test_prompt_takes_the_random_weights_the_log_was_annotated_with(annotated, t
     assert provenance["weights"] == "random" and json.loads(provenance["random_weights"]) is True
 
 
-def test_prompt_takes_the_checkpoint_folder_that_made_the_log_and_checks_it(sample_bag, tmp_path, capsys):
+def test_prompt_needs_the_checkpoint_folder_that_made_the_log_and_checks_it(sample_bag, tmp_path, capsys):
+    """A log says which checkpoint files made it, never where to load them from: --weights DIR."""
+    import hashlib
     import shutil
 
     from tests.models._checkpoints import write_original_checkpoints
@@ -149,20 +151,27 @@ def test_prompt_takes_the_checkpoint_folder_that_made_the_log_and_checks_it(samp
         "2",
     ]
     assert main([*annotate, *common]) == 0
+    capsys.readouterr()
+    assert main(["prompt", str(annotated), "-o", str(tmp_path / "w.mcap"), *common]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    digest = hashlib.sha256((folder / "ViT-B-16.pt").read_bytes()).hexdigest()
+    assert err.startswith(f"error: {annotated}: was made with a folder of checkpoints")
+    assert f"--weights DIR with ViT-B-16.pt (SHA-256 {digest[:12]}...)" in err
     again = tmp_path / "again.mcap"
-    assert main(["prompt", str(annotated), "-o", str(again), *common]) == 0
+    assert main(["prompt", str(annotated), "-o", str(again), "--weights", str(folder), *common]) == 0
     first = {header_ns(m.header): bytes(m.data) for *_, m in decoded(annotated, ["/otas/road/mask"])}
     second = {header_ns(m.header): bytes(m.data) for *_, m in decoded(again, ["/otas/road/mask"])}
     assert first == second and metadata(again)["otas_provenance"]["weights"] == f"dir:{folder}"
     capsys.readouterr()
     write_original_checkpoints(tmp_path / "other", seed=22)
     shutil.copy(tmp_path / "other" / "ViT-B-16.pt", folder / "ViT-B-16.pt")  # not the file that made it
-    assert main(["prompt", str(annotated), "-o", str(tmp_path / "x.mcap"), *common]) == 1
+    assert (
+        main(["prompt", str(annotated), "-o", str(tmp_path / "x.mcap"), "--weights", str(folder), *common])
+        == 1
+    )
     err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert err.startswith(f"error: {annotated}: was made with ViT-B-16.pt of SHA-256") and "--weights" in err
-    shutil.rmtree(folder)
-    assert main(["prompt", str(annotated), "-o", str(tmp_path / "y.mcap"), *common]) == 1
-    assert "not there any more" in capsys.readouterr().err
+    assert err.startswith(f"error: {annotated}: was made with ViT-B-16.pt of SHA-256 {digest[:12]}...")
+    assert "--weights" in err
 
 
 CLASSES = (
