@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO   := out
 
-.PHONY: demo test lint install clean
+.PHONY: demo test lint install clean browser
 
 install: $(STAMP)
 
@@ -31,8 +31,20 @@ demo: $(STAMP)
 		--preset small --weights auto --overwrite \
 		--prompt "gravel road" --prompt "dirt path" --negative sky --negative grass --negative tree
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(BIN)/python -m pytest -q
+
+# The tune page's browser tests drive the system chromium (Playwright downloads no browser):
+# installed with apt-get when missing and we are root, else one line saying what to install.
+browser:
+	@command -v chromium >/dev/null || [ -x /usr/bin/chromium ] || \
+	if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		echo "make test: installing chromium for the tune page's browser tests (apt-get)"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; \
+	else \
+		echo "make test: the tune page's browser tests need chromium: apt-get install chromium (as root)" >&2; \
+		exit 1; \
+	fi
 
 lint: $(STAMP)
 	$(BIN)/ruff check otas_logs tests
