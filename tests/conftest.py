@@ -3,6 +3,7 @@ per test session into a temporary folder."""
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import pytest
@@ -12,6 +13,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Rosbag2Writer
 from rosbags.typesys import Stores, get_typestore
 
+from otas_logs.cli import main
 from otas_logs.sample import SampleOptions, write_sample_bag
 
 SMALL = SampleOptions(frames=12, width=160, height=120, seed=3)
@@ -164,3 +166,26 @@ def sam_large(cpu, random_weights):
     from otas_logs.models.sam2_refiner import build_sam2_refiner
 
     return build_sam2_refiner(CATALOG["sam2.1_hiera_l"], random_weights, cpu)
+
+
+@pytest.fixture(scope="module")
+def cached_text_encoder():
+    """The CLI's text encoder built once for the module: each case reads a file, not a model."""
+    from otas_logs.models import build
+
+    built = functools.lru_cache(maxsize=4)(build.build_text_encoder)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(build, "build_text_encoder", built)
+        yield
+
+
+@pytest.fixture(scope="module")
+def stored(tmp_path_factory, cached_text_encoder):
+    """(annotated log, map) of a tiny 4-frame sample, random weights."""
+    folder = tmp_path_factory.mktemp("stored")
+    log, annotated, mapped = folder / "log.mcap", folder / "log.otas.mcap", folder / "log.map.mcap"
+    write_sample_bag(log, SampleOptions(frames=4, width=64, height=48, seed=3))
+    tiny = ["--weights", "random", "--device", "cpu", "--no-refine", "--set", "alignment.grid_size=8"]
+    assert main(["annotate", str(log), "-o", str(annotated), *tiny, "--prompt", "road"]) == 0
+    assert main(["map", str(log), "-o", str(mapped), *tiny, "--prompt", "tree"]) == 0
+    return annotated, mapped

@@ -158,8 +158,8 @@ def model_options(command: Callable[..., None]) -> Callable[..., None]:
             "--weights",
             "weights_text",
             help="hub (library caches; the default), DIR (checkpoint files), random (seeded, checks "
-            "only), or auto (hub if cached or reachable, else random). prompt and query: the weights "
-            "that made the input, unless given.",
+            "only), or auto (hub if cached or reachable, else random). prompt, tune and query: the "
+            "input's random or hub weights unless given; an input made with DIR needs --weights DIR.",
         ),
         click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda or cuda:N."),
     ]

@@ -16,6 +16,7 @@ Ground truth is mapped to class indices 0..C-1 of the protocol, 255 where ignore
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -263,13 +264,25 @@ def ground_truth_by_stamp(path: Path, gt_topic: str, lookup: np.ndarray) -> dict
 
 
 def _class_ids(path: Path, table: dict[str, str]) -> dict[str, int]:
-    """``semantic_classes`` metadata, either ``id -> name`` (the sample bag's) or ``name -> id``."""
-    try:
-        if all(k.isdigit() for k in table):
-            return {name: int(k) for k, name in table.items()}
-        return {name: int(v) for name, v in table.items()}
-    except ValueError as err:
-        raise InputLogError(f"{path}: semantic_classes metadata is not ids and names ({err})") from err
+    """``semantic_classes`` metadata, either ``id -> name`` (the sample bag's) or ``name -> id``;
+    ids are values of a mono8 ground-truth image other than the ignore id: 0..254."""
+    by_id = all(_NUMBER.fullmatch(k.strip()) for k in table)
+    pairs = table.items() if by_id else ((v, k) for k, v in table.items())
+    ids: dict[str, int] = {}
+    for text, name in pairs:
+        if not _ID.fullmatch(text) or int(text) >= IGNORE_ID:
+            raise InputLogError(
+                f"{path}: semantic_classes metadata: class {name!r:.60} has id {text!r:.20}; "
+                f"ids are integers 0..{IGNORE_ID - 1} ({IGNORE_ID} marks unlabelled pixels)"
+            )
+        if int(text) in ids.values():
+            raise InputLogError(f"{path}: semantic_classes metadata: id {text} names two classes")
+        ids[name] = int(text)
+    return ids
+
+
+_ID = re.compile(r"[0-9]{1,3}")
+_NUMBER = re.compile(r"[+-]?[0-9]+")  # what tells an id -> name table from a name -> id one
 
 
 def _checked(source: Path | str, rgb: np.ndarray, truth: np.ndarray) -> np.ndarray:

@@ -61,8 +61,11 @@ def _pending_bound(rate_hz: float, wait_s: float) -> int:
 class FrameAssembler:
     """Feed messages with :meth:`push`; frames come out in stamp order; call :meth:`finish` last."""
 
-    def __init__(self, topics: ResolvedTopics, options: ReaderOptions, report: ReadReport) -> None:
+    def __init__(
+        self, topics: ResolvedTopics, options: ReaderOptions, report: ReadReport, *, source: str = ""
+    ) -> None:
         self.topics, self.options, self.report = topics, options, report
+        self.source = source  # the log, named in errors that end the read
         self._sources = topics.sources  # one record shared by every frame
         rate = topics.rgb_rate_hz or 30.0
         slop_ms = options.slop_ms if options.slop_ms is not None else min(0.5e3 / rate, 50.0)
@@ -362,7 +365,8 @@ class FrameAssembler:
             return None
         except OtasError as err:
             self._skip("undecodable image", str(err))
-            raise
+            where = f"{self.source}: " if self.source else ""
+            raise InputLogError(f"{where}{self.topics.rgb!r} at stamp {head.stamp_ns}: {err}") from err
         if self.options.undistort and any(intrinsics.distortion):
             try:
                 rgb = undistort_rgb(rgb, intrinsics)

@@ -117,7 +117,7 @@ class FrameReader:
             return False
 
         try:
-            assembler = FrameAssembler(self.topics, self.options, self.report)
+            assembler = FrameAssembler(self.topics, self.options, self.report, source=str(self.log))
             stream = MessageStream(self.log, self.topics.all)
             for message in stream:
                 for frame in assembler.push(message):

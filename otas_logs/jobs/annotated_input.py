@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from otas_logs.errors import InputLogError
+from otas_logs.errors import InputLogError, one_line
 from otas_logs.frames.buffers import stamp_of
 from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sinks.annotations import TOKENS_TOPIC, TOKENS_TYPE, alignment_from_tokens
@@ -142,14 +142,21 @@ class AnnotatedInput:
         image: ChunkMessage | None,
         expected: tuple[str, int],
     ) -> TokenFrame:
-        msg: Any = self._store.deserialize_cdr(bytes(m.data), TOKENS_TYPE)  # the store's own class
-        if (msg.language_model, int(msg.embed_dim)) != expected:
+        where = f"{self.path}: {TOKENS_TOPIC} at log time {m.log_time_ns}"
+        try:
+            msg: Any = self._store.deserialize_cdr(bytes(m.data), TOKENS_TYPE)  # the store's own class
+        except Exception as err:  # rosbags raises SerdeError, struct.error, IndexError, ...
             raise InputLogError(
-                f"{self.path}: {TOKENS_TOPIC} holds {msg.embed_dim}-d vectors of {msg.language_model!r}; "
+                f"{where}: not a {TOKENS_TYPE} message ({type(err).__name__}: {one_line(err)[:200]})"
+            ) from err
+        if (msg.language_model, int(msg.embed_dim)) != expected:
+            model = repr(msg.language_model)[:80]  # a damaged file's text may be long
+            raise InputLogError(
+                f"{self.path}: {TOKENS_TOPIC} holds {msg.embed_dim}-d vectors of {model}; "
                 f"the text encoder is {expected[0]!r} ({expected[1]}-d): use the encoder that annotated"
             )
         stamp = stamp_of(msg)
-        alignment, width, height = alignment_from_tokens(msg)
+        alignment, width, height = alignment_from_tokens(msg, where)
         rgb = None
         if image is not None:
             image_stamp, rgb = self._decode.rgb(self._raw(image))

@@ -15,6 +15,7 @@ import dataclasses
 import glob
 import hashlib
 import json
+import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -100,10 +101,10 @@ def find_logs(inputs: Sequence[str], *, exclude: Path | None = None) -> list[Pat
             if not path.exists():
                 raise InputNotFoundError(f"{path}: log not found")
             found += _logs_in(path) if path.is_dir() and not (path / "metadata.yaml").exists() else [path]
-    skip = exclude.resolve() if exclude is not None else None
-    unique = [
-        p for p in dict.fromkeys(p.resolve() for p in found) if skip is None or not p.is_relative_to(skip)
-    ]
+    # realpath, unlike Path.resolve, does not raise on a symlink loop (the lock says what it is)
+    skip = Path(os.path.realpath(exclude)) if exclude is not None else None
+    resolved = dict.fromkeys(Path(os.path.realpath(p)) for p in found)
+    unique = [p for p in resolved if skip is None or not p.is_relative_to(skip)]
     if not unique:
         raise InputNotFoundError(f"no logs found in {', '.join(inputs)}")
     return unique

@@ -43,6 +43,9 @@ def dataset_lock(dataset: Path) -> Iterator[None]:
     ``flock`` locks die with their process: a crashed run leaves no stale lock. The lock file
     stays: unlinking it would let a waiting run and a new one lock two different files.
     """
+    if os.path.lexists(dataset) and not dataset.is_dir():
+        link = " (a symlink loop, or a link to nothing)" if dataset.is_symlink() else ""
+        raise UsageError(f"{dataset}: the dataset must be a folder{link}")
     try:
         dataset.mkdir(parents=True, exist_ok=True)
         fd = os.open(dataset / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)

@@ -4,9 +4,11 @@ weights, input file and its summary. Stored as MCAP metadata (flat strings) and 
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from otas_logs.config.bounded import parse_json
 from otas_logs.config.preset import Preset
 from otas_logs.errors import InputLogError
 from otas_logs.models.build import EncoderSet, software_version
@@ -15,7 +17,14 @@ from otas_logs.sources.log_input import LogInput
 from otas_logs.sources.mcap_chunks import require_summary
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["PROVENANCE_RECORD", "build_provenance", "metadata_record", "read_provenance", "run_provenance"]
+__all__ = [
+    "PROVENANCE_RECORD",
+    "build_provenance",
+    "metadata_record",
+    "read_provenance",
+    "run_provenance",
+    "stored_reader_topics",
+]
 
 # the MCAP metadata record every otas-logs output carries
 PROVENANCE_RECORD = "otas_provenance"
@@ -77,16 +86,39 @@ def metadata_record(provenance: dict[str, Any]) -> dict[str, str]:
     }
 
 
-def read_provenance(path: Path) -> dict:
-    """The ``otas_provenance`` record of an annotated MCAP, JSON values decoded."""
+def read_provenance(path: Path) -> dict[str, Any]:
+    """The ``otas_provenance`` record of an otas-logs MCAP, JSON values decoded (bounded in size
+    and depth: a record is input like any other; a text that is not JSON stays a string). What a
+    command relies on is read through the typed accessors below, which name the key when its
+    value has the wrong shape."""
     for record in require_summary(path).metadata:
         if record.name == PROVENANCE_RECORD:
-            return {k: _maybe_json(v) for k, v in record.metadata.items()}
+            return {k: _maybe_json(v, f"{path}: provenance {k!r}") for k, v in record.metadata.items()}
     raise InputLogError(f"{path}: not an otas-logs annotated MCAP (no {PROVENANCE_RECORD} metadata)")
 
 
-def _maybe_json(value: str) -> object:
+def _maybe_json(value: str, source: str) -> object:
     try:
-        return json.loads(value)
+        return parse_json(value, source)
     except ValueError:
         return value
+
+
+def stored_reader_topics(provenance: Mapping[str, Any], path: Path) -> dict[str, str | None]:
+    """The topics the run that made ``path`` read (``reader_topics``: role -> topic or null)."""
+    value = provenance.get("reader_topics")
+    if value is None:
+        return {}
+    if not isinstance(value, dict) or not all(
+        isinstance(k, str) and (v is None or isinstance(v, str)) for k, v in value.items()
+    ):
+        raise InputLogError(
+            f"{path}: provenance 'reader_topics' must map roles to topic names, got {_shape(value)}"
+        )
+    return dict(value)
+
+
+def _shape(value: object) -> str:
+    """A short description of a wrong value (a record may hold megabytes)."""
+    text = repr(value)
+    return f"{type(value).__name__} {text[:60]}{'...' if len(text) > 60 else ''}"

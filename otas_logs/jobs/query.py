@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from otas_logs.config.preset import Preset
-from otas_logs.errors import InputLogError, InputNotFoundError
+from otas_logs.errors import InputLogError, InputNotFoundError, one_line
 from otas_logs.jobs.provenance import PROVENANCE_RECORD, metadata_record, read_provenance, run_provenance
 from otas_logs.models.protocols import TextEncoder
 from otas_logs.ros.typestore import ros2_typestore
@@ -98,7 +98,6 @@ def read_map(path: Path) -> StoredMap:
             f"{path}: no {VOXELS_TOPIC} topic: not an otas-logs map (make one with `otas-logs map`)"
         )
     provenance = read_provenance(path)
-    store = ros2_typestore()
     found: dict[str, Any] = {}
     with open(path, "rb") as stream:
         opened = open_mcap(path, stream)  # checks the records before mcap trusts what they declare
@@ -108,13 +107,16 @@ def read_map(path: Path) -> StoredMap:
     if VOXELS_TOPIC not in found:
         raise InputLogError(f"{path}: no {VOXELS_TOPIC} message (not an otas-logs map)")
     message, data = found[VOXELS_TOPIC]
-    msg: Any = store.deserialize_cdr(data, VOXELS_TYPE)  # rosbags: object, of the store's own class
+    msg: Any = _decoded(path, VOXELS_TOPIC, data, VOXELS_TYPE)  # rosbags: the store's own class
     poses = []
     if TRAJECTORY_TOPIC in found:
-        path_msg: Any = store.deserialize_cdr(found[TRAJECTORY_TOPIC][1], "nav_msgs/msg/Path")
-        poses = [(_stamp(p.header), _pose_matrix(p.pose)) for p in path_msg.poses]
+        path_msg: Any = _decoded(path, TRAJECTORY_TOPIC, found[TRAJECTORY_TOPIC][1], "nav_msgs/msg/Path")
+        with np.errstate(invalid="ignore", divide="ignore"):  # a zero rotation: NaN, refused below
+            poses = [(_stamp(p.header), _pose_matrix(p.pose)) for p in path_msg.poses]
+        if not all(np.isfinite(m).all() for _, m in poses):
+            raise InputLogError(f"{path}: {TRAJECTORY_TOPIC}: poses that are not finite (or zero rotations)")
     return StoredMap(
-        voxels=voxel_map_from_msg(msg, path, _origin(provenance)),
+        voxels=voxel_map_from_msg(msg, path, _origin(provenance, path)),
         language_model=msg.language_model,
         world_frame=msg.header.frame_id,
         stamp_ns=_stamp(msg.header),
@@ -122,6 +124,15 @@ def read_map(path: Path) -> StoredMap:
         poses=poses,
         provenance=provenance,
     )
+
+
+def _decoded(path: Path, topic: str, data: bytes, kind: str) -> Any:
+    try:
+        return ros2_typestore().deserialize_cdr(data, kind)
+    except Exception as err:  # rosbags raises SerdeError, struct.error, IndexError, ...
+        raise InputLogError(
+            f"{path}: {topic}: not a {kind} message ({type(err).__name__}: {one_line(err)[:200]})"
+        ) from err
 
 
 def query_map(
@@ -180,13 +191,18 @@ def query_map(
     return report
 
 
-def _origin(provenance: dict) -> tuple[float, float, float]:
+def _origin(provenance: dict, path: Path) -> tuple[float, float, float]:
     """The grid origin a map's provenance records (older maps: the world origin)."""
     record = provenance.get("map")
     stored = record.get("voxel_origin_m") if isinstance(record, dict) else None
-    if isinstance(stored, list) and len(stored) == 3 and all(isinstance(v, int | float) for v in stored):
-        return (float(stored[0]), float(stored[1]), float(stored[2]))
-    return (0.0, 0.0, 0.0)
+    if stored is None:
+        return (0.0, 0.0, 0.0)
+    numbers = isinstance(stored, list) and len(stored) == 3
+    if not numbers or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in stored):
+        raise InputLogError(
+            f"{path}: provenance map.voxel_origin_m must be three numbers, got {stored!r:.80}"
+        )
+    return (float(stored[0]), float(stored[1]), float(stored[2]))
 
 
 def _labelled(scores: VoxelScores) -> dict[str, int]:

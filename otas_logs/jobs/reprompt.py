@@ -22,7 +22,13 @@ import torch
 from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.errors import InputLogError, InputNotFoundError
 from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed, TokenFrame, same_shape_groups
-from otas_logs.jobs.provenance import PROVENANCE_RECORD, metadata_record, read_provenance, run_provenance
+from otas_logs.jobs.provenance import (
+    PROVENANCE_RECORD,
+    metadata_record,
+    read_provenance,
+    run_provenance,
+    stored_reader_topics,
+)
 from otas_logs.jobs.reprompt_frames import RecordingFrames
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.preprocess import to_image_batch
@@ -84,7 +90,8 @@ def reprompt(
         raise InputNotFoundError(f"{request.annotated}: log not found")
     check_job_outputs(request.annotated, [request.out, request.rrd], overwrite=request.overwrite)
     source = read_provenance(request.annotated)
-    rgb_topic = source.get("reader_topics", {}).get("rgb")
+    reader_topics = stored_reader_topics(source, request.annotated)
+    rgb_topic = reader_topics.get("rgb")
     random = weights == "random"
     provenance = {
         **run_provenance(command="prompt", preset=preset, prompts=prompts, random_weights=random),
@@ -93,11 +100,11 @@ def reprompt(
         "weights": weights,
         "random_weights": random,
         "input_file": request.annotated.name,
-        "reader_topics": source.get("reader_topics"),
+        "reader_topics": reader_topics or None,
         "source_provenance": source,
     }
     topics = AnnotationTopics.for_prompts(prompts)
-    camera = {rgb_topic, source.get("reader_topics", {}).get("camera_info"), TOKENS_TOPIC}
+    camera = {rgb_topic, reader_topics.get("camera_info"), TOKENS_TOPIC}
 
     def keep(topic: str) -> bool:
         if not request.passthrough:
@@ -111,7 +118,7 @@ def reprompt(
         frames, recording = None, None
         if request.rrd is not None:  # the reader is built first: a log without a camera fails at once
             present = {ch.topic for ch in source_log.channels.values()}
-            frames = RecordingFrames(request.annotated, source.get("reader_topics"), present)
+            frames = RecordingFrames(request.annotated, reader_topics, present)
             stack.callback(frames.close)
         tmp = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
         stream = stack.enter_context(open(tmp, "wb"))

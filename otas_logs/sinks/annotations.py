@@ -16,9 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from otas_logs.config.preset import MAX_CLUSTERS, MAX_GRID_SIZE
+from otas_logs.errors import InputLogError
 from otas_logs.ros import messages as msgs
 from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sinks.overlay import overlay_jpeg
+from otas_logs.sources.images import MAX_IMAGE_PIXELS
 from otas_logs.stages.alignment import FrameAlignment
 from otas_logs.stages.prompting import PromptSet
 
@@ -33,6 +36,7 @@ __all__ = [
     "frame_messages",
     "overlay_message",
     "tokens_msg",
+    "tokens_problem",
 ]
 
 PREFIX = "/otas"  # every topic otas-logs adds lives under it
@@ -40,6 +44,7 @@ TOKENS_TOPIC = f"{PREFIX}/tokens"
 TOKENS_TYPE = "otas_msgs/msg/TokenClusters"
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
+MAX_EMBED_DIM = 4096  # CLIP ViT-B/16: 512; the largest CLIP models: 1280
 
 
 @dataclass(frozen=True)
@@ -109,12 +114,45 @@ def tokens_msg(
     )
 
 
-def alignment_from_tokens(msg: Any) -> tuple[FrameAlignment, int, int]:
-    """A decoded TokenClusters message -> (alignment, image width, image height)."""
+def alignment_from_tokens(msg: Any, where: str) -> tuple[FrameAlignment, int, int]:
+    """A decoded TokenClusters message -> (alignment, image width, image height), after checking
+    what the schema promises (a stored record is input: a file copied half-way, edited or crafted);
+    a violation is one :class:`InputLogError` starting with ``where`` (the file, topic, time)."""
+    problem = tokens_problem(msg)
+    if problem is not None:
+        raise InputLogError(f"{where}: {problem}")
     d, k, e = int(msg.grid_size), int(msg.clusters), int(msg.embed_dim)
     labels = np.asarray(msg.labels, dtype=np.uint8).reshape(d, d)
     pooled = np.asarray(msg.pooled, dtype=np.float32).reshape(k, e)
     return FrameAlignment(labels=labels, pooled=pooled), int(msg.image_width), int(msg.image_height)
+
+
+def tokens_problem(msg: Any) -> str | None:
+    """What is wrong with a TokenClusters message, or None. Sizes are checked before anything is
+    allocated from them: the image size sizes every similarity map made from the tokens."""
+    d, k, e = int(msg.grid_size), int(msg.clusters), int(msg.embed_dim)
+    width, height = int(msg.image_width), int(msg.image_height)
+    limits = (
+        (1 <= d <= MAX_GRID_SIZE, f"grid_size {d} is not in 1..{MAX_GRID_SIZE}"),
+        (1 <= k <= MAX_CLUSTERS, f"clusters {k} is not in 1..{MAX_CLUSTERS}"),
+        (1 <= e <= MAX_EMBED_DIM, f"embed_dim {e} is not in 1..{MAX_EMBED_DIM}"),
+        (width >= 1 and height >= 1, f"image size {width}x{height} is empty"),
+        (
+            width * height <= MAX_IMAGE_PIXELS,
+            f"image size {width}x{height} is over {MAX_IMAGE_PIXELS} pixels",
+        ),
+        (len(msg.labels) == d * d, f"{len(msg.labels)} labels for a {d}x{d} grid"),
+        (len(msg.pooled) == k * e, f"{len(msg.pooled)} pooled values for {k} clusters of {e}"),
+    )
+    for ok, problem in limits:
+        if not ok:
+            return problem
+    labels = np.asarray(msg.labels)
+    if int(labels.max()) >= k:
+        return f"cluster label {int(labels.max())} where there are {k} clusters"
+    if not np.isfinite(np.asarray(msg.pooled, dtype=np.float32)).all():
+        return "pooled vectors that are not finite"
+    return None
 
 
 def frame_messages(

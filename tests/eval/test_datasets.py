@@ -147,3 +147,26 @@ def test_orfd_and_rellis_runs_score_known_predictions(tmp_path, monkeypatch, ran
     assert scored["mud"] == (0, 0, 0) and np.isnan(
         next(m for m in run.metrics if m.name == "mud").pooled["iou"]
     )
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ({"300": "road"}, "class 'road' has id '300'; ids are integers 0..254"),  # was an IndexError
+        ({"255": "road"}, "class 'road' has id '255'"),  # the ignore id
+        ({"-5": "road"}, "class 'road' has id '-5'"),  # was class 251
+        ({"road": "-5"}, "class 'road' has id '-5'"),
+        ({"road": "x"}, "class 'road' has id 'x'"),
+        ({"1": "road", "01": "grass"}, "id 01 names two classes"),
+    ],
+)
+def test_semantic_class_ids_must_be_label_values(sample_bag, tmp_path, table, message):
+    from otas_logs.eval.datasets import log_classes
+    from tests._stored import rewrite_mcap
+
+    def edit(name, values):
+        return table if name == "semantic_classes" else values
+
+    damaged = rewrite_mcap(sample_bag, tmp_path / "ids.mcap", metadata=edit)
+    with pytest.raises(InputLogError, match=rf"^{damaged}: semantic_classes metadata: {message}"):
+        log_classes(damaged)

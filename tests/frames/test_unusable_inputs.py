@@ -222,3 +222,17 @@ def test_undistort_with_a_d_opencv_cannot_take_skips_in_one_line(sample_bag, tmp
     assert len(err) == 1 and "internal error" not in err[0]
     assert f"distortion model '{model}' with {count} coefficients in D" in err[0] and INFO in err[0]
     assert len(list(FrameReader(log))) == 12  # without --undistort, D is not needed
+
+
+def test_an_image_that_does_not_decode_names_the_file_and_the_topic(sample_bag, tmp_path, capsys):
+    def short_step(msg, when):
+        if msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec > 0:
+            msg.step = msg.width * 3 - 1  # one byte short of a row: not an rgb8 image
+        return msg, when
+
+    path = rewrite_bag(sample_bag, tmp_path / "step.mcap", {"/camera/color/image_raw": short_step})
+    assert main(["frames", str(path), "--max-frames", "2"]) == 1
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    # before: "error: colour 'rgb8' image 160x120: step 479 ...", no file, no topic
+    assert line.startswith(f"error: {path}: '/camera/color/image_raw' at stamp ")
+    assert "step 479" in line

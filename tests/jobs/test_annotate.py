@@ -15,6 +15,8 @@ from otas_logs.cli import main
 from otas_logs.ros.msgdef import split_message_definition
 from tests.jobs._mcap import CAMERA, RANDOM, decoded, header_ns, metadata, raw
 
+SIMILARITY_ATOL = 1e-5  # prompt against annotate, normalised scores (docs/annotate.md)
+
 
 def test_annotation_topics_follow_the_input_frames(sample_bag, annotated):
     out, _ = annotated
@@ -182,8 +184,13 @@ def test_multi_class_from_a_classes_file_and_reprompting_matches(sample_bag, tmp
     }
     labels = [k for k in first if k[0] == "/otas/labels"]
     assert len(labels) == 12 and set(np.unique(np.frombuffer(first[labels[0]], np.uint8))) <= {0, 1, 2}
+    # what docs/annotate.md promises: the same masks and labels, similarity maps within 1e-5 (the
+    # text encoder and the products run with other thread counts, so kernels round differently)
     for key, data in first.items():
-        if key[0] != "/otas/overlay/compressed":  # JPEG bytes may differ by encoder state; masks may not
+        if key[0].endswith("/similarity"):
+            ours, again_ = (np.frombuffer(b, np.float32) for b in (data, second[key]))
+            assert ours.shape == again_.shape and np.abs(ours - again_).max() <= SIMILARITY_ATOL, key
+        elif key[0] != "/otas/overlay/compressed":  # JPEG bytes may differ by encoder state
             assert second[key] == data, key
     assert metadata(again)["otas_provenance"]["command"] == "prompt"
 

@@ -262,3 +262,22 @@ def test_frames_sharing_a_stamp_get_files_of_their_own(sample_bag, classes, tmp_
     coco = json.loads((out / "coco" / "repeats.json").read_text())
     assert [i["file_name"] for i in coco["images"]] == images
     assert len({i["id"] for i in coco["images"]}) == 6
+
+
+@pytest.mark.parametrize("kind", ["loop", "dangling", "file"])
+def test_a_dataset_path_that_cannot_be_a_folder_is_one_line(sample_bag, classes, tmp_path, capsys, kind):
+    # before: a symlink loop ended in "internal error: RuntimeError: Symlink loop"
+    target = tmp_path / "out"
+    if kind == "loop":
+        target.symlink_to(target)
+    elif kind == "dangling":
+        target.symlink_to(tmp_path / "nowhere")
+    else:
+        target.write_text("not a dataset")
+    code = main(["label", str(sample_bag), "-o", str(target), "--classes", str(classes), *RANDOM])
+    errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert code == 2 and errors == [
+        f"error: {target}: the dataset must be a folder"
+        + (" (a symlink loop, or a link to nothing)" if kind != "file" else "")
+    ]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
