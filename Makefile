@@ -36,11 +36,13 @@ test: $(STAMP) browser
 
 # The tune page's browser tests drive the system chromium (Playwright downloads no browser):
 # installed with apt-get when missing and we are root, else one line saying what to install.
+CHROMIUM ?= chromium
+APT_GET  ?= apt-get
 browser:
-	@command -v chromium >/dev/null || [ -x /usr/bin/chromium ] || \
-	if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-		echo "make test: installing chromium for the tune page's browser tests (apt-get)"; \
-		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; \
+	@command -v $(CHROMIUM) >/dev/null || \
+	if [ "$$(id -u)" = 0 ] && command -v $(APT_GET) >/dev/null; then \
+		echo "make test: installing chromium for the tune page's browser tests ($(APT_GET))"; \
+		$(APT_GET) update -qq && DEBIAN_FRONTEND=noninteractive $(APT_GET) install -y -qq chromium; \
 	else \
 		echo "make test: the tune page's browser tests need chromium: apt-get install chromium (as root)" >&2; \
 		exit 1; \

@@ -24,16 +24,21 @@ def rewrite_mcap(
     *,
     messages: MessageEdit | None = None,
     metadata: MetadataEdit | None = None,
+    drop: str | None = None,
+    chunk_size: int = 1024 * 1024,
 ) -> Path:
-    """``source`` written again by mcap's own writer, each message and metadata record through the
-    edits (the first message of each topic only, for messages: enough to be met at once)."""
+    """``source`` written again by mcap's own writer (channel records inside its chunks), less the
+    topic ``drop``, each message and metadata record through the edits (the first message of each
+    topic only, for messages: enough to be met at once)."""
     seen: set[str] = set()
     with open(source, "rb") as src, open(target, "wb") as dst:
         reader = make_reader(src)
-        writer = Writer(dst)
+        writer = Writer(dst, chunk_size=chunk_size)
         writer.start(profile="ros2")
         ids: dict[int, int] = {}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
+        for schema, channel, message in reader.iter_messages():
+            if channel.topic == drop:
+                continue
             if channel.id not in ids:
                 schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
                 ids[channel.id] = writer.register_channel(

@@ -15,6 +15,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from otas_logs.cli import main
 from otas_logs.sample import SampleOptions, write_sample_bag
+from tests._model_cache import shared_random_models  # noqa: F401 - an autouse session fixture
 
 SMALL = SampleOptions(frames=12, width=160, height=120, seed=3)
 
@@ -189,3 +190,15 @@ def stored(tmp_path_factory, cached_text_encoder):
     assert main(["annotate", str(log), "-o", str(annotated), *tiny, "--prompt", "road"]) == 0
     assert main(["map", str(log), "-o", str(mapped), *tiny, "--prompt", "tree"]) == 0
     return annotated, mapped
+
+
+@pytest.fixture(scope="session")
+def local_ray():
+    """One local Ray instance for the session's Ray tests: started once (4-6 s on 2 cores), its
+    worker processes keep the models they built (label's per-process cache) from test to test.
+    ``ray_tasks(None)`` uses a running instance and leaves it running."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+

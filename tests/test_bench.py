@@ -109,7 +109,8 @@ def test_bench_all_quick_prints_one_table_of_every_benchmark(tmp_path, monkeypat
     scratch = tmp_path / "tmp"
     scratch.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where the suite's temporary folder goes
-    assert main(["bench", "all", "--device", "cpu", "--quick", "--json"]) == 0
+    # as scripts/gpu-bench.sh calls it with `--device cpu --quick` (tested below): the last --device wins
+    assert main(["bench", "all", "--device", "cuda", "--device", "cpu", "--quick", "--json"]) == 0
     captured = capsys.readouterr()
     rows = json.loads(captured.out)
     assert [(r["benchmark"], r["batch"]) for r in rows[:2]] == [("model", 1), ("model", 4)]
@@ -141,30 +142,41 @@ def test_bench_all_full_plan_covers_the_2d_presets_batches_and_precisions():
 
 
 @pytest.mark.slow
-def test_gpu_bench_script_runs_on_a_cpu_with_quick(tmp_path):
-    """scripts/gpu-bench.sh: the table on stdout and in bench-all-*.txt in the caller's folder."""
+def test_gpu_bench_script_tees_the_table_of_bench_all_into_the_callers_folder(tmp_path):
+    """scripts/gpu-bench.sh: `otas-logs bench all --device cuda ARGS` of the checkout's .venv, its
+    table on stdout and in bench-all-*.txt in the caller's folder. Run here with a stand-in
+    otas-logs that prints its arguments as the table: bench all itself is tested above (as a
+    subprocess it rebuilt every model, 35 s)."""
     import os
+    import shutil
     import subprocess
-    import sys
     from pathlib import Path
 
-    script = Path(__file__).resolve().parents[1] / "scripts" / "gpu-bench.sh"
-    scratch = tmp_path / "tmp"
-    scratch.mkdir()
-    env = dict(os.environ, TMPDIR=str(scratch), PATH=f"{Path(sys.executable).parent}:{os.environ['PATH']}")
+    checkout = tmp_path / "checkout"
+    (checkout / "scripts").mkdir(parents=True)
+    shutil.copy(Path(__file__).resolve().parents[1] / "scripts" / "gpu-bench.sh", checkout / "scripts")
+    stand_in = checkout / ".venv" / "bin" / "otas-logs"
+    stand_in.parent.mkdir(parents=True)
+    stand_in.write_text(
+        '#!/usr/bin/env bash\necho "benchmark preset refine"\necho "model $*"\necho progress >&2\n'
+    )
+    stand_in.chmod(0o755)
+    caller = tmp_path / "caller"
+    caller.mkdir()
     done = subprocess.run(
-        ["bash", str(script), "--device", "cpu", "--quick"],
-        cwd=tmp_path,
-        env=env,
+        ["bash", str(checkout / "scripts" / "gpu-bench.sh"), "--device", "cpu", "--quick"],
+        cwd=caller,
+        env=dict(os.environ),
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=60,
         check=False,
     )
-    assert done.returncode == 0, done.stderr[-2000:]
-    saved = list(tmp_path.glob("bench-all-*.txt"))
-    assert len(saved) == 1 and saved[0].read_text() == done.stdout
-    table = done.stdout.splitlines()
-    assert table[0].split()[:3] == ["benchmark", "preset", "refine"]
-    assert {line.split()[0] for line in table[1:]} == {"model", "map", "annotate"}
-    assert f"table saved in {saved[0]}" in done.stderr
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == [
+        "benchmark preset refine",
+        "model bench all --device cuda --device cpu --quick",
+    ]
+    (saved,) = caller.glob("bench-all-*.txt")
+    assert saved.read_text() == done.stdout and f"table saved in {saved}" in done.stderr
+    assert "progress" in done.stderr and sorted(p.name for p in caller.iterdir()) == [saved.name]

@@ -109,8 +109,9 @@ def _partials(folder: Path) -> list[str]:
 
 @pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
 def test_termination_signals_end_like_ctrl_c(tmp_path, signum, code):
-    out = tmp_path / "long.mcap"  # far more frames than the test waits for
-    args = ["sample", str(out), "--frames", "100000", "--size", "320x240"]
+    out = tmp_path / "long.mcap"  # far more frames than the test waits for (minutes of writing)
+    # not 100000: the sample plans every frame's TF before its first write (12 s at 100000)
+    args = ["sample", str(out), "--frames", "3000", "--size", "320x240"]
     process = subprocess.Popen(
         [sys.executable, "-m", "otas_logs", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
@@ -120,25 +121,6 @@ def test_termination_signals_end_like_ctrl_c(tmp_path, signum, code):
     assert process.returncode == code
     assert err.splitlines()[-1] == f"error: terminated by {signal.Signals(signum).name}"
     assert err.count("error:") == 1
-    assert list(tmp_path.iterdir()) == []
-
-
-def test_sigterm_during_annotate_removes_every_partial_output(sample_bag, tmp_path):
-    from tests.jobs._mcap import RANDOM
-
-    args = ["annotate", str(sample_bag), "-o", str(tmp_path / "a.mcap"), "--rrd", str(tmp_path / "a.rrd")]
-    process = subprocess.Popen(
-        [sys.executable, "-m", "otas_logs", *args, *RANDOM, "--prompt", "road"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    _wait_for(lambda: len(_partials(tmp_path)) == 2, process)  # both outputs are being written
-    process.send_signal(signal.SIGTERM)
-    _, err = process.communicate(timeout=60)
-    assert process.returncode == 143
-    errors = [line for line in err.splitlines() if line.startswith("error:")]
-    assert errors == ["error: terminated by SIGTERM"] and err.rstrip().endswith(errors[0])
     assert list(tmp_path.iterdir()) == []
 
 

@@ -49,9 +49,11 @@ def _python_blocks(path: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("doc", [d for d in DOCS if _python_blocks(d)], ids=lambda p: p.name)
-def test_documented_python_runs(doc, tmp_path, monkeypatch):
+def test_documented_python_runs(doc, tmp_path, monkeypatch, request):
     """Each ```python block runs as written, in order, in one folder (later blocks use earlier files)."""
     monkeypatch.chdir(tmp_path)
+    if "ray_tasks(" in doc.read_text():
+        request.getfixturevalue("local_ray")  # the session's Ray instance, not one started here
     for i, block in enumerate(_python_blocks(doc)):
         exec(compile(block, f"{doc.name}[python block {i}]", "exec"), {"__name__": "__docs__"})
 

@@ -1,6 +1,7 @@
 """``annotate`` given SIGTERM anywhere in its life exits promptly: 143, one error line, neither its
-outputs nor their temporaries left; and no run, signalled or finished, leaves anything in the
-temporary directory (each used to leave an empty ``torchinductor_<user>`` folder there)."""
+outputs (the MCAP and the recording) nor their temporaries left; and no run, signalled or
+finished, leaves anything in the temporary directory (each used to leave an empty
+``torchinductor_<user>`` folder there)."""
 
 from __future__ import annotations
 
@@ -51,7 +52,7 @@ class _Run:
     started: float = 0.0
     lines: list[tuple[float, str]] = field(default_factory=list)  # stderr, with the time seen
     frames_done: int = 0  # as the progress bar shows it
-    partial_seen: bool = False
+    partials_seen: int = 0  # outputs being written at once, at most
     returncode: int | None = None
     signalled_after_s: float | None = None
     exit_after_signal_s: float | None = None
@@ -79,7 +80,7 @@ SIGNAL_POINTS: dict[str, Callable[[_Run], bool]] = {
     "interpreter start-up": lambda run: run.seconds() >= 0.3,
     "run resolved": lambda run: run.line_seen("warning: --weights random"),
     "building the models": lambda run: run.line_seen("models: ", then_s=1.5),
-    "run starting": lambda run: run.partial_seen,
+    "run starting": lambda run: run.partials_seen == 2,  # both outputs being written
     "last batch": lambda run: run.frames_done >= 1,
 }
 _FRAMES_DONE = re.compile(r"annotate: (\d+)/\d+ frames")
@@ -90,7 +91,8 @@ def _drive(run: _Run, log: Path) -> None:
     run.tmp.mkdir()
     env = {**os.environ, "TMPDIR": str(run.tmp), "OMP_NUM_THREADS": "2", "PYTHONUNBUFFERED": "1"}
     env.pop("TORCHINDUCTOR_CACHE_DIR", None)
-    command = [sys.executable, "-m", "otas_logs", "annotate", str(log), "-o", str(run.out / "a.mcap"), *FAST]
+    outputs = ["-o", str(run.out / "a.mcap"), "--rrd", str(run.out / "a.rrd")]
+    command = [sys.executable, "-m", "otas_logs", "annotate", str(log), *outputs, *FAST]
     terminal, stderr = pty.openpty()  # a terminal, so that the progress bar shows
     termios.tcsetwinsize(stderr, (24, 100))
     run.started = time.monotonic()
@@ -121,7 +123,8 @@ def _drive(run: _Run, log: Path) -> None:
     signalled = 0.0
     try:
         while process.poll() is None:
-            run.partial_seen = run.partial_seen or any(".partial-" in p.name for p in run.out.iterdir())
+            partials = sum(".partial-" in p.name for p in run.out.iterdir())
+            run.partials_seen = max(run.partials_seen, partials)
             now = time.monotonic()
             if not signalled and run.trigger is not None and run.trigger(run):
                 process.send_signal(signal.SIGTERM)
@@ -179,15 +182,17 @@ def test_sigterm_anywhere_in_a_run_ends_it_promptly_and_leaves_nothing(runs, poi
     errors = [line for _, line in run.lines if line.startswith("error:")]
     outputs = sorted(p.name for p in run.out.iterdir())
     if run.returncode == 0:  # finished before its signal point came
-        assert outputs == ["a.mcap"] and errors == [], _report(run)
+        assert outputs == ["a.mcap", "a.rrd"] and errors == [], _report(run)
     elif run.returncode == -signal.SIGTERM:  # before the CLI took the signal over: nothing begun
         assert point == "interpreter start-up" and errors == [] and outputs == [], _report(run)
     else:
         assert run.returncode == 143, _report(run)
         assert errors == ["error: terminated by SIGTERM"] == [run.lines[-1][1]], _report(run)
         assert not any("Traceback" in line for _, line in run.lines), _report(run)
-        if outputs and point == "last batch":  # the signal came once the output was complete
-            assert outputs == ["a.mcap"] and len(decoded(run.out / "a.mcap", ["/otas/tokens"])) == 4
+        if outputs and point == "last batch":  # the signal came as the complete outputs were renamed
+            assert set(outputs) <= {"a.mcap", "a.rrd"}, _report(run)
+            if "a.mcap" in outputs:  # each one whole or not there
+                assert len(decoded(run.out / "a.mcap", ["/otas/tokens"])) == 4
         else:
             assert outputs == [], _report(run)
     assert list(run.tmp.iterdir()) == [], _report(run)
@@ -197,7 +202,7 @@ def test_sigterm_anywhere_in_a_run_ends_it_promptly_and_leaves_nothing(runs, poi
 def test_a_finished_run_leaves_the_temporary_directory_as_it_was(runs):
     run = runs["finished"]
     assert run.returncode == 0, _report(run)
-    assert sorted(p.name for p in run.out.iterdir()) == ["a.mcap"]
+    assert sorted(p.name for p in run.out.iterdir()) == ["a.mcap", "a.rrd"]
     assert list(run.tmp.iterdir()) == [], _report(run)  # no torchinductor_<user> folder
 
 

@@ -157,7 +157,8 @@ def _run(
             LogTask(
                 log,
                 stem,
-                job.dataset / ".staging" / stem,
+                # absolute: a worker process (or Ray's) may run in another folder than ours
+                Path(os.path.abspath(job.dataset)) / ".staging" / stem,
                 job.preset,
                 job.prompts,
                 job.weights,

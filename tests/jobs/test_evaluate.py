@@ -185,7 +185,8 @@ def test_3d_on_the_cli_and_its_usage_errors(sample_bag, tmp_path, capsys):
 
 
 def test_the_paper_protocols_default_to_their_presets(tmp_path):
-    """eval --format rellis runs the rellis preset (CLIP at 64 x 64 on the 1024 x 1024 input)."""
+    """eval --format rellis runs the rellis preset on the 1024 x 1024 input (its CLIP at 1024 px,
+    64 x 64 cells, is tested in tests/stages/test_architectures.py; here at 224 px, 6x faster)."""
     import cv2
 
     seq = tmp_path / "rellis" / "00000"
@@ -196,6 +197,7 @@ def test_the_paper_protocols_default_to_their_presets(tmp_path):
     cv2.imwrite(str(seq / "pylon_camera_node_label_id" / "f.png"), np.ones((60, 96), np.uint8))
     as_json = tmp_path / "r.json"
     args = ["eval", str(tmp_path / "rellis"), "--format", "rellis", "--weights", "random", "--device", "cpu"]
+    args += ["--set", "encoders.language_short_side_px=224"]
     assert main([*args, "--json", str(as_json)]) == 0
     (run,) = json.loads(as_json.read_text())
     assert run["config"] == "rellis" and run["frames"] == 1

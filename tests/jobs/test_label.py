@@ -191,8 +191,7 @@ def test_inputs_are_files_folders_and_globs(logs, tmp_path):
         _stems([Path("/a/run.mcap"), Path("/b/run.mcap")])
 
 
-def test_the_ray_backend_writes_the_same_files(logs, dataset, tmp_path):
-    pytest.importorskip("ray")
+def test_the_ray_backend_writes_the_same_files(logs, dataset, tmp_path, local_ray):
     from otas_logs.jobs.label_backends import ray_tasks
 
     folder, classes = logs
@@ -382,3 +381,41 @@ def test_overwrite_and_reruns_keep_one_contact_sheet_per_log(sample_bag, tmp_pat
     assert [p.name for p in (out / "contact_sheets").iterdir()] == ["one.png"]
     assert (out / "contact_sheets" / "one.png").read_bytes() == first
     assert not (out / ".staging").exists()
+
+
+def test_a_relative_dataset_is_written_by_workers_running_in_another_folder(
+    sample_bag, tmp_path, monkeypatch
+):
+    """A worker (Ray's, a spawned process) may run in another folder than the job: a relative
+    ``dataset`` once sent its staging paths there (FileNotFoundError: 'dataset/.staging/...')."""
+    import os
+
+    from otas_logs.jobs.label import LabelJob, run_label_job
+    from otas_logs.jobs.label_log import label_log
+    from otas_logs.models.setup import resolve_models
+
+    setup = resolve_models("small", refine=False, weights="random", device="cpu")
+    job = LabelJob(
+        inputs=(str(sample_bag),),
+        dataset=Path("ds"),
+        preset=setup.preset,
+        prompts=setup.prompts(["road"]),
+        weights=setup.weights,
+        stride=6,
+    )
+    (tmp_path / "job").mkdir()
+    (tmp_path / "worker").mkdir()
+    monkeypatch.chdir(tmp_path / "job")
+
+    def elsewhere(tasks):  # each task run in the worker's folder, the job's own writes in its own
+        for task in tasks:
+            os.chdir(tmp_path / "worker")
+            try:
+                result = label_log(task)
+            finally:
+                os.chdir(tmp_path / "job")
+            yield result
+
+    report = run_label_job(job, backend=elsewhere)
+    assert not report.failed and list((tmp_path / "worker").iterdir()) == []
+    assert len((tmp_path / "job" / "ds" / "manifest.jsonl").read_text().splitlines()) == 2

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from otas_logs.cli import main
+from tests._stored import rewrite_mcap
 from tests.jobs._mcap import CAMERA, RANDOM, decoded, header_ns, metadata, raw
 
 
@@ -92,7 +93,7 @@ def test_logs_with_mixed_chunks_are_reprompted_the_same(annotated, tmp_path):
     """Logs whose chunks mix topics (other writers, older otas-logs) are split, not copied."""
     out, _ = annotated
     mixed = tmp_path / "mixed.mcap"
-    _rewritten(out, mixed, chunk_size=256 * 1024)  # mcap's writer: channel records inside chunks
+    rewrite_mcap(out, mixed, chunk_size=256 * 1024)  # mcap's writer: channel records inside chunks
     assert any(_lane_mixed(topics) for topics, _ in _chunk_topics(mixed))
     a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
     for source, target in ((out, a), (mixed, b)):
@@ -133,7 +134,6 @@ def test_prompt_takes_the_random_weights_the_log_was_annotated_with(annotated, t
 def test_prompt_needs_the_checkpoint_folder_that_made_the_log_and_checks_it(sample_bag, tmp_path, capsys):
     """A log says which checkpoint files made it, never where to load them from: --weights DIR."""
     import hashlib
-    import shutil
 
     from tests.models._checkpoints import write_original_checkpoints
 
@@ -163,8 +163,8 @@ def test_prompt_needs_the_checkpoint_folder_that_made_the_log_and_checks_it(samp
     second = {header_ns(m.header): bytes(m.data) for *_, m in decoded(again, ["/otas/road/mask"])}
     assert first == second and metadata(again)["otas_provenance"]["weights"] == f"dir:{folder}"
     capsys.readouterr()
-    write_original_checkpoints(tmp_path / "other", seed=22)
-    shutil.copy(tmp_path / "other" / "ViT-B-16.pt", folder / "ViT-B-16.pt")  # not the file that made it
+    with open(folder / "ViT-B-16.pt", "ab") as changed:  # not the file that made it any more
+        changed.write(b"\0")
     assert (
         main(["prompt", str(annotated), "-o", str(tmp_path / "x.mcap"), "--weights", str(folder), *common])
         == 1
@@ -297,34 +297,10 @@ def test_a_failed_recording_leaves_no_rrd_and_no_mcap(annotated, tmp_path, monke
     assert list(tmp_path.iterdir()) == []
 
 
-def _rewritten(source, target, *, drop=None, chunk_size=1024 * 1024):
-    """``source`` rewritten by mcap's own writer (its metadata, the provenance, kept), less ``drop``."""
-    from mcap.reader import make_reader
-    from mcap.writer import Writer
-
-    with open(source, "rb") as src, open(target, "wb") as dst:
-        reader = make_reader(src)
-        writer = Writer(dst, chunk_size=chunk_size)
-        writer.start(profile="ros2")
-        ids = {}
-        for schema, channel, message in reader.iter_messages():
-            if channel.topic == drop:
-                continue
-            if channel.id not in ids:
-                schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
-                ids[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
-                )
-            writer.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
-        for record in reader.iter_metadata():
-            writer.add_metadata(record.name, dict(record.metadata))
-        writer.finish()
-
-
 def test_prompt_rrd_of_a_log_without_camera_info_is_one_line_and_writes_nothing(annotated, tmp_path, capsys):
     out, _ = annotated
     blind = tmp_path / "blind.mcap"
-    _rewritten(out, blind, drop="/camera/color/camera_info")
+    rewrite_mcap(out, blind, drop="/camera/color/camera_info")
     new, rrd = tmp_path / "x.mcap", tmp_path / "x.rrd"
     capsys.readouterr()
     assert main(["prompt", str(blind), "-o", str(new), "--rrd", str(rrd), *RANDOM, "--prompt", "road"]) == 1

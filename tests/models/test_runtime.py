@@ -11,20 +11,21 @@ from otas_logs.config.preset import load_preset
 from otas_logs.models import build, dino
 from otas_logs.models.runtime import keep_freed_cpu_memory
 
-# CLIP on 10 frames of 720p uint8 (as the pipeline passes them), three times: the page faults of the
-# last batch. Its MLP blocks are 41 MB, over the 32 MiB glibc ever serves from its heap by itself:
-# without kept memory each batch faults them in again.
+# CLIP on 10 frames of 720p uint8 (as the pipeline passes them), twice: the page faults of the second
+# batch. Its MLP blocks are 41 MB, over the 32 MiB glibc ever serves from its heap by itself:
+# without kept memory each batch faults them in again. CLIP alone (the text encoder is the same
+# model): building DINOv2 too made this the suite's slowest test.
 _ENCODE = """
 import resource, sys, torch
 import otas_logs
 import otas_logs.models.build as build
 from otas_logs.models.runtime import keep_freed_cpu_memory
-if sys.argv[1] == "plain":
-    build.keep_freed_cpu_memory = lambda: False
 setup = otas_logs.resolve_models("small", refine=False, weights="random", device="cpu")
-clip = setup.build(warn=False).language
+if sys.argv[1] == "keep":  # what build_encoders does for CPU models
+    keep_freed_cpu_memory()
+clip = build.build_text_encoder(setup.preset, setup.weights, setup.runtime, warn=False)
 images = torch.randint(0, 256, (10, 3, 720, 1280), dtype=torch.uint8)
-for _ in range(3):
+for _ in range(2):
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     clip.encode_dense(images)
 kept = sys.argv[1] == "keep" and keep_freed_cpu_memory()
@@ -32,19 +33,27 @@ print(kept, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 """
 
 
-def _faults(mode: str) -> tuple[bool, int]:
-    out = subprocess.run([sys.executable, "-c", _ENCODE, mode], capture_output=True, text=True, check=True)
-    kept, faults = out.stdout.split()[-2:]
-    return kept == "True", int(faults)
+def _faults(*modes: str) -> list[tuple[bool, int]]:
+    """Each mode in its own process, all at once (start-up is most of their time, on one core)."""
+    runs = [
+        subprocess.Popen([sys.executable, "-c", _ENCODE, mode], stdout=subprocess.PIPE, text=True)
+        for mode in modes
+    ]
+    out = []
+    for run in runs:
+        stdout, _ = run.communicate(timeout=600)
+        assert run.returncode == 0
+        kept, faults = stdout.split()[-2:]
+        out.append((kept == "True", int(faults)))
+    return out
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_with_kept_memory_the_encoder_reuses_its_pages_batch_after_batch() -> None:
-    kept, faults = _faults("keep")
+    (kept, faults), (_, plain) = _faults("keep", "plain")
     if not kept:
         pytest.skip("glibc's mallopt is not in effect here (another allocator, or OTAS_KEEP_FREED_MEMORY=0)")
-    plain = _faults("plain")[1]
     # measured: 0-7,600 faults kept, 180,000-230,000 not (glibc's heap still grows now and then)
     assert plain > 50_000 and faults < plain / 5
 

@@ -65,7 +65,7 @@ def test_image_features_are_forward_images_bit_for_bit(sam_tiny, monkeypatch):
     from otas_logs.models.sam2_refiner import image_features
 
     torch.manual_seed(7)
-    x = torch.randn(1, 3, 1024, 1024)
+    x = torch.randn(1, 3, 512, 512)  # Hiera and the neck take any size; a quarter of 1024's work
     model = sam_tiny.model
     with torch.inference_mode():
         theirs = model.forward_image(x)["backbone_fpn"]

@@ -12,6 +12,7 @@ from otas_logs.errors import InputNotFoundError, ModelLoadError
 from otas_logs.models.catalog import CATALOG, models_for
 from otas_logs.models.fetch import check_weights, fetch_weights
 from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING, parse_weights
+from tests._stored import edit_provenance, rewrite_mcap
 
 
 def test_parse_weights(tmp_path):
@@ -333,32 +334,6 @@ def random_log(sample_bag, tmp_path_factory):
     return out
 
 
-def _with_provenance(source, target, **values):
-    """``source`` with ``otas_provenance`` entries replaced (JSON for what is not a string)."""
-    from mcap.reader import make_reader
-    from mcap.writer import Writer
-
-    with open(source, "rb") as src, open(target, "wb") as dst:
-        reader = make_reader(src)
-        writer = Writer(dst)
-        writer.start(profile="ros2")
-        ids = {}
-        for schema, channel, message in reader.iter_messages():
-            if channel.id not in ids:
-                schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
-                ids[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
-                )
-            writer.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
-        for record in reader.iter_metadata():
-            entries = dict(record.metadata)
-            if record.name == "otas_provenance":
-                entries.update({k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()})
-            writer.add_metadata(record.name, entries)
-        writer.finish()
-    return target
-
-
 @pytest.fixture
 def loads(monkeypatch):
     """Every torch.load / torch.jit.load call, refused."""
@@ -380,9 +355,8 @@ def test_prompt_never_opens_a_checkpoint_its_input_points_at(
 ):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "ViT-B-16.pt").write_bytes(b"planted")
-    log = _with_provenance(
-        random_log, tmp_path / "crafted.mcap", weights="dir:.", weights_files={"ViT-B-16.pt": _ORIGINAL}
-    )
+    crafted = edit_provenance(weights="dir:.", weights_files={"ViT-B-16.pt": _ORIGINAL})
+    log = rewrite_mcap(random_log, tmp_path / "crafted.mcap", metadata=crafted)
     prompt = ["prompt", str(log), "-o", str(tmp_path / "out.mcap"), "--device", "cpu", "--prompt", "x"]
     capsys.readouterr()
     assert main(prompt) == 1
@@ -397,7 +371,7 @@ def test_prompt_never_opens_a_checkpoint_its_input_points_at(
 
 
 def test_prompt_with_a_stored_seed_out_of_range_is_one_line(random_log, tmp_path, capsys):
-    log = _with_provenance(random_log, tmp_path / "seed.mcap", weights_seed=2**70)
+    log = rewrite_mcap(random_log, tmp_path / "seed.mcap", metadata=edit_provenance(weights_seed=2**70))
     capsys.readouterr()
     assert main(["prompt", str(log), "-o", str(tmp_path / "o.mcap"), "--device", "cpu", "--prompt", "x"]) == 1
     err = capsys.readouterr().err

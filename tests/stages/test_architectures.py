@@ -43,8 +43,12 @@ def test_every_preset_runs_at_both_sizes_with_the_right_shapes(name, frames, ran
     encoders = dataclasses.replace(random_encoders, language=clip, text=clip, refiner=refiner)
     d, k = preset.alignment.grid_size, preset.alignment.clusters
     sizes = ((1024, 1024),) if name == "rellis" else SIZES  # the RELLIS protocol's input
-    for width, height in sizes:
-        result = Otas2D(preset, encoders, BENCH_PROMPTS).run(frames[(width, height)], keep_features=True)
+    for i, (width, height) in enumerate(sizes):
+        # SAM 2.1 sees every frame at its own 1024 px: refined at the first size only (SAM-L on a
+        # CPU made this test the suite's slowest), the encoders at both
+        refined = refiner is not None and i == 0
+        run_with = encoders if refined else dataclasses.replace(encoders, refiner=None)
+        result = Otas2D(preset, run_with, BENCH_PROMPTS).run(frames[(width, height)], keep_features=True)
         assert result.encoded.dino_tokens.shape == (1, 16, 16, 384)
         assert result.encoded.clip_dense.shape == (1, *CLIP_GRIDS[(width, height)], 512)
         alignment, seg = result.alignments[0], result.segmentations[0]
@@ -52,5 +56,5 @@ def test_every_preset_runs_at_both_sizes_with_the_right_shapes(name, frames, ran
         assert int(alignment.labels.max()) < k
         assert alignment.pooled.shape == (k, 512)
         assert seg.similarity.shape == (1, d, d) and seg.labels.shape == (height, width)
-        assert seg.refined == (refiner is not None)
+        assert seg.refined == refined
         assert np.isfinite(seg.similarity).all()
