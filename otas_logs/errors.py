@@ -23,6 +23,7 @@ __all__ = [
     "SchemaError",
     "ShapeError",
     "UsageError",
+    "described",
     "one_line",
 ]
 
@@ -71,6 +72,13 @@ class ImageSizeError(SchemaError):
     def __init__(self, reason: str, message: str) -> None:
         super().__init__(message)
         self.reason = reason
+
+
+def described(value: object, limit: int = 60) -> str:
+    """A wrong value read from a file, for a message: its type and the start of its repr (a
+    damaged record may hold megabytes)."""
+    text = repr(value)
+    return f"{type(value).__name__} {text[:limit]}{'...' if len(text) > limit else ''}"
 
 
 def one_line(err: BaseException) -> str:

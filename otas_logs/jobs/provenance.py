@@ -10,7 +10,7 @@ from typing import Any
 
 from otas_logs.config.bounded import parse_json
 from otas_logs.config.preset import Preset
-from otas_logs.errors import InputLogError
+from otas_logs.errors import InputLogError, described
 from otas_logs.models.build import EncoderSet, software_version
 from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING
 from otas_logs.sources.log_input import LogInput
@@ -113,12 +113,6 @@ def stored_reader_topics(provenance: Mapping[str, Any], path: Path) -> dict[str,
         isinstance(k, str) and (v is None or isinstance(v, str)) for k, v in value.items()
     ):
         raise InputLogError(
-            f"{path}: provenance 'reader_topics' must map roles to topic names, got {_shape(value)}"
+            f"{path}: provenance 'reader_topics' must map roles to topic names, got {described(value)}"
         )
     return dict(value)
-
-
-def _shape(value: object) -> str:
-    """A short description of a wrong value (a record may hold megabytes)."""
-    text = repr(value)
-    return f"{type(value).__name__} {text[:60]}{'...' if len(text) > 60 else ''}"

@@ -100,17 +100,15 @@ def _preset(
     made_with: tuple[Path, Mapping[str, Any]] | None,
 ) -> Preset:
     from otas_logs.config.preset import Preset, load_preset, preset_from_table  # noqa: PLC0415
-    from otas_logs.errors import InputLogError  # noqa: PLC0415
+    from otas_logs.errors import InputLogError, described  # noqa: PLC0415
 
     if isinstance(preset, Preset):
         return preset_from_table(preset.to_dict(), overrides, source=f"preset {preset.name!r}", refine=refine)
     if preset is None and made_with is not None and "preset_config" in made_with[1]:
         path, stored = made_with[0], made_with[1]["preset_config"]
         if not isinstance(stored, dict):  # another preset would answer with other settings
-            text = repr(stored)
             raise InputLogError(
-                f"{path}: provenance 'preset_config' must be a preset table, got "
-                f"{type(stored).__name__} {text[:60]}{'...' if len(text) > 60 else ''}"
+                f"{path}: provenance 'preset_config' must be a preset table, got {described(stored)}"
             )
         return preset_from_table(stored, overrides, source=f"{path} (its preset)", refine=refine)
     return load_preset(preset or "small", overrides, refine=refine)  # older outputs record none
