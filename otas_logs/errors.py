@@ -25,6 +25,7 @@ __all__ = [
     "UsageError",
     "described",
     "one_line",
+    "shown",
 ]
 
 
@@ -74,11 +75,16 @@ class ImageSizeError(SchemaError):
         self.reason = reason
 
 
-def described(value: object, limit: int = 60) -> str:
-    """A wrong value read from a file, for a message: its type and the start of its repr (a
-    damaged record may hold megabytes)."""
+def shown(value: object, limit: int = 80) -> str:
+    """A value read from a file, for a one-line message: its repr (which escapes newlines and
+    terminal controls), cut short (a damaged record may hold megabytes)."""
     text = repr(value)
-    return f"{type(value).__name__} {text[:limit]}{'...' if len(text) > limit else ''}"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def described(value: object, limit: int = 60) -> str:
+    """A wrong value read from a file, for a message: its type and :func:`shown`."""
+    return f"{type(value).__name__} {shown(value, limit)}"
 
 
 def one_line(err: BaseException) -> str:

@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from otas_logs.errors import InputLogError, one_line
+from otas_logs.errors import InputLogError, shown
 from otas_logs.frames.buffers import stamp_of
-from otas_logs.ros.typestore import ros2_typestore
+from otas_logs.ros.typestore import decode_stored
 from otas_logs.sinks.annotations import TOKENS_TOPIC, TOKENS_TYPE, alignment_from_tokens
 from otas_logs.sinks.mcap_file import VerbatimChunk
 from otas_logs.sources import images
@@ -82,7 +82,7 @@ class AnnotatedInput:
         self.channels = _channels(path)
         self.kept = frozenset(cid for cid, ch in self.channels.items() if keep_topic(ch.topic))
         self._ids = {ch.topic: cid for cid, ch in self.channels.items()}
-        self._store, self._decode = ros2_typestore(), _SchemaDecoders()
+        self._decode = _SchemaDecoders()
 
     def channel_id(self, topic: str | None) -> int | None:
         return self._ids.get(topic) if topic is not None else None
@@ -143,16 +143,11 @@ class AnnotatedInput:
         expected: tuple[str, int],
     ) -> TokenFrame:
         where = f"{self.path}: {TOKENS_TOPIC} at log time {m.log_time_ns}"
-        try:
-            msg: Any = self._store.deserialize_cdr(bytes(m.data), TOKENS_TYPE)  # the store's own class
-        except Exception as err:  # rosbags raises SerdeError, struct.error, IndexError, ...
-            raise InputLogError(
-                f"{where}: not a {TOKENS_TYPE} message ({type(err).__name__}: {one_line(err)[:200]})"
-            ) from err
+        msg: Any = decode_stored(bytes(m.data), TOKENS_TYPE, where)
         if (msg.language_model, int(msg.embed_dim)) != expected:
-            model = repr(msg.language_model)[:80]  # a damaged file's text may be long
             raise InputLogError(
-                f"{self.path}: {TOKENS_TOPIC} holds {msg.embed_dim}-d vectors of {model}; "
+                f"{self.path}: {TOKENS_TOPIC} holds {msg.embed_dim}-d vectors of "
+                f"{shown(msg.language_model)}; "
                 f"the text encoder is {expected[0]!r} ({expected[1]}-d): use the encoder that annotated"
             )
         stamp = stamp_of(msg)

@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 
 from otas_logs.config.preset import Preset
-from otas_logs.errors import InputLogError, InputNotFoundError, one_line
+from otas_logs.errors import InputLogError, InputNotFoundError, shown
 from otas_logs.jobs.provenance import PROVENANCE_RECORD, metadata_record, read_provenance, run_provenance
 from otas_logs.models.protocols import TextEncoder
-from otas_logs.ros.typestore import ros2_typestore
+from otas_logs.ros.typestore import decode_stored
 from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.map_recording import MapRecording
 from otas_logs.sinks.voxel_map import (
@@ -107,10 +107,12 @@ def read_map(path: Path) -> StoredMap:
     if VOXELS_TOPIC not in found:
         raise InputLogError(f"{path}: no {VOXELS_TOPIC} message (not an otas-logs map)")
     message, data = found[VOXELS_TOPIC]
-    msg: Any = _decoded(path, VOXELS_TOPIC, data, VOXELS_TYPE)  # rosbags: the store's own class
+    msg: Any = decode_stored(data, VOXELS_TYPE, f"{path}: {VOXELS_TOPIC}")
     poses = []
     if TRAJECTORY_TOPIC in found:
-        path_msg: Any = _decoded(path, TRAJECTORY_TOPIC, found[TRAJECTORY_TOPIC][1], "nav_msgs/msg/Path")
+        path_msg: Any = decode_stored(
+            found[TRAJECTORY_TOPIC][1], "nav_msgs/msg/Path", f"{path}: {TRAJECTORY_TOPIC}"
+        )
         with np.errstate(invalid="ignore", divide="ignore"):  # a zero rotation: NaN, refused below
             poses = [(_stamp(p.header), _pose_matrix(p.pose)) for p in path_msg.poses]
         if not all(np.isfinite(m).all() for _, m in poses):
@@ -124,15 +126,6 @@ def read_map(path: Path) -> StoredMap:
         poses=poses,
         provenance=provenance,
     )
-
-
-def _decoded(path: Path, topic: str, data: bytes, kind: str) -> Any:
-    try:
-        return ros2_typestore().deserialize_cdr(data, kind)
-    except Exception as err:  # rosbags raises SerdeError, struct.error, IndexError, ...
-        raise InputLogError(
-            f"{path}: {topic}: not a {kind} message ({type(err).__name__}: {one_line(err)[:200]})"
-        ) from err
 
 
 def query_map(
@@ -200,7 +193,7 @@ def _origin(provenance: dict, path: Path) -> tuple[float, float, float]:
     numbers = isinstance(stored, list) and len(stored) == 3
     if not numbers or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in stored):
         raise InputLogError(
-            f"{path}: provenance map.voxel_origin_m must be three numbers, got {stored!r:.80}"
+            f"{path}: provenance map.voxel_origin_m must be three numbers, got {shown(stored)}"
         )
     return (float(stored[0]), float(stored[1]), float(stored[2]))
 

@@ -19,7 +19,7 @@ from typing import Any, Literal, TypeGuard, TypeVar
 
 import torch
 
-from otas_logs.errors import InputLogError, InputNotFoundError, ModelLoadError, one_line
+from otas_logs.errors import InputLogError, InputNotFoundError, ModelLoadError, one_line, shown
 from otas_logs.models.catalog import ModelSpec
 
 WeightsKind = Literal["hub", "dir", "random", "auto"]  # auto: resolved to hub or random before use
@@ -160,12 +160,12 @@ def stored_weights(provenance: Mapping[str, Any], source: Path, specs: Sequence[
         digests = recorded_digests(provenance, source)
         needs = ", ".join(_described(spec.local_file, digests.get(spec.local_file)) for spec in specs)
         raise ModelLoadError(
-            f"{source}: was made with a folder of checkpoints ({_shown(text)}), which is never loaded "
+            f"{source}: was made with a folder of checkpoints ({shown(text)}), which is never loaded "
             f"from where a file says: pass --weights DIR with {needs} (or --weights hub)"
         )
     # an unknown kind is refused rather than read as the hub: other weights would answer otherwise
     raise InputLogError(
-        f"{source}: provenance 'weights' is {_shown(text)}, not 'hub', 'random' or 'dir:...'; "
+        f"{source}: provenance 'weights' is {shown(text)}, not 'hub', 'random' or 'dir:...'; "
         "pass --weights hub, random or DIR"
     )
 
@@ -218,7 +218,7 @@ def recorded_digests(provenance: Mapping[str, Any], source: Path) -> dict[str, s
             if not all(isinstance(k, str) and _is_sha256(v) for k, v in files.items()):
                 raise InputLogError(
                     f"{source}: provenance 'weights_files' must map file names to SHA-256 digests, "
-                    f"got {_shown(files)}"
+                    f"got {shown(files)}"
                 )
             return dict(files)
         nested = record.get("source_provenance")
@@ -245,7 +245,7 @@ def _stored_seed(value: object, source: Path) -> int:
         return 0
     if not _valid_seed(value):
         raise InputLogError(
-            f"{source}: provenance 'weights_seed' is {_shown(value)}, not an integer in {SEEDS}"
+            f"{source}: provenance 'weights_seed' is {shown(value)}, not an integer in {SEEDS}"
         )
     return value
 
@@ -260,12 +260,6 @@ def _is_sha256(value: object) -> bool:
 
 def _described(name: str, digest: str | None) -> str:
     return f"{name} (SHA-256 {digest[:12]}...)" if digest else f"{name} (no SHA-256 recorded)"
-
-
-def _shown(value: object) -> str:
-    """A value from a file on one line and short: repr escapes newlines and terminal controls."""
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def read_checkpoint(path: Path) -> object:
@@ -354,7 +348,7 @@ def missing_weights_error(spec: ModelSpec, source: WeightsSource, detail: str) -
 def seeded(seed: int) -> Iterator[None]:
     """Seed torch for a deterministic random init without disturbing the caller's RNG state."""
     if not _valid_seed(seed):  # torch.manual_seed says "Overflow when unpacking long long"
-        raise ModelLoadError(f"weights seed {_shown(seed)}: not an integer in {SEEDS}")
+        raise ModelLoadError(f"weights seed {shown(seed)}: not an integer in {SEEDS}")
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         yield

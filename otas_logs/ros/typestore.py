@@ -4,14 +4,16 @@ from __future__ import annotations
 
 from functools import lru_cache
 from importlib import resources
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+from otas_logs.errors import InputLogError, one_line
 
 if TYPE_CHECKING:
     from importlib.resources.abc import Traversable
 
     from rosbags.typesys.store import Typestore
 
-__all__ = ["message_definitions", "normalize_type_name", "ros2_typestore", "schemas_dir"]
+__all__ = ["decode_stored", "message_definitions", "normalize_type_name", "ros2_typestore", "schemas_dir"]
 
 
 def schemas_dir() -> Traversable:
@@ -45,6 +47,17 @@ def ros2_typestore() -> Typestore:
         types.update(get_types_from_msg(text, name))
     store.register(types)
     return store
+
+
+def decode_stored(data: bytes, kind: str, where: str) -> Any:
+    """A CDR message of ``kind`` read back from a file; what does not decode is one
+    :class:`InputLogError` starting with ``where`` (the file and topic)."""
+    try:
+        return ros2_typestore().deserialize_cdr(data, kind)  # rosbags: the store's own class
+    except Exception as err:  # rosbags raises SerdeError, struct.error, IndexError, ...
+        raise InputLogError(
+            f"{where}: not a {kind} message ({type(err).__name__}: {one_line(err)[:200]})"
+        ) from err
 
 
 def normalize_type_name(name: str) -> str:
