@@ -67,15 +67,21 @@ def info(bag: tuple[Path, ...], as_json: bool) -> None:
 
     Example: otas-logs info run.mcap
     """
+    from otas_logs.frames.cameras import find_cameras  # noqa: PLC0415
+    from otas_logs.sources.image_probe import probe_images  # noqa: PLC0415
     from otas_logs.sources.inspect import format_summary, inspect_log  # noqa: PLC0415
 
-    summary = inspect_log(log_input_from(bag))
+    log = log_input_from(bag)
+    summary = inspect_log(log)
+    cameras = find_cameras(summary.topics, probe_images(log, summary.topics))
     if as_json:
-        click.echo(json.dumps(summary.to_json_dict(), indent=2))
+        click.echo(json.dumps({**summary.to_json_dict(), **cameras.to_json()}, indent=2))
         for warning in summary.warnings:  # the report carries them; say them where people look
             click.echo(f"warning: {printable(warning)}", err=True)
     else:
         click.echo(format_summary(summary))
+        click.echo("cameras:")
+        click.echo("\n".join(printable(line) for line in cameras.lines()))
 
 
 @cli.command()

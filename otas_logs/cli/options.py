@@ -106,6 +106,10 @@ def reader_options(command: Callable[..., None]) -> Callable[..., None]:
         ),
         click.option("--pose-child-frame", help="Frame a PoseStamped topic positions (default: the camera)."),
         click.option("--world-frame", help="World frame of the poses (default: the TF root)."),
+        click.option(
+            "--camera-frame",
+            help="The colour camera's optical frame (default: its images' frame_id; for an empty one).",
+        ),
         click.option("--no-pose", is_flag=True, help="Do not resolve camera poses."),
         click.option(
             "--slop-ms", type=finite, help="Colour-depth stamp tolerance (default: half a colour period)."

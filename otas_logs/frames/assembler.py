@@ -136,7 +136,7 @@ class FrameAssembler:
         # before the selection: buffers are pruned against it even while frames are skipped
         self._newest_rgb_ns = stamp if self._newest_rgb_ns is None else max(self._newest_rgb_ns, stamp)
         if self.pose_child is None and self.topics.pose:
-            self.pose_child = msg.header.frame_id
+            self.pose_child = self.options.camera_frame or msg.header.frame_id
             for parent, pose_stamp, transform in self._early_poses:
                 self._add_pose_edge(parent, self.pose_child, pose_stamp, transform)
             self._early_poses.clear()
@@ -222,7 +222,7 @@ class FrameAssembler:
         if not self._infos.stamps:
             return False
         if self.options.with_pose:
-            frame_id = head.msg.header.frame_id
+            frame_id = self._camera_frame(head)
             world = self._world(frame_id)
             return world is not None and self.tf.covers(world, frame_id, head.stamp_ns)
         return True
@@ -258,6 +258,10 @@ class FrameAssembler:
     def _skip(self, reason: str, detail: str) -> None:
         self.report.skip(reason)
         self.first_errors.setdefault(reason, detail)
+
+    def _camera_frame(self, head: _Pending) -> str:
+        """The colour camera's frame: --camera-frame, else what its images' headers name."""
+        return self.options.camera_frame or str(head.msg.header.frame_id)
 
     def _world(self, frame_id: str) -> str | None:
         if self.world_frame is None and frame_id.lstrip("/") in self.tf.frames:
@@ -297,7 +301,14 @@ class FrameAssembler:
     def _lookup_pose(self, head: _Pending) -> np.ndarray | None:
         if not self.options.with_pose:
             return None
-        frame_id = head.msg.header.frame_id
+        frame_id = self._camera_frame(head)
+        if not frame_id.strip("/"):
+            self._skip(
+                "no camera frame",
+                f"images on {self.topics.rgb!r} have an empty frame_id, so their pose cannot be looked "
+                "up: name the camera's optical frame with --camera-frame, or read without poses (--no-pose)",
+            )
+            return None
         world = self._world(frame_id)
         try:
             if world is None:
@@ -382,7 +393,7 @@ class FrameAssembler:
             depth_m=depth_m,
             intrinsics=intrinsics,
             world_from_camera=pose,
-            frame_id=head.msg.header.frame_id,
+            frame_id=self._camera_frame(head),
             world_frame=self.world_frame if pose is not None else None,
             depth_stamp_ns=depth_stamp,
             info_stamp_ns=info_stamp,
@@ -403,7 +414,9 @@ class FrameAssembler:
             depth_m = images.compressed_to_depth_m(msg, max_depth_m=max_depth)
         else:
             depth_m = images.image_to_depth_m(msg, max_depth_m=max_depth)
-        depth_frame, color_frame = msg.header.frame_id, head.msg.header.frame_id
+        depth_frame, color_frame = msg.header.frame_id, self._camera_frame(head)
+        if not depth_frame.strip("/") and not str(head.msg.header.frame_id).strip("/"):
+            depth_frame = color_frame  # a driver that names neither frame: both are the camera's
         same_grid = depth_m.shape == (color.height, color.width)
         if depth_frame.lstrip("/") == color_frame.lstrip("/") and same_grid:
             return depth_m  # registered: passes through untouched

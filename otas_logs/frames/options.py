@@ -18,6 +18,7 @@ class ReaderOptions:
     pose_topic: str | None = None  # None: poses from /tf
     pose_child_frame: str | None = None  # for PoseStamped topics, whose messages name no child frame
     world_frame: str | None = None
+    camera_frame: str | None = None  # the colour camera's optical frame, instead of its images' frame_id
     with_pose: bool = True
     slop_ms: float | None = None  # None: from the colour rate
     max_depth_m: float | None = None

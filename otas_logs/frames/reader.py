@@ -21,6 +21,7 @@ from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.frames.topics import resolve_topics
 from otas_logs.sources.detect import LogFormat
+from otas_logs.sources.image_probe import probe_images
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
 from otas_logs.sources.messages import MessageStream
 from otas_logs.sources.summary import LogSummary, TopicSummary, merge_summaries
@@ -83,8 +84,9 @@ class FrameReader:
             topics, start_ns = summary.topics, summary.start_ns
         else:
             topics, start_ns = _topic_list(self.log)
-        self.topics = resolve_topics(str(self.log), topics, self.options, start_ns)
-        self.report = ReadReport(topics=self.topics.sources)
+        probes = probe_images(self.log, topics)
+        self.topics = resolve_topics(str(self.log), topics, self.options, start_ns, probes)
+        self.report = ReadReport(topics=self.topics.sources, warnings=list(self.topics.warnings))
 
     def __iter__(self) -> Iterator[Frame]:
         frames: queue.Queue[object] = queue.Queue(maxsize=self.options.queue_size)

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
-import posixpath
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 from otas_logs.errors import InputLogError, UsageError
+from otas_logs.frames.cameras import Camera, CameraLayout, find_cameras, info_for, namespace
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import SourceTopics
 from otas_logs.ros.typestore import normalize_type_name
-from otas_logs.sources.summary import IMAGE_TYPES, POSE_TYPES, TopicSummary, find_candidates
+from otas_logs.sources.image_probe import ImageProbe
+from otas_logs.sources.summary import CAMERA_INFO_TYPES, IMAGE_TYPES, POSE_TYPES, TopicSummary
 
 __all__ = ["ResolvedTopics", "resolve_topics"]
 
@@ -28,6 +30,8 @@ class ResolvedTopics:
     tf: tuple[str, ...]
     rgb_rate_hz: float | None
     start_ns: int | None
+    camera: str = ""  # the camera's namespace (frames.cameras)
+    warnings: tuple[str, ...] = ()  # streams and cameras of the log that are not read
 
     @property
     def sources(self) -> SourceTopics:
@@ -38,17 +42,6 @@ class ResolvedTopics:
     def all(self) -> tuple[str, ...]:
         names = [self.rgb, self.depth, self.camera_info, self.depth_camera_info, self.pose, *self.tf]
         return tuple(dict.fromkeys(n for n in names if n))
-
-
-def _namespace(topic: str) -> str:
-    return posixpath.dirname(topic.removesuffix("/compressed").removesuffix("/compressedDepth"))
-
-
-def _info_for(image_topic: str, infos: list[str]) -> str | None:
-    """The camera info whose namespace is the longest prefix of the image topic's."""
-    ns = _namespace(image_topic)
-    matches = [i for i in infos if ns == _namespace(i) or ns.startswith(_namespace(i) + "/")]
-    return max(matches, key=lambda i: len(_namespace(i)), default=None)
 
 
 def _require(
@@ -67,60 +60,77 @@ def _require(
     return name
 
 
-def _one(path: str | Path, role: str, flag: str, names: list[str]) -> str:
-    if len(names) == 1:
-        return names[0]
-    if not names:
-        raise InputLogError(f"{path}: no {role} topic found; name it with {flag}")
-    raise UsageError(f"{path}: several {role} topics ({', '.join(names)}); choose one with {flag}")
+def _choose(path: str | Path, layout: CameraLayout, rgb: str | None, infos: list[str]) -> Camera | None:
+    """The camera to read: the one ``--rgb`` names, else the only one (with depth, if any has)."""
+    if rgb is not None:
+        return layout.camera_of(rgb)
+    cameras = layout.cameras
+    with_depth = [c for c in cameras if c.depth]
+    pool = with_depth or list(cameras)
+    if len(pool) == 1:
+        return pool[0]
+    if pool:
+        listed = "; ".join(f"{c.name}: {c.rgb}" + (f" + {c.depth}" if c.depth else "") for c in pool)
+        raise UsageError(f"{path}: several cameras ({listed}); choose one with --rgb")
+    colour = [t for t, why in layout.unused if why.startswith("colour with no camera info")]
+    if colour:
+        listed = ", ".join(infos) or "none"
+        raise InputLogError(
+            f"{path}: no camera info for {colour[0]!r} (camera info topics: {listed}); use --camera-info"
+        )
+    images = ", ".join(f"{s.topic} ({s.kind}: {s.why})" for s in layout.streams)
+    found = f" (image topics: {images})" if images else ""
+    raise InputLogError(f"{path}: no colour image topic found{found}; name it with --rgb")
 
 
-def _pick_rgb(path: str | Path, summary: tuple[TopicSummary, ...]) -> str:
-    candidates = list(find_candidates(summary).rgb)
-    # X and X/compressed are one camera: prefer the raw stream
-    deduped = [
-        c
-        for c in candidates
-        if not (c.endswith("/compressed") and c.removesuffix("/compressed") in candidates)
+def _unused_warnings(
+    layout: CameraLayout, used: tuple[str | None, ...], camera: Camera, *, want_depth: bool
+) -> list[str]:
+    """One line for each colour or depth stream, and each other camera, that the read leaves out
+    (depth streams not when --depth '' asked for none)."""
+    lines = [
+        f"camera {c.name} ({c.rgb}) is not read: --rgb {c.rgb} reads it"
+        for c in layout.cameras
+        if c.rgb != camera.rgb
     ]
-    return _one(path, "colour image", "--rgb", deduped)
-
-
-def _pick_depth(path: str | Path, summary: tuple[TopicSummary, ...], rgb: str) -> str | None:
-    candidates = list(find_candidates(summary).depth)
-    root = rgb.strip("/").split("/")[0]
-    same_camera = [c for c in candidates if c.strip("/").split("/")[0] == root] or candidates
-    aligned = [c for c in same_camera if "aligned" in c or "registered" in c]
-    pool = aligned or same_camera
-    # X and X/compressedDepth are one camera: prefer the raw stream
-    compressed = ("/compressedDepth", "/compressed")
-    deduped = [c for c in pool if not (c.endswith(compressed) and c.rsplit("/", 1)[0] in pool)]
-    return None if not deduped else _one(path, "depth image", "--depth", deduped)
+    kinds = {s.topic: s.kind for s in layout.streams}
+    said = ("colour", "depth") if want_depth else ("colour",)
+    for topic, why in layout.unused:
+        if kinds.get(topic) in said and topic not in used:
+            lines.append(f"{topic} is not read: {why}")
+    return lines
 
 
 def resolve_topics(
-    path: str | Path, summary: tuple[TopicSummary, ...], options: ReaderOptions, start_ns: int | None
+    path: str | Path,
+    summary: tuple[TopicSummary, ...],
+    options: ReaderOptions,
+    start_ns: int | None,
+    probes: Mapping[str, ImageProbe] | None = None,
 ) -> ResolvedTopics:
+    """The topics to read; ``probes`` (each image topic's first message) tell colour from depth."""
     by_name = {t.topic: t for t in summary}
-    infos = [t.topic for t in summary if normalize_type_name(t.type) == "sensor_msgs/CameraInfo"]
-    rgb = _require(path, by_name, options.rgb_topic, "--rgb", IMAGE_TYPES) or _pick_rgb(path, summary)
-    if options.depth_topic is None:
-        depth = _pick_depth(path, summary, rgb)
-    else:
-        depth = _require(path, by_name, options.depth_topic, "--depth", IMAGE_TYPES) or None
-    info = _require(
-        path, by_name, options.camera_info_topic, "--camera-info", frozenset({"sensor_msgs/CameraInfo"})
-    )
-    info = info or _info_for(rgb, infos)
-    if info is None:
-        listed = ", ".join(infos) or "none"
-        raise InputLogError(
-            f"{path}: no camera info for {rgb!r} (camera info topics: {listed}); use --camera-info"
-        )
-    depth_info = _info_for(depth, infos) if depth else None
+    infos = [t.topic for t in summary if normalize_type_name(t.type) in CAMERA_INFO_TYPES]
+    rgb_given = _require(path, by_name, options.rgb_topic, "--rgb", IMAGE_TYPES)
+    depth_given = _require(path, by_name, options.depth_topic, "--depth", IMAGE_TYPES)
+    info_given = _require(path, by_name, options.camera_info_topic, "--camera-info", CAMERA_INFO_TYPES)
+    layout = find_cameras(summary, probes or {}, rgb=rgb_given, depth=depth_given or None)
+    camera = _choose(path, layout, rgb_given, infos)
+    if camera is None:  # --rgb names a stream with no camera info of its own
+        assert rgb_given is not None
+        if info_given is None:
+            listed = ", ".join(infos) or "none"
+            raise InputLogError(
+                f"{path}: no camera info for {rgb_given!r} (camera info topics: {listed}); use --camera-info"
+            )
+        camera = Camera(namespace(rgb_given), rgb_given, info_given, None, None, None, ())
+    rgb = camera.rgb
+    depth = camera.depth if options.depth_topic is None else (depth_given or None)
+    info = info_given or camera.camera_info
+    depth_info = info_for(depth, infos) if depth else None
     pose = _require(path, by_name, options.pose_topic, "--pose-topic", POSE_TYPES - {"tf2_msgs/TFMessage"})
     tf = tuple(t for t in ("/tf", "/tf_static") if t in by_name)
-    rate = by_name[rgb].rate_hz
+    warnings = _unused_warnings(layout, (rgb, depth), camera, want_depth=options.depth_topic != "")
     return ResolvedTopics(
         rgb=rgb,
         rgb_type=normalize_type_name(by_name[rgb].type),
@@ -131,6 +141,8 @@ def resolve_topics(
         pose=pose,
         pose_type=normalize_type_name(by_name[pose].type) if pose else None,
         tf=tf,
-        rgb_rate_hz=rate,
+        rgb_rate_hz=by_name[rgb].rate_hz,
         start_ns=start_ns,
+        camera=camera.name,
+        warnings=tuple(warnings),
     )

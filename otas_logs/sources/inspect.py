@@ -64,11 +64,8 @@ def format_summary(summary: LogSummary) -> str:
         lines.append(f"attachments: {printable(', '.join(summary.attachments))}")
     if summary.metadata:
         lines.append(f"metadata:  {printable(', '.join(summary.metadata))}")
-    candidates = summary.candidates
-    lines.append("candidates:")
-    for role in ("rgb", "depth", "camera_info", "pose"):
-        names = getattr(candidates, role)
-        lines.append(f"  {role + ':':<13}{printable(', '.join(names)) if names else '(none found)'}")
+    poses = summary.candidates.pose
+    lines.append(f"poses:     {printable(', '.join(poses)) if poses else '(none found)'}")
     for warning in summary.warnings:
         lines.append(f"warning:   {printable(warning)}")
     return "\n".join(lines)

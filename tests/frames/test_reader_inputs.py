@@ -63,11 +63,14 @@ def test_empty_log_and_ambiguous_topics(tmp_path, sample_bag):
         writer.finish()
     with pytest.raises(InputLogError, match="no colour image topic found"):
         FrameReader(empty)
+    images = tuple(TopicSummary(t, "sensor_msgs/msg/Image", 1, 0, 1) for t in ("/a/image", "/b/image"))
+    infos = tuple(TopicSummary(f"/{c}/camera_info", "sensor_msgs/msg/CameraInfo", 1, 0, 1) for c in "ab")
     with pytest.raises(
-        UsageError, match=r"several colour image topics \(/a/image, /b/image\); choose one with --rgb"
+        UsageError, match=r"several cameras \(/a: /a/image; /b: /b/image\); choose one with --rgb"
     ):
-        topics = tuple(TopicSummary(t, "sensor_msgs/msg/Image", 1, 0, 1) for t in ("/a/image", "/b/image"))
-        resolve_topics(tmp_path, topics, ReaderOptions(), 0)
+        resolve_topics(tmp_path, images + infos, ReaderOptions(), 0)
+    with pytest.raises(InputLogError, match=r"no camera info for '/a/image' \(camera info topics: none\)"):
+        resolve_topics(tmp_path, images, ReaderOptions(), 0)
 
 
 def test_undistortion_keeps_k_and_clears_d(sample_bag):

@@ -175,7 +175,7 @@ def test_cli_text_report(sample_bag, capsys):
     assert main(["info", str(sample_bag)]) == 0
     out = capsys.readouterr().out
     assert COLOR in out and "sensor_msgs/msg/Image" in out and " Hz" in out
-    assert "rgb:" in out and "pose:" in out
+    assert "cameras:\n  /camera\n    colour:      /camera/color/image_raw" in out and "poses:     /tf" in out
 
 
 def test_cli_summarises_split_parts_as_one_log(split_noetic_bags, sample_bag, capsys):

@@ -1,0 +1,77 @@
+"""The first message of each image topic: its encoding and frame, which tell what the topic carries.
+
+Names alone cannot tell depth from colour (an OAK-D writes its depth to ``stereo/image_raw``),
+so the topic pairing looks at what the first message says. Reading stops once every image topic
+was seen, or after a bounded number of image messages (a topic that starts late is then judged
+by its name alone, and says so).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from otas_logs.errors import OtasError
+from otas_logs.ros.typestore import normalize_type_name
+from otas_logs.sources.log_input import LogLike, as_log_input
+from otas_logs.sources.messages import MessageStream
+from otas_logs.sources.summary import IMAGE_TYPES, TopicSummary
+
+__all__ = ["ImageProbe", "probe_images"]
+
+_BUDGET = 512  # image messages read at most, whatever the number of topics
+
+
+@dataclass(frozen=True)
+class ImageProbe:
+    topic: str
+    compressed: bool
+    encoding: str  # Image.encoding, or CompressedImage.format ("16UC1; compressedDepth png")
+    frame_id: str
+    width: int | None = None  # None for compressed images: the header names no size
+    height: int | None = None
+
+
+def image_topics(topics: Iterable[TopicSummary]) -> list[str]:
+    """Image topics, except our own annotations (``/otas/...``)."""
+    return [
+        t.topic
+        for t in topics
+        if normalize_type_name(t.type) in IMAGE_TYPES and not t.topic.startswith("/otas/")
+    ]
+
+
+def probe_images(log: LogLike, topics: Iterable[TopicSummary]) -> dict[str, ImageProbe]:
+    """What the first message of each image topic of ``log`` says; a topic whose first message
+    could not be read or decoded is left out (the reader reports it when it reads the topic)."""
+    wanted = image_topics(topics)
+    if not wanted:
+        return {}
+    probes: dict[str, ImageProbe] = {}
+    stream = iter(MessageStream(as_log_input(log), wanted))
+    try:
+        for read, message in enumerate(stream):
+            if message.topic not in probes:
+                probe = _probe(message.topic, message.type_name, message)
+                if probe is not None:
+                    probes[message.topic] = probe
+            if len(probes) == len(wanted) or read >= _BUDGET:
+                break
+    except OtasError:
+        pass  # a damaged log: what was probed stands; the read itself names the damage
+    finally:
+        close = getattr(stream, "close", None)
+        if close is not None:
+            close()
+    return probes
+
+
+def _probe(topic: str, type_name: str, message: object) -> ImageProbe | None:
+    try:
+        msg = message.decoded()  # type: ignore[attr-defined]
+        frame_id = str(msg.header.frame_id)
+        if normalize_type_name(type_name) == "sensor_msgs/CompressedImage":
+            return ImageProbe(topic, True, str(msg.format), frame_id)
+        return ImageProbe(topic, False, str(msg.encoding), frame_id, int(msg.width), int(msg.height))
+    except (OtasError, AttributeError, TypeError, ValueError):
+        return None
