@@ -12,6 +12,7 @@ a constant per stream (in the stream's own unit), so a test can tell which strea
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -194,14 +195,29 @@ class _Messages:
 
 
 def write_driver_log(
-    out: Path, layout: str, *, frames: int = 5, ros1: bool | None = None, start_ns: int = START_NS
+    out: Path,
+    layout: str,
+    *,
+    frames: int = 5,
+    ros1: bool | None = None,
+    start_ns: int = START_NS,
+    camera_ns: Callable[[int], int] | None = None,
+    tf_ns: Callable[[int], int] | None = None,
+    log_ns: Callable[[int], int] | None = None,
 ) -> Path:
     """``layout``'s streams, ``frames`` stamps at 10 Hz, with /tf (odom -> base_link) and
-    /tf_static (base_link -> every optical frame); returns the bag (a file or a folder)."""
+    /tf_static (base_link -> every optical frame); returns the bag (a file or a folder).
+
+    ``camera_ns(i)``, ``tf_ns(i)`` and ``log_ns(i)`` give the i-th sample's header stamps (the
+    camera's, the TF publisher's) and log time; by default all ``start_ns + i / 10 Hz``, each
+    message logged a little after its stamp."""
     streams = LAYOUTS[layout]
     ros1 = layout in ROS1_LAYOUTS if ros1 is None else ros1
     store = _stores(ros1)
     m = _Messages(store, ros1)
+    period = 10**9 // RATE_HZ
+    default = lambda i: start_ns + i * period  # noqa: E731
+    camera_ns, tf_ns, log_ns = camera_ns or default, tf_ns or default, log_ns or default
     frames_ids = sorted({s.frame_id for s in streams if s.frame_id})
     messages: list[tuple[str, str, int, Any]] = []
     tf_type, image_type, info_type = (
@@ -209,21 +225,19 @@ def write_driver_log(
         "sensor_msgs/msg/Image",
         "sensor_msgs/msg/CameraInfo",
     )
-    messages.append(
-        ("/tf_static", tf_type, start_ns, m.tf(start_ns, [("base_link", f, 0.1) for f in frames_ids]))
-    )
-    period = 10**9 // RATE_HZ
+    static = m.tf(tf_ns(-1), [("base_link", f, 0.1) for f in frames_ids])
+    messages.append(("/tf_static", tf_type, log_ns(-1), static))
     for i in range(-1, frames + 1):  # TF on both sides of every image
-        stamp = start_ns + i * period
-        messages.append(("/tf", tf_type, stamp, m.tf(stamp, [("odom", "base_link", 0.5 * i)])))
+        messages.append(
+            ("/tf", tf_type, log_ns(i) + 500_000, m.tf(tf_ns(i), [("odom", "base_link", 0.5 * i)]))
+        )
     for i in range(frames):
-        stamp = start_ns + i * period
         for offset, s in enumerate(streams):
-            log_time = stamp + 1_000_000 + offset * 1000  # each driver's latency
+            log_time = log_ns(i) + 1_000_000 + offset * 1000  # each driver's latency
             if s.encoding == "info":
-                messages.append((s.topic, info_type, log_time, m.info(stamp, s)))
+                messages.append((s.topic, info_type, log_time, m.info(camera_ns(i), s)))
             else:
-                messages.append((s.topic, image_type, log_time, m.image(stamp, s)))
+                messages.append((s.topic, image_type, log_time, m.image(camera_ns(i), s)))
     messages.sort(key=lambda x: x[2])
     return _write(out, store, ros1, messages)
 

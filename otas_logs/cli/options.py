@@ -118,10 +118,17 @@ def reader_options(command: Callable[..., None]) -> Callable[..., None]:
         click.option("--tf-tolerance-ms", type=finite, default=0.0, help="Allowed TF extrapolation."),
         click.option("--undistort", is_flag=True, help="Undistort colour and depth when D is non-zero."),
         click.option(
-            "--start", "start_s", type=finite, help="Seconds from the log start (or absolute epoch seconds)."
+            "--clock",
+            type=click.Choice(["auto", "header", "log"]),
+            default="auto",
+            show_default=True,
+            help="Synchronise on header stamps or log times (auto: log time if the stamps repeat or are 0).",
         ),
         click.option(
-            "--end", "end_s", type=finite, help="Seconds from the log start (or absolute epoch seconds)."
+            "--start", "start_s", type=finite, help="Log time: seconds from the log start (or epoch seconds)."
+        ),
+        click.option(
+            "--end", "end_s", type=finite, help="Log time: seconds from the log start (or epoch seconds)."
         ),
         click.option("--stride", type=int, default=1, show_default=True, help="Keep every Nth frame."),
         click.option("--max-frames", type=int, help="Stop after N frames."),

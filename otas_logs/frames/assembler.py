@@ -24,6 +24,7 @@ import numpy as np
 
 from otas_logs.errors import ImageSizeError, InputLogError, OtasError, SchemaError
 from otas_logs.frames.buffers import StampedBuffer, intrinsics_of, pose_of, stamp_of, transform_of
+from otas_logs.frames.clocks import clocks_apart, when
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.frames.registration import (
@@ -90,6 +91,10 @@ class FrameAssembler:
         self._early_poses: list[tuple[str, int, RigidTransform]] = []
         self.world_frame = options.world_frame
         self.done = False
+        self.clock = topics.clock
+        self.selected = 0  # colour images in the --start/--end range
+        self._jumped_from_ns = -1  # the newest colour stamp before the clock went back
+        self._tf_span: tuple[int, int] | None = None  # the dynamic TF (or pose) stamps seen
         start = topics.start_ns or 0
         self._start_ns = self._bound(options.start_s, start)
         self._end_ns = self._bound(options.end_s, start)
@@ -100,28 +105,40 @@ class FrameAssembler:
             return None
         return round(seconds * _SECOND) if seconds > 1e9 else log_start_ns + round(seconds * _SECOND)
 
+    @property
+    def selection_ns(self) -> tuple[int | None, int | None]:
+        """The --start and --end range in log time (None: open)."""
+        return self._start_ns, self._end_ns
+
     # -- input -------------------------------------------------------------------------------
     def push(self, message: LogMessage) -> Iterator[Frame]:
         self._clock_ns = max(self._clock_ns, message.log_time_ns)
-        topic, t = message.topic, self.topics
+        topic, t, log_ns = message.topic, self.topics, message.log_time_ns
         if topic == t.rgb:
             self._add_rgb(message)
         elif topic == t.depth:
             msg = message.decoded()
-            self._bounded(self._depth.add(stamp_of(msg), msg), f"depth images dropped on {topic}")
+            self._bounded(self._depth.add(self._stamp(msg, log_ns), msg), f"depth images dropped on {topic}")
         elif topic in t.tf:
-            self._add_tf(topic, message.decoded(), static=topic == "/tf_static")
+            self._add_tf(topic, message.decoded(), log_ns, static=topic == "/tf_static")
         elif topic == t.pose:
-            self._add_pose(message.decoded())
+            self._add_pose(message.decoded(), log_ns)
         if topic == t.camera_info:
             msg = message.decoded()
             entry = (intrinsics_of(msg), msg.header.frame_id)
-            self._bounded(self._infos.add(stamp_of(msg), entry), f"camera infos dropped on {topic}")
+            self._bounded(
+                self._infos.add(self._stamp(msg, log_ns), entry), f"camera infos dropped on {topic}"
+            )
         if topic == t.depth_camera_info:
             msg = message.decoded()
             entry = (intrinsics_of(msg), msg.header.frame_id)
-            self._bounded(self._depth_infos.add(stamp_of(msg), entry), f"camera infos dropped on {topic}")
+            dropped = self._depth_infos.add(self._stamp(msg, log_ns), entry)
+            self._bounded(dropped, f"camera infos dropped on {topic}")
         yield from self._drain(final=False)
+
+    def _stamp(self, msg: Any, log_time_ns: int) -> int:
+        """The time a message is synchronised on: its header stamp, or with --clock log its log time."""
+        return log_time_ns if self.clock == "log" else stamp_of(msg)
 
     def finish(self) -> Iterator[Frame]:
         yield from self._drain(final=True)
@@ -132,7 +149,8 @@ class FrameAssembler:
 
     def _add_rgb(self, message: LogMessage) -> None:
         msg = message.decoded()
-        stamp = stamp_of(msg)
+        stamp = self._stamp(msg, message.log_time_ns)
+        went_back = self._went_back(stamp, message.log_time_ns)
         # before the selection: buffers are pruned against it even while frames are skipped
         self._newest_rgb_ns = stamp if self._newest_rgb_ns is None else max(self._newest_rgb_ns, stamp)
         if self.pose_child is None and self.topics.pose:
@@ -140,9 +158,13 @@ class FrameAssembler:
             for parent, pose_stamp, transform in self._early_poses:
                 self._add_pose_edge(parent, self.pose_child, pose_stamp, transform)
             self._early_poses.clear()
-        if (self._start_ns is not None and stamp < self._start_ns) or (
-            self._end_ns is not None and stamp >= self._end_ns
+        if (self._start_ns is not None and message.log_time_ns < self._start_ns) or (
+            self._end_ns is not None and message.log_time_ns >= self._end_ns
         ):
+            return  # the selection is on log time, whichever clock synchronises
+        self.selected += 1
+        if went_back is not None:
+            self._skip(*went_back)
             return
         pending = _Pending(stamp, message.log_time_ns, msg)
         if self._pending and stamp < self._pending[-1].stamp_ns:
@@ -164,7 +186,26 @@ class FrameAssembler:
             self.note_details.setdefault(what, f"{topic} {edge}: {problem}")
         return problem is None
 
-    def _add_tf(self, topic: str, msg: Any, *, static: bool) -> None:
+    def _went_back(self, stamp: int, log_time_ns: int) -> tuple[str, str] | None:
+        """A skip reason when a colour stamp repeats the newest one, or is before it by more than
+        the wait window (the camera's clock jumped back; the frames after it are skipped too,
+        until the stamps pass where they were)."""
+        newest = self._newest_rgb_ns
+        if newest is None or self.clock == "log":
+            return None
+        if stamp > newest - self.wait_ns and stamp != newest and stamp > self._jumped_from_ns:
+            return None
+        if stamp == newest:
+            detail = f"{self.topics.rgb!r} has several images stamped {when(stamp)}: the driver's "
+            return "repeated colour stamp", detail + "stamps repeat; --clock log synchronises on log time"
+        self._jumped_from_ns = max(self._jumped_from_ns, newest)
+        return "colour stamp went back", (
+            f"the header stamps on {self.topics.rgb!r} went back {(newest - stamp) / _SECOND:.3f} s "
+            f"(to {when(stamp)}) at log time {when(log_time_ns)}: the camera's clock jumped; "
+            "--clock log synchronises on log time"
+        )
+
+    def _add_tf(self, topic: str, msg: Any, log_time_ns: int, *, static: bool) -> None:
         for t in msg.transforms:
             if self.topics.pose and not static:
                 continue  # a pose topic replaces the dynamic TF
@@ -175,7 +216,11 @@ class FrameAssembler:
                 self.report.note(f"transforms ignored on {topic}: a frame to itself ({child!r})")
                 continue
             try:
-                dropped = self.tf.add(parent, child, stamp_of(t), transform, static=static)
+                stamp = log_time_ns if self.clock == "log" else stamp_of(t)
+                dropped = self.tf.add(parent, child, stamp, transform, static=static)
+                if not static:
+                    first, last = self._tf_span or (stamp, stamp)
+                    self._tf_span = (min(first, stamp), max(last, stamp))
             except TfCycleError as err:
                 raise TfCycleError(f"{topic}: {err}") from err
             self._tf_dropped(dropped)
@@ -186,7 +231,10 @@ class FrameAssembler:
             what = f"TF samples dropped: over {limit} buffered per edge (stamps not advancing?)"
             self.report.note(what, dropped)
 
-    def _add_pose(self, msg: Any) -> None:
+    def _add_pose(self, msg: Any, log_time_ns: int) -> None:
+        stamp = self._stamp(msg, log_time_ns)
+        first, last = self._tf_span or (stamp, stamp)
+        self._tf_span = (min(first, stamp), max(last, stamp))
         kind = self.topics.pose_type
         if kind == "geometry_msgs/TransformStamped":
             child, transform = msg.child_frame_id, transform_of(msg.transform)
@@ -197,13 +245,13 @@ class FrameAssembler:
             child, transform = self.pose_child, pose_of(pose)
             if child is None:  # the camera's own pose, once the first image names its frame
                 if self._usable(str(self.topics.pose), msg.header.frame_id, transform):
-                    self._early_poses.append((msg.header.frame_id, stamp_of(msg), transform))
+                    self._early_poses.append((msg.header.frame_id, stamp, transform))
                     if len(self._early_poses) > 4 * self.max_pending:  # a long log with no image yet
                         del self._early_poses[0]
                         self.report.note(f"poses dropped on {self.topics.pose}: before any colour image")
                 return
         if self._usable(str(self.topics.pose), f"{msg.header.frame_id} -> {child}", transform):
-            self._add_pose_edge(msg.header.frame_id, child, stamp_of(msg), transform)
+            self._add_pose_edge(msg.header.frame_id, child, stamp, transform)
 
     def _add_pose_edge(self, parent: str, child: str, stamp_ns: int, transform: RigidTransform) -> None:
         try:
@@ -319,7 +367,12 @@ class FrameAssembler:
         except TfLookupError as err:
             self._skip("no TF path", str(err))
         except ExtrapolationError as err:
-            self._skip("pose outside the TF time range", str(err))
+            apart = None
+            if self._tf_span is not None:
+                poses = "the TF" if self.topics.pose is None else f"the poses on {self.topics.pose!r}"
+                image = f"the colour images on {self.topics.rgb!r} are stamped"
+                apart = clocks_apart(image, head.stamp_ns, f"{poses} are stamped", *self._tf_span)
+            self._skip("pose outside the TF time range", apart or str(err))
         else:
             if np.isfinite(pose).all():  # unusable samples never enter the buffer; this is a guard
                 return pose

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 from otas_logs.errors import UsageError
+from otas_logs.frames.clocks import CLOCKS
 
 __all__ = ["ReaderOptions"]
 
@@ -23,7 +24,8 @@ class ReaderOptions:
     slop_ms: float | None = None  # None: from the colour rate
     max_depth_m: float | None = None
     undistort: bool = False
-    start_s: float | None = None  # seconds from the log start, or absolute when above 1e9
+    clock: str = "auto"  # "header", "log" or "auto": what frames are synchronised on (frames.clocks)
+    start_s: float | None = None  # log time: seconds from the log start, or absolute when above 1e9
     end_s: float | None = None
     stride: int = 1
     max_frames: int | None = None
@@ -37,6 +39,8 @@ class ReaderOptions:
     max_pending: int | None = None
 
     def __post_init__(self) -> None:
+        if self.clock not in CLOCKS:
+            raise UsageError(f"--clock {self.clock!r}: expected one of {', '.join(CLOCKS)}")
         if self.stride < 1:
             raise UsageError(f"--stride {self.stride}: must be at least 1")
         if self.max_frames is not None and self.max_frames < 1:

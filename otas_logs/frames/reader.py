@@ -17,6 +17,7 @@ import numpy as np
 
 from otas_logs.errors import InputLogError
 from otas_logs.frames.assembler import FrameAssembler
+from otas_logs.frames.clocks import when
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.frames.topics import resolve_topics
@@ -84,6 +85,7 @@ class FrameReader:
             topics, start_ns = summary.topics, summary.start_ns
         else:
             topics, start_ns = _topic_list(self.log)
+        self._summary = topics
         probes = probe_images(self.log, topics)
         self.topics = resolve_topics(str(self.log), topics, self.options, start_ns, probes)
         self.report = ReadReport(topics=self.topics.sources, warnings=list(self.topics.warnings))
@@ -142,6 +144,8 @@ class FrameReader:
     def _nothing_read(self, assembler: FrameAssembler) -> str:
         # the CLI prints the warnings only after a read that succeeds: a truncation must be said here
         warned = "".join(f"; {w}" for w in self.report.warnings)
+        if not assembler.selected and (self.options.start_s is not None or self.options.end_s is not None):
+            return f"{self.log}: {self._empty_range(assembler)}{warned}"
         if not assembler.first_errors:
             return f"{self.log}: no frames on {self.topics.rgb!r} in the selected range{warned}"
         reasons = "; ".join(
@@ -149,6 +153,25 @@ class FrameReader:
             + assembler.note_warnings()  # e.g. every transform NaN: why the TF had no path
         )
         return f"{self.log}: no frame could be assembled ({reasons}){warned}"
+
+    def _empty_range(self, assembler: FrameAssembler) -> str:
+        """Which log-time range was asked for, and when the colour images were logged."""
+        start, end = assembler.selection_ns
+        asked = " and ".join(
+            f"{flag} {seconds:g} ({when(ns)})"
+            for flag, seconds, ns in (
+                ("--start", self.options.start_s, start),
+                ("--end", self.options.end_s, end),
+            )
+            if seconds is not None and ns is not None
+        )
+        firsts = [t.first_ns for t in self._summary if t.first_ns is not None]
+        lasts = [t.last_ns for t in self._summary if t.last_ns is not None]
+        runs = f"; the log runs from {when(min(firsts))} to {when(max(lasts))}" if firsts and lasts else ""
+        return (
+            f"no colour image on {self.topics.rgb!r} in the range {asked}{runs}: --start and --end "
+            "are log time, in seconds from the log's start or as epoch seconds above 1e9"
+        )
 
 
 def read_frames(log: LogLike, options: ReaderOptions | None = None) -> Iterator[Frame]:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from otas_logs.errors import InputLogError, UsageError
 from otas_logs.frames.cameras import Camera, CameraLayout, find_cameras, info_for, namespace
+from otas_logs.frames.clocks import choose_clock
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import SourceTopics
 from otas_logs.ros.typestore import normalize_type_name
@@ -31,6 +32,7 @@ class ResolvedTopics:
     rgb_rate_hz: float | None
     start_ns: int | None
     camera: str = ""  # the camera's namespace (frames.cameras)
+    clock: str = "header"  # what frames are synchronised on: "header" stamps or "log" time
     warnings: tuple[str, ...] = ()  # streams and cameras of the log that are not read
 
     @property
@@ -131,6 +133,9 @@ def resolve_topics(
     pose = _require(path, by_name, options.pose_topic, "--pose-topic", POSE_TYPES - {"tf2_msgs/TFMessage"})
     tf = tuple(t for t in ("/tf", "/tf_static") if t in by_name)
     warnings = _unused_warnings(layout, (rgb, depth), camera, want_depth=options.depth_topic != "")
+    probe = (probes or {}).get(rgb)
+    clock, clock_note = choose_clock(options.clock, rgb, probe.stamps_ns if probe else ())
+    warnings += [clock_note] if clock_note else []
     return ResolvedTopics(
         rgb=rgb,
         rgb_type=normalize_type_name(by_name[rgb].type),
@@ -144,5 +149,6 @@ def resolve_topics(
         rgb_rate_hz=by_name[rgb].rate_hz,
         start_ns=start_ns,
         camera=camera.name,
+        clock=clock,
         warnings=tuple(warnings),
     )

@@ -1,15 +1,16 @@
-"""The first message of each image topic: its encoding and frame, which tell what the topic carries.
+"""The first messages of each image topic: the encoding and frame, which tell what the topic
+carries, and the first header stamps, which tell whether the driver's clock can be used.
 
 Names alone cannot tell depth from colour (an OAK-D writes its depth to ``stereo/image_raw``),
 so the topic pairing looks at what the first message says. Reading stops once every image topic
-was seen, or after a bounded number of image messages (a topic that starts late is then judged
-by its name alone, and says so).
+gave its first few stamps, or after a bounded number of image messages (a topic that starts late
+is then judged by its name alone, and says so).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from otas_logs.errors import OtasError
 from otas_logs.ros.typestore import normalize_type_name
@@ -20,6 +21,7 @@ from otas_logs.sources.summary import IMAGE_TYPES, TopicSummary
 __all__ = ["ImageProbe", "probe_images"]
 
 _BUDGET = 512  # image messages read at most, whatever the number of topics
+_STAMPS = 8  # header stamps kept per topic
 
 
 @dataclass(frozen=True)
@@ -30,6 +32,7 @@ class ImageProbe:
     frame_id: str
     width: int | None = None  # None for compressed images: the header names no size
     height: int | None = None
+    stamps_ns: tuple[int, ...] = ()  # the first few header stamps, in log order
 
 
 def image_topics(topics: Iterable[TopicSummary]) -> list[str]:
@@ -48,14 +51,19 @@ def probe_images(log: LogLike, topics: Iterable[TopicSummary]) -> dict[str, Imag
     if not wanted:
         return {}
     probes: dict[str, ImageProbe] = {}
+    stamps: dict[str, list[int]] = {}
     stream = iter(MessageStream(as_log_input(log), wanted))
     try:
         for read, message in enumerate(stream):
-            if message.topic not in probes:
-                probe = _probe(message.topic, message.type_name, message)
+            topic = message.topic
+            if topic not in probes:
+                probe = _probe(topic, message.type_name, message)
                 if probe is not None:
-                    probes[message.topic] = probe
-            if len(probes) == len(wanted) or read >= _BUDGET:
+                    probes[topic], stamps[topic] = probe, list(probe.stamps_ns)
+            elif len(stamps[topic]) < _STAMPS and (stamp := _stamp(message)) is not None:
+                stamps[topic].append(stamp)
+            full = len(probes) == len(wanted) and all(len(s) >= _STAMPS for s in stamps.values())
+            if full or read >= _BUDGET:
                 break
     except OtasError:
         pass  # a damaged log: what was probed stands; the read itself names the damage
@@ -63,15 +71,24 @@ def probe_images(log: LogLike, topics: Iterable[TopicSummary]) -> dict[str, Imag
         close = getattr(stream, "close", None)
         if close is not None:
             close()
-    return probes
+    return {t: replace(p, stamps_ns=tuple(stamps.get(t, ()))) for t, p in probes.items()}
+
+
+def _stamp(message: object) -> int | None:
+    try:
+        stamp = message.decoded().header.stamp  # type: ignore[attr-defined]
+        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    except (OtasError, AttributeError, TypeError, ValueError):
+        return None
 
 
 def _probe(topic: str, type_name: str, message: object) -> ImageProbe | None:
     try:
         msg = message.decoded()  # type: ignore[attr-defined]
         frame_id = str(msg.header.frame_id)
+        stamps = (int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec),)
         if normalize_type_name(type_name) == "sensor_msgs/CompressedImage":
-            return ImageProbe(topic, True, str(msg.format), frame_id)
-        return ImageProbe(topic, False, str(msg.encoding), frame_id, int(msg.width), int(msg.height))
+            return ImageProbe(topic, True, str(msg.format), frame_id, stamps_ns=stamps)
+        return ImageProbe(topic, False, str(msg.encoding), frame_id, int(msg.width), int(msg.height), stamps)
     except (OtasError, AttributeError, TypeError, ValueError):
         return None

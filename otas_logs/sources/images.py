@@ -42,6 +42,8 @@ _COLOR_LAYOUT = {  # encoding -> (channels, OpenCV conversion to RGB or None for
     "rgba8": (4, "COLOR_RGBA2RGB"),
     "bgra8": (4, "COLOR_BGRA2RGB"),
 }
+# 16 bits per channel: the top 8 kept, as for mono16 (cv_bridge scales 16 to 8 bits the same way)
+_COLOR_LAYOUT_16 = {"rgb16": "rgb8", "bgr16": "bgr8", "rgba16": "rgba8", "bgra16": "bgra8"}
 _DEPTH_DTYPE = {"16UC1": "u2", "mono16": "u2", "32FC1": "f4"}
 
 
@@ -67,15 +69,8 @@ def _rows(msg: Any, bytes_per_pixel: int, what: str) -> np.ndarray:
 def image_to_rgb(msg: Any) -> np.ndarray:
     """An RGB uint8 (H, W, 3) array from a ``sensor_msgs/Image``."""
     encoding = str(msg.encoding)
-    if encoding in _COLOR_LAYOUT:
-        channels, conversion = _COLOR_LAYOUT[encoding]
-        pixels = _rows(msg, channels, "colour").reshape(int(msg.height), int(msg.width), channels)
-        if conversion is None:
-            return pixels.copy()
-        import cv2  # noqa: PLC0415
-
-        # OpenCV swaps channels ~50x faster than numpy's reversed-stride copy
-        return cv2.cvtColor(np.ascontiguousarray(pixels), getattr(cv2, conversion))
+    if encoding in _COLOR_LAYOUT or encoding in _COLOR_LAYOUT_16:
+        return _packed_rgb(msg, encoding)
     if encoding in ("mono8", "8UC1"):
         gray = _rows(msg, 1, "colour")
         return np.repeat(gray[..., None], 3, axis=2)
@@ -94,6 +89,24 @@ def image_to_rgb(msg: Any) -> np.ndarray:
         packed = np.ascontiguousarray(_rows(msg, 2, "colour")).reshape(int(msg.height), int(msg.width), 2)
         return _cv(lambda: cv2.cvtColor(packed, getattr(cv2, _YUV[encoding])), encoding)
     raise SchemaError(f"unsupported colour image encoding {encoding!r}")
+
+
+def _packed_rgb(msg: Any, encoding: str) -> np.ndarray:
+    """RGB from interleaved 8- or 16-bit channels (of 16, the top 8 bits)."""
+    wide = encoding in _COLOR_LAYOUT_16
+    channels, conversion = _COLOR_LAYOUT[_COLOR_LAYOUT_16.get(encoding, encoding)]
+    shape = (int(msg.height), int(msg.width), channels)
+    if wide:
+        values = _rows(msg, 2 * channels, "colour").view(">u2" if msg.is_bigendian else "<u2")
+        pixels = (values >> 8).astype(np.uint8).reshape(shape)
+    else:
+        pixels = _rows(msg, channels, "colour").reshape(shape)
+    if conversion is None:
+        return pixels if wide else pixels.copy()
+    import cv2  # noqa: PLC0415
+
+    # OpenCV swaps channels ~50x faster than numpy's reversed-stride copy
+    return cv2.cvtColor(np.ascontiguousarray(pixels), getattr(cv2, conversion))
 
 
 def _invalid_to_nan(depth_m: np.ndarray, max_depth_m: float | None) -> np.ndarray:
@@ -158,23 +171,41 @@ def compressed_to_depth_m(msg: Any, *, max_depth_m: float | None = None) -> np.n
     fmt = str(msg.format)
     if "compresseddepth" not in fmt.lower():
         raise SchemaError(f"CompressedImage format {fmt!r} is not compressedDepth")
-    if "rvl" in fmt.lower():
-        raise SchemaError(f"CompressedImage format {fmt!r}: RVL compressed depth is not supported (only png)")
     raw = _raw(msg.data)
     if raw.size <= _COMPRESSED_DEPTH_HEADER.size:
         raise SchemaError(f"compressedDepth message of {raw.size} bytes is too short")
     _, quant_a, quant_b = _COMPRESSED_DEPTH_HEADER.unpack(raw[: _COMPRESSED_DEPTH_HEADER.size].tobytes())
     payload = raw[_COMPRESSED_DEPTH_HEADER.size :]
-    _check_size(payload, fmt, None)
-    values = _cv(lambda: cv2.imdecode(payload, cv2.IMREAD_UNCHANGED), fmt)
-    if values is None or values.dtype != np.uint16 or values.ndim != 2:
-        raise SchemaError(f"compressedDepth ({fmt!r}): payload is not a 16-bit single-channel PNG")
+    if fmt.lower().rstrip().endswith("rvl"):
+        values = _rvl_values(payload, fmt)
+    else:
+        _check_size(payload, fmt, None)
+        values = _cv(lambda: cv2.imdecode(payload, cv2.IMREAD_UNCHANGED), fmt)
+        if values is None or values.dtype != np.uint16 or values.ndim != 2:
+            raise SchemaError(f"compressedDepth ({fmt!r}): payload is not a 16-bit single-channel PNG")
     if fmt.split(";", maxsplit=1)[0].strip() == "32FC1":
         with np.errstate(divide="ignore"):
             depth_m = np.where(values > 0, quant_a / (values.astype(np.float32) - quant_b), np.nan)
     else:
         depth_m = values.astype(np.float32) / np.float32(1000.0)
     return _invalid_to_nan(depth_m.astype(np.float32), max_depth_m)
+
+
+def _rvl_values(payload: np.ndarray, fmt: str) -> np.ndarray:
+    """The 16-bit values of an RVL payload: width and height (uint32 each), then the RVL stream."""
+    from otas_logs.sources.rvl import decode_rvl  # noqa: PLC0415
+
+    if payload.size < 8:
+        raise SchemaError(f"compressedDepth ({fmt!r}): {payload.size} bytes, too short for its size")
+    width, height = struct.unpack("<II", payload[:8].tobytes())
+    # as image_transport checks: RVL never compresses 2-byte pixels 100 times
+    if not width or not height or width * height > min(MAX_IMAGE_PIXELS, 50 * payload.size):
+        raise ImageSizeError(
+            "image too large" if width * height > MAX_IMAGE_PIXELS else "undecodable size",
+            f"compressedDepth ({fmt!r}) declares {width}x{height} pixels in {payload.size} bytes "
+            "(not decoded)",
+        )
+    return decode_rvl(payload[8:].tobytes(), width * height).reshape(height, width)
 
 
 def _cv(call: Any, what: str) -> Any:

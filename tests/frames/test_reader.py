@@ -87,11 +87,14 @@ def test_pose_topic_gives_the_tf_poses(sample_frames, sample_bag):
 def test_selection_stride_limits_and_keyframes(sample_bag):
     frames, _ = _frames(sample_bag, stride=3)
     assert [f.index for f in frames] == list(range(len(frames))) and len(frames) == 4
+    # the selection is on log time: the colour images logged from 0.3 s to 0.75 s after the start
+    everything, reader = _frames(sample_bag)
+    start = reader.topics.start_ns
+    logged = [f.stamp_ns for f in everything if 0.3e9 <= f.rgb_log_time_ns - start < 0.75e9]
     frames, _ = _frames(sample_bag, start_s=0.3, end_s=0.75)
+    assert [f.stamp_ns for f in frames] == logged and len(logged) >= 4
     rig = SampleRig.build(SMALL)
-    assert [f.stamp_ns for f in frames] == [
-        rig.color_stamp_ns(i) for i in (3, 4, 5, 6, 7)
-    ]  # 0.04 s + i / 10 Hz
+    assert set(logged) <= {rig.color_stamp_ns(i) for i in range(2, 8)}  # 0.04 s + i / 10 Hz
     assert len(_frames(sample_bag, max_frames=5)[0]) == 5
     frames, reader = _frames(sample_bag, min_translation_m=0.4)
     moves = [

@@ -192,8 +192,12 @@ def test_buffers_stay_bounded_when_log_times_never_advance_and_there_is_no_tf(st
     assert longest < frames
     assert list(assembler.finish()) == []
     forced = [n for what, n in report.notes.items() if what.startswith("frames assembled without waiting")]
-    assert forced == [frames - assembler.max_pending]
-    assert report.skipped["no TF path"] == frames
+    if stamp_step_ns:
+        assert forced == [frames - assembler.max_pending]
+        assert report.skipped["no TF path"] == frames
+    else:  # every colour image after the first repeats its stamp: said as such, never queued
+        assert report.skipped["repeated colour stamp"] == frames - 1
+        assert report.skipped["no TF path"] == 1
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "0"])

@@ -230,21 +230,22 @@ def test_job_files_are_written_whole_or_not_at_all(sample_bag, classes, tmp_path
 
 
 def _repeat_stamps(src: Path, dst: Path) -> None:
-    """The colour frames' header stamps in threes: frames 3k, 3k+1 and 3k+2 share frame 3k's stamp
-    (CDR: sec and nanosec at bytes 4..12)."""
+    """The colour frames' header stamps and log times in threes: frames 3k, 3k+1 and 3k+2 share
+    frame 3k's (CDR: sec and nanosec at bytes 4..12). The reader then synchronises on log time (the
+    stamps repeat), which repeats too: the frames still share their stamps."""
     with open(src, "rb") as a, open(dst, "wb") as b:
         reader, writer = make_reader(a), Writer(b)
         writer.start(profile="ros2")
-        ids, index, stamp = {}, 0, b""
+        ids, index, stamp, log_time = {}, 0, b"", 0
         for schema, channel, message in reader.iter_messages():
-            data = bytes(message.data)
+            data, logged = bytes(message.data), message.log_time
             if channel.topic == CAMERA:
-                stamp = data[4:12] if index % 3 == 0 else stamp
-                data, index = data[:4] + stamp + data[12:], index + 1
+                stamp, log_time = (data[4:12], logged) if index % 3 == 0 else (stamp, log_time)
+                data, logged, index = data[:4] + stamp + data[12:], log_time, index + 1
             if channel.id not in ids:
                 sid = writer.register_schema(schema.name, schema.encoding, schema.data)
                 ids[channel.id] = writer.register_channel(channel.topic, channel.message_encoding, sid)
-            writer.add_message(ids[channel.id], message.log_time, data, message.publish_time)
+            writer.add_message(ids[channel.id], logged, data, logged)
         writer.finish()
 
 

@@ -155,8 +155,90 @@ def test_compressed_depth_16uc1_and_32fc1():
     encoded = np.where(np.isfinite(truth), np.round(quant_a / truth + quant_b), 0).astype(np.uint16)
     depth = compressed_to_depth_m(_compressed_depth(encoded, "32FC1; compressedDepth png", quant_a, quant_b))
     np.testing.assert_allclose(depth, truth, rtol=1e-3, equal_nan=True)
-    with pytest.raises(SchemaError, match="RVL"):
-        compressed_to_depth_m(_compressed_depth(mm, "16UC1; compressedDepth rvl"))
+
+
+def _rvl(values: np.ndarray) -> bytes:
+    """RVL as image_transport's encoder writes it (Wilson 2017), one pixel at a time."""
+    words: list[int] = []
+    state = {"word": 0, "nibbles": 0}
+
+    def number(value: int) -> None:
+        while True:
+            nibble, value = value & 7, value >> 3
+            state["word"] = ((state["word"] << 4) | nibble | (8 if value else 0)) & 0xFFFFFFFF
+            state["nibbles"] += 1
+            if state["nibbles"] == 8:
+                words.append(state["word"])
+                state.update(word=0, nibbles=0)
+            if not value:
+                return
+
+    flat, i, previous = [int(v) for v in values.ravel()], 0, 0
+    while i < len(flat):
+        zeros = 0
+        while i < len(flat) and flat[i] == 0:
+            i, zeros = i + 1, zeros + 1
+        number(zeros)
+        run = 0
+        while i + run < len(flat) and flat[i + run]:
+            run += 1
+        number(run)
+        for value in flat[i : i + run]:
+            delta = value - previous
+            number(2 * delta if delta >= 0 else -2 * delta - 1)  # zigzag: small of either sign
+            previous = value
+        i += run
+    if state["nibbles"]:
+        words.append((state["word"] << (4 * (8 - state["nibbles"]))) & 0xFFFFFFFF)
+    return struct.pack("<II", values.shape[1], values.shape[0]) + struct.pack(f"<{len(words)}I", *words)
+
+
+def _rvl_depth(values: np.ndarray, fmt: str, quant_a: float = 0.0, quant_b: float = 0.0):
+    return SimpleNamespace(format=fmt, data=struct.pack("<iff", 0, quant_a, quant_b) + _rvl(values))
+
+
+def test_compressed_depth_rvl_16uc1_and_32fc1():
+    """image_transport's newer codec: exact millimetres, runs of zeros, big jumps both ways."""
+    mm = RNG.integers(1, 65535, size=(37, 53), dtype=np.uint16)
+    mm[RNG.random(mm.shape) < 0.3] = 0
+    mm[5, :] = 0  # a long invalid run
+    mm[6, :10] = [1, 65534, 2, 65535, 3, 0, 0, 40000, 40001, 40002]
+    depth = compressed_to_depth_m(_rvl_depth(mm, "16UC1; compressedDepth rvl"))
+    expected = np.where(mm > 0, mm.astype(np.float32) / np.float32(1000.0), np.nan)
+    np.testing.assert_array_equal(depth, expected)
+    quant_a, quant_b = 100.0 * 101.0, -100.0 / 10.0
+    truth = np.array([[0.5, 2.0, np.nan], [9.0, np.nan, 30.0]], np.float32)
+    encoded = np.where(np.isfinite(truth), np.round(quant_a / truth + quant_b), 0).astype(np.uint16)
+    depth = compressed_to_depth_m(_rvl_depth(encoded, "32FC1; compressedDepth rvl", quant_a, quant_b))
+    np.testing.assert_allclose(depth, truth, rtol=1e-3, equal_nan=True)
+    zeros = compressed_to_depth_m(_rvl_depth(np.zeros((4, 5), np.uint16), "16UC1; compressedDepth rvl"))
+    assert zeros.shape == (4, 5) and np.isnan(zeros).all()
+
+
+def test_damaged_rvl_is_a_one_line_error():
+    mm = np.arange(1, 121, dtype=np.uint16).reshape(10, 12)
+    good = _rvl_depth(mm, "16UC1; compressedDepth rvl").data
+    cut = SimpleNamespace(format="16UC1; compressedDepth rvl", data=good[: len(good) // 2])
+    with pytest.raises(SchemaError, match=r"RVL stream ends after \d+ of 120 pixels"):
+        compressed_to_depth_m(cut)
+    huge = SimpleNamespace(
+        format="16UC1; compressedDepth rvl", data=good[:12] + struct.pack("<II", 60000, 60000) + good[20:]
+    )
+    with pytest.raises(ImageSizeError, match="declares 60000x60000 pixels"):
+        compressed_to_depth_m(huge)
+
+
+@pytest.mark.parametrize("bigendian", [False, True])
+@pytest.mark.parametrize(
+    ("encoding", "order"),
+    [("rgb16", [0, 1, 2]), ("bgr16", [2, 1, 0]), ("rgba16", [0, 1, 2, None]), ("bgra16", [2, 1, 0, None])],
+)
+def test_16_bit_colour_keeps_the_top_8_bits(encoding, order, bigendian):
+    wide = RNG.integers(0, 65536, size=(6, 8, 3), dtype=np.uint16)
+    planes = [wide[..., c] if c is not None else np.full(wide.shape[:2], 65535, np.uint16) for c in order]
+    wire = np.dstack(planes).astype(">u2" if bigendian else "<u2")
+    rgb = image_to_rgb(_image(wire, encoding, bigendian=bigendian, pad=3))
+    np.testing.assert_array_equal(rgb, (wide >> 8).astype(np.uint8))
 
 
 def _png_header(width: int, height: int, bit_depth: int = 1) -> bytes:
