@@ -115,14 +115,7 @@ def check_indexed(path: Path, stream: IO[bytes], summary: Any) -> None:
     indexes inside the file, and each chunk's header."""
     size = _size(stream)
     _check_summary_definitions(path, stream, size)
-    for channel in summary.channels.values():
-        if channel.schema_id and channel.schema_id not in summary.schemas:
-            raise InputLogError(
-                f"{path}: channel {channel.id} ({channel.topic!r}) names schema id {channel.schema_id}, "
-                "which the summary section does not define (damaged)"
-            )
     for index in summary.chunk_indexes:
-        _check_index_channels(path, index, summary.channels)
         end = index.chunk_start_offset + index.chunk_length + index.message_index_length
         if index.chunk_start_offset < _MAGIC_SIZE or end > size:
             raise InputLogError(
@@ -138,6 +131,42 @@ def check_indexed(path: Path, stream: IO[bytes], summary: Any) -> None:
                 "(damaged)"
             )
         check_chunk(path, index.chunk_start_offset, stream.read(min(length, _CHUNK_HEAD_BYTES)), length)
+    _complete_definitions(path, stream, summary)
+    for channel in summary.channels.values():
+        if channel.schema_id and channel.schema_id not in summary.schemas:
+            raise InputLogError(
+                f"{path}: channel {channel.id} ({channel.topic!r}) names schema id {channel.schema_id}, "
+                "which the file does not define (damaged)"
+            )
+    for index in summary.chunk_indexes:
+        _check_index_channels(path, index, summary.channels)
+
+
+def _complete_definitions(path: Path, stream: IO[bytes], summary: Any) -> None:
+    """Add to ``summary`` (in place: mcap's indexed reader looks every id up there) the schemas
+    and channels it leaves out, from the chunks: a writer need not repeat them in the summary
+    (the conformance corpus's variants without ``rch``/``rsh``). Chunks are read only when an id
+    is missing, and only until none is; an id no chunk defines stays missing, and is refused."""
+    channels, schemas = summary.channels, summary.schemas
+    named = {cid for index in summary.chunk_indexes for cid in index.message_index_offsets}
+    unknown = not channels and any(not index.message_index_offsets for index in summary.chunk_indexes)
+
+    def missing() -> bool:
+        wanted = {c.schema_id for c in channels.values() if c.schema_id}
+        return unknown or bool(named - channels.keys()) or bool(wanted - schemas.keys())
+
+    if not missing():
+        return
+    from otas_logs.sources.mcap_chunks import chunk_definitions  # noqa: PLC0415
+
+    for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
+        for record in chunk_definitions(path, stream, index.chunk_start_offset, index.chunk_length):
+            if isinstance(record, Channel):
+                check_same_channel(path, channels.setdefault(record.id, record), record)
+            else:
+                schemas.setdefault(record.id, record)
+        if not unknown and not missing():
+            return
 
 
 def _check_index_channels(path: Path, index: Any, channels: dict[int, Any]) -> None:

@@ -26,6 +26,7 @@ __all__ = [
     "InputChunk",
     "OpenedChunk",
     "SummaryRecords",
+    "chunk_definitions",
     "iter_chunks",
     "read_summary",
     "require_summary",
@@ -263,6 +264,33 @@ def _decompress(path: Path, chunk: Chunk) -> bytes:
             f"{path}: a chunk does not decompress ({type(err).__name__}: {one_line(err)})"
         ) from err
     return data  # check_chunk refused other compressions
+
+
+def chunk_definitions(path: Path, stream: IO[bytes], offset: int, length: int) -> Iterator[Schema | Channel]:
+    """The schema and channel records inside the chunk record at ``offset`` (``length`` bytes,
+    header included; the caller has checked both against the file), in chunk order."""
+    from mcap.data_stream import ReadDataStream  # noqa: PLC0415
+    from mcap.records import Channel, Schema  # noqa: PLC0415
+
+    stream.seek(offset + 9)
+    chunk = _chunk(path, offset, stream.read(length - 9))
+    data = _decompress(path, chunk)
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise InputLogError(f"{path}: CRC check failed, the file is corrupt (the chunk at byte {offset})")
+    pos = 0
+    while pos + 9 <= len(data):
+        opcode, size = _RECORD_HEAD.unpack_from(data, pos)
+        body = data[pos + 9 : pos + 9 + size]
+        if len(body) < size:
+            raise InputLogError(f"{path}: a record runs past the end of the chunk at byte {offset} (damaged)")
+        if opcode in (_OP_SCHEMA, _OP_CHANNEL):
+            record_type = Schema if opcode == _OP_SCHEMA else Channel
+            try:
+                yield record_type.read(ReadDataStream(io.BytesIO(body)))
+            except (struct.error, UnicodeDecodeError, ValueError) as err:
+                what = record_type.__name__.lower()
+                raise InputLogError(f"{path}: a damaged {what} record in the chunk at byte {offset}") from err
+        pos += 9 + size
 
 
 def _walk(path: Path, data: bytes) -> OpenedChunk:

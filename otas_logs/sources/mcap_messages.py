@@ -126,12 +126,22 @@ class _Decoders:
             decoder = DecoderFactory().decoder_for(channel.message_encoding, schema)
             if decoder is not None:
                 return decoder
+        if channel.message_encoding == "cdr" and schema.encoding == "ros2idl":
+            return _ros2idl_decoder(schema)
         if channel.message_encoding == "ros1" and schema.encoding == "ros1msg":
             return _ros1_decoder(schema)
         raise SchemaError(
             f"{self._path}: topic {channel.topic!r}: cannot decode {channel.message_encoding!r} messages "
-            f"with {schema.encoding!r} schema {schema.name!r} (supported: cdr/ros2msg, ros1/ros1msg)"
+            f"with {schema.encoding!r} schema {schema.name!r} (supported: cdr/ros2msg, cdr/ros2idl, "
+            "ros1/ros1msg)"
         )
+
+
+def _ros2idl_decoder(schema: Schema) -> Callable[[bytes], Any]:
+    from otas_logs.ros.idl import ros2idl_store_from_schema  # noqa: PLC0415
+
+    store, name = ros2idl_store_from_schema(schema.name, schema.data.decode())
+    return lambda raw: store.deserialize_cdr(raw, name)
 
 
 def _ros1_decoder(schema: Schema) -> Callable[[bytes], Any]:

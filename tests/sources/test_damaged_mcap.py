@@ -94,7 +94,7 @@ def test_a_channel_naming_a_missing_schema_is_refused(tmp_path):
     )
     _refused(
         damaged,
-        "channel 2 \\('/bb'\\) names schema id 7, which the summary section does not define",
+        "channel 2 \\('/bb'\\) names schema id 7, which the file does not define",
         ("info", "messages"),
     )
 
