@@ -40,7 +40,9 @@ from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.geometry.series import ExtrapolationError
 from otas_logs.geometry.transforms import RigidTransform
 from otas_logs.sources import images
+from otas_logs.sources.foxglove import VIDEO_TYPE, is_static_transforms
 from otas_logs.sources.messages import LogMessage
+from otas_logs.sources.video import VideoDecoder
 
 __all__ = ["FrameAssembler"]
 
@@ -52,6 +54,7 @@ class _Pending:
     stamp_ns: int
     log_time_ns: int
     msg: Any
+    rgb: np.ndarray | None = None  # decoded already (video, which decodes in stream order)
 
 
 def _pending_bound(rate_hz: float, wait_s: float) -> int:
@@ -92,6 +95,7 @@ class FrameAssembler:
         self.world_frame = options.world_frame
         self.done = False
         self.clock = topics.clock
+        self._video = VideoDecoder(topics.rgb) if topics.rgb_type == VIDEO_TYPE else None
         self.selected = 0  # colour images in the --start/--end range
         self._jumped_from_ns = -1  # the newest colour stamp before the clock went back
         self._tf_span: tuple[int, int] | None = None  # the dynamic TF (or pose) stamps seen
@@ -120,7 +124,8 @@ class FrameAssembler:
             msg = message.decoded()
             self._bounded(self._depth.add(self._stamp(msg, log_ns), msg), f"depth images dropped on {topic}")
         elif topic in t.tf:
-            self._add_tf(topic, message.decoded(), log_ns, static=topic == "/tf_static")
+            static = topic == "/tf_static" or is_static_transforms(topic, message.type_name)
+            self._add_tf(topic, message.decoded(), log_ns, static=static)
         elif topic == t.pose:
             self._add_pose(message.decoded(), log_ns)
         if topic == t.camera_info:
@@ -161,12 +166,22 @@ class FrameAssembler:
         if (self._start_ns is not None and message.log_time_ns < self._start_ns) or (
             self._end_ns is not None and message.log_time_ns >= self._end_ns
         ):
+            if self._video is not None and not self._video_ended(message.log_time_ns):
+                self._video_step(msg, stamp, hold=True)
             return  # the selection is on log time, whichever clock synchronises
         self.selected += 1
+        rgb = None if self._video is None else self._video_step(msg, stamp, hold=False)
         if went_back is not None:
             self._skip(*went_back)
             return
-        pending = _Pending(stamp, message.log_time_ns, msg)
+        if self._video is not None and rgb is None:
+            self._skip(
+                "video frame not decodable",
+                f"{self.topics.rgb!r}: no frame before the stream's first keyframe, or a packet the "
+                "decoder gave no frame for (B-frames are not supported)",
+            )
+            return
+        pending = _Pending(stamp, message.log_time_ns, msg, rgb)
         if self._pending and stamp < self._pending[-1].stamp_ns:
             items = sorted([*self._pending, pending], key=lambda p: p.stamp_ns)
             self._pending = deque(items)
@@ -185,6 +200,21 @@ class FrameAssembler:
             self.report.note(what)
             self.note_details.setdefault(what, f"{topic} {edge}: {problem}")
         return problem is None
+
+    def _video_ended(self, log_time_ns: int) -> bool:
+        return self._end_ns is not None and log_time_ns >= self._end_ns
+
+    def _video_step(self, msg: Any, stamp: int, *, hold: bool) -> np.ndarray | None:
+        """Feed one video packet to the decoder (``hold``: before the selection, kept if needed)."""
+        assert self._video is not None
+        try:
+            if hold:
+                self._video.hold(msg.format, bytes(msg.data))
+                return None
+            return self._video.decode(msg.format, bytes(msg.data))
+        except OtasError as err:
+            where = f"{self.source}: " if self.source else ""
+            raise InputLogError(f"{where}{self.topics.rgb!r} at stamp {when(stamp)}: {err}") from err
 
     def _went_back(self, stamp: int, log_time_ns: int) -> tuple[str, str] | None:
         """A skip reason when a colour stamp repeats the newest one, or is before it by more than
@@ -406,11 +436,12 @@ class FrameAssembler:
         pose: np.ndarray | None,
     ) -> Frame | None:
         try:
-            rgb = (
-                images.compressed_to_rgb(head.msg, expected_size=(intrinsics.width, intrinsics.height))
-                if self.topics.rgb_type == "sensor_msgs/CompressedImage"
-                else images.image_to_rgb(head.msg)
-            )
+            if head.rgb is not None:
+                rgb = head.rgb
+            elif self.topics.rgb_type == "sensor_msgs/CompressedImage":
+                rgb = images.compressed_to_rgb(head.msg, expected_size=(intrinsics.width, intrinsics.height))
+            else:
+                rgb = images.image_to_rgb(head.msg)
             # before the depth: a depth in the image's grid is not in the info's grid either, and
             # would be reported as unregistered
             if (rgb.shape[1], rgb.shape[0]) != (intrinsics.width, intrinsics.height):

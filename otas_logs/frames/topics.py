@@ -131,7 +131,9 @@ def resolve_topics(
     info = info_given or camera.camera_info
     depth_info = info_for(depth, infos) if depth else None
     pose = _require(path, by_name, options.pose_topic, "--pose-topic", POSE_TYPES - {"tf2_msgs/TFMessage"})
-    tf = tuple(t for t in ("/tf", "/tf_static") if t in by_name)
+    # ROS's two TF topics, and any topic of Foxglove transforms (the SDK names them freely)
+    foxglove_tf = sorted(t.topic for t in summary if t.type.startswith("foxglove.FrameTransform"))
+    tf = tuple(dict.fromkeys([*(t for t in ("/tf", "/tf_static") if t in by_name), *foxglove_tf]))
     warnings = _unused_warnings(layout, (rgb, depth), camera, want_depth=options.depth_topic != "")
     probe = (probes or {}).get(rgb)
     clock, clock_note = choose_clock(options.clock, rgb, probe.stamps_ns if probe else ())

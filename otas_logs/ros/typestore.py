@@ -61,7 +61,12 @@ def decode_stored(data: bytes, kind: str, where: str) -> Any:
 
 
 def normalize_type_name(name: str) -> str:
-    """``sensor_msgs/msg/Image`` and ``sensor_msgs/Image`` both become ``sensor_msgs/Image``."""
+    """``sensor_msgs/msg/Image`` and ``sensor_msgs/Image`` both become ``sensor_msgs/Image``; a
+    Foxglove schema becomes the ROS type it is read as (``foxglove.RawImage``: ``sensor_msgs/Image``)."""
+    from otas_logs.sources.foxglove import ROS_EQUIVALENT  # noqa: PLC0415
+
+    if name in ROS_EQUIVALENT:
+        return ROS_EQUIVALENT[name]
     parts = name.split("/")
     if len(parts) == 3 and parts[1] in ("msg", "srv", "action"):
         return f"{parts[0]}/{parts[2]}"

@@ -87,7 +87,7 @@ def _probe(topic: str, type_name: str, message: object) -> ImageProbe | None:
         msg = message.decoded()  # type: ignore[attr-defined]
         frame_id = str(msg.header.frame_id)
         stamps = (int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec),)
-        if normalize_type_name(type_name) == "sensor_msgs/CompressedImage":
+        if normalize_type_name(type_name) in ("sensor_msgs/CompressedImage", "foxglove_msgs/CompressedVideo"):
             return ImageProbe(topic, True, str(msg.format), frame_id, stamps_ns=stamps)
         return ImageProbe(topic, False, str(msg.encoding), frame_id, int(msg.width), int(msg.height), stamps)
     except (OtasError, AttributeError, TypeError, ValueError):

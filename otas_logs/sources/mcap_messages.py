@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -13,6 +14,7 @@ from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Channel, Schema
 
 from otas_logs.errors import OtasError, SchemaError, one_line
+from otas_logs.sources.foxglove import as_ros
 from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream, mcap_errors
 from otas_logs.sources.messages import LogMessage
 
@@ -107,7 +109,7 @@ class _Decoders:
 
     def _make(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
         try:
-            return self._decoder(schema, channel)
+            return as_ros(schema.name if schema else "", self._decoder(schema, channel))
         except OtasError:
             raise
         except Exception as err:  # mcap_ros2 and rosbags raise their own types on a bad definition
@@ -126,6 +128,14 @@ class _Decoders:
             decoder = DecoderFactory().decoder_for(channel.message_encoding, schema)
             if decoder is not None:
                 return decoder
+        if channel.message_encoding == "protobuf" and schema.encoding == "protobuf":
+            from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders  # noqa: PLC0415
+
+            decoder = ProtobufDecoders().decoder_for(channel.message_encoding, schema)
+            if decoder is not None:
+                return decoder
+        if channel.message_encoding == "json":
+            return json.loads
         if channel.message_encoding == "cdr" and schema.encoding == "ros2idl":
             return _ros2idl_decoder(schema)
         if channel.message_encoding == "ros1" and schema.encoding == "ros1msg":
@@ -133,7 +143,7 @@ class _Decoders:
         raise SchemaError(
             f"{self._path}: topic {channel.topic!r}: cannot decode {channel.message_encoding!r} messages "
             f"with {schema.encoding!r} schema {schema.name!r} (supported: cdr/ros2msg, cdr/ros2idl, "
-            "ros1/ros1msg)"
+            "ros1/ros1msg, protobuf, json)"
         )
 
 

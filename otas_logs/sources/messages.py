@@ -78,4 +78,6 @@ def _iter_rosbags(path: Path, fmt: LogFormat, topics: frozenset[str]) -> Iterato
 
 
 def _rosbags_decoder(reader: Any, msgtype: str) -> Callable[[bytes], Any]:
-    return lambda raw: reader.deserialize(raw, msgtype)
+    from otas_logs.sources.foxglove import as_ros  # noqa: PLC0415
+
+    return as_ros(msgtype, lambda raw: reader.deserialize(raw, msgtype))

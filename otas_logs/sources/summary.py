@@ -19,7 +19,7 @@ __all__ = [
     "merge_summaries",
 ]
 
-IMAGE_TYPES = frozenset({"sensor_msgs/Image", "sensor_msgs/CompressedImage"})
+IMAGE_TYPES = frozenset({"sensor_msgs/Image", "sensor_msgs/CompressedImage", "foxglove_msgs/CompressedVideo"})
 CAMERA_INFO_TYPES = frozenset({"sensor_msgs/CameraInfo"})
 POSE_TYPES = frozenset(
     {
