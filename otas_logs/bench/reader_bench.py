@@ -44,9 +44,17 @@ class BenchResult:
 
 
 def write_bench_log(
-    path: Path, *, frames: int, width: int, height: int, compressed: bool, distinct: int = 4
+    path: Path,
+    *,
+    frames: int,
+    width: int,
+    height: int,
+    compressed: bool,
+    distinct: int = 4,
+    rate_hz: float = 10.0,
 ) -> None:
-    """A sample-bag-like log of ``frames`` frames made from ``distinct`` rendered views."""
+    """A sample-bag-like log of ``frames`` frames made from ``distinct`` rendered views, the camera
+    at ``rate_hz`` and TF at 50 Hz (a low rate: a long log whose images are sparse)."""
     import cv2  # noqa: PLC0415
 
     from otas_logs.ros import messages as msgs  # noqa: PLC0415
@@ -55,7 +63,7 @@ def write_bench_log(
     from otas_logs.sinks.atomic import atomic_output  # noqa: PLC0415
     from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter  # noqa: PLC0415
 
-    rig = SampleRig.build(SampleOptions(frames=frames, width=width, height=height))
+    rig = SampleRig.build(SampleOptions(frames=frames, width=width, height=height, rate_hz=rate_hz))
     views = [rig.render(rig.color_stamp_ns(i), with_color=True) for i in range(distinct)]
     rgbs = []
     for v in views:
@@ -114,7 +122,8 @@ def write_bench_log(
 
 
 def _baseline(path: Path) -> int:
-    """Bare iteration of the image topics with CDR decoding and pixel decoding, nothing else."""
+    """Bare iteration of the topics the reader reads (images, camera info, TF) with CDR decoding
+    and pixel decoding, nothing else."""
     import cv2  # noqa: PLC0415
     from mcap.reader import make_reader  # noqa: PLC0415
     from mcap_ros2.decoder import DecoderFactory  # noqa: PLC0415
@@ -122,7 +131,8 @@ def _baseline(path: Path) -> int:
     frames = 0
     with open(path, "rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-        for _, channel, _, msg in reader.iter_decoded_messages(topics=[COLOR, f"{COLOR}/compressed", DEPTH]):
+        topics = [COLOR, f"{COLOR}/compressed", DEPTH, "/camera/color/camera_info", "/tf", "/tf_static"]
+        for _, channel, _, msg in reader.iter_decoded_messages(topics=topics):
             if channel.topic == DEPTH:
                 values = np.frombuffer(msg.data, "<u2").reshape(msg.height, msg.width)
                 depth_m = values.astype(np.float32) / 1000.0
@@ -130,7 +140,7 @@ def _baseline(path: Path) -> int:
             elif channel.topic == COLOR:
                 np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3).copy()
                 frames += 1
-            else:
+            elif channel.topic.endswith("/compressed"):
                 bgr = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
                 assert bgr is not None, "the bench log's own JPEGs decode"
                 bgr[..., ::-1].copy()

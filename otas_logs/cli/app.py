@@ -204,7 +204,11 @@ def _refuse_group_options(ctx: click.Context, subcommand: str) -> None:
 @click.option("--size", default="1280x720", show_default=True, help="Image size WIDTHxHEIGHT.")
 @click.option("--dir", "work_dir", type=click.Path(path_type=str), default="out/bench", show_default=True)
 @click.option("--formats", type=click.Choice(["raw", "jpeg", "both"]), default="both", show_default=True)
-def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
+@click.option(
+    "--rate-hz", type=FiniteFloat(0.01, 120.0), default=10.0, show_default=True,
+    help="Camera rate (TF stays at 50 Hz): 1 with --frames 3600 is an hour with sparse images.",
+)  # fmt: skip
+def bench_reader(frames: int, size: str, work_dir: str, formats: str, rate_hz: float) -> None:
     """Frame assembly vs bare MCAP iteration + image decode: frames/s, MB/s, peak RSS.
 
     Example: otas-logs bench reader --frames 200 --size 1280x720
@@ -220,9 +224,11 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str) -> None:
         f"{'peak RSS MB':>12}"
     )
     for kind in kinds:
-        path = Path(work_dir) / f"bench_{kind}_{width}x{height}_{frames}.mcap"
+        path = Path(work_dir) / f"bench_{kind}_{width}x{height}_{frames}_{rate_hz:g}hz.mcap"
         if not path.exists():
-            write_bench_log(path, frames=frames, width=width, height=height, compressed=kind == "jpeg")
+            write_bench_log(
+                path, frames=frames, width=width, height=height, compressed=kind == "jpeg", rate_hz=rate_hz
+            )
         baseline, reader = run_reader_bench(path)
         for r in (baseline, reader):
             click.echo(

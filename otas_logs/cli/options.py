@@ -98,7 +98,9 @@ def reader_options(command: Callable[..., None]) -> Callable[..., None]:
     """The topic, pose and selection options shared by every command that reads frames."""
     finite = FiniteFloat()
     options = [
-        click.option("--rgb", "rgb_topic", help="Colour image topic (default: auto-detect)."),
+        click.option(
+            "--rgb", "rgb_topic", multiple=True, help="Colour image topic (default: auto-detect; one camera)."
+        ),
         click.option("--depth", "depth_topic", help="Depth image topic (default: auto-detect; '' for none)."),
         click.option("--camera-info", "camera_info_topic", help="Camera info topic of the colour camera."),
         click.option(
@@ -145,6 +147,15 @@ def reader_options_from(params: dict[str, object]) -> ReaderOptions:
 
     names = {f for f in ReaderOptions.__dataclass_fields__}
     values: dict[str, Any] = {k: v for k, v in params.items() if k in names}  # click checked their types
+    given = params.get("rgb_topic")
+    rgb: tuple[str, ...] = (
+        tuple(given) if isinstance(given, (tuple, list)) else ((str(given),) if given else ())
+    )
+    if len(rgb) > 1:  # never keep one silently: the others would be dropped
+        raise UsageError(
+            f"--rgb given {len(rgb)} times ({', '.join(rgb)}): a run reads one camera; run once per camera"
+        )
+    values["rgb_topic"] = rgb[0] if rgb else None
     values["with_pose"] = not params.get("no_pose", False)
     return ReaderOptions(**values)
 

@@ -95,6 +95,7 @@ class FrameAssembler:
         self.world_frame = options.world_frame
         self.done = False
         self.clock = topics.clock
+        self._pruned_for: int | None = None  # the stamp the buffers were last pruned against
         self._video = VideoDecoder(topics.rgb) if topics.rgb_type == VIDEO_TYPE else None
         self.selected = 0  # colour images in the --start/--end range
         self._jumped_from_ns = -1  # the newest colour stamp before the clock went back
@@ -139,7 +140,8 @@ class FrameAssembler:
             entry = (intrinsics_of(msg), msg.header.frame_id)
             dropped = self._depth_infos.add(self._stamp(msg, log_ns), entry)
             self._bounded(dropped, f"camera infos dropped on {topic}")
-        yield from self._drain(final=False)
+        if self._pending or topic == t.rgb:  # else nothing waits, and the pruning cut has not moved
+            yield from self._drain(final=False)
 
     def _stamp(self, msg: Any, log_time_ns: int) -> int:
         """The time a message is synchronised on: its header stamp, or with --clock log its log time."""
@@ -324,7 +326,8 @@ class FrameAssembler:
                 yield frame
         # nothing older than the oldest frame still to come can be needed again
         oldest = self._pending[0].stamp_ns if self._pending else self._newest_rgb_ns
-        if oldest is not None:
+        if oldest is not None and oldest != self._pruned_for:  # the cut moves only with the images
+            self._pruned_for = oldest
             depth_cut = oldest - self.slop_ns
             self._depth.prune(depth_cut, keep_one=False)
             if self._used_depth and min(self._used_depth) < depth_cut:  # a long log would grow the set

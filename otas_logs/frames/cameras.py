@@ -24,7 +24,7 @@ from otas_logs.ros.typestore import normalize_type_name
 from otas_logs.sources.image_probe import ImageProbe, image_topics
 from otas_logs.sources.summary import CAMERA_INFO_TYPES, TopicSummary
 
-__all__ = ["Camera", "CameraLayout", "ImageStream", "find_cameras", "info_for"]
+__all__ = ["Camera", "CameraLayout", "ImageStream", "classify", "find_cameras", "info_for", "namespace"]
 
 _DEPTH_ENCODINGS = frozenset({"16uc1", "32fc1", "mono16"})
 _COLOUR_ENCODINGS = frozenset(
@@ -221,8 +221,9 @@ def find_cameras(
             why.append(f"depth {depth_stream.topic} ({depth_stream.why}, {how})")
             depth_info = info_for(depth_stream.topic, infos)
         name = _camera_name(head.topic, depth_stream.topic if depth_stream else None)
-        cameras.append(Camera(name, head.topic, info, head.frame_id, depth_stream and depth_stream.topic,
-                              depth_info if depth_info != info else None, tuple(why)))  # fmt: skip
+        depth_topic = depth_stream.topic if depth_stream else None
+        depth_info = depth_info if depth_info != info else None
+        cameras.append(Camera(name, head.topic, info, head.frame_id, depth_topic, depth_info, tuple(why)))
     for s in streams:
         if s.kind == "other":
             unused.append((s.topic, f"not a colour or depth image ({s.why})"))

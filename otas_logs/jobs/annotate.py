@@ -186,5 +186,7 @@ def _check_topic_collisions(summary: LogSummary) -> None:
     existing = [t.topic for t in summary.topics if t.topic.startswith(PREFIX + "/")]
     if existing:
         raise UsageError(
-            f"input already has {PREFIX}/ topics ({existing[0]}, ...): re-prompt it with `otas-logs prompt`"
+            f"input already has {PREFIX}/ topics ({existing[0]}, ...): it is an annotated output. Annotate "
+            "the original log (for another camera too: one output per camera); `otas-logs prompt` "
+            "changes the prompts of the camera it has"
         )

@@ -18,7 +18,7 @@ from otas_logs.sources.log_input import LogLike, as_log_input
 from otas_logs.sources.messages import MessageStream
 from otas_logs.sources.summary import IMAGE_TYPES, TopicSummary
 
-__all__ = ["ImageProbe", "probe_images"]
+__all__ = ["ImageProbe", "image_topics", "probe_images"]
 
 _BUDGET = 512  # image messages read at most, whatever the number of topics
 _STAMPS = 8  # header stamps kept per topic

@@ -70,14 +70,22 @@ def _iter_rosbags(path: Path, fmt: LogFormat, topics: frozenset[str]) -> Iterato
     reader = open_rosbags_reader(path, fmt, decode=True)
     try:
         connections = [c for c in reader.connections if c.topic in topics]
-        decoders = {c.id: _rosbags_decoder(reader, c.msgtype) for c in connections}
+        decoders = {c.id: _rosbags_decoder(reader, c.msgtype, fmt) for c in connections}
         for connection, timestamp_ns, raw in rosbags_messages(reader, path, fmt, connections):
             yield LogMessage(connection.topic, connection.msgtype, timestamp_ns, raw, decoders[connection.id])
     finally:
         reader.close()
 
 
-def _rosbags_decoder(reader: Any, msgtype: str) -> Callable[[bytes], Any]:
+def _rosbags_decoder(reader: Any, msgtype: str, fmt: LogFormat) -> Callable[[bytes], Any]:
+    from otas_logs.ros.typestore import normalize_type_name  # noqa: PLC0415
     from otas_logs.sources.foxglove import as_ros  # noqa: PLC0415
 
-    return as_ros(msgtype, lambda raw: reader.deserialize(raw, msgtype))
+    def generic(raw: bytes) -> Any:
+        return reader.deserialize(raw, msgtype)
+
+    if fmt is not LogFormat.ROSBAG1 and normalize_type_name(msgtype) == "tf2_msgs/TFMessage":
+        from otas_logs.ros.fast_tf import checked  # noqa: PLC0415
+
+        return checked(generic)  # ROS 2 bags hold CDR
+    return as_ros(msgtype, generic)

@@ -1,9 +1,11 @@
 """The one way this package opens a ROS 1 ``.bag`` or a ROS 2 bag with rosbags, and reads its messages.
 
 ``decode=False`` opens the container's own reader (counts, times, raw bytes: ``info`` and the split
-part index never need the message types); ``decode=True`` opens rosbags' ``AnyReader``, whose type
-store deserialises the messages. Both wrap every rosbags, sqlite and YAML error in one line that
-names the file.
+part index never need the message types); ``decode=True`` adds a type store of the bag's own
+definitions that deserialises the messages (rosbags' ``AnyReader`` for ROS 2 bags; for ROS 1 bags
+the same done here, since ``AnyReader`` takes a file for a ROS 1 bag only when its name ends in
+``.bag``, and the format is told by the first bytes). Both wrap every rosbags, sqlite and YAML
+error in one line that names the file.
 """
 
 from __future__ import annotations
@@ -32,8 +34,36 @@ def open_rosbags_reader(path: Path, fmt: LogFormat, *, decode: bool = False) -> 
     return reader
 
 
+class _Ros1Decoding:
+    """rosbags' ROS 1 reader, with ``typestore`` and ``deserialize`` from the bag's definitions."""
+
+    def __init__(self, paths: list[Path]) -> None:
+        from rosbags.rosbag1 import Reader as Rosbag1Reader  # noqa: PLC0415
+
+        self._reader = Rosbag1Reader(paths[0])
+        self.typestore: Any = None
+
+    def open(self) -> None:
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: PLC0415
+
+        self._reader.open()
+        types: dict[str, Any] = {}
+        for connection in self._reader.connections:
+            types.update(get_types_from_msg(connection.msgdef.data, connection.msgtype))
+        self.typestore = get_typestore(Stores.EMPTY)
+        self.typestore.register(types)
+
+    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+        return self.typestore.deserialize_ros1(raw, msgtype)
+
+    def __getattr__(self, name: str) -> Any:  # connections, messages, start_time, close, ...
+        return getattr(self._reader, name)
+
+
 def _reader_class(fmt: LogFormat, decode: bool) -> Any:
     # Imported on use: rosbags is not needed to import the package or to read MCAP.
+    if decode and fmt is LogFormat.ROSBAG1:
+        return _Ros1Decoding
     if decode:
         from rosbags.highlevel import AnyReader  # noqa: PLC0415
 

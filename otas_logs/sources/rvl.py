@@ -59,9 +59,9 @@ def decode_rvl(stream: bytes, num_pixels: int) -> np.ndarray:
     positive = np.concatenate([numbers[first : first + n] for _, n, first in runs])
     deltas = (positive >> 1) ^ -(positive & 1)  # zigzag back to a signed difference
     values = (np.cumsum(deltas) & 0xFFFF).astype(np.uint16)  # the codec's 16-bit arithmetic
-    zeros = np.array([z for z, _, _ in runs])
-    nonzeros = np.array([n for _, n, _ in runs])
-    run_starts = np.cumsum(zeros + nonzeros) - nonzeros  # where each run's non-zero pixels begin
-    index = np.repeat(run_starts - np.cumsum(nonzeros) + nonzeros, nonzeros) + np.arange(values.size)
+    zero_runs = np.array([z for z, _, _ in runs])
+    lengths = np.array([n for _, n, _ in runs])
+    run_starts = np.cumsum(zero_runs + lengths) - lengths  # where each run's non-zero pixels begin
+    index = np.repeat(run_starts - np.cumsum(lengths) + lengths, lengths) + np.arange(values.size)
     out[index] = values
     return out

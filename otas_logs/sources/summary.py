@@ -9,6 +9,7 @@ from otas_logs.errors import SchemaError
 from otas_logs.ros.typestore import normalize_type_name
 
 __all__ = [
+    "CAMERA_INFO_TYPES",
     "IMAGE_TYPES",
     "POSE_TYPES",
     "Candidates",

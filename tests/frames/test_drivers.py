@@ -120,3 +120,27 @@ def test_info_prints_each_camera_and_why_its_topics_pair(tmp_path):
     ]
     kinds = {i["topic"]: i["kind"] for i in report["images"]}
     assert kinds["/zed/zed_node/confidence/confidence_map"] == "other"
+
+
+def test_a_repeated_rgb_is_refused_not_dropped(tmp_path, capsys):
+    from otas_logs.cli import main
+
+    log = write_driver_log(tmp_path / "rig", "rig")
+    front, left = "/robot/cam_front/color/image_raw", "/robot/cam_left/color/image_raw"
+    assert main(["frames", str(log), "--rgb", front, "--rgb", left]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    said = f"error: --rgb given 2 times ({front}, {left}): a run reads one camera; run once per camera"
+    assert line == said
+    assert main(["frames", str(log), "--rgb", front]) == 0
+
+
+def test_a_ros1_bag_is_told_by_its_bytes_not_its_name(tmp_path):
+    """rosbag record's interrupted ``.bag.active``, or a bag renamed without its suffix."""
+    bag = write_driver_log(tmp_path / "kinect.bag", "kinect")
+    for name in ("kinect.bag.active", "kinect"):
+        renamed = tmp_path / "renamed" / name
+        renamed.parent.mkdir(exist_ok=True)
+        renamed.write_bytes(bag.read_bytes())
+        frames = list(FrameReader(renamed))
+        assert len(frames) == 5 and frames[0].depth_m is not None
+        renamed.unlink()
