@@ -204,13 +204,14 @@ def write_driver_log(
     camera_ns: Callable[[int], int] | None = None,
     tf_ns: Callable[[int], int] | None = None,
     log_ns: Callable[[int], int] | None = None,
+    no_tf_for: tuple[str, ...] = (),
 ) -> Path:
     """``layout``'s streams, ``frames`` stamps at 10 Hz, with /tf (odom -> base_link) and
     /tf_static (base_link -> every optical frame); returns the bag (a file or a folder).
 
     ``camera_ns(i)``, ``tf_ns(i)`` and ``log_ns(i)`` give the i-th sample's header stamps (the
     camera's, the TF publisher's) and log time; by default all ``start_ns + i / 10 Hz``, each
-    message logged a little after its stamp."""
+    message logged a little after its stamp. ``no_tf_for``: optical frames left out of the TF."""
     streams = LAYOUTS[layout]
     ros1 = layout in ROS1_LAYOUTS if ros1 is None else ros1
     store = _stores(ros1)
@@ -218,7 +219,7 @@ def write_driver_log(
     period = 10**9 // RATE_HZ
     default = lambda i: start_ns + i * period  # noqa: E731
     camera_ns, tf_ns, log_ns = camera_ns or default, tf_ns or default, log_ns or default
-    frames_ids = sorted({s.frame_id for s in streams if s.frame_id})
+    frames_ids = sorted({s.frame_id for s in streams if s.frame_id and s.frame_id not in no_tf_for})
     messages: list[tuple[str, str, int, Any]] = []
     tf_type, image_type, info_type = (
         "tf2_msgs/msg/TFMessage",

@@ -130,12 +130,19 @@ def frames(bag: tuple[Path, ...], jsonl: bool, **params: object) -> None:
     from otas_logs.frames import FrameReader  # noqa: PLC0415
 
     reader = FrameReader(log_input_from(bag), reader_options_from(params))
+    several = len(reader.cameras) > 1
+    width = max(len(printable(c.camera)) for c in reader.cameras) if several else 0
+    camera_head = f"{'camera':<{width}}  " if several else ""
     if not jsonl:
-        click.echo(f"{'stamp_ns':>20}  {'depth dt ms':>11}  {'size':>9}  {'depth':>6}  position (world)")
+        click.echo(
+            f"{camera_head}{'stamp_ns':>20}  {'depth dt ms':>11}  {'size':>9}  {'depth':>6}  position (world)"
+        )
     for frame in reader:
         pose = frame.world_from_camera
         if jsonl:
             record = {
+                "camera": frame.camera,
+                "rgb_topic": frame.topics.rgb,
                 "stamp_ns": frame.stamp_ns,
                 "rgb_stamp_ns": frame.stamp_ns,  # the colour stamp is the frame's
                 "depth_stamp_ns": frame.depth_stamp_ns,
@@ -150,11 +157,16 @@ def frames(bag: tuple[Path, ...], jsonl: bool, **params: object) -> None:
         dt = "-" if frame.depth_stamp_ns is None else f"{(frame.depth_stamp_ns - frame.stamp_ns) / 1e6:+.2f}"
         where = "-" if pose is None else " ".join(f"{x:8.3f}" for x in pose[:3, 3])
         size = f"{frame.intrinsics.width}x{frame.intrinsics.height}"
-        click.echo(f"{frame.stamp_ns:>20}  {dt:>11}  {size:>9}  {frame.valid_depth_fraction:6.1%}  {where}")
+        camera = f"{printable(frame.camera):<{width}}  " if several else ""
+        click.echo(
+            f"{camera}{frame.stamp_ns:>20}  {dt:>11}  {size:>9}  {frame.valid_depth_fraction:6.1%}  {where}"
+        )
     for warning in reader.report.warnings:
         click.echo(f"warning: {printable(warning)}", err=True)
-    t = reader.topics
-    topics = f"rgb {t.rgb}, depth {t.depth or '-'}, info {t.camera_info}"
+    topics = "; ".join(
+        (f"{c.camera}: " if several else "") + f"rgb {c.rgb}, depth {c.depth or '-'}, info {c.camera_info}"
+        for c in reader.cameras
+    )
     click.echo(f"{reader.report.describe()} ({printable(topics)})", err=True)
 
 

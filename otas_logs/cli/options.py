@@ -99,6 +99,10 @@ def reader_options(command: Callable[..., None]) -> Callable[..., None]:
     finite = FiniteFloat()
     options = [
         click.option(
+            "--camera",
+            help="Camera to read by the name `info` prints, or 'all' (frames and map read every camera).",
+        ),
+        click.option(
             "--rgb", "rgb_topic", multiple=True, help="Colour image topic (default: auto-detect; one camera)."
         ),
         click.option("--depth", "depth_topic", help="Depth image topic (default: auto-detect; '' for none)."),

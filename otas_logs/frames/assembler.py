@@ -340,6 +340,11 @@ class FrameAssembler:
         self.report.skip(reason)
         self.first_errors.setdefault(reason, detail)
 
+    @property
+    def emitted(self) -> int:
+        """Frames this camera gave."""
+        return self._emitted
+
     def _camera_frame(self, head: _Pending) -> str:
         """The colour camera's frame: --camera-frame, else what its images' headers name."""
         return self.options.camera_frame or str(head.msg.header.frame_id)
@@ -486,6 +491,7 @@ class FrameAssembler:
             info_stamp_ns=info_stamp,
             topics=self._sources,
             rgb_log_time_ns=head.log_time_ns,
+            camera=self.topics.camera,
         )
         self._emitted += 1
         self.report.frames += 1

@@ -13,6 +13,7 @@ __all__ = ["ReaderOptions"]
 
 @dataclass(frozen=True)
 class ReaderOptions:
+    camera: str | None = None  # None: the one camera picked; "all"; or a camera's name (info prints them)
     rgb_topic: str | None = None
     depth_topic: str | None = None  # None: auto-detect; "" : read no depth
     camera_info_topic: str | None = None
@@ -39,6 +40,11 @@ class ReaderOptions:
     max_pending: int | None = None
 
     def __post_init__(self) -> None:
+        if self.camera is not None and (self.rgb_topic or self.depth_topic or self.camera_info_topic):
+            raise UsageError(
+                f"--camera {self.camera} names the camera whose own topics are read: without --rgb, --depth "
+                "and --camera-info"
+            )
         if self.clock not in CLOCKS:
             raise UsageError(f"--clock {self.clock!r}: expected one of {', '.join(CLOCKS)}")
         if self.stride < 1:

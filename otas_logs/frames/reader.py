@@ -20,7 +20,7 @@ from otas_logs.frames.assembler import FrameAssembler
 from otas_logs.frames.clocks import when
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, ReadReport
-from otas_logs.frames.topics import resolve_topics
+from otas_logs.frames.topics import resolve_cameras
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.image_probe import probe_images
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
@@ -87,8 +87,11 @@ class FrameReader:
             topics, start_ns = _topic_list(self.log)
         self._summary = topics
         probes = probe_images(self.log, topics)
-        self.topics = resolve_topics(str(self.log), topics, self.options, start_ns, probes)
-        self.report = ReadReport(topics=self.topics.sources, warnings=list(self.topics.warnings))
+        # one camera, or with --camera all every camera: read together, in one pass over the log
+        self.cameras = resolve_cameras(str(self.log), topics, self.options, start_ns, probes)
+        self.topics = self.cameras[0]
+        warnings = [w for c in self.cameras for w in c.warnings]
+        self.report = ReadReport(topics=self.topics.sources, warnings=warnings)
 
     def __iter__(self) -> Iterator[Frame]:
         frames: queue.Queue[object] = queue.Queue(maxsize=self.options.queue_size)
@@ -121,25 +124,44 @@ class FrameReader:
             return False
 
         try:
-            assembler = FrameAssembler(self.topics, self.options, self.report, source=str(self.log))
-            stream = MessageStream(self.log, self.topics.all)
-            for message in stream:
-                for frame in assembler.push(message):
-                    if not put(frame):
-                        return
-                if assembler.done or stop.is_set():
-                    break
-            for frame in assembler.finish():
+            source = str(self.log)
+            assemblers = [FrameAssembler(c, self.options, self.report, source=source) for c in self.cameras]
+            stream = MessageStream(self.log, {t for a in assemblers for t in a.topics.all})
+            for frame in self._assembled(stream, assemblers, stop):
                 if not put(frame):
                     return
             self.report.warnings.extend(stream.warnings)
-            self.report.warnings.extend(assembler.note_warnings())
+            for assembler in assemblers:
+                self.report.warnings.extend(assembler.note_warnings())
             if self.report.frames == 0:
-                put(InputLogError(self._nothing_read(assembler)))
+                put(InputLogError(self._nothing_read(assemblers[0])))
                 return
+            for a in assemblers:  # several cameras: one that gave nothing is said, not fatal
+                if not a.emitted:
+                    why = "; ".join(a.first_errors.values()) or "no colour image in the selected range"
+                    self.report.warnings.append(
+                        f"camera {a.topics.camera} ({a.topics.rgb}) gave no frame: {why}"
+                    )
             put(_DONE)
         except BaseException as err:  # handed to the consumer, which re-raises it
             put(err)
+
+    @staticmethod
+    def _assembled(
+        stream: MessageStream, assemblers: list[FrameAssembler], stop: threading.Event
+    ) -> Iterator[Frame]:
+        """Each message to every camera that reads its topic (TF to all), frames as they come."""
+        routes: dict[str, list[FrameAssembler]] = {}
+        for assembler in assemblers:
+            for topic in assembler.topics.all:
+                routes.setdefault(topic, []).append(assembler)
+        for message in stream:
+            for assembler in routes[message.topic]:
+                yield from assembler.push(message)
+            if all(a.done for a in assemblers) or stop.is_set():
+                break
+        for assembler in assemblers:
+            yield from assembler.finish()
 
     def _nothing_read(self, assembler: FrameAssembler) -> str:
         # the CLI prints the warnings only after a read that succeeds: a truncation must be said here
@@ -147,7 +169,7 @@ class FrameReader:
         if not assembler.selected and (self.options.start_s is not None or self.options.end_s is not None):
             return f"{self.log}: {self._empty_range(assembler)}{warned}"
         if not assembler.first_errors:
-            return f"{self.log}: no frames on {self.topics.rgb!r} in the selected range{warned}"
+            return f"{self.log}: no frames on {assembler.topics.rgb!r} in the selected range{warned}"
         reasons = "; ".join(
             [f"{self.report.skipped[r]} frames: {detail}" for r, detail in assembler.first_errors.items()]
             + assembler.note_warnings()  # e.g. every transform NaN: why the TF had no path
@@ -169,7 +191,7 @@ class FrameReader:
         lasts = [t.last_ns for t in self._summary if t.last_ns is not None]
         runs = f"; the log runs from {when(min(firsts))} to {when(max(lasts))}" if firsts and lasts else ""
         return (
-            f"no colour image on {self.topics.rgb!r} in the range {asked}{runs}: --start and --end "
+            f"no colour image on {assembler.topics.rgb!r} in the range {asked}{runs}: --start and --end "
             "are log time, in seconds from the log's start or as epoch seconds above 1e9"
         )
 

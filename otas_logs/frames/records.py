@@ -36,6 +36,7 @@ class Frame:
     info_stamp_ns: int
     topics: SourceTopics
     rgb_log_time_ns: int = 0  # when the colour message was logged (annotations reuse it)
+    camera: str = ""  # the camera's name (its namespace, as `info` prints it); frames.cameras
 
     @property
     def valid_depth_fraction(self) -> float:

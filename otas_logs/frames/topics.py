@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from otas_logs.errors import InputLogError, UsageError
@@ -15,7 +15,7 @@ from otas_logs.ros.typestore import normalize_type_name
 from otas_logs.sources.image_probe import ImageProbe
 from otas_logs.sources.summary import CAMERA_INFO_TYPES, IMAGE_TYPES, POSE_TYPES, TopicSummary
 
-__all__ = ["ResolvedTopics", "resolve_topics"]
+__all__ = ["ResolvedTopics", "resolve_cameras", "resolve_topics"]
 
 
 @dataclass(frozen=True)
@@ -85,15 +85,14 @@ def _choose(path: str | Path, layout: CameraLayout, rgb: str | None, infos: list
     raise InputLogError(f"{path}: no colour image topic found{found}; name it with --rgb")
 
 
-def _unused_warnings(
-    layout: CameraLayout, used: tuple[str | None, ...], camera: Camera, *, want_depth: bool
-) -> list[str]:
-    """One line for each colour or depth stream, and each other camera, that the read leaves out
-    (depth streams not when --depth '' asked for none)."""
+def _unused_warnings(layout: CameraLayout, used: set[str], read: set[str], *, want_depth: bool) -> list[str]:
+    """One line for each colour or depth stream, and each camera, that the read leaves out
+    (depth streams not when --depth '' asked for none); ``used``: the topics read, ``read``: the
+    colour topics of the cameras read."""
     lines = [
         f"camera {c.name} ({c.rgb}) is not read: --rgb {c.rgb} reads it"
         for c in layout.cameras
-        if c.rgb != camera.rgb
+        if c.rgb not in read
     ]
     kinds = {s.topic: s.kind for s in layout.streams}
     said = ("colour", "depth") if want_depth else ("colour",)
@@ -103,6 +102,30 @@ def _unused_warnings(
     return lines
 
 
+@dataclass(frozen=True)
+class _Log:
+    """What topic resolution needs of a log, found once for every camera."""
+
+    path: str | Path
+    by_name: dict[str, TopicSummary]
+    infos: list[str]
+    probes: Mapping[str, ImageProbe]
+    start_ns: int | None
+    tf: tuple[str, ...]
+
+    @classmethod
+    def of(
+        cls, path: str | Path, summary: tuple[TopicSummary, ...], start_ns: int | None,
+        probes: Mapping[str, ImageProbe] | None,
+    ) -> _Log:  # fmt: skip
+        by_name = {t.topic: t for t in summary}
+        infos = [t.topic for t in summary if normalize_type_name(t.type) in CAMERA_INFO_TYPES]
+        # ROS's two TF topics, and any topic of Foxglove transforms (the SDK names them freely)
+        foxglove_tf = sorted(t.topic for t in summary if t.type.startswith("foxglove.FrameTransform"))
+        tf = tuple(dict.fromkeys([*(t for t in ("/tf", "/tf_static") if t in by_name), *foxglove_tf]))
+        return cls(path, by_name, infos, probes or {}, start_ns, tf)
+
+
 def resolve_topics(
     path: str | Path,
     summary: tuple[TopicSummary, ...],
@@ -110,47 +133,88 @@ def resolve_topics(
     start_ns: int | None,
     probes: Mapping[str, ImageProbe] | None = None,
 ) -> ResolvedTopics:
-    """The topics to read; ``probes`` (each image topic's first message) tell colour from depth."""
-    by_name = {t.topic: t for t in summary}
-    infos = [t.topic for t in summary if normalize_type_name(t.type) in CAMERA_INFO_TYPES]
-    rgb_given = _require(path, by_name, options.rgb_topic, "--rgb", IMAGE_TYPES)
-    depth_given = _require(path, by_name, options.depth_topic, "--depth", IMAGE_TYPES)
-    info_given = _require(path, by_name, options.camera_info_topic, "--camera-info", CAMERA_INFO_TYPES)
-    layout = find_cameras(summary, probes or {}, rgb=rgb_given, depth=depth_given or None)
-    camera = _choose(path, layout, rgb_given, infos)
+    """The topics to read for one camera; ``probes`` (each image topic's first message) tell
+    colour from depth. See :func:`resolve_cameras` for ``--camera``."""
+    log = _Log.of(path, summary, start_ns, probes)
+    rgb_given = _require(path, log.by_name, options.rgb_topic, "--rgb", IMAGE_TYPES)
+    depth_given = _require(path, log.by_name, options.depth_topic, "--depth", IMAGE_TYPES)
+    info_given = _require(path, log.by_name, options.camera_info_topic, "--camera-info", CAMERA_INFO_TYPES)
+    layout = find_cameras(summary, log.probes, rgb=rgb_given, depth=depth_given or None)
+    camera = _choose(path, layout, rgb_given, log.infos)
     if camera is None:  # --rgb names a stream with no camera info of its own
         assert rgb_given is not None
         if info_given is None:
-            listed = ", ".join(infos) or "none"
+            listed = ", ".join(log.infos) or "none"
             raise InputLogError(
                 f"{path}: no camera info for {rgb_given!r} (camera info topics: {listed}); use --camera-info"
             )
         camera = Camera(namespace(rgb_given), rgb_given, info_given, None, None, None, ())
-    rgb = camera.rgb
     depth = camera.depth if options.depth_topic is None else (depth_given or None)
-    info = info_given or camera.camera_info
-    depth_info = info_for(depth, infos) if depth else None
-    pose = _require(path, by_name, options.pose_topic, "--pose-topic", POSE_TYPES - {"tf2_msgs/TFMessage"})
-    # ROS's two TF topics, and any topic of Foxglove transforms (the SDK names them freely)
-    foxglove_tf = sorted(t.topic for t in summary if t.type.startswith("foxglove.FrameTransform"))
-    tf = tuple(dict.fromkeys([*(t for t in ("/tf", "/tf_static") if t in by_name), *foxglove_tf]))
-    warnings = _unused_warnings(layout, (rgb, depth), camera, want_depth=options.depth_topic != "")
-    probe = (probes or {}).get(rgb)
-    clock, clock_note = choose_clock(options.clock, rgb, probe.stamps_ns if probe else ())
-    warnings += [clock_note] if clock_note else []
+    topics = _resolved(log, options, camera, depth, info_given or camera.camera_info)
+    used = {camera.rgb, *([depth] if depth else [])}
+    warnings = _unused_warnings(layout, used, {camera.rgb}, want_depth=options.depth_topic != "")
+    return replace(topics, warnings=(*warnings, *topics.warnings))
+
+
+def resolve_cameras(
+    path: str | Path,
+    summary: tuple[TopicSummary, ...],
+    options: ReaderOptions,
+    start_ns: int | None,
+    probes: Mapping[str, ImageProbe] | None = None,
+) -> tuple[ResolvedTopics, ...]:
+    """The cameras a read covers: ``--camera all`` every camera of the log (each with its own
+    colour, depth and camera info; TF and the pose topic shared), ``--camera NAME`` the one
+    ``info`` names so, else the one :func:`resolve_topics` picks."""
+    if options.camera is None:
+        return (resolve_topics(path, summary, options, start_ns, probes),)
+    log = _Log.of(path, summary, start_ns, probes)
+    layout = find_cameras(summary, log.probes)
+    if options.camera != "all":
+        named = next((c for c in layout.cameras if c.name == options.camera), None)
+        if named is None:
+            listed = ", ".join(c.name for c in layout.cameras) or "none"
+            raise UsageError(
+                f"{path}: --camera {options.camera!r} is not a camera of the log (cameras: {listed})"
+            )
+        chosen = replace(options, camera=None, rgb_topic=named.rgb)
+        return (resolve_topics(path, summary, chosen, start_ns, probes),)
+    if not layout.cameras:
+        _choose(path, layout, None, log.infos)  # raises: says why there is no camera
+    want_depth = options.depth_topic != ""
+    cameras = tuple(
+        _resolved(log, options, c, c.depth if want_depth else None, c.camera_info) for c in layout.cameras
+    )
+    used = {t for c in cameras for t in (c.rgb, c.depth) if t}
+    warnings = _unused_warnings(layout, used, {c.rgb for c in cameras}, want_depth=want_depth)
+    first = replace(cameras[0], warnings=(*warnings, *cameras[0].warnings))
+    return (first, *cameras[1:])
+
+
+def _resolved(
+    log: _Log, options: ReaderOptions, camera: Camera, depth: str | None, info: str
+) -> ResolvedTopics:
+    """One camera's topics: its colour, depth and camera info, the pose and TF topics, the clock."""
+    by_name = log.by_name
+    depth_info = info_for(depth, log.infos) if depth else None
+    pose = _require(
+        log.path, by_name, options.pose_topic, "--pose-topic", POSE_TYPES - {"tf2_msgs/TFMessage"}
+    )
+    probe = log.probes.get(camera.rgb)
+    clock, clock_note = choose_clock(options.clock, camera.rgb, probe.stamps_ns if probe else ())
     return ResolvedTopics(
-        rgb=rgb,
-        rgb_type=normalize_type_name(by_name[rgb].type),
+        rgb=camera.rgb,
+        rgb_type=normalize_type_name(by_name[camera.rgb].type),
         depth=depth,
         depth_type=normalize_type_name(by_name[depth].type) if depth else None,
         camera_info=info,
         depth_camera_info=depth_info if depth_info != info else None,
         pose=pose,
         pose_type=normalize_type_name(by_name[pose].type) if pose else None,
-        tf=tf,
-        rgb_rate_hz=by_name[rgb].rate_hz,
-        start_ns=start_ns,
+        tf=log.tf,
+        rgb_rate_hz=by_name[camera.rgb].rate_hz,
+        start_ns=log.start_ns,
         camera=camera.name,
         clock=clock,
-        warnings=tuple(warnings),
+        warnings=(clock_note,) if clock_note else (),
     )

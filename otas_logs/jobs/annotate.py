@@ -97,6 +97,12 @@ def annotate(
     summary = inspect_log(log)
     _check_topic_collisions(summary)
     reader = FrameReader(log, reader_options, summary=summary)
+    if len(reader.cameras) > 1:  # one camera's /otas/ topics: several would be mixed in them
+        names = ", ".join(c.camera for c in reader.cameras)
+        raise UsageError(
+            f"--camera all ({names}): annotate writes one camera per output for now; "
+            "run it once per camera with --camera NAME"
+        )
     provenance = build_provenance(
         command="annotate",
         preset=preset,

@@ -87,8 +87,13 @@ def build_map(
     if options.depth_topic == "" or not options.with_pose:
         raise UsageError("a map needs depth and camera poses: do not switch them off")
     reader = FrameReader(log, options, summary=summary)
-    if reader.topics.depth is None:
+    without = [c for c in reader.cameras if c.depth is None]
+    if len(without) == len(reader.cameras):
         raise InputLogError(f"{log}: no depth topic found; a map needs depth (name it with --depth)")
+    if without:  # --camera all: a colour-only camera has nothing to put in the map
+        reader.report.warnings.extend(
+            f"camera {c.camera} ({c.rgb}) has no depth: not mapped" for c in without
+        )
     spatial = preset.spatial or SpatialConfig()
     provenance = build_provenance(
         command="map",
@@ -97,7 +102,11 @@ def build_map(
         prompts=prompts,
         input_path=log,
         input_summary=summary.to_json_dict(),
-        extra={"reader_topics": reader.topics.sources.__dict__, "window": spatial.window},
+        extra={
+            "reader_topics": reader.topics.sources.__dict__,
+            "cameras": [{"camera": c.camera, **c.sources.__dict__} for c in reader.cameras],
+            "window": spatial.window,
+        },
     )
     report = MapReport(out=request.out, rrd=request.rrd, read=reader.report)
     start = time.perf_counter()
@@ -108,11 +117,13 @@ def build_map(
             tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
             recording = MapRecording(tmp_rrd, recording_id=str(uuid.uuid4()), provenance=provenance)
             stack.callback(recording.close)  # also on failure, before the temporary is removed
-        expected = frames_to_expect(summary, reader.topics.rgb, options)
+        counts = [frames_to_expect(summary, c.rgb, options) for c in reader.cameras if c.depth]
+        expected = None if None in counts else sum(c for c in counts if c is not None)
         advance = stack.enter_context((progress or no_progress)(expected, "map"))
         gated = options.min_translation_m > 0 or options.min_rotation_deg > 0
         pipeline = OtasSpatial(preset, encoders, expected_keyframes=None if gated else expected)
-        poses: list[tuple[int, np.ndarray]] = []
+        poses: list[tuple[int, np.ndarray]] = []  # the first camera's path: the trajectory
+        keyframes_read = 0
         with_depth = 0  # keyframes with any valid depth pixel, for the error when nothing is mapped
         last: Frame | None = None
         # frames the reader could not complete (no depth or pose) are in its report
@@ -121,7 +132,9 @@ def build_map(
             pipeline.add(batch)
             for frame in batch:
                 assert frame.world_from_camera is not None  # keyframes have one
-                poses.append((frame.stamp_ns, frame.world_from_camera))
+                keyframes_read += 1
+                if frame.camera == reader.topics.camera:
+                    poses.append((frame.stamp_ns, frame.world_from_camera))
                 with_depth += frame.valid_depth_fraction > 0
                 if recording is not None:
                     recording.log_keyframe(frame)
@@ -132,7 +145,7 @@ def build_map(
         voxels = pipeline.finish()
         if len(voxels) == 0:  # an empty map is no map: all depth NaN, zero or beyond the range
             raise InputLogError(
-                f"{log}: no valid depth to map: {with_depth} of {len(poses)} keyframes on "
+                f"{log}: no valid depth to map: {with_depth} of {keyframes_read} keyframes on "
                 f"{reader.topics.depth!r} have any valid depth pixel, and no cell has a depth within "
                 f"spatial.max_depth_m = {spatial.max_depth_m:g} m"
             )
@@ -140,7 +153,7 @@ def build_map(
         world = last.world_frame or "world"
         provenance["map"] = {
             "voxels": len(voxels),
-            "keyframes": len(poses),
+            "keyframes": keyframes_read,
             "voxel_size_m": spatial.voxel_size_m,
             "voxel_origin_m": list(voxels.origin_m),
             "window": spatial.window,

@@ -1,0 +1,92 @@
+"""Every camera in one pass (``--camera all``): one reader, frames of each camera with its own
+colour, depth, camera info and pose; ``frames`` names the camera of each frame; ``map`` fuses
+every camera's keyframes; ``annotate`` refuses it (one camera per output, for now)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from otas_logs.cli import main
+from otas_logs.errors import InputLogError, UsageError
+from otas_logs.frames import FrameReader, ReaderOptions
+from otas_logs.jobs.provenance import read_provenance
+from tests._drivers import write_driver_log
+
+FRONT, LEFT = "/robot/cam_front", "/robot/cam_left"
+
+
+@pytest.fixture
+def rig(tmp_path):
+    return write_driver_log(tmp_path / "rig", "rig")
+
+
+def test_every_camera_is_read_in_one_pass(rig):
+    reader = FrameReader(rig, ReaderOptions(camera="all"))
+    assert [c.camera for c in reader.cameras] == [FRONT, LEFT]
+    frames = list(reader)
+    assert sorted(f.camera for f in frames) == [FRONT] * 5 + [LEFT] * 5
+    for f in frames:
+        assert f.topics.rgb == f"{f.camera}/color/image_raw"
+        assert f.topics.depth == f"{f.camera}/aligned_depth_to_color/image_raw"
+        assert np.nanmin(f.depth_m) == np.nanmax(f.depth_m) == np.float32(2.0)
+        assert f.world_from_camera is not None
+    assert reader.report.frames == 10
+    warned = "\n".join(reader.report.warnings)
+    assert "is not read: --rgb" not in warned  # no camera left out
+    assert f"{FRONT}/depth/image_rect_raw is not read" in warned  # the unregistered depths are named
+
+
+def test_a_camera_is_chosen_by_its_name(rig):
+    reader = FrameReader(rig, ReaderOptions(camera=LEFT))
+    assert [c.camera for c in reader.cameras] == [LEFT] and reader.topics.rgb == f"{LEFT}/color/image_raw"
+    with pytest.raises(
+        UsageError, match=r"--camera '/robot/cam_back' is not a camera of the log \(cameras: "
+    ):
+        FrameReader(rig, ReaderOptions(camera="/robot/cam_back"))
+    with pytest.raises(UsageError, match="without --rgb, --depth and --camera-info"):
+        ReaderOptions(camera="all", rgb_topic=f"{LEFT}/color/image_raw")
+
+
+def test_one_camera_that_gives_nothing_is_a_warning_not_an_error(tmp_path):
+    """A camera whose optical frame is not in the TF: said with its reason; the other is read."""
+    log = write_driver_log(tmp_path / "rig", "rig", no_tf_for=("cam_left_color_optical_frame",))
+    reader = FrameReader(log, ReaderOptions(camera="all"))
+    frames = list(reader)
+    assert {f.camera for f in frames} == {FRONT} and len(frames) == 5
+    (said,) = [w for w in reader.report.warnings if "gave no frame" in w]
+    assert said.startswith(f"camera {LEFT} ({LEFT}/color/image_raw) gave no frame: ")
+    assert "cam_left_color_optical_frame" in said
+    with pytest.raises(InputLogError, match="no frame could be assembled"):
+        list(FrameReader(log, ReaderOptions(camera=LEFT)))  # alone, it is the read's error
+
+
+def test_frames_jsonl_names_the_camera_of_each_frame(rig, capsys):
+    assert main(["frames", str(rig), "--camera", "all", "--jsonl"]) == 0
+    records = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert sorted({(r["camera"], r["rgb_topic"]) for r in records}) == [
+        (FRONT, f"{FRONT}/color/image_raw"),
+        (LEFT, f"{LEFT}/color/image_raw"),
+    ]
+    assert main(["frames", str(rig), "--camera", "all"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split()[:2] == ["camera", "stamp_ns"] and out[1].startswith(FRONT)
+
+
+def test_annotate_refuses_several_cameras_before_loading_models(rig, tmp_path, capsys):
+    args = ["annotate", str(rig), "-o", str(tmp_path / "a.mcap"), "--weights", "random", "--camera", "all"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "annotate writes one camera per output for now" in err and "models:" not in err
+    assert not (tmp_path / "a.mcap").exists()
+
+
+def test_map_fuses_every_cameras_keyframes(rig, tmp_path):
+    out = tmp_path / "rig.map.mcap"
+    args = ["map", str(rig), "-o", str(out), "--weights", "random", "--device", "cpu", "--camera", "all"]
+    assert main([*args, "--prompt", "tree"]) == 0
+    provenance = read_provenance(out)
+    assert [c["camera"] for c in provenance["cameras"]] == [FRONT, LEFT]
+    assert provenance["map"]["keyframes"] == 10
