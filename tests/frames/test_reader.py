@@ -164,6 +164,8 @@ def test_frames_cli_jsonl(sample_bag, capsys):
     lines = [json.loads(line) for line in captured.out.splitlines()]
     assert len(lines) == 3 and "3 frames" in captured.err
     keys = {
+        "camera",
+        "rgb_topic",
         "stamp_ns",
         "rgb_stamp_ns",
         "depth_stamp_ns",
@@ -174,6 +176,7 @@ def test_frames_cli_jsonl(sample_bag, capsys):
         "world_from_camera",
     }
     assert set(lines[0]) == keys
+    assert (lines[0]["camera"], lines[0]["rgb_topic"]) == ("/camera", "/camera/color/image_raw")
     assert len(lines[0]["world_from_camera"]) == 16 and lines[0]["world_from_camera"][15] == 1.0
     assert main(["frames", str(sample_bag), "--jsonl", "--no-pose", "--max-frames", "1"]) == 0
     assert json.loads(capsys.readouterr().out)["world_from_camera"] is None
