@@ -66,10 +66,17 @@ class FrameAssembler:
     """Feed messages with :meth:`push`; frames come out in stamp order; call :meth:`finish` last."""
 
     def __init__(
-        self, topics: ResolvedTopics, options: ReaderOptions, report: ReadReport, *, source: str = ""
+        self,
+        topics: ResolvedTopics,
+        options: ReaderOptions,
+        report: ReadReport,
+        *,
+        source: str = "",
+        label: str = "",
     ) -> None:
         self.topics, self.options, self.report = topics, options, report
         self.source = source  # the log, named in errors that end the read
+        self.label = label  # the camera, in skip reasons, when several cameras share the report
         self._sources = topics.sources  # one record shared by every frame
         rate = topics.rgb_rate_hz or 30.0
         slop_ms = options.slop_ms if options.slop_ms is not None else min(0.5e3 / rate, 50.0)
@@ -336,9 +343,12 @@ class FrameAssembler:
             self._depth_infos.prune(oldest, keep_one=True)
             self.tf.prune(oldest - self.wait_ns)
 
-    def _skip(self, reason: str, detail: str) -> None:
-        self.report.skip(reason)
-        self.first_errors.setdefault(reason, detail)
+    def _skip(self, reason: str, detail: str | None = None) -> None:
+        """Count a colour frame not emitted; with several cameras the reason names the camera."""
+        key = f"{self.label}: {reason}" if self.label else reason
+        self.report.skip(key)
+        if detail is not None:
+            self.first_errors.setdefault(key, detail)
 
     @property
     def emitted(self) -> int:
@@ -429,7 +439,7 @@ class FrameAssembler:
             turned = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
             min_m, min_deg = self.options.min_translation_m, self.options.min_rotation_deg
             if not ((min_m > 0 and moved >= min_m) or (min_deg > 0 and turned >= min_deg)):
-                self.report.skip("not a keyframe")
+                self._skip("not a keyframe")
                 return False
         if gating and pose is not None:
             self._last_key = pose

@@ -125,7 +125,11 @@ class FrameReader:
 
         try:
             source = str(self.log)
-            assemblers = [FrameAssembler(c, self.options, self.report, source=source) for c in self.cameras]
+            several = len(self.cameras) > 1
+            assemblers = [
+                FrameAssembler(c, self.options, self.report, source=source, label=c.camera if several else "")
+                for c in self.cameras
+            ]
             stream = MessageStream(self.log, {t for a in assemblers for t in a.topics.all})
             for frame in self._assembled(stream, assemblers, stop):
                 if not put(frame):

@@ -90,3 +90,13 @@ def test_map_fuses_every_cameras_keyframes(rig, tmp_path):
     provenance = read_provenance(out)
     assert [c["camera"] for c in provenance["cameras"]] == [FRONT, LEFT]
     assert provenance["map"]["keyframes"] == 10
+
+
+def test_skip_counts_name_their_camera_when_several_share_the_report(tmp_path):
+    log = write_driver_log(tmp_path / "rig", "rig", no_tf_for=("cam_left_color_optical_frame",))
+    reader = FrameReader(log, ReaderOptions(camera="all"))
+    list(reader)
+    assert reader.report.skipped == {f"{LEFT}: no TF path": 5}
+    alone = FrameReader(log, ReaderOptions(camera=FRONT, stride=2))
+    list(alone)
+    assert alone.report.skipped == {}  # one camera: reasons as ever, stride is no skip
