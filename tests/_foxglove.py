@@ -124,7 +124,7 @@ _JSON_SCHEMAS = {  # the parts of Foxglove's JSON schemas these messages use
 }
 
 
-def write_json_log(out: Path, *, frames: int = 4) -> Path:
+def write_json_log(out: Path, *, frames: int = 4, k: list[float] | None = None) -> Path:
     """The same log in Foxglove's JSON encoding (bytes as base64, times as ``{sec, nsec}``)."""
     from mcap.writer import Writer
 
@@ -158,7 +158,7 @@ def write_json_log(out: Path, *, frames: int = 4) -> Path:
             })  # fmt: skip
             put("/camera/calibration", stamp + 2_000_000, {
                 "timestamp": time, "frame_id": CAMERA, "width": W, "height": H, "distortion_model": "",
-                "D": [], "K": [40.0, 0, 31.5, 0, 40.0, 23.5, 0, 0, 1], "R": [], "P": [],
+                "D": [], "K": [40.0, 0, 31.5, 0, 40.0, 23.5, 0, 0, 1] if k is None else k, "R": [], "P": [],
             })  # fmt: skip
         writer.finish()
     return out

@@ -124,6 +124,8 @@ class FrameAssembler:
 
     # -- input -------------------------------------------------------------------------------
     def push(self, message: LogMessage) -> Iterator[Frame]:
+        if self.done:  # --max-frames reached: nothing more is buffered
+            return
         self._clock_ns = max(self._clock_ns, message.log_time_ns)
         topic, t, log_ns = message.topic, self.topics, message.log_time_ns
         if topic == t.rgb:

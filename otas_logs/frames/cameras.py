@@ -22,15 +22,12 @@ from dataclasses import dataclass, replace
 
 from otas_logs.ros.typestore import normalize_type_name
 from otas_logs.sources.image_probe import ImageProbe, image_topics
+from otas_logs.sources.images import COLOUR_ENCODINGS, GREY_ENCODINGS
 from otas_logs.sources.summary import CAMERA_INFO_TYPES, TopicSummary
 
 __all__ = ["Camera", "CameraLayout", "ImageStream", "classify", "find_cameras", "info_for", "namespace"]
 
-_DEPTH_ENCODINGS = frozenset({"16uc1", "32fc1", "mono16"})
-_COLOUR_ENCODINGS = frozenset(
-    {"rgb8", "bgr8", "rgba8", "bgra8", "rgb16", "bgr16", "rgba16", "bgra16", "yuv422", "uyvy", "yuyv",
-     "yuv422_yuy2", "nv21", "nv24", "8uc3", "8uc4"}
-)  # fmt: skip
+_DEPTH_ENCODINGS = frozenset({"16UC1", "32FC1", "mono16"})
 _NOT_COLOUR = re.compile(
     r"depth|disparity|semantic|label|mask|segment|class|instance|overlay|confidence|infra|/ir\b|thermal",
     re.IGNORECASE,
@@ -52,6 +49,7 @@ class ImageStream:
     why: str  # what told the kind: "encoding 16UC1", "named like depth (no message read)", ...
     frame_id: str | None  # None: no message read
     compressed: bool
+    grey: bool = False  # mono8/8UC1: a camera of its own, or its colour twin's last choice
 
 
 @dataclass(frozen=True)
@@ -141,7 +139,8 @@ def classify(topic: str, probe: ImageProbe | None) -> ImageStream:
         else:
             kind = "other" if _NOT_COLOUR.search(topic) else "colour"
         return ImageStream(topic, kind, f"named like {kind} (no message read)", None, compressed)
-    return ImageStream(topic, _kind(topic, probe), _told_by(probe), probe.frame_id, probe.compressed)
+    grey = not probe.compressed and probe.encoding.strip() in GREY_ENCODINGS
+    return ImageStream(topic, _kind(topic, probe), _told_by(probe), probe.frame_id, probe.compressed, grey)
 
 
 def _told_by(probe: ImageProbe) -> str:
@@ -149,23 +148,24 @@ def _told_by(probe: ImageProbe) -> str:
 
 
 def _kind(topic: str, probe: ImageProbe) -> str:
-    low = probe.encoding.strip().lower()
+    encoding = probe.encoding.strip()
     if probe.compressed:
+        low = encoding.lower()
         head = low.split(";")[0].strip()
-        if "compresseddepth" in low or head in ("16uc1", "32fc1"):
+        if "compresseddepth" in low or head in ("16uc1", "32fc1", "mono16"):
             return "other" if _NOT_DEPTH.search(topic) else "depth"
-        grey = head in ("mono8", "8uc1", "mono16")
-        return "other" if grey or _NOT_COLOUR.search(topic) else "colour"
-    if low in _DEPTH_ENCODINGS:
+        return "other" if _NOT_COLOUR.search(topic) else "colour"  # jpeg, png, video; grey too
+    if encoding in _DEPTH_ENCODINGS:
         return "other" if _NOT_DEPTH.search(topic) else "depth"
-    colour = low in _COLOUR_ENCODINGS or low.startswith("bayer_")
-    return "colour" if colour and not _NOT_COLOUR.search(topic) else "other"
+    # what the decoder reads as colour, grey cameras included (preferred last within a camera)
+    return "colour" if encoding in COLOUR_ENCODINGS and not _NOT_COLOUR.search(topic) else "other"
 
 
 def _colour_rank(stream: ImageStream, forced: str | None) -> tuple[object, ...]:
     t = stream.topic
     ns = namespace(t)
-    return (t != forced, stream.compressed, "rect" not in t, not _COLOUR_NAME.search(ns), "right" in ns, t)
+    named = not _COLOUR_NAME.search(ns)
+    return (t != forced, stream.grey, stream.compressed, "rect" not in t, named, "right" in ns, t)
 
 
 def _depth_rank(stream: ImageStream, camera_frame: str | None, forced: str | None) -> tuple[object, ...]:

@@ -20,6 +20,7 @@ from otas_logs.frames.assembler import FrameAssembler
 from otas_logs.frames.clocks import when
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, ReadReport
+from otas_logs.frames.tf_buffer import TfCycleError
 from otas_logs.frames.topics import resolve_cameras
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.image_probe import probe_images
@@ -150,22 +151,40 @@ class FrameReader:
         except BaseException as err:  # handed to the consumer, which re-raises it
             put(err)
 
-    @staticmethod
     def _assembled(
-        stream: MessageStream, assemblers: list[FrameAssembler], stop: threading.Event
+        self, stream: MessageStream, assemblers: list[FrameAssembler], stop: threading.Event
     ) -> Iterator[Frame]:
-        """Each message to every camera that reads its topic (TF to all), frames as they come."""
+        """Each message to every camera that reads its topic (TF to all), frames as they come.
+        With several cameras, one that fails (an unregistered depth with no camera info, say) is
+        retired with a warning and the others go on; a TF cycle stops every camera alike."""
         routes: dict[str, list[FrameAssembler]] = {}
         for assembler in assemblers:
             for topic in assembler.topics.all:
                 routes.setdefault(topic, []).append(assembler)
+        failed: set[int] = set()
         for message in stream:
             for assembler in routes[message.topic]:
-                yield from assembler.push(message)
-            if all(a.done for a in assemblers) or stop.is_set():
+                if id(assembler) not in failed:
+                    yield from self._guarded(assembler.push(message), assembler, failed, len(assemblers))
+            if all(a.done or id(a) in failed for a in assemblers) or stop.is_set():
                 break
         for assembler in assemblers:
-            yield from assembler.finish()
+            if id(assembler) not in failed:
+                yield from self._guarded(assembler.finish(), assembler, failed, len(assemblers))
+
+    def _guarded(
+        self, frames: Iterator[Frame], assembler: FrameAssembler, failed: set[int], cameras: int
+    ) -> Iterator[Frame]:
+        try:
+            yield from frames
+        except TfCycleError:
+            raise
+        except InputLogError as err:
+            if cameras == 1:
+                raise
+            failed.add(id(assembler))
+            t = assembler.topics
+            self.report.warnings.append(f"camera {t.camera} ({t.rgb}) stopped: {err}")
 
     def _nothing_read(self, assembler: FrameAssembler) -> str:
         # the CLI prints the warnings only after a read that succeeds: a truncation must be said here

@@ -185,10 +185,30 @@ def resolve_cameras(
     cameras = tuple(
         _resolved(log, options, c, c.depth if want_depth else None, c.camera_info) for c in layout.cameras
     )
+    _one_pose_per_camera(path, options, cameras)
     used = {t for c in cameras for t in (c.rgb, c.depth) if t}
     warnings = _unused_warnings(layout, used, {c.rgb for c in cameras}, want_depth=want_depth)
     first = replace(cameras[0], warnings=(*warnings, *cameras[0].warnings))
     return (first, *cameras[1:])
+
+
+def _one_pose_per_camera(
+    path: str | Path, options: ReaderOptions, cameras: tuple[ResolvedTopics, ...]
+) -> None:
+    """Several cameras each need their own pose: one frame or one PoseStamped for all would put
+    every camera where the first one is."""
+    if len(cameras) < 2:
+        return
+    if options.camera_frame:
+        raise UsageError(
+            f"{path}: --camera-frame names one camera's frame; --camera all reads {len(cameras)}"
+        )
+    stamped = ("geometry_msgs/PoseStamped", "geometry_msgs/PoseWithCovarianceStamped")
+    if cameras[0].pose_type in stamped and options.pose_child_frame is None:
+        raise UsageError(
+            f"{path}: --pose-topic {cameras[0].pose} names no child frame, so it would be every camera's "
+            "pose: give --pose-child-frame (e.g. base_link) with --camera all"
+        )
 
 
 def _resolved(

@@ -122,7 +122,8 @@ def build_map(
         advance = stack.enter_context((progress or no_progress)(expected, "map"))
         gated = options.min_translation_m > 0 or options.min_rotation_deg > 0
         pipeline = OtasSpatial(preset, encoders, expected_keyframes=None if gated else expected)
-        poses: list[tuple[int, np.ndarray]] = []  # the first camera's path: the trajectory
+        poses: list[tuple[int, np.ndarray]] = []  # the path of the first camera with depth
+        path_camera = next(c.camera for c in reader.cameras if c.depth)
         keyframes_read = 0
         with_depth = 0  # keyframes with any valid depth pixel, for the error when nothing is mapped
         last: Frame | None = None
@@ -133,7 +134,7 @@ def build_map(
             for frame in batch:
                 assert frame.world_from_camera is not None  # keyframes have one
                 keyframes_read += 1
-                if frame.camera == reader.topics.camera:
+                if frame.camera == path_camera:
                     poses.append((frame.stamp_ns, frame.world_from_camera))
                 with_depth += frame.valid_depth_fraction > 0
                 if recording is not None:

@@ -5,8 +5,8 @@ images are sparse (50 Hz TF, 1 Hz images) that is most of the read. The layout i
 ``sequence<TransformStamped>``, each a header (int32 sec, uint32 nanosec, string frame_id), a
 string child_frame_id, then 7 float64 (translation, rotation), aligned as CDR aligns them
 (relative to the data after the 4-byte encapsulation header). The channel's first message is
-decoded by both decoders and compared: a definition this decoder does not match keeps the
-generic one (``checked``).
+(with a transform) decoded by both decoders and compared: a definition this decoder does not
+match keeps the generic one (``checked``).
 """
 
 from __future__ import annotations
@@ -114,8 +114,8 @@ def _same(fast: TFMessage, generic: Any) -> bool:
 
 
 def checked(generic: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
-    """A TFMessage decoder: the fast one once it decoded the first message as ``generic`` did,
-    else ``generic`` (a definition that differs from the standard one)."""
+    """A TFMessage decoder: the fast one once it decoded the first message with a transform as
+    ``generic`` did, else ``generic`` (a definition that differs from the standard one)."""
     state: dict[str, Callable[[bytes], Any]] = {}
 
     def decode(data: bytes) -> Any:
@@ -123,6 +123,8 @@ def checked(generic: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
         if chosen is not None:
             return chosen(data)
         reference = generic(data)
+        if not list(reference.transforms):
+            return reference  # an empty message proves nothing about the layout: decide on the next
         try:
             agrees = _same(decode_tf_message(data), reference)
         except (ValueError, struct.error, UnicodeDecodeError):

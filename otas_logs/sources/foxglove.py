@@ -75,6 +75,9 @@ def _compressed(msg: Any) -> SimpleNamespace:
 
 
 def _calibration(msg: Any) -> SimpleNamespace:
+    k = list(_get(msg, "K", []) or [])
+    if len(k) != 9:  # the intrinsics are read from it: said here, with the topic, not later
+        raise ValueError(f"CameraCalibration K has {len(k)} values, expected 9")
     return SimpleNamespace(
         header=_header(msg), height=int(_get(msg, "height", 0)), width=int(_get(msg, "width", 0)),
         distortion_model=str(_get(msg, "distortion_model", "")),

@@ -14,6 +14,8 @@ import numpy as np
 from otas_logs.errors import ImageSizeError, SchemaError
 
 __all__ = [
+    "COLOUR_ENCODINGS",
+    "GREY_ENCODINGS",
     "MAX_IMAGE_PIXELS",
     "compressed_size",
     "compressed_to_depth_m",
@@ -45,6 +47,9 @@ _COLOR_LAYOUT = {  # encoding -> (channels, OpenCV conversion to RGB or None for
 # 16 bits per channel: the top 8 kept, as for mono16 (cv_bridge scales 16 to 8 bits the same way)
 _COLOR_LAYOUT_16 = {"rgb16": "rgb8", "bgr16": "bgr8", "rgba16": "rgba8", "bgra16": "bgra8"}
 _DEPTH_DTYPE = {"16UC1": "u2", "mono16": "u2", "32FC1": "f4"}
+GREY_ENCODINGS = frozenset({"mono8", "8UC1"})
+# what image_to_rgb decodes as colour (mono16 and 16UC1 too, but those are depth to the pairing)
+COLOUR_ENCODINGS = frozenset({*_COLOR_LAYOUT, *_COLOR_LAYOUT_16, *_BAYER, *_YUV}) | GREY_ENCODINGS
 
 
 def _raw(data: Any) -> np.ndarray:

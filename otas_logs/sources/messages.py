@@ -30,12 +30,18 @@ class LogMessage:
     decode: Callable[[bytes], Any]
 
     def decoded(self) -> Any:
+        """The decoded message, decoded once (several cameras read the same TF message)."""
+        cached = self.__dict__.get("_decoded")
+        if cached is not None:
+            return cached
         try:
-            return self.decode(self.data)
+            value = self.decode(self.data)
         except Exception as err:  # decoders raise their own types on malformed data
             raise SchemaError(
                 f"{self.topic}: cannot decode {self.type_name} message ({one_line(err)})"
             ) from err
+        self.__dict__["_decoded"] = value  # frozen: the cache is not a field
+        return value
 
 
 class MessageStream:

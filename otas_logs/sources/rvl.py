@@ -19,8 +19,8 @@ __all__ = ["decode_rvl"]
 
 def _numbers(stream: bytes) -> np.ndarray:
     """Every variable-length number in the stream, in order (int64)."""
-    if len(stream) % 4:
-        stream = stream + bytes(4 - len(stream) % 4)  # a truncated last word: the check below fails
+    if len(stream) % 4:  # the encoder writes whole words: a cut stream would decode to wrong pixels
+        raise SchemaError(f"RVL stream of {len(stream)} bytes: not whole 32-bit words (truncated)")
     words = np.frombuffer(stream, "<u4")
     shifts = np.arange(28, -1, -4, dtype=np.uint32)
     nibbles = ((words[:, None] >> shifts) & 0xF).astype(np.int64).ravel()
@@ -38,7 +38,12 @@ def _numbers(stream: bytes) -> np.ndarray:
 
 def decode_rvl(stream: bytes, num_pixels: int) -> np.ndarray:
     """``num_pixels`` uint16 values from an RVL stream; a stream that ends early or whose runs
-    overrun the image is a :class:`SchemaError`."""
+    overrun the image is a :class:`SchemaError`, as is one longer than RVL can make of that many
+    pixels (image_transport's worst case, 3 N + 12 bytes): decoding expands it 100-fold."""
+    if len(stream) > 3 * num_pixels + 12:
+        raise SchemaError(
+            f"RVL stream of {len(stream)} bytes for {num_pixels} pixels: longer than RVL writes"
+        )
     numbers = _numbers(stream)
     runs: list[tuple[int, int, int]] = []  # (zeros, non-zeros, index of the first difference)
     i, decoded = 0, 0

@@ -20,6 +20,7 @@ __all__ = ["VideoDecoder", "is_keyframe"]
 
 _CODECS = {"h264": "h264", "h265": "hevc", "hevc": "hevc", "vp9": "vp9", "av1": "av1"}
 _START_CODE = re.compile(b"\x00\x00\x01")
+_MAX_HELD = 300  # packets since a keyframe; beyond (intra refresh, no IDR) every packet is decoded
 
 
 def is_keyframe(codec: str, data: bytes) -> bool | None:
@@ -47,6 +48,7 @@ class VideoDecoder:
         self._context: Any = None
         self._held: list[bytes] = []  # since the last keyframe, before the selection
         self._started = False  # a keyframe was decoded: later packets decode
+        self._decoding_all = False  # too long a group to hold: decode as the packets come
 
     def _codec(self, fmt: str) -> str:
         name = _CODECS.get(fmt.strip().lower())
@@ -63,13 +65,19 @@ class VideoDecoder:
     def hold(self, fmt: str, data: bytes) -> None:
         """A packet before the selection: kept only if a selected frame may need it."""
         key = is_keyframe(self._codec(fmt), data)
-        if key is None:  # not scanned: the decoder sees every packet
-            self._decode(data)
+        if key is None or self._decoding_all:  # not scanned, or past the bound: decode every packet
+            if key is None or self._started or key:
+                self._decode(data)
             return
         if key:
             self._held.clear()
         if key or self._held:
             self._held.append(data)
+        if len(self._held) > _MAX_HELD:  # memory stays bounded; the decoder keeps the state
+            for held in self._held:
+                self._decode(held)
+            self._held.clear()
+            self._decoding_all = True
 
     def decode(self, fmt: str, data: bytes) -> np.ndarray | None:
         """The frame of this packet (RGB uint8), or None before the stream's first keyframe."""

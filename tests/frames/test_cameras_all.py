@@ -100,3 +100,35 @@ def test_skip_counts_name_their_camera_when_several_share_the_report(tmp_path):
     alone = FrameReader(log, ReaderOptions(camera=FRONT, stride=2))
     list(alone)
     assert alone.report.skipped == {}  # one camera: reasons as ever, stride is no skip
+
+
+def test_max_frames_per_camera_and_a_finished_camera_buffers_nothing(rig):
+    reader = FrameReader(rig, ReaderOptions(camera="all", max_frames=2))
+    frames = list(reader)
+    assert sorted(f.camera for f in frames) == [FRONT, FRONT, LEFT, LEFT]
+
+
+def test_one_pose_for_every_camera_is_refused(rig):
+    with pytest.raises(UsageError, match="--camera-frame names one camera's frame; --camera all reads 2"):
+        FrameReader(rig, ReaderOptions(camera="all", camera_frame="base_link"))
+
+
+def test_a_camera_that_fails_is_retired_and_the_others_read_on(tmp_path):
+    """cam_left's registered depth claims another frame and has no camera info to reproject with."""
+    from tests._drivers import LAYOUTS, Stream
+
+    LAYOUTS["rig-broken"] = [
+        Stream(s.topic, s.encoding, "cam_left_depth_optical_frame", s.value)
+        if s.topic == f"{LEFT}/aligned_depth_to_color/image_raw"
+        else s
+        for s in LAYOUTS["rig"]
+        if not s.topic.startswith(f"{LEFT}/aligned_depth_to_color/camera_info")
+        and not s.topic.startswith(f"{LEFT}/depth/")
+    ]
+    log = write_driver_log(tmp_path / "rig", "rig-broken")
+    reader = FrameReader(log, ReaderOptions(camera="all"))
+    frames = list(reader)
+    assert {f.camera for f in frames} == {FRONT} and len(frames) == 5
+    (stopped,) = [w for w in reader.report.warnings if " stopped: " in w]
+    assert stopped.startswith(f"camera {LEFT} ({LEFT}/color/image_raw) stopped: ")
+    assert "no camera info of its own to reproject it with" in stopped

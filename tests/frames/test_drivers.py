@@ -144,3 +144,17 @@ def test_a_ros1_bag_is_told_by_its_bytes_not_its_name(tmp_path):
         frames = list(FrameReader(renamed))
         assert len(frames) == 5 and frames[0].depth_m is not None
         renamed.unlink()
+
+
+def test_a_grey_camera_is_read_and_loses_to_a_colour_twin(tmp_path):
+    from tests._drivers import LAYOUTS, Stream
+
+    LAYOUTS["mono"] = [
+        Stream("/cam0/image_raw", "mono8", "cam0_optical"),
+        Stream("/cam0/camera_info", "info", "cam0_optical"),
+    ]
+    reader = FrameReader(write_driver_log(tmp_path / "mono", "mono", ros1=False))
+    assert reader.topics.rgb == "/cam0/image_raw" and len(list(reader)) == 5
+    LAYOUTS["mono+colour"] = [*LAYOUTS["mono"], Stream("/cam0/image_color", "rgb8", "cam0_optical", 10)]
+    reader = FrameReader(write_driver_log(tmp_path / "both", "mono+colour", ros1=False))
+    assert reader.topics.rgb == "/cam0/image_color"

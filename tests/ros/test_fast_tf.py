@@ -83,3 +83,19 @@ def test_a_truncated_message_is_an_error_and_another_definition_keeps_the_generi
     assert len(calls) == 2  # the fast decoder disagreed with it: never used
     standard = checked(lambda raw: STORE.deserialize_cdr(raw, "tf2_msgs/msg/TFMessage"))
     assert _flat(standard(data)) == _flat(msg) == _flat(standard(data))
+
+
+def test_an_empty_first_message_does_not_decide_the_decoder():
+    empty = bytes(STORE.serialize_cdr(T["tf2_msgs/msg/TFMessage"](transforms=[]), "tf2_msgs/msg/TFMessage"))
+    full = bytes(STORE.serialize_cdr(_message(np.random.default_rng(1), 1), "tf2_msgs/msg/TFMessage"))
+    calls = []
+
+    def generic(raw):
+        calls.append(raw)
+        return STORE.deserialize_cdr(raw, "tf2_msgs/msg/TFMessage")
+
+    decode = checked(generic)
+    decode(empty)
+    decode(full)  # decided here, with a transform to compare
+    decode(full)
+    assert calls == [empty, full]

@@ -76,3 +76,12 @@ def test_keyframes_are_found_in_annex_b_access_units():
     assert [is_keyframe("h264", data) for data, _ in packets] == [key for _, key in packets]
     assert [key for _, key in packets] == [True, False, False, True, False, False]
     assert is_keyframe("vp9", b"\x00") is None
+
+
+def test_a_calibration_without_nine_k_values_is_one_line_naming_the_topic(tmp_path, capsys):
+    from otas_logs.cli import main
+
+    broken = fx.write_json_log(tmp_path / "broken.mcap", k=[])
+    assert main(["frames", str(broken)]) == 1
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "/camera/calibration" in line and "K has 0 values, expected 9" in line

@@ -218,7 +218,8 @@ def test_compressed_depth_rvl_16uc1_and_32fc1():
 def test_damaged_rvl_is_a_one_line_error():
     mm = np.arange(1, 121, dtype=np.uint16).reshape(10, 12)
     good = _rvl_depth(mm, "16UC1; compressedDepth rvl").data
-    cut = SimpleNamespace(format="16UC1; compressedDepth rvl", data=good[: len(good) // 2])
+    half = 20 + (len(good) - 20) // 2 // 4 * 4  # whole words, half of them
+    cut = SimpleNamespace(format="16UC1; compressedDepth rvl", data=good[:half])
     with pytest.raises(SchemaError, match=r"RVL stream ends after \d+ of 120 pixels"):
         compressed_to_depth_m(cut)
     huge = SimpleNamespace(
@@ -307,3 +308,15 @@ def test_frames_with_bomb_headers_are_skipped_and_counted(sample_bag_compressed,
     frames = FrameReader(bombed)
     assert len(list(frames)) == len(list(FrameReader(sample_bag_compressed))) - 3
     assert frames.report.skipped["image too large"] == 3
+
+
+def test_rvl_cut_inside_a_word_or_longer_than_rvl_writes_is_refused():
+    mm = RNG.integers(1, 5000, size=(8, 9), dtype=np.uint16)
+    good = _rvl_depth(mm, "16UC1; compressedDepth rvl").data
+    for cut in (1, 2, 3):
+        message = SimpleNamespace(format="16UC1; compressedDepth rvl", data=good[:-cut])
+        with pytest.raises(SchemaError, match="not whole 32-bit words"):
+            compressed_to_depth_m(message)
+    padded = SimpleNamespace(format="16UC1; compressedDepth rvl", data=good + bytes(4 * 1000))
+    with pytest.raises(SchemaError, match="longer than RVL writes"):
+        compressed_to_depth_m(padded)
