@@ -139,8 +139,11 @@ def test_truncated_mcap_yields_complete_frames_and_warns(tmp_path):
 def test_bad_inputs_are_clear_errors(tmp_path, sample_bag, capsys):
     path = tmp_path / "nv21.mcap"
     write_custom_bag(path, rgb_encoding="nv21")
-    with pytest.raises(OtasError, match="'nv21'"):
+    # an encoding the decoder does not read is no colour stream: said, and --rgb says why
+    with pytest.raises(OtasError, match=r"no colour image topic found .*\(other: encoding nv21\)"):
         _frames(path)
+    with pytest.raises(OtasError, match="unsupported colour image encoding 'nv21'"):
+        _frames(path, rgb_topic="/camera/color/image_raw")
     with pytest.raises(
         UsageError, match=r"--depth '/nope' is not in the log \(topics: .*/camera/color/image_raw"
     ):
