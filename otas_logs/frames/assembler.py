@@ -174,12 +174,12 @@ class FrameAssembler:
             for parent, pose_stamp, transform in self._early_poses:
                 self._add_pose_edge(parent, self.pose_child, pose_stamp, transform)
             self._early_poses.clear()
-        if (self._start_ns is not None and message.log_time_ns < self._start_ns) or (
-            self._end_ns is not None and message.log_time_ns >= self._end_ns
-        ):
-            if self._video is not None and not self._video_ended(message.log_time_ns):
+        # the selection is on log time, whichever clock synchronises
+        before = self._start_ns is not None and message.log_time_ns < self._start_ns
+        if before or (self._end_ns is not None and message.log_time_ns >= self._end_ns):
+            if self._video is not None and before:  # a later frame may need the packet
                 self._video_step(msg, stamp, hold=True)
-            return  # the selection is on log time, whichever clock synchronises
+            return
         self.selected += 1
         rgb = None if self._video is None else self._video_step(msg, stamp, hold=False)
         if went_back is not None:
@@ -211,9 +211,6 @@ class FrameAssembler:
             self.report.note(what)
             self.note_details.setdefault(what, f"{topic} {edge}: {problem}")
         return problem is None
-
-    def _video_ended(self, log_time_ns: int) -> bool:
-        return self._end_ns is not None and log_time_ns >= self._end_ns
 
     def _video_step(self, msg: Any, stamp: int, *, hold: bool) -> np.ndarray | None:
         """Feed one video packet to the decoder (``hold``: before the selection, kept if needed)."""
@@ -257,11 +254,10 @@ class FrameAssembler:
                 self.report.note(f"transforms ignored on {topic}: a frame to itself ({child!r})")
                 continue
             try:
-                stamp = log_time_ns if self.clock == "log" else stamp_of(t)
+                stamp = self._stamp(t, log_time_ns)
                 dropped = self.tf.add(parent, child, stamp, transform, static=static)
                 if not static:
-                    first, last = self._tf_span or (stamp, stamp)
-                    self._tf_span = (min(first, stamp), max(last, stamp))
+                    self._saw_tf(stamp)
             except TfCycleError as err:
                 raise TfCycleError(f"{topic}: {err}") from err
             self._tf_dropped(dropped)
@@ -272,10 +268,14 @@ class FrameAssembler:
             what = f"TF samples dropped: over {limit} buffered per edge (stamps not advancing?)"
             self.report.note(what, dropped)
 
+    def _saw_tf(self, stamp_ns: int) -> None:
+        """Widen the span of dynamic TF and pose stamps seen (never pruned: said when clocks differ)."""
+        first, last = self._tf_span or (stamp_ns, stamp_ns)
+        self._tf_span = (min(first, stamp_ns), max(last, stamp_ns))
+
     def _add_pose(self, msg: Any, log_time_ns: int) -> None:
         stamp = self._stamp(msg, log_time_ns)
-        first, last = self._tf_span or (stamp, stamp)
-        self._tf_span = (min(first, stamp), max(last, stamp))
+        self._saw_tf(stamp)
         kind = self.topics.pose_type
         if kind == "geometry_msgs/TransformStamped":
             child, transform = msg.child_frame_id, transform_of(msg.transform)

@@ -23,15 +23,11 @@ from dataclasses import dataclass, replace
 from otas_logs.ros.typestore import normalize_type_name
 from otas_logs.sources.image_probe import ImageProbe, image_topics
 from otas_logs.sources.images import COLOUR_ENCODINGS, GREY_ENCODINGS
-from otas_logs.sources.summary import CAMERA_INFO_TYPES, TopicSummary
+from otas_logs.sources.summary import CAMERA_INFO_TYPES, NOT_COLOUR_NAME, TopicSummary
 
 __all__ = ["Camera", "CameraLayout", "ImageStream", "classify", "find_cameras", "info_for", "namespace"]
 
 _DEPTH_ENCODINGS = frozenset({"16UC1", "32FC1", "mono16"})
-_NOT_COLOUR = re.compile(
-    r"depth|disparity|semantic|label|mask|segment|class|instance|overlay|confidence|infra|/ir\b|thermal",
-    re.IGNORECASE,
-)
 # single-channel images in a depth encoding that are not depth (a ZED's 32FC1 confidence map)
 _NOT_DEPTH = re.compile(
     r"disparity|semantic|label|mask|segment|class|instance|confidence|infra|/ir\b|thermal|normal",
@@ -137,7 +133,7 @@ def classify(topic: str, probe: ImageProbe | None) -> ImageStream:
         if re.search("depth", topic, re.IGNORECASE) and not _NOT_DEPTH.search(topic):
             kind = "depth"
         else:
-            kind = "other" if _NOT_COLOUR.search(topic) else "colour"
+            kind = "other" if NOT_COLOUR_NAME.search(topic) else "colour"
         return ImageStream(topic, kind, f"named like {kind} (no message read)", None, compressed)
     grey = not probe.compressed and probe.encoding.strip() in GREY_ENCODINGS
     return ImageStream(topic, _kind(topic, probe), _told_by(probe), probe.frame_id, probe.compressed, grey)
@@ -154,11 +150,11 @@ def _kind(topic: str, probe: ImageProbe) -> str:
         head = low.split(";")[0].strip()
         if "compresseddepth" in low or head in ("16uc1", "32fc1", "mono16"):
             return "other" if _NOT_DEPTH.search(topic) else "depth"
-        return "other" if _NOT_COLOUR.search(topic) else "colour"  # jpeg, png, video; grey too
+        return "other" if NOT_COLOUR_NAME.search(topic) else "colour"  # jpeg, png, video; grey too
     if encoding in _DEPTH_ENCODINGS:
         return "other" if _NOT_DEPTH.search(topic) else "depth"
     # what the decoder reads as colour, grey cameras included (preferred last within a camera)
-    return "colour" if encoding in COLOUR_ENCODINGS and not _NOT_COLOUR.search(topic) else "other"
+    return "colour" if encoding in COLOUR_ENCODINGS and not NOT_COLOUR_NAME.search(topic) else "other"
 
 
 def _colour_rank(stream: ImageStream, forced: str | None) -> tuple[object, ...]:

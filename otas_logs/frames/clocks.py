@@ -15,7 +15,7 @@ import itertools
 
 from otas_logs.errors import UsageError
 
-__all__ = ["CLOCKS", "choose_clock", "clocks_apart", "when"]
+__all__ = ["CLOCKS", "check_clock", "choose_clock", "clocks_apart", "when"]
 
 CLOCKS = ("auto", "header", "log")
 _SECOND = 1_000_000_000
@@ -31,11 +31,15 @@ def when(stamp_ns: int) -> str:
     return f"{stamp_ns / _SECOND:.3f} s"
 
 
+def check_clock(option: str) -> None:
+    if option not in CLOCKS:
+        raise UsageError(f"--clock {option!r}: expected one of {', '.join(CLOCKS)}")
+
+
 def choose_clock(option: str, topic: str, stamps_ns: tuple[int, ...]) -> tuple[str, str | None]:
     """``header`` or ``log``, and a warning when ``auto`` chose log time, from the colour topic's
     first header stamps (``stamps_ns``, in log order)."""
-    if option not in CLOCKS:
-        raise UsageError(f"--clock {option!r}: expected one of {', '.join(CLOCKS)}")
+    check_clock(option)
     if option != "auto":
         return option, None
     if len(stamps_ns) < 2:

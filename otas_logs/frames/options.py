@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 
 from otas_logs.errors import UsageError
-from otas_logs.frames.clocks import CLOCKS
+from otas_logs.frames.clocks import check_clock
 
 __all__ = ["ReaderOptions"]
 
@@ -45,8 +45,7 @@ class ReaderOptions:
                 f"--camera {self.camera} names the camera whose own topics are read: without --rgb, --depth "
                 "and --camera-info"
             )
-        if self.clock not in CLOCKS:
-            raise UsageError(f"--clock {self.clock!r}: expected one of {', '.join(CLOCKS)}")
+        check_clock(self.clock)
         if self.stride < 1:
             raise UsageError(f"--stride {self.stride}: must be at least 1")
         if self.max_frames is not None and self.max_frames < 1:

@@ -132,7 +132,8 @@ class FrameReader:
                 for c in self.cameras
             ]
             stream = MessageStream(self.log, {t for a in assemblers for t in a.topics.all})
-            for frame in self._assembled(stream, assemblers, stop):
+            retired: set[FrameAssembler] = set()  # cameras stopped by an error of their own
+            for frame in self._assembled(stream, assemblers, retired, stop):
                 if not put(frame):
                     return
             self.report.warnings.extend(stream.warnings)
@@ -142,7 +143,7 @@ class FrameReader:
                 put(InputLogError(self._nothing_read(assemblers[0])))
                 return
             for a in assemblers:  # several cameras: one that gave nothing is said, not fatal
-                if not a.emitted:
+                if not a.emitted and a not in retired:  # a retired one was said when it stopped
                     why = "; ".join(a.first_errors.values()) or "no colour image in the selected range"
                     self.report.warnings.append(
                         f"camera {a.topics.camera} ({a.topics.rgb}) gave no frame: {why}"
@@ -152,7 +153,11 @@ class FrameReader:
             put(err)
 
     def _assembled(
-        self, stream: MessageStream, assemblers: list[FrameAssembler], stop: threading.Event
+        self,
+        stream: MessageStream,
+        assemblers: list[FrameAssembler],
+        retired: set[FrameAssembler],
+        stop: threading.Event,
     ) -> Iterator[Frame]:
         """Each message to every camera that reads its topic (TF to all), frames as they come.
         With several cameras, one that fails (an unregistered depth with no camera info, say) is
@@ -161,28 +166,27 @@ class FrameReader:
         for assembler in assemblers:
             for topic in assembler.topics.all:
                 routes.setdefault(topic, []).append(assembler)
-        failed: set[int] = set()
         for message in stream:
             for assembler in routes[message.topic]:
-                if id(assembler) not in failed:
-                    yield from self._guarded(assembler.push(message), assembler, failed, len(assemblers))
-            if all(a.done or id(a) in failed for a in assemblers) or stop.is_set():
+                if assembler not in retired:
+                    yield from self._guarded(assembler.push(message), assembler, retired)
+            if all(a.done or a in retired for a in assemblers) or stop.is_set():
                 break
         for assembler in assemblers:
-            if id(assembler) not in failed:
-                yield from self._guarded(assembler.finish(), assembler, failed, len(assemblers))
+            if assembler not in retired:
+                yield from self._guarded(assembler.finish(), assembler, retired)
 
     def _guarded(
-        self, frames: Iterator[Frame], assembler: FrameAssembler, failed: set[int], cameras: int
+        self, frames: Iterator[Frame], assembler: FrameAssembler, retired: set[FrameAssembler]
     ) -> Iterator[Frame]:
         try:
             yield from frames
         except TfCycleError:
             raise
         except InputLogError as err:
-            if cameras == 1:
+            if len(self.cameras) == 1:
                 raise
-            failed.add(id(assembler))
+            retired.add(assembler)
             t = assembler.topics
             self.report.warnings.append(f"camera {t.camera} ({t.rgb}) stopped: {err}")
 

@@ -74,15 +74,19 @@ def _choose(path: str | Path, layout: CameraLayout, rgb: str | None, infos: list
     if pool:
         listed = "; ".join(f"{c.name}: {c.rgb}" + (f" + {c.depth}" if c.depth else "") for c in pool)
         raise UsageError(f"{path}: several cameras ({listed}); choose one with --rgb")
-    colour = [t for t, why in layout.unused if why.startswith("colour with no camera info")]
+    colour = [s.topic for s in layout.streams if s.kind == "colour" and info_for(s.topic, infos) is None]
     if colour:
-        listed = ", ".join(infos) or "none"
-        raise InputLogError(
-            f"{path}: no camera info for {colour[0]!r} (camera info topics: {listed}); use --camera-info"
-        )
+        raise _no_camera_info(path, colour[0], infos)
     images = ", ".join(f"{s.topic} ({s.kind}: {s.why})" for s in layout.streams)
     found = f" (image topics: {images})" if images else ""
     raise InputLogError(f"{path}: no colour image topic found{found}; name it with --rgb")
+
+
+def _no_camera_info(path: str | Path, rgb: str, infos: list[str]) -> InputLogError:
+    listed = ", ".join(infos) or "none"
+    return InputLogError(
+        f"{path}: no camera info for {rgb!r} (camera info topics: {listed}); use --camera-info"
+    )
 
 
 def _unused_warnings(layout: CameraLayout, used: set[str], read: set[str], *, want_depth: bool) -> list[str]:
@@ -144,10 +148,7 @@ def resolve_topics(
     if camera is None:  # --rgb names a stream with no camera info of its own
         assert rgb_given is not None
         if info_given is None:
-            listed = ", ".join(log.infos) or "none"
-            raise InputLogError(
-                f"{path}: no camera info for {rgb_given!r} (camera info topics: {listed}); use --camera-info"
-            )
+            raise _no_camera_info(path, rgb_given, log.infos)
         camera = Camera(namespace(rgb_given), rgb_given, info_given, None, None, None, ())
     depth = camera.depth if options.depth_topic is None else (depth_given or None)
     topics = _resolved(log, options, camera, depth, info_given or camera.camera_info)

@@ -15,7 +15,7 @@ import struct
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-__all__ = ["checked", "decode_tf_message"]
+__all__ = ["checked", "decode_tf_message", "for_type"]
 
 
 class Time(NamedTuple):
@@ -111,6 +111,13 @@ def _same(fast: TFMessage, generic: Any) -> bool:
         ):  # fmt: skip
             return False
     return True
+
+
+def for_type(type_name: str, generic: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
+    """The decoder of a CDR channel of ``type_name``: :func:`checked` for TFMessage, else ``generic``."""
+    from otas_logs.ros.typestore import normalize_type_name  # noqa: PLC0415
+
+    return checked(generic) if normalize_type_name(type_name) == "tf2_msgs/TFMessage" else generic
 
 
 def checked(generic: Callable[[bytes], Any]) -> Callable[[bytes], Any]:

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
+from typing import Any
 
 from otas_logs.errors import OtasError
 from otas_logs.ros.typestore import normalize_type_name
+from otas_logs.sources.foxglove import VIDEO_TYPE
 from otas_logs.sources.log_input import LogLike, as_log_input
-from otas_logs.sources.messages import MessageStream
+from otas_logs.sources.messages import LogMessage, MessageStream
 from otas_logs.sources.summary import IMAGE_TYPES, TopicSummary
 
 __all__ = ["ImageProbe", "image_topics", "probe_images"]
@@ -74,20 +76,23 @@ def probe_images(log: LogLike, topics: Iterable[TopicSummary]) -> dict[str, Imag
     return {t: replace(p, stamps_ns=tuple(stamps.get(t, ()))) for t, p in probes.items()}
 
 
-def _stamp(message: object) -> int | None:
+def _header_ns(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def _stamp(message: LogMessage) -> int | None:
     try:
-        stamp = message.decoded().header.stamp  # type: ignore[attr-defined]
-        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+        return _header_ns(message.decoded())
     except (OtasError, AttributeError, TypeError, ValueError):
         return None
 
 
-def _probe(topic: str, type_name: str, message: object) -> ImageProbe | None:
+def _probe(topic: str, type_name: str, message: LogMessage) -> ImageProbe | None:
     try:
-        msg = message.decoded()  # type: ignore[attr-defined]
+        msg = message.decoded()
         frame_id = str(msg.header.frame_id)
-        stamps = (int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec),)
-        if normalize_type_name(type_name) in ("sensor_msgs/CompressedImage", "foxglove_msgs/CompressedVideo"):
+        stamps = (_header_ns(msg),)
+        if normalize_type_name(type_name) in ("sensor_msgs/CompressedImage", VIDEO_TYPE):
             return ImageProbe(topic, True, str(msg.format), frame_id, stamps_ns=stamps)
         return ImageProbe(topic, False, str(msg.encoding), frame_id, int(msg.width), int(msg.height), stamps)
     except (OtasError, AttributeError, TypeError, ValueError):

@@ -157,13 +157,22 @@ def _complete_definitions(path: Path, stream: IO[bytes], summary: Any) -> None:
 
     if not missing():
         return
-    from otas_logs.sources.mcap_chunks import chunk_definitions  # noqa: PLC0415
+    from otas_logs.sources.mcap_chunks import chunk_data  # noqa: PLC0415
 
+    definitions = _Definitions(path)
     for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
-        for record in chunk_definitions(path, stream, index.chunk_start_offset, index.chunk_length):
-            if isinstance(record, Channel):
+        data = chunk_data(path, stream, index.chunk_start_offset, index.chunk_length)
+        for opcode, body, declared in _records(data):
+            if len(body) < declared:
+                raise InputLogError(
+                    f"{path}: a record runs past the end of the chunk at byte {index.chunk_start_offset} "
+                    "(damaged)"
+                )
+            if opcode == _OP_CHANNEL:
+                record = definitions.add(opcode, body)
                 check_same_channel(path, channels.setdefault(record.id, record), record)
-            else:
+            elif opcode == _OP_SCHEMA:
+                record = definitions.add(opcode, body)
                 schemas.setdefault(record.id, record)
         if not unknown and not missing():
             return
@@ -206,7 +215,8 @@ class _Definitions:
         self._path = path
         self._seen: dict[tuple[int, int], Any] = {}
 
-    def add(self, opcode: int, body: bytes) -> None:
+    def add(self, opcode: int, body: bytes) -> Any:
+        """The schema or channel record ``body`` holds, checked against those seen before."""
         record_type = Channel if opcode == _OP_CHANNEL else Schema
         try:
             record = record_type.read(ReadDataStream(io.BytesIO(body)))
@@ -215,13 +225,13 @@ class _Definitions:
                 f"{self._path}: a {record_type.__name__.lower()} record holds text that is not UTF-8 "
                 f"({err.reason} at byte {err.start}); the file is damaged"
             ) from err
-        except (McapError, struct.error) as err:
+        except (McapError, struct.error, ValueError) as err:
             raise InputLogError(
                 f"{self._path}: a damaged {record_type.__name__.lower()} record ({err})"
             ) from err
         known = self._seen.setdefault((opcode, record.id), record)
         if known == record:
-            return
+            return record
         if opcode == _OP_CHANNEL:
             check_same_channel(self._path, known, record)
         raise InputLogError(
@@ -252,16 +262,17 @@ def _check_summary_definitions(path: Path, stream: IO[bytes], size: int) -> None
     stream.seek(summary_start)
     section = stream.read(end - summary_start)
     definitions = _Definitions(path)
-    for opcode, body in _records(section):
+    for opcode, body, _ in _records(section):
         if opcode in (_OP_SCHEMA, _OP_CHANNEL):
             definitions.add(opcode, body)
 
 
-def _records(section: bytes) -> Iterator[tuple[int, bytes]]:
+def _records(section: bytes) -> Iterator[tuple[int, bytes, int]]:
+    """(opcode, body, declared length) of each record; a body cut by the section's end is shorter."""
     pos = 0
     while pos + _HEAD.size <= len(section):
         opcode, length = _HEAD.unpack_from(section, pos)
-        yield opcode, section[pos + _HEAD.size : pos + _HEAD.size + length]
+        yield opcode, section[pos + _HEAD.size : pos + _HEAD.size + length], length
         pos += _HEAD.size + length
 
 

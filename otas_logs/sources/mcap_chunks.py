@@ -26,7 +26,7 @@ __all__ = [
     "InputChunk",
     "OpenedChunk",
     "SummaryRecords",
-    "chunk_definitions",
+    "chunk_data",
     "iter_chunks",
     "read_summary",
     "require_summary",
@@ -79,11 +79,7 @@ class InputChunk:
     channel_ids: frozenset[int] | None  # from the message indexes; None when the file has none
 
     def open(self, *, validate_crc: bool) -> OpenedChunk:
-        data = _decompress(self.path, self.chunk)
-        crc = self.chunk.uncompressed_crc
-        if validate_crc and crc and zlib.crc32(data) != crc:
-            raise InputLogError(f"{self.path}: CRC check failed, the file is corrupt (a chunk)")
-        return _walk(self.path, data)
+        return _walk(self.path, _decompressed(self.path, self.chunk, validate_crc=validate_crc))
 
 
 def iter_chunks(path: str | Path) -> Iterator[InputChunk]:
@@ -266,31 +262,19 @@ def _decompress(path: Path, chunk: Chunk) -> bytes:
     return data  # check_chunk refused other compressions
 
 
-def chunk_definitions(path: Path, stream: IO[bytes], offset: int, length: int) -> Iterator[Schema | Channel]:
-    """The schema and channel records inside the chunk record at ``offset`` (``length`` bytes,
-    header included; the caller has checked both against the file), in chunk order."""
-    from mcap.data_stream import ReadDataStream  # noqa: PLC0415
-    from mcap.records import Channel, Schema  # noqa: PLC0415
-
+def chunk_data(path: Path, stream: IO[bytes], offset: int, length: int) -> bytes:
+    """The records of the chunk record at ``offset`` (``length`` bytes, header included; the
+    caller has checked both against the file), decompressed and CRC-checked."""
     stream.seek(offset + 9)
-    chunk = _chunk(path, offset, stream.read(length - 9))
+    return _decompressed(path, _chunk(path, offset, stream.read(length - 9)), validate_crc=True)
+
+
+def _decompressed(path: Path, chunk: Chunk, *, validate_crc: bool) -> bytes:
     data = _decompress(path, chunk)
-    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise InputLogError(f"{path}: CRC check failed, the file is corrupt (the chunk at byte {offset})")
-    pos = 0
-    while pos + 9 <= len(data):
-        opcode, size = _RECORD_HEAD.unpack_from(data, pos)
-        body = data[pos + 9 : pos + 9 + size]
-        if len(body) < size:
-            raise InputLogError(f"{path}: a record runs past the end of the chunk at byte {offset} (damaged)")
-        if opcode in (_OP_SCHEMA, _OP_CHANNEL):
-            record_type = Schema if opcode == _OP_SCHEMA else Channel
-            try:
-                yield record_type.read(ReadDataStream(io.BytesIO(body)))
-            except (struct.error, UnicodeDecodeError, ValueError) as err:
-                what = record_type.__name__.lower()
-                raise InputLogError(f"{path}: a damaged {what} record in the chunk at byte {offset}") from err
-        pos += 9 + size
+    crc = chunk.uncompressed_crc
+    if validate_crc and crc and zlib.crc32(data) != crc:
+        raise InputLogError(f"{path}: CRC check failed, the file is corrupt (a chunk)")
+    return data
 
 
 def _walk(path: Path, data: bytes) -> OpenedChunk:

@@ -14,7 +14,6 @@ from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Channel, Schema
 
 from otas_logs.errors import OtasError, SchemaError, one_line
-from otas_logs.ros.typestore import normalize_type_name
 from otas_logs.sources.foxglove import as_ros
 from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream, mcap_errors
 from otas_logs.sources.messages import LogMessage
@@ -127,12 +126,10 @@ class _Decoders:
             from mcap_ros2.decoder import DecoderFactory  # noqa: PLC0415
 
             decoder = DecoderFactory().decoder_for(channel.message_encoding, schema)
-            if decoder is not None and normalize_type_name(schema.name) == "tf2_msgs/TFMessage":
-                from otas_logs.ros.fast_tf import checked  # noqa: PLC0415
-
-                return checked(decoder)
             if decoder is not None:
-                return decoder
+                from otas_logs.ros.fast_tf import for_type  # noqa: PLC0415
+
+                return for_type(schema.name, decoder)
         if channel.message_encoding == "protobuf" and schema.encoding == "protobuf":
             from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders  # noqa: PLC0415
 

@@ -84,14 +84,11 @@ def _iter_rosbags(path: Path, fmt: LogFormat, topics: frozenset[str]) -> Iterato
 
 
 def _rosbags_decoder(reader: Any, msgtype: str, fmt: LogFormat) -> Callable[[bytes], Any]:
-    from otas_logs.ros.typestore import normalize_type_name  # noqa: PLC0415
+    from otas_logs.ros.fast_tf import for_type  # noqa: PLC0415
     from otas_logs.sources.foxglove import as_ros  # noqa: PLC0415
 
     def generic(raw: bytes) -> Any:
         return reader.deserialize(raw, msgtype)
 
-    if fmt is not LogFormat.ROSBAG1 and normalize_type_name(msgtype) == "tf2_msgs/TFMessage":
-        from otas_logs.ros.fast_tf import checked  # noqa: PLC0415
-
-        return checked(generic)  # ROS 2 bags hold CDR
-    return as_ros(msgtype, generic)
+    cdr = fmt is not LogFormat.ROSBAG1  # ROS 2 bags hold CDR
+    return as_ros(msgtype, for_type(msgtype, generic) if cdr else generic)

@@ -11,6 +11,7 @@ from otas_logs.ros.typestore import normalize_type_name
 __all__ = [
     "CAMERA_INFO_TYPES",
     "IMAGE_TYPES",
+    "NOT_COLOUR_NAME",
     "POSE_TYPES",
     "Candidates",
     "LogSummary",
@@ -31,8 +32,8 @@ POSE_TYPES = frozenset(
         "geometry_msgs/TransformStamped",
     }
 )
-# image topics that carry something other than colour
-_NOT_COLOR = re.compile(
+# image topics that carry something other than colour, by their names (frames.cameras uses it too)
+NOT_COLOUR_NAME = re.compile(
     r"depth|disparity|semantic|label|mask|segment|class|instance|overlay|confidence|infra|/ir\b|thermal",
     re.IGNORECASE,
 )
@@ -192,7 +193,7 @@ def find_candidates(topics: tuple[TopicSummary, ...]) -> Candidates:
         if normalize_type_name(t.type) in IMAGE_TYPES and not t.topic.startswith("/otas/")
     ]
     depth = [name for name in images if _DEPTH.search(name)]
-    rgb = [name for name in images if not _NOT_COLOR.search(name)]
+    rgb = [name for name in images if not NOT_COLOUR_NAME.search(name)]
     infos = [t.topic for t in topics if normalize_type_name(t.type) in CAMERA_INFO_TYPES]
     poses = [t.topic for t in topics if normalize_type_name(t.type) in POSE_TYPES and t.topic != "/tf_static"]
     return Candidates(

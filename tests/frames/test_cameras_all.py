@@ -50,9 +50,15 @@ def test_a_camera_is_chosen_by_its_name(rig):
         ReaderOptions(camera="all", rgb_topic=f"{LEFT}/color/image_raw")
 
 
-def test_one_camera_that_gives_nothing_is_a_warning_not_an_error(tmp_path):
+@pytest.fixture
+def left_without_tf(tmp_path):
+    """The rig with cam_left's optical frame missing from the TF."""
+    return write_driver_log(tmp_path / "rig", "rig", no_tf_for=("cam_left_color_optical_frame",))
+
+
+def test_one_camera_that_gives_nothing_is_a_warning_not_an_error(left_without_tf):
     """A camera whose optical frame is not in the TF: said with its reason; the other is read."""
-    log = write_driver_log(tmp_path / "rig", "rig", no_tf_for=("cam_left_color_optical_frame",))
+    log = left_without_tf
     reader = FrameReader(log, ReaderOptions(camera="all"))
     frames = list(reader)
     assert {f.camera for f in frames} == {FRONT} and len(frames) == 5
@@ -92,8 +98,8 @@ def test_map_fuses_every_cameras_keyframes(rig, tmp_path):
     assert provenance["map"]["keyframes"] == 10
 
 
-def test_skip_counts_name_their_camera_when_several_share_the_report(tmp_path):
-    log = write_driver_log(tmp_path / "rig", "rig", no_tf_for=("cam_left_color_optical_frame",))
+def test_skip_counts_name_their_camera_when_several_share_the_report(left_without_tf):
+    log = left_without_tf
     reader = FrameReader(log, ReaderOptions(camera="all"))
     list(reader)
     assert reader.report.skipped == {f"{LEFT}: no TF path": 5}
