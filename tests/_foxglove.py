@@ -55,7 +55,9 @@ def _timestamp(stamp_ns: int):
     return Timestamp(seconds=stamp_ns // 10**9, nanos=stamp_ns % 10**9)
 
 
-def write_protobuf_log(out: Path, *, frames: int = 6, video: bool = False, first: int = 0) -> Path:
+def write_protobuf_log(
+    out: Path, *, frames: int = 6, video: bool = False, first: int = 0, video_format: str = "h264"
+) -> Path:
     """A Foxglove SDK log: colour (RawImage, or H.264 video), depth, calibration, transforms.
     ``first``: the first video packet written (a recording that starts inside a group)."""
     from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
@@ -93,7 +95,7 @@ def write_protobuf_log(out: Path, *, frames: int = 6, video: bool = False, first
                 if i >= first:
                     data, _ = packets[i]
                     message = CompressedVideo(
-                        timestamp=_timestamp(stamp), frame_id=CAMERA, data=data, format="h264"
+                        timestamp=_timestamp(stamp), frame_id=CAMERA, data=data, format=video_format
                     )
                     writer.write_message("/camera/video", message, log, log)
             else:

@@ -85,3 +85,13 @@ def test_a_calibration_without_nine_k_values_is_one_line_naming_the_topic(tmp_pa
     assert main(["frames", str(broken)]) == 1
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert "/camera/calibration" in line and "K has 0 values, expected 9" in line
+
+
+def test_a_video_format_that_is_not_decoded_is_one_line(tmp_path, capsys):
+    from otas_logs.cli import main
+
+    log = fx.write_protobuf_log(tmp_path / "v.mcap", video=True, video_format="mjpeg")
+    assert main(["frames", str(log)]) == 1
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith(f"error: {log}: '/camera/video' at stamp 2025-12-17 19:33:20.000 UTC: ")
+    assert "video format 'mjpeg' (supported: av1, h264, h265, hevc, vp9)" in line
