@@ -29,7 +29,16 @@ _DEFAULT_PRESETS = {"orfd": "orfd", "rellis": "rellis", "log": "small"}
 @click.option("--classes", "classes_path", help="TOML classes file (--format log: the classes to score).")
 @click.option("--split", default="testing", show_default=True, help="ORFD split folder or RELLIS .lst name.")
 @click.option(
-    "--gt-topic", default="/ground_truth/semantic", show_default=True, help="--format log: GT topic."
+    "--gt-topic",
+    "gt_topics",
+    multiple=True,
+    default=["/ground_truth/semantic"],
+    show_default=True,
+    help="--format log: GT topic; with --camera all one per camera, under its namespace.",
+)
+@click.option(
+    "--camera",
+    help="--format log: the camera to score (as `info` names it), or 'all' (per camera and overall).",
 )
 @click.option("--compare", help="Comma-separated presets to run side by side (instead of --preset).")
 @click.option("--max-frames", type=click.IntRange(min=1), help="Score at most this many frames.")
@@ -49,7 +58,8 @@ def eval_command(
     fmt: str,
     classes_path: str | None,
     split: str,
-    gt_topic: str,
+    gt_topics: tuple[str, ...],
+    camera: str | None,
     compare: str | None,
     max_frames: int | None,
     three_d: bool,
@@ -70,12 +80,9 @@ def eval_command(
     from otas_logs.jobs.evaluate import evaluate, evaluate_map  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
-    if not dataset.exists():
-        raise UsageError(f"{dataset}: dataset not found")
-    if compare and params["preset"]:
-        raise UsageError("--compare and --preset exclude each other")
-    if three_d and fmt != "log":
-        raise UsageError("--3d needs --format log (a log with depth, poses and a ground-truth topic)")
+    _check_arguments(dataset, fmt, compare=compare, preset=params["preset"], three_d=three_d, camera=camera)
+    if three_d and len(gt_topics) > 1:
+        raise UsageError("--3d scores one map against one --gt-topic")
     default = "spatial" if three_d else _DEFAULT_PRESETS[fmt]
     names = [n.strip() for n in compare.split(",") if n.strip()] if compare else [params["preset"] or default]
     # the sweep's files go beside the report, or beside the JSON without one; 3D has no sweep
@@ -97,7 +104,7 @@ def eval_command(
                     setup.preset,
                     encoders,
                     prompts,
-                    gt_topic=gt_topic,
+                    gt_topic=gt_topics[0],
                     max_frames=max_frames,
                 )
             )
@@ -108,7 +115,9 @@ def eval_command(
             protocol = datasets.rellis_protocol(dataset, split, setup.preset.prompts)
         else:
             given = setup.prompts(classes=classes_path)  # None: every class the log names
-            protocol = datasets.log_protocol(dataset, given, gt_topic, setup.preset.prompts)
+            protocol = datasets.log_protocol(dataset, given, gt_topics, setup.preset.prompts, camera)
+            for note in protocol.notes:
+                click.echo(f"warning: {note}", err=True)
         encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
         run = evaluate(
             protocol,
@@ -131,6 +140,21 @@ def eval_command(
         swept = [(r.config, r.sweep) for r in runs if r.sweep is not None]
         write_sweep(swept, *sweep_files, overwrite=overwrite)
         click.echo(f"wrote {sweep_files[0]} and {sweep_files[1]}", err=True)
+
+
+def _check_arguments(
+    dataset: Path, fmt: str, *, compare: str | None, preset: object, three_d: bool, camera: str | None
+) -> None:
+    if not dataset.exists():
+        raise UsageError(f"{dataset}: dataset not found")
+    if compare and preset:
+        raise UsageError("--compare and --preset exclude each other")
+    if three_d and fmt != "log":
+        raise UsageError("--3d needs --format log (a log with depth, poses and a ground-truth topic)")
+    if fmt != "log" and camera is not None:
+        raise UsageError(f"--camera is for --format log (a log's cameras), not --format {fmt}")
+    if three_d and camera is not None:
+        raise UsageError("--3d scores one map of the log's camera: without --camera")
 
 
 def _write_text(path: Path | None, content: str, *, overwrite: bool) -> None:

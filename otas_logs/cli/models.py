@@ -193,11 +193,6 @@ def annotate(
     from otas_logs.progress import frame_progress  # noqa: PLC0415
 
     log = log_input_from(bag)
-    if params.get("camera") == "all":  # before any model loads
-        raise UsageError(
-            "--camera all: annotate writes one camera per output for now; run it once per camera "
-            "with --camera NAME (otas-logs info lists them)"
-        )
     outputs = [out, rrd, foxglove_layout]
     check_outputs(log.parts, outputs, overwrite=overwrite, config=[params["preset"], classes_path])
     setup = model_setup(params)

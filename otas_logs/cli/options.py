@@ -100,10 +100,13 @@ def reader_options(command: Callable[..., None]) -> Callable[..., None]:
     options = [
         click.option(
             "--camera",
-            help="Camera to read by the name `info` prints, or 'all' (frames and map read every camera).",
+            help="Camera to read by the name `info` prints, or 'all' (every camera).",
         ),
         click.option(
-            "--rgb", "rgb_topic", multiple=True, help="Colour image topic (default: auto-detect; one camera)."
+            "--rgb",
+            "rgb_topic",
+            multiple=True,
+            help="Colour image topic (default: auto-detect); repeated: the cameras of those topics.",
         ),
         click.option("--depth", "depth_topic", help="Depth image topic (default: auto-detect; '' for none)."),
         click.option("--camera-info", "camera_info_topic", help="Camera info topic of the colour camera."),
@@ -155,11 +158,9 @@ def reader_options_from(params: dict[str, object]) -> ReaderOptions:
     rgb: tuple[str, ...] = (
         tuple(given) if isinstance(given, (tuple, list)) else ((str(given),) if given else ())
     )
-    if len(rgb) > 1:  # never keep one silently: the others would be dropped
-        raise UsageError(
-            f"--rgb given {len(rgb)} times ({', '.join(rgb)}): a run reads one camera; run once per camera"
-        )
-    values["rgb_topic"] = rgb[0] if rgb else None
+    # several: the cameras of those streams, read together (never one kept silently)
+    values["rgb_topic"] = rgb[0] if len(rgb) == 1 else None
+    values["rgb_topics"] = rgb if len(rgb) > 1 else ()
     values["with_pose"] = not params.get("no_pose", False)
     return ReaderOptions(**values)
 

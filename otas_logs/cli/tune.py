@@ -34,10 +34,20 @@ __all__ = ["tune"]
 @click.option(
     "--port", type=click.IntRange(0, 65535), default=0, help="Port on 127.0.0.1 (default: a free one)."
 )
+@click.option(
+    "--camera",
+    help="Sample this camera's frames only (its name, as `info` prints it); default every camera's.",
+)
 @model_options
 @click.option("--overwrite", is_flag=True, help="Let the page replace OUT if it exists.")
 def tune(
-    annotated: Path, out: Path | None, frames: int, port: int, overwrite: bool, **params: object
+    annotated: Path,
+    out: Path | None,
+    frames: int,
+    port: int,
+    camera: str | None,
+    overwrite: bool,
+    **params: object,
 ) -> None:
     """Choose prompts on a local web page: masks over a sample of an annotated log update as you type.
 
@@ -45,6 +55,7 @@ def tune(
 
     Example: otas-logs tune run.otas.mcap --frames 32 -o run.classes.toml
     """
+    from otas_logs.jobs.annotated_cameras import choose_camera, stored_cameras  # noqa: PLC0415
     from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
     from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
     from otas_logs.tune.server import TuneServer, create_app  # noqa: PLC0415
@@ -56,9 +67,10 @@ def tune(
     check_outputs([annotated], [out], overwrite=overwrite, config=[params["preset"]])
     require_tokens(annotated)
     provenance = read_provenance(annotated)
+    choose_camera(stored_cameras(provenance, annotated), camera, annotated)  # before any model loads
     setup = model_setup(params, made_with=(annotated, provenance))  # the annotating preset and weights
     text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
-    sample = load_sample(annotated, text, frames)
+    sample = load_sample(annotated, text, frames, camera)
     # built on the page's first refinement request: start-up stays fast
     refiner = functools.partial(_refiner, setup) if setup.preset.refine.refiner != "none" else None
     why = "--no-refine was given" if params["no_refine"] else _no_refiner_reason()

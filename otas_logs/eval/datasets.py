@@ -17,7 +17,7 @@ Ground truth is mapped to class indices 0..C-1 of the protocol, 255 where ignore
 from __future__ import annotations
 
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,6 +71,7 @@ class EvalSample:
     name: str  # the ground truth's path or the log's stamp, for errors and reports
     rgb: np.ndarray  # (H, W, 3) uint8
     truth: np.ndarray  # (H, W) uint8: class index of the protocol, 255 ignore
+    camera: str = ""  # --format log with several cameras: the frame's camera
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,7 @@ class EvalProtocol:
     reported: tuple[str, ...]
     prompts: PromptSet
     samples: Iterator[EvalSample]
+    notes: tuple[str, ...] = ()  # what the user should know: a camera with no ground truth, ...
 
     def predicted_classes(self, labels: np.ndarray) -> np.ndarray:
         """OTAS labels (0 none, i + 1 prompt class i) -> protocol class indices (NO_CLASS_ID: none)."""
@@ -191,26 +193,64 @@ def _rellis_pairs(root: Path, split: str) -> list[tuple[Path, Path]]:
 
 
 def log_protocol(
-    path: Path, prompts: PromptSet | None, gt_topic: str, config: PromptConfig | None = None
+    path: Path,
+    prompts: PromptSet | None,
+    gt_topics: str | Sequence[str],
+    config: PromptConfig | None = None,
+    camera: str | None = None,
 ) -> EvalProtocol:
-    """``prompts`` None: every class of the log's metadata (see :func:`log_classes`)."""
+    """``prompts`` None: every class of the log's metadata (see :func:`log_classes`). ``camera``:
+    the reader's ``--camera`` (``all``: every camera, each scored against its own ground-truth
+    topic, see :func:`pair_ground_truth`)."""
+    from otas_logs.frames.options import ReaderOptions  # noqa: PLC0415
     from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
 
     if prompts is None:
         prompts = log_classes(path, config)
-    truth = ground_truth_by_stamp(path, gt_topic, log_class_lookup(path, prompts))
+    topics = [gt_topics] if isinstance(gt_topics, str) else list(gt_topics)
+    reader = FrameReader(path, ReaderOptions(camera=camera, depth_topic="", with_pose=False))
+    paired, notes = pair_ground_truth(path, [c.camera for c in reader.cameras], topics)
+    lookup = log_class_lookup(path, prompts)
+    truth = {name: ground_truth_by_stamp(path, topic, lookup) for name, topic in paired.items()}
+    several = len(reader.cameras) > 1
 
     def samples() -> Iterator[EvalSample]:
-        from otas_logs.frames.options import ReaderOptions  # noqa: PLC0415
-
-        for frame in FrameReader(path, ReaderOptions(depth_topic="", with_pose=False)):
-            if frame.stamp_ns in truth:
+        for frame in reader:
+            own = truth.get(frame.camera, {})
+            if frame.stamp_ns in own:
                 yield EvalSample(
-                    f"{path}@{frame.stamp_ns}", frame.rgb, _checked(path, frame.rgb, truth[frame.stamp_ns])
+                    f"{path}@{frame.camera + '@' if several else ''}{frame.stamp_ns}",
+                    frame.rgb,
+                    _checked(path, frame.rgb, own[frame.stamp_ns]),
+                    frame.camera if several else "",
                 )
 
     names = (*prompts.class_names, "other")
-    return EvalProtocol("log", names, prompts.class_names, prompts, samples())
+    return EvalProtocol("log", names, prompts.class_names, prompts, samples(), tuple(notes))
+
+
+def pair_ground_truth(
+    path: Path, cameras: Sequence[str], gt_topics: Sequence[str]
+) -> tuple[dict[str, str], list[str]]:
+    """camera -> its ground-truth topic, and notes. One camera and one topic pair whatever their
+    names; otherwise a topic belongs to the camera whose name (namespace) is its longest prefix.
+    A topic of no camera, or two topics for one, is an error; a camera without one is a note."""
+    if len(cameras) == 1 and len(gt_topics) == 1:
+        return {cameras[0]: gt_topics[0]}, []
+    paired: dict[str, str] = {}
+    for topic in gt_topics:
+        owners = [c for c in cameras if topic.startswith(c.rstrip("/") + "/")]
+        if not owners:
+            raise UsageError(
+                f"{path}: ground-truth topic {topic!r} is under no camera's namespace "
+                f"(cameras: {', '.join(cameras)}); give one --gt-topic per camera"
+            )
+        owner = max(owners, key=len)
+        if owner in paired:
+            raise UsageError(f"{path}: camera {owner} has two ground-truth topics ({paired[owner]}, {topic})")
+        paired[owner] = topic
+    notes = [f"camera {c} has no --gt-topic: its frames are not scored" for c in cameras if c not in paired]
+    return paired, notes
 
 
 def log_classes(path: Path, config: PromptConfig | None = None) -> PromptSet:

@@ -12,7 +12,23 @@ from otas_logs.eval.metrics import ClassMetrics
 if TYPE_CHECKING:
     from otas_logs.eval.sweep import SweepResult
 
-__all__ = ["EvalRun", "markdown_report"]
+__all__ = ["CameraMetrics", "EvalRun", "markdown_report"]
+
+
+@dataclass(frozen=True)
+class CameraMetrics:
+    """One camera's share of a run over a log with several cameras."""
+
+    camera: str
+    frames: int
+    metrics: tuple[ClassMetrics, ...]
+
+    def to_json_dict(self) -> dict:
+        return {
+            "camera": self.camera,
+            "frames": self.frames,
+            "classes": [m.to_json_dict() for m in self.metrics],
+        }
 
 
 @dataclass(frozen=True)
@@ -27,6 +43,7 @@ class EvalRun:
     metrics: tuple[ClassMetrics, ...]
     random_weights: bool
     sweep: SweepResult | None = None  # the threshold sweep, when asked for
+    cameras: tuple[CameraMetrics, ...] = ()  # several cameras: each one's scores (metrics: all)
 
     @property
     def frames_per_s(self) -> float:
@@ -43,6 +60,7 @@ class EvalRun:
             "random_weights": self.random_weights,
             "classes": [m.to_json_dict() for m in self.metrics],
             **({} if self.sweep is None else {"best_thresholds": self.best_thresholds()}),
+            **({"cameras": [c.to_json_dict() for c in self.cameras]} if self.cameras else {}),
         }
 
     def best_thresholds(self) -> dict[str, float | None]:
@@ -55,6 +73,25 @@ class EvalRun:
 
 def _pct(value: float) -> str:
     return "-" if math.isnan(value) else f"{100 * value:.2f}"
+
+
+def _camera_lines(runs: Sequence[EvalRun]) -> list[str]:
+    lines = [
+        "",
+        "## By camera",
+        "",
+        "| config | camera | frames | class | IoU | F-score | precision | recall | mean IoU (frames) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        for c in r.cameras:
+            for m in c.metrics:
+                p = m.pooled
+                cells = [_pct(p[k]) for k in ("iou", "f_score", "precision", "recall")]
+                cells.append(_pct(m.per_frame_mean["iou"]))
+                lines.append(f"| {r.config} | {c.camera} | {c.frames} | {m.name} | {' | '.join(cells)} |")
+    lines += ["", "The first table pools every camera's frames; here each camera is scored on its own."]
+    return lines
 
 
 def _sweep_lines(runs: Sequence[EvalRun], files: Sequence[str]) -> list[str]:
@@ -108,6 +145,8 @@ def markdown_report(runs: list[EvalRun], *, sweep_files: Sequence[str] = ()) -> 
     ]
     if any(r.protocol == "log-3d" for r in runs):
         lines.append("3D rows count voxels of the whole map against ground-truth voxels (majority vote).")
+    if any(r.cameras for r in runs):
+        lines += _camera_lines(runs)
     lines += ["", "| config | class | TP | FP | FN | frames with the class |", "|---|---|---|---|---|---|"]
     for r in runs:
         lines += [

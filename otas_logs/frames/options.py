@@ -15,6 +15,7 @@ __all__ = ["ReaderOptions"]
 class ReaderOptions:
     camera: str | None = None  # None: the one camera picked; "all"; or a camera's name (info prints them)
     rgb_topic: str | None = None
+    rgb_topics: tuple[str, ...] = ()  # several --rgb: the cameras of those colour streams, read together
     depth_topic: str | None = None  # None: auto-detect; "" : read no depth
     camera_info_topic: str | None = None
     pose_topic: str | None = None  # None: poses from /tf
@@ -44,6 +45,13 @@ class ReaderOptions:
             raise UsageError(
                 f"--camera {self.camera} names the camera whose own topics are read: without --rgb, --depth "
                 "and --camera-info"
+            )
+        if self.rgb_topics and (
+            self.camera is not None or self.rgb_topic or self.depth_topic or self.camera_info_topic
+        ):
+            raise UsageError(
+                f"--rgb given {len(self.rgb_topics)} times reads those cameras, each with its own depth and "
+                "camera info: without --camera, --depth and --camera-info"
             )
         check_clock(self.clock)
         if self.stride < 1:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Protocol, TypeVar
 
@@ -28,7 +28,14 @@ from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
 from otas_logs.sources.messages import MessageStream
 from otas_logs.sources.summary import LogSummary, TopicSummary, merge_summaries
 
-__all__ = ["FrameReader", "read_frames", "same_size_batches"]
+__all__ = [
+    "FrameReader",
+    "camera_batches",
+    "mixed_size_batches",
+    "read_frames",
+    "same_size_batches",
+    "size_groups",
+]
 
 
 class _HasRgb(Protocol):
@@ -241,3 +248,36 @@ def same_size_batches(items: Iterable[T], size: int) -> Iterator[list[T]]:
             batch = []
     if batch:
         yield batch
+
+
+def size_groups(items: Sequence[_HasRgb], size: int) -> list[list[int]]:
+    """Indices of ``items`` in groups of at most ``size`` items of one image size, each in order
+    (frames of several cameras, mixed sizes: each size batched on its own)."""
+    by_shape: dict[tuple[int, ...], list[list[int]]] = {}
+    for i, item in enumerate(items):
+        groups = by_shape.setdefault(item.rgb.shape, [[]])
+        if len(groups[-1]) == size:
+            groups.append([])
+        groups[-1].append(i)
+    return [group for groups in by_shape.values() for group in groups]
+
+
+def mixed_size_batches(items: Iterable[T], size: int, window: int) -> Iterator[list[T]]:
+    """Batches of at most ``size`` items of one image size, from each run of ``window`` consecutive
+    items (frames of several cameras, of several sizes: each size batched on its own)."""
+    held: list[T] = []
+    for item in items:
+        held.append(item)
+        if len(held) == window:
+            yield from ([held[i] for i in group] for group in size_groups(held, size))
+            held = []
+    if held:
+        yield from ([held[i] for i in group] for group in size_groups(held, size))
+
+
+def camera_batches(items: Iterable[T], size: int, cameras: int) -> Iterator[list[T]]:
+    """The model batches of a read: :func:`same_size_batches` for one camera; for several,
+    :func:`mixed_size_batches` over runs of ``size`` frames per camera."""
+    if cameras <= 1:
+        return same_size_batches(items, size)
+    return mixed_size_batches(items, size, size * cameras)

@@ -166,12 +166,15 @@ def resolve_cameras(
 ) -> tuple[ResolvedTopics, ...]:
     """The cameras a read covers: ``--camera all`` every camera of the log (each with its own
     colour, depth and camera info; TF and the pose topic shared), ``--camera NAME`` the one
-    ``info`` names so, else the one :func:`resolve_topics` picks."""
-    if options.camera is None:
+    ``info`` names so, several ``--rgb`` the cameras of those colour streams, else the one
+    :func:`resolve_topics` picks."""
+    if options.camera is None and not options.rgb_topics:
         return (resolve_topics(path, summary, options, start_ns, probes),)
     log = _Log.of(path, summary, start_ns, probes)
-    layout = find_cameras(summary, log.probes)
-    if options.camera != "all":
+    found = layout = find_cameras(summary, log.probes)
+    if options.rgb_topics:
+        layout = _named_cameras(path, log, layout, options.rgb_topics)
+    if options.camera not in (None, "all"):
         named = next((c for c in layout.cameras if c.name == options.camera), None)
         if named is None:
             listed = ", ".join(c.name for c in layout.cameras) or "none"
@@ -188,9 +191,27 @@ def resolve_cameras(
     )
     _one_pose_per_camera(path, options, cameras)
     used = {t for c in cameras for t in (c.rgb, c.depth) if t}
-    warnings = _unused_warnings(layout, used, {c.rgb for c in cameras}, want_depth=want_depth)
+    # from every camera found: one that no --rgb names is said, not dropped
+    warnings = _unused_warnings(found, used, {c.rgb for c in cameras}, want_depth=want_depth)
     first = replace(cameras[0], warnings=(*warnings, *cameras[0].warnings))
     return (first, *cameras[1:])
+
+
+def _named_cameras(path: str | Path, log: _Log, layout: CameraLayout, rgb: tuple[str, ...]) -> CameraLayout:
+    """The layout less the cameras no ``--rgb`` names; a topic that is no camera's colour is an error."""
+    for topic in rgb:
+        _require(path, log.by_name, topic, "--rgb", IMAGE_TYPES)
+    if len(set(rgb)) != len(rgb):
+        raise UsageError(f"{path}: --rgb names one topic twice ({', '.join(rgb)})")
+    by_rgb = {c.rgb: c for c in layout.cameras}
+    for topic in rgb:
+        if topic not in by_rgb:
+            listed = ", ".join(f"{c.name}: {c.rgb}" for c in layout.cameras) or "none"
+            raise UsageError(
+                f"{path}: --rgb {topic!r} is not the colour stream of a camera (cameras: {listed}); "
+                "one --rgb alone reads any colour stream"
+            )
+    return replace(layout, cameras=tuple(c for c in layout.cameras if c.rgb in rgb))
 
 
 def _one_pose_per_camera(

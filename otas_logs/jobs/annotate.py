@@ -10,22 +10,24 @@ from __future__ import annotations
 import contextlib
 import time
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from otas_logs.config.preset import Preset
 from otas_logs.errors import UsageError
 from otas_logs.frames.options import ReaderOptions
-from otas_logs.frames.reader import FrameReader, same_size_batches
+from otas_logs.frames.reader import FrameReader, size_groups
 from otas_logs.frames.records import Frame, ReadReport
+from otas_logs.jobs.annotated_cameras import cameras_provenance
 from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metadata_record
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
-from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, FrameAnnotation
+from otas_logs.sinks.annotations import PREFIX, FrameAnnotation, camera_topics
 from otas_logs.sinks.atomic import atomic_output, checked_log_input
 from otas_logs.sinks.foxglove_layout import LayoutTopics, layout_text
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
@@ -61,6 +63,7 @@ class AnnotateReport:
     counts: WriteCounts = field(default_factory=WriteCounts)
     read: ReadReport | None = None
     foxglove_layout: Path | None = None
+    per_camera: dict[str, int] = field(default_factory=dict)  # frames annotated, by camera name
 
     def describe(self) -> str:
         fps = self.frames / self.seconds if self.seconds else 0.0
@@ -71,6 +74,8 @@ class AnnotateReport:
             f"{sum(self.counts.annotations.values())} annotation messages "
             f"on {len(self.counts.annotations)} topics",
         ]
+        if len(self.per_camera) > 1:
+            lines.append("frames by camera: " + ", ".join(f"{c} {n}" for c, n in self.per_camera.items()))
         if self.rrd is not None:
             lines.append(f"wrote {self.rrd}")
         if self.foxglove_layout is not None:
@@ -97,12 +102,11 @@ def annotate(
     summary = inspect_log(log)
     _check_topic_collisions(summary)
     reader = FrameReader(log, reader_options, summary=summary)
-    if len(reader.cameras) > 1:  # one camera's /otas/ topics: several would be mixed in them
-        names = ", ".join(c.camera for c in reader.cameras)
-        raise UsageError(
-            f"--camera all ({names}): annotate writes one camera per output for now; "
-            "run it once per camera with --camera NAME"
-        )
+    names = [c.camera for c in reader.cameras]
+    topics = camera_topics(prompts, names)  # one camera: /otas/...; several: /otas/<camera>/...
+    extra: dict[str, Any] = {"cameras": cameras_provenance(reader.cameras, topics)}
+    if len(names) == 1:  # what logs made before several cameras recorded, read by older consumers
+        extra["reader_topics"] = reader.topics.sources.__dict__
     provenance = build_provenance(
         command="annotate",
         preset=preset,
@@ -110,15 +114,17 @@ def annotate(
         prompts=prompts,
         input_path=log,
         input_summary=summary.to_json_dict(),
-        extra={"reader_topics": reader.topics.sources.__dict__, "passthrough": request.passthrough},
+        extra={**extra, "passthrough": request.passthrough},
     )
-    camera_topics = {reader.topics.rgb, reader.topics.camera_info}
-    keep = (lambda _t: True) if request.passthrough else camera_topics.__contains__
-    total = frames_to_expect(summary, reader.topics.rgb, reader_options)
+    camera_streams = {t for c in reader.cameras for t in (c.rgb, c.camera_info)}
+    keep = (lambda _t: True) if request.passthrough else camera_streams.__contains__
+    totals = [frames_to_expect(summary, c.rgb, reader_options) for c in reader.cameras]
+    total = None if None in totals else sum(t for t in totals if t is not None)
     report = AnnotateReport(
         out=request.out, rrd=request.rrd, read=reader.report, foxglove_layout=request.foxglove_layout
     )
-    camera_frames: list[str] = []  # the first frame's camera frame: the layout's 3D panel follows it
+    report.per_camera = dict.fromkeys(names, 0)
+    camera_frames: dict[str, str] = {}  # each camera's first frame_id: its layout panel follows it
     batch_size = request.batch_size or preset.runtime.batch_size
     start = time.perf_counter()
     with contextlib.ExitStack() as stack:
@@ -133,14 +139,14 @@ def annotate(
         if request.rrd is not None:
             tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
             recording = RerunRecording(
-                tmp_rrd, recording_id=str(uuid.uuid4()), prompts=prompts, provenance=provenance
+                tmp_rrd, recording_id=str(uuid.uuid4()), prompts=prompts, provenance=provenance, cameras=names
             )
         advance = stack.enter_context((progress or no_progress)(total, "annotate"))
         mcap = Ros2McapWriter(stream)
         writer = AnnotationWriter(
             mcap,
             iter_raw_messages(log),
-            topics=AnnotationTopics.for_prompts(prompts),
+            topics=topics,
             prompts=prompts,
             language_model=encoders.language.model_id,
             recording=recording,
@@ -149,24 +155,16 @@ def annotate(
         )
         stack.callback(writer.abort)  # on any failure: stop the writer; the temporaries are removed
         pipeline = Otas2D(preset, encoders, prompts, full_similarity=True)
-        for batch in same_size_batches(reader, batch_size):
-            result = pipeline.run([f.rgb for f in batch])
-            segs: Sequence[FrameSegmentation | None] = result.segmentations or [None] * len(batch)
-            for frame, alignment, seg in zip(batch, result.alignments, segs, strict=True):
-                annotation = FrameAnnotation(
-                    stamp_ns=frame.stamp_ns,
-                    log_time_ns=frame.rgb_log_time_ns,
-                    frame_id=frame.frame_id,
-                    rgb=frame.rgb,
-                    alignment=alignment,
-                    labels=None if seg is None else seg.labels,
-                    similarity=None if seg is None else seg.similarity_full,
-                )
+        # several cameras: frames of every camera batched together, one batch per image size;
+        # a window of frames is written in read order, so the output stays in log-time order
+        for window in _windows(reader, batch_size * len(names)):
+            for frame, annotation, seg in _annotated(pipeline, window, batch_size):
                 writer.submit(frame, annotation, None if seg is None else seg.similarity)
                 if on_labels is not None and seg is not None:
                     on_labels(frame, seg.labels)
-            report.frames += len(batch)
-            camera_frames[:] = camera_frames or [batch[0].frame_id]
+                report.per_camera[frame.camera] = report.per_camera.get(frame.camera, 0) + 1
+                camera_frames.setdefault(frame.camera, frame.frame_id)
+            report.frames += len(window)
         report.model_seconds = sum(pipeline.times.seconds.values())
         report.counts = writer.close()
         if request.passthrough:
@@ -176,16 +174,56 @@ def annotate(
         if recording is not None:
             recording.close()
         if tmp_layout is not None:
-            layout = LayoutTopics(
-                AnnotationTopics.for_prompts(prompts),
-                rgb=reader.topics.rgb,
-                depth=reader.topics.depth if request.passthrough else None,  # else not copied
-                camera_info=reader.topics.camera_info,
-                camera_frame=camera_frames[0] if camera_frames else None,
-            )
+            layout = [
+                LayoutTopics(
+                    topics[c.camera],
+                    rgb=c.rgb,
+                    depth=c.depth if request.passthrough else None,  # else not copied
+                    camera_info=c.camera_info,
+                    camera_frame=camera_frames.get(c.camera),
+                    camera=c.camera,
+                )
+                for c in reader.cameras
+            ]
             tmp_layout.write_text(layout_text(layout), encoding="utf-8")
     report.seconds = time.perf_counter() - start
     return report
+
+
+def _windows(frames: Iterable[Frame], size: int) -> Iterator[list[Frame]]:
+    window: list[Frame] = []
+    for frame in frames:
+        window.append(frame)
+        if len(window) == size:
+            yield window
+            window = []
+    if window:
+        yield window
+
+
+def _annotated(
+    pipeline: Otas2D, window: list[Frame], batch_size: int
+) -> list[tuple[Frame, FrameAnnotation, FrameSegmentation | None]]:
+    """The window's frames with their annotations, in the window's order; the models see batches
+    of at most ``batch_size`` frames of one image size (of any camera)."""
+    out: list[tuple[Frame, FrameAnnotation, FrameSegmentation | None] | None] = [None] * len(window)
+    for members in size_groups(window, batch_size):
+        batch = [window[i] for i in members]
+        result = pipeline.run([f.rgb for f in batch])
+        segs: Sequence[FrameSegmentation | None] = result.segmentations or [None] * len(batch)
+        for i, frame, alignment, seg in zip(members, batch, result.alignments, segs, strict=True):
+            annotation = FrameAnnotation(
+                stamp_ns=frame.stamp_ns,
+                log_time_ns=frame.rgb_log_time_ns,
+                frame_id=frame.frame_id,
+                rgb=frame.rgb,
+                alignment=alignment,
+                labels=None if seg is None else seg.labels,
+                similarity=None if seg is None else seg.similarity_full,
+                camera=frame.camera,
+            )
+            out[i] = (frame, annotation, seg)
+    return [o for o in out if o is not None]
 
 
 def _check_topic_collisions(summary: LogSummary) -> None:
@@ -193,6 +231,6 @@ def _check_topic_collisions(summary: LogSummary) -> None:
     if existing:
         raise UsageError(
             f"input already has {PREFIX}/ topics ({existing[0]}, ...): it is an annotated output. Annotate "
-            "the original log (for another camera too: one output per camera); `otas-logs prompt` "
-            "changes the prompts of the camera it has"
+            "the original log (--camera all annotates every camera into one output); `otas-logs prompt` "
+            "changes the prompts of the cameras it has"
         )

@@ -18,8 +18,9 @@ import numpy as np
 
 from otas_logs.errors import InputLogError, shown
 from otas_logs.frames.buffers import stamp_of
+from otas_logs.jobs.annotated_cameras import StoredCamera
 from otas_logs.ros.typestore import decode_stored
-from otas_logs.sinks.annotations import TOKENS_TOPIC, TOKENS_TYPE, alignment_from_tokens
+from otas_logs.sinks.annotations import TOKENS_TYPE, alignment_from_tokens
 from otas_logs.sinks.mcap_file import VerbatimChunk
 from otas_logs.sources import images
 from otas_logs.sources.mcap_chunks import ChunkMessage, iter_chunks, require_summary
@@ -39,6 +40,7 @@ class TokenFrame:
     alignment: FrameAlignment
     image_size: tuple[int, int]  # (width, height)
     rgb: np.ndarray | None  # None: the colour image is not in the log
+    camera: str = ""  # the camera's name (StoredCamera.name) whose tokens these are
 
     def rgb_or_black(self) -> np.ndarray:
         width, height = self.image_size
@@ -90,21 +92,24 @@ class AnnotatedInput:
     def token_batches(
         self,
         feed: CopyFeed,
-        rgb_topic: str | None,
+        cameras: Sequence[StoredCamera],
         size: int,
         expected: tuple[str, int],
         *,
         check_rgb: bool = False,
     ) -> Iterator[list[TokenFrame]]:
-        """Token frames in batches of ``size``; every chunk up to a batch's last frame is in the
-        feed before the batch is yielded. annotate logs a frame's tokens at its image's log time.
+        """Token frames of ``cameras`` in batches of ``size``, in log order; every chunk up to a
+        batch's last frame is in the feed before the batch is yielded. annotate logs a frame's
+        tokens at its image's log time.
 
         Chunks with tokens are CRC-checked, and with ``check_rgb`` (refinement, which reads the
         images) chunks with colour images too; chunks copied verbatim keep their CRC for later."""
-        rgb_id, tokens_id = self.channel_id(rgb_topic), self.channel_id(TOKENS_TOPIC)
-        decoded = {rgb_id, tokens_id} - {None}
-        checked = {tokens_id, rgb_id if check_rgb else None} - {None}
-        images_by_log_time: dict[int, ChunkMessage] = {}
+        tokens = {cid: c for c in cameras if (cid := self.channel_id(c.tokens)) is not None}
+        rgb_of = {cid: self.channel_id(c.rgb) for cid, c in tokens.items()}  # tokens id -> rgb id
+        rgb_ids = {i for i in rgb_of.values() if i is not None}
+        decoded = rgb_ids | set(tokens)
+        checked = set(tokens) | (rgb_ids if check_rgb else set())
+        images_by_log_time: dict[int, dict[int, ChunkMessage]] = {i: {} for i in rgb_ids}
         batch: list[TokenFrame] = []
         for chunk in iter_chunks(self.path):
             ids = chunk.channel_ids
@@ -118,13 +123,16 @@ class AnnotatedInput:
                     if m.channel_id in self.kept:
                         feed.put(self._raw(m))
             for m in opened.messages:
-                if m.channel_id == rgb_id:
-                    images_by_log_time[m.log_time_ns] = m
-                    while len(images_by_log_time) > 16:  # tokens follow their image closely
-                        del images_by_log_time[next(iter(images_by_log_time))]
-                elif m.channel_id == tokens_id:
-                    image = images_by_log_time.pop(m.log_time_ns, None)
-                    batch.append(self._token_frame(m, image, expected))
+                if m.channel_id in images_by_log_time:
+                    held = images_by_log_time[m.channel_id]
+                    held[m.log_time_ns] = m
+                    while len(held) > 16:  # tokens follow their image closely
+                        del held[next(iter(held))]
+                elif m.channel_id in tokens:
+                    rgb_id = rgb_of[m.channel_id]
+                    held = images_by_log_time[rgb_id] if rgb_id is not None else {}
+                    image = held.pop(m.log_time_ns, None)
+                    batch.append(self._token_frame(m, tokens[m.channel_id], image, expected))
                     if len(batch) == size:
                         yield batch
                         batch = []
@@ -139,14 +147,15 @@ class AnnotatedInput:
     def _token_frame(
         self,
         m: ChunkMessage,
+        camera: StoredCamera,
         image: ChunkMessage | None,
         expected: tuple[str, int],
     ) -> TokenFrame:
-        where = f"{self.path}: {TOKENS_TOPIC} at log time {m.log_time_ns}"
+        where = f"{self.path}: {camera.tokens} at log time {m.log_time_ns}"
         msg: Any = decode_stored(bytes(m.data), TOKENS_TYPE, where)
         if (msg.language_model, int(msg.embed_dim)) != expected:
             raise InputLogError(
-                f"{self.path}: {TOKENS_TOPIC} holds {msg.embed_dim}-d vectors of "
+                f"{self.path}: {camera.tokens} holds {msg.embed_dim}-d vectors of "
                 f"{shown(msg.language_model)}; "
                 f"the text encoder is {expected[0]!r} ({expected[1]}-d): use the encoder that annotated"
             )
@@ -156,7 +165,8 @@ class AnnotatedInput:
         if image is not None:
             image_stamp, rgb = self._decode.rgb(self._raw(image))
             rgb = rgb if image_stamp == stamp and rgb.shape[:2] == (height, width) else None
-        return TokenFrame(stamp, m.log_time_ns, msg.header.frame_id, alignment, (width, height), rgb)
+        size = (width, height)
+        return TokenFrame(stamp, m.log_time_ns, msg.header.frame_id, alignment, size, rgb, camera.name)
 
 
 def _channels(path: Path) -> dict[int, RawChannel]:

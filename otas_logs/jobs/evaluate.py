@@ -15,9 +15,9 @@ from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.errors import InputLogError
 from otas_logs.eval.datasets import EvalProtocol
 from otas_logs.eval.metrics import SegmentationScores
-from otas_logs.eval.report import EvalRun
+from otas_logs.eval.report import CameraMetrics, EvalRun
 from otas_logs.eval.sweep import ThresholdSweep
-from otas_logs.frames.reader import FrameReader, same_size_batches
+from otas_logs.frames.reader import FrameReader, mixed_size_batches, same_size_batches
 from otas_logs.models.build import EncoderSet
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.prompting import PromptSet
@@ -47,13 +47,19 @@ def evaluate(
         if sweep
         else None
     )
+    by_camera: dict[str, SegmentationScores] = {}  # --format log with several cameras
     model_seconds = 0.0
-    for batch in same_size_batches(itertools.islice(protocol.samples, max_frames), preset.runtime.batch_size):
+    size = preset.runtime.batch_size
+    for batch in mixed_size_batches(itertools.islice(protocol.samples, max_frames), size, 4 * size):
         start = time.perf_counter()
         result = pipeline.run([s.rgb for s in batch])
         model_seconds += time.perf_counter() - start
         for sample, seg in zip(batch, result.segmentations or [], strict=True):
-            scores.add(protocol.predicted_classes(np.asarray(seg.labels)), sample.truth)
+            predicted = protocol.predicted_classes(np.asarray(seg.labels))
+            scores.add(predicted, sample.truth)
+            if sample.camera:
+                own = by_camera.setdefault(sample.camera, SegmentationScores(protocol.class_names))
+                own.add(predicted, sample.truth)
             if sweeper is not None:
                 sweeper.add(seg, sample.truth)
             if on_frame is not None:
@@ -67,6 +73,10 @@ def evaluate(
         tuple(scores.result(protocol.reported)),
         encoders.weights.is_random,
         None if sweeper is None else sweeper.result(),
+        tuple(
+            CameraMetrics(name, s.frames, tuple(s.result(protocol.reported)))
+            for name, s in sorted(by_camera.items())
+        ),
     )
 
 

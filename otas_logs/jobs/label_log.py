@@ -1,15 +1,18 @@
 """The per-log work of ``otas-logs label``: one pure function, run in-process, in a worker process or
 as a Ray task.
 
-``label_log`` reads one log's colour frames (no depth or poses needed), runs OTAS 2D with the job's
-classes and writes, under the task's own staging folder only:
+``label_log`` reads the colour frames of every camera of one log (no depth or poses needed), runs
+OTAS 2D with the job's classes and writes, under the task's own staging folder only:
 - ``images/<stem>/<stamp_ns>.jpg`` and ``masks/<stem>/<stamp_ns>.png`` (uint8: 0 background,
   1..N the classes in the classes file's order, 255 ignore); a stamp seen again in the log gets
-  ``<stamp_ns>-1``, ``-2``, ... so that every frame has its own files;
+  ``<stamp_ns>-1``, ``-2``, ... so that every frame has its own files. A log with several cameras
+  puts each camera's files in a folder of its own, ``images/<stem>/<camera>/...``
+  (``<camera>``: ``annotations.camera_keys``, e.g. ``robot_cam_front``);
 - ``coco/<stem>.json`` (RLE masks per class and image) when ``coco`` is asked for;
 - ``annotated/<stem>.mcap`` (the ``annotate`` output) when ``mcap`` is asked for;
 - ``contact_sheets/<stem>.png``: up to 16 frames spread over the log with their masks and a legend;
-- ``manifest.jsonl``: one line per labelled frame.
+- ``manifest.jsonl``: one line per labelled frame, naming its camera (``camera``: as ``info``
+  prints it).
 The caller moves a finished staging folder into the dataset, so a crash leaves no half log behind.
 """
 
@@ -36,6 +39,7 @@ from otas_logs.progress import Progress, no_progress
 from otas_logs.stages.prompting import PromptSet
 
 if TYPE_CHECKING:
+    from otas_logs.frames.reader import FrameReader
     from otas_logs.frames.records import Frame
     from otas_logs.models.build import EncoderSet
 
@@ -132,28 +136,41 @@ def _encoders_for(task: LogTask) -> EncoderSet:
     return _ENCODERS[key]
 
 
+def _reader_options(task: LogTask) -> ReaderOptions:
+    # every camera; colour only: depth and poses are not needed for 2D labels
+    return ReaderOptions(camera="all", depth_topic="", with_pose=False, stride=task.stride)
+
+
 def _label(task: LogTask, encoders: EncoderSet, progress: Progress) -> tuple[int, tuple[str, ...]]:
     """Both paths run the models once per frame; with ``mcap`` the annotate job does it and hands
     each frame's labels over, so the annotated MCAP holds every frame the stride keeps."""
-    out = _DatasetWriter(task)
+    from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
+
+    reader = FrameReader(task.log, _reader_options(task))  # with mcap, annotate reads on its own
+    out = _DatasetWriter(task, [c.camera for c in reader.cameras])
     select = _Spacing(task.every_s)
     if "mcap" in task.formats:
         warnings = _annotated_mcap(
             task, encoders, lambda f, labels: out.add(f, labels) if select(f) else None, progress
         )
     else:
-        warnings = _label_frames(task, encoders, out, select, progress)
+        warnings = _label_frames(task, reader, encoders, out, select=select, progress=progress)
     out.finish()
     return len(out.rows), warnings
 
 
 def _label_frames(
-    task: LogTask, encoders: EncoderSet, out: _DatasetWriter, select: _Spacing, progress: Progress
+    task: LogTask,
+    reader: FrameReader,
+    encoders: EncoderSet,
+    out: _DatasetWriter,
+    *,
+    select: _Spacing,
+    progress: Progress,
 ) -> tuple[str, ...]:
-    from otas_logs.frames.reader import FrameReader, same_size_batches  # noqa: PLC0415
+    from otas_logs.frames.reader import camera_batches  # noqa: PLC0415
     from otas_logs.stages.pipeline import Otas2D  # noqa: PLC0415
 
-    reader = FrameReader(task.log, ReaderOptions(depth_topic="", with_pose=False, stride=task.stride))
     pipeline = Otas2D(task.preset, encoders, task.prompts)
     with progress(None, f"label {task.stem}") as advance:
 
@@ -163,7 +180,8 @@ def _label_frames(
                     advance()
                     yield frame
 
-        for batch in same_size_batches(selected(), task.preset.runtime.batch_size):
+        size = task.preset.runtime.batch_size  # several cameras: their frames share batches
+        for batch in camera_batches(selected(), size, len(reader.cameras)):
             result = pipeline.run([f.rgb for f in batch])
             for frame, seg in zip(batch, result.segmentations or [], strict=True):
                 out.add(frame, seg.labels)
@@ -171,34 +189,33 @@ def _label_frames(
 
 
 class _Spacing:
-    """--every-s: at most one frame per interval of header stamps; a stamp going backwards (a clock
-    reset, joined logs) restarts the spacing."""
+    """--every-s: at most one frame per interval of header stamps, for each camera; a stamp going
+    backwards (a clock reset, joined logs) restarts the spacing."""
 
     def __init__(self, every_s: float | None) -> None:
         self.every_ns = None if every_s is None else every_s * 1e9
-        self.last_ns: int | None = None
+        self.last_ns: dict[str, int] = {}
 
     def __call__(self, frame: Frame) -> bool:
-        stamp = frame.stamp_ns
-        if (
-            self.every_ns is not None
-            and self.last_ns is not None
-            and 0 <= stamp - self.last_ns < self.every_ns
-        ):
+        stamp, last = frame.stamp_ns, self.last_ns.get(frame.camera)
+        if self.every_ns is not None and last is not None and 0 <= stamp - last < self.every_ns:
             return False
-        self.last_ns = stamp
+        self.last_ns[frame.camera] = stamp
         return True
 
 
 class _DatasetWriter:
     """A log's images, masks, manifest rows and COCO annotations, in its staging folder."""
 
-    def __init__(self, task: LogTask) -> None:
+    def __init__(self, task: LogTask, cameras: list[str]) -> None:
+        from otas_logs.sinks.annotations import camera_keys  # noqa: PLC0415
+
         self.task = task
-        self.images = task.staging / "images" / task.stem
-        self.masks = task.staging / "masks" / task.stem
-        self.images.mkdir(parents=True)
-        self.masks.mkdir(parents=True)
+        # one camera: its files straight in the log's folders; several: a folder per camera
+        self.folders = {c: "" for c in cameras} if len(cameras) == 1 else camera_keys(cameras)
+        for kind in ("images", "masks"):
+            for folder in self.folders.values() or [""]:
+                (task.staging / kind / task.stem / folder).mkdir(parents=True, exist_ok=True)
         self.coco = _Coco(task.prompts) if "coco" in task.formats else None
         self.rows: list[dict] = []
         self.names: set[str] = set()
@@ -207,9 +224,11 @@ class _DatasetWriter:
         import cv2  # noqa: PLC0415
 
         labels = np.asarray(labels, dtype=np.uint8)
-        stamp, stem = frame.stamp_ns, self.task.stem
-        name = self._name(stamp)
-        image_path, mask_path = self.images / f"{name}.jpg", self.masks / f"{name}.png"
+        stamp = frame.stamp_ns
+        folder = "/".join(p for p in (self.task.stem, self.folders.get(frame.camera, "")) if p)
+        name = self._name(f"{folder}/{stamp}")
+        image_rel, mask_rel = f"images/{folder}/{name}.jpg", f"masks/{folder}/{name}.png"
+        image_path, mask_path = self.task.staging / image_rel, self.task.staging / mask_rel
         bgr = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)
         if not (
             cv2.imwrite(str(image_path), bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
@@ -219,10 +238,11 @@ class _DatasetWriter:
         counts = np.bincount(labels.reshape(-1), minlength=256)
         self.rows.append(
             {
-                "log": stem,
+                "log": self.task.stem,
+                "camera": frame.camera,
                 "stamp_ns": stamp,
-                "image": f"images/{stem}/{image_path.name}",
-                "mask": f"masks/{stem}/{mask_path.name}",
+                "image": image_rel,
+                "mask": mask_rel,
                 "width": int(labels.shape[1]),
                 "height": int(labels.shape[0]),
                 "pixels": {c.name: int(counts[i + 1]) for i, c in enumerate(self.task.prompts.classes)},
@@ -231,14 +251,16 @@ class _DatasetWriter:
         if self.coco is not None:
             self.coco.add(self.rows[-1], labels)
 
-    def _name(self, stamp: int) -> str:
-        """The stamp, or ``<stamp>-<n>`` for its n-th repeat: logs do repeat header stamps, and a
-        shared name would overwrite a frame's files and give two manifest rows one image."""
-        name, repeat = str(stamp), 0
-        while name in self.names:
+    def _name(self, path: str) -> str:
+        """``<folder>/<stamp>``'s file name: the stamp, or ``<stamp>-<n>`` for its n-th repeat in
+        its folder: logs do repeat header stamps, and a shared name would overwrite a frame's files
+        and give two manifest rows one image."""
+        folder, _, stamp = path.rpartition("/")
+        name, repeat = stamp, 0
+        while f"{folder}/{name}" in self.names:
             repeat += 1
             name = f"{stamp}-{repeat}"
-        self.names.add(name)
+        self.names.add(f"{folder}/{name}")
         return name
 
     def finish(self) -> None:
@@ -282,7 +304,7 @@ def _annotated_mcap(
     from otas_logs.jobs.annotate import AnnotateRequest, annotate  # noqa: PLC0415
 
     out = task.staging / "annotated" / f"{task.stem}.mcap"
-    options = ReaderOptions(depth_topic="", with_pose=False, stride=task.stride)
+    options = _reader_options(task)
     report = annotate(
         AnnotateRequest(task.log, out),
         task.preset,
@@ -314,6 +336,7 @@ class _Coco:
                 "width": row["width"],
                 "height": row["height"],
                 "stamp_ns": row["stamp_ns"],
+                "camera": row["camera"],
             }
         )
         for category in self.categories:

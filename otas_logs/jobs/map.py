@@ -20,7 +20,7 @@ import numpy as np
 from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.errors import InputLogError, UsageError
 from otas_logs.frames.options import ReaderOptions
-from otas_logs.frames.reader import FrameReader, same_size_batches
+from otas_logs.frames.reader import FrameReader, camera_batches
 from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metadata_record
 from otas_logs.models.build import EncoderSet
@@ -115,7 +115,12 @@ def build_map(
         recording = None
         if request.rrd is not None:
             tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
-            recording = MapRecording(tmp_rrd, recording_id=str(uuid.uuid4()), provenance=provenance)
+            recording = MapRecording(
+                tmp_rrd,
+                recording_id=str(uuid.uuid4()),
+                provenance=provenance,
+                cameras=[c.camera for c in reader.cameras if c.depth],  # those that give keyframes
+            )
             stack.callback(recording.close)  # also on failure, before the temporary is removed
         counts = [frames_to_expect(summary, c.rgb, options) for c in reader.cameras if c.depth]
         expected = None if None in counts else sum(c for c in counts if c is not None)
@@ -129,7 +134,8 @@ def build_map(
         last: Frame | None = None
         # frames the reader could not complete (no depth or pose) are in its report
         keyframes = (f for f in reader if f.depth_m is not None and f.world_from_camera is not None)
-        for batch in same_size_batches(keyframes, preset.runtime.batch_size):
+        # several cameras: their keyframes share batches, one image size each
+        for batch in camera_batches(keyframes, preset.runtime.batch_size, len(reader.cameras)):
             pipeline.add(batch)
             for frame in batch:
                 assert frame.world_from_camera is not None  # keyframes have one

@@ -12,29 +12,30 @@ from __future__ import annotations
 import contextlib
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.errors import InputLogError, InputNotFoundError
+from otas_logs.jobs.annotated_cameras import StoredCamera, stored_cameras
 from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed, TokenFrame, same_shape_groups
 from otas_logs.jobs.provenance import (
     PROVENANCE_RECORD,
     metadata_record,
     read_provenance,
     run_provenance,
-    stored_reader_topics,
 )
 from otas_logs.jobs.reprompt_frames import RecordingFrames
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.preprocess import to_image_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
 from otas_logs.progress import Progress, no_progress
-from otas_logs.sinks.annotations import PREFIX, TOKENS_TOPIC, AnnotationTopics, FrameAnnotation
+from otas_logs.sinks.annotations import PREFIX, FrameAnnotation
 from otas_logs.sinks.atomic import atomic_output, check_job_outputs
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
@@ -90,8 +91,7 @@ def reprompt(
         raise InputNotFoundError(f"{request.annotated}: log not found")
     check_job_outputs(request.annotated, [request.out, request.rrd], overwrite=request.overwrite)
     source = read_provenance(request.annotated)
-    reader_topics = stored_reader_topics(source, request.annotated)
-    rgb_topic = reader_topics.get("rgb")
+    cameras = stored_cameras(source, request.annotated)  # every camera is re-prompted
     random = weights == "random"
     provenance = {
         **run_provenance(command="prompt", preset=preset, prompts=prompts, random_weights=random),
@@ -100,32 +100,33 @@ def reprompt(
         "weights": weights,
         "random_weights": random,
         "input_file": request.annotated.name,
-        "reader_topics": reader_topics or None,
+        **_camera_provenance(source, cameras),
         "source_provenance": source,
     }
-    topics = AnnotationTopics.for_prompts(prompts)
-    camera = {rgb_topic, reader_topics.get("camera_info"), TOKENS_TOPIC}
-
-    def keep(topic: str) -> bool:
-        if not request.passthrough:
-            return topic in camera
-        return topic == TOKENS_TOPIC or not topic.startswith(PREFIX + "/")
-
+    topics = {c.name: c.topics(prompts) for c in cameras}
+    tokens = {c.tokens for c in cameras}
+    keep = _keeper(cameras, passthrough=request.passthrough)
     report = PromptReport(out=request.out, rrd=request.rrd)
     start = time.perf_counter()
     source_log = AnnotatedInput(request.annotated, keep)
     with contextlib.ExitStack() as stack:
-        frames, recording = None, None
-        if request.rrd is not None:  # the reader is built first: a log without a camera fails at once
+        frames: dict[str, RecordingFrames] = {}
+        recording = None
+        if request.rrd is not None:  # the readers are built first: a log without a camera fails at once
             present = {ch.topic for ch in source_log.channels.values()}
-            frames = RecordingFrames(request.annotated, reader_topics, present)
-            stack.callback(frames.close)
+            for c in cameras:  # one reader per camera, each matched to its camera's tokens
+                frames[c.name] = RecordingFrames(request.annotated, c.reader_topics, present, camera=c.name)
+                stack.callback(frames[c.name].close)
         tmp = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
         stream = stack.enter_context(open(tmp, "wb"))
         if request.rrd is not None:
             tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
             recording = RerunRecording(
-                tmp_rrd, recording_id=str(uuid.uuid4()), prompts=prompts, provenance=provenance
+                tmp_rrd,
+                recording_id=str(uuid.uuid4()),
+                prompts=prompts,
+                provenance=provenance,
+                cameras=[c.name for c in cameras],
             )
         advance = stack.enter_context((progress or no_progress)(None, "prompt"))
         mcap = Ros2McapWriter(stream)
@@ -150,30 +151,58 @@ def reprompt(
         if refiner is None:  # small tensors: the second core is the writer's
             stack.enter_context(_intra_op_threads(1))
         for batch in source_log.token_batches(
-            feed, rgb_topic, request.batch_size, expected, check_rgb=refiner is not None
+            feed, cameras, request.batch_size, expected, check_rgb=refiner is not None
         ):
             scored = _score(batch, prompts, text, refiner, preset.refine)
             for tf, (labels, sim, cells) in zip(batch, scored, strict=True):
                 annotation = FrameAnnotation(
-                    tf.stamp_ns, tf.log_time_ns, tf.frame_id, tf.rgb_or_black(), tf.alignment, labels, sim
+                    tf.stamp_ns,
+                    tf.log_time_ns,
+                    tf.frame_id,
+                    tf.rgb_or_black(),
+                    tf.alignment,
+                    labels,
+                    sim,
+                    camera=tf.camera,
                 )
-                frame = frames.frame_for(tf) if frames is not None else None
+                frame = frames[tf.camera].frame_for(tf) if frames else None
                 # masks and similarity maps compressed here, the overlay drawn on the writer's thread
                 # (and the recording: its heat maps from the d x d scores, as annotate's)
                 writer.submit(frame, annotation, cells, writer.chunk_for(annotation))
             report.frames += len(batch)
         if report.frames == 0:
-            raise InputLogError(f"{request.annotated}: no {TOKENS_TOPIC} messages (annotate the log first)")
+            listed = ", ".join(sorted(tokens))
+            raise InputLogError(f"{request.annotated}: no {listed} messages (annotate the log first)")
         feed.close()
         report.counts = writer.close()
         copy_extras(mcap, request.annotated, skip=frozenset({PROVENANCE_RECORD}))
         mcap.add_metadata(PROVENANCE_RECORD, metadata_record(provenance))
         mcap.finish()
-        if recording is not None and frames is not None:  # both or neither: made together for --rrd
+        if recording is not None:  # made together with the readers for --rrd
             recording.close()
-            report.camera_frames = frames.matched
+            report.camera_frames = sum(f.matched for f in frames.values())
     report.seconds = time.perf_counter() - start
     return report
+
+
+def _camera_provenance(source: dict[str, Any], cameras: list[StoredCamera]) -> dict[str, Any]:
+    """The cameras the output holds: the source's (their topics stay what they were)."""
+    out: dict[str, Any] = {}
+    if source.get("cameras") is not None:
+        out["cameras"] = source["cameras"]
+    if len(cameras) == 1:
+        out["reader_topics"] = cameras[0].reader_topics or None
+    return out
+
+
+def _keeper(cameras: list[StoredCamera], *, passthrough: bool) -> Callable[[str], bool]:
+    """Which input topics are copied: the tokens and everything not /otas/ (the old annotations
+    go); without passthrough the cameras' colour, camera info and tokens only."""
+    tokens = {c.tokens for c in cameras}
+    streams = tokens | {t for c in cameras for t in (c.rgb, c.reader_topics.get("camera_info")) if t}
+    if not passthrough:
+        return streams.__contains__
+    return lambda topic: topic in tokens or not topic.startswith(PREFIX + "/")
 
 
 @contextlib.contextmanager

@@ -49,7 +49,11 @@ def recorded_reader_options(reader_topics: Mapping[str, Any] | None, present: se
 class RecordingFrames:
     """``frame_for(token_frame)``: the reader's frame of that stamp, or one from the token frame."""
 
-    def __init__(self, path: Path, reader_topics: Mapping[str, Any] | None, present: set[str]) -> None:
+    def __init__(
+        self, path: Path, reader_topics: Mapping[str, Any] | None, present: set[str], *, camera: str = ""
+    ) -> None:
+        """``camera``: the name the frames are given (the annotated log's, for the recording)."""
+        self.camera = camera
         options = recorded_reader_options(reader_topics, present)
         for role in ("rgb", "camera_info"):  # said here: the reader's hints name annotate's flags
             topic = (reader_topics or {}).get(role)
@@ -73,7 +77,7 @@ class RecordingFrames:
         if frame is not None and frame.rgb.shape[:2] == (height, width):
             self.matched += 1
             self._intrinsics = frame.intrinsics
-            return replace(frame, index=index)
+            return replace(frame, index=index, camera=self.camera)
         return self._from_tokens(tf, index)
 
     def close(self) -> None:
@@ -122,4 +126,5 @@ class RecordingFrames:
             info_stamp_ns=0,
             topics=SourceTopics(topics.rgb, None, topics.camera_info, topics.pose),
             rgb_log_time_ns=tf.log_time_ns,
+            camera=self.camera,
         )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import queue
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -47,7 +47,7 @@ class AnnotationWriter:
         mcap: Ros2McapWriter,
         passthrough: Iterator[RawMessage | VerbatimChunk],
         *,
-        topics: AnnotationTopics,
+        topics: AnnotationTopics | Mapping[str, AnnotationTopics],
         prompts: PromptSet | None,
         language_model: str,
         recording: RerunRecording | None,
@@ -56,7 +56,9 @@ class AnnotationWriter:
         queue_size: int = 8,
         write_tokens: bool = True,
     ) -> None:
-        self.mcap, self.topics, self.prompts = mcap, topics, prompts
+        # camera name -> its topics (FrameAnnotation.camera picks); one camera's take every frame
+        self.topics = {"": topics} if isinstance(topics, AnnotationTopics) else dict(topics)
+        self.mcap, self.prompts = mcap, prompts
         self.language_model, self.recording = language_model, recording
         self.keep_topic, self.on_frame = keep_topic, on_frame
         self.counts = WriteCounts()
@@ -68,8 +70,10 @@ class AnnotationWriter:
         self._thread = threading.Thread(target=self._run, name="otas-writer", daemon=True)
         self.write_tokens = write_tokens
         self._store = ros2_typestore()
-        self._types = dict(topics.declarations(tokens=write_tokens))
-        for topic, type_name in topics.declarations(tokens=write_tokens):
+        declared = [d for t in self.topics.values() for d in t.declarations(tokens=write_tokens)]
+        self._types = dict(declared)
+        self._tokens = {t.tokens for t in self.topics.values()}
+        for topic, type_name in declared:
             mcap.add_topic(topic, type_name)
         self._thread.start()
 
@@ -140,13 +144,18 @@ class AnnotationWriter:
         """A frame's messages, serialised (callable on the producer's thread, to share the work)."""
         built = frame_messages(
             annotation,
-            self.topics,
+            self.topics_of(annotation),
             self.prompts,
             self.language_model,
             tokens=self.write_tokens,
             overlay=overlay,
         )
         return self._serialised(built)
+
+    def topics_of(self, annotation: FrameAnnotation) -> AnnotationTopics:
+        if len(self.topics) == 1:
+            return next(iter(self.topics.values()))
+        return self.topics[annotation.camera]
 
     def chunk_for(self, annotation: FrameAnnotation) -> VerbatimChunk:
         """A frame's masks and similarity maps as one compressed chunk, built on the caller's thread;
@@ -173,9 +182,10 @@ class AnnotationWriter:
             for channel_id, entries in chunk.index.items():
                 topic = self.mcap.topic_of(channel_id)
                 self.counts.annotations[topic] = self.counts.annotations.get(topic, 0) + len(entries)
-            messages = self._serialised(overlay_message(annotation, self.topics, self.prompts))
+            overlay = overlay_message(annotation, self.topics_of(annotation), self.prompts)
+            messages = self._serialised(overlay)
         for topic, data in messages:
-            lane = LANE_TOKENS if topic == self.topics.tokens else LANE_ANNOTATIONS
+            lane = LANE_TOKENS if topic in self._tokens else LANE_ANNOTATIONS
             self.mcap.write_raw(topic, data, log_time_ns=annotation.log_time_ns, lane=lane)
             self.counts.annotations[topic] = self.counts.annotations.get(topic, 0) + 1
         if self.recording is not None and frame is not None:

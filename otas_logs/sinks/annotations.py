@@ -7,17 +7,22 @@ source image's log time.
 - ``/otas/labels``: sensor_msgs/Image mono8 class index (0 background), multi-class runs only;
 - ``/otas/overlay/compressed``: sensor_msgs/CompressedImage jpeg, the masks over the frame;
 - ``/otas/tokens``: otas_msgs/msg/TokenClusters, the frame's label map and pooled vectors.
+A run over several cameras puts each camera's topics under ``/otas/<camera>/`` (``<camera>`` the
+camera's namespace, see :func:`camera_segment`): ``/otas/<camera>/<class>/mask``, ...,
+``/otas/<camera>/tokens``. One camera keeps the names above.
 """
 
 from __future__ import annotations
 
+import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from otas_logs.config.preset import MAX_CLUSTERS, MAX_GRID_SIZE
-from otas_logs.errors import InputLogError
+from otas_logs.errors import InputLogError, UsageError
 from otas_logs.ros import messages as msgs
 from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sinks.overlay import overlay_jpeg
@@ -33,6 +38,9 @@ __all__ = [
     "AnnotationTopics",
     "FrameAnnotation",
     "alignment_from_tokens",
+    "camera_keys",
+    "camera_segment",
+    "camera_topics",
     "frame_messages",
     "overlay_message",
     "tokens_msg",
@@ -47,26 +55,61 @@ COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
 MAX_EMBED_DIM = 4096  # CLIP ViT-B/16: 512; the largest CLIP models: 1280
 
 
+def camera_segment(camera: str) -> str:
+    """A camera's name (its namespace, e.g. ``/zed/zed_node``) as the topic segment of its
+    annotations (``zed/zed_node``): each component a ROS name token ([A-Za-z0-9_], not starting
+    with a digit); the root namespace is ``camera``."""
+    parts = [re.sub(r"[^A-Za-z0-9_]+", "_", p).strip("_") for p in camera.split("/")]
+    parts = [f"c_{p}" if p[0].isdigit() else p for p in parts if p]
+    return "/".join(parts) or "camera"
+
+
+def camera_keys(cameras: Iterable[str]) -> dict[str, str]:
+    """Each camera's name as one path component (a Rerun entity, a dataset folder): its segment
+    with ``/`` as ``_`` (``/zed/zed_node`` -> ``zed_zed_node``), made unique with ``_2``, ``_3``..."""
+    out: dict[str, str] = {}
+    for name in cameras:
+        base = camera_segment(name).replace("/", "_")
+        key, n = base, 2
+        while key in out.values():
+            key, n = f"{base}_{n}", n + 1
+        out[name] = key
+    return out
+
+
 @dataclass(frozen=True)
 class AnnotationTopics:
     class_names: tuple[str, ...]
     multi_class: bool
+    camera: str = ""  # "": the one camera's topics under /otas/; else its segment (camera_segment)
 
     @classmethod
-    def for_prompts(cls, prompts: PromptSet | None) -> AnnotationTopics:
+    def for_prompts(cls, prompts: PromptSet | None, camera: str = "") -> AnnotationTopics:
         if prompts is None:
-            return cls((), False)
-        return cls(prompts.class_names, prompts.multi_class)
+            return cls((), False, camera)
+        return cls(prompts.class_names, prompts.multi_class, camera)
+
+    @property
+    def prefix(self) -> str:
+        return f"{PREFIX}/{self.camera}" if self.camera else PREFIX
 
     def mask(self, name: str) -> str:
-        return f"{PREFIX}/{name}/mask"
+        return f"{self.prefix}/{name}/mask"
 
     def similarity(self, name: str) -> str:
-        return f"{PREFIX}/{name}/similarity"
+        return f"{self.prefix}/{name}/similarity"
 
-    labels = f"{PREFIX}/labels"
-    overlay = f"{PREFIX}/overlay/compressed"
-    tokens = TOKENS_TOPIC
+    @property
+    def labels(self) -> str:
+        return f"{self.prefix}/labels"
+
+    @property
+    def overlay(self) -> str:
+        return f"{self.prefix}/overlay/compressed"
+
+    @property
+    def tokens(self) -> str:
+        return f"{self.prefix}/tokens"
 
     def declarations(self, *, tokens: bool = True) -> list[tuple[str, str]]:
         """(topic, type) of every topic an annotation run writes, in a stable order."""
@@ -82,6 +125,25 @@ class AnnotationTopics:
         return out
 
 
+def camera_topics(prompts: PromptSet | None, cameras: Iterable[str]) -> dict[str, AnnotationTopics]:
+    """Each camera's annotation topics: one camera keeps the plain ``/otas/`` names, several are
+    kept apart by their segments. Two cameras whose segments (or topics) coincide are an error."""
+    names = list(cameras)
+    if len(names) == 1:
+        return {names[0]: AnnotationTopics.for_prompts(prompts)}
+    out = {name: AnnotationTopics.for_prompts(prompts, camera_segment(name)) for name in names}
+    owner: dict[str, str] = {}
+    for name, topics in out.items():
+        for topic, _type in topics.declarations():
+            if topic in owner:
+                raise UsageError(
+                    f"cameras {owner[topic]} and {name} would both write {topic}: "
+                    "annotate them in separate runs with --camera NAME"
+                )
+            owner[topic] = name
+    return out
+
+
 @dataclass(frozen=True)
 class FrameAnnotation:
     """What one frame's annotation messages are made from."""
@@ -93,6 +155,7 @@ class FrameAnnotation:
     alignment: FrameAlignment
     labels: np.ndarray | None  # (H, W) uint8, None without prompts
     similarity: np.ndarray | None  # (C, H, W) float32 normalised, image resolution
+    camera: str = ""  # the frame's camera (Frame.camera): which camera's topics it is written to
 
 
 def tokens_msg(

@@ -2,7 +2,9 @@
 
 The panel defaults come from the packaged ``foxglove_layout.json`` template; this module fills in
 the run's topics: the overlay, one mask panel per class, the input's colour and depth images, and a
-3D panel following the camera frame through TF. The file is Foxglove's layout export format:
+3D panel following the camera frame through TF. With several cameras each camera has its own image
+panels (titles name the camera) and the 3D panel shows every camera's images. The file is
+Foxglove's layout export format:
 ``configById`` (panel id ``Type!id`` -> config), ``layout`` (the mosaic tree of those ids),
 ``globalVariables``, ``userNodes``, ``linkedGlobalVariables`` and ``playbackConfig``.
 """
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any
@@ -31,6 +34,7 @@ class LayoutTopics:
     depth: str | None
     camera_info: str | None
     camera_frame: str | None  # the frame the 3D panel follows; None: Foxglove's default
+    camera: str = ""  # the camera's name, in the panel titles when a layout shows several
 
 
 def _template() -> dict[str, Any]:
@@ -46,16 +50,19 @@ def _image_panel(defaults: dict[str, Any], topic: str, title: str, calibration: 
     return config
 
 
-def _three_d_panel(defaults: dict[str, Any], topics: LayoutTopics) -> dict:
+def _three_d_panel(defaults: dict[str, Any], cameras: Sequence[LayoutTopics]) -> dict:
     config = copy.deepcopy(defaults)
-    if topics.camera_frame:
-        config["followTf"] = topics.camera_frame
+    follow = cameras[0].camera_frame  # several cameras: the first one's frame
+    if follow:
+        config["followTf"] = follow
     else:
         del config["followTf"]
-    shown = [topics.annotations.overlay] if topics.annotations.class_names else [topics.rgb]
-    # an image is drawn in 3D on its camera's frustum, which needs the calibration
-    if topics.camera_info:
-        shown.append(topics.camera_info)
+    shown: list[str] = []
+    for topics in cameras:
+        shown.append(topics.annotations.overlay if topics.annotations.class_names else topics.rgb)
+        # an image is drawn in 3D on its camera's frustum, which needs the calibration
+        if topics.camera_info:
+            shown.append(topics.camera_info)
     config["topics"] = {t: {"visible": True} for t in shown}
     config["title"] = "3D (camera frame)"
     return config
@@ -82,10 +89,8 @@ def mosaic_leaves(node: str | dict[str, Any]) -> list[str]:
     return mosaic_leaves(node["first"]) + mosaic_leaves(node["second"])
 
 
-def foxglove_layout(topics: LayoutTopics) -> dict[str, Any]:
-    """The layout as a JSON-ready dict: 3D on the left, the image panels in a grid on the right."""
-    template = _template()
-    image = template["panels"]["Image"]
+def _images(topics: LayoutTopics, several: bool) -> list[tuple[str, str, str | None]]:
+    """(topic, title, calibration topic) of one camera's image panels."""
     a = topics.annotations
     images: list[tuple[str, str]] = []
     if a.class_names:
@@ -94,9 +99,25 @@ def foxglove_layout(topics: LayoutTopics) -> dict[str, Any]:
     if topics.depth:
         images.append((topics.depth, "depth"))
     images += [(a.mask(name), f"mask: {name}") for name in a.class_names]
-    config: dict[str, Any] = {"3D!otas3d": _three_d_panel(template["panels"]["3D"], topics)}
-    for i, (topic, title) in enumerate(images):
-        calibration = topics.camera_info if topic != topics.depth else None
+    return [
+        (
+            topic,
+            f"{topics.camera}: {title}" if several else title,
+            topics.camera_info if topic != topics.depth else None,
+        )
+        for topic, title in images
+    ]
+
+
+def foxglove_layout(cameras: LayoutTopics | Sequence[LayoutTopics]) -> dict[str, Any]:
+    """The layout as a JSON-ready dict: 3D on the left, the image panels in a grid on the right
+    (with several cameras, one group of panels per camera)."""
+    cams = [cameras] if isinstance(cameras, LayoutTopics) else list(cameras)
+    template = _template()
+    image = template["panels"]["Image"]
+    images = [panel for topics in cams for panel in _images(topics, len(cams) > 1)]
+    config: dict[str, Any] = {"3D!otas3d": _three_d_panel(template["panels"]["3D"], cams)}
+    for i, (topic, title, calibration) in enumerate(images):
         config[f"Image!otas{i}"] = _image_panel(image, topic, title, calibration)
     image_ids = [k for k in config if k.startswith("Image!")]
     return {
@@ -114,5 +135,5 @@ def foxglove_layout(topics: LayoutTopics) -> dict[str, Any]:
     }
 
 
-def layout_text(topics: LayoutTopics) -> str:
-    return json.dumps(foxglove_layout(topics), indent=2) + "\n"
+def layout_text(cameras: LayoutTopics | Sequence[LayoutTopics]) -> str:
+    return json.dumps(foxglove_layout(cameras), indent=2) + "\n"

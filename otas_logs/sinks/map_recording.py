@@ -3,12 +3,14 @@
 Static entities: ``world/map/rgb``, ``world/map/features_pca`` (a 3-component PCA of the voxel
 vectors as colours) and ``world/map/labels`` (class ids with an annotation context) as Points3D at
 the voxel centres; ``world/trajectory``: the keyframe camera path. On the ``stamp`` timeline (the
-keyframes' header stamps, ns): ``world/camera`` pose, its pinhole and colour image. The file's
-default blueprint (``blueprints.map_blueprint``) shows the rgb layer and hides the other two.
+keyframes' header stamps, ns): ``world/camera`` pose, its pinhole and colour image (several
+cameras: ``world/cameras/<key>`` each, ``blueprints.CameraEntities``). The file's default
+blueprint (``blueprints.map_blueprint``) shows the rgb layer and hides the other two.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +19,15 @@ import torch
 
 from otas_logs.frames.records import Frame
 from otas_logs.geometry.camera import CameraIntrinsics
-from otas_logs.sinks.blueprints import MAP_LABELS, MAP_PCA, MAP_RGB, TRAJECTORY, map_blueprint
+from otas_logs.sinks.blueprints import (
+    MAP_LABELS,
+    MAP_PCA,
+    MAP_RGB,
+    TRAJECTORY,
+    CameraEntities,
+    camera_entities,
+    map_blueprint,
+)
 from otas_logs.sinks.rerun_recording import log_camera, open_stream
 from otas_logs.stages.voxel_scores import VoxelScores
 from otas_logs.stages.voxels import VoxelMap
@@ -42,25 +52,34 @@ def feature_pca_colors(features: torch.Tensor) -> np.ndarray:
 
 class MapRecording:
     def __init__(
-        self, path: Path, *, recording_id: str, provenance: dict[str, Any], keyframes: bool = True
+        self,
+        path: Path,
+        *,
+        recording_id: str,
+        provenance: dict[str, Any],
+        keyframes: bool = True,
+        cameras: Sequence[str] = (),
     ) -> None:
-        """``keyframes``: whether ``log_keyframe`` will be called (the layout has a keyframe view)."""
+        """``keyframes``: whether ``log_keyframe`` will be called (the layout has a keyframe view);
+        ``cameras``: the names of the keyframes' cameras (several: a keyframe view each)."""
         import rerun as rr  # noqa: PLC0415
 
         self._rr = rr
+        self._paths = camera_entities(list(cameras)) if len(cameras) > 1 else {}
         self.rec = open_stream(
             path,
             recording_id=recording_id,
             title="otas-logs voxel map",
             provenance=provenance,
             warning="RANDOM WEIGHTS: this map checks the pipeline; its labels are not results.",
-            blueprint=map_blueprint(keyframes=keyframes),
+            blueprint=map_blueprint(keyframes=keyframes, cameras=list(self._paths.values())),
         )
-        self._intrinsics: CameraIntrinsics | None = None
+        self._intrinsics: dict[str, CameraIntrinsics] = {}
         self._closed = False
 
     def log_keyframe(self, frame: Frame) -> None:
-        self._intrinsics = log_camera(self.rec, frame, self._intrinsics)
+        paths = self._paths.get(frame.camera, CameraEntities(""))
+        self._intrinsics[paths.key] = log_camera(self.rec, frame, self._intrinsics.get(paths.key), paths)
 
     def log_map(
         self,

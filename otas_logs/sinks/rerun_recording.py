@@ -13,12 +13,16 @@ Timelines come from the log: ``stamp`` (the colour image's header stamp, ns) and
 - ``similarity/<class>``: the normalised score map upsampled to the frame, as a turbo heat map;
 - ``coverage/<class>``: % of pixels, drawn in the class colour;
 - ``otas/provenance``: what made the recording (a JSON text document, static).
-The file's default blueprint (``blueprints.annotation_blueprint``) lays these out.
+Several cameras: each camera's entities under ``world/cameras/<key>``, its path at
+``world/trajectories/<key>`` and its maps at ``similarity/<key>/<class>``, ``coverage/<key>/<class>``
+(``blueprints.CameraEntities``). The file's default blueprint (``blueprints.annotation_blueprint``)
+lays these out, with a view per camera.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,18 +32,11 @@ import numpy as np
 from otas_logs.frames.records import Frame
 from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.sinks.blueprints import (
-    CAMERA,
-    DEPTH,
-    IMAGE,
-    POINTS,
     PROVENANCE,
-    RGB,
-    SEGMENTATION,
-    TRAJECTORY,
     WORLD,
+    CameraEntities,
     annotation_blueprint,
-    coverage_path,
-    similarity_path,
+    camera_entities,
 )
 from otas_logs.stages.prompting import PromptSet
 
@@ -80,23 +77,26 @@ def open_stream(
     return rec
 
 
-def log_camera(rec: Any, frame: Frame, previous: CameraIntrinsics | None) -> CameraIntrinsics:
+def log_camera(
+    rec: Any, frame: Frame, previous: CameraIntrinsics | None, paths: CameraEntities | None = None
+) -> CameraIntrinsics:
     """A frame on the ``stamp`` and ``frame`` timelines: camera pose, pinhole (when it changed) and
-    the colour image; returns the intrinsics now logged."""
+    the colour image, at ``paths`` (default: ``world/camera``); returns the intrinsics now logged."""
     import rerun as rr  # noqa: PLC0415
 
+    paths = paths or CameraEntities("")
     rec.set_time("stamp", timestamp=np.datetime64(frame.stamp_ns, "ns"))
     rec.set_time("frame", sequence=frame.index)
     if frame.world_from_camera is not None:
         pose = frame.world_from_camera
-        rec.log(CAMERA, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
+        rec.log(paths.root, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
     k = frame.intrinsics
     if k != previous:
         pinhole = rr.Pinhole(
             image_from_camera=k.k, width=k.width, height=k.height, camera_xyz=rr.ViewCoordinates.RDF
         )
-        rec.log(IMAGE, pinhole)
-    rec.log(RGB, rr.Image(frame.rgb, color_model="RGB").compress(jpeg_quality=85))
+        rec.log(paths.image, pinhole)
+    rec.log(paths.rgb, rr.Image(frame.rgb, color_model="RGB").compress(jpeg_quality=85))
     return k
 
 
@@ -124,59 +124,79 @@ def depth_points(
 
 
 class RerunRecording:
+    """``cameras``: the names of the cameras whose frames are logged (``Frame.camera``); one camera
+    (or none given) keeps the single-camera paths."""
+
     def __init__(
-        self, path: Path, *, recording_id: str, prompts: PromptSet | None, provenance: dict[str, Any]
+        self,
+        path: Path,
+        *,
+        recording_id: str,
+        prompts: PromptSet | None,
+        provenance: dict[str, Any],
+        cameras: Sequence[str] = (),
     ):
         import rerun as rr  # noqa: PLC0415
 
         self._rr = rr
         self.prompts = prompts
         classes = prompts.classes if prompts is not None else ()
+        self._paths = camera_entities(list(cameras)) if len(cameras) > 1 else {}
+        entities = list(self._paths.values()) or [CameraEntities("")]
         self.rec = open_stream(
             path,
             recording_id=recording_id,
             title="otas-logs annotation",
             provenance=provenance,
             warning="RANDOM WEIGHTS: these masks check the pipeline; they are not segmentation results.",
-            blueprint=annotation_blueprint([c.name for c in classes]),
+            blueprint=annotation_blueprint([c.name for c in classes], entities),
         )
-        if prompts is not None:
-            # background fully transparent: only the classes tint the colour image under them
-            infos = [rr.AnnotationInfo(id=0, label="background", color=(0, 0, 0, 0))]
-            infos += [
-                rr.AnnotationInfo(id=i + 1, label=c.name, color=c.color)
-                for i, c in enumerate(prompts.classes)
-            ]
-            self.rec.log(IMAGE, rr.AnnotationContext(infos), static=True)
-        for c in classes:  # the plot's series in the class colours, not the viewer's palette
-            self.rec.log(coverage_path(c.name), rr.SeriesLines(colors=[c.color], names=[c.name]), static=True)
-        self._intrinsics: CameraIntrinsics | None = None
-        self._positions: list[np.ndarray] = []
+        for paths in entities:
+            if prompts is not None:
+                # background fully transparent: only the classes tint the colour image under them
+                infos = [rr.AnnotationInfo(id=0, label="background", color=(0, 0, 0, 0))]
+                infos += [
+                    rr.AnnotationInfo(id=i + 1, label=c.name, color=c.color)
+                    for i, c in enumerate(prompts.classes)
+                ]
+                self.rec.log(paths.image, rr.AnnotationContext(infos), static=True)
+            for c in classes:  # the plot's series in the class colours, not the viewer's palette
+                series = rr.SeriesLines(colors=[c.color], names=[paths.titled(c.name)])
+                self.rec.log(paths.coverage(c.name), series, static=True)
+        self._intrinsics: dict[str, CameraIntrinsics] = {}
+        self._positions: dict[CameraEntities, list[np.ndarray]] = {p: [] for p in entities}
+
+    def _paths_of(self, frame: Frame) -> CameraEntities:
+        if not self._paths:
+            return next(iter(self._positions))
+        return self._paths[frame.camera]
 
     def log_frame(self, frame: Frame, labels: np.ndarray | None, similarity: np.ndarray | None) -> None:
         """``labels``: (H, W) uint8; ``similarity``: (C, d, d) normalised scores."""
         rr, rec = self._rr, self.rec
-        self._intrinsics = log_camera(rec, frame, self._intrinsics)
+        paths = self._paths_of(frame)
+        self._intrinsics[paths.key] = log_camera(rec, frame, self._intrinsics.get(paths.key), paths)
         if frame.world_from_camera is not None:
-            self._positions.append(frame.world_from_camera[:3, 3].copy())
+            self._positions[paths].append(frame.world_from_camera[:3, 3].copy())
         if frame.depth_m is not None:
             depth = np.nan_to_num(frame.depth_m, nan=0.0, posinf=0.0).astype(np.float32)
-            rec.log(DEPTH, rr.DepthImage(depth, meter=1.0, colormap="turbo"))
+            rec.log(paths.depth, rr.DepthImage(depth, meter=1.0, colormap="turbo"))
             if frame.depth_m.shape == frame.rgb.shape[:2]:  # registered depth: the colours belong
                 xyz, colours = depth_points(depth, frame.rgb, frame.intrinsics)
-                rec.log(POINTS, rr.Points3D(xyz, colors=colours, radii=rr.Radius.ui_points(2.0)))
+                rec.log(paths.points, rr.Points3D(xyz, colors=colours, radii=rr.Radius.ui_points(2.0)))
         if labels is None or self.prompts is None or similarity is None:
             return
-        rec.log(SEGMENTATION, rr.SegmentationImage(labels, opacity=SEGMENTATION_OPACITY))
+        rec.log(paths.segmentation, rr.SegmentationImage(labels, opacity=SEGMENTATION_OPACITY))
         height, width = frame.rgb.shape[:2]
         for i, c in enumerate(self.prompts.classes):
             heat = heat_map(similarity[i], height, width)
-            rec.log(similarity_path(c.name), rr.Image(heat, color_model="RGB").compress(jpeg_quality=85))
-            rec.log(coverage_path(c.name), rr.Scalars(100.0 * float(np.mean(labels == i + 1))))
+            rec.log(paths.similarity(c.name), rr.Image(heat, color_model="RGB").compress(jpeg_quality=85))
+            rec.log(paths.coverage(c.name), rr.Scalars(100.0 * float(np.mean(labels == i + 1))))
 
     def close(self) -> None:
         rr = self._rr
-        if len(self._positions) > 1:  # one static line: cheap, and the whole path shows at any time
-            self.rec.log(TRAJECTORY, rr.LineStrips3D([np.stack(self._positions)]), static=True)
+        for paths, positions in self._positions.items():
+            if len(positions) > 1:  # one static line: cheap, and the whole path shows at any time
+                self.rec.log(paths.trajectory, rr.LineStrips3D([np.stack(positions)]), static=True)
         self.rec.flush()
         self.rec.disconnect()

@@ -21,7 +21,7 @@ import numpy as np
 from otas_logs.config.classes import ClassesFile
 from otas_logs.config.preset import Preset
 from otas_logs.errors import NotAnnotatedError, UsageError
-from otas_logs.sinks.annotations import TOKENS_TOPIC
+from otas_logs.sinks.annotations import PREFIX, TOKENS_TOPIC
 from otas_logs.tune.images import display_size
 from otas_logs.tune.state import TuneState
 
@@ -61,41 +61,51 @@ def spread_indices(total: int, count: int) -> list[int]:
     return sorted({round(i * (total - 1) / (count - 1)) for i in range(count)} if count > 1 else {0})
 
 
-def load_sample(path: Path, text: TextEncoder, frames: int = DEFAULT_FRAMES) -> list[TokenFrame]:
-    """Up to ``frames`` token frames (with their colour images) spread over an annotated MCAP."""
+def load_sample(
+    path: Path, text: TextEncoder, frames: int = DEFAULT_FRAMES, camera: str | None = None
+) -> list[TokenFrame]:
+    """Up to ``frames`` token frames (with their colour images) spread over an annotated MCAP: over
+    every camera's frames in log order, or the frames of ``camera`` (its name, or its topic segment)."""
+    from otas_logs.jobs.annotated_cameras import choose_camera, stored_cameras  # noqa: PLC0415
     from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed  # noqa: PLC0415
-    from otas_logs.jobs.provenance import read_provenance, stored_reader_topics  # noqa: PLC0415
+    from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
 
     if frames < 1:
         raise UsageError(f"--frames {frames}: at least 1")
+    require_tokens(path)  # a log never annotated says so, rather than that it has no provenance
     source = AnnotatedInput(path, lambda _topic: False)  # nothing is copied: the feed stays empty
-    if source.channel_id(TOKENS_TOPIC) is None:
-        raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} topic (run otas-logs annotate first)")
-    rgb_topic = stored_reader_topics(read_provenance(path), path).get("rgb")
-    total = _message_count(path, TOKENS_TOPIC)
+    cameras = choose_camera(stored_cameras(read_provenance(path), path), camera, path)
+    present = [c for c in cameras if source.channel_id(c.tokens) is not None]
+    tokens = ", ".join(c.tokens for c in cameras)
+    if not present:
+        raise NotAnnotatedError(f"{path}: no {tokens} topic (run otas-logs annotate first)")
+    counts = [_message_count(path, c.tokens) for c in present]
+    total = None if None in counts else sum(n for n in counts if n is not None)
     wanted = set(spread_indices(total, frames)) if total is not None else None
     kept: list[TokenFrame] = []
     expected = (text.model_id, text.embed_dim)
-    for i, frame in enumerate(_token_frames(source, CopyFeed(), rgb_topic, expected)):
+    for i, frame in enumerate(_token_frames(source, CopyFeed(), present, expected)):
         if wanted is None or i in wanted:
             kept.append(frame)
     if not kept:
-        raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} messages (annotate the log first)")
+        raise NotAnnotatedError(f"{path}: no {tokens} messages (annotate the log first)")
     if wanted is None:  # no statistics record: every frame was read, keep a spread of them
         kept = [kept[i] for i in spread_indices(len(kept), frames)]
     return kept
 
 
 def require_tokens(path: Path) -> None:
-    """Refuse a file that is no MCAP, or one without ``/otas/tokens``, before any model loads."""
+    """Refuse a file that is no MCAP, or one without a camera's ``/otas/.../tokens``, before any
+    model loads."""
     from otas_logs.sources.mcap_chunks import require_summary  # noqa: PLC0415
 
-    if not any(ch.topic == TOKENS_TOPIC for ch in require_summary(path).channels.values()):
+    channels = require_summary(path).channels.values()
+    if not any(ch.topic.startswith(PREFIX + "/") and ch.topic.endswith("/tokens") for ch in channels):
         raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} topic (run otas-logs annotate first)")
 
 
-def _token_frames(source: Any, feed: Any, rgb_topic: str | None, expected: tuple[str, int]) -> Any:
-    for batch in source.token_batches(feed, rgb_topic, 1, expected):
+def _token_frames(source: Any, feed: Any, cameras: Sequence[Any], expected: tuple[str, int]) -> Any:
+    for batch in source.token_batches(feed, cameras, 1, expected):
         yield from batch
 
 

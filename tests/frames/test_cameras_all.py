@@ -1,6 +1,6 @@
 """Every camera in one pass (``--camera all``): one reader, frames of each camera with its own
 colour, depth, camera info and pose; ``frames`` names the camera of each frame; ``map`` fuses
-every camera's keyframes; ``annotate`` refuses it (one camera per output, for now)."""
+every camera's keyframes (``annotate`` and the other consumers: tests/jobs/test_cameras.py)."""
 
 from __future__ import annotations
 
@@ -81,21 +81,21 @@ def test_frames_jsonl_names_the_camera_of_each_frame(rig, capsys):
     assert out[0].split()[:2] == ["camera", "stamp_ns"] and out[1].startswith(FRONT)
 
 
-def test_annotate_refuses_several_cameras_before_loading_models(rig, tmp_path, capsys):
-    args = ["annotate", str(rig), "-o", str(tmp_path / "a.mcap"), "--weights", "random", "--camera", "all"]
-    assert main(args) == 2
-    err = capsys.readouterr().err
-    assert "annotate writes one camera per output for now" in err and "models:" not in err
-    assert not (tmp_path / "a.mcap").exists()
-
-
 def test_map_fuses_every_cameras_keyframes(rig, tmp_path):
-    out = tmp_path / "rig.map.mcap"
-    args = ["map", str(rig), "-o", str(out), "--weights", "random", "--device", "cpu", "--camera", "all"]
-    assert main([*args, "--prompt", "tree"]) == 0
+    from tests.sinks.test_blueprints import _rows, _views
+
+    out, rrd = tmp_path / "rig.map.mcap", tmp_path / "rig.map.rrd"
+    args = ["map", str(rig), "-o", str(out), "--rrd", str(rrd), "--weights", "random", "--device", "cpu"]
+    assert main([*args, "--camera", "all", "--prompt", "tree"]) == 0
     provenance = read_provenance(out)
     assert [c["camera"] for c in provenance["cameras"]] == [FRONT, LEFT]
     assert provenance["map"]["keyframes"] == 10
+    # the recording shows each camera's keyframes in its own view, posed apart
+    views = {v.name: v.origin for v in _views(rrd)}
+    assert views[f"keyframe: {FRONT}"] == "world/cameras/robot_cam_front/image"
+    assert views[f"keyframe: {LEFT}"] == "world/cameras/robot_cam_left/image"
+    entities = set(_rows(rrd, blueprint=False))
+    assert {"/world/cameras/robot_cam_front/image/rgb", "/world/cameras/robot_cam_left"} <= entities
 
 
 def test_skip_counts_name_their_camera_when_several_share_the_report(left_without_tf):

@@ -122,16 +122,24 @@ def test_info_prints_each_camera_and_why_its_topics_pair(tmp_path):
     assert kinds["/zed/zed_node/confidence/confidence_map"] == "other"
 
 
-def test_a_repeated_rgb_is_refused_not_dropped(tmp_path, capsys):
+def test_a_repeated_rgb_reads_each_named_camera_none_dropped(tmp_path, capsys):
+    import json
+
     from otas_logs.cli import main
 
     log = write_driver_log(tmp_path / "rig", "rig")
     front, left = "/robot/cam_front/color/image_raw", "/robot/cam_left/color/image_raw"
-    assert main(["frames", str(log), "--rgb", front, "--rgb", left]) == 2
+    assert main(["frames", str(log), "--rgb", front, "--rgb", left, "--jsonl"]) == 0
+    records = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert sorted({r["rgb_topic"] for r in records}) == [front, left] and len(records) == 10
+    depth = "/robot/cam_front/depth/image_rect_raw"  # a stream, but no camera's colour
+    assert main(["frames", str(log), "--rgb", front, "--rgb", depth]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
-    said = f"error: --rgb given 2 times ({front}, {left}): a run reads one camera; run once per camera"
-    assert line == said
-    assert main(["frames", str(log), "--rgb", front]) == 0
+    assert line.startswith(f"error: {log}: --rgb '{depth}' is not the colour stream of a camera (cameras: ")
+    assert main(["frames", str(log), "--rgb", front, "--rgb", front]) == 2
+    assert "--rgb names one topic twice" in capsys.readouterr().err
+    assert main(["frames", str(log), "--rgb", front, "--rgb", left, "--depth", depth]) == 2
+    assert "without --camera, --depth and --camera-info" in capsys.readouterr().err
 
 
 def test_a_ros1_bag_is_told_by_its_bytes_not_its_name(tmp_path):

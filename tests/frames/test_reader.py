@@ -185,3 +185,19 @@ def test_frames_cli_jsonl(sample_bag, capsys):
     assert json.loads(capsys.readouterr().out)["world_from_camera"] is None
     assert main(["frames", str(sample_bag)]) == 0
     assert "stamp_ns" in capsys.readouterr().out
+
+
+def test_frames_of_mixed_sizes_are_batched_by_size_within_a_window():
+    from types import SimpleNamespace
+
+    from otas_logs.frames.reader import mixed_size_batches, size_groups
+
+    def item(name, height):
+        return SimpleNamespace(name=name, rgb=np.zeros((height, 4, 3), np.uint8))
+
+    # two cameras interleaved, 8 and 6 pixels high: same_size_batches would give batches of one
+    items = [item(f"{c}{i}", h) for i in range(3) for c, h in (("a", 8), ("b", 6))]
+    assert size_groups(items, 2) == [[0, 2], [4], [1, 3], [5]]
+    batches = [[x.name for x in b] for b in mixed_size_batches(items, 2, window=4)]
+    assert batches == [["a0", "a1"], ["b0", "b1"], ["a2"], ["b2"]]
+    assert [len(b) for b in same_size_batches(items, 2)] == [1] * 6

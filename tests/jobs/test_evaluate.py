@@ -10,6 +10,8 @@ import pytest
 from otas_logs.cli import main
 from tests.jobs._mcap import decoded, header_ns
 
+RANDOM_MODELS = ["--weights", "random", "--device", "cpu", "--no-refine"]
+
 
 def _prompts():
     from otas_logs.sample.scene import SEMANTIC_CLASSES
@@ -282,3 +284,84 @@ def test_the_cli_writes_the_sweep_beside_the_report(sample_bag, tmp_path, capsys
     assert main(_sweep_args(sample_bag, classes, "--json", str(tmp_path / "only.json"))) == 0
     assert (tmp_path / "only.sweep.csv").is_file() and (tmp_path / "only.sweep.png").is_file()
     assert not list(tmp_path.glob(".*partial*"))
+
+
+def _two_camera_log(sample_bag, out):
+    """The sample bag with a second camera, ``/rear``: its colour, depth, camera info and ground
+    truth are the first camera's mirrored left to right, in its own optical frame; each camera's
+    ground truth under its own namespace (``/camera/semantic``, ``/rear/semantic``)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    mirrored = {
+        "/camera/color/image_raw": "/rear/color/image_raw",
+        "/camera/color/camera_info": "/rear/color/camera_info",
+        "/camera/aligned_depth_to_color/image_raw": "/rear/aligned_depth_to_color/image_raw",
+        "/ground_truth/semantic": "/rear/semantic",
+    }
+    with open(sample_bag, "rb") as src, open(out, "wb") as dst:
+        reader, writer = make_reader(src), Writer(dst)
+        writer.start(profile="ros2")
+        ids: dict[str, int] = {}
+
+        def write(topic, schema, channel, message, data):
+            if topic not in ids:
+                sid = writer.register_schema(schema.name, schema.encoding, schema.data)
+                ids[topic] = writer.register_channel(topic, channel.message_encoding, sid)
+            writer.add_message(ids[topic], message.log_time, data, message.publish_time)
+
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            topic = "/camera/semantic" if channel.topic == "/ground_truth/semantic" else channel.topic
+            write(topic, schema, channel, message, message.data)
+            if channel.topic in mirrored:
+                type_name = schema.name
+                msg = store.deserialize_cdr(bytes(message.data), type_name)
+                msg.header.frame_id = "rear_color_optical_frame"
+                if type_name.endswith("/Image"):
+                    rows = msg.data.reshape(msg.height, msg.step)
+                    pixel = msg.step // msg.width
+                    flipped = rows.reshape(msg.height, msg.width, pixel)[:, ::-1].reshape(-1)
+                    msg.data = np.ascontiguousarray(flipped)
+                data = store.serialize_cdr(msg, type_name)
+                write(mirrored[channel.topic], schema, channel, message, data)
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, dict(record.metadata))
+        writer.finish()
+    return out
+
+
+def test_every_camera_is_scored_on_its_own_and_together(sample_bag, tmp_path, capsys):
+    log = _two_camera_log(sample_bag, tmp_path / "two.mcap")
+    classes = tmp_path / "classes.toml"
+    classes.write_text('[[class]]\nname = "road"\nprompts = ["road"]\n')
+    report, as_json = tmp_path / "r.md", tmp_path / "r.json"
+    base = ["eval", str(log), "--format", "log", "--classes", str(classes), *RANDOM_MODELS]
+    gt = ["--gt-topic", "/camera/semantic", "--gt-topic", "/rear/semantic"]
+    assert main([*base, "--camera", "all", *gt, "--report", str(report), "--json", str(as_json)]) == 0
+    (run,) = json.loads(as_json.read_text())
+    cameras = {c["camera"]: c for c in run["cameras"]}
+    assert sorted(cameras) == ["/camera", "/rear"] and run["frames"] == 24
+    assert [c["frames"] for c in cameras.values()] == [12, 12]
+    for count in ("tp", "fp", "fn"):  # the overall row pools both cameras' pixels
+        overall = next(m for m in run["classes"] if m["name"] == "road")[count]
+        assert overall == sum(
+            next(m for m in c["classes"] if m["name"] == "road")[count] for c in cameras.values()
+        )
+    text = report.read_text()
+    assert "## By camera" in text and "| small | /rear | 12 | road |" in text
+    capsys.readouterr()
+    # a camera with no ground-truth topic is said, and its frames are not scored
+    assert (
+        main([*base, "--camera", "all", "--gt-topic", "/rear/semantic", "--json", str(tmp_path / "o.json")])
+        == 0
+    )
+    assert "warning: camera /camera has no --gt-topic: its frames are not scored" in capsys.readouterr().err
+    (only,) = json.loads((tmp_path / "o.json").read_text())
+    assert only["frames"] == 12 and [c["camera"] for c in only["cameras"]] == ["/rear"]
+    # a topic under no camera is one line, before any model loads
+    assert main([*base, "--camera", "all", "--gt-topic", "/ground/semantic"]) == 2
+    err = capsys.readouterr().err
+    assert "ground-truth topic '/ground/semantic' is under no camera's namespace" in err
+    assert "models:" not in err

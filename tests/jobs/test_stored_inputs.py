@@ -4,6 +4,7 @@ internal error, never a huge allocation. Before: 45 of 106 such cases ended in i
 
 from __future__ import annotations
 
+import json
 import struct
 
 import numpy as np
@@ -12,6 +13,7 @@ import pytest
 from otas_logs.cli import main
 from otas_logs.sinks.annotations import TOKENS_TOPIC, TOKENS_TYPE
 from otas_logs.sinks.voxel_map import VOXELS_TOPIC, VOXELS_TYPE
+from otas_logs.sources.mcap_chunks import require_summary
 from tests._stored import edit_fields, edit_provenance, replace_bytes, rewrite_mcap
 from tests.jobs._mcap import RANDOM
 
@@ -93,6 +95,24 @@ PROVENANCE_CASES = {
     "reader_topics a list": ({"reader_topics": ["/a"]}, "provenance 'reader_topics' must map roles to topic"),
     "reader_topics a string": ({"reader_topics": "/camera"}, "provenance 'reader_topics' must map roles"),
     "reader_topics of numbers": ({"reader_topics": {"rgb": 5}}, "provenance 'reader_topics' must map roles"),
+    "cameras a string": ({"cameras": '"/camera"'}, "provenance 'cameras' must list 1 to 64 cameras"),
+    "cameras empty": ({"cameras": "[]"}, "provenance 'cameras' must list 1 to 64 cameras"),
+    "a camera without its prefix": (
+        {"cameras": '[{"camera": "/camera"}]'},
+        "provenance 'cameras'[0] must name its camera and annotations",
+    ),
+    "a camera prefix outside /otas": (
+        {"cameras": '[{"camera": "/camera", "annotations": "/camera/color"}]'},
+        "provenance 'cameras'[0]: annotations '/camera/color' is not /otas or /otas/<camera>",
+    ),
+    "a camera's topics of numbers": (
+        {"cameras": '[{"camera": "/camera", "annotations": "/otas", "rgb": 5}]'},
+        "provenance 'reader_topics' must map roles",
+    ),
+    "two cameras on one prefix": (
+        {"cameras": json.dumps([{"camera": c, "annotations": "/otas/a"} for c in ("/a", "/b")])},
+        "provenance 'cameras' repeats a camera annotations prefix",
+    ),
     "preset_config a string": (
         {"preset_config": "small"},
         "provenance 'preset_config' must be a preset table",
@@ -173,3 +193,11 @@ def test_query_on_a_map_whose_grid_origin_is_damaged_is_one_line(stored, tmp_pat
     line = _one_line(["query", str(damaged), *RANDOM, "--prompt", "x"], capsys)
     assert line.startswith(f"error: {damaged}: "), line
     assert "voxel_origin_m" in line or "grid origin" in line, line
+
+
+def test_a_log_made_before_cameras_were_recorded_reprompts_its_one_camera(stored, tmp_path):
+    # no 'cameras' key: one camera, the plain /otas/ topics, its colour from 'reader_topics'
+    old = rewrite_mcap(stored[0], tmp_path / "old.mcap", metadata=edit_provenance(cameras=None))
+    out = tmp_path / "out.mcap"
+    assert main(["prompt", str(old), "-o", str(out), *RANDOM, "--prompt", "x"]) == 0
+    assert "/otas/x/mask" in {c.topic for c in require_summary(out).channels.values()}
