@@ -93,9 +93,23 @@ def info(bag: tuple[Path, ...], as_json: bool) -> None:
 @click.option("--compressed", is_flag=True, help="Write JPEG CompressedImage instead of raw rgb8.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world and the noise.")
 @click.option("--rate-hz", type=FiniteFloat(0.5, 120.0), default=10.0, show_default=True, help="Camera rate.")
+@click.option(
+    "--cameras",
+    type=click.IntRange(1, 2),
+    default=1,
+    show_default=True,
+    help="2: also /camera_left, turned 55 degrees left (colour, depth, info, ground truth).",
+)
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
 def sample(
-    out: str, frames: int, size: str, compressed: bool, seed: int, rate_hz: float, overwrite: bool
+    out: str,
+    frames: int,
+    size: str,
+    compressed: bool,
+    seed: int,
+    rate_hz: float,
+    cameras: int,
+    overwrite: bool,
 ) -> None:
     """Write the built-in sample recording: a rendered outdoor drive with ground truth.
 
@@ -106,7 +120,13 @@ def sample(
     from otas_logs.sample import SampleOptions, write_sample_bag  # noqa: PLC0415
 
     options = SampleOptions(
-        frames=frames, width=width, height=height, compressed=compressed, seed=seed, rate_hz=rate_hz
+        frames=frames,
+        width=width,
+        height=height,
+        compressed=compressed,
+        seed=seed,
+        rate_hz=rate_hz,
+        cameras=cameras,
     )
     with frame_progress(frames, "rendering") as advance:
         report = write_sample_bag(out, options, overwrite=overwrite, on_frame=lambda _i: advance())

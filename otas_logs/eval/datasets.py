@@ -232,18 +232,23 @@ def log_protocol(
 def pair_ground_truth(
     path: Path, cameras: Sequence[str], gt_topics: Sequence[str]
 ) -> tuple[dict[str, str], list[str]]:
-    """camera -> its ground-truth topic, and notes. One camera and one topic pair whatever their
-    names; otherwise a topic belongs to the camera whose name (namespace) is its longest prefix.
-    A topic of no camera, or two topics for one, is an error; a camera without one is a note."""
-    if len(cameras) == 1 and len(gt_topics) == 1:
+    """camera -> its ground-truth topic, and notes. ``CAMERA=TOPIC`` pairs them by name; one camera
+    and one topic pair whatever their names; otherwise a topic belongs to the camera whose name
+    (namespace) is its longest prefix. A topic of no camera, or two topics for one, is an error; a
+    camera without one is a note."""
+    if len(cameras) == 1 and len(gt_topics) == 1 and "=" not in gt_topics[0]:
         return {cameras[0]: gt_topics[0]}, []
     paired: dict[str, str] = {}
-    for topic in gt_topics:
-        owners = [c for c in cameras if topic.startswith(c.rstrip("/") + "/")]
+    for given in gt_topics:
+        named, _, topic = given.rpartition("=")  # a ROS name never holds "="
+        owners = [c for c in cameras if c == named or (not named and topic.startswith(c.rstrip("/") + "/"))]
         if not owners:
+            listed = ", ".join(cameras)
             raise UsageError(
-                f"{path}: ground-truth topic {topic!r} is under no camera's namespace "
-                f"(cameras: {', '.join(cameras)}); give one --gt-topic per camera"
+                f"{path}: --gt-topic {given}: {named!r} is not a camera of the log (cameras: {listed})"
+                if named
+                else f"{path}: ground-truth topic {topic!r} is under no camera's namespace (cameras: "
+                f"{listed}); pair it with its camera as --gt-topic CAMERA={topic}"
             )
         owner = max(owners, key=len)
         if owner in paired:

@@ -1,7 +1,8 @@
 """``otas-logs sample``: write the procedurally rendered drive as a ROS 2 MCAP recording.
 
 Messages are produced lazily in log-time order (images are rendered when their turn comes), so
-memory stays flat however many frames are asked for.
+memory stays flat however many frames are asked for. ``cameras=2`` adds a second camera
+(``sample.cameras``) with its own colour, depth, camera info and ground truth.
 """
 
 from __future__ import annotations
@@ -15,21 +16,21 @@ from pathlib import Path
 import numpy as np
 
 from otas_logs import __version__
+from otas_logs.errors import UsageError
 from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.geometry.series import TransformSeries
 from otas_logs.geometry.transforms import RigidTransform, quat_to_matrix
 from otas_logs.ros import messages as msgs
 from otas_logs.sample import topics as T
+from otas_logs.sample.cameras import MAX_CAMERAS, SampleCamera, sample_cameras
 from otas_logs.sample.exact import transform
 from otas_logs.sample.render import RenderedView, render_view
 from otas_logs.sample.scene import SEMANTIC_CLASSES, Scene, build_scene
 from otas_logs.sample.trajectory import (
     BASE_FRAME,
-    CAMERA_LINK_FRAME,
     OPTICAL_FRAME,
     WORLD_FRAME,
     Drive,
-    camera_mount,
 )
 from otas_logs.sinks.atomic import atomic_output
 from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
@@ -48,6 +49,11 @@ class SampleOptions:
     tf_rate_hz: float = 50.0
     max_depth_m: float = 20.0
     speed_mps: float = 1.5
+    cameras: int = 1  # 2: also /camera_left (sample.cameras)
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.cameras <= MAX_CAMERAS:
+            raise UsageError(f"--cameras {self.cameras}: the sample has 1 to {MAX_CAMERAS} cameras")
 
 
 @dataclass(frozen=True)
@@ -78,6 +84,7 @@ class SampleRig:
     odom_from_base: TransformSeries
     base_from_link: RigidTransform
     link_from_optical: RigidTransform
+    cameras: tuple[SampleCamera, ...] = ()  # the first is the one base_from_link mounts
 
     @classmethod
     def build(cls, options: SampleOptions) -> SampleRig:
@@ -87,9 +94,12 @@ class SampleRig:
         drive = Drive(scene.road, speed_mps=options.speed_mps)
         last_ns = T.START_NS + T.FIRST_FRAME_OFFSET_NS + round(options.frames * 1e9 / options.rate_hz)
         series = drive.sample(T.START_NS, last_ns + 100_000_000, options.tf_rate_hz)
-        base_from_link, link_from_optical = camera_mount()
+        cameras = sample_cameras(options.cameras)
         intrinsics = sample_intrinsics(options.width, options.height)
-        return cls(options, scene, intrinsics, drive, series, base_from_link, link_from_optical)
+        front = cameras[0]
+        return cls(
+            options, scene, intrinsics, drive, series, front.base_from_link, front.link_from_optical, cameras
+        )
 
     def color_stamp_ns(self, index: int) -> int:
         return T.START_NS + T.FIRST_FRAME_OFFSET_NS + round(index * 1e9 / self.options.rate_hz)
@@ -98,15 +108,20 @@ class SampleRig:
         jitter = int(np.random.default_rng([self.options.seed, index, 1]).integers(-400_000, 400_000))
         return self.color_stamp_ns(index) + T.DEPTH_OFFSET_NS + jitter
 
-    def world_from_camera(self, stamp_ns: int) -> np.ndarray:
-        """``odom <- optical`` at a stamp, interpolated from the published TF (4x4 float64)."""
-        pose = self.odom_from_base.at(stamp_ns).compose(self.base_from_link).compose(self.link_from_optical)
+    def world_from_camera(self, stamp_ns: int, camera: int = 0) -> np.ndarray:
+        """``odom <- optical`` of ``camera`` at a stamp, interpolated from the published TF (4x4)."""
+        mount = self.cameras[camera] if self.cameras else None
+        base_from_link = mount.base_from_link if mount else self.base_from_link
+        link_from_optical = mount.link_from_optical if mount else self.link_from_optical
+        pose = self.odom_from_base.at(stamp_ns).compose(base_from_link).compose(link_from_optical)
         return pose.matrix()
 
-    def render(self, stamp_ns: int, *, with_color: bool, noise_seed: int | None = None) -> RenderedView:
+    def render(
+        self, stamp_ns: int, *, with_color: bool, noise_seed: int | None = None, camera: int = 0
+    ) -> RenderedView:
         return render_view(
             self.scene,
-            self.world_from_camera(stamp_ns),
+            self.world_from_camera(stamp_ns, camera),
             self.intrinsics,
             with_color=with_color,
             sensor_noise_seed=noise_seed,
@@ -122,12 +137,11 @@ def write_sample_bag(
 ) -> SampleReport:
     """Render and write the sample recording to ``path`` (atomically)."""
     rig = SampleRig.build(options)
-    color_topic = T.COLOR_COMPRESSED_TOPIC if options.compressed else T.COLOR_TOPIC
     count, first, last = 0, None, 0
     with atomic_output(path, overwrite=overwrite) as tmp, open(tmp, "wb") as stream:
         writer = Ros2McapWriter(stream)
-        _declare_topics(writer, color_topic, compressed=options.compressed)
-        for log_ns, topic, message in _messages(rig, color_topic, on_frame):
+        _declare_topics(writer, rig.cameras, compressed=options.compressed)
+        for log_ns, topic, message in _messages(rig, on_frame):
             writer.write(topic, message, log_time_ns=log_ns)
             count += 1
             first = log_ns if first is None else first
@@ -137,42 +151,47 @@ def write_sample_bag(
     return SampleReport(Path(path), options.frames, count, first or 0, last)
 
 
-def _declare_topics(writer: Ros2McapWriter, color_topic: str, *, compressed: bool) -> None:
+def _declare_topics(writer: Ros2McapWriter, cameras: tuple[SampleCamera, ...], *, compressed: bool) -> None:
     image_type = "sensor_msgs/msg/Image"
     writer.add_topic(T.TF_STATIC_TOPIC, "tf2_msgs/msg/TFMessage", qos=QOS_LATCHED)
     writer.add_topic(T.TF_TOPIC, "tf2_msgs/msg/TFMessage")
     writer.add_topic(T.ODOM_TOPIC, "nav_msgs/msg/Odometry")
-    writer.add_topic(color_topic, "sensor_msgs/msg/CompressedImage" if compressed else image_type)
-    writer.add_topic(T.DEPTH_TOPIC, image_type)
-    writer.add_topic(T.CAMERA_INFO_TOPIC, "sensor_msgs/msg/CameraInfo")
-    writer.add_topic(T.SEMANTIC_TOPIC, image_type)
+    for c in cameras:
+        color = c.color_compressed_topic if compressed else c.color_topic
+        writer.add_topic(color, "sensor_msgs/msg/CompressedImage" if compressed else image_type)
+        writer.add_topic(c.depth_topic, image_type)
+        writer.add_topic(c.camera_info_topic, "sensor_msgs/msg/CameraInfo")
+        writer.add_topic(c.semantic_topic, image_type)
 
 
-Event = tuple[int, int, str, int]  # (log_time_ns, tie-break order, kind, index)
+Event = tuple[int, int, str, int, int]  # (log_time_ns, tie-break order, kind, index, camera)
 
 
 def _schedule(rig: SampleRig) -> list[Event]:
-    """Every message's log time: header stamp plus a seeded transport latency."""
+    """Every message's log time: header stamp plus a seeded transport latency (the first camera's
+    draws as ever: a second camera's come from a generator of its own)."""
     rng = np.random.default_rng([rig.options.seed, 7])
-    events: list[Event] = [(T.START_NS + 200_000, 0, "tf_static", 0)]
+    events: list[Event] = [(T.START_NS + 200_000, 0, "tf_static", 0, 0)]
     for i, stamp in enumerate(rig.odom_from_base.stamps_ns):
-        events.append((stamp + int(rng.integers(400_000, 2_000_000)), 1, "tf", i))
-        events.append((stamp + int(rng.integers(600_000, 2_500_000)), 2, "odom", i))
-    for i in range(rig.options.frames):
-        color_log = rig.color_stamp_ns(i) + int(rng.integers(12_000_000, 20_000_000))
-        events.append((color_log, 3, "color", i))
-        events.append((color_log + 150_000, 4, "info", i))
-        events.append((color_log + 300_000, 5, "semantic", i))
-        events.append((rig.depth_stamp_ns(i) + int(rng.integers(10_000_000, 18_000_000)), 6, "depth", i))
+        events.append((stamp + int(rng.integers(400_000, 2_000_000)), 1, "tf", i, 0))
+        events.append((stamp + int(rng.integers(600_000, 2_500_000)), 2, "odom", i, 0))
+    for c in range(len(rig.cameras)):
+        draws = rng if c == 0 else np.random.default_rng([rig.options.seed, 7, c])
+        for i in range(rig.options.frames):
+            color_log = rig.color_stamp_ns(i) + int(draws.integers(12_000_000, 20_000_000))
+            events.append((color_log, 3, "color", i, c))
+            events.append((color_log + 150_000, 4, "info", i, c))
+            events.append((color_log + 300_000, 5, "semantic", i, c))
+            depth_log = rig.depth_stamp_ns(i) + int(draws.integers(10_000_000, 18_000_000))
+            events.append((depth_log, 6, "depth", i, c))
     heapq.heapify(events)
     return [heapq.heappop(events) for _ in range(len(events))]
 
 
-def _messages(
-    rig: SampleRig, color_topic: str, on_frame: Callable[[int], None] | None
-) -> Iterator[tuple[int, str, object]]:
-    color_views: dict[int, RenderedView] = {}  # rendered once, shared by colour and semantic
-    for log_ns, _, kind, i in _schedule(rig):
+def _messages(rig: SampleRig, on_frame: Callable[[int], None] | None) -> Iterator[tuple[int, str, object]]:
+    color_views: dict[tuple[int, int], RenderedView] = {}  # rendered once, for colour and semantic
+    for log_ns, _, kind, i, c in _schedule(rig):
+        camera = rig.cameras[c]
         if kind == "tf_static":
             yield log_ns, T.TF_STATIC_TOPIC, _tf_static(rig)
         elif kind == "tf":
@@ -182,59 +201,63 @@ def _messages(
         elif kind == "odom":
             yield log_ns, T.ODOM_TOPIC, _odometry(rig, i)
         elif kind == "info":
+            stamp = rig.color_stamp_ns(i)
             yield (
                 log_ns,
-                T.CAMERA_INFO_TOPIC,
-                msgs.camera_info_msg(rig.color_stamp_ns(i), OPTICAL_FRAME, rig.intrinsics),
+                camera.camera_info_topic,
+                msgs.camera_info_msg(stamp, camera.optical_frame, rig.intrinsics),
             )
         elif kind == "depth":
-            yield log_ns, T.DEPTH_TOPIC, _depth(rig, i)
+            yield log_ns, camera.depth_topic, _depth(rig, i, c)
         else:
-            if i not in color_views:
-                color_views[i] = rig.render(
-                    rig.color_stamp_ns(i), with_color=True, noise_seed=rig.options.seed * 100_003 + i
+            if (c, i) not in color_views:
+                noise = rig.options.seed * 100_003 + i + c * 1_000_003
+                color_views[c, i] = rig.render(
+                    rig.color_stamp_ns(i), with_color=True, noise_seed=noise, camera=c
                 )
-            view = color_views[i] if kind == "color" else color_views.pop(i)
+            view = color_views[c, i] if kind == "color" else color_views.pop((c, i))
             if kind == "color":
-                yield log_ns, color_topic, _color(rig, i, view)
-                if on_frame is not None:
+                yield log_ns, *_color(rig, i, view, camera)
+                if on_frame is not None and c == 0:
                     on_frame(i)
             else:
-                yield (
-                    log_ns,
-                    T.SEMANTIC_TOPIC,
-                    msgs.image_msg(rig.color_stamp_ns(i), OPTICAL_FRAME, view.class_id, "mono8"),
-                )
+                labels = msgs.image_msg(rig.color_stamp_ns(i), camera.optical_frame, view.class_id, "mono8")
+                yield log_ns, camera.semantic_topic, labels
 
 
 def _tf_static(rig: SampleRig) -> object:
     return msgs.tf_message_msg(
         [
-            (T.START_NS, BASE_FRAME, CAMERA_LINK_FRAME, rig.base_from_link),
-            (T.START_NS, CAMERA_LINK_FRAME, OPTICAL_FRAME, rig.link_from_optical),
+            entry
+            for c in rig.cameras
+            for entry in (
+                (T.START_NS, BASE_FRAME, c.link_frame, c.base_from_link),
+                (T.START_NS, c.link_frame, c.optical_frame, c.link_from_optical),
+            )
         ]
     )
 
 
-def _color(rig: SampleRig, i: int, view: RenderedView) -> object:
-    stamp, rgb = rig.color_stamp_ns(i), view.rgb
+def _color(rig: SampleRig, i: int, view: RenderedView, camera: SampleCamera) -> tuple[str, object]:
+    stamp, rgb, frame = rig.color_stamp_ns(i), view.rgb, camera.optical_frame
     assert rgb is not None, "colour frames are rendered with_color"
     if not rig.options.compressed:
-        return msgs.image_msg(stamp, OPTICAL_FRAME, rgb, "rgb8")
+        return camera.color_topic, msgs.image_msg(stamp, frame, rgb, "rgb8")
     import cv2  # noqa: PLC0415 - only the compressed variant needs OpenCV
 
     ok, jpeg = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])
     if not ok:
         raise RuntimeError("OpenCV failed to encode a JPEG frame")
-    return msgs.compressed_image_msg(stamp, OPTICAL_FRAME, jpeg.tobytes(), T.JPEG_FORMAT)
+    message = msgs.compressed_image_msg(stamp, frame, jpeg.tobytes(), T.JPEG_FORMAT)
+    return camera.color_compressed_topic, message
 
 
-def _depth(rig: SampleRig, i: int) -> object:
+def _depth(rig: SampleRig, i: int, camera: int) -> object:
     stamp = rig.depth_stamp_ns(i)
-    depth_m = rig.render(stamp, with_color=False).depth_m
+    depth_m = rig.render(stamp, with_color=False, camera=camera).depth_m
     valid = np.isfinite(depth_m) & (depth_m <= rig.options.max_depth_m)
     depth_mm = np.where(valid, np.round(np.where(valid, depth_m, 0.0) * 1000.0), 0).astype(np.uint16)
-    return msgs.image_msg(stamp, OPTICAL_FRAME, depth_mm, "16UC1")
+    return msgs.image_msg(stamp, rig.cameras[camera].optical_frame, depth_mm, "16UC1")
 
 
 def _odometry(rig: SampleRig, i: int) -> object:
@@ -272,6 +295,11 @@ def _write_ground_truth(writer: Ros2McapWriter, rig: SampleRig, log_ns: int) -> 
             "world_frame": WORLD_FRAME,
             "camera_frame": OPTICAL_FRAME,
             "semantic_topic": T.SEMANTIC_TOPIC,
+            **(
+                {"semantic_topics": json.dumps({c.namespace: c.semantic_topic for c in rig.cameras})}
+                if len(rig.cameras) > 1
+                else {}
+            ),
             "depth_encoding": "16UC1 millimetres, 0 = invalid",
             **{k: json.dumps(v) for k, v in asdict(rig.options).items()},
         },

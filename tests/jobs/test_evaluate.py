@@ -365,3 +365,25 @@ def test_every_camera_is_scored_on_its_own_and_together(sample_bag, tmp_path, ca
     err = capsys.readouterr().err
     assert "ground-truth topic '/ground/semantic' is under no camera's namespace" in err
     assert "models:" not in err
+
+
+def test_a_ground_truth_topic_is_paired_with_its_camera_by_name(tmp_path, capsys):
+    from otas_logs.sample import SampleOptions, write_sample_bag
+
+    log = write_sample_bag(
+        tmp_path / "rig.mcap", SampleOptions(frames=3, width=64, height=48, cameras=2)
+    ).path
+    classes = tmp_path / "classes.toml"
+    classes.write_text('[[class]]\nname = "road"\nprompts = ["road"]\n')
+    base = ["eval", str(log), "--format", "log", "--classes", str(classes), *RANDOM_MODELS, "--camera", "all"]
+    left = ["--gt-topic", "/camera_left/ground_truth/semantic"]
+    out = tmp_path / "r.json"
+    assert main([*base, "--gt-topic", "/camera=/ground_truth/semantic", *left, "--json", str(out)]) == 0
+    (run,) = json.loads(out.read_text())
+    assert [(c["camera"], c["frames"]) for c in run["cameras"]] == [("/camera", 3), ("/camera_left", 3)]
+    capsys.readouterr()
+    assert main([*base, "--gt-topic", "/front=/ground_truth/semantic", *left]) == 2
+    err = capsys.readouterr().err
+    assert "--gt-topic /front=/ground_truth/semantic: '/front' is not a camera of the log" in err
+    assert main([*base, "--gt-topic", "/ground_truth/semantic", *left]) == 2
+    assert "pair it with its camera as --gt-topic CAMERA=/ground_truth/semantic" in capsys.readouterr().err

@@ -204,3 +204,61 @@ def test_seed_fixes_the_content(tmp_path, bag):
         np.testing.assert_array_equal(a.rgb[stamp], b.rgb[stamp])
     assert a.scene == b.scene and a.scene != c.scene
     assert any(not np.array_equal(a.rgb[s], c.rgb[s]) for s in a.rgb)
+
+
+def test_a_second_camera_sees_the_scene_from_its_own_mount(tmp_path):
+    from dataclasses import replace
+
+    from otas_logs.errors import UsageError
+    from otas_logs.frames import FrameReader, ReaderOptions
+
+    options = SampleOptions(frames=3, width=64, height=48, seed=SMALL.seed, cameras=2)
+    two = write_sample_bag(tmp_path / "two.mcap", options).path
+    one = write_sample_bag(tmp_path / "one.mcap", replace(options, cameras=1)).path
+
+    def messages(path):
+        with open(path, "rb") as f:
+            return {(c.topic, m.log_time, bytes(m.data)) for _, c, m in make_reader(f).iter_messages()}
+
+    # the first camera (and the drive) is recorded as without the second; only /tf_static grows
+    first = {m for m in messages(one) if m[0] != "/tf_static"}
+    assert first <= messages(two)
+    extra = {m[0] for m in messages(two) - first}
+    assert extra == {
+        "/tf_static",
+        "/camera_left/color/image_raw",
+        "/camera_left/aligned_depth_to_color/image_raw",
+        "/camera_left/color/camera_info",
+        "/camera_left/ground_truth/semantic",
+    }
+    rig = SampleRig.build(options)
+    reader = FrameReader(two, ReaderOptions(camera="all"))
+    assert [c.camera for c in reader.cameras] == ["/camera", "/camera_left"]
+    left = [f for f in reader if f.camera == "/camera_left"]
+    truth = read_bag(two)
+    assert len(left) == 3
+    for i, frame in enumerate(left):
+        assert frame.frame_id == "camera_left_color_optical_frame" and frame.stamp_ns == rig.color_stamp_ns(i)
+        pose = rig.world_from_camera(frame.stamp_ns, camera=1)
+        np.testing.assert_allclose(frame.world_from_camera, pose, atol=1e-6)
+        assert not np.allclose(pose[:3, :3], rig.world_from_camera(frame.stamp_ns)[:3, :3], atol=0.1)
+        # ground pixels of its own depth land on the ground plane through its own pose
+        depth = frame.depth_m.astype(np.float64)
+        points = backproject_depth(depth, frame.intrinsics) @ frame.world_from_camera[:3, :3].T
+        points += frame.world_from_camera[:3, 3]
+        semantic = _left_semantic(two, frame.stamp_ns)
+        ground = interior((semantic == ROAD) | (semantic == GRASS)) & np.isfinite(depth)
+        assert ground.sum() > 100 and np.abs(points[ground][:, 2]).max() < 0.01
+    assert truth.types["/camera_left/ground_truth/semantic"] == "sensor_msgs/msg/Image"
+    with pytest.raises(UsageError, match="--cameras 3: the sample has 1 to 2 cameras"):
+        SampleOptions(cameras=3)
+
+
+def _left_semantic(path: Path, stamp_ns: int) -> np.ndarray:
+    with AnyReader([path]) as reader:
+        connections = [c for c in reader.connections if c.topic == "/camera_left/ground_truth/semantic"]
+        for connection, _, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            if msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == stamp_ns:
+                return msg.data.reshape(msg.height, msg.width)
+    raise AssertionError(f"no ground truth at {stamp_ns}")
