@@ -25,6 +25,7 @@ from otas_logs.cli.map import bench_map, map_command, query
 from otas_logs.cli.models import (
     annotate,
     bench_annotate,
+    bench_cameras,
     bench_precision,
     bench_prompt,
     features,
@@ -95,10 +96,11 @@ def info(bag: tuple[Path, ...], as_json: bool) -> None:
 @click.option("--rate-hz", type=FiniteFloat(0.5, 120.0), default=10.0, show_default=True, help="Camera rate.")
 @click.option(
     "--cameras",
-    type=click.IntRange(1, 2),
+    type=click.IntRange(1, 3),
     default=1,
     show_default=True,
-    help="2: also /camera_left, turned 55 degrees left (colour, depth, info, ground truth).",
+    help="2: also /camera_left, turned 55 degrees left (colour, depth, info, ground truth); "
+    "3: and /camera_right.",
 )
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
 def sample(
@@ -293,6 +295,7 @@ for _command in (features, weights, annotate, prompt, map_command, query, label,
 bench.add_command(bench_prompt, "prompt")
 bench.add_command(bench_precision, "precision")
 bench.add_command(bench_annotate, "annotate")
+bench.add_command(bench_cameras, "cameras")
 bench.add_command(bench_map, "map")
 
 

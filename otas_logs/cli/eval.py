@@ -81,8 +81,8 @@ def eval_command(
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
     _check_arguments(dataset, fmt, compare=compare, preset=params["preset"], three_d=three_d, camera=camera)
-    if three_d and len(gt_topics) > 1:
-        raise UsageError("--3d scores one map against one --gt-topic")
+    if three_d and (len(gt_topics) > 1 or "=" in gt_topics[0]):
+        raise UsageError("--3d scores one map against one --gt-topic TOPIC (CAMERA=TOPIC pairs cameras)")
     default = "spatial" if three_d else _DEFAULT_PRESETS[fmt]
     names = [n.strip() for n in compare.split(",") if n.strip()] if compare else [params["preset"] or default]
     # the sweep's files go beside the report, or beside the JSON without one; 3D has no sweep
@@ -116,8 +116,9 @@ def eval_command(
         else:
             given = setup.prompts(classes=classes_path)  # None: every class the log names
             protocol = datasets.log_protocol(dataset, given, gt_topics, setup.preset.prompts, camera)
-            for note in protocol.notes:
-                click.echo(f"warning: {note}", err=True)
+        for note in protocol.notes:
+            click.echo(f"warning: {note}", err=True)
+        said = len(protocol.notes)
         encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
         run = evaluate(
             protocol,
@@ -128,6 +129,8 @@ def eval_command(
             max_frames=max_frames,
             sweep=sweep_files is not None,
         )
+        for note in protocol.notes[said:]:  # what the frames told on the way
+            click.echo(f"warning: {note}", err=True)
         if run.frames == 0:
             raise UsageError(f"{dataset}: no frame with ground truth was read")
         runs.append(run)

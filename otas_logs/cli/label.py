@@ -32,6 +32,12 @@ __all__ = ["label"]
 )
 @click.option("--every-s", type=FiniteFloat(min=0, min_open=True), help="At most one frame per this many s.")
 @click.option("--stride", type=click.IntRange(min=1), default=1, show_default=True, help="Every N-th frame.")
+@click.option(
+    "--camera",
+    default="all",
+    show_default=True,
+    help="The cameras to label: all, or one by the name `otas-logs info` prints (in every log).",
+)
 @click.option("--workers", type=click.IntRange(1, 256), default=1, show_default=True, help="Local processes.")
 @click.option(
     "--ray", "use_ray", is_flag=True, help="Run each log as a Ray task (a local instance by default)."
@@ -45,6 +51,7 @@ def label(
     formats: str,
     every_s: float | None,
     stride: int,
+    camera: str,
     workers: int,
     use_ray: bool,
     ray_address: str | None,
@@ -73,7 +80,17 @@ def label(
         raise UsageError(f"{classes_path}: no classes")
     device = str(setup.runtime.device)
     job = LabelJob(
-        inputs, dataset, setup.preset, prompts, setup.weights, device, chosen, every_s, stride, overwrite
+        inputs,
+        dataset,
+        setup.preset,
+        prompts,
+        setup.weights,
+        device,
+        chosen,
+        every_s,
+        stride,
+        overwrite,
+        camera=camera,
     )
     if use_ray or ray_address:
         # a local instance takes --workers CPUs when given, else all of them

@@ -16,6 +16,7 @@ from otas_logs.cli.options import (
     check_outputs,
     log_argument,
     log_input_from,
+    model_arguments,
     model_options,
     model_setup,
     parse_size,
@@ -30,7 +31,16 @@ if TYPE_CHECKING:
     from otas_logs.config.preset import Precision
     from otas_logs.models.build import EncoderSet
 
-__all__ = ["annotate", "bench_annotate", "bench_precision", "bench_prompt", "features", "prompt", "weights"]
+__all__ = [
+    "annotate",
+    "bench_annotate",
+    "bench_cameras",
+    "bench_precision",
+    "bench_prompt",
+    "features",
+    "prompt",
+    "weights",
+]
 
 
 @click.command()
@@ -187,7 +197,7 @@ def annotate(
 
     --foxglove-layout run.layout.json: import it in Foxglove (Layouts > Import) to see run.otas.mcap.
     """
-    from otas_logs.jobs.annotate import AnnotateRequest  # noqa: PLC0415
+    from otas_logs.jobs.annotate import AnnotateRequest, open_annotate_input  # noqa: PLC0415
     from otas_logs.jobs.annotate import annotate as run_annotate  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
     from otas_logs.progress import frame_progress  # noqa: PLC0415
@@ -199,10 +209,13 @@ def annotate(
     prompts = setup.prompts(positive, negative, classes_path)
     request = AnnotateRequest(log, out, rrd, not no_passthrough, overwrite, batch_size, foxglove_layout)
     options = reader_options_from(params)
+    opened = open_annotate_input(request, prompts, options)  # the input's errors before any model loads
     if prompts is None:
         click.echo("no prompts: writing /otas/tokens only (prompt later: `otas-logs prompt`)", err=True)
     encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
-    report = run_annotate(request, setup.preset, encoders, prompts, options, progress=frame_progress)
+    report = run_annotate(
+        request, setup.preset, encoders, prompts, options, progress=frame_progress, opened=opened
+    )
     for warning in report.read.warnings if report.read else ():
         click.echo(f"warning: {printable(warning)}", err=True)
     click.echo(report.describe())
@@ -374,3 +387,34 @@ def bench_annotate(frames: int, size: str, work_dir: Path, as_json: bool, **para
         setup.preset, encoders, BENCH_PROMPTS, frames=frames, width=width, height=height, work_dir=work_dir
     )
     click.echo(json.dumps(result.to_json_dict(), indent=2) if as_json else format_annotate_bench(result))
+
+
+@click.command("cameras")
+@model_options
+@click.option(
+    "--cameras", type=click.IntRange(2, 3), default=3, show_default=True, help="Cameras in the log."
+)
+@click.option("--frames", type=click.IntRange(1, 100_000), default=20, show_default=True, help="Per camera.")
+@click.option("--size", default="320x240", show_default=True, help="Frame size WIDTHxHEIGHT.")
+@bench_dir_option("the generated log and its annotations are")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def bench_cameras(
+    cameras: int, frames: int, size: str, work_dir: Path, as_json: bool, **params: object
+) -> None:
+    """annotate --camera all against one run per camera, on the sample with several cameras.
+
+    Example: otas-logs bench cameras --no-refine --weights random --device cpu --cameras 3 --frames 20
+    """
+    from otas_logs.bench.cameras_bench import format_cameras_bench, run_cameras_bench  # noqa: PLC0415
+
+    width, height = parse_size(size)
+    model_setup(params)  # a bad --preset, --set or --weights is said here, not by each run
+    result = run_cameras_bench(
+        model_arguments(params),
+        cameras=cameras,
+        frames=frames,
+        width=width,
+        height=height,
+        work_dir=work_dir,
+    )
+    click.echo(json.dumps(result.to_json_dict(), indent=2) if as_json else format_cameras_bench(result))

@@ -25,6 +25,7 @@ __all__ = [
     "check_outputs",
     "log_argument",
     "log_input_from",
+    "model_arguments",
     "model_options",
     "model_setup",
     "parse_size",
@@ -193,6 +194,20 @@ def model_options(command: Callable[..., None]) -> Callable[..., None]:
     for option in reversed(options):
         command = option(command)
     return command
+
+
+def model_arguments(params: Mapping[str, object]) -> tuple[str, ...]:
+    """The model options as given, as arguments for another otas-logs command (a benchmark's runs)."""
+    out: list[str] = []
+    if params.get("preset"):
+        out += ["--preset", str(params["preset"])]
+    for override in params.get("overrides") or ():  # type: ignore[attr-defined]
+        out += ["--set", str(override)]
+    if params.get("no_refine"):
+        out.append("--no-refine")
+    if params.get("weights_text"):
+        out += ["--weights", str(params["weights_text"])]
+    return (*out, "--device", str(params.get("device") or "auto"))
 
 
 def model_setup(

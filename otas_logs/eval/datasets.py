@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -83,7 +83,9 @@ class EvalProtocol:
     reported: tuple[str, ...]
     prompts: PromptSet
     samples: Iterator[EvalSample]
-    notes: tuple[str, ...] = ()  # what the user should know: a camera with no ground truth, ...
+    # what the user should know (a camera with no ground truth, ...); the samples add to it
+    notes: list[str] = field(default_factory=list)
+    cameras: int = 1  # --format log: the cameras read (several: their frames batch together)
 
     def predicted_classes(self, labels: np.ndarray) -> np.ndarray:
         """OTAS labels (0 none, i + 1 prompt class i) -> protocol class indices (NO_CLASS_ID: none)."""
@@ -211,12 +213,19 @@ def log_protocol(
     reader = FrameReader(path, ReaderOptions(camera=camera, depth_topic="", with_pose=False))
     paired, notes = pair_ground_truth(path, [c.camera for c in reader.cameras], topics)
     lookup = log_class_lookup(path, prompts)
-    truth = {name: ground_truth_by_stamp(path, topic, lookup) for name, topic in paired.items()}
+    frame_ids: dict[str, set[str]] = {name: set() for name in paired}
+    truth = {
+        name: ground_truth_by_stamp(path, topic, lookup, frame_ids[name]) for name, topic in paired.items()
+    }
     several = len(reader.cameras) > 1
+    checked: set[str] = set()
 
     def samples() -> Iterator[EvalSample]:
         for frame in reader:
             own = truth.get(frame.camera, {})
+            if frame.camera not in checked and frame.camera in paired:
+                checked.add(frame.camera)
+                notes.extend(_frame_mismatch(frame.camera, frame.frame_id, paired, frame_ids))
             if frame.stamp_ns in own:
                 yield EvalSample(
                     f"{path}@{frame.camera + '@' if several else ''}{frame.stamp_ns}",
@@ -226,7 +235,21 @@ def log_protocol(
                 )
 
     names = (*prompts.class_names, "other")
-    return EvalProtocol("log", names, prompts.class_names, prompts, samples(), tuple(notes))
+    return EvalProtocol("log", names, prompts.class_names, prompts, samples(), notes, len(reader.cameras))
+
+
+def _frame_mismatch(
+    camera: str, frame_id: str, paired: dict[str, str], frame_ids: dict[str, set[str]]
+) -> list[str]:
+    """A ground truth in another frame than its camera's images may be another camera's labels
+    (stamps and sizes would not tell): said, not refused (a labeller may name another frame)."""
+    theirs = frame_ids[camera] - {""}
+    if not theirs or not frame_id or frame_id in theirs:
+        return []
+    return [
+        f"ground truth {paired[camera]} is in frame {', '.join(sorted(theirs))}, camera {camera}'s images "
+        f"in {frame_id}: are they its labels? (--gt-topic CAMERA=TOPIC pairs them)"
+    ]
 
 
 def pair_ground_truth(
@@ -293,8 +316,11 @@ def log_class_lookup(path: Path, prompts: PromptSet) -> np.ndarray:
     return lookup
 
 
-def ground_truth_by_stamp(path: Path, gt_topic: str, lookup: np.ndarray) -> dict[int, np.ndarray]:
-    """Every ground-truth image of a log by header stamp, ids mapped through ``lookup``."""
+def ground_truth_by_stamp(
+    path: Path, gt_topic: str, lookup: np.ndarray, frame_ids: set[str] | None = None
+) -> dict[int, np.ndarray]:
+    """Every ground-truth image of a log by header stamp, ids mapped through ``lookup``; the
+    images' frame ids are added to ``frame_ids`` when given."""
     from otas_logs.sources import images  # noqa: PLC0415
     from otas_logs.sources.messages import open_message_stream  # noqa: PLC0415
 
@@ -303,6 +329,8 @@ def ground_truth_by_stamp(path: Path, gt_topic: str, lookup: np.ndarray) -> dict
         msg = message.decoded()
         stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         truth[stamp] = lookup[images.image_to_rgb(msg)[..., 0]]
+        if frame_ids is not None:
+            frame_ids.add(str(msg.header.frame_id))
     if not truth:
         raise InputLogError(f"{path}: no messages on the ground-truth topic {gt_topic!r}")
     return truth

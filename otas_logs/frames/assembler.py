@@ -118,6 +118,12 @@ class FrameAssembler:
         return round(seconds * _SECOND) if seconds > 1e9 else log_start_ns + round(seconds * _SECOND)
 
     @property
+    def waiting_since_ns(self) -> int | None:
+        """The earliest log time of a colour image still waiting for its partners (None: none):
+        no later frame of this camera can have an earlier colour log time."""
+        return min((p.log_time_ns for p in self._pending), default=None)
+
+    @property
     def selection_ns(self) -> tuple[int | None, int | None]:
         """The --start and --end range in log time (None: open)."""
         return self._start_ns, self._end_ns

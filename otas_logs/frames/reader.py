@@ -7,6 +7,8 @@ assembler's wait window.
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import queue
 import threading
 from collections.abc import Iterable, Iterator, Sequence
@@ -168,20 +170,31 @@ class FrameReader:
     ) -> Iterator[Frame]:
         """Each message to every camera that reads its topic (TF to all), frames as they come.
         With several cameras, one that fails (an unregistered depth with no camera info, say) is
-        retired with a warning and the others go on; a TF cycle stops every camera alike."""
+        retired with a warning and the others go on; a TF cycle stops every camera alike.
+
+        Several cameras' frames come out in colour log-time order: a camera's frame is held
+        until no camera can still give an earlier one (its colour images waiting for depth, say),
+        so what is written from them stays in log-time order."""
         routes: dict[str, list[FrameAssembler]] = {}
         for assembler in assemblers:
             for topic in assembler.topics.all:
                 routes.setdefault(topic, []).append(assembler)
+        held = _LogTimeOrder(enabled=len(assemblers) > 1)
         for message in stream:
             for assembler in routes[message.topic]:
                 if assembler not in retired:
-                    yield from self._guarded(assembler.push(message), assembler, retired)
+                    held.extend(self._guarded(assembler.push(message), assembler, retired))
+            if held.enabled:
+                waiting = [a.waiting_since_ns for a in assemblers if a not in retired and not a.done]
+                yield from held.release(min([message.log_time_ns, *(w for w in waiting if w is not None)]))
+            else:
+                yield from held.release(None)
             if all(a.done or a in retired for a in assemblers) or stop.is_set():
                 break
         for assembler in assemblers:
             if assembler not in retired:
-                yield from self._guarded(assembler.finish(), assembler, retired)
+                held.extend(self._guarded(assembler.finish(), assembler, retired))
+        yield from held.release(None)
 
     def _guarded(
         self, frames: Iterator[Frame], assembler: FrameAssembler, retired: set[FrameAssembler]
@@ -228,6 +241,24 @@ class FrameReader:
             f"no colour image on {assembler.topics.rgb!r} in the range {asked}{runs}: --start and --end "
             "are log time, in seconds from the log's start or as epoch seconds above 1e9"
         )
+
+
+class _LogTimeOrder:
+    """Frames held until released in colour log-time order (one camera: passed straight on)."""
+
+    def __init__(self, *, enabled: bool) -> None:
+        self.enabled = enabled
+        self._heap: list[tuple[int, int, Frame]] = []
+        self._count = itertools.count()  # ties keep the order frames came in
+
+    def extend(self, frames: Iterable[Frame]) -> None:
+        for frame in frames:
+            heapq.heappush(self._heap, (frame.rgb_log_time_ns, next(self._count), frame))
+
+    def release(self, bound_ns: int | None) -> Iterator[Frame]:
+        """Frames logged at or before ``bound_ns`` (all for None, or when not enabled)."""
+        while self._heap and (bound_ns is None or not self.enabled or self._heap[0][0] <= bound_ns):
+            yield heapq.heappop(self._heap)[2]
 
 
 def read_frames(log: LogLike, options: ReaderOptions | None = None) -> Iterator[Frame]:

@@ -73,7 +73,10 @@ def _choose(path: str | Path, layout: CameraLayout, rgb: str | None, infos: list
         return pool[0]
     if pool:
         listed = "; ".join(f"{c.name}: {c.rgb}" + (f" + {c.depth}" if c.depth else "") for c in pool)
-        raise UsageError(f"{path}: several cameras ({listed}); choose one with --rgb")
+        raise UsageError(
+            f"{path}: several cameras ({listed}); choose one with --camera NAME (or --rgb TOPIC), "
+            "or read every one with --camera all"
+        )
     colour = [s.topic for s in layout.streams if s.kind == "colour" and info_for(s.topic, infos) is None]
     if colour:
         raise _no_camera_info(path, colour[0], infos)

@@ -27,19 +27,19 @@ from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metad
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
-from otas_logs.sinks.annotations import PREFIX, FrameAnnotation, camera_topics
+from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, FrameAnnotation, camera_topics
 from otas_logs.sinks.atomic import atomic_output, checked_log_input
 from otas_logs.sinks.foxglove_layout import LayoutTopics, layout_text
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.inspect import inspect_log
-from otas_logs.sources.log_input import LogLike
+from otas_logs.sources.log_input import LogInput, LogLike
 from otas_logs.sources.raw_messages import iter_raw_messages
 from otas_logs.sources.summary import LogSummary
 from otas_logs.stages.pipeline import FrameSegmentation, Otas2D
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["AnnotateReport", "AnnotateRequest", "annotate"]
+__all__ = ["AnnotateInput", "AnnotateReport", "AnnotateRequest", "annotate", "open_annotate_input"]
 
 
 @dataclass(frozen=True)
@@ -85,6 +85,31 @@ class AnnotateReport:
         return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class AnnotateInput:
+    """A run's checked input: the log, its summary, the reader of its cameras and their topics."""
+
+    log: LogInput
+    summary: LogSummary
+    reader: FrameReader
+    topics: dict[str, AnnotationTopics]  # camera name -> its annotation topics
+
+
+def open_annotate_input(
+    request: AnnotateRequest, prompts: PromptSet | None, reader_options: ReaderOptions | None = None
+) -> AnnotateInput:
+    """Everything about the input that can be wrong, checked without models (the CLI calls it
+    before loading them and hands the result to :func:`annotate`)."""
+    outputs = [request.out, request.rrd, request.foxglove_layout]
+    log = checked_log_input(request.bag, outputs, overwrite=request.overwrite)
+    summary = inspect_log(log)
+    _check_topic_collisions(summary)
+    reader = FrameReader(log, reader_options, summary=summary)
+    # one camera: /otas/...; several: /otas/<camera>/...
+    topics = camera_topics(prompts, [c.camera for c in reader.cameras])
+    return AnnotateInput(log, summary, reader, topics)
+
+
 def annotate(
     request: AnnotateRequest,
     preset: Preset,
@@ -94,16 +119,14 @@ def annotate(
     *,
     on_labels: Callable[[Frame, np.ndarray], None] | None = None,
     progress: Progress | None = None,
+    opened: AnnotateInput | None = None,
 ) -> AnnotateReport:
     """``on_labels(frame, labels)`` sees every labelled frame (``label --format mcap`` writes its
-    dataset from it, so the models run once); ``progress`` is told of every frame written."""
-    outputs = [request.out, request.rrd, request.foxglove_layout]
-    log = checked_log_input(request.bag, outputs, overwrite=request.overwrite)
-    summary = inspect_log(log)
-    _check_topic_collisions(summary)
-    reader = FrameReader(log, reader_options, summary=summary)
+    dataset from it, so the models run once); ``progress`` is told of every frame written;
+    ``opened``: the input already checked by :func:`open_annotate_input` (its reader is used up)."""
+    opened = opened or open_annotate_input(request, prompts, reader_options)
+    log, summary, reader, topics = opened.log, opened.summary, opened.reader, opened.topics
     names = [c.camera for c in reader.cameras]
-    topics = camera_topics(prompts, names)  # one camera: /otas/...; several: /otas/<camera>/...
     extra: dict[str, Any] = {"cameras": cameras_provenance(reader.cameras, topics)}
     if len(names) == 1:  # what logs made before several cameras recorded, read by older consumers
         extra["reader_topics"] = reader.topics.sources.__dict__

@@ -12,7 +12,7 @@ The record is input: its shape is checked and a bad value is one line naming the
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,7 +22,14 @@ from otas_logs.jobs.provenance import stored_reader_topics
 from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, camera_segment
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["MAX_CAMERAS", "StoredCamera", "cameras_provenance", "choose_camera", "stored_cameras"]
+__all__ = [
+    "MAX_CAMERAS",
+    "StoredCamera",
+    "cameras_provenance",
+    "check_token_topics",
+    "choose_camera",
+    "stored_cameras",
+]
 
 MAX_CAMERAS = 64  # a record listing more is not one annotate wrote
 
@@ -95,8 +102,28 @@ def _camera(entry: object, i: int, path: Path) -> StoredCamera:
     if prefix != PREFIX and (not prefix.startswith(PREFIX + "/") or camera_segment(segment) != segment):
         raise InputLogError(f"{where}: annotations {prefix!r:.80} is not {PREFIX} or {PREFIX}/<camera>")
     roles = {k: v for k, v in entry.items() if k not in ("camera", "annotations")}
-    topics = stored_reader_topics({"reader_topics": roles}, path)
+    topics = stored_reader_topics({"roles": roles}, path, key="roles", where=f"'cameras'[{i}]")
     return StoredCamera(name, prefix, topics)
+
+
+def check_token_topics(cameras: Sequence[StoredCamera], topics: Iterable[str], path: Path) -> None:
+    """The log's token topics are its cameras': a tokens topic that no camera of the provenance
+    names would be dropped unseen, and a camera whose tokens are missing would be skipped."""
+    present = {t for t in topics if t.startswith(PREFIX + "/") and t.endswith("/tokens")}
+    named = {c.tokens: c for c in cameras}
+    stray = sorted(present - set(named))
+    if stray:
+        listed = ", ".join(c.label() for c in cameras)
+        raise InputLogError(
+            f"{path}: {stray[0]} holds tokens of no camera its provenance names ({listed}): "
+            "the provenance does not describe this log"
+        )
+    for tokens, camera in named.items():
+        if tokens not in present:
+            raise InputLogError(
+                f"{path}: provenance names camera {camera.label()} with tokens {tokens}, which the log "
+                "does not have"
+            )
 
 
 def choose_camera(cameras: Sequence[StoredCamera], camera: str | None, path: Path) -> list[StoredCamera]:

@@ -17,7 +17,7 @@ from otas_logs.eval.datasets import EvalProtocol
 from otas_logs.eval.metrics import SegmentationScores
 from otas_logs.eval.report import CameraMetrics, EvalRun
 from otas_logs.eval.sweep import ThresholdSweep
-from otas_logs.frames.reader import FrameReader, mixed_size_batches, same_size_batches
+from otas_logs.frames.reader import FrameReader, camera_batches, same_size_batches
 from otas_logs.models.build import EncoderSet
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.prompting import PromptSet
@@ -50,7 +50,8 @@ def evaluate(
     by_camera: dict[str, SegmentationScores] = {}  # --format log with several cameras
     model_seconds = 0.0
     size = preset.runtime.batch_size
-    for batch in mixed_size_batches(itertools.islice(protocol.samples, max_frames), size, 4 * size):
+    # several cameras (--format log --camera all): their frames share batches, one size each
+    for batch in camera_batches(itertools.islice(protocol.samples, max_frames), size, protocol.cameras):
         start = time.perf_counter()
         result = pipeline.run([s.rgb for s in batch])
         model_seconds += time.perf_counter() - start

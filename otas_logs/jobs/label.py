@@ -54,6 +54,7 @@ class LabelJob:
     every_s: float | None = None
     stride: int = 1
     overwrite: bool = False
+    camera: str = "all"  # every camera of each log, or the one of this name
 
     def config(self) -> dict:
         """What the dataset's content depends on (not where or how fast it runs)."""
@@ -65,6 +66,7 @@ class LabelJob:
             "formats": sorted(self.formats),
             "every_s": self.every_s,
             "stride": self.stride,
+            "camera": self.camera,  # which cameras, and so the folder layout (one or per camera)
         }
 
     def config_hash(self) -> str:
@@ -166,6 +168,7 @@ def _run(
                 job.formats,
                 job.every_s,
                 job.stride,
+                job.camera,
             )
         )
     _write_job(job.dataset, state)

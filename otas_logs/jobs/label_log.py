@@ -82,6 +82,7 @@ class LogTask:
     formats: frozenset[str] = frozenset({"png"})
     every_s: float | None = None
     stride: int = 1
+    camera: str = "all"  # --camera: every camera, or the one so named
 
     def __post_init__(self) -> None:
         # the stem names folders in the dataset: ".." or "a/b" would write (and delete) outside it
@@ -137,8 +138,8 @@ def _encoders_for(task: LogTask) -> EncoderSet:
 
 
 def _reader_options(task: LogTask) -> ReaderOptions:
-    # every camera; colour only: depth and poses are not needed for 2D labels
-    return ReaderOptions(camera="all", depth_topic="", with_pose=False, stride=task.stride)
+    # every camera (or --camera's); colour only: depth and poses are not needed for 2D labels
+    return ReaderOptions(camera=task.camera, depth_topic="", with_pose=False, stride=task.stride)
 
 
 def _label(task: LogTask, encoders: EncoderSet, progress: Progress) -> tuple[int, tuple[str, ...]]:

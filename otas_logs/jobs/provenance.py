@@ -104,15 +104,18 @@ def _maybe_json(value: str, source: str) -> object:
         return value
 
 
-def stored_reader_topics(provenance: Mapping[str, Any], path: Path) -> dict[str, str | None]:
-    """The topics the run that made ``path`` read (``reader_topics``: role -> topic or null)."""
-    value = provenance.get("reader_topics")
+def stored_reader_topics(
+    provenance: Mapping[str, Any], path: Path, *, key: str = "reader_topics", where: str = ""
+) -> dict[str, str | None]:
+    """The topics the run that made ``path`` read (``reader_topics``: role -> topic or null);
+    ``key`` names another record of that shape, ``where`` says where it is in the errors."""
+    value = provenance.get(key)
     if value is None:
         return {}
     if not isinstance(value, dict) or not all(
         isinstance(k, str) and (v is None or isinstance(v, str)) for k, v in value.items()
     ):
         raise InputLogError(
-            f"{path}: provenance 'reader_topics' must map roles to topic names, got {described(value)}"
+            f"{path}: provenance {where or repr(key)} must map roles to topic names, got {described(value)}"
         )
     return dict(value)

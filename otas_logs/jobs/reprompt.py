@@ -22,7 +22,7 @@ import torch
 
 from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.errors import InputLogError, InputNotFoundError
-from otas_logs.jobs.annotated_cameras import StoredCamera, stored_cameras
+from otas_logs.jobs.annotated_cameras import StoredCamera, check_token_topics, stored_cameras
 from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed, TokenFrame, same_shape_groups
 from otas_logs.jobs.provenance import (
     PROVENANCE_RECORD,
@@ -109,6 +109,7 @@ def reprompt(
     report = PromptReport(out=request.out, rrd=request.rrd)
     start = time.perf_counter()
     source_log = AnnotatedInput(request.annotated, keep)
+    check_token_topics(cameras, (ch.topic for ch in source_log.channels.values()), request.annotated)
     with contextlib.ExitStack() as stack:
         frames: dict[str, RecordingFrames] = {}
         recording = None

@@ -1,9 +1,10 @@
 """The sample rover's cameras: where each is mounted and the topics it publishes.
 
 The first camera is the RealSense-style ``/camera`` looking ahead (the only one by default); a
-second, ``/camera_left``, is mounted beside it turned 55 degrees to the left, so the two see
-different parts of the scene. Each publishes colour, registered depth, camera info and its
-ground-truth class image in its own optical frame.
+second, ``/camera_left``, is mounted beside it turned 55 degrees to the left, and a third,
+``/camera_right``, turned 55 degrees to the right, so they see different parts of the scene.
+Each publishes colour, registered depth, camera info and its ground-truth class image in its own
+optical frame.
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from otas_logs.sample.trajectory import CAMERA_LINK_FRAME, OPTICAL_FRAME, camera
 
 __all__ = ["MAX_CAMERAS", "SampleCamera", "sample_cameras"]
 
-MAX_CAMERAS = 2
-_LEFT_YAW_DEG = 55.0
+MAX_CAMERAS = 3
+_SIDE_YAW_DEG = 55.0
 
 
 @dataclass(frozen=True)
@@ -49,20 +50,23 @@ class SampleCamera:
 
 
 def sample_cameras(count: int) -> tuple[SampleCamera, ...]:
-    """The first ``count`` cameras (1 or 2)."""
+    """The first ``count`` cameras (1 to 3)."""
     base_from_link, link_from_optical = camera_mount()
     front = SampleCamera(
         "/camera", CAMERA_LINK_FRAME, OPTICAL_FRAME, base_from_link, link_from_optical, T.SEMANTIC_TOPIC
     )
-    left_mount = RigidTransform(
-        (0.2, 0.12, 1.2), tuple(quat_from_rpy(0.0, np.deg2rad(8.0), np.deg2rad(_LEFT_YAW_DEG)))
-    )
-    left = SampleCamera(
-        "/camera_left",
-        "camera_left_link",
-        "camera_left_color_optical_frame",
-        left_mount,
-        link_from_optical,
-        "/camera_left/ground_truth/semantic",
-    )
-    return (front, left)[:count]
+    sides = [
+        SampleCamera(
+            f"/camera_{side}",
+            f"camera_{side}_link",
+            f"camera_{side}_color_optical_frame",
+            RigidTransform(
+                (0.2, sign * 0.12, 1.2),
+                tuple(quat_from_rpy(0.0, np.deg2rad(8.0), sign * np.deg2rad(_SIDE_YAW_DEG))),
+            ),
+            link_from_optical,
+            f"/camera_{side}/ground_truth/semantic",
+        )
+        for side, sign in (("left", 1.0), ("right", -1.0))
+    ]
+    return (front, *sides)[:count]

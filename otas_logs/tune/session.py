@@ -66,7 +66,11 @@ def load_sample(
 ) -> list[TokenFrame]:
     """Up to ``frames`` token frames (with their colour images) spread over an annotated MCAP: over
     every camera's frames in log order, or the frames of ``camera`` (its name, or its topic segment)."""
-    from otas_logs.jobs.annotated_cameras import choose_camera, stored_cameras  # noqa: PLC0415
+    from otas_logs.jobs.annotated_cameras import (  # noqa: PLC0415
+        check_token_topics,
+        choose_camera,
+        stored_cameras,
+    )
     from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed  # noqa: PLC0415
     from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
 
@@ -74,17 +78,16 @@ def load_sample(
         raise UsageError(f"--frames {frames}: at least 1")
     require_tokens(path)  # a log never annotated says so, rather than that it has no provenance
     source = AnnotatedInput(path, lambda _topic: False)  # nothing is copied: the feed stays empty
-    cameras = choose_camera(stored_cameras(read_provenance(path), path), camera, path)
-    present = [c for c in cameras if source.channel_id(c.tokens) is not None]
+    every = stored_cameras(read_provenance(path), path)
+    check_token_topics(every, (ch.topic for ch in source.channels.values()), path)
+    cameras = choose_camera(every, camera, path)
     tokens = ", ".join(c.tokens for c in cameras)
-    if not present:
-        raise NotAnnotatedError(f"{path}: no {tokens} topic (run otas-logs annotate first)")
-    counts = [_message_count(path, c.tokens) for c in present]
+    counts = [_message_count(path, c.tokens) for c in cameras]
     total = None if None in counts else sum(n for n in counts if n is not None)
     wanted = set(spread_indices(total, frames)) if total is not None else None
     kept: list[TokenFrame] = []
     expected = (text.model_id, text.embed_dim)
-    for i, frame in enumerate(_token_frames(source, CopyFeed(), present, expected)):
+    for i, frame in enumerate(_token_frames(source, CopyFeed(), cameras, expected)):
         if wanted is None or i in wanted:
             kept.append(frame)
     if not kept:

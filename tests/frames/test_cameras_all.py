@@ -138,3 +138,14 @@ def test_a_camera_that_fails_is_retired_and_the_others_read_on(tmp_path):
     (stopped,) = [w for w in reader.report.warnings if " stopped: " in w]
     assert stopped.startswith(f"camera {LEFT} ({LEFT}/color/image_raw) stopped: ")
     assert "no camera info of its own to reproject it with" in stopped
+
+
+def test_frames_of_several_cameras_come_in_colour_log_time_order(tmp_path):
+    from otas_logs.sample import SampleOptions, write_sample_bag
+
+    log = write_sample_bag(
+        tmp_path / "two.mcap", SampleOptions(frames=6, width=64, height=48, cameras=2)
+    ).path
+    frames = list(FrameReader(log, ReaderOptions(camera="all")))
+    times = [f.rgb_log_time_ns for f in frames]
+    assert len(frames) == 12 and times == sorted(times)

@@ -29,12 +29,24 @@ def rig(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def annotated(rig, tmp_path_factory):
+    """The rig annotated with --camera all in batches of 4; ``batches``: the sizes the models saw."""
+    from otas_logs.stages.pipeline import Otas2D
+
     out = tmp_path_factory.mktemp("annotated")
     paths = {"mcap": out / "rig.otas.mcap", "rrd": out / "rig.rrd", "layout": out / "rig.layout.json"}
-    args = ["annotate", str(rig), "-o", str(paths["mcap"]), "--rrd", str(paths["rrd"])]
+    args = ["annotate", str(rig), "-o", str(paths["mcap"]), "--rrd", str(paths["rrd"]), "--batch-size", "4"]
     args += ["--foxglove-layout", str(paths["layout"]), "--camera", "all", *RANDOM, *PROMPT]
-    assert main(args) == 0
-    return paths
+    sizes: list[int] = []
+    run = Otas2D.run
+
+    def counted(self, images):
+        sizes.append(len(images))
+        return run(self, images)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(Otas2D, "run", counted)
+        assert main(args) == 0
+    return {**paths, "batches": sizes}
 
 
 def _topics(path):
@@ -94,20 +106,9 @@ def test_one_camera_keeps_the_plain_names(rig, tmp_path, capsys):
     assert "frames by camera" not in capsys.readouterr().out
 
 
-def test_frames_of_every_camera_share_the_model_batches(rig, tmp_path, monkeypatch):
-    from otas_logs.stages.pipeline import Otas2D
-
-    sizes: list[int] = []
-    run = Otas2D.run
-
-    def counted(self, images):
-        sizes.append(len(images))
-        return run(self, images)
-
-    monkeypatch.setattr(Otas2D, "run", counted)
-    args = ["annotate", str(rig), "-o", str(tmp_path / "a.mcap"), "--camera", "all", "--batch-size", "4"]
-    assert main([*args, *RANDOM, *PROMPT]) == 0
-    assert sizes == [4, 4, 2]  # 10 frames of two cameras, one image size: not [4, 1] per camera
+def test_frames_of_every_camera_share_the_model_batches(annotated):
+    # 10 frames of two cameras, one image size: not [4, 1] per camera
+    assert annotated["batches"] == [4, 4, 2]
 
 
 def test_the_recording_has_a_view_and_entities_per_camera(annotated):
@@ -254,3 +255,33 @@ def test_label_spaces_frames_per_camera(rig, tmp_path):
     rows = [json.loads(line) for line in (dataset / "manifest.jsonl").read_text().splitlines()]
     # 5 frames at 10 Hz: stamps 0, 0.2, 0.4 s of each camera, not one spacing over both
     assert sorted(r["camera"] for r in rows) == [FRONT] * 3 + [LEFT] * 3
+
+
+def test_the_output_of_several_cameras_stays_in_log_time_order(tmp_path):
+    """The sample's cameras have their own latencies: frames settle in another order than logged."""
+    from mcap.reader import make_reader
+
+    from otas_logs.sample import SampleOptions, write_sample_bag
+
+    log = write_sample_bag(
+        tmp_path / "two.mcap", SampleOptions(frames=4, width=64, height=48, cameras=2)
+    ).path
+    out = tmp_path / "two.otas.mcap"
+    assert main(["annotate", str(log), "-o", str(out), "--camera", "all", *RANDOM, *PROMPT]) == 0
+    with open(out, "rb") as f:
+        times = [m.log_time for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert times == sorted(times) and len(times) > 100
+
+
+def test_label_reads_the_camera_named(rig, tmp_path):
+    log = next(rig.glob("*.mcap"))
+    classes = tmp_path / "classes.toml"
+    classes.write_text('[[class]]\nname = "road"\nprompts = ["road"]\n')
+    dataset = tmp_path / "ds"
+    args = ["label", str(log), "-o", str(dataset), "--classes", str(classes), *RANDOM, "--camera", LEFT]
+    assert main(args) == 0
+    rows = [json.loads(line) for line in (dataset / "manifest.jsonl").read_text().splitlines()]
+    assert [r["camera"] for r in rows] == [LEFT] * 5
+    assert all(r["image"] == f"images/{log.stem}/{r['stamp_ns']}.jpg" for r in rows)  # one camera: flat
+    job = json.loads((dataset / "job.json").read_text())
+    assert job["config"]["camera"] == LEFT

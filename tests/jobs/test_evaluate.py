@@ -286,104 +286,62 @@ def test_the_cli_writes_the_sweep_beside_the_report(sample_bag, tmp_path, capsys
     assert not list(tmp_path.glob(".*partial*"))
 
 
-def _two_camera_log(sample_bag, out):
-    """The sample bag with a second camera, ``/rear``: its colour, depth, camera info and ground
-    truth are the first camera's mirrored left to right, in its own optical frame; each camera's
-    ground truth under its own namespace (``/camera/semantic``, ``/rear/semantic``)."""
-    from mcap.reader import make_reader
-    from mcap.writer import Writer
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS2_HUMBLE)
-    mirrored = {
-        "/camera/color/image_raw": "/rear/color/image_raw",
-        "/camera/color/camera_info": "/rear/color/camera_info",
-        "/camera/aligned_depth_to_color/image_raw": "/rear/aligned_depth_to_color/image_raw",
-        "/ground_truth/semantic": "/rear/semantic",
-    }
-    with open(sample_bag, "rb") as src, open(out, "wb") as dst:
-        reader, writer = make_reader(src), Writer(dst)
-        writer.start(profile="ros2")
-        ids: dict[str, int] = {}
-
-        def write(topic, schema, channel, message, data):
-            if topic not in ids:
-                sid = writer.register_schema(schema.name, schema.encoding, schema.data)
-                ids[topic] = writer.register_channel(topic, channel.message_encoding, sid)
-            writer.add_message(ids[topic], message.log_time, data, message.publish_time)
-
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
-            topic = "/camera/semantic" if channel.topic == "/ground_truth/semantic" else channel.topic
-            write(topic, schema, channel, message, message.data)
-            if channel.topic in mirrored:
-                type_name = schema.name
-                msg = store.deserialize_cdr(bytes(message.data), type_name)
-                msg.header.frame_id = "rear_color_optical_frame"
-                if type_name.endswith("/Image"):
-                    rows = msg.data.reshape(msg.height, msg.step)
-                    pixel = msg.step // msg.width
-                    flipped = rows.reshape(msg.height, msg.width, pixel)[:, ::-1].reshape(-1)
-                    msg.data = np.ascontiguousarray(flipped)
-                data = store.serialize_cdr(msg, type_name)
-                write(mirrored[channel.topic], schema, channel, message, data)
-        for record in reader.iter_metadata():
-            writer.add_metadata(record.name, dict(record.metadata))
-        writer.finish()
-    return out
-
-
-def test_every_camera_is_scored_on_its_own_and_together(sample_bag, tmp_path, capsys):
-    log = _two_camera_log(sample_bag, tmp_path / "two.mcap")
-    classes = tmp_path / "classes.toml"
-    classes.write_text('[[class]]\nname = "road"\nprompts = ["road"]\n')
-    report, as_json = tmp_path / "r.md", tmp_path / "r.json"
-    base = ["eval", str(log), "--format", "log", "--classes", str(classes), *RANDOM_MODELS]
-    gt = ["--gt-topic", "/camera/semantic", "--gt-topic", "/rear/semantic"]
-    assert main([*base, "--camera", "all", *gt, "--report", str(report), "--json", str(as_json)]) == 0
-    (run,) = json.loads(as_json.read_text())
-    cameras = {c["camera"]: c for c in run["cameras"]}
-    assert sorted(cameras) == ["/camera", "/rear"] and run["frames"] == 24
-    assert [c["frames"] for c in cameras.values()] == [12, 12]
-    for count in ("tp", "fp", "fn"):  # the overall row pools both cameras' pixels
-        overall = next(m for m in run["classes"] if m["name"] == "road")[count]
-        assert overall == sum(
-            next(m for m in c["classes"] if m["name"] == "road")[count] for c in cameras.values()
-        )
-    text = report.read_text()
-    assert "## By camera" in text and "| small | /rear | 12 | road |" in text
-    capsys.readouterr()
-    # a camera with no ground-truth topic is said, and its frames are not scored
-    assert (
-        main([*base, "--camera", "all", "--gt-topic", "/rear/semantic", "--json", str(tmp_path / "o.json")])
-        == 0
-    )
-    assert "warning: camera /camera has no --gt-topic: its frames are not scored" in capsys.readouterr().err
-    (only,) = json.loads((tmp_path / "o.json").read_text())
-    assert only["frames"] == 12 and [c["camera"] for c in only["cameras"]] == ["/rear"]
-    # a topic under no camera is one line, before any model loads
-    assert main([*base, "--camera", "all", "--gt-topic", "/ground/semantic"]) == 2
-    err = capsys.readouterr().err
-    assert "ground-truth topic '/ground/semantic' is under no camera's namespace" in err
-    assert "models:" not in err
-
-
-def test_a_ground_truth_topic_is_paired_with_its_camera_by_name(tmp_path, capsys):
+def test_every_camera_is_scored_on_its_own_and_together(tmp_path, capsys):
+    """The sample with two cameras: /camera's ground truth is outside its namespace (paired by
+    name), /camera_left's under it (paired by namespace)."""
     from otas_logs.sample import SampleOptions, write_sample_bag
 
-    log = write_sample_bag(
-        tmp_path / "rig.mcap", SampleOptions(frames=3, width=64, height=48, cameras=2)
-    ).path
+    options = SampleOptions(frames=3, width=64, height=48, cameras=2)
+    log = write_sample_bag(tmp_path / "rig.mcap", options).path
     classes = tmp_path / "classes.toml"
     classes.write_text('[[class]]\nname = "road"\nprompts = ["road"]\n')
-    base = ["eval", str(log), "--format", "log", "--classes", str(classes), *RANDOM_MODELS, "--camera", "all"]
+    alone = ["eval", str(log), "--format", "log", "--classes", str(classes), *RANDOM_MODELS]
+    base = [*alone, "--camera", "all"]
     left = ["--gt-topic", "/camera_left/ground_truth/semantic"]
-    out = tmp_path / "r.json"
-    assert main([*base, "--gt-topic", "/camera=/ground_truth/semantic", *left, "--json", str(out)]) == 0
-    (run,) = json.loads(out.read_text())
-    assert [(c["camera"], c["frames"]) for c in run["cameras"]] == [("/camera", 3), ("/camera_left", 3)]
+    report, as_json = tmp_path / "r.md", tmp_path / "r.json"
+    both = [
+        "--gt-topic",
+        "/camera=/ground_truth/semantic",
+        *left,
+        "--report",
+        str(report),
+        "--json",
+        str(as_json),
+    ]
+    assert main([*base, *both]) == 0
+    (run,) = json.loads(as_json.read_text())
+    cameras = {c["camera"]: c for c in run["cameras"]}
+    assert [(c, v["frames"]) for c, v in cameras.items()] == [("/camera", 3), ("/camera_left", 3)]
+    assert run["frames"] == 6
+    for count in ("tp", "fp", "fn"):  # the overall row pools both cameras' pixels
+        road = [next(m for m in c["classes"] if m["name"] == "road") for c in cameras.values()]
+        overall = next(m for m in run["classes"] if m["name"] == "road")[count]
+        assert overall == sum(m[count] for m in road)
+    assert (
+        "## By camera" in report.read_text() and "| small | /camera_left | 3 | road |" in report.read_text()
+    )
     capsys.readouterr()
+    # a camera with no ground-truth topic is said, and its frames are not scored
+    one = tmp_path / "one.json"
+    assert main([*base, *left, "--json", str(one)]) == 0
+    assert "warning: camera /camera has no --gt-topic: its frames are not scored" in capsys.readouterr().err
+    (only,) = json.loads(one.read_text())
+    assert only["frames"] == 3 and [c["camera"] for c in only["cameras"]] == ["/camera_left"]
+    # a topic under no camera, or named for a camera the log has not: one line before any model loads
+    assert main([*base, "--gt-topic", "/ground_truth/semantic", *left]) == 2
+    err = capsys.readouterr().err
+    assert "ground-truth topic '/ground_truth/semantic' is under no camera's namespace" in err
+    assert (
+        "pair it with its camera as --gt-topic CAMERA=/ground_truth/semantic" in err and "models:" not in err
+    )
     assert main([*base, "--gt-topic", "/front=/ground_truth/semantic", *left]) == 2
     err = capsys.readouterr().err
     assert "--gt-topic /front=/ground_truth/semantic: '/front' is not a camera of the log" in err
-    assert main([*base, "--gt-topic", "/ground_truth/semantic", *left]) == 2
-    assert "pair it with its camera as --gt-topic CAMERA=/ground_truth/semantic" in capsys.readouterr().err
+    # one camera named, the default ground truth: another camera's labels are said to be so
+    assert main([*alone, "--camera", "/camera_left", "--max-frames", "1"]) == 0
+    said = capsys.readouterr().err
+    assert "warning: ground truth /ground_truth/semantic is in frame camera_color_optical_frame" in said
+    assert main([*alone, "--camera", "/camera_left", "--max-frames", "1", *left]) == 0
+    assert "are they its labels" not in capsys.readouterr().err
+    assert main([*alone, "--3d", "--gt-topic", "/camera=/ground_truth/semantic"]) == 2
+    assert "--3d scores one map against one --gt-topic TOPIC" in capsys.readouterr().err

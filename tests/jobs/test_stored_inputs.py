@@ -107,7 +107,7 @@ PROVENANCE_CASES = {
     ),
     "a camera's topics of numbers": (
         {"cameras": '[{"camera": "/camera", "annotations": "/otas", "rgb": 5}]'},
-        "provenance 'reader_topics' must map roles",
+        "provenance 'cameras'[0] must map roles to topic names",
     ),
     "two cameras on one prefix": (
         {"cameras": json.dumps([{"camera": c, "annotations": "/otas/a"} for c in ("/a", "/b")])},
@@ -201,3 +201,17 @@ def test_a_log_made_before_cameras_were_recorded_reprompts_its_one_camera(stored
     out = tmp_path / "out.mcap"
     assert main(["prompt", str(old), "-o", str(out), *RANDOM, "--prompt", "x"]) == 0
     assert "/otas/x/mask" in {c.topic for c in require_summary(out).channels.values()}
+
+
+def test_a_provenance_that_does_not_describe_the_log_is_one_line(stored, tmp_path, capsys):
+    """Tokens of no camera the provenance names, or a camera whose tokens the log lacks: one line,
+    never a camera skipped unsaid."""
+    args = [*RANDOM, "--prompt", "x", "-o", str(tmp_path / "out.mcap")]
+    elsewhere = json.dumps([{"camera": "/camera", "annotations": "/otas/front"}])
+    moved = rewrite_mcap(stored[0], tmp_path / "moved.mcap", metadata=edit_provenance(cameras=elsewhere))
+    line = _one_line(["prompt", str(moved), *args], capsys)
+    assert line.startswith(f"error: {moved}: /otas/tokens holds tokens of no camera its provenance names")
+    without = rewrite_mcap(stored[0], tmp_path / "without.mcap", drop=TOKENS_TOPIC)
+    line = _one_line(["prompt", str(without), *args], capsys)
+    assert line.endswith("with tokens /otas/tokens, which the log does not have"), line
+    assert not (tmp_path / "out.mcap").exists()
