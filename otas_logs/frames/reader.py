@@ -37,6 +37,7 @@ __all__ = [
     "read_frames",
     "same_size_batches",
     "size_groups",
+    "windows",
 ]
 
 
@@ -293,16 +294,22 @@ def size_groups(items: Sequence[_HasRgb], size: int) -> list[list[int]]:
     return [group for groups in by_shape.values() for group in groups]
 
 
-def mixed_size_batches(items: Iterable[T], size: int, window: int) -> Iterator[list[T]]:
-    """Batches of at most ``size`` items of one image size, from each run of ``window`` consecutive
-    items (frames of several cameras, of several sizes: each size batched on its own)."""
+def windows(items: Iterable[T], size: int) -> Iterator[list[T]]:
+    """Consecutive runs of ``size`` items (the last may be shorter)."""
     held: list[T] = []
     for item in items:
         held.append(item)
-        if len(held) == window:
-            yield from ([held[i] for i in group] for group in size_groups(held, size))
+        if len(held) == size:
+            yield held
             held = []
     if held:
+        yield held
+
+
+def mixed_size_batches(items: Iterable[T], size: int, window: int) -> Iterator[list[T]]:
+    """Batches of at most ``size`` items of one image size, from each run of ``window`` consecutive
+    items (frames of several cameras, of several sizes: each size batched on its own)."""
+    for held in windows(items, window):
         yield from ([held[i] for i in group] for group in size_groups(held, size))
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import time
 import uuid
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,7 +20,7 @@ import numpy as np
 from otas_logs.config.preset import Preset
 from otas_logs.errors import UsageError
 from otas_logs.frames.options import ReaderOptions
-from otas_logs.frames.reader import FrameReader, size_groups
+from otas_logs.frames.reader import FrameReader, size_groups, windows
 from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.jobs.annotated_cameras import cameras_provenance
 from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metadata_record
@@ -180,7 +180,7 @@ def annotate(
         pipeline = Otas2D(preset, encoders, prompts, full_similarity=True)
         # several cameras: frames of every camera batched together, one batch per image size;
         # a window of frames is written in read order, so the output stays in log-time order
-        for window in _windows(reader, batch_size * len(names)):
+        for window in windows(reader, batch_size * len(names)):
             for frame, annotation, seg in _annotated(pipeline, window, batch_size):
                 writer.submit(frame, annotation, None if seg is None else seg.similarity)
                 if on_labels is not None and seg is not None:
@@ -211,17 +211,6 @@ def annotate(
             tmp_layout.write_text(layout_text(layout), encoding="utf-8")
     report.seconds = time.perf_counter() - start
     return report
-
-
-def _windows(frames: Iterable[Frame], size: int) -> Iterator[list[Frame]]:
-    window: list[Frame] = []
-    for frame in frames:
-        window.append(frame)
-        if len(window) == size:
-            yield window
-            window = []
-    if window:
-        yield window
 
 
 def _annotated(

@@ -222,16 +222,21 @@ def test_tune_refuses_an_unknown_camera_before_any_model_loads(annotated, capsys
     assert "--camera '/nowhere' is not a camera" in err and "models:" not in err
 
 
-def test_label_writes_each_cameras_frames_apart(rig, tmp_path):
-    import cv2
-
-    log = next(rig.glob("*.mcap"))  # the bare MCAP of the rosbag2 folder
+def _label(rig, tmp_path, *extra):
+    """``label`` on the rig's bare MCAP (inside its rosbag2 folder): (log, dataset, manifest rows)."""
+    log = next(rig.glob("*.mcap"))
     classes = tmp_path / "classes.toml"
     classes.write_text('[[class]]\nname = "road"\nprompts = ["road"]\n')
     dataset = tmp_path / "ds"
-    args = ["label", str(log), "-o", str(dataset), "--classes", str(classes), *RANDOM, "--format", "png,coco"]
-    assert main(args) == 0
+    assert main(["label", str(log), "-o", str(dataset), "--classes", str(classes), *RANDOM, *extra]) == 0
     rows = [json.loads(line) for line in (dataset / "manifest.jsonl").read_text().splitlines()]
+    return log, dataset, rows
+
+
+def test_label_writes_each_cameras_frames_apart(rig, tmp_path):
+    import cv2
+
+    log, dataset, rows = _label(rig, tmp_path, "--format", "png,coco")
     assert sorted(r["camera"] for r in rows) == [FRONT] * 5 + [LEFT] * 5
     stem = log.stem
     for row in rows:
@@ -246,13 +251,7 @@ def test_label_writes_each_cameras_frames_apart(rig, tmp_path):
 
 
 def test_label_spaces_frames_per_camera(rig, tmp_path):
-    log = next(rig.glob("*.mcap"))
-    classes = tmp_path / "classes.toml"
-    classes.write_text('[[class]]\nname = "road"\nprompts = ["road"]\n')
-    dataset = tmp_path / "ds"
-    args = ["label", str(log), "-o", str(dataset), "--classes", str(classes), *RANDOM, "--every-s", "0.2"]
-    assert main(args) == 0
-    rows = [json.loads(line) for line in (dataset / "manifest.jsonl").read_text().splitlines()]
+    _, _, rows = _label(rig, tmp_path, "--every-s", "0.2")
     # 5 frames at 10 Hz: stamps 0, 0.2, 0.4 s of each camera, not one spacing over both
     assert sorted(r["camera"] for r in rows) == [FRONT] * 3 + [LEFT] * 3
 
@@ -274,13 +273,7 @@ def test_the_output_of_several_cameras_stays_in_log_time_order(tmp_path):
 
 
 def test_label_reads_the_camera_named(rig, tmp_path):
-    log = next(rig.glob("*.mcap"))
-    classes = tmp_path / "classes.toml"
-    classes.write_text('[[class]]\nname = "road"\nprompts = ["road"]\n')
-    dataset = tmp_path / "ds"
-    args = ["label", str(log), "-o", str(dataset), "--classes", str(classes), *RANDOM, "--camera", LEFT]
-    assert main(args) == 0
-    rows = [json.loads(line) for line in (dataset / "manifest.jsonl").read_text().splitlines()]
+    log, dataset, rows = _label(rig, tmp_path, "--camera", LEFT)
     assert [r["camera"] for r in rows] == [LEFT] * 5
     assert all(r["image"] == f"images/{log.stem}/{r['stamp_ns']}.jpg" for r in rows)  # one camera: flat
     job = json.loads((dataset / "job.json").read_text())
