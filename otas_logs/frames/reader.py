@@ -180,21 +180,30 @@ class FrameReader:
         for assembler in assemblers:
             for topic in assembler.topics.all:
                 routes.setdefault(topic, []).append(assembler)
-        held = _LogTimeOrder(enabled=len(assemblers) > 1)
+        several = len(assemblers) > 1
+        held = _LogTimeOrder()
         for message in stream:
             for assembler in routes[message.topic]:
-                if assembler not in retired:
-                    held.extend(self._guarded(assembler.push(message), assembler, retired))
-            if held.enabled:
+                if assembler in retired:
+                    continue
+                frames = self._guarded(assembler.push(message), assembler, retired)
+                if not several:  # one camera: its frames are in order already
+                    yield from frames
+                    continue
+                held.extend(frames)
+            if several:
                 waiting = [a.waiting_since_ns for a in assemblers if a not in retired and not a.done]
                 yield from held.release(min([message.log_time_ns, *(w for w in waiting if w is not None)]))
-            else:
-                yield from held.release(None)
             if all(a.done or a in retired for a in assemblers) or stop.is_set():
                 break
         for assembler in assemblers:
-            if assembler not in retired:
-                held.extend(self._guarded(assembler.finish(), assembler, retired))
+            if assembler in retired:
+                continue
+            frames = self._guarded(assembler.finish(), assembler, retired)
+            if several:
+                held.extend(frames)
+            else:
+                yield from frames
         yield from held.release(None)
 
     def _guarded(
@@ -245,10 +254,9 @@ class FrameReader:
 
 
 class _LogTimeOrder:
-    """Frames held until released in colour log-time order (one camera: passed straight on)."""
+    """Frames of several cameras held until released in colour log-time order."""
 
-    def __init__(self, *, enabled: bool) -> None:
-        self.enabled = enabled
+    def __init__(self) -> None:
         self._heap: list[tuple[int, int, Frame]] = []
         self._count = itertools.count()  # ties keep the order frames came in
 
@@ -257,8 +265,8 @@ class _LogTimeOrder:
             heapq.heappush(self._heap, (frame.rgb_log_time_ns, next(self._count), frame))
 
     def release(self, bound_ns: int | None) -> Iterator[Frame]:
-        """Frames logged at or before ``bound_ns`` (all for None, or when not enabled)."""
-        while self._heap and (bound_ns is None or not self.enabled or self._heap[0][0] <= bound_ns):
+        """Frames logged at or before ``bound_ns`` (all for None)."""
+        while self._heap and (bound_ns is None or self._heap[0][0] <= bound_ns):
             yield heapq.heappop(self._heap)[2]
 
 
