@@ -233,11 +233,12 @@ def _label(rig, tmp_path, *extra):
     return log, dataset, rows
 
 
-def test_label_writes_each_cameras_frames_apart(rig, tmp_path):
+def test_label_writes_each_cameras_frames_apart_and_spaces_each_on_its_own(rig, tmp_path):
     import cv2
 
-    log, dataset, rows = _label(rig, tmp_path, "--format", "png,coco")
-    assert sorted(r["camera"] for r in rows) == [FRONT] * 5 + [LEFT] * 5
+    log, dataset, rows = _label(rig, tmp_path, "--format", "png,coco", "--every-s", "0.2")
+    # 5 frames at 10 Hz: stamps 0, 0.2, 0.4 s of each camera, not one spacing over both
+    assert sorted(r["camera"] for r in rows) == [FRONT] * 3 + [LEFT] * 3
     stem = log.stem
     for row in rows:
         key = KEYS[row["camera"]]
@@ -246,14 +247,8 @@ def test_label_writes_each_cameras_frames_apart(rig, tmp_path):
         mask = cv2.imread(str(dataset / row["mask"]), cv2.IMREAD_UNCHANGED)
         assert mask.shape == (row["height"], row["width"]) and mask.dtype == np.uint8
     coco = json.loads((dataset / "coco" / f"{stem}.json").read_text())
-    assert sorted(i["camera"] for i in coco["images"]) == [FRONT] * 5 + [LEFT] * 5
+    assert sorted(i["camera"] for i in coco["images"]) == [FRONT] * 3 + [LEFT] * 3
     assert {i["file_name"] for i in coco["images"]} == {r["image"] for r in rows}
-
-
-def test_label_spaces_frames_per_camera(rig, tmp_path):
-    _, _, rows = _label(rig, tmp_path, "--every-s", "0.2")
-    # 5 frames at 10 Hz: stamps 0, 0.2, 0.4 s of each camera, not one spacing over both
-    assert sorted(r["camera"] for r in rows) == [FRONT] * 3 + [LEFT] * 3
 
 
 def test_the_output_of_several_cameras_stays_in_log_time_order(tmp_path):
