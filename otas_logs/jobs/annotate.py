@@ -89,6 +89,7 @@ class AnnotateReport:
 class AnnotateInput:
     """A run's checked input: the log, its summary, the reader of its cameras and their topics."""
 
+    request: AnnotateRequest
     log: LogInput
     summary: LogSummary
     reader: FrameReader
@@ -107,7 +108,7 @@ def open_annotate_input(
     reader = FrameReader(log, reader_options, summary=summary)
     # one camera: /otas/...; several: /otas/<camera>/...
     topics = camera_topics(prompts, [c.camera for c in reader.cameras])
-    return AnnotateInput(log, summary, reader, topics)
+    return AnnotateInput(request, log, summary, reader, topics)
 
 
 def annotate(

@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from otas_logs.errors import InputLogError, UsageError, described
-from otas_logs.jobs.provenance import stored_reader_topics
-from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, camera_segment
+from otas_logs.jobs.provenance import stored_reader_topics, topic_roles
+from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, camera_segment, is_tokens_topic
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
@@ -102,14 +102,13 @@ def _camera(entry: object, i: int, path: Path) -> StoredCamera:
     if prefix != PREFIX and (not prefix.startswith(PREFIX + "/") or camera_segment(segment) != segment):
         raise InputLogError(f"{where}: annotations {prefix!r:.80} is not {PREFIX} or {PREFIX}/<camera>")
     roles = {k: v for k, v in entry.items() if k not in ("camera", "annotations")}
-    topics = stored_reader_topics({"roles": roles}, path, key="roles", where=f"'cameras'[{i}]")
-    return StoredCamera(name, prefix, topics)
+    return StoredCamera(name, prefix, topic_roles(roles, path, f"'cameras'[{i}]"))
 
 
 def check_token_topics(cameras: Sequence[StoredCamera], topics: Iterable[str], path: Path) -> None:
     """The log's token topics are its cameras': a tokens topic that no camera of the provenance
     names would be dropped unseen, and a camera whose tokens are missing would be skipped."""
-    present = {t for t in topics if t.startswith(PREFIX + "/") and t.endswith("/tokens")}
+    present = {t for t in topics if is_tokens_topic(t)}
     named = {c.tokens: c for c in cameras}
     stray = sorted(present - set(named))
     if stray:

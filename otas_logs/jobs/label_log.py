@@ -41,6 +41,7 @@ from otas_logs.stages.prompting import PromptSet
 if TYPE_CHECKING:
     from otas_logs.frames.reader import FrameReader
     from otas_logs.frames.records import Frame
+    from otas_logs.jobs.annotate import AnnotateInput
     from otas_logs.models.build import EncoderSet
 
 __all__ = ["LogResult", "LogStatus", "LogTask", "is_safe_stem", "label_log", "safe_stem"]
@@ -146,15 +147,19 @@ def _label(task: LogTask, encoders: EncoderSet, progress: Progress) -> tuple[int
     """Both paths run the models once per frame; with ``mcap`` the annotate job does it and hands
     each frame's labels over, so the annotated MCAP holds every frame the stride keeps."""
     from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
+    from otas_logs.jobs.annotate import AnnotateRequest, open_annotate_input  # noqa: PLC0415
 
-    reader = FrameReader(task.log, _reader_options(task))  # with mcap, annotate reads on its own
-    out = _DatasetWriter(task, [c.camera for c in reader.cameras])
     select = _Spacing(task.every_s)
-    if "mcap" in task.formats:
+    if "mcap" in task.formats:  # annotate's own reader: the log is opened once
+        request = AnnotateRequest(task.log, task.staging / "annotated" / f"{task.stem}.mcap")
+        opened = open_annotate_input(request, task.prompts, _reader_options(task))
+        out = _DatasetWriter(task, [c.camera for c in opened.reader.cameras])
         warnings = _annotated_mcap(
-            task, encoders, lambda f, labels: out.add(f, labels) if select(f) else None, progress
+            task, encoders, lambda f, labels: out.add(f, labels) if select(f) else None, progress, opened
         )
     else:
+        reader = FrameReader(task.log, _reader_options(task))
+        out = _DatasetWriter(task, [c.camera for c in reader.cameras])
         warnings = _label_frames(task, reader, encoders, out, select=select, progress=progress)
     out.finish()
     return len(out.rows), warnings
@@ -300,20 +305,22 @@ def _read(path: Path, flags: int) -> np.ndarray:
 
 
 def _annotated_mcap(
-    task: LogTask, encoders: EncoderSet, on_labels: Callable[[Frame, np.ndarray], None], progress: Progress
+    task: LogTask,
+    encoders: EncoderSet,
+    on_labels: Callable[[Frame, np.ndarray], None],
+    progress: Progress,
+    opened: AnnotateInput,
 ) -> tuple[str, ...]:
-    from otas_logs.jobs.annotate import AnnotateRequest, annotate  # noqa: PLC0415
+    from otas_logs.jobs.annotate import annotate  # noqa: PLC0415
 
-    out = task.staging / "annotated" / f"{task.stem}.mcap"
-    options = _reader_options(task)
     report = annotate(
-        AnnotateRequest(task.log, out),
+        opened.request,
         task.preset,
         encoders,
         task.prompts,
-        options,
         on_labels=on_labels,
         progress=progress,
+        opened=opened,
     )
     return tuple(report.read.warnings) if report.read is not None else ()
 

@@ -24,6 +24,7 @@ __all__ = [
     "read_provenance",
     "run_provenance",
     "stored_reader_topics",
+    "topic_roles",
 ]
 
 # the MCAP metadata record every otas-logs output carries
@@ -104,18 +105,20 @@ def _maybe_json(value: str, source: str) -> object:
         return value
 
 
-def stored_reader_topics(
-    provenance: Mapping[str, Any], path: Path, *, key: str = "reader_topics", where: str = ""
-) -> dict[str, str | None]:
-    """The topics the run that made ``path`` read (``reader_topics``: role -> topic or null);
-    ``key`` names another record of that shape, ``where`` says where it is in the errors."""
-    value = provenance.get(key)
+def stored_reader_topics(provenance: Mapping[str, Any], path: Path) -> dict[str, str | None]:
+    """The topics the run that made ``path`` read (``reader_topics``: role -> topic or null)."""
+    return topic_roles(provenance.get("reader_topics"), path, "'reader_topics'")
+
+
+def topic_roles(value: object, path: Path, where: str) -> dict[str, str | None]:
+    """A provenance record of roles and the topics read for them (``where``: the record, for
+    the error); None is no record."""
     if value is None:
         return {}
     if not isinstance(value, dict) or not all(
         isinstance(k, str) and (v is None or isinstance(v, str)) for k, v in value.items()
     ):
         raise InputLogError(
-            f"{path}: provenance {where or repr(key)} must map roles to topic names, got {described(value)}"
+            f"{path}: provenance {where} must map roles to topic names, got {described(value)}"
         )
     return dict(value)

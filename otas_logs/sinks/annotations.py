@@ -42,6 +42,7 @@ __all__ = [
     "camera_segment",
     "camera_topics",
     "frame_messages",
+    "is_tokens_topic",
     "overlay_message",
     "tokens_msg",
     "tokens_problem",
@@ -62,6 +63,11 @@ def camera_segment(camera: str) -> str:
     parts = [re.sub(r"[^A-Za-z0-9_]+", "_", p).strip("_") for p in camera.split("/")]
     parts = [f"c_{p}" if p[0].isdigit() else p for p in parts if p]
     return "/".join(parts) or "camera"
+
+
+def is_tokens_topic(topic: str) -> bool:
+    """Whether ``topic`` is a camera's tokens topic (``/otas/tokens``, ``/otas/<camera>/tokens``)."""
+    return topic.startswith(PREFIX + "/") and topic.endswith("/tokens")
 
 
 def camera_keys(cameras: Iterable[str]) -> dict[str, str]:

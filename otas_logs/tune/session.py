@@ -21,7 +21,7 @@ import numpy as np
 from otas_logs.config.classes import ClassesFile
 from otas_logs.config.preset import Preset
 from otas_logs.errors import NotAnnotatedError, UsageError
-from otas_logs.sinks.annotations import PREFIX, TOKENS_TOPIC
+from otas_logs.sinks.annotations import TOKENS_TOPIC, is_tokens_topic
 from otas_logs.tune.images import display_size
 from otas_logs.tune.state import TuneState
 
@@ -103,7 +103,7 @@ def require_tokens(path: Path) -> None:
     from otas_logs.sources.mcap_chunks import require_summary  # noqa: PLC0415
 
     channels = require_summary(path).channels.values()
-    if not any(ch.topic.startswith(PREFIX + "/") and ch.topic.endswith("/tokens") for ch in channels):
+    if not any(is_tokens_topic(ch.topic) for ch in channels):
         raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} topic (run otas-logs annotate first)")
 
 
