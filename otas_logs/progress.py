@@ -14,7 +14,7 @@ if TYPE_CHECKING:
     from otas_logs.frames.options import ReaderOptions
     from otas_logs.sources.summary import LogSummary
 
-__all__ = ["Progress", "frame_progress", "frames_to_expect", "no_progress"]
+__all__ = ["Progress", "frame_progress", "frames_to_expect", "no_progress", "step_progress"]
 
 # (expected frame count or None, what is being done) -> a context yielding "one more frame done"
 Progress = Callable[[int | None, str], AbstractContextManager[Callable[[], None]]]
@@ -26,19 +26,28 @@ def no_progress(total: int | None, description: str) -> Iterator[Callable[[], No
     yield lambda: None
 
 
-@contextlib.contextmanager
-def frame_progress(total: int | None, description: str) -> Iterator[Callable[[], None]]:
+def frame_progress(total: int | None, description: str) -> AbstractContextManager[Callable[[], None]]:
     """Yield a function that marks one more frame done; the bar hides itself when not a terminal."""
+    return _bar(total, description, "frame", " frames")
+
+
+def step_progress(total: int | None, description: str) -> AbstractContextManager[Callable[[], None]]:
+    """As :func:`frame_progress`, for steps the description names (keyframes of a pass, iterations)."""
+    return _bar(total, description, "", "")
+
+
+@contextlib.contextmanager
+def _bar(total: int | None, description: str, unit: str, counted: str) -> Iterator[Callable[[], None]]:
     from tqdm import tqdm  # noqa: PLC0415
 
     with tqdm(
         total=total,
         desc=description,
-        unit="frame",
+        unit=unit,
         file=sys.stderr,
         dynamic_ncols=True,
         disable=None,  # None: shown on a terminal only, so logs and CI output stay clean
-        bar_format="{desc}: {n_fmt}/{total_fmt} frames |{bar}| {rate_fmt} ETA {remaining}",
+        bar_format=f"{{desc}}: {{n_fmt}}/{{total_fmt}}{counted} |{{bar}}| {{rate_fmt}} ETA {{remaining}}",
     ) as bar:
         yield lambda: bar.update(1)
 

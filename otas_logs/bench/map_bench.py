@@ -8,7 +8,9 @@ keyframe encoding to the finished voxel map, with the stage split of ``OtasSpati
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -17,6 +19,7 @@ from otas_logs.bench.reader_bench import peak_rss_mb
 from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.frames.records import Frame, SourceTopics
 from otas_logs.models.build import EncoderSet
+from otas_logs.progress import Progress
 from otas_logs.stages.spatial import OtasSpatial
 
 __all__ = ["MapBenchResult", "bench_views", "format_map_bench", "run_map_bench"]
@@ -31,8 +34,9 @@ class MapBenchResult:
     seconds: float
     stage_seconds: dict[str, float]
     voxels: int
-    peak_rss_mb: float  # of the process so far (it never decreases)
+    peak_rss_mb: float  # of the process so far (it never decreases; counts run in ascending order)
     peak_cuda_mb: float | None  # of this run
+    spilled: int = 0  # keyframes whose records went to disk
 
     def to_json_dict(self) -> dict[str, object]:
         return {**self.__dict__, "views_per_s": self.views / self.seconds}
@@ -45,13 +49,15 @@ def bench_views(count: int, width: int, height: int, *, distinct: int = 4) -> li
     rig = SampleRig.build(SampleOptions(frames=frames_in_drive, width=width, height=height))
     step = frames_in_drive // distinct
     rendered = [rig.render(rig.color_stamp_ns(i * step), with_color=True) for i in range(distinct)]
+    # one depth array per distinct view, shared: the views must not cost the benchmark's memory
+    depths = [np.where(np.isfinite(v.depth_m), v.depth_m, np.nan).astype(np.float32) for v in rendered]
     topics = SourceTopics("/camera/color/image_raw", "/camera/depth", "/camera/color/camera_info", None)
     frames = []
     for i in range(count):
         view = rendered[i % distinct]
         assert view.rgb is not None, "rendered with_color"
         stamp = rig.color_stamp_ns(i)
-        depth = np.where(np.isfinite(view.depth_m), view.depth_m, np.nan).astype(np.float32)
+        depth = depths[i % distinct]
         frames.append(
             Frame(
                 index=i,
@@ -71,24 +77,38 @@ def bench_views(count: int, width: int, height: int, *, distinct: int = 4) -> li
 
 
 def run_map_bench(
-    preset: Preset, encoders: EncoderSet, counts: list[int], *, width: int, height: int
+    preset: Preset,
+    encoders: EncoderSet,
+    counts: list[int],
+    *,
+    width: int,
+    height: int,
+    spill_dir: Path | None = None,
+    progress: Progress | None = None,
+    notify: Callable[[str], None] | None = None,
 ) -> list[MapBenchResult]:
+    """Each count in ascending order (so the process's peak RSS is each count's own); keyframes
+    past ``runtime.keyframe_memory_mb`` spill to ``spill_dir`` (None: the system's temporary folder)."""
     device = encoders.runtime.device
     frames = bench_views(max(counts), width, height)
     batch = preset.runtime.batch_size
     window = (preset.spatial or SpatialConfig()).window
-    warm = OtasSpatial(preset, encoders)
-    warm.add(frames[: min(batch, len(frames))])
-    warm.finish()
+    with OtasSpatial(preset, encoders, spill_dir=spill_dir) as warm:
+        warm.add(frames[: min(batch, len(frames))])
+        warm.finish()
     results = []
-    for count in counts:
+    for count in sorted(counts):
         if device.type == "cuda":
             torch.cuda.reset_peak_memory_stats(device)
-        pipeline = OtasSpatial(preset, encoders, expected_keyframes=count)
+        pipeline = OtasSpatial(
+            preset, encoders, expected_keyframes=count, spill_dir=spill_dir, progress=progress, notify=notify
+        )
         start = time.perf_counter()
-        for i in range(0, count, batch):
-            pipeline.add(frames[i : min(i + batch, count)])
-        voxels = pipeline.finish()
+        with pipeline:
+            for i in range(0, count, batch):
+                pipeline.add(frames[i : min(i + batch, count)])
+            spilled = pipeline.store.spilled
+            voxels = pipeline.finish()
         encoders.runtime.synchronize()
         seconds = time.perf_counter() - start
         cuda = torch.cuda.max_memory_allocated(device) / 2**20 if device.type == "cuda" else None
@@ -103,6 +123,7 @@ def run_map_bench(
                 len(voxels),
                 peak_rss_mb(),
                 cuda,
+                spilled,
             )
         )
     return results
@@ -111,14 +132,14 @@ def run_map_bench(
 def format_map_bench(results: list[MapBenchResult]) -> str:
     lines = [
         f"{'views':>6} {'s':>8} {'views/s':>8}  split (s)                                        "
-        f"{'voxels':>8} {'RSS MB':>7} {'CUDA MB':>8}"
+        f"{'voxels':>8} {'RSS MB':>7} {'CUDA MB':>8} {'spilled':>7}"
     ]
     for r in results:
         split = " ".join(f"{k} {v:.2f}" for k, v in r.stage_seconds.items())
         cuda = "-" if r.peak_cuda_mb is None else f"{r.peak_cuda_mb:.0f}"
         lines.append(
             f"{r.views:6d} {r.seconds:8.2f} {r.views / r.seconds:8.2f}  {split:<48} {r.voxels:8d} "
-            f"{r.peak_rss_mb:7.0f} {cuda:>8}"
+            f"{r.peak_rss_mb:7.0f} {cuda:>8} {r.spilled:7d}"
         )
     first = results[0]
     lines.append(

@@ -59,7 +59,7 @@ def map_command(
     """
     from otas_logs.jobs.map import MapRequest, build_map  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
-    from otas_logs.progress import frame_progress  # noqa: PLC0415
+    from otas_logs.progress import frame_progress, step_progress  # noqa: PLC0415
 
     log = log_input_from(bag)
     check_outputs(log.parts, [out, rrd], overwrite=overwrite, config=[params["preset"], classes_path])
@@ -72,7 +72,16 @@ def map_command(
     encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
     request = MapRequest(log, out, rrd, overwrite=overwrite)
     options = reader_options_from(params)
-    report = build_map(request, setup.preset, encoders, prompts, options, progress=frame_progress)
+    report = build_map(
+        request,
+        setup.preset,
+        encoders,
+        prompts,
+        options,
+        progress=frame_progress,
+        pass_progress=step_progress,
+        notify=lambda line: click.echo(line, err=True),
+    )
     for warning in report.read.warnings if report.read else ():
         click.echo(f"warning: {printable(warning)}", err=True)
     click.echo(report.describe())
@@ -136,12 +145,15 @@ def query(
 @window_option
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def bench_map(views: str, size: str, window: int | None, as_json: bool, **params: object) -> None:
-    """OTAS Spatial on generated views: time split (encoders, clustering, pooling, voxelisation), memory.
+    """OTAS Spatial on generated views: time split per stage, peak memory, keyframes spilled.
+
+    Keyframes past runtime.keyframe_memory_mb (--set) spill to the system's temporary folder.
 
     Example: otas-logs bench map --weights random --device cpu --views 10,50
     """
     from otas_logs.bench.map_bench import format_map_bench, run_map_bench  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
+    from otas_logs.progress import step_progress  # noqa: PLC0415
 
     try:
         counts = [int(v) for v in views.split(",") if v.strip()]
@@ -152,7 +164,15 @@ def bench_map(views: str, size: str, window: int | None, as_json: bool, **params
     width, height = parse_size(size)
     setup = model_setup({**params, "preset": params["preset"] or "spatial"}, window_override(window))
     encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
-    results = run_map_bench(setup.preset, encoders, counts, width=width, height=height)
+    results = run_map_bench(
+        setup.preset,
+        encoders,
+        counts,
+        width=width,
+        height=height,
+        progress=step_progress,
+        notify=lambda line: click.echo(line, err=True),
+    )
     if as_json:
         click.echo(json.dumps([r.to_json_dict() for r in results], indent=2))
     else:

@@ -92,6 +92,7 @@ MaskPrompt = Literal["continuous", "binary_cells", "binary_mask"]
 PositionMode = Literal["direction", "xyz"]
 VoxelPosition = Literal["centroid", "centre"]
 VoxelOrigin = Literal["min_bound", "world"]
+CellDepth = Literal["median", "reference"]
 Precision = Literal["auto", "fp32", "bf16"]
 
 
@@ -163,12 +164,16 @@ class SpatialConfig:
     window: int = 0  # keyframes clustered jointly; 0: all keyframes of the log (reference)
     voxel_position: VoxelPosition = "centroid"  # a voxel's point: its members' centroid, or "centre"
     voxel_origin: VoxelOrigin = "min_bound"  # grid corner: the first window's minimum, or "world"
+    # a cell's point: its median valid depth at its centre (paper), or "reference": the reference
+    # code's rule (its top-left pixel, the ray through pixel int((j + 0.5) W / d), only NaN dropped)
+    cell_depth: CellDepth = "median"
 
 
 @dataclass(frozen=True)
 class RuntimeConfig:
     batch_size: int = 4
     precision: Precision = "auto"  # auto: bf16 autocast on CUDA, fp32 on CPU
+    keyframe_memory_mb: int = 512  # OTAS Spatial: keyframes held in memory up to this, then spilled
 
 
 @dataclass(frozen=True)
@@ -357,6 +362,7 @@ def _validate(p: Preset, origin: Origin) -> None:
         ("prompts.min_range", lambda v: v > 0, "must be positive"),
         ("refine.mask_logit", lambda v: v > 0, "must be positive"),
         ("runtime.batch_size", lambda v: 1 <= v <= MAX_BATCH_SIZE, f"must be in 1..{MAX_BATCH_SIZE}"),
+        ("runtime.keyframe_memory_mb", lambda v: v >= 0, "must not be negative (0: spill every keyframe)"),
     ]
     if p.spatial is not None:
         checks += [

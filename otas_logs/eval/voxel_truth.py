@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from otas_logs.config.label_ids import IGNORE_ID
+from otas_logs.config.preset import CellDepth
 from otas_logs.frames.records import Frame
 from otas_logs.stages.cells import cell_geometry, cell_index
 from otas_logs.stages.voxels import VoxelMap, pack_voxel_keys
@@ -23,8 +24,8 @@ __all__ = ["VoxelVotes"]
 
 
 class VoxelVotes:
-    def __init__(self, classes: int, d: int, max_depth_m: float) -> None:
-        self.classes, self.d, self.max_depth_m = classes, d, max_depth_m
+    def __init__(self, classes: int, d: int, max_depth_m: float, rule: CellDepth = "median") -> None:
+        self.classes, self.d, self.max_depth_m, self.rule = classes, d, max_depth_m, rule
         self._points: list[torch.Tensor] = []  # (M, 3) world points of voting cells, per keyframe
         self._classes: list[np.ndarray] = []  # (M,) their classes
 
@@ -39,6 +40,7 @@ class VoxelVotes:
                 torch.from_numpy(frame.world_from_camera[None]),
                 self.d,
                 max_depth_m=self.max_depth_m,
+                rule=self.rule,  # the ground truth's cells are the map's
             )
             height, width = truth.shape
             index = cell_index(height, width, self.d).numpy().reshape(-1)

@@ -100,21 +100,21 @@ def evaluate_map(
     truth = ground_truth_by_stamp(path, gt_topic, log_class_lookup(path, prompts))
     spatial = preset.spatial or SpatialConfig()
     names = (*prompts.class_names, "other")
-    votes = VoxelVotes(len(names), preset.alignment.grid_size, spatial.max_depth_m)
-    pipeline = OtasSpatial(preset, encoders)
-    usable = (
-        f
-        for f in FrameReader(path, ReaderOptions())
-        if f.stamp_ns in truth and f.depth_m is not None and f.world_from_camera is not None
-    )
+    votes = VoxelVotes(len(names), preset.alignment.grid_size, spatial.max_depth_m, spatial.cell_depth)
     frames = 0
-    for batch in same_size_batches(itertools.islice(usable, max_frames), preset.runtime.batch_size):
-        pipeline.add(batch)
-        votes.add(batch, [truth[f.stamp_ns] for f in batch])
-        frames += len(batch)
-    if frames == 0:
-        raise InputLogError(f"{path}: no frame with ground truth, depth and a pose to map")
-    voxels = pipeline.finish()
+    with OtasSpatial(preset, encoders) as pipeline:  # spills, if at all, to the system's temporary folder
+        usable = (
+            f
+            for f in FrameReader(path, ReaderOptions())
+            if f.stamp_ns in truth and f.depth_m is not None and f.world_from_camera is not None
+        )
+        for batch in same_size_batches(itertools.islice(usable, max_frames), preset.runtime.batch_size):
+            pipeline.add(batch)
+            votes.add(batch, [truth[f.stamp_ns] for f in batch])
+            frames += len(batch)
+        if frames == 0:
+            raise InputLogError(f"{path}: no frame with ground truth, depth and a pose to map")
+        voxels = pipeline.finish()
     labels = score_voxels(voxels.features, prompts, encoders.text).labels.cpu().numpy()
     predicted = np.where(labels > 0, labels - 1, NO_CLASS_ID).astype(np.uint8)
     scores = SegmentationScores(names)

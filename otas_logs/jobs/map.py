@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -80,20 +81,18 @@ def build_map(
     reader_options: ReaderOptions | None = None,
     *,
     progress: Progress | None = None,
+    pass_progress: Progress | None = None,
+    notify: Callable[[str], None] | None = None,
 ) -> MapReport:
+    """``progress``: the keyframes read; ``pass_progress``: the joint passes over them (see
+    :class:`OtasSpatial`); ``notify``: told of the memory plan before the first keyframe is encoded."""
     log = checked_log_input(request.bag, [request.out, request.rrd], overwrite=request.overwrite)
     summary = inspect_log(log)
     options = reader_options or ReaderOptions()
     if options.depth_topic == "" or not options.with_pose:
         raise UsageError("a map needs depth and camera poses: do not switch them off")
     reader = FrameReader(log, options, summary=summary)
-    without = [c for c in reader.cameras if c.depth is None]
-    if len(without) == len(reader.cameras):
-        raise InputLogError(f"{log}: no depth topic found; a map needs depth (name it with --depth)")
-    if without:  # --camera all: a colour-only camera has nothing to put in the map
-        reader.report.warnings.extend(
-            f"camera {c.camera} ({c.rgb}) has no depth: not mapped" for c in without
-        )
+    _check_depth_cameras(log, reader)
     spatial = preset.spatial or SpatialConfig()
     provenance = build_provenance(
         command="map",
@@ -124,9 +123,15 @@ def build_map(
             stack.callback(recording.close)  # also on failure, before the temporary is removed
         counts = [frames_to_expect(summary, c.rgb, options) for c in reader.cameras if c.depth]
         expected = None if None in counts else sum(c for c in counts if c is not None)
-        advance = stack.enter_context((progress or no_progress)(expected, "map"))
-        gated = options.min_translation_m > 0 or options.min_rotation_deg > 0
-        pipeline = OtasSpatial(preset, encoders, expected_keyframes=None if gated else expected)
+        pipeline = OtasSpatial(
+            preset,
+            encoders,
+            expected_keyframes=None if _gated(options) else expected,
+            spill_dir=request.out.parent,  # beside the output: the command's own folder
+            progress=pass_progress,
+            notify=notify,
+        )
+        stack.callback(pipeline.close)  # spilled keyframes go on every exit
         poses: list[tuple[int, np.ndarray]] = []  # the path of the first camera with depth
         path_camera = next(c.camera for c in reader.cameras if c.depth)
         keyframes_read = 0
@@ -135,27 +140,24 @@ def build_map(
         # frames the reader could not complete (no depth or pose) are in its report
         keyframes = (f for f in reader if f.depth_m is not None and f.world_from_camera is not None)
         # several cameras: their keyframes share batches, one image size each
-        for batch in camera_batches(keyframes, preset.runtime.batch_size, len(reader.cameras)):
-            pipeline.add(batch)
-            for frame in batch:
-                assert frame.world_from_camera is not None  # keyframes have one
-                keyframes_read += 1
-                if frame.camera == path_camera:
-                    poses.append((frame.stamp_ns, frame.world_from_camera))
-                with_depth += frame.valid_depth_fraction > 0
-                if recording is not None:
-                    recording.log_keyframe(frame)
-                advance()
-            last = batch[-1]
+        with (progress or no_progress)(expected, "map") as advance:  # closed before the joint passes
+            for batch in camera_batches(keyframes, preset.runtime.batch_size, len(reader.cameras)):
+                pipeline.add(batch)
+                for frame in batch:
+                    assert frame.world_from_camera is not None  # keyframes have one
+                    keyframes_read += 1
+                    if frame.camera == path_camera:
+                        poses.append((frame.stamp_ns, frame.world_from_camera))
+                    with_depth += frame.valid_depth_fraction > 0
+                    if recording is not None:
+                        recording.log_keyframe(frame)
+                    advance()
+                last = batch[-1]
         if last is None:
             raise InputLogError(f"{log}: no keyframe with depth and pose was read")
         voxels = pipeline.finish()
         if len(voxels) == 0:  # an empty map is no map: all depth NaN, zero or beyond the range
-            raise InputLogError(
-                f"{log}: no valid depth to map: {with_depth} of {keyframes_read} keyframes on "
-                f"{reader.topics.depth!r} have any valid depth pixel, and no cell has a depth within "
-                f"spatial.max_depth_m = {spatial.max_depth_m:g} m"
-            )
+            raise _nothing_mapped(log, reader, with_depth, keyframes_read, spatial)
         scores = score_voxels(voxels.features, prompts, encoders.text) if prompts is not None else None
         world = last.world_frame or "world"
         provenance["map"] = {
@@ -185,6 +187,32 @@ def build_map(
     report.times, report.voxels = pipeline.times, len(voxels)
     report.labelled = _labelled(scores)
     return report
+
+
+def _check_depth_cameras(log: object, reader: FrameReader) -> None:
+    """Refuse a log without depth; a colour-only camera of several is left out with a warning."""
+    without = [c for c in reader.cameras if c.depth is None]
+    if len(without) == len(reader.cameras):
+        raise InputLogError(f"{log}: no depth topic found; a map needs depth (name it with --depth)")
+    if without:  # --camera all: a colour-only camera has nothing to put in the map
+        reader.report.warnings.extend(
+            f"camera {c.camera} ({c.rgb}) has no depth: not mapped" for c in without
+        )
+
+
+def _gated(options: ReaderOptions) -> bool:
+    """Keyframe gating: how many keyframes come is not known in advance."""
+    return options.min_translation_m > 0 or options.min_rotation_deg > 0
+
+
+def _nothing_mapped(
+    log: object, reader: FrameReader, with_depth: int, keyframes: int, spatial: SpatialConfig
+) -> InputLogError:
+    return InputLogError(
+        f"{log}: no valid depth to map: {with_depth} of {keyframes} keyframes on "
+        f"{reader.topics.depth!r} have any valid depth pixel, and no cell has a depth within "
+        f"spatial.max_depth_m = {spatial.max_depth_m:g} m"
+    )
 
 
 def _labelled(scores: VoxelScores | None) -> dict[str, int]:

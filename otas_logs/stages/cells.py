@@ -1,18 +1,29 @@
-"""Per-cell geometry of a keyframe (OTAS Spatial): the d x d cells' median depth, mean colour and
-world points.
+"""Per-cell geometry of a keyframe (OTAS Spatial): the d x d cells' depth, mean colour and world points.
 
 Cell ``(i, j)`` holds the pixels whose centres fall in rows ``[i H/d, (i+1) H/d)`` and columns
-``[j W/d, (j+1) W/d)`` (the grid the d x d feature maps are resampled to). Its point is the cell
-centre, ``((j + 0.5) W/d - 0.5, (i + 0.5) H/d - 0.5)`` in OpenCV pixel coordinates, back-projected
-with the cell's median valid depth and moved to the world with ``world_from_camera``.
+``[j W/d, (j+1) W/d)`` (the grid the d x d feature maps are resampled to). Two rules
+(``spatial.cell_depth``):
+
+- ``median`` (the paper): the cell's point is its centre, ``((j + 0.5) W/d - 0.5, (i + 0.5) H/d -
+  0.5)`` in OpenCV pixel coordinates, back-projected with the median of its valid depth pixels (0,
+  NaN, inf and depth beyond the range are invalid; a cell without any is dropped);
+- ``reference`` (the authors' code): the depth map resized to d x d by ``nearest`` (each cell reads
+  its top-left pixel), the ray through pixel ``(int((j + 0.5) W/d), int((i + 0.5) H/d))``; depth
+  beyond the range becomes inf, and only cells whose point is not finite are dropped (the reference
+  drops NaN points; an infinite one would poison its PCA), so depth 0 is a point at the camera.
+
+Either way the point moves to the world with ``world_from_camera``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
+import torch.nn.functional as F
 
+from otas_logs.config.preset import CellDepth
 from otas_logs.errors import ShapeError
 
 __all__ = ["CellGeometry", "cell_geometry", "cell_index", "cell_mean", "cell_median"]
@@ -84,8 +95,10 @@ def cell_geometry(
     d: int,
     *,
     max_depth_m: float,
+    rule: CellDepth = "median",
 ) -> CellGeometry:
-    """depth (B, H, W) metres, NaN invalid; rgb (B, H, W, 3) uint8; K (B, 3, 3); poses (B, 4, 4)."""
+    """depth (B, H, W) metres, NaN invalid; rgb (B, H, W, 3) uint8; K (B, 3, 3); poses (B, 4, 4);
+    ``rule``: the module's ``median`` or ``reference``."""
     if depth_m.ndim != 3 or rgb.shape[:3] != depth_m.shape or rgb.shape[-1] != 3:
         raise ShapeError("depth_m / rgb", "(B, H, W) and (B, H, W, 3)", (*depth_m.shape, *rgb.shape))
     batch, height, width = depth_m.shape
@@ -95,17 +108,36 @@ def cell_geometry(
             "(B, 3, 3) and (B, 4, 4)",
             (*camera_matrix.shape, *world_from_camera.shape),
         )
-    depth = depth_m.float().clone()
-    depth[~(depth > 0) | (depth > max_depth_m)] = float("nan")  # 0, negative, NaN, inf, too far
-    z = cell_median(depth, d)  # (B, N)
-    cells = torch.arange(d, device=depth.device, dtype=torch.float64)
-    u = ((cells + 0.5) * width / d - 0.5)[None, :].expand(d, d).reshape(-1)
-    v = ((cells + 0.5) * height / d - 0.5)[:, None].expand(d, d).reshape(-1)
+    if rule == "reference":
+        u, v, z = _reference_rays(depth_m.float(), d, max_depth_m)
+    elif rule == "median":
+        depth = depth_m.float().clone()
+        depth[~(depth > 0) | (depth > max_depth_m)] = float("nan")  # 0, negative, NaN, inf, too far
+        cells = torch.arange(d, device=depth.device, dtype=torch.float64)
+        u = ((cells + 0.5) * width / d - 0.5)[None, :].expand(d, d).reshape(-1)
+        v = ((cells + 0.5) * height / d - 0.5)[:, None].expand(d, d).reshape(-1)
+        z = cell_median(depth, d).double()  # (B, N)
+    else:
+        raise ValueError(f"spatial.cell_depth must be 'median' or 'reference', got {rule!r}")
     k = camera_matrix.double()
     x = (u[None] - k[:, 0, 2, None]) / k[:, 0, 0, None]
     y = (v[None] - k[:, 1, 2, None]) / k[:, 1, 1, None]
-    camera = torch.stack([x, y, torch.ones_like(x)], dim=-1) * z.double()[..., None]  # (B, N, 3)
+    camera = torch.stack([x * z, y * z, z.expand_as(x)], dim=-1)  # (B, N, 3)
     pose = world_from_camera.double()
     world = camera @ pose[:, :3, :3].transpose(1, 2) + pose[:, None, :3, 3]
-    valid = torch.isfinite(z)
+    valid = torch.isfinite(world).all(-1)
     return CellGeometry(world.float(), valid, cell_mean(rgb, d))
+
+
+def _reference_rays(depth_m: torch.Tensor, d: int, max_depth_m: float) -> tuple[torch.Tensor, ...]:
+    """The reference's per-cell sampling: (N,) pixel columns and rows of the rays, (B, N) depth."""
+    height, width = depth_m.shape[1:]
+    depth = torch.where(depth_m > max_depth_m, torch.full_like(depth_m, float("inf")), depth_m)
+    # its two nearest resizes (to d x d and back to H x W), then a read at the cells' centre pixels
+    small = F.interpolate(depth[:, None], size=(d, d), mode="nearest")
+    full = F.interpolate(small, size=(height, width), mode="nearest")[:, 0]
+    cols = ((width / d) / 2 + (width / d) * np.arange(d)).astype(int)  # numpy float64, as it computes
+    rows = ((height / d) / 2 + (height / d) * np.arange(d)).astype(int)
+    u = torch.from_numpy(cols)[None, :].expand(d, d).reshape(-1).to(depth.device)
+    v = torch.from_numpy(rows)[:, None].expand(d, d).reshape(-1).to(depth.device)
+    return u.double(), v.double(), full[:, v, u].double()

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable, Iterable
 
 import numpy as np
 import torch
@@ -29,7 +30,10 @@ import torch
 from otas_logs.config.preset import AlignmentConfig
 from otas_logs.errors import PipelineConfigError, ShapeError
 
-__all__ = ["cluster", "kmeans", "kmeans_plus_plus", "kmeans_sklearn", "local_trials"]
+__all__ = ["CHUNK_ROWS", "cluster", "kmeans", "kmeans_plus_plus", "kmeans_sklearn", "local_trials"]
+
+_WHOLE = [slice(None)]  # every point in one pass
+CHUNK_ROWS = 1 << 17  # points per pass chunk: its float64 copy and (chunk, k) scores stay near 25 MB
 
 
 def local_trials(k: int) -> int:
@@ -51,55 +55,104 @@ def _draws(seed: int, k: int, n: int) -> tuple[int, np.ndarray]:
     return min(first, n - 1), uniforms
 
 
+def _chunks(n: int, rows: int) -> list[slice]:
+    """Row slices of at most ``rows`` covering ``0..n`` (one slice when it fits: the plain path)."""
+    return [slice(start, min(start + rows, n)) for start in range(0, n, max(1, rows))]
+
+
+def _total(parts: Iterable[torch.Tensor]) -> torch.Tensor:
+    """The sum of the chunks' partial results, in order."""
+    return functools.reduce(torch.add, parts)
+
+
+def _square_norms(x: torch.Tensor) -> torch.Tensor:
+    return (x * x).sum(-1)
+
+
 def _squared_distances(x: torch.Tensor, x_sq: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     """(B, N, D) with its (B, N) squared norms, (B, M, D) points -> (B, M, N) squared distances."""
     d2 = (points * points).sum(-1)[..., None] - 2.0 * points @ x.transpose(1, 2) + x_sq[:, None, :]
     return d2.clamp_min_(0.0)
 
 
-def kmeans_plus_plus(x: torch.Tensor, k: int, seed: int = 0) -> torch.Tensor:
-    """Greedy k-means++ centres (B, k, D) of (B, N, D) points, in float64, as scikit-learn picks them."""
+def kmeans_plus_plus(x: torch.Tensor, k: int, seed: int = 0, *, chunk_rows: int = CHUNK_ROWS) -> torch.Tensor:
+    """Greedy k-means++ centres (B, k, D) of (B, N, D) points, in float64, as scikit-learn picks them.
+
+    Distances are computed ``chunk_rows`` points at a time, so memory stays bounded for large N."""
     batch, n, _ = x.shape
     rows = torch.arange(batch, device=x.device)
     first, uniforms = _draws(seed, k, n)
-    x64 = x.double()
-    x_sq = (x64 * x64).sum(-1)
-    centres = [x64[:, first]]
-    closest = _squared_distances(x64, x_sq, centres[0][:, None])[:, 0]  # (B, N)
+    parts = _chunks(n, chunk_rows)
+    x_sq = torch.cat([_square_norms(x[:, part].double()) for part in parts], dim=1)  # (B, N)
+
+    def distances(points: torch.Tensor, part: slice) -> torch.Tensor:  # (B, M, D) -> (B, M, len)
+        return _squared_distances(x[:, part].double(), x_sq[:, part], points)
+
+    centres = [x[:, first].double()]
+    closest = torch.cat([distances(centres[0][:, None], part)[:, 0] for part in parts], dim=1)  # (B, N)
     potential = closest.sum(-1)  # (B,)
     draws = torch.from_numpy(uniforms).to(x.device)
     for j in range(1, k):
         targets = draws[j - 1][None, :] * potential[:, None]  # (B, trials)
         candidates = torch.searchsorted(closest.cumsum(-1), targets).clamp_max_(n - 1)
-        points = x64[rows[:, None], candidates]  # (B, trials, D)
-        trial = torch.minimum(closest[:, None], _squared_distances(x64, x_sq, points))  # (B, trials, N)
-        best = trial.sum(-1).argmin(-1)  # the first candidate of the lowest potential
-        closest = trial[rows, best]
+        points = x[rows[:, None], candidates].double()  # (B, trials, D)
+        if len(parts) == 1:
+            trial = torch.minimum(closest[:, None], distances(points, parts[0]))  # (B, trials, N)
+            best = trial.sum(-1).argmin(-1)  # the first candidate of the lowest potential
+            closest = trial[rows, best]
+        else:  # the candidates' potentials chunk by chunk, then the winner's distances again
+            potentials = _total(
+                torch.minimum(closest[:, None, part], distances(points, part)).sum(-1) for part in parts
+            )
+            best = potentials.argmin(-1)
+            winner = points[rows, best][:, None]
+            for part in parts:
+                closest[:, part] = torch.minimum(closest[:, part], distances(winner, part)[:, 0])
         potential = closest.sum(-1)
         centres.append(points[rows, best])
     return torch.stack(centres, dim=1)
 
 
 def kmeans(
-    x: torch.Tensor, k: int, *, max_iter: int = 300, tol: float = 1e-4, seed: int = 0
+    x: torch.Tensor,
+    k: int,
+    *,
+    max_iter: int = 300,
+    tol: float = 1e-4,
+    seed: int = 0,
+    chunk_rows: int = CHUNK_ROWS,
+    in_place: bool = False,
+    on_iteration: Callable[[], None] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B, N, D) -> labels (B, N) int64 and centres (B, k, D) float32, each item on its own."""
+    """(B, N, D) -> labels (B, N) int64 and centres (B, k, D) float32, each item on its own.
+
+    Every pass over the points goes ``chunk_rows`` points at a time (bounded memory for the
+    millions of rows of a joint map; one chunk when they fit, as for single frames). ``in_place``:
+    ``x`` (float32) is centred in place instead of copied. ``on_iteration`` is told of each Lloyd step.
+    """
     if x.ndim != 3:
         raise ShapeError("x", "(B, N, D)", tuple(x.shape))
     if not 1 <= k <= x.shape[1]:
         raise ValueError(f"k must be in 1..{x.shape[1]} (the number of points), got {k}")
-    mean = x.float().mean(1, keepdim=True)
-    data = x.float() - mean
-    limit = tol * x.double().var(1, unbiased=False).mean(-1)  # (B,)
-    centres = kmeans_plus_plus(data, k, seed).float()
-    batch, n = data.shape[:2]
+    batch, n = x.shape[:2]
+    parts = _chunks(n, chunk_rows)
+    if len(parts) == 1:
+        limit = tol * x.double().var(1, unbiased=False).mean(-1)  # (B,)
+    else:
+        limit = tol * _chunked_variance(x, parts)
+    mean = x.float().mean(1, keepdim=True) if len(parts) == 1 else _chunked_mean(x, parts)
+    if in_place and x.dtype == torch.float32:
+        data = x.sub_(mean)
+    else:
+        data = x.float() - mean
+    centres = kmeans_plus_plus(data, k, seed, chunk_rows=chunk_rows).float()
     previous = torch.full((batch, n), -1, dtype=torch.long, device=x.device)
     labels = previous
     active = torch.ones(batch, dtype=torch.bool, device=x.device)
     strict = torch.zeros_like(active)
     for _ in range(max_iter):
-        assigned = _assign(data, centres)
-        updated = _update(data, assigned, centres, k)
+        assigned = _assign(data, centres, parts)
+        updated = _update(data, assigned, centres, k, parts)
         shift = (updated - centres).pow(2).sum((1, 2)).double()
         unchanged = (assigned == previous).all(-1)
         centres = torch.where(active[:, None, None], updated, centres)
@@ -107,37 +160,63 @@ def kmeans(
         strict |= active & unchanged
         active &= ~unchanged & (shift > limit)
         previous = assigned
+        if on_iteration is not None:
+            on_iteration()
         if not bool(active.any()):
             break
     # a tolerance (or iteration) stop moved the centres after the last assignment: assign again
-    labels = torch.where(strict[:, None], labels, _assign(data, centres))
+    labels = torch.where(strict[:, None], labels, _assign(data, centres, parts))
     return labels, centres + mean
 
 
-def _assign(x: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+def _chunked_mean(x: torch.Tensor, parts: list[slice]) -> torch.Tensor:
+    """(B, 1, D) float32 mean over N, summed in float64 chunk by chunk."""
+    total = _total(x[:, part].double().sum(1, keepdim=True) for part in parts)
+    return (total / x.shape[1]).float()
+
+
+def _chunked_variance(x: torch.Tensor, parts: list[slice]) -> torch.Tensor:
+    """(B,) mean per-feature population variance, in float64, two passes chunk by chunk."""
+    mean = _total(x[:, part].double().sum(1, keepdim=True) for part in parts) / x.shape[1]
+    squares = _total((x[:, part].double() - mean).pow(2).sum(1) for part in parts)
+    return (squares / x.shape[1]).mean(-1)
+
+
+def _assign(x: torch.Tensor, centres: torch.Tensor, parts: list[slice] = _WHOLE) -> torch.Tensor:
     """Nearest centre of every point: argmin of |c|^2 - 2 x.c (|x|^2 does not change it)."""
-    scores = (centres * centres).sum(-1)[:, None, :] - 2.0 * x @ centres.transpose(1, 2)
-    return scores.argmin(-1)
+    norms = (centres * centres).sum(-1)[:, None, :]
+    return torch.cat([(norms - 2.0 * x[:, p] @ centres.transpose(1, 2)).argmin(-1) for p in parts], dim=1)
 
 
-def _update(x: torch.Tensor, labels: torch.Tensor, centres: torch.Tensor, k: int) -> torch.Tensor:
+def _update(
+    x: torch.Tensor, labels: torch.Tensor, centres: torch.Tensor, k: int, parts: list[slice] = _WHOLE
+) -> torch.Tensor:
     """New centres: the mean of each cluster's points, after moving empty clusters (see module)."""
-    one_hot = torch.nn.functional.one_hot(labels, k).to(x.dtype)  # (B, N, k)
-    sums = one_hot.transpose(1, 2) @ x  # (B, k, D)
-    counts = one_hot.sum(1)  # (B, k)
+    sums = torch.zeros(x.shape[0], k, x.shape[2], dtype=x.dtype, device=x.device)
+    counts = torch.zeros(x.shape[0], k, dtype=x.dtype, device=x.device)
+    for part in parts:
+        one_hot = torch.nn.functional.one_hot(labels[:, part], k).to(x.dtype)  # (B, n, k)
+        sums += one_hot.transpose(1, 2) @ x[:, part]  # (B, k, D)
+        counts += one_hot.sum(1)  # (B, k)
     for b in torch.nonzero((counts == 0).any(-1)).flatten().tolist():  # rare: one item at a time
-        _relocate(x[b], labels[b], centres[b], sums[b], counts[b])
+        _relocate(x[b], labels[b], centres[b], sums[b], counts[b], parts=parts)
     means = sums / counts.clamp_min(1.0)[..., None]
     largest = means[torch.arange(x.shape[0], device=x.device), counts.argmax(-1)]  # (B, D)
     return torch.where(counts[..., None] > 0, means, largest[:, None, :])
 
 
 def _relocate(
-    x: torch.Tensor, labels: torch.Tensor, centres: torch.Tensor, sums: torch.Tensor, counts: torch.Tensor
+    x: torch.Tensor,
+    labels: torch.Tensor,
+    centres: torch.Tensor,
+    sums: torch.Tensor,
+    counts: torch.Tensor,
+    *,
+    parts: list[slice],
 ) -> None:
     """In place: each empty cluster takes one of the points farthest from their centres."""
     empty = torch.nonzero(counts == 0).flatten()
-    distances = (x - centres[labels]).pow(2).sum(-1)
+    distances = torch.cat([(x[p] - centres[labels[p]]).pow(2).sum(-1) for p in parts])
     if float(distances.max()) == 0.0:
         return  # more clusters than distinct points: nothing to move
     far = torch.argsort(distances, descending=True, stable=True)[: empty.numel()]
@@ -169,10 +248,18 @@ def kmeans_sklearn(
     return torch.stack(labels).to(x.device), torch.stack(centres).to(x.device)
 
 
-def cluster(x: torch.Tensor, config: AlignmentConfig) -> torch.Tensor:
-    """(B, N, D) rows -> (B, N) int64 labels with the preset's k-means backend and settings."""
-    run = kmeans_sklearn if config.kmeans == "sklearn" else kmeans
-    labels, _ = run(
-        x, config.clusters, max_iter=config.kmeans_iterations, tol=config.kmeans_tolerance, seed=config.seed
-    )
-    return labels
+def cluster(
+    x: torch.Tensor,
+    config: AlignmentConfig,
+    *,
+    in_place: bool = False,
+    on_iteration: Callable[[], None] | None = None,
+) -> torch.Tensor:
+    """(B, N, D) rows -> (B, N) int64 labels with the preset's k-means backend and settings.
+
+    ``in_place`` and ``on_iteration`` reach the torch backend (see :func:`kmeans`)."""
+    k, iterations, tol, seed = config.clusters, config.kmeans_iterations, config.kmeans_tolerance, config.seed
+    if config.kmeans == "sklearn":
+        return kmeans_sklearn(x, k, max_iter=iterations, tol=tol, seed=seed)[0]
+    run = kmeans(x, k, max_iter=iterations, tol=tol, seed=seed, in_place=in_place, on_iteration=on_iteration)
+    return run[0]

@@ -7,7 +7,7 @@ import torch.nn.functional as F
 
 from otas_logs.errors import ShapeError
 
-__all__ = ["pca_reduce"]
+__all__ = ["pca_reduce", "principal_axes"]
 
 
 def pca_reduce(tokens: torch.Tensor, components: int, *, normalize: bool = True) -> torch.Tensor:
@@ -23,10 +23,15 @@ def pca_reduce(tokens: torch.Tensor, components: int, *, normalize: bool = True)
     x = tokens.float()
     centred = x - x.mean(dim=1, keepdim=True)
     covariance = centred.transpose(1, 2) @ centred / max(x.shape[1] - 1, 1)  # (B, C, C)
+    reduced = centred @ principal_axes(covariance, components)
+    return F.normalize(reduced, dim=-1) if normalize else reduced
+
+
+def principal_axes(covariance: torch.Tensor, components: int) -> torch.Tensor:
+    """(B, C, C) covariances -> (B, C, components) top eigenvectors, largest variance first, each
+    signed so that its largest-magnitude loading is positive; in the covariance's dtype."""
     _, vectors = torch.linalg.eigh(covariance)  # ascending eigenvalues
     axes = vectors[..., -components:].flip(-1)  # (B, C, r), largest variance first
     pivot = axes.abs().argmax(dim=1, keepdim=True)
     signs = torch.gather(axes, 1, pivot).sign()
-    axes = axes * torch.where(signs == 0, torch.ones_like(signs), signs)
-    reduced = centred @ axes
-    return F.normalize(reduced, dim=-1) if normalize else reduced
+    return axes * torch.where(signs == 0, torch.ones_like(signs), signs)

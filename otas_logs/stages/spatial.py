@@ -1,10 +1,14 @@
 """OTAS Spatial: keyframes -> a language-queryable voxel map, window by window.
 
 Each keyframe is encoded once (DINO and CLIP at their native grids, kept until its window is
-done). A window of keyframes (all of them by default, as the reference clusters) is clustered
-jointly, over the cells with valid depth of all its frames, so cluster identities are shared
-across views; CLIP vectors are pooled per (frame, cluster) and every cell's world point carries
-its pooled vector into the global voxel grid.
+done: in memory, or spilled to disk past a budget). A window of keyframes (all of them by default,
+as the reference clusters) is clustered jointly, over the cells with valid depth of all its frames,
+so cluster identities are shared across views; CLIP vectors are pooled per (frame, cluster) and
+every cell's world point carries its pooled vector into the global voxel grid.
+
+:func:`cluster_window` and :func:`pool_window` are the joint clustering in memory, over a window's
+stacked d x d copies (the definition); :class:`OtasSpatial` computes the same in passes over the
+stored keyframes (``stages.joint``), so memory follows the reduced rows, not the copies.
 
 The positional prior: ``position_weight`` times either the unit vector of the world point
 (``direction``, the reference's default, weight 1) or the world point centred on the window and
@@ -16,11 +20,14 @@ tokens go to PCA as they are.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
+import tempfile
 import time
 from collections import defaultdict
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -31,12 +38,20 @@ from otas_logs.errors import ShapeError, UsageError
 from otas_logs.frames.records import Frame
 from otas_logs.models.build import EncoderSet
 from otas_logs.models.preprocess import for_encoder, to_uint8_batch
-from otas_logs.stages.alignment import clip_to_grid, to_grid
+from otas_logs.progress import Progress, no_progress
 from otas_logs.stages.cells import CellGeometry, cell_geometry
+from otas_logs.stages.joint import (
+    TokenMoments,
+    WindowStats,
+    keyframe_tokens,
+    pooled_vectors,
+    position_features,
+)
+from otas_logs.stages.keyframe_store import KeyframeRecord, KeyframeStore
 from otas_logs.stages.kmeans import cluster
 from otas_logs.stages.reduce import pca_reduce
-from otas_logs.stages.voxels import VoxelGrid, VoxelMap
-from otas_logs.stages.window_memory import WindowMemory
+from otas_logs.stages.voxels import VoxelGrid, VoxelMap, pack_voxel_keys
+from otas_logs.stages.window_memory import KEYFRAME_CHUNK, MemoryPlan, WindowMemory, release_free_memory
 
 __all__ = [
     "OtasSpatial",
@@ -61,17 +76,6 @@ def spatial_tokens(visual: torch.Tensor, points_m: torch.Tensor, config: Spatial
     if config.position_weight == 0:
         return visual
     return F.normalize(torch.cat([visual, position_features(points_m, config)], dim=-1), dim=-1)
-
-
-def position_features(points_m: torch.Tensor, config: SpatialConfig) -> torch.Tensor:
-    """(M, 3) world points -> (M, 3) positional term, scaled by ``position_weight``."""
-    if config.position_mode == "direction":
-        return config.position_weight * F.normalize(points_m, dim=-1)
-    if config.position_mode == "xyz":
-        centred = points_m - points_m.mean(0, keepdim=True)
-        spread = centred.pow(2).sum(-1).mean().sqrt().clamp_min(1e-6)
-        return config.position_weight * centred / spread
-    raise UsageError(f"spatial.position_mode must be 'direction' or 'xyz', got {config.position_mode!r}")
 
 
 def cluster_window(
@@ -105,15 +109,25 @@ def pool_window(
 
 
 class OtasSpatial:
-    """Feed keyframes with :meth:`add`; :meth:`finish` closes the last window and returns the map.
+    """Feed keyframes with :meth:`add`; :meth:`finish` closes the last window and returns the map;
+    :meth:`close` (or the context manager) removes what was spilled, also on failure.
 
-    ``spatial.window`` keyframes are clustered together (0: all of them). Before each batch is
-    encoded, the memory the open window will need when it closes is checked against what the
-    device has free (with ``expected_keyframes``, the whole log's count, at the first batch).
+    ``spatial.window`` keyframes are clustered together (0: all of them). Before the first batch is
+    encoded, the memory plan is made (``notify`` is told of it) and the memory the joint passes will
+    need is checked against what the device has free (with ``expected_keyframes``, the whole log's
+    count; without it, again before each batch as the window grows). Records past
+    ``runtime.keyframe_memory_mb`` are spilled to a temporary folder in ``spill_dir``.
     """
 
     def __init__(
-        self, preset: Preset, encoders: EncoderSet, *, expected_keyframes: int | None = None
+        self,
+        preset: Preset,
+        encoders: EncoderSet,
+        *,
+        expected_keyframes: int | None = None,
+        spill_dir: Path | None = None,
+        progress: Progress | None = None,
+        notify: Callable[[str], None] | None = None,
     ) -> None:
         self.preset, self.encoders = preset, encoders
         self.spatial = preset.spatial or SpatialConfig()
@@ -127,9 +141,20 @@ class OtasSpatial:
             origin=self.spatial.voxel_origin,
         )
         self.times = SpatialTimes()
-        # per keyframe of the open window: native encoder grids and cell geometry, not the pixels
-        self._pending: list[tuple[torch.Tensor, torch.Tensor, CellGeometry]] = []
-        self._size: tuple[int, int] | None = None
+        self.store = KeyframeStore(0, spill_dir)
+        self.plan: MemoryPlan | None = None
+        self._stats = WindowStats()
+        self._progress = progress or no_progress
+        self._notify = notify
+
+    def __enter__(self) -> OtasSpatial:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.store.close()
 
     @contextlib.contextmanager
     def _timed(self, stage: str) -> Iterator[None]:
@@ -139,35 +164,36 @@ class OtasSpatial:
         self.times.seconds[stage] += time.perf_counter() - start
 
     def add(self, frames: Sequence[Frame]) -> None:
-        """Keyframes with depth and pose (the caller checks); encoded now, in one batch."""
+        """Keyframes of one image size with depth and pose (the caller checks); encoded now, in one batch."""
         if not frames:
             return
         for f in frames:
             if f.depth_m is None or f.world_from_camera is None:
                 raise UsageError(f"frame {f.index}: the map needs depth and a camera pose")
-        sizes = {f.rgb.shape[:2] for f in frames}
-        if self._pending and self._size is not None:
-            sizes.add(self._size)
-        if len(sizes) != 1:
-            raise UsageError(f"keyframes of several sizes {sorted(sizes)} in one window; map one camera")
+        if len({f.rgb.shape[:2] for f in frames}) != 1:
+            raise UsageError("keyframes of several sizes in one batch; batch them by image size")
         self._check_memory(len(frames), *frames[0].rgb.shape[:2])
-        self._size = frames[0].rgb.shape[:2]
         with self._timed("encoders"):
             images = to_uint8_batch([f.rgb for f in frames], self.device)
             vision = self.encoders.vision.encode(for_encoder(images, self.encoders.vision))
             language = self.encoders.language.encode_dense(for_encoder(images, self.encoders.language))
         with self._timed("geometry"):
             geometry = self._geometry(frames, self.preset.alignment.grid_size)
+        grids = [t.float().cpu().numpy() for t in (vision, language)]
+        cells = (geometry.points_world_m, geometry.valid, geometry.colors_rgb)
+        points, valid, colors = (t.cpu().numpy() for t in cells)
         for i in range(len(frames)):
-            cells = CellGeometry(geometry.points_world_m[i], geometry.valid[i], geometry.colors_rgb[i])
-            self._pending.append((vision[i], language[i], cells))
+            record = KeyframeRecord(grids[0][i], grids[1][i], points[i], valid[i], colors[i])
+            self.store.append(record)
+            self._stats.add(record)
             self.times.keyframes += 1
-            if len(self._pending) == self.window:
+            if len(self.store) == self.window:
                 self._close_window()
+        release_free_memory()  # the batch's activations are freed between the records kept
 
     def finish(self) -> VoxelMap:
         self._close_window()
-        return self.grid.finish(self.spatial.voxel_position)
+        return self.grid.finish(self.spatial.voxel_position, consume=True)
 
     def _check_memory(self, adding: int, height: int, width: int) -> None:
         vision, language = self.encoders.vision, self.encoders.language
@@ -178,34 +204,88 @@ class OtasSpatial:
             math.prod(language.grid_size(height, width)),
             language.embed_dim,
         )
-        pending = len(self._pending)
-        total = pending + adding
-        if self.expected_keyframes is not None and self.times.keyframes == 0:
+        total = len(self.store) + adding
+        if self.plan is None and self.expected_keyframes is not None:
             total = max(total, self.expected_keyframes)  # the first batch: refuse before any work
-        memory.check(min(total, self.window) if self.window else total, pending, self.device)
+        clustered = min(total, self.window) if self.window else total
+        memory.check(clustered, self.device)
+        if self.plan is None:
+            requested = self.preset.runtime.keyframe_memory_mb * 2**20
+            self.store.budget_bytes = memory.budget(requested, clustered, self.device)
+            known = None if self.expected_keyframes is None else clustered
+            folder = self.store.spill_dir or Path(tempfile.gettempdir())
+            budget = self.store.budget_bytes
+            self.plan = MemoryPlan(known, memory.record_bytes, memory.joint_bytes, budget, folder)
+            if self._notify is not None:
+                self._notify(self.plan.describe())
 
     def _close_window(self) -> None:
-        if not self._pending:
+        if not len(self.store):
             return
-        pending, self._pending = self._pending, []
-        d, n = self.preset.alignment.grid_size, len(pending)
-        geometry = CellGeometry(
-            torch.stack([g.points_world_m for *_, g in pending]),
-            torch.stack([g.valid for *_, g in pending]),
-            torch.stack([g.colors_rgb for *_, g in pending]),
-        )
-        with self._timed("clustering"):
-            vision = torch.stack([v for v, _, _ in pending]).float()
-            visual = to_grid(F.normalize(vision, dim=-1), d, "bilinear").reshape(n, d * d, -1)
-            cell_frames, labels = cluster_window(visual, geometry, self.preset)
-        valid = geometry.valid if cell_frames.numel() else torch.zeros_like(geometry.valid)
-        with self._timed("pooling"):
-            language = torch.stack([lang for _, lang, _ in pending]).float()
-            language = clip_to_grid(language, d, self.preset.alignment.clip_lookup).reshape(n, d * d, -1)
-            features = pool_window(language, valid, cell_frames, labels, self.preset.alignment.clusters)
+        try:
+            if self._stats.cells >= self.preset.alignment.clusters:  # fewer cells: nothing to cluster
+                self._joint_passes()
+        finally:
+            self.store.clear()
+            self._stats = WindowStats()
+            self.times.windows += 1
+
+    def _joint_passes(self) -> None:
+        a, d, device, n = self.preset.alignment, self.preset.alignment.grid_size, self.device, len(self.store)
+        stats = self._stats
+        centre = stats.centre_spread() if self.spatial.position_mode == "xyz" else None
+        if self.grid.origin_m is None and stats.low is not None:  # min_bound: this window's corner
+            self.grid.origin_m = (float(stats.low[0]), float(stats.low[1]), float(stats.low[2]))
+
+        def tokens(record: KeyframeRecord) -> torch.Tensor:
+            return keyframe_tokens(record, d, self.spatial, device, centre)
+
+        moments = TokenMoments()
+        with self._timed("covariance"), self._progress(n, "map: PCA covariance, keyframes") as tick:
+            for chunk in _batched(self.store, KEYFRAME_CHUNK):
+                moments.add(torch.cat([tokens(r) for r in chunk]))
+                for _ in chunk:
+                    tick()
+        components = min(a.pca_components, moments.dim)
+        mean, axes = moments.mean().to(device), moments.axes(components).to(device)
+        reduced = torch.empty(stats.cells, components, dtype=torch.float32, device=device)
+        keys = torch.empty(stats.cells, dtype=torch.long, device=device)  # each cell's voxel
+        origin, size = self.grid.origin_m or (0.0, 0.0, 0.0), self.grid.voxel_size_m
+        with self._timed("projection"), self._progress(n, "map: PCA projection, keyframes") as tick:
+            offset = 0
+            for record in self.store:
+                rows = F.normalize((tokens(record) - mean) @ axes, dim=-1)
+                valid = torch.from_numpy(record.valid).to(device)
+                points = torch.from_numpy(record.points_world_m).to(device)[valid]
+                reduced[offset : offset + rows.shape[0]] = rows
+                keys[offset : offset + rows.shape[0]] = pack_voxel_keys(points, size, origin)
+                offset += rows.shape[0]
+                tick()
+        iterations = a.kmeans_iterations
+        with self._timed("kmeans"), self._progress(iterations, "map: k-means, iterations (at most)") as tick:
+            labels = cluster(reduced[None], a, in_place=True, on_iteration=tick)[0]
+        del reduced
+        release_free_memory()
         with self._timed("voxelisation"):
-            self.grid.add(geometry.points_world_m[valid], features, geometry.colors_rgb[valid])
-        self.times.windows += 1
+            slots = self.grid.reserve(keys)
+        del keys
+        self._pool_and_voxelise(labels, slots)
+
+    def _pool_and_voxelise(self, labels: torch.Tensor, slots: torch.Tensor) -> None:
+        a, device = self.preset.alignment, self.device
+        with self._progress(len(self.store), "map: pooling and voxels, keyframes") as tick:
+            offset = 0
+            for record in self.store:
+                with self._timed("pooling"):
+                    valid = torch.from_numpy(record.valid).to(device)
+                    count = int(valid.sum())
+                    features = pooled_vectors(record, labels[offset : offset + count], a, device)
+                with self._timed("voxelisation"):
+                    points = torch.from_numpy(record.points_world_m).to(device)[valid]
+                    colors = torch.from_numpy(record.colors_rgb).to(device)[valid]
+                    self.grid.accumulate(slots[offset : offset + count], points, features, colors)
+                offset += count
+                tick()
 
     def _geometry(self, frames: Sequence[Frame], d: int) -> CellGeometry:
         depths, world_from_cameras = [], []
@@ -217,4 +297,13 @@ class OtasSpatial:
         rgb = torch.from_numpy(np.stack([f.rgb for f in frames])).to(self.device)
         k = torch.from_numpy(np.stack([f.intrinsics.k for f in frames])).to(self.device)
         poses = torch.from_numpy(np.stack(world_from_cameras)).to(self.device)
-        return cell_geometry(depth, rgb, k, poses, d, max_depth_m=self.spatial.max_depth_m)
+        return cell_geometry(
+            depth, rgb, k, poses, d, max_depth_m=self.spatial.max_depth_m, rule=self.spatial.cell_depth
+        )
+
+
+def _batched(records: Iterable[KeyframeRecord], size: int) -> Iterator[list[KeyframeRecord]]:
+    """Consecutive lists of ``size`` records (the last one shorter); ``itertools.batched`` is 3.12+."""
+    iterator = iter(records)
+    while chunk := list(itertools.islice(iterator, size)):
+        yield chunk

@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 
 from otas_logs.config.preset import VoxelOrigin, VoxelPosition
 from otas_logs.errors import ShapeError
@@ -104,17 +103,53 @@ class VoxelGrid:
         self.voxel_size_m = voxel_size_m
         self.origin_mode = origin
         self.origin_m: tuple[float, float, float] | None = (0.0, 0.0, 0.0) if origin == "world" else None
-        self.keys = torch.zeros(0, dtype=torch.long, device=device)
-        self.feature_sums = torch.zeros(0, embed_dim, dtype=torch.float64, device=device)
-        self.point_sums = torch.zeros(0, 3, dtype=torch.float64, device=device)
-        self.color_sums = torch.zeros(0, 3, dtype=torch.float64, device=device)
-        self.counts = torch.zeros(0, dtype=torch.long, device=device)
+        self.keys: torch.Tensor = torch.zeros(0, dtype=torch.long, device=device)
+        # vectors summed in float32 (a map holds V x E of them; float64 would double the largest array)
+        self.feature_sums: torch.Tensor = torch.zeros(0, embed_dim, dtype=torch.float32, device=device)
+        self.point_sums: torch.Tensor = torch.zeros(0, 3, dtype=torch.float64, device=device)
+        self.color_sums: torch.Tensor = torch.zeros(0, 3, dtype=torch.float64, device=device)
+        self.counts: torch.Tensor = torch.zeros(0, dtype=torch.long, device=device)
 
     def __len__(self) -> int:
         return int(self.keys.numel())
 
     def add(self, points_m: torch.Tensor, features: torch.Tensor, colors_rgb: torch.Tensor) -> None:
         """(M, 3) world points with their (M, E) vectors and (M, 3) colours (0..255)."""
+        self._check(points_m, features, colors_rgb)
+        if points_m.shape[0] == 0:
+            return
+        if self.origin_m is None:  # min_bound: fixed by the first points the grid sees
+            low = points_m.double().amin(0).tolist()
+            self.origin_m = (low[0], low[1], low[2])
+        slots = self.reserve(pack_voxel_keys(points_m, self.voxel_size_m, self.origin_m))
+        self.accumulate(slots, points_m, features, colors_rgb)
+
+    def reserve(self, keys: torch.Tensor) -> torch.Tensor:
+        """Make room for the voxels of (M,) keys, growing the sums once; -> (M,) their slots, valid
+        until the next :meth:`reserve` (the one a joint window makes for all its points)."""
+        old = self.keys.numel()
+        merged, inverse = torch.unique(torch.cat([self.keys, keys]), return_inverse=True)
+        if merged.numel() > old:
+            where = inverse[:old]
+            self.feature_sums = self._grow(self.feature_sums, merged.numel(), where)
+            self.point_sums = self._grow(self.point_sums, merged.numel(), where)
+            self.color_sums = self._grow(self.color_sums, merged.numel(), where)
+            counts = torch.zeros(merged.numel(), dtype=torch.long, device=merged.device)
+            counts.index_add_(0, where, self.counts)
+            self.keys, self.counts = merged, counts
+        return inverse[old:]
+
+    def accumulate(
+        self, slots: torch.Tensor, points_m: torch.Tensor, features: torch.Tensor, colors_rgb: torch.Tensor
+    ) -> None:
+        """Add (M, 3) points, (M, E) vectors and (M, 3) colours to the (M,) reserved slots."""
+        self._check(points_m, features, colors_rgb)
+        self.feature_sums.index_add_(0, slots, features.to(self.feature_sums.dtype))
+        self.point_sums.index_add_(0, slots, points_m.double())
+        self.color_sums.index_add_(0, slots, colors_rgb.double())
+        self.counts.index_add_(0, slots, torch.ones_like(slots))
+
+    def _check(self, points_m: torch.Tensor, features: torch.Tensor, colors_rgb: torch.Tensor) -> None:
         width = self.feature_sums.shape[1]
         if (
             features.ndim != 2
@@ -126,29 +161,6 @@ class VoxelGrid:
                 "(M, E) and (M, 3) for M points",
                 (*features.shape, *colors_rgb.shape),
             )
-        if points_m.shape[0] == 0:
-            return
-        if self.origin_m is None:  # min_bound: fixed by the first points the grid sees
-            low = points_m.double().amin(0).tolist()
-            self.origin_m = (low[0], low[1], low[2])
-        keys = pack_voxel_keys(points_m, self.voxel_size_m, self.origin_m)
-        old = self.keys.numel()
-        merged, inverse = torch.unique(torch.cat([self.keys, keys]), return_inverse=True)
-        new = inverse[old:]
-        sums = []
-        for running, values in (
-            (self.feature_sums, features),
-            (self.point_sums, points_m),
-            (self.color_sums, colors_rgb),
-        ):
-            grown = self._grow(running, merged.numel(), inverse[:old])
-            grown.index_add_(0, new, values.double())
-            sums.append(grown)
-        counts = torch.zeros(merged.numel(), dtype=torch.long, device=merged.device)
-        counts.index_add_(0, inverse[:old], self.counts)
-        counts.index_add_(0, new, torch.ones_like(new))
-        self.keys, self.counts = merged, counts
-        self.feature_sums, self.point_sums, self.color_sums = sums
 
     @staticmethod
     def _grow(sums: torch.Tensor, size: int, where: torch.Tensor) -> torch.Tensor:
@@ -156,13 +168,16 @@ class VoxelGrid:
         out.index_add_(0, where, sums)
         return out
 
-    def finish(self, position: VoxelPosition = "centroid") -> VoxelMap:
-        """The averaged map; ``position``: each voxel's point is its ``centroid`` or its ``centre``."""
+    def finish(self, position: VoxelPosition = "centroid", *, consume: bool = False) -> VoxelMap:
+        """The averaged map; ``position``: each voxel's point is its ``centroid`` or its ``centre``.
+        ``consume``: the map takes the vector sums, divided in place (no copy of the map's largest
+        array), and the grid is left empty."""
         if position not in ("centroid", "centre"):
             raise ValueError(f"voxel position must be 'centroid' or 'centre', got {position!r}")
         counts = self.counts.clamp_min(1)
         origin = self.origin_m or (0.0, 0.0, 0.0)
-        features = F.normalize((self.feature_sums / counts[:, None]).float(), dim=-1)
+        features = self.feature_sums.div_(counts[:, None]) if consume else self.feature_sums / counts[:, None]
+        features.div_(features.norm(dim=-1, keepdim=True).clamp_min(1e-12))  # as F.normalize
         colors = (self.color_sums / counts[:, None]).round().clamp(0, 255).to(torch.uint8)
         if position == "centroid":
             points = self.point_sums / counts[:, None]
@@ -170,4 +185,11 @@ class VoxelGrid:
             corner = torch.tensor(origin, dtype=torch.float64, device=self.keys.device)
             points = corner + (unpack_voxel_keys(self.keys).double() + 0.5) * self.voxel_size_m
         keys, total = self.keys.clone(), self.counts.clone()
+        if consume:  # empty, and holding none of the map's arrays
+            self.keys, self.counts = self.keys.new_zeros(0), self.counts.new_zeros(0)
+            self.feature_sums = self.feature_sums.new_zeros(0, self.feature_sums.shape[1])
+            self.point_sums, self.color_sums = (
+                self.point_sums.new_zeros(0, 3),
+                self.color_sums.new_zeros(0, 3),
+            )
         return VoxelMap(self.voxel_size_m, origin, keys, points.float(), features, colors, total)

@@ -1,32 +1,85 @@
-"""How much memory one jointly clustered window of OTAS Spatial needs, checked before encoding.
+"""How much memory OTAS Spatial's joint clustering needs, planned and checked before encoding.
 
-A keyframe waiting for its window holds its native encoder grids and cell geometry. When the
-window closes, every keyframe's d x d cells become visual tokens (resampled, normalised, selected,
-with the positional term, reduced), CLIP vectors (resampled, selected) and k-means rows; the
-estimate counts those float32 copies per cell, which is close to what the stages allocate.
+The joint passes never hold a window's d x d float32 copies at once (45 MB per keyframe at d = 64).
+What they hold:
+
+- per pending keyframe, its record (native encoder grids, cell geometry: about 1 MB at 640x480),
+  in memory up to ``runtime.keyframe_memory_mb``, spilled to disk past it;
+- per keyframe of the window, while it is clustered: its cells' reduced rows (C_r float32) and labels;
+- once: the chunked temporaries (k-means over ``CHUNK_ROWS`` points, a chunk of keyframes' tokens).
+
+Only the last two must fit in memory; a window that cannot is refused with what would fit.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import functools
 import os
+import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import torch
 
 from otas_logs.config.preset import Preset
 from otas_logs.errors import ResourceError
+from otas_logs.stages.kmeans import CHUNK_ROWS, local_trials
 
-__all__ = ["WindowMemory", "available_bytes"]
+__all__ = ["KEYFRAME_CHUNK", "MemoryPlan", "WindowMemory", "available_bytes", "release_free_memory"]
 
 _FLOAT = 4
 _HEADROOM = 0.9  # leave a tenth of what is free to everything else
+KEYFRAME_CHUNK = 2  # keyframes whose tokens are summed together (bigger chunks only cost memory)
+
+
+@dataclass(frozen=True)
+class MemoryPlan:
+    keyframes: int | None  # None: not known in advance (keyframe gating)
+    record_bytes: int
+    joint_bytes: int
+    budget_bytes: int  # records held in memory up to this
+    spill_dir: Path
+
+    @property
+    def held(self) -> int | None:
+        """Keyframes whose records stay in memory (None: not known)."""
+        if self.keyframes is None:
+            return None
+        return min(self.keyframes, self.budget_bytes // max(1, self.record_bytes))
+
+    def describe(self) -> str:
+        mb = 2**20
+        per = (
+            f"{self.record_bytes / mb:.2f} MB per keyframe held (encoder grids, cell geometry), "
+            f"{self.joint_bytes / mb:.2f} MB in the joint passes"
+        )
+        if self.keyframes is None or self.held is None:
+            return (
+                f"memory plan: keyframes not known in advance; {per}; held in memory up to "
+                f"{self.budget_bytes / mb:.0f} MB, the rest spilled to {self.spill_dir}"
+            )
+        if self.held >= self.keyframes:
+            where = f"all held in memory ({self.keyframes * self.record_bytes / mb:.0f} MB)"
+        else:
+            spilled = self.keyframes - self.held
+            where = (
+                f"{self.held} held in memory ({self.budget_bytes / mb:.0f} MB budget), {spilled} spilled "
+                f"to {self.spill_dir} ({spilled * self.record_bytes / mb:.0f} MB)"
+            )
+        return f"memory plan: {self.keyframes} keyframes; {per}; {where}"
 
 
 @dataclass(frozen=True)
 class WindowMemory:
-    held_per_keyframe: int  # bytes a pending keyframe holds
-    peak_per_keyframe: int  # bytes per keyframe while its window is clustered and pooled
+    record_bytes: int  # one pending keyframe's record
+    joint_bytes: int  # per keyframe of a window while it is clustered
+    cells: int  # d * d
+    work_row_bytes: int  # chunked k-means temporaries per point of a chunk
+    chunk_bytes: int  # one chunk of keyframes' tokens or pooled vectors
 
     @classmethod
     def estimate(
@@ -35,23 +88,40 @@ class WindowMemory:
         """From the encoders' native grid sizes (cells) and feature widths."""
         a = preset.alignment
         cells = a.grid_size**2
-        held = _FLOAT * (vision_cells * vision_dim + language_cells * language_dim + 7 * cells)
-        per_cell = 4 * vision_dim + 2 * language_dim + 3 * a.pca_components + 3 * a.clusters + 23
-        return cls(held, held + _FLOAT * cells * per_cell)
+        record = _FLOAT * (vision_cells * vision_dim + language_cells * language_dim) + cells * 25
+        joint = cells * (_FLOAT * a.pca_components + 8 + 8)  # reduced rows, labels, their frame
+        work_row = 8 * (a.clusters + a.pca_components + local_trials(a.clusters) + 4)
+        tokens = KEYFRAME_CHUNK * 3 * _FLOAT * (vision_dim + 3)  # rows, shifted rows, resampled grid
+        pooled = 3 * _FLOAT * language_dim  # one keyframe: its cells' CLIP vectors, pooled vectors
+        chunk = cells * max(tokens, pooled)
+        return cls(record, joint, cells, work_row, chunk)
 
-    def check(self, keyframes: int, pending: int, device: torch.device) -> None:
-        """Refuse when ``keyframes`` clustered together would not fit next to ``pending`` held ones."""
-        need = keyframes * self.peak_per_keyframe - pending * self.held_per_keyframe
+    def resident_bytes(self, keyframes: int) -> int:
+        """What ``keyframes`` clustered together need in memory, their records aside."""
+        rows = min(CHUNK_ROWS, keyframes * self.cells)
+        return keyframes * self.joint_bytes + rows * self.work_row_bytes + self.chunk_bytes
+
+    def check(self, keyframes: int, device: torch.device) -> None:
+        """Refuse when ``keyframes`` cannot be clustered together even with every record spilled."""
+        need = self.resident_bytes(keyframes)
         free = int(available_bytes(device) * _HEADROOM)
         if need <= free:
             return
-        fit = max(1, (free + pending * self.held_per_keyframe) // self.peak_per_keyframe)
+        fixed = need - keyframes * self.joint_bytes  # the chunks' temporaries
+        fit = max(1, (free - fixed) // self.joint_bytes)
         raise ResourceError(
-            f"OTAS Spatial: clustering {keyframes} keyframes jointly needs about {need / 2**30:.1f} GiB "
-            f"on {device}, {free / 2**30:.1f} GiB are free; cluster in windows (--window N, about "
-            f"{fit} keyframes fit) or keep fewer keyframes (--min-translation-m, --min-rotation-deg, "
-            "--stride)"
+            f"OTAS Spatial: clustering {keyframes} keyframes jointly needs about {need / 2**30:.2f} GiB "
+            f"on {device} even with their encoder grids spilled to disk, {free / 2**30:.2f} GiB are "
+            f"free; cluster in windows (--window N, about {fit} keyframes fit) or keep fewer "
+            "keyframes (--min-translation-m, --min-rotation-deg, --stride)"
         )
+
+    def budget(self, requested_bytes: int, keyframes: int, device: torch.device) -> int:
+        """Bytes of records to hold in memory: the requested budget, less when the host is short."""
+        host = int(available_bytes(torch.device("cpu")) * _HEADROOM)
+        if device.type == "cpu":
+            host -= self.resident_bytes(keyframes)
+        return max(0, min(requested_bytes, host // 2))
 
 
 def available_bytes(device: torch.device) -> int:
@@ -66,3 +136,26 @@ def available_bytes(device: torch.device) -> int:
             if line.startswith("MemAvailable:"):
                 return int(line.split()[1]) * 1024
     return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+
+
+def release_free_memory() -> None:
+    """Hand freed heap pages back to the system (glibc's ``malloc_trim``; elsewhere nothing).
+
+    Keyframe records stay alive between the encoders' freed activations, so the heap cannot shrink
+    from its top and the resident memory keeps the holes; on a 250-keyframe map that is about as
+    much again as the records themselves.
+    """
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
+
+
+@functools.cache
+def _malloc_trim() -> Callable[[int], int] | None:
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return cast("Callable[[int], int]", libc.malloc_trim)
+    except (OSError, AttributeError):  # not glibc (musl has no malloc_trim)
+        return None

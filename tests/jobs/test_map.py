@@ -477,3 +477,37 @@ def test_a_damaged_map_is_one_line_naming_it(mapped, tmp_path, capsys):
     err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error")]
     assert len(err) == 1 and err[0].startswith(f"error: {damaged}: ") and "corrupt" in err[0], err
     assert not (tmp_path / "q.mcap").exists()
+
+
+def test_spilled_keyframes_go_beside_the_output_and_leave_nothing_behind(
+    sample_bag, tmp_path, capsys, monkeypatch
+):
+    """With no memory budget every keyframe is spilled next to the output; the plan says so, the
+    map is made, and the spill folder is gone, after success and after a failure mid-way."""
+    from otas_logs.stages import spatial
+
+    out = tmp_path / "spilled.map.mcap"
+    args = ["map", str(sample_bag), "-o", str(out), *RANDOM, "--max-frames", "4", "--prompt", "tree"]
+    args += ["--set", "alignment.grid_size=16", "--set", "runtime.keyframe_memory_mb=0"]
+    seen = []
+    real = spatial.OtasSpatial._joint_passes
+
+    def passes(self):
+        seen.append(sorted(p.name for p in tmp_path.iterdir()))  # during the passes
+        real(self)
+
+    monkeypatch.setattr(spatial.OtasSpatial, "_joint_passes", passes)
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "memory plan: 4 keyframes; " in err
+    assert f"0 held in memory (0 MB budget), 4 spilled to {tmp_path}" in err
+    assert any(name.startswith(".otas-spill-") for name in seen[0])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["spilled.map.mcap"]
+
+    def fails(self):
+        raise KeyboardInterrupt  # Ctrl-C (SIGTERM is raised the same way by the CLI)
+
+    monkeypatch.setattr(spatial.OtasSpatial, "_joint_passes", fails)
+    again = tmp_path / "again.map.mcap"
+    assert main([*args[:3], str(again), *args[4:]]) == 130
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["spilled.map.mcap"]

@@ -115,6 +115,39 @@ def test_cell_geometry_rejects_far_zero_and_nan_depth():
     assert geometry.points_world_m[0, 3, 2] == pytest.approx(7.5)  # median of 10 and 5; 10 is not too far
 
 
+def test_the_reference_rule_reads_each_cells_top_left_pixel_along_the_ray_of_its_centre_pixel():
+    """spatial.cell_depth = "reference": 45 x 70 px, d = 8: cell (i, j) reads depth pixel
+    (floor(i * 45 / 8), floor(j * 70 / 8)) (torch's nearest resize), its ray goes through pixel
+    (int((j + 0.5) * 70 / 8), int((i + 0.5) * 45 / 8)), and depth 0 is a point at the camera."""
+    height, width, d = 45, 70, 8
+    rows, cols = np.meshgrid(np.arange(height), np.arange(width), indexing="ij")
+    depth = torch.from_numpy((2.0 + rows * 0.01 + cols * 0.001).astype(np.float32))[None]
+    depth[0, 0, 0] = 0.0  # cell (0, 0) reads this pixel
+    rgb = torch.zeros(1, height, width, 3, dtype=torch.uint8)
+    k = torch.tensor([[[60.0, 0.0, 33.0], [0.0, 55.0, 21.0], [0.0, 0.0, 1.0]]])
+    geometry = cell_geometry(depth, rgb, k, torch.eye(4)[None], d, max_depth_m=10.0, rule="reference")
+    assert geometry.valid.all()
+    points = geometry.points_world_m[0].numpy().reshape(d, d, 3)
+    for i, j in [(0, 1), (3, 5), (7, 7)]:
+        z = 2.0 + (i * height // d) * 0.01 + (j * width // d) * 0.001
+        u, v = int((j + 0.5) * width / d), int((i + 0.5) * height / d)
+        expected = [(u - 33.0) / 60.0 * z, (v - 21.0) / 55.0 * z, z]
+        np.testing.assert_allclose(points[i, j], expected, rtol=1e-6)
+    assert points[0, 0].tolist() == [0.0, 0.0, 0.0]  # kept: the reference drops only NaN points
+    median = cell_geometry(depth, rgb, k, torch.eye(4)[None], d, max_depth_m=10.0)
+    assert not np.allclose(median.points_world_m[0].numpy(), geometry.points_world_m[0].numpy(), atol=1e-3)
+
+
+def test_the_reference_rule_drops_nan_and_far_depth_only():
+    depth_m, rgb, k = _plane(height=8, width=8)
+    depth_m[0, 0, 0] = 12.0  # beyond max_depth_m: inf, a point at infinity, dropped
+    depth_m[0, 0, 4] = float("nan")
+    depth_m[0, 4, 0] = -1.0  # kept, as the reference keeps it
+    geometry = cell_geometry(depth_m, rgb, k, torch.eye(4)[None], 2, max_depth_m=10.0, rule="reference")
+    assert geometry.valid.tolist() == [[False, False, True, True]]
+    assert geometry.points_world_m[0, 2, 2] == pytest.approx(-1.0)
+
+
 def test_shape_errors():
     depth_m, rgb, k = _plane()
     pose = torch.eye(4)[None]

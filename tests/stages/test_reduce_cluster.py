@@ -181,3 +181,32 @@ def test_pool_by_label_averages_raw_vectors_then_normalises():
     assert torch.allclose(pooled[0, 0], torch.tensor([2**-0.5, 2**-0.5]))
     assert torch.allclose(pooled[0, 1], torch.tensor([0.0, 1.0]))
     assert present.all()
+
+
+@pytest.mark.parametrize("chunk_rows", [100, 333])
+def test_chunked_kmeans_gives_the_labels_of_one_pass(chunk_rows):
+    """Every pass over the points in chunks (a joint map's millions of rows): the same seeding and
+    labels as one pass over all of them, centres to float32 rounding; in place too."""
+    x = torch.from_numpy(np.stack([_reduced_tokens(6, 1024, 12), _reduced_tokens(7, 1024, 12)]))
+    labels, centres = kmeans(x.clone(), 24)
+    seeded = kmeans_plus_plus(x.clone(), 24)
+    assert torch.allclose(kmeans_plus_plus(x.clone(), 24, chunk_rows=chunk_rows), seeded, atol=1e-12)
+    iterations = []
+    owned = x.clone()
+    chunked, chunked_centres = kmeans(
+        owned, 24, chunk_rows=chunk_rows, in_place=True, on_iteration=lambda: iterations.append(1)
+    )
+    assert torch.equal(chunked, labels)
+    assert torch.allclose(chunked_centres, centres, atol=1e-5)
+    assert 1 <= len(iterations) <= 300
+    assert not torch.equal(owned, x)  # centred in place, as asked
+
+
+def test_an_empty_cluster_is_relocated_across_chunks():
+    """The farthest point is found over every chunk: here it sits in the last one."""
+    from otas_logs.stages.kmeans import _chunks, _update
+
+    x = torch.tensor([[[0.0], [1.0], [2.0], [10.0]]])
+    labels = torch.zeros(1, 4, dtype=torch.long)
+    centres = torch.tensor([[[3.25], [100.0]]])
+    assert _update(x, labels, centres, 2, _chunks(4, 3))[0, :, 0].tolist() == [1.0, 10.0]

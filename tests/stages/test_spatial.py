@@ -3,6 +3,8 @@ memory check that refuses a window the device cannot hold before anything is enc
 
 from __future__ import annotations
 
+import contextlib
+
 import pytest
 import torch
 
@@ -27,13 +29,14 @@ def test_the_positional_prior_is_the_normalised_token_and_point_direction():
     )  # |[0.6, 0.8, 0, 1.2, 1.6]| = sqrt(5)
 
 
-def test_the_estimate_counts_the_copies_of_a_window():
+def test_the_estimate_counts_records_and_reduced_rows_not_the_copies_of_a_window():
     preset = load_preset("spatial")
     memory = WindowMemory.estimate(preset, 16 * 16, 384, 14 * 24, 512)
-    held = 4 * (256 * 384 + 336 * 512 + 7 * 64 * 64)
-    assert memory.held_per_keyframe == held
-    per_cell = 4 * 384 + 2 * 512 + 3 * 24 + 3 * 12 + 23
-    assert memory.peak_per_keyframe == held + 4 * 64 * 64 * per_cell  # about 45 MB at d = 64
+    assert memory.record_bytes == 4 * (256 * 384 + 336 * 512) + 64 * 64 * 25  # native grids, geometry
+    assert memory.joint_bytes == 64 * 64 * (4 * 24 + 16)  # reduced rows and labels: 0.45 MB
+    many = memory.resident_bytes(2500) - memory.resident_bytes(1000)
+    assert many == 1500 * memory.joint_bytes  # past the k-means chunk, only the rows grow
+    assert memory.resident_bytes(2500) < 1.5 * 2**30  # the in-memory form held 45 MB per keyframe
 
 
 class _Grid:
@@ -57,10 +60,19 @@ def _frames(n, sample_frames):
 
 
 @pytest.fixture(scope="module")
-def sample_frames(sample_bag):
+def sample_frames_all(sample_bag):
     from otas_logs.frames import FrameReader
 
-    return list(FrameReader(sample_bag))[:2]
+    return list(FrameReader(sample_bag))
+
+
+@pytest.fixture(scope="module")
+def sample_frames(sample_frames_all):
+    return sample_frames_all[:2]
+
+
+def _memory(preset):
+    return WindowMemory.estimate(preset, 256, 384, 256, 512)
 
 
 def test_a_window_that_cannot_fit_is_refused_before_encoding(monkeypatch, cpu, sample_frames):
@@ -70,12 +82,16 @@ def test_a_window_that_cannot_fit_is_refused_before_encoding(monkeypatch, cpu, s
 
     encoders = EncoderSet(_Grid(), _Grid(), _Grid(), None, cpu, WeightsSource("random"))
     preset = load_preset("spatial")
-    peak = WindowMemory.estimate(preset, 256, 384, 256, 512).peak_per_keyframe
-    monkeypatch.setattr(window_memory, "available_bytes", lambda device: int(100.5 * peak / 0.9))
+    memory = _memory(preset)
+    fixed = memory.resident_bytes(250) - 250 * memory.joint_bytes
+    free = int((fixed + 100.5 * memory.joint_bytes) / 0.9)
+    monkeypatch.setattr(window_memory, "available_bytes", lambda device: free)
     with pytest.raises(ResourceError) as info:  # the log's 250 keyframes, known before the first batch
         OtasSpatial(preset, encoders, expected_keyframes=250).add(sample_frames)
     message = str(info.value)
-    assert "clustering 250 keyframes jointly" in message and "--window N, about 100 keyframes fit" in message
+    assert "clustering 250 keyframes jointly" in message
+    assert "even with their encoder grids spilled" in message
+    assert "--window N, about 100 keyframes fit" in message
     assert "--min-translation-m" in message and "\n" not in message
     windowed = load_preset("spatial", ["spatial.window=50"])
     with pytest.raises(AssertionError, match="encoded although"):  # 50 fit: the check passes
@@ -89,9 +105,103 @@ def test_without_a_known_count_each_batch_is_checked_as_the_window_grows(monkeyp
 
     encoders = EncoderSet(_Grid(), _Grid(), _Grid(), None, cpu, WeightsSource("random"))
     preset = load_preset("spatial")
-    peak = WindowMemory.estimate(preset, 256, 384, 256, 512).peak_per_keyframe
-    monkeypatch.setattr(window_memory, "available_bytes", lambda device: int(1.5 * peak / 0.9))
+    memory = _memory(preset)
+    free = int((memory.resident_bytes(1) + memory.resident_bytes(2)) / 2 / 0.9)
+    monkeypatch.setattr(window_memory, "available_bytes", lambda device: free)
     with pytest.raises(ResourceError, match="clustering 2 keyframes jointly"):
         OtasSpatial(preset, encoders).add(sample_frames)  # keyframe gating: the count is unknown
     with pytest.raises(AssertionError, match="encoded although"):  # one keyframe fits
         OtasSpatial(preset, encoders).add(sample_frames[:1])
+
+
+def test_the_plan_says_what_is_held_and_what_is_spilled(tmp_path):
+    from otas_logs.stages.window_memory import MemoryPlan
+
+    mb = 2**20
+    plan = MemoryPlan(2500, mb, mb // 2, 1000 * mb, tmp_path)
+    assert plan.held == 1000
+    text = plan.describe()
+    assert text.startswith("memory plan: 2500 keyframes; 1.00 MB per keyframe held")
+    assert f"1000 held in memory (1000 MB budget), 1500 spilled to {tmp_path} (1500 MB)" in text
+    assert "all held in memory (10 MB)" in MemoryPlan(10, mb, mb, 1000 * mb, tmp_path).describe()
+    assert "keyframes not known in advance" in MemoryPlan(None, mb, mb, mb, tmp_path).describe()
+
+
+def _in_memory_map(preset, encoders, frames):
+    """The joint clustering on the window's stacked d x d copies (``cluster_window``, ``pool_window``),
+    as OtasSpatial computed it before its passes were streamed: the definition to compare with."""
+    import numpy as np
+    import torch.nn.functional as F
+
+    from otas_logs.models.preprocess import for_encoder, to_uint8_batch
+    from otas_logs.stages.alignment import clip_to_grid, to_grid
+    from otas_logs.stages.cells import cell_geometry
+    from otas_logs.stages.spatial import cluster_window, pool_window
+    from otas_logs.stages.voxels import VoxelGrid
+
+    a, s, n = preset.alignment, preset.spatial, len(frames)
+    images = to_uint8_batch([f.rgb for f in frames], torch.device("cpu"))
+    vision = encoders.vision.encode(for_encoder(images, encoders.vision))
+    language = encoders.language.encode_dense(for_encoder(images, encoders.language))
+    stack = lambda values: torch.from_numpy(np.stack(values))  # noqa: E731
+    geometry = cell_geometry(
+        stack([f.depth_m for f in frames]),
+        stack([f.rgb for f in frames]),
+        stack([f.intrinsics.k for f in frames]),
+        stack([f.world_from_camera for f in frames]),
+        a.grid_size,
+        max_depth_m=s.max_depth_m,
+    )
+    d = a.grid_size
+    visual = to_grid(F.normalize(vision.float(), dim=-1), d, "bilinear").reshape(n, d * d, -1)
+    cell_frames, labels = cluster_window(visual, geometry, preset)
+    dense = clip_to_grid(language.float(), d, a.clip_lookup).reshape(n, d * d, -1)
+    features = pool_window(dense, geometry.valid, cell_frames, labels, a.clusters)
+    grid = VoxelGrid(s.voxel_size_m, encoders.language.embed_dim, origin=s.voxel_origin)
+    grid.add(geometry.points_world_m[geometry.valid], features, geometry.colors_rgb[geometry.valid])
+    return grid.finish(s.voxel_position)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "budget_mb"),
+    [
+        ((), 1024),  # every keyframe held in memory
+        (('spatial.position_mode="xyz"', "alignment.clusters=5"), 0),  # every keyframe spilled
+    ],
+)
+def test_the_streamed_joint_clustering_gives_the_in_memory_map(
+    overrides, budget_mb, random_encoders, sample_frames_all, tmp_path
+):
+    """The same voxels, counts and colours, and vectors within 1e-5: the streamed passes only sum in
+    another order (the sample has no k-means distance tie or PCA eigenvalue near-tie)."""
+    preset = load_preset(
+        "spatial", ("alignment.grid_size=32", f"runtime.keyframe_memory_mb={budget_mb}", *overrides)
+    )
+    frames = sample_frames_all[:6]
+    expected = _in_memory_map(preset, random_encoders, frames)
+    passes: dict[str, list[int | None]] = {}
+
+    @contextlib.contextmanager
+    def progress(total, description):  # what the CLI's bars are told: each pass, its total, its steps
+        passes[description] = [total, 0]
+        yield lambda: passes[description].__setitem__(1, passes[description][1] + 1)
+
+    with OtasSpatial(preset, random_encoders, spill_dir=tmp_path, progress=progress) as pipeline:
+        for i in range(0, len(frames), 4):
+            pipeline.add(frames[i : i + 4])
+        assert pipeline.store.spilled == (6 if budget_mb == 0 else 0)  # one window: all pending
+        streamed = pipeline.finish()
+        spilled = pipeline.store.folder
+    assert (spilled is not None) == (budget_mb == 0)
+    assert passes["map: PCA covariance, keyframes"] == [6, 6]
+    assert passes["map: PCA projection, keyframes"] == [6, 6]
+    assert passes["map: pooling and voxels, keyframes"] == [6, 6]
+    total, iterations = passes["map: k-means, iterations (at most)"]
+    assert total == 300 and 1 <= iterations <= 300
+    assert list(tmp_path.iterdir()) == []  # the spill folder is gone
+    assert len(expected) > 50
+    assert torch.equal(streamed.keys, expected.keys) and torch.equal(streamed.counts, expected.counts)
+    assert torch.equal(streamed.colors_rgb, expected.colors_rgb)
+    assert streamed.origin_m == expected.origin_m
+    assert torch.allclose(streamed.points_m, expected.points_m, atol=1e-5)
+    assert (streamed.features - expected.features).abs().max() < 1e-5

@@ -1,11 +1,12 @@
 """Reference config files (OTAS_CONFIG_PATH) for the compared presets: the weights made by
-make_weights.py, fp32 (no autocast), no compilation, no spatial (no Open3D), CPU."""
+make_weights.py, fp32 (no autocast), no compilation, CPU; spatial (Open3D) only for OTAS Spatial."""
 import json
 import sys
 from pathlib import Path
 
 src, weights = Path(sys.argv[1]), Path(sys.argv[2]).resolve()
-for preset, refine, extra in (("small", False, {}), ("small", True, {}), ("large", False, {})):
+spatial = {"enable_spatial": True, "spatial_device": "cpu"}  # the spatial JSON's k 24, C_r 12 as they are
+for preset, refine, extra in (("small", False, {}), ("small", True, {}), ("large", False, {}), ("spatial", False, spatial)):
     config = json.loads((src / "model_config" / f"OTAS_{preset}.json").read_text())
     config.update(extra)
     config.update(
@@ -14,8 +15,8 @@ for preset, refine, extra in (("small", False, {}), ("small", True, {}), ("large
             "clip_model_path": str(weights / "ViT-B-16.pt"),
             "sam2_model_path": str(weights / "sam2.1_hiera_tiny.pt"),
             "sam2_model_config": "configs/sam2.1/sam2.1_hiera_t.yaml",
-            "n_clusters": 24 if preset == "small" else 4,  # 6aec2d4's small JSON had 12 / 24
-            "n_components": 12 if preset == "small" else 4,
+            "n_clusters": {"small": 24, "large": 4}.get(preset, config.get("n_clusters")),  # 6aec2d4's small JSON had 12 / 24
+            "n_components": {"small": 12, "large": 4}.get(preset, config.get("n_components")),
             "enable_spatial": False,
             "enable_amp_autocast": False,
             "enable_model_compilation": False,
@@ -25,6 +26,7 @@ for preset, refine, extra in (("small", False, {}), ("small", True, {}), ("large
             "sam2_device": "cpu",
         }
     )
+    config.update(extra)  # after the shared settings: spatial switches Open3D back on
     name = f"cfg_{preset}_{'refine' if refine else 'norefine'}.json"
     Path(name).write_text(json.dumps(config, indent=1))
     print(name)

@@ -12,7 +12,9 @@ if [ ! -x env/bin/python ]; then  # the scratch environment: the reference's dep
     # declares setuptools>=77 but runs with 69, so pip only warns about the conflict
     env/bin/pip install -q "setuptools<70"
     SAM2_BUILD_CUDA=0 env/bin/pip install -q --no-build-isolation "sam2>=1.1"
-    env/bin/pip install -q "scikit-learn==1.5.2" ftfy regex tqdm pillow opencv-python-headless
+    env/bin/pip install -q "scikit-learn==1.5.2" ftfy regex tqdm pillow opencv-python-headless scipy
+    env/bin/pip install -q open3d  # the reference's voxeliser (OTAS Spatial)
+    env/bin/pip install -q "setuptools<70"  # again: resolving open3d's dependencies upgrades it for torch
 fi
 for commit in HEAD 6aec2d4; do
     rm -rf "src_$commit"; mkdir "src_$commit"
@@ -29,7 +31,8 @@ run_ref src_HEAD/src cfg_small_norefine.json ref/small_norefine
 run_ref src_HEAD/src cfg_large_norefine.json ref/large_norefine
 run_ref src_HEAD/src cfg_small_refine.json ref/small_refine_head
 run_ref src_6aec2d4/src cfg_small_refine.json ref/small_refine_6aec2d4
-compare() { "$otas/python" "$here/compare.py" "$@" 2> /dev/null; }
+status=0  # every comparison runs; any beyond its tolerance makes the exit status 1
+compare() { "$otas/python" "$here/compare.py" "$@" 2> /dev/null || status=1; }
 compare small norefine ref/small_norefine
 compare small norefine ref/small_norefine alignment.kmeans=sklearn
 compare large norefine ref/large_norefine
@@ -42,6 +45,14 @@ for size in 1280x720 640x480 512x512; do
             --device cpu --preset small "${flags[@]}" --prompt "gravel road" --prompt "dirt path" \
             --negative sky --negative grass --negative tree --overwrite > /dev/null 2>&1
         refdir=ref/small_norefine; [ "$mode" = refine ] && refdir=ref/small_refine_6aec2d4
-        "$otas/python" "$here/compare_annotate.py" "out/drive_${size}_$mode.mcap" "$refdir" "drive_$size"
+        "$otas/python" "$here/compare_annotate.py" "out/drive_${size}_$mode.mcap" "$refdir" "drive_$size" || status=1
     done
 done
+# OTAS Spatial end to end: 12 keyframes of a 640x480 drive, the reference's map against ours
+"$otas/otas-logs" sample spatial/drive_640x480.mcap --frames 12 --size 640x480 --overwrite > /dev/null
+"$otas/python" "$here/export_keyframes.py" spatial/drive_640x480.mcap keyframes
+PYTHONPATH="$work/src_HEAD/src" env/bin/python "$here/run_ref_spatial.py" cfg_spatial_norefine.json keyframes ref/spatial.npz > /dev/null
+spatial() { "$otas/python" "$here/compare_spatial.py" spatial/drive_640x480.mcap ref/spatial.npz "$@" 2> /dev/null || status=1; }
+spatial exact --set 'spatial.cell_depth="reference"'
+spatial report  # the paper's median depth per cell: differs by design (docs/parity.md)
+exit $status
