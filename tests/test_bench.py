@@ -83,10 +83,12 @@ def test_map_bench_splits_the_stages_for_each_view_count(random_encoders):
     from otas_logs.config import load_preset
 
     preset = load_preset("spatial", ("alignment.grid_size=16", "runtime.batch_size=2", "spatial.window=2"))
-    results = run_map_bench(preset, random_encoders, [2, 4], width=64, height=48)
-    assert [r.views for r in results] == [2, 4]
+    results = run_map_bench(preset, random_encoders, [4, 2], width=64, height=48)
+    assert [r.views for r in results] == [2, 4]  # ascending: the process's peak is each count's own
+    assert [r.spilled for r in results] == [0, 0]
     for r in results:
-        assert set(r.stage_seconds) == {"encoders", "geometry", "clustering", "pooling", "voxelisation"}
+        stages = {"encoders", "geometry", "covariance", "projection", "kmeans", "pooling", "voxelisation"}
+        assert set(r.stage_seconds) == stages
         assert r.voxels > 0 and r.seconds >= sum(r.stage_seconds.values()) * 0.5
     assert "views/s" in format_map_bench(results)
 

@@ -107,7 +107,7 @@ def run_map_bench(
         with pipeline:
             for i in range(0, count, batch):
                 pipeline.add(frames[i : min(i + batch, count)])
-            spilled = pipeline.store.spilled
+            spilled = pipeline.store.spilled_total
             voxels = pipeline.finish()
         encoders.runtime.synchronize()
         seconds = time.perf_counter() - start

@@ -173,7 +173,7 @@ class SpatialConfig:
 class RuntimeConfig:
     batch_size: int = 4
     precision: Precision = "auto"  # auto: bf16 autocast on CUDA, fp32 on CPU
-    keyframe_memory_mb: int = 512  # OTAS Spatial: keyframes held in memory up to this, then spilled
+    keyframe_memory_mb: int = 256  # OTAS Spatial: keyframes held in memory up to this, then spilled
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,8 @@ class KeyframeStore:
         self.budget_bytes = max(0, budget_bytes)
         self.spill_dir = spill_dir
         self.held_bytes = 0
-        self.spilled_bytes = 0
+        self.spilled_bytes = 0  # over the store's life, every window
+        self.spilled_total = 0
         self._entries: list[KeyframeRecord | _Layout] = []
         self._folder: Path | None = None
         self._fd: int | None = None
@@ -76,7 +77,8 @@ class KeyframeStore:
 
     def append(self, record: KeyframeRecord) -> None:
         if self.held_bytes + record.nbytes <= self.budget_bytes:
-            self._entries.append(record)
+            # a copy: a record viewing its batch's arrays would keep its spilled siblings alive
+            self._entries.append(KeyframeRecord(*(getattr(record, f.name).copy() for f in fields(record))))
             self.held_bytes += record.nbytes
             return
         self._entries.append(self._spill(record))
@@ -108,10 +110,13 @@ class KeyframeStore:
         arrays = [np.ascontiguousarray(getattr(record, f.name)) for f in fields(record)]
         try:
             for array in arrays:
-                os.write(self._fd, array.tobytes())
+                data = memoryview(array.tobytes())
+                while data:  # a short write (a filling disk) goes on where it stopped
+                    data = data[os.write(self._fd, data) :]
         except OSError as err:
             raise OutputError(f"{self._folder}: cannot spill keyframes to disk: {err.strerror}") from err
         self.spilled_bytes += record.nbytes
+        self.spilled_total += 1
         return offset, tuple((a.shape, a.dtype) for a in arrays)
 
     def _open(self) -> None:

@@ -215,7 +215,9 @@ class OtasSpatial:
             known = None if self.expected_keyframes is None else clustered
             folder = self.store.spill_dir or Path(tempfile.gettempdir())
             budget = self.store.budget_bytes
-            self.plan = MemoryPlan(known, memory.record_bytes, memory.joint_bytes, budget, folder)
+            self.plan = MemoryPlan(
+                known, memory.record_bytes, memory.joint_bytes, budget, folder, self.window
+            )
             if self._notify is not None:
                 self._notify(self.plan.describe())
 
@@ -267,6 +269,8 @@ class OtasSpatial:
         del reduced
         release_free_memory()
         with self._timed("voxelisation"):
+            new = int(torch.unique(keys).numel())  # at most this many voxels join the map
+            WindowMemory.check_voxels(len(self.grid) + new, self.grid.feature_sums.shape[1], device)
             slots = self.grid.reserve(keys)
         del keys
         self._pool_and_voxelise(labels, slots)

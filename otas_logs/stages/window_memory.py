@@ -38,11 +38,12 @@ KEYFRAME_CHUNK = 2  # keyframes whose tokens are summed together (bigger chunks 
 
 @dataclass(frozen=True)
 class MemoryPlan:
-    keyframes: int | None  # None: not known in advance (keyframe gating)
+    keyframes: int | None  # clustered together; None: not known in advance (keyframe gating)
     record_bytes: int
     joint_bytes: int
     budget_bytes: int  # records held in memory up to this
     spill_dir: Path
+    window: int = 0  # keyframes per window; 0: all of them in one
 
     @property
     def held(self) -> int | None:
@@ -70,7 +71,8 @@ class MemoryPlan:
                 f"{self.held} held in memory ({self.budget_bytes / mb:.0f} MB budget), {spilled} spilled "
                 f"to {self.spill_dir} ({spilled * self.record_bytes / mb:.0f} MB)"
             )
-        return f"memory plan: {self.keyframes} keyframes; {per}; {where}"
+        count = f"windows of {self.keyframes} keyframes" if self.window else f"{self.keyframes} keyframes"
+        return f"memory plan: {count}; {per}; {where}"
 
 
 @dataclass(frozen=True)
@@ -89,7 +91,8 @@ class WindowMemory:
         a = preset.alignment
         cells = a.grid_size**2
         record = _FLOAT * (vision_cells * vision_dim + language_cells * language_dim) + cells * 25
-        joint = cells * (_FLOAT * a.pca_components + 8 + 8)  # reduced rows, labels, their frame
+        # reduced rows; voxel keys; labels, with the previous step's and the assigned ones; masks
+        joint = cells * (_FLOAT * a.pca_components + 8 + 3 * 8 + 16)
         work_row = 8 * (a.clusters + a.pca_components + local_trials(a.clusters) + 4)
         tokens = KEYFRAME_CHUNK * 3 * _FLOAT * (vision_dim + 3)  # rows, shifted rows, resampled grid
         pooled = 3 * _FLOAT * language_dim  # one keyframe: its cells' CLIP vectors, pooled vectors
@@ -115,6 +118,18 @@ class WindowMemory:
             f"free; cluster in windows (--window N, about {fit} keyframes fit) or keep fewer "
             "keyframes (--min-translation-m, --min-rotation-deg, --stride)"
         )
+
+    @staticmethod
+    def check_voxels(voxels: int, embed_dim: int, device: torch.device) -> None:
+        """Refuse a voxel map that cannot be held: its vector sums and per-voxel sums and counts."""
+        need = voxels * (_FLOAT * embed_dim + 8 * 3 + 8 * 3 + 8 + 8)
+        free = int(available_bytes(device) * _HEADROOM)
+        if need > free:
+            raise ResourceError(
+                f"OTAS Spatial: the voxel map would hold {voxels} voxels, about {need / 2**30:.2f} GiB on "
+                f"{device}, {free / 2**30:.2f} GiB are free; use larger voxels (--voxel-m) or keep fewer "
+                "keyframes (--min-translation-m, --min-rotation-deg, --stride)"
+            )
 
     def budget(self, requested_bytes: int, keyframes: int, device: torch.device) -> int:
         """Bytes of records to hold in memory: the requested budget, less when the host is short."""

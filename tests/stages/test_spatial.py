@@ -33,7 +33,7 @@ def test_the_estimate_counts_records_and_reduced_rows_not_the_copies_of_a_window
     preset = load_preset("spatial")
     memory = WindowMemory.estimate(preset, 16 * 16, 384, 14 * 24, 512)
     assert memory.record_bytes == 4 * (256 * 384 + 336 * 512) + 64 * 64 * 25  # native grids, geometry
-    assert memory.joint_bytes == 64 * 64 * (4 * 24 + 16)  # reduced rows and labels: 0.45 MB
+    assert memory.joint_bytes == 64 * 64 * (4 * 24 + 48)  # reduced rows, keys, labels: 0.56 MB
     many = memory.resident_bytes(2500) - memory.resident_bytes(1000)
     assert many == 1500 * memory.joint_bytes  # past the k-means chunk, only the rows grow
     assert memory.resident_bytes(2500) < 1.5 * 2**30  # the in-memory form held 45 MB per keyframe
@@ -114,6 +114,18 @@ def test_without_a_known_count_each_batch_is_checked_as_the_window_grows(monkeyp
         OtasSpatial(preset, encoders).add(sample_frames[:1])
 
 
+def test_a_voxel_map_that_cannot_be_held_is_refused_in_one_line(monkeypatch):
+    from otas_logs.stages import window_memory
+
+    monkeypatch.setattr(window_memory, "available_bytes", lambda device: 100 * 2**20)
+    WindowMemory.check_voxels(10_000, 512, torch.device("cpu"))  # 21 MB
+    with pytest.raises(ResourceError) as info:
+        WindowMemory.check_voxels(1_000_000, 512, torch.device("cpu"))
+    message = str(info.value)
+    assert message.startswith("OTAS Spatial: the voxel map would hold 1000000 voxels, about 1.97 GiB")
+    assert "--voxel-m" in message and "\n" not in message
+
+
 def test_the_plan_says_what_is_held_and_what_is_spilled(tmp_path):
     from otas_logs.stages.window_memory import MemoryPlan
 
@@ -125,6 +137,9 @@ def test_the_plan_says_what_is_held_and_what_is_spilled(tmp_path):
     assert f"1000 held in memory (1000 MB budget), 1500 spilled to {tmp_path} (1500 MB)" in text
     assert "all held in memory (10 MB)" in MemoryPlan(10, mb, mb, 1000 * mb, tmp_path).describe()
     assert "keyframes not known in advance" in MemoryPlan(None, mb, mb, mb, tmp_path).describe()
+    assert (
+        MemoryPlan(50, mb, mb, mb, tmp_path, 50).describe().startswith("memory plan: windows of 50 keyframes")
+    )
 
 
 def _in_memory_map(preset, encoders, frames):
