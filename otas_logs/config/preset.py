@@ -37,6 +37,7 @@ __all__ = [
     "REFINERS",
     "VISION_ENCODERS",
     "AlignmentConfig",
+    "CellDepth",
     "ClassSpec",
     "ClipGrid",
     "ClipLookup",
