@@ -269,9 +269,8 @@ class OtasSpatial:
         del reduced
         release_free_memory()
         with self._timed("voxelisation"):
-            new = int(torch.unique(keys).numel())  # at most this many voxels join the map
-            WindowMemory.check_voxels(len(self.grid) + new, self.grid.feature_sums.shape[1], device)
-            slots = self.grid.reserve(keys)
+            width = self.grid.feature_sums.shape[1]
+            slots = self.grid.reserve(keys, lambda voxels: WindowMemory.check_voxels(voxels, width, device))
         del keys
         self._pool_and_voxelise(labels, slots)
 

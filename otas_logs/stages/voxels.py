@@ -11,6 +11,7 @@ is the centroid of its members (the reference) or its centre; colours the mean c
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -124,11 +125,14 @@ class VoxelGrid:
         slots = self.reserve(pack_voxel_keys(points_m, self.voxel_size_m, self.origin_m))
         self.accumulate(slots, points_m, features, colors_rgb)
 
-    def reserve(self, keys: torch.Tensor) -> torch.Tensor:
+    def reserve(self, keys: torch.Tensor, check: Callable[[int], None] | None = None) -> torch.Tensor:
         """Make room for the voxels of (M,) keys, growing the sums once; -> (M,) their slots, valid
-        until the next :meth:`reserve` (the one a joint window makes for all its points)."""
+        until the next :meth:`reserve` (the one a joint window makes for all its points).
+        ``check`` is told the grown voxel count before anything is allocated (and may refuse it)."""
         old = self.keys.numel()
         merged, inverse = torch.unique(torch.cat([self.keys, keys]), return_inverse=True)
+        if check is not None:
+            check(merged.numel())
         if merged.numel() > old:
             where = inverse[:old]
             self.feature_sums = self._grow(self.feature_sums, merged.numel(), where)
