@@ -46,14 +46,17 @@ __all__ = [
     "MaskPrompt",
     "MaskUpsampling",
     "Normalization",
+    "PcaSolver",
     "PosEmbedResize",
     "Precision",
     "Preset",
     "PromptConfig",
     "RefineConfig",
+    "RefinePrecision",
     "ResizeKernel",
     "RuntimeConfig",
     "SpatialConfig",
+    "TokenNormalization",
     "VoxelOrigin",
     "VoxelPosition",
     "apply_overrides",
@@ -79,14 +82,16 @@ MAX_BATCH_SIZE = 256
 MAX_GRID_SIZE = 256  # d
 MAX_CLUSTERS = 255  # k: cluster labels are uint8
 
-# The fixed choices of the method; the first value of each is the reference code's behaviour and
-# the default of every paper preset (docs/parity.md lists where each comes from).
+# The fixed choices of the method; the first value of each is the default of every paper preset
+# (docs/parity.md says for each whether that is the reference code's, the paper's, or equal to both).
 ResizeKernel = Literal["bilinear", "bicubic"]
 PosEmbedResize = Literal["offset", "exact"]
 ClipGrid = Literal["floor", "round"]
 ClipNormalization = Literal["imagenet", "clip"]
 ClipLookup = Literal["floor", "nearest-exact"]
 KMeansBackend = Literal["torch", "sklearn"]
+PcaSolver = Literal["covariance", "svd"]
+TokenNormalization = Literal["native", "resampled"]
 Normalization = Literal["minmax", "absolute"]
 MaskUpsampling = Literal["nearest", "bilinear"]
 MaskPrompt = Literal["continuous", "binary_cells", "binary_mask"]
@@ -95,6 +100,7 @@ VoxelPosition = Literal["centroid", "centre"]
 VoxelOrigin = Literal["min_bound", "world"]
 CellDepth = Literal["median", "reference"]
 Precision = Literal["auto", "fp32", "bf16"]
+RefinePrecision = Literal["fp32", "runtime"]
 
 
 @dataclass(frozen=True)
@@ -115,6 +121,10 @@ class AlignmentConfig:
     clusters: int  # k
     pca_components: int  # C_r
     clip_lookup: ClipLookup = "floor"  # CLIP grid to d x d: cell i takes floor(i h / d)
+    pca_solver: PcaSolver = "covariance"  # eigh of the covariance, or "svd" of the rows (the reference's)
+    # DINO tokens L2-normalised at the encoder's grid, then bilinear to d x d (the reference), or
+    # "resampled": bilinear first, then normalised (the paper's order)
+    token_normalization: TokenNormalization = "native"
     kmeans: KMeansBackend = "torch"  # scikit-learn's algorithm in torch, or scikit-learn itself
     kmeans_iterations: int = 300  # at most
     kmeans_tolerance: float = 1e-4  # centre shift, relative to the mean variance of the data
@@ -154,6 +164,9 @@ class RefineConfig:
     refiner: str = "none"
     mask_prompt: MaskPrompt = "continuous"  # what SAM 2.1's mask prompt is made from
     mask_logit: float = 10.0  # the prompt in [0, 1] becomes logits in [-mask_logit, mask_logit]
+    # SAM 2.1 in fp32 outside any autocast (the reference's SAM2ImagePredictor), or "runtime":
+    # runtime.precision's, as the encoders (bf16 autocast on CUDA with "auto")
+    precision: RefinePrecision = "fp32"
 
 
 @dataclass(frozen=True)
@@ -374,6 +387,13 @@ def _validate(p: Preset, origin: Origin) -> None:
         ]
     for key, ok, message in checks:
         _in_range(p, origin, key, ok, message)
+    _check(
+        p.spatial is None or a.pca_solver == "covariance",
+        origin,
+        "alignment.pca_solver",
+        "must be 'covariance' with [spatial]: OTAS Spatial sums the covariance over its keyframes in passes",
+        a.pca_solver,
+    )
     _check(
         len(pr.template) <= MAX_TEMPLATE_CHARS,
         origin,

@@ -41,8 +41,15 @@ class EncoderSet:
             "weights_seed": self.weights.seed if self.weights.is_random else None,
             "device": str(self.runtime.device),
             "precision": self.runtime.precision_name,
+            "refiner_precision": _refiner_precision(self.refiner),
             "weights_files": _file_hashes(self.weights, self.model_names),
         }
+
+
+def _refiner_precision(refiner: MaskRefiner | None) -> str | None:
+    """The refiner's own precision (``refine.precision``), where it has a runtime of its own."""
+    runtime = getattr(refiner, "runtime", None)
+    return runtime.precision_name if isinstance(runtime, Runtime) else None
 
 
 def _file_hashes(weights: WeightsSource, names: tuple[str, ...]) -> dict[str, str] | None:
@@ -97,6 +104,8 @@ def build_refiner(preset: Preset, weights: WeightsSource, runtime: Runtime) -> M
     import_torch_dynamo()
     from otas_logs.models.sam2_refiner import build_sam2_refiner  # noqa: PLC0415
 
+    if preset.refine.precision == "fp32":
+        runtime = Runtime(runtime.device, "fp32")
     return build_sam2_refiner(CATALOG[preset.refine.refiner], weights, runtime)
 
 

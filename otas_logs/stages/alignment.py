@@ -9,7 +9,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from otas_logs.config.preset import AlignmentConfig, ClipLookup
+from otas_logs.config.preset import AlignmentConfig, ClipLookup, TokenNormalization
 from otas_logs.errors import ShapeError
 from otas_logs.stages.kmeans import cluster
 from otas_logs.stages.reduce import pca_reduce
@@ -22,6 +22,7 @@ __all__ = [
     "floor_lookup",
     "pool_by_label",
     "to_grid",
+    "visual_grid",
 ]
 
 
@@ -59,6 +60,14 @@ def to_grid(features: torch.Tensor, size: int, mode: str) -> torch.Tensor:
     else:
         x = F.interpolate(x, size=(size, size), mode=mode)
     return x.permute(0, 2, 3, 1)
+
+
+def visual_grid(tokens: torch.Tensor, size: int, normalization: TokenNormalization) -> torch.Tensor:
+    """(B, h, w, C) DINO tokens -> (B, size, size, C) L2-normalised, bilinearly resampled cells:
+    normalised at the native grid first (``native``, the reference) or after (``resampled``)."""
+    if normalization == "native":
+        return to_grid(F.normalize(tokens.float(), dim=-1), size, "bilinear")
+    return F.normalize(to_grid(tokens.float(), size, "bilinear"), dim=-1)
 
 
 def floor_lookup(source: int, size: int, device: torch.device | str = "cpu") -> torch.Tensor:
@@ -106,9 +115,9 @@ def align_tokens(
         )
     d, k = config.grid_size, config.clusters
     batch = dino_tokens.shape[0]
-    visual = to_grid(F.normalize(dino_tokens.float(), dim=-1), d, "bilinear").reshape(batch, d * d, -1)
+    visual = visual_grid(dino_tokens, d, config.token_normalization).reshape(batch, d * d, -1)
     language = clip_to_grid(clip_dense.float(), d, config.clip_lookup).reshape(batch, d * d, -1)
-    reduced = pca_reduce(visual, min(config.pca_components, visual.shape[-1]))
+    reduced = pca_reduce(visual, min(config.pca_components, visual.shape[-1]), solver=config.pca_solver)
     labels = cluster(reduced, config)
     pooled, present = pool_by_label(language, labels, k)
     return AlignmentBatch(labels=labels.reshape(batch, d, d), pooled=pooled, present=present)

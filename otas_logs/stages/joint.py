@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from otas_logs.config.preset import AlignmentConfig, SpatialConfig
-from otas_logs.stages.alignment import clip_to_grid, to_grid
+from otas_logs.stages.alignment import clip_to_grid, visual_grid
 from otas_logs.stages.keyframe_store import KeyframeRecord
 from otas_logs.stages.reduce import principal_axes
 
@@ -76,15 +76,17 @@ def position_features(
 
 def keyframe_tokens(
     record: KeyframeRecord,
-    grid_size: int,
+    alignment: AlignmentConfig,
     config: SpatialConfig,
     device: torch.device,
     centre_spread: tuple[torch.Tensor, float] | None = None,
 ) -> torch.Tensor:
-    """(M, C[+3]) float32 rows of the record's valid cells: the L2-normalised DINO tokens resampled
-    bilinearly to d x d, with the positional term appended and the row L2-normalised (weight > 0)."""
+    """(M, C[+3]) float32 rows of the record's valid cells: the DINO tokens resampled bilinearly to
+    d x d and L2-normalised (in the preset's order), with the positional term appended and the row
+    L2-normalised (weight > 0)."""
+    d = alignment.grid_size
     vision = torch.from_numpy(record.vision).to(device).float()[None]
-    visual = to_grid(F.normalize(vision, dim=-1), grid_size, "bilinear").reshape(grid_size**2, -1)
+    visual = visual_grid(vision, d, alignment.token_normalization).reshape(d * d, -1)
     valid = torch.from_numpy(record.valid).to(device)
     rows = visual[valid]
     if config.position_weight == 0:

@@ -13,9 +13,15 @@ runs the same algorithm on every batch item independently:
 - an empty cluster takes the point farthest from its centre (that point leaves its own cluster's
   sum); if every point sits on its centre, the empty cluster moves onto the largest cluster.
 
-The potentials are computed in float64 and the Lloyd steps in float32 (scikit-learn's precisions
-for float32 data), so labels agree with scikit-learn's except where distances tie within rounding.
-``kmeans_sklearn`` calls scikit-learn itself (the optional ``sklearn`` extra).
+Precisions are scikit-learn 1.5.2's for float32 data (the version the reference pins). Seeding:
+squared distances in float64, rounded to float32; each potential is summed by numpy's BLAS on the
+CPU with scikit-learn's own expression (``distances @ weights``); the sampling cumsum is float64.
+A float32 BLAS sum is a few ulps off the exact one, and at 10^5-10^6 points that moves a draw to
+the neighbouring point, so a float64 potential would pick other centres than scikit-learn's.
+Lloyd steps run in float32 on the data's device; empty-cluster relocation runs in numpy, as
+scikit-learn's (``argpartition`` of float32 distances). Labels agree with scikit-learn's except
+where two distances tie within float32 rounding. ``kmeans_sklearn`` calls scikit-learn itself
+(the optional ``sklearn`` extra).
 """
 
 from __future__ import annotations
@@ -78,39 +84,46 @@ def _squared_distances(x: torch.Tensor, x_sq: torch.Tensor, points: torch.Tensor
 def kmeans_plus_plus(x: torch.Tensor, k: int, seed: int = 0, *, chunk_rows: int = CHUNK_ROWS) -> torch.Tensor:
     """Greedy k-means++ centres (B, k, D) of (B, N, D) points, in float64, as scikit-learn picks them.
 
-    Distances are computed ``chunk_rows`` points at a time, so memory stays bounded for large N."""
+    Distances are computed ``chunk_rows`` points at a time; the candidates' distances of one centre,
+    (B, trials, N) float32, are held whole, as their potentials must be summed the way
+    scikit-learn sums them (see the module)."""
     batch, n, _ = x.shape
     rows = torch.arange(batch, device=x.device)
     first, uniforms = _draws(seed, k, n)
     parts = _chunks(n, chunk_rows)
     x_sq = torch.cat([_square_norms(x[:, part].double()) for part in parts], dim=1)  # (B, N)
 
-    def distances(points: torch.Tensor, part: slice) -> torch.Tensor:  # (B, M, D) -> (B, M, len)
-        return _squared_distances(x[:, part].double(), x_sq[:, part], points)
+    def distances(points: torch.Tensor) -> torch.Tensor:  # (B, M, D) -> (B, M, N) float32
+        parts_ = [_squared_distances(x[:, p].double(), x_sq[:, p], points).float() for p in parts]
+        return parts_[0] if len(parts_) == 1 else torch.cat(parts_, dim=-1)
 
     centres = [x[:, first].double()]
-    closest = torch.cat([distances(centres[0][:, None], part)[:, 0] for part in parts], dim=1)  # (B, N)
-    potential = closest.sum(-1)  # (B,)
+    closest = distances(centres[0][:, None])[:, 0]  # (B, N)
+    potential = _potentials(closest[:, None], first=True)[:, 0]  # (B,) float32 values, in float64
     draws = torch.from_numpy(uniforms).to(x.device)
     for j in range(1, k):
         targets = draws[j - 1][None, :] * potential[:, None]  # (B, trials)
-        candidates = torch.searchsorted(closest.cumsum(-1), targets).clamp_max_(n - 1)
+        candidates = torch.searchsorted(closest.double().cumsum(-1), targets).clamp_max_(n - 1)
         points = x[rows[:, None], candidates].double()  # (B, trials, D)
-        if len(parts) == 1:
-            trial = torch.minimum(closest[:, None], distances(points, parts[0]))  # (B, trials, N)
-            best = trial.sum(-1).argmin(-1)  # the first candidate of the lowest potential
-            closest = trial[rows, best]
-        else:  # the candidates' potentials chunk by chunk, then the winner's distances again
-            potentials = _total(
-                torch.minimum(closest[:, None, part], distances(points, part)).sum(-1) for part in parts
-            )
-            best = potentials.argmin(-1)
-            winner = points[rows, best][:, None]
-            for part in parts:
-                closest[:, part] = torch.minimum(closest[:, part], distances(winner, part)[:, 0])
-        potential = closest.sum(-1)
+        trial = torch.minimum(closest[:, None], distances(points))  # (B, trials, N)
+        potentials = _potentials(trial)
+        best = potentials.argmin(-1)  # the first candidate of the lowest potential
+        closest, potential = trial[rows, best], potentials[rows, best]
         centres.append(points[rows, best])
     return torch.stack(centres, dim=1)
+
+
+def _potentials(distances: torch.Tensor, *, first: bool = False) -> torch.Tensor:
+    """(B, M, N) float32 -> (B, M) sums, each item by numpy on the CPU with scikit-learn's
+    expression: ``closest @ weights`` for the first centre, ``trials @ weights[:, None]`` after."""
+    host = distances.detach().cpu().numpy()
+    if first:
+        weights = np.ones(host.shape[-1], dtype=np.float32)
+        sums = np.stack([item @ weights for item in host])
+    else:
+        column = np.ones((host.shape[-1], 1), dtype=np.float32)
+        sums = np.stack([(item @ column)[:, 0] for item in host])
+    return torch.from_numpy(sums.astype(np.float64)).to(distances.device)
 
 
 def kmeans(
@@ -140,7 +153,7 @@ def kmeans(
         limit = tol * x.double().var(1, unbiased=False).mean(-1)  # (B,)
     else:
         limit = tol * _chunked_variance(x, parts)
-    mean = x.float().mean(1, keepdim=True) if len(parts) == 1 else _chunked_mean(x, parts)
+    mean = _data_mean(x, parts)
     if in_place and x.dtype == torch.float32:
         data = x.sub_(mean)
     else:
@@ -169,10 +182,17 @@ def kmeans(
     return labels, centres + mean
 
 
-def _chunked_mean(x: torch.Tensor, parts: list[slice]) -> torch.Tensor:
-    """(B, 1, D) float32 mean over N, summed in float64 chunk by chunk."""
-    total = _total(x[:, part].double().sum(1, keepdim=True) for part in parts)
-    return (total / x.shape[1]).float()
+def _data_mean(x: torch.Tensor, parts: list[slice]) -> torch.Tensor:
+    """(B, 1, D) float32 mean over N, as scikit-learn centres the data (``X.mean(axis=0)``): numpy's
+    float32 sum, row after row (chunks carry the running sum, which gives the same sum)."""
+    means = []
+    for item in x:
+        total = np.zeros((1, x.shape[2]), dtype=np.float32)
+        for part in parts:
+            rows = item[part].detach().float().cpu().numpy()
+            total = np.add.reduce(np.concatenate([total, rows]), axis=0, keepdims=True)
+        means.append(total / np.float32(x.shape[1]))
+    return torch.from_numpy(np.stack(means)).to(x.device)
 
 
 def _chunked_variance(x: torch.Tensor, parts: list[slice]) -> torch.Tensor:
@@ -214,18 +234,27 @@ def _relocate(
     *,
     parts: list[slice],
 ) -> None:
-    """In place: each empty cluster takes one of the points farthest from their centres."""
+    """In place: each empty cluster takes one of the points farthest from their centres, chosen as
+    scikit-learn chooses them: numpy's float32 distances and ``argpartition``, in its order."""
     empty = torch.nonzero(counts == 0).flatten()
-    distances = torch.cat([(x[p] - centres[labels[p]]).pow(2).sum(-1) for p in parts])
+    held = centres.detach().cpu().numpy()
+    distances = np.concatenate([_numpy_distances(x[p], held, labels[p]) for p in parts])
     if float(distances.max()) == 0.0:
         return  # more clusters than distinct points: nothing to move
-    far = torch.argsort(distances, descending=True, stable=True)[: empty.numel()]
+    n_empty = empty.numel()
+    far = np.argpartition(distances, -n_empty)[: -n_empty - 1 : -1]
     for cluster, point in zip(empty.tolist(), far.tolist(), strict=True):
         owner = int(labels[point])
         sums[owner] -= x[point]
         sums[cluster] = x[point]
         counts[owner] -= 1
         counts[cluster] = 1
+
+
+def _numpy_distances(x: torch.Tensor, centres: np.ndarray, labels: torch.Tensor) -> np.ndarray:
+    """Each point's squared distance to its centre, as scikit-learn computes it (numpy, float32)."""
+    points = x.detach().cpu().numpy()
+    return ((points - centres[labels.cpu().numpy()]) ** 2).sum(axis=1)
 
 
 def kmeans_sklearn(

@@ -119,13 +119,14 @@ class PromptSet:
     ) -> PromptSet | None:
         """Precedence: CLI prompts, then a --classes file, then the preset's classes or positives.
 
-        ``negative`` (from the CLI) replaces the shared negatives. Returns None when there is
-        nothing to prompt for.
+        ``negative`` (from the CLI) replaces the shared negatives; a lone empty string
+        (``--negative ""``) means no negatives, as the reference's default ``neg_prompts=[""]``.
+        Returns None when there is nothing to prompt for.
         """
         fill = config.template.format
         normalization, min_range, upsampling = config.normalization, config.min_range, config.mask_upsampling
         if positive or (config.positive and not config.classes and classes_file is None):
-            shared = tuple(fill(t) for t in (negative or config.negative))
+            shared = tuple(fill(t) for t in _shared_negatives(negative, config.negative))
             raw = positive or config.positive
             texts = [fill(t) for t in raw]
             single = cls.single(
@@ -139,15 +140,18 @@ class PromptSet:
             named = dataclasses.replace(single.classes[0], name=topic_safe(raw[0]))  # not the template
             return dataclasses.replace(single, classes=(named,))
         if classes_file is not None:
-            specs, shared_raw = classes_file.classes, negative or classes_file.negatives or config.negative
+            specs = classes_file.classes
+            shared_raw = _shared_negatives(negative, classes_file.negatives, config.negative)
         elif config.classes:
-            specs, shared_raw = config.classes, negative or config.negative
+            specs, shared_raw = config.classes, _shared_negatives(negative, config.negative)
         else:
             return None
         shared = tuple(dict.fromkeys(fill(t) for t in shared_raw))
         built = []
         for i, c in enumerate(specs):
-            own = tuple(t for t in dict.fromkeys(fill(n) for n in c.negatives) if t not in shared)
+            own = tuple(
+                t for t in dict.fromkeys(fill(n) for n in _shared_negatives(c.negatives)) if t not in shared
+            )
             color = PALETTE[i % len(PALETTE)]
             if c.color is not None:  # three integers 0..255 (checked when the classes were read)
                 red, green, blue = c.color
@@ -198,6 +202,15 @@ class PromptSet:
             "min_range": self.min_range,
             "upsampling": self.upsampling,
         }
+
+
+def _shared_negatives(*sources: Sequence[str]) -> tuple[str, ...]:
+    """The first non-empty source of negatives; a lone ``""`` there means none (the reference's
+    ``neg_prompts=[""]``), not a prompt of the empty string."""
+    for texts in sources:
+        if texts:
+            return () if tuple(texts) == ("",) else tuple(texts)
+    return ()
 
 
 def cluster_scores(pooled: torch.Tensor, prompts: PromptSet, text: TextEncoder) -> torch.Tensor:

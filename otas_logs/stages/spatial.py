@@ -233,14 +233,14 @@ class OtasSpatial:
             self.times.windows += 1
 
     def _joint_passes(self) -> None:
-        a, d, device, n = self.preset.alignment, self.preset.alignment.grid_size, self.device, len(self.store)
+        a, device, n = self.preset.alignment, self.device, len(self.store)
         stats = self._stats
         centre = stats.centre_spread() if self.spatial.position_mode == "xyz" else None
         if self.grid.origin_m is None and stats.low is not None:  # min_bound: this window's corner
             self.grid.origin_m = (float(stats.low[0]), float(stats.low[1]), float(stats.low[2]))
 
         def tokens(record: KeyframeRecord) -> torch.Tensor:
-            return keyframe_tokens(record, d, self.spatial, device, centre)
+            return keyframe_tokens(record, a, self.spatial, device, centre)
 
         moments = TokenMoments()
         with self._timed("covariance"), self._progress(n, "map: PCA covariance, keyframes") as tick:

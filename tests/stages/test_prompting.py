@@ -106,6 +106,22 @@ def test_prompt_set_from_config_cli_replaces_preset_and_templates_apply():
     assert absolute.thresholds == (0.0,)  # S > 0: nearer the positives; 0.5 would never pass
 
 
+def test_a_lone_empty_negative_means_no_negatives_as_in_the_reference():
+    """``--negative ""`` replaces the preset's negatives with none (the reference's default
+    ``neg_prompts=[""]`` skips them); the empty string is never encoded as a prompt."""
+    config = PromptConfig(positive=("road",), negative=("sky",), template="a photo of {}")
+    single = PromptSet.from_config(config, negative=("",))
+    assert single.classes[0].negatives == () and "a photo of " not in single.texts()
+    assert PromptSet.from_config(PromptConfig(positive=("road",), negative=("",))).classes[0].negatives == ()
+    classes = PromptConfig(negative=("sky",), classes=(ClassSpec("road", ("road",), negatives=("",)),))
+    assert PromptSet.from_config(classes, negative=("",)).classes[0].negatives == ()
+    assert PromptSet.from_config(classes).classes[0].negatives == ("sky",)
+    scores = cluster_scores(torch.tensor([[[1.0, 0.0, 0.0]]]), single, TableText({"a photo of road": [1, 0, 0]}))
+    assert torch.allclose(scores, torch.ones(1, 1, 1))  # the positive mean alone
+    with_sky = PromptSet.from_config(config, negative=("", "sky"))  # not alone: an ordinary prompt
+    assert with_sky.classes[0].negatives == ("a photo of ", "a photo of sky")
+
+
 def test_prompt_set_from_classes_with_shared_and_own_negatives_thresholds_and_colours():
     config = PromptConfig(
         negative=("thing",),

@@ -210,3 +210,66 @@ def test_an_empty_cluster_is_relocated_across_chunks():
     labels = torch.zeros(1, 4, dtype=torch.long)
     centres = torch.tensor([[[3.25], [100.0]]])
     assert _update(x, labels, centres, 2, _chunks(4, 3))[0, :, 0].tolist() == [1.0, 10.0]
+
+
+def _spatial_rows(n, dim=12, seed=7):
+    """Rows like a joint map's: 40 overlapping clumps on the unit sphere. Uniform draws only (sums
+    of three make each clump round), so the data are the same on every CPU."""
+    rng = np.random.RandomState(seed)
+    means = rng.random_sample((40, dim)) * 2 - 1
+    which = rng.randint(0, 40, n)
+    noise = sum(rng.random_sample((n, dim)) for _ in range(3)) - 1.5
+    x = means[which] + 0.6 * noise
+    return (x / np.sqrt((x * x).sum(1, keepdims=True))).astype(np.float32)
+
+
+def _reference_sklearn():
+    sklearn = pytest.importorskip("sklearn")
+    if not sklearn.__version__.startswith("1.5."):
+        pytest.skip(
+            f"the reference pins scikit-learn 1.5.2 (its seeding changed later); {sklearn.__version__} here"
+        )
+    from sklearn.cluster import KMeans
+
+    return KMeans
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [100_000, 1_000_000])
+def test_kmeans_labels_equal_scikit_learns_at_the_size_of_a_joint_map(n):
+    """Spatial clusters 10^5-10^6 rows at once. There a float64 potential would already pick other
+    k-means++ centres than scikit-learn's float32 BLAS sums do, and a torch mean would centre the
+    data differently; both are computed as scikit-learn computes them. 10^6 rows go in 8 chunks.
+    Measured on the development machine: every label equal at both sizes. The bound leaves room
+    for distances that tie within float32 rounding in the Lloyd steps, which BLAS kernels order
+    differently (on another CPU, scikit-learn's own labels could move there too)."""
+    kmeans_class = _reference_sklearn()
+    x = _spatial_rows(n)
+    expected = kmeans_class(n_clusters=24, random_state=0, n_init=1).fit(x)
+    seeded = kmeans_plus_plus(torch.from_numpy(x - x.mean(axis=0))[None], 24)
+    labels, _ = kmeans(torch.from_numpy(x)[None], 24)
+    differ = int((labels[0].numpy() != expected.labels_).sum())
+    assert differ <= n // 10_000, f"{differ} of {n} labels differ from scikit-learn's"
+    assert seeded.shape == (1, 24, 12)
+
+
+def test_empty_clusters_are_relocated_in_scikit_learns_order():
+    """Three empty clusters at once, among points at tied distances (+3 and -3 from the centre):
+    scikit-learn gives them the points numpy's argpartition returns, in its order (on this CPU:
+    other points than a stable sort would take); the same points go to the same clusters here."""
+    _reference_sklearn()
+    from sklearn.cluster._k_means_common import _relocate_empty_clusters_dense
+
+    from otas_logs.stages.kmeans import _update
+
+    points = np.array([[(i % 4) * (1.0 if i % 8 < 4 else -1.0)] for i in range(20)], dtype=np.float32)
+    labels = np.zeros(len(points), dtype=np.int32)
+    old = np.array([[0.0], [50.0], [60.0], [70.0]], dtype=np.float32)
+    sums = np.zeros_like(old)
+    sums[0] = points.sum(0)
+    weights = np.array([len(points), 0, 0, 0], dtype=np.float32)
+    _relocate_empty_clusters_dense(points, np.ones(len(points), np.float32), old, sums, weights, labels)
+    expected = sums / weights[:, None]
+    x = torch.from_numpy(points)[None]
+    ours = _update(x, torch.from_numpy(labels).long()[None], torch.from_numpy(old)[None], 4)
+    np.testing.assert_allclose(ours[0].numpy(), expected, rtol=1e-6)

@@ -1,6 +1,6 @@
 """otas-logs's OTAS Spatial (the library, --weights DIR) against the reference's saved map, voxel by voxel.
 
-Usage (the project's environment): compare_spatial.py LOG REF.npz TOLERANCE [--set KEY=VALUE ...]
+Usage (the project's environment): compare_spatial.py LOG REF.npz TOLERANCE [--preset NAME] [--set KEY=VALUE ...]
 TOLERANCE "exact": at least 99% of voxels in common and of labels equal, similarity within 1e-4
 on common voxels; exit 1 beyond it. "report": print only (the paper presets differ by design).
 The map is the reference's rules as far as the presets allow them: k 24, C_r 12, scikit-learn
@@ -23,10 +23,12 @@ from otas_logs.stages.voxel_scores import score_voxels
 
 log, ref_path, tolerance, *rest = sys.argv[1:]
 overrides = [rest[i + 1] for i in range(0, len(rest), 2) if rest[i] == "--set"]
+name = next((rest[i + 1] for i in range(0, len(rest), 2) if rest[i] == "--preset"), "spatial")
 torch.set_num_threads(2)
-base = ["alignment.clusters=24", "alignment.pca_components=12", 'alignment.kmeans="sklearn"']
-base += ['runtime.precision="fp32"', "spatial.window=0", 'spatial.voxel_origin="min_bound"']
-preset = load_preset("spatial", [*base, *overrides])
+# spatial: the reference's JSON (k 24, C_r 12); tartanair: the paper's own 30 / 30 on both sides
+base = ["alignment.clusters=24", "alignment.pca_components=12"] if name == "spatial" else []
+base += ['alignment.kmeans="sklearn"', 'runtime.precision="fp32"', "spatial.window=0", 'spatial.voxel_origin="min_bound"']
+preset = load_preset(name, [*base, *overrides])
 encoders = build_encoders(preset, WeightsSource("dir", Path("weights").resolve()), Runtime(torch.device("cpu"), "fp32"))
 prompts = PromptSet.from_config(preset.prompts, positive=("gravel road", "dirt path"), negative=("sky", "grass", "tree"))
 with OtasSpatial(preset, encoders) as spatial:

@@ -6,8 +6,14 @@ from pathlib import Path
 
 src, weights = Path(sys.argv[1]), Path(sys.argv[2]).resolve()
 spatial = {"enable_spatial": True, "spatial_device": "cpu"}  # the spatial JSON's k 24, C_r 12 as they are
-for preset, refine, extra in (("small", False, {}), ("small", True, {}), ("large", False, {}), ("spatial", False, spatial)):
-    config = json.loads((src / "model_config" / f"OTAS_{preset}.json").read_text())
+# orfd: the Small JSON with the paper's ORFD k = C_r = 4; tartanair: the spatial JSON with the paper's
+# TartanAir k = C_r = 30 and 150 m depth (the reference has no JSON for either)
+tartanair = {**spatial, "n_clusters": 30, "n_components": 30, "spatial_max_depth": 150}
+runs = (("small", False, {}), ("small", True, {}), ("large", False, {}), ("spatial", False, spatial),
+        ("orfd", False, {"n_clusters": 4, "n_components": 4}), ("tartanair", False, tartanair))
+for preset, refine, extra in runs:
+    json_name = {"orfd": "small", "tartanair": "spatial"}.get(preset, preset)
+    config = json.loads((src / "model_config" / f"OTAS_{json_name}.json").read_text())
     config.update(extra)
     config.update(
         {

@@ -31,11 +31,16 @@ run_ref src_HEAD/src cfg_small_norefine.json ref/small_norefine
 run_ref src_HEAD/src cfg_large_norefine.json ref/large_norefine
 run_ref src_HEAD/src cfg_small_refine.json ref/small_refine_head
 run_ref src_6aec2d4/src cfg_small_refine.json ref/small_refine_6aec2d4
+run_ref src_HEAD/src cfg_orfd_norefine.json ref/orfd_norefine
 status=0  # every comparison runs; any beyond its tolerance makes the exit status 1
-compare() { "$otas/python" "$here/compare.py" "$@" 2> /dev/null || status=1; }
+results="$work/results.md"; : > "$results"  # every comparison's table, for docs/reference-check.md
+record() { local rc; "$@" 2> /dev/null | tee -a "$results"; rc=${PIPESTATUS[0]}; echo >> "$results"
+    [ "$rc" -eq 0 ] || { status=1; echo "**beyond tolerance** (exit $rc)" >> "$results"; echo >> "$results"; }; }
+compare() { record "$otas/python" "$here/compare.py" "$@"; }
 compare small norefine ref/small_norefine
 compare small norefine ref/small_norefine alignment.kmeans=sklearn
 compare large norefine ref/large_norefine
+compare orfd norefine ref/orfd_norefine
 compare small refine ref/small_refine_head refine.mask_prompt=binary_cells
 compare small refine ref/small_refine_6aec2d4
 for size in 1280x720 640x480 512x512; do
@@ -45,14 +50,23 @@ for size in 1280x720 640x480 512x512; do
             --device cpu --preset small "${flags[@]}" --prompt "gravel road" --prompt "dirt path" \
             --negative sky --negative grass --negative tree --overwrite > /dev/null 2>&1
         refdir=ref/small_norefine; [ "$mode" = refine ] && refdir=ref/small_refine_6aec2d4
-        "$otas/python" "$here/compare_annotate.py" "out/drive_${size}_$mode.mcap" "$refdir" "drive_$size" || status=1
+        record "$otas/python" "$here/compare_annotate.py" "out/drive_${size}_$mode.mcap" "$refdir" "drive_$size"
     done
 done
 # OTAS Spatial end to end: 12 keyframes of a 640x480 drive, the reference's map against ours
 "$otas/otas-logs" sample spatial/drive_640x480.mcap --frames 12 --size 640x480 --overwrite > /dev/null
 "$otas/python" "$here/export_keyframes.py" spatial/drive_640x480.mcap keyframes
-PYTHONPATH="$work/src_HEAD/src" env/bin/python "$here/run_ref_spatial.py" cfg_spatial_norefine.json keyframes ref/spatial.npz > /dev/null
-spatial() { "$otas/python" "$here/compare_spatial.py" spatial/drive_640x480.mcap ref/spatial.npz "$@" 2> /dev/null || status=1; }
-spatial exact --set 'spatial.cell_depth="reference"'
-spatial report  # the paper's median depth per cell: differs by design (docs/parity.md)
+for preset in spatial tartanair; do
+    PYTHONPATH="$work/src_HEAD/src" env/bin/python "$here/run_ref_spatial.py" "cfg_${preset}_norefine.json" keyframes "ref/$preset.npz" > /dev/null
+done
+spatial() { record "$otas/python" "$here/compare_spatial.py" spatial/drive_640x480.mcap "$@"; }
+spatial ref/spatial.npz exact --set 'spatial.cell_depth="reference"'
+spatial ref/spatial.npz report  # the paper's median depth per cell: differs by design (docs/parity.md)
+spatial ref/tartanair.npz exact --preset tartanair --set 'spatial.cell_depth="reference"'
+# the measured tables, for the docs: docs/parity.md quotes nothing by hand
+{ echo "# Reference check: the last measured run"; echo
+  echo "Written by \`tools/reference_check/run.sh\` (do not edit): otas-logs $(git -C "$project" rev-parse --short HEAD)"
+  echo "against the reference $(git -C "$ref" rev-parse --short HEAD) and 6aec2d4, on the CPU in fp32, $(date -u +%F)."
+  echo "Exit status $status (0: every comparison within its tolerance)."; echo; cat "$results"; } > "$project/docs/reference-check.md.tmp"
+mv "$project/docs/reference-check.md.tmp" "$project/docs/reference-check.md"
 exit $status
