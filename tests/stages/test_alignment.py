@@ -45,6 +45,25 @@ def test_bilinear_grid_and_upsampling_put_cell_centres_on_pixel_centres():
     assert torch.allclose(to_grid(tokens, 4, "bilinear")[0, 0, :, 0], torch.tensor([1.0, 0.75, 0.25, 0.0]))
 
 
+def test_tokens_are_normalised_before_or_after_the_resize_as_the_preset_says():
+    """alignment.token_normalization: "native" (the reference) normalises each token at the
+    encoder's grid and interpolates the unit vectors, so the cells between them are shorter than
+    1; "resampled" (the paper's order) interpolates first and normalises every cell."""
+    from otas_logs.stages.alignment import visual_grid
+
+    tokens = torch.tensor([[[[3.0, 0.0], [0.0, 1.0]]]])  # (1, 1, 2, 2): two tokens of norms 3 and 1
+    native = visual_grid(tokens, 4, "native")
+    resampled = visual_grid(tokens, 4, "resampled")
+    assert torch.allclose(native[0, 0, 0], torch.tensor([1.0, 0.0]))
+    middle = native[0, 0, 1]  # 0.75 of the first unit vector and 0.25 of the second
+    assert torch.allclose(middle, torch.tensor([0.75, 0.25])) and middle.norm() < 0.8
+    assert torch.allclose(resampled.norm(dim=-1), torch.ones(1, 4, 4))
+    expected = torch.nn.functional.normalize(torch.tensor([0.75 * 3.0, 0.25]), dim=0)
+    assert torch.allclose(resampled[0, 0, 1], expected)
+    same = visual_grid(tokens, 2, "native"), visual_grid(tokens, 2, "resampled")
+    assert torch.allclose(*same)  # d = the native grid (small): the order does not matter
+
+
 def test_align_tokens_shapes_and_types():
     torch.manual_seed(0)
     config = AlignmentConfig(grid_size=16, clusters=24, pca_components=12)

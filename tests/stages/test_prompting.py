@@ -116,7 +116,9 @@ def test_a_lone_empty_negative_means_no_negatives_as_in_the_reference():
     classes = PromptConfig(negative=("sky",), classes=(ClassSpec("road", ("road",), negatives=("",)),))
     assert PromptSet.from_config(classes, negative=("",)).classes[0].negatives == ()
     assert PromptSet.from_config(classes).classes[0].negatives == ("sky",)
-    scores = cluster_scores(torch.tensor([[[1.0, 0.0, 0.0]]]), single, TableText({"a photo of road": [1, 0, 0]}))
+    scores = cluster_scores(
+        torch.tensor([[[1.0, 0.0, 0.0]]]), single, TableText({"a photo of road": [1, 0, 0]})
+    )
     assert torch.allclose(scores, torch.ones(1, 1, 1))  # the positive mean alone
     with_sky = PromptSet.from_config(config, negative=("", "sky"))  # not alone: an ordinary prompt
     assert with_sky.classes[0].negatives == ("a photo of ", "a photo of sky")

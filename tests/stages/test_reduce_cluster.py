@@ -273,3 +273,24 @@ def test_empty_clusters_are_relocated_in_scikit_learns_order():
     x = torch.from_numpy(points)[None]
     ours = _update(x, torch.from_numpy(labels).long()[None], torch.from_numpy(old)[None], 4)
     np.testing.assert_allclose(ours[0].numpy(), expected, rtol=1e-6)
+
+
+def test_the_svd_solver_projects_onto_the_covariance_solvers_axes():
+    """alignment.pca_solver: the reference's SVD of the centred rows and the covariance's
+    eigenvectors give the same signed axes where the variances are apart (here by 10% and more),
+    so the same labels; a spatial preset refuses "svd" (its covariance is summed in passes)."""
+    from otas_logs.config.preset import load_preset
+    from otas_logs.errors import PipelineConfigError
+
+    rng = np.random.default_rng(3)
+    scales = np.geomspace(4.0, 0.05, 32)  # neighbouring variances 30% apart
+    x = torch.from_numpy((rng.normal(size=(2, 512, 32)) * scales).astype(np.float32))
+    by_covariance = pca_reduce(x, 6)
+    by_svd = pca_reduce(x, 6, solver="svd")
+    assert torch.allclose(by_svd, by_covariance, atol=1e-4)
+    assert torch.equal(kmeans(by_svd, 5)[0], kmeans(by_covariance, 5)[0])
+    assert load_preset("small", ['alignment.pca_solver="svd"']).alignment.pca_solver == "svd"
+    with pytest.raises(
+        PipelineConfigError, match=r"alignment.pca_solver must be 'covariance' with \[spatial\]"
+    ):
+        load_preset("spatial", ['alignment.pca_solver="svd"'])

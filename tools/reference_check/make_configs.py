@@ -9,10 +9,15 @@ spatial = {"enable_spatial": True, "spatial_device": "cpu"}  # the spatial JSON'
 # orfd: the Small JSON with the paper's ORFD k = C_r = 4; tartanair: the spatial JSON with the paper's
 # TartanAir k = C_r = 30 and 150 m depth (the reference has no JSON for either)
 tartanair = {**spatial, "n_clusters": 30, "n_components": 30, "spatial_max_depth": 150}
-runs = (("small", False, {}), ("small", True, {}), ("large", False, {}), ("spatial", False, spatial),
-        ("orfd", False, {"n_clusters": 4, "n_components": 4}), ("tartanair", False, tartanair))
+# large with SAM 2.1-L; rellis: d = 64 from DINO's 16 x 16 (scale 4), k = C_r = 24 (CLIP at 224 px:
+# the reference cannot run the paper's 1024 px CLIP)
+large_sam = {"sam2_model_path": str(weights / "sam2.1_hiera_large.pt"), "sam2_model_config": "configs/sam2.1/sam2.1_hiera_l.yaml"}
+rellis = {"dino_scale_factor": 4, "shared_feat_resolution": 64, "n_clusters": 24, "n_components": 24}
+runs = (("small", False, {}), ("small", True, {}), ("large", False, {}), ("large", True, large_sam),
+        ("spatial", False, spatial), ("orfd", False, {"n_clusters": 4, "n_components": 4}),
+        ("tartanair", False, tartanair), ("rellis", False, rellis))
 for preset, refine, extra in runs:
-    json_name = {"orfd": "small", "tartanair": "spatial"}.get(preset, preset)
+    json_name = {"orfd": "small", "tartanair": "spatial", "rellis": "small"}.get(preset, preset)
     config = json.loads((src / "model_config" / f"OTAS_{json_name}.json").read_text())
     config.update(extra)
     config.update(

@@ -44,8 +44,9 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     torch.jit.save(torch.jit.script(root), str(out / "ViT-B-16.pt"))
 
-# SAM 2.1 Hiera-T
+# SAM 2.1 Hiera-T and Hiera-L
 from sam2.build_sam import build_sam2
-sam = build_sam2("configs/sam2.1/sam2.1_hiera_t.yaml", None, device="cpu")
-torch.save({"model": sam.state_dict()}, out / "sam2.1_hiera_tiny.pt")
+for config, name in (("t", "tiny"), ("l", "large")):
+    sam = build_sam2(f"configs/sam2.1/sam2.1_hiera_{config}.yaml", None, device="cpu")
+    torch.save({"model": sam.state_dict()}, out / f"sam2.1_hiera_{name}.pt")
 print("wrote", sorted(p.name for p in out.iterdir()))

@@ -20,6 +20,8 @@ for commit in HEAD 6aec2d4; do
     rm -rf "src_$commit"; mkdir "src_$commit"
     git -C "$ref" archive "$commit" src | tar -x -C "src_$commit"
 done
+rm -rf ref out spatial keyframes images  # this run's outputs only: nothing stale is compared
+mkdir -p ref out spatial
 "$otas/python" "$here/make_weights.py" weights
 for size in 1280x720 640x480 512x512; do
     "$otas/otas-logs" sample "logs/drive_$size.mcap" --frames 3 --size "$size" --overwrite > /dev/null
@@ -32,15 +34,26 @@ run_ref src_HEAD/src cfg_large_norefine.json ref/large_norefine
 run_ref src_HEAD/src cfg_small_refine.json ref/small_refine_head
 run_ref src_6aec2d4/src cfg_small_refine.json ref/small_refine_6aec2d4
 run_ref src_HEAD/src cfg_orfd_norefine.json ref/orfd_norefine
+run_ref src_HEAD/src cfg_large_refine.json ref/large_refine_head
+run_ref src_HEAD/src cfg_rellis_norefine.json ref/rellis_norefine
 status=0  # every comparison runs; any beyond its tolerance makes the exit status 1
 results="$work/results.md"; : > "$results"  # every comparison's table, for docs/reference-check.md
-record() { local rc; "$@" 2> /dev/null | tee -a "$results"; rc=${PIPESTATUS[0]}; echo >> "$results"
-    [ "$rc" -eq 0 ] || { status=1; echo "**beyond tolerance** (exit $rc)" >> "$results"; echo >> "$results"; }; }
+errors="$work/errors.log"; : > "$errors"
+record() {  # run one comparison; its table goes to the results, its verdict too when it fails
+    local rc; set +e; "$@" 2> "$work/last.err" | tee -a "$results"; rc=${PIPESTATUS[0]}; set -e
+    cat "$work/last.err" >> "$errors"; echo >> "$results"
+    if [ "$rc" -ne 0 ]; then
+        status=1; echo "**Failed** (exit $rc): $(tail -n 1 "$work/last.err")" >> "$results"; echo >> "$results"
+    fi
+}
 compare() { record "$otas/python" "$here/compare.py" "$@"; }
 compare small norefine ref/small_norefine
 compare small norefine ref/small_norefine alignment.kmeans=sklearn
 compare large norefine ref/large_norefine
 compare orfd norefine ref/orfd_norefine
+compare large refine ref/large_refine_head refine.mask_prompt=binary_cells  # SAM 2.1-L, HEAD's prompt
+# rellis with the reference's 224 px CLIP (it cannot run 1024 px) and its mask threshold 0.5
+compare rellis norefine ref/rellis_norefine encoders.language_short_side_px=224 prompts.threshold=0.5
 compare small refine ref/small_refine_head refine.mask_prompt=binary_cells
 compare small refine ref/small_refine_6aec2d4
 for size in 1280x720 640x480 512x512; do
