@@ -42,6 +42,7 @@ __all__ = [
     "ClipGrid",
     "ClipLookup",
     "ClipNormalization",
+    "ClipWeights",
     "EncoderConfig",
     "MaskPrompt",
     "MaskUpsampling",
@@ -88,6 +89,7 @@ ResizeKernel = Literal["bilinear", "bicubic"]
 PosEmbedResize = Literal["offset", "exact"]
 ClipGrid = Literal["floor", "round"]
 ClipNormalization = Literal["imagenet", "clip"]
+ClipWeights = Literal["fp32", "fp16"]
 ClipLookup = Literal["floor", "nearest-exact"]
 KMeansBackend = Literal["torch", "sklearn"]
 PcaSolver = Literal["covariance", "svd"]
@@ -113,6 +115,9 @@ class EncoderConfig:
     dino_pos_embed: PosEmbedResize = "offset"  # bicubic (n + 0.1) / 37, or "exact" (Meta's hub rule)
     clip_grid: ClipGrid = "floor"  # long side int(s L / S), remainder dropped; "round": to 16 px
     clip_normalization: ClipNormalization = "imagenet"  # the reference's; "clip": CLIP's own
+    # "fp16": CLIP's layers in fp16 as OpenAI's clip.load converts them on CUDA (the reference's GPU
+    # CLIP), LayerNorm in fp32; the default keeps fp32 weights (method.md: do not copy that)
+    clip_weights: ClipWeights = "fp32"
 
 
 @dataclass(frozen=True)

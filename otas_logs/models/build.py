@@ -42,6 +42,7 @@ class EncoderSet:
             "device": str(self.runtime.device),
             "precision": self.runtime.precision_name,
             "refiner_precision": _refiner_precision(self.refiner),
+            "language_weights": getattr(self.language, "weights", None),
             "weights_files": _file_hashes(self.weights, self.model_names),
         }
 
@@ -121,6 +122,7 @@ def _clip(preset: Preset, weights: WeightsSource, runtime: Runtime) -> ClipEncod
         normalization=enc.clip_normalization,
         grid_rule=enc.clip_grid,
         resize_kernel=enc.resize,
+        weights=enc.clip_weights,
     )
 
 

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import torch
 import torch.nn.functional as F
 
-from otas_logs.config.preset import ClipGrid, ClipNormalization, ResizeKernel
+from otas_logs.config.preset import ClipGrid, ClipNormalization, ClipWeights, ResizeKernel
 from otas_logs.errors import ModelLoadError, one_line
 from otas_logs.models.catalog import ModelSpec
 from otas_logs.models.pos_embed import resize_grid_pos_embed
@@ -66,6 +66,8 @@ class ClipEncoder:
         import open_clip  # noqa: PLC0415
 
         self.model = model.to(runtime.device).eval()
+        # "fp16" where the model was converted by to_openai_fp16 (encoders.clip_weights)
+        self.weights: ClipWeights = "fp16" if model.visual.conv1.weight.dtype == torch.float16 else "fp32"
         self.runtime = runtime
         self.short_side_px = short_side_px
         self.normalization = normalization
@@ -92,6 +94,7 @@ class ClipEncoder:
         h_px, w_px = self.input_size(images.shape[2], images.shape[3])
         mean, std = (CLIP_MEAN, CLIP_STD) if self.normalization == "clip" else (IMAGENET_MEAN, IMAGENET_STD)
         x = normalize(resize(images, h_px, w_px, self.resize_kernel), mean, std)
+        x = x.to(self.model.visual.conv1.weight.dtype)  # as OpenAI's image.type(self.dtype)
         with self.runtime.inference():
             dense = self.forward_dense(x)
         return dense.float()
@@ -102,7 +105,10 @@ class ClipEncoder:
         batch, width, h, w = patches.shape
         tokens = patches.flatten(2).transpose(1, 2)
         pos = v.positional_embedding  # resized in fp32, then cast (bf16 only rounds once)
-        cls = (v.class_embedding + pos[0]).to(tokens.dtype).expand(batch, 1, width)
+        if v.class_embedding.dtype == torch.float16:  # OpenAI's fp16 model adds the two in fp16
+            cls = (v.class_embedding + pos[0].half()).expand(batch, 1, width)
+        else:
+            cls = (v.class_embedding + pos[0]).to(tokens.dtype).expand(batch, 1, width)
         square = x.shape[2] == x.shape[3]
         tokens = tokens + resize_grid_pos_embed(pos[1:], h, w, square_input=square).to(tokens.dtype)
         seq = v.ln_pre(torch.cat([cls, tokens], dim=1))
@@ -143,6 +149,7 @@ def build_clip(
     normalization: ClipNormalization,
     grid_rule: ClipGrid = "floor",
     resize_kernel: ResizeKernel = "bilinear",
+    weights: ClipWeights = "fp32",
 ) -> ClipEncoder:
     import open_clip  # noqa: PLC0415
 
@@ -163,6 +170,8 @@ def build_clip(
                 raise ModelLoadError(
                     f"{path}: weights do not fit open_clip ViT-B-16: {one_line(err)[:300]}"
                 ) from err
+    if weights == "fp16":
+        to_openai_fp16(model)
     model_id = f"open_clip/{spec.architecture}/{spec.hub_id}"
     return ClipEncoder(
         model,
@@ -173,6 +182,24 @@ def build_clip(
         grid_rule=grid_rule,
         resize_kernel=resize_kernel,
     )
+
+
+def to_openai_fp16(model: torch.nn.Module) -> None:
+    """In place: the parameters OpenAI's ``clip.load`` makes fp16 on CUDA (``convert_weights``):
+    every convolution's and linear layer's weight and bias, the attention in-projections (weight
+    and bias), and the ``proj``, ``text_projection`` and ``class_embedding`` parameters. LayerNorms,
+    the embeddings and the positional embeddings stay fp32, so each LayerNorm computes in fp32 and
+    returns fp16."""
+    # open_clip's attention modules hold the fused in-projection as parameters of their own, as
+    # torch's MultiheadAttention does
+    named = ("in_proj_weight", "in_proj_bias", "proj", "text_projection", "class_embedding")
+    for module in model.modules():
+        if isinstance(module, torch.nn.Conv2d | torch.nn.Linear):
+            module.half()
+        for name in named:
+            tensor = getattr(module, name, None)
+            if isinstance(tensor, torch.nn.Parameter):
+                tensor.data = tensor.data.half()
 
 
 def read_openai_checkpoint(path: Path) -> dict[str, torch.Tensor]:

@@ -164,3 +164,39 @@ def test_many_prompts_are_encoded_in_bounded_batches_without_autograd(random_enc
     assert embedded.shape == (len(prompts) + 5, 512) and clip.cached_prompts == len(prompts)
     assert torch.allclose(embedded.norm(dim=-1), torch.ones(len(prompts) + 5), atol=1e-5)
     assert torch.equal(embedded[0], embedded[len(prompts)])
+
+
+def test_fp16_weights_are_the_layers_openais_loader_converts(random_encoders, cpu):
+    """encoders.clip_weights = "fp16": convolutions, linear layers, the attention in-projections,
+    proj, text_projection and class_embedding in fp16 (OpenAI's clip.load on CUDA); LayerNorms and
+    embeddings stay fp32. The features are computed in fp16 (they differ from fp32's by fp16
+    rounding, not more) and come back as float32; provenance says which weights ran."""
+    import copy
+
+    from otas_logs.models.clip import ClipEncoder, to_openai_fp16
+
+    model = copy.deepcopy(random_encoders.language.model)
+    to_openai_fp16(model)
+    dtypes = {name: p.dtype for name, p in model.named_parameters()}
+    half = [n for n, d in dtypes.items() if d == torch.float16]
+    assert dtypes["visual.conv1.weight"] == torch.float16 and dtypes["visual.proj"] == torch.float16
+    assert dtypes["visual.class_embedding"] == torch.float16 and dtypes["text_projection"] == torch.float16
+    assert dtypes["visual.transformer.resblocks.0.attn.in_proj_weight"] == torch.float16
+    assert dtypes["visual.transformer.resblocks.0.mlp.c_fc.bias"] == torch.float16
+    assert all("ln_" not in n and "embedding" not in n.replace("class_embedding", "") for n in half)
+    assert (
+        dtypes["visual.positional_embedding"] == torch.float32
+        and dtypes["token_embedding.weight"] == torch.float32
+    )
+    fp16 = ClipEncoder(model, cpu, short_side_px=224, normalization="imagenet", model_id="x")
+    images = torch.rand(1, 3, 120, 160)
+    ours, full = fp16.encode_dense(images), random_encoders.language.encode_dense(images)
+    assert fp16.weights == "fp16" and random_encoders.language.weights == "fp32"
+    assert random_encoders.provenance()["language_weights"] == "fp32"
+    assert ours.dtype == torch.float32 and ours.shape == full.shape
+    scale = float(full.abs().max())
+    assert 0 < float((ours - full).abs().max()) < 1e-2 * scale
+    text = fp16.encode_text(["gravel road"])
+    assert text.dtype == torch.float32 and torch.allclose(
+        text, random_encoders.text.encode_text(["gravel road"]), atol=2e-3
+    )

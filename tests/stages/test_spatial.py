@@ -220,3 +220,31 @@ def test_the_streamed_joint_clustering_gives_the_in_memory_map(
     assert streamed.origin_m == expected.origin_m
     assert torch.allclose(streamed.points_m, expected.points_m, atol=1e-5)
     assert (streamed.features - expected.features).abs().max() < 1e-5
+
+
+def test_keyframe_rows_follow_the_presets_normalisation_order():
+    """Spatial's rows use alignment.token_normalization as 2D does: a 2 x 2 grid of tokens of
+    norms 3 and 1 resampled to 4 x 4 gives unit rows only when normalised after the resize."""
+    import numpy as np
+
+    from otas_logs.config.preset import AlignmentConfig
+    from otas_logs.stages.alignment import visual_grid
+    from otas_logs.stages.joint import keyframe_tokens
+    from otas_logs.stages.keyframe_store import KeyframeRecord
+
+    vision = np.array([[[3.0, 0.0], [0.0, 1.0]], [[3.0, 0.0], [0.0, 1.0]]], dtype=np.float32)
+    record = KeyframeRecord(
+        vision=vision,
+        language=np.zeros((1, 1, 4), np.float32),
+        points_world_m=np.ones((16, 3), np.float32),
+        valid=np.ones(16, bool),
+        colors_rgb=np.zeros((16, 3), np.float32),
+    )
+    tokens_only = SpatialConfig(position_weight=0.0)
+    for order in ("native", "resampled"):
+        alignment = AlignmentConfig(grid_size=4, clusters=2, pca_components=2, token_normalization=order)
+        rows = keyframe_tokens(record, alignment, tokens_only, torch.device("cpu"))
+        expected = visual_grid(torch.from_numpy(vision)[None], 4, order).reshape(16, 2)
+        assert torch.allclose(rows, expected)
+        unit = torch.allclose(rows.norm(dim=-1), torch.ones(16))
+        assert unit == (order == "resampled")

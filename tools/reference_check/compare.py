@@ -1,8 +1,9 @@
 """otas-logs (the library, --weights DIR) against the reference's saved outputs, image by image.
 
 Exits 1 when a difference exceeds its tolerance: tokens and dense CLIP 1e-4 (values of order 4),
-text directions 1e-5, labels 99% equal, similarity 1e-4, masks 0.1% of pixels (measured: at most
-4.5e-6, 0, 1.5e-7, all equal, 1.7e-6 and 1 pixel; docs/parity.md)."""
+text directions 1e-5, labels 99% equal, similarity 1e-4, masks 0.1% of pixels. With
+``encoders.clip_weights=fp16`` (against ``run_ref.py --clip-fp16``) two fp16 computations meet:
+dense CLIP 5e-2, text directions 1e-3, similarity 2e-2, masks 1% of pixels."""
 import sys
 from pathlib import Path
 import numpy as np
@@ -38,10 +39,12 @@ print("| image | DINO tokens max diff (max abs) | dense CLIP max diff (max abs) 
 print("|---|---|---|---|---|---|---|")
 for r in rows:
     print(f"| {r[0]} | {r[1]:.2e} ({r[2]:.1f}) | {r[3]:.2e} ({r[4]:.1f}) | {r[5]:.2e} | {r[6]*100:.1f}% | {r[7]:.2e} | {r[8]} of {r[9]} |")
+fp16 = any(o.replace(" ", "") in ("encoders.clip_weights=fp16", 'encoders.clip_weights="fp16"') for o in overrides)
+clip_tol, text_tol, sim_tol, mask_share = (5e-2, 1e-3, 2e-2, 1e-2) if fp16 else (1e-4, 1e-5, 1e-4, 1e-3)
 failed = [
     r[0]
     for r in rows
-    if not (r[1] <= 1e-4 and r[3] <= 1e-4 and r[5] <= 1e-5 and r[6] >= 0.99 and r[7] <= 1e-4 and r[8] <= 1e-3 * r[9])
+    if not (r[1] <= 1e-4 and r[3] <= clip_tol and r[5] <= text_tol and r[6] >= 0.99 and r[7] <= sim_tol and r[8] <= mask_share * r[9])
 ]
 if failed:
     sys.exit(f"beyond tolerance: {', '.join(failed)}")

@@ -28,7 +28,7 @@ for size in 1280x720 640x480 512x512; do
 done
 "$otas/python" "$here/export_frames.py"
 env/bin/python "$here/make_configs.py" src_HEAD/src weights
-run_ref() { PYTHONPATH="$work/$1" env/bin/python "$here/run_ref.py" "$2" "$3" images/*.png > /dev/null; }
+run_ref() { local src=$1; shift; PYTHONPATH="$work/$src" env/bin/python "$here/run_ref.py" "$@" images/*.png > /dev/null; }
 run_ref src_HEAD/src cfg_small_norefine.json ref/small_norefine
 run_ref src_HEAD/src cfg_large_norefine.json ref/large_norefine
 run_ref src_HEAD/src cfg_small_refine.json ref/small_refine_head
@@ -36,6 +36,7 @@ run_ref src_6aec2d4/src cfg_small_refine.json ref/small_refine_6aec2d4
 run_ref src_HEAD/src cfg_orfd_norefine.json ref/orfd_norefine
 run_ref src_HEAD/src cfg_large_refine.json ref/large_refine_head
 run_ref src_HEAD/src cfg_rellis_norefine.json ref/rellis_norefine
+run_ref src_HEAD/src --clip-fp16 cfg_small_norefine.json ref/small_norefine_clip_fp16  # its GPU CLIP
 status=0  # every comparison runs; any beyond its tolerance makes the exit status 1
 results="$work/results.md"; : > "$results"  # every comparison's table, for docs/reference-check.md
 errors="$work/errors.log"; : > "$errors"
@@ -51,6 +52,7 @@ compare small norefine ref/small_norefine
 compare small norefine ref/small_norefine alignment.kmeans=sklearn
 compare large norefine ref/large_norefine
 compare orfd norefine ref/orfd_norefine
+compare small norefine ref/small_norefine_clip_fp16 encoders.clip_weights=fp16
 compare large refine ref/large_refine_head refine.mask_prompt=binary_cells  # SAM 2.1-L, HEAD's prompt
 # rellis with the reference's 224 px CLIP (it cannot run 1024 px) and its mask threshold 0.5
 compare rellis norefine ref/rellis_norefine encoders.language_short_side_px=224 prompts.threshold=0.5

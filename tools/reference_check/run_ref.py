@@ -1,12 +1,14 @@
 """Run the reference OTAS code (github SimonSchwaiger/otas; HEAD or 6aec2d4) on images; save what it computes.
 
-Usage (the reference's src/ on PYTHONPATH, in the scratch environment): run_ref.py CONFIG.json OUT_DIR IMAGE...
+Usage (the reference's src/ on PYTHONPATH, in the scratch environment): run_ref.py [--clip-fp16] CONFIG.json OUT_DIR IMAGE...
 """
 import os, sys
 from pathlib import Path
 import numpy as np
 
-config_path, out_dir, *images = sys.argv[1:]
+args = sys.argv[1:]
+clip_fp16 = args[0] == "--clip-fp16"  # CLIP as OpenAI's clip.load builds it on CUDA, here on the CPU
+config_path, out_dir, *images = args[1:] if clip_fp16 else args
 os.environ["OTAS_CONFIG_PATH"] = config_path
 import torch
 import packaging.version  # the vendored clip.py uses it without importing it
@@ -20,6 +22,9 @@ featurizer = getattr(vision_utils, "featurizer", vision_utils)
 from foundation_models.dinov2.vision_transformer import vit_small  # noqa: E402
 
 cfg = ref.config
+if clip_fp16:  # the reference's own conversion (clip.load skips it on CPU only by calling .float())
+    from foundation_models.maskclip_onnx.model import convert_weights  # noqa: E402
+    convert_weights(featurizer.clip_model)
 # the vendored DINOv2 loads with strict=False: check that every key of the file was used
 check = vit_small(**cfg["dinov2_params"])
 missing, unexpected = check.load_state_dict(torch.load(cfg["dinov2_model_path"], weights_only=True), strict=False)
