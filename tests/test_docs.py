@@ -100,3 +100,14 @@ def test_every_name_imported_across_modules_is_in_its_modules_all():
                 if not submodule and alias.name not in exported.get(node.module, set()):
                     missing.append(f"{node.module}.{alias.name} (imported by {name})")
     assert not missing, "not in __all__: " + ", ".join(sorted(set(missing)))
+
+
+def test_the_parity_numbers_come_from_the_reference_check_itself():
+    """docs/parity.md quotes no measured table by hand: the reference check writes its tables,
+    commits and exit status into docs/reference-check.md, which parity.md links."""
+    parity = (ROOT / "docs" / "parity.md").read_text()
+    measured = (ROOT / "docs" / "reference-check.md").read_text()
+    assert "[reference-check.md](reference-check.md)" in parity
+    assert "| DINO tokens" not in parity and "| voxels (reference / ours)" not in parity
+    assert "Written by `tools/reference_check/run.sh` (do not edit)" in measured
+    assert "Exit status" in measured and "| image |" in measured

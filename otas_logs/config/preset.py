@@ -282,15 +282,17 @@ def _deep_copy(table: Mapping[str, Any]) -> dict[str, Any]:
 
 def _preset_path(name_or_path: str) -> Path | Traversable:
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    if path.suffix == ".toml" or path.is_file():
         if not path.is_file():
             raise InputNotFoundError(f"{path}: preset file not found")
         return path
     candidate = preset_dir() / f"{name_or_path}.toml"
-    if not candidate.is_file():
-        known = ", ".join(preset_names()) or "none found"
-        raise PipelineConfigError(f"unknown preset {name_or_path!r} (presets: {known}; or give a .toml path)")
-    return candidate
+    if candidate.is_file():  # a folder of that name here (logs called "spatial") does not hide it
+        return candidate
+    known = ", ".join(preset_names()) or "none found"
+    if path.exists():
+        raise InputNotFoundError(f"{path}: a folder, not a preset file (presets: {known}; or a .toml path)")
+    raise PipelineConfigError(f"unknown preset {name_or_path!r} (presets: {known}; or give a .toml path)")
 
 
 _UNSET = object()

@@ -54,6 +54,8 @@ def test_paper_presets_compute_what_the_reference_computes(name):
     )
     assert p.prompts.mask_upsampling == "nearest" and p.prompts.min_range == 0.05
     assert p.refine.mask_prompt == "continuous" and p.refine.mask_logit == 10.0  # the paper's prompt
+    assert p.refine.precision == "fp32" and e.clip_weights == "fp32"  # SAM as the reference; method.md
+    assert (a.pca_solver, a.token_normalization) == ("covariance", "native")  # rows 10 and 8
     if p.spatial is not None:
         s = p.spatial
         assert (s.position_weight, s.position_mode, s.window) == (1.0, "direction", 0)
@@ -300,3 +302,16 @@ def test_templates_with_a_format_spec_are_refused_without_formatting(template):
 def test_a_template_longer_than_clip_reads_is_refused():
     with pytest.raises(PipelineConfigError, match=r"prompts\.template must be at most 1000 characters"):
         load_preset("small", ["prompts.template=" + "a " * 600 + "{}"])
+
+
+def test_a_folder_named_like_a_preset_does_not_hide_it(tmp_path, monkeypatch):
+    """A folder of logs called "spatial" in the working directory: --preset spatial is the preset;
+    a folder that is no preset's name is refused as a folder."""
+    from otas_logs.errors import InputNotFoundError
+
+    (tmp_path / "spatial").mkdir()
+    (tmp_path / "drives").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert load_preset("spatial").name == "spatial"
+    with pytest.raises(InputNotFoundError, match=r"drives: a folder, not a preset file"):
+        load_preset("drives")

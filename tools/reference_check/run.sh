@@ -80,7 +80,7 @@ spatial ref/spatial.npz report  # the paper's median depth per cell: differs by 
 spatial ref/tartanair.npz exact --preset tartanair --set 'spatial.cell_depth="reference"'
 # the measured tables, for the docs: docs/parity.md quotes nothing by hand
 { echo "# Reference check: the last measured run"; echo
-  echo "Written by \`tools/reference_check/run.sh\` (do not edit): otas-logs $(git -C "$project" rev-parse --short HEAD)"
+  echo "Written by \`tools/reference_check/run.sh\` (do not edit): otas-logs $(git -C "$project" describe --always --dirty)"
   echo "against the reference $(git -C "$ref" rev-parse --short HEAD) and 6aec2d4, on the CPU in fp32 (fp16 CLIP where a row says so), $(date -u +%F)."
   echo "Exit status $status (0: every comparison within its tolerance)."; echo; cat "$results"; } > "$project/docs/reference-check.md.tmp"
 mv "$project/docs/reference-check.md.tmp" "$project/docs/reference-check.md"
