@@ -1,6 +1,6 @@
 """otas-logs annotate's /otas/<class>/mask messages against the reference's masks of the same frames.
 
-Exits 1 when a frame's masks differ in more than 0.1% of its pixels (measured: at most 1 pixel)."""
+Exits 1 when a frame's masks differ in more than 0.1% of its pixels (measured: docs/reference-check.md)."""
 import sys
 from pathlib import Path
 import numpy as np

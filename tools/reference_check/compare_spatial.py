@@ -53,7 +53,7 @@ point_diff = np.abs(ref["points"][r] - ours.points_m.numpy()[o]).max()
 sim_diff = np.abs(ref["similarity"][r] - similarity[o]).max()
 feature_diff = np.abs(ref["features"][r] - ours.features.numpy()[o]).max()
 common_share = len(common) / union
-print(f"{Path(log).name} {' '.join(overrides)}: reference {len(ref_of)} voxels ({int(ref['cells'])} cells), "
+print(f"{name} ({tolerance}) on {Path(log).name} {' '.join(overrides)}: reference {len(ref_of)} voxels ({int(ref['cells'])} cells), "
       f"ours {len(ours_of)}; in common {common_share * 100:.1f}% of all; labels equal {labels_equal * 100:.1f}% "
       f"of common; max diff: points {point_diff:.1e} m, vectors {feature_diff:.1e}, similarity {sim_diff:.1e}; "
       f"origin diff {np.abs(np.array(ours.origin_m) - ref['min_bound']).max():.1e} m")
