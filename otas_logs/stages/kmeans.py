@@ -84,18 +84,20 @@ def _squared_distances(x: torch.Tensor, x_sq: torch.Tensor, points: torch.Tensor
 def kmeans_plus_plus(x: torch.Tensor, k: int, seed: int = 0, *, chunk_rows: int = CHUNK_ROWS) -> torch.Tensor:
     """Greedy k-means++ centres (B, k, D) of (B, N, D) points, in float64, as scikit-learn picks them.
 
-    Distances are computed ``chunk_rows`` points at a time; the candidates' distances of one centre,
-    (B, trials, N) float32, are held whole, as their potentials must be summed the way
+    Distances are computed in float64 ``chunk_rows`` points at a time; the candidates' distances of
+    one centre, (B, trials, N) float32, are held whole, as their potentials must be summed the way
     scikit-learn sums them (see the module)."""
     batch, n, _ = x.shape
     rows = torch.arange(batch, device=x.device)
     first, uniforms = _draws(seed, k, n)
     parts = _chunks(n, chunk_rows)
-    x_sq = torch.cat([_square_norms(x[:, part].double()) for part in parts], dim=1)  # (B, N)
 
     def distances(points: torch.Tensor) -> torch.Tensor:  # (B, M, D) -> (B, M, N) float32
-        parts_ = [_squared_distances(x[:, p].double(), x_sq[:, p], points).float() for p in parts]
-        return parts_[0] if len(parts_) == 1 else torch.cat(parts_, dim=-1)
+        out = torch.empty(batch, points.shape[1], n, dtype=torch.float32, device=x.device)
+        for p in parts:  # float64 one chunk at a time, the points' norms too (none held for all N)
+            chunk = x[:, p].double()
+            out[..., p] = _squared_distances(chunk, _square_norms(chunk), points)
+        return out
 
     centres = [x[:, first].double()]
     closest = distances(centres[0][:, None])[:, 0]  # (B, N)
@@ -103,12 +105,18 @@ def kmeans_plus_plus(x: torch.Tensor, k: int, seed: int = 0, *, chunk_rows: int 
     draws = torch.from_numpy(uniforms).to(x.device)
     for j in range(1, k):
         targets = draws[j - 1][None, :] * potential[:, None]  # (B, trials)
-        candidates = torch.searchsorted(closest.double().cumsum(-1), targets).clamp_max_(n - 1)
+        cumulative = torch.cumsum(closest, -1, dtype=torch.float64)
+        candidates = torch.searchsorted(cumulative, targets).clamp_max_(n - 1)
+        del cumulative
         points = x[rows[:, None], candidates].double()  # (B, trials, D)
-        trial = torch.minimum(closest[:, None], distances(points))  # (B, trials, N)
+        trial = distances(points)  # (B, trials, N)
+        torch.minimum(trial, closest[:, None], out=trial)
         potentials = _potentials(trial)
         best = potentials.argmin(-1)  # the first candidate of the lowest potential
-        closest, potential = trial[rows, best], potentials[rows, best]
+        for item, winner in enumerate(best.tolist()):  # copied from a view: no third (B, N) array
+            closest[item].copy_(trial[item, winner])
+        potential = potentials[rows, best]
+        del trial  # before the next centre's: one (B, trials, N) array at a time (window_memory)
         centres.append(points[rows, best])
     return torch.stack(centres, dim=1)
 

@@ -126,7 +126,7 @@ class PromptSet:
         fill = config.template.format
         normalization, min_range, upsampling = config.normalization, config.min_range, config.mask_upsampling
         if positive or (config.positive and not config.classes and classes_file is None):
-            shared = tuple(fill(t) for t in _shared_negatives(negative, config.negative))
+            shared = tuple(fill(t) for t in _negatives(negative, config.negative))
             raw = positive or config.positive
             texts = [fill(t) for t in raw]
             single = cls.single(
@@ -141,17 +141,15 @@ class PromptSet:
             return dataclasses.replace(single, classes=(named,))
         if classes_file is not None:
             specs = classes_file.classes
-            shared_raw = _shared_negatives(negative, classes_file.negatives, config.negative)
+            shared_raw = _negatives(negative, classes_file.negatives, config.negative)
         elif config.classes:
-            specs, shared_raw = config.classes, _shared_negatives(negative, config.negative)
+            specs, shared_raw = config.classes, _negatives(negative, config.negative)
         else:
             return None
         shared = tuple(dict.fromkeys(fill(t) for t in shared_raw))
         built = []
         for i, c in enumerate(specs):
-            own = tuple(
-                t for t in dict.fromkeys(fill(n) for n in _shared_negatives(c.negatives)) if t not in shared
-            )
+            own = tuple(t for t in dict.fromkeys(fill(n) for n in _negatives(c.negatives)) if t not in shared)
             color = PALETTE[i % len(PALETTE)]
             if c.color is not None:  # three integers 0..255 (checked when the classes were read)
                 red, green, blue = c.color
@@ -204,8 +202,8 @@ class PromptSet:
         }
 
 
-def _shared_negatives(*sources: Sequence[str]) -> tuple[str, ...]:
-    """The first non-empty source of negatives; a lone ``""`` there means none (the reference's
+def _negatives(*sources: Sequence[str]) -> tuple[str, ...]:
+    """Negatives from the first non-empty source; a lone ``""`` there means none (the reference's
     ``neg_prompts=[""]``), not a prompt of the empty string."""
     for texts in sources:
         if texts:

@@ -91,8 +91,11 @@ class WindowMemory:
         a = preset.alignment
         cells = a.grid_size**2
         record = _FLOAT * (vision_cells * vision_dim + language_cells * language_dim) + cells * 25
-        # reduced rows; voxel keys; labels, with the previous step's and the assigned ones; masks
-        joint = cells * (_FLOAT * a.pca_components + 8 + 3 * 8 + 16)
+        # reduced rows; voxel keys; masks; then, never both at once, the Lloyd steps' labels (with
+        # the previous step's and the assigned ones) or k-means++ seeding's float32 distances of its
+        # candidates and the closest ones, over all rows (scikit-learn sums whole rows: kmeans.py)
+        clustering = max(3 * 8, _FLOAT * (local_trials(a.clusters) + 1))
+        joint = cells * (_FLOAT * a.pca_components + 8 + 16 + clustering)
         work_row = 8 * (a.clusters + a.pca_components + local_trials(a.clusters) + 4)
         tokens = KEYFRAME_CHUNK * 3 * _FLOAT * (vision_dim + 3)  # rows, shifted rows, resampled grid
         pooled = 3 * _FLOAT * language_dim  # one keyframe: its cells' CLIP vectors, pooled vectors
