@@ -277,14 +277,17 @@ def test_empty_clusters_are_relocated_in_scikit_learns_order():
 
 def test_the_svd_solver_projects_onto_the_covariance_solvers_axes():
     """alignment.pca_solver: the reference's SVD of the centred rows and the covariance's
-    eigenvectors give the same signed axes where the variances are apart (here by 10% and more),
+    eigenvectors give the same signed axes where the variances are apart (here by 28% and more),
     so the same labels; a spatial preset refuses "svd" (its covariance is summed in passes)."""
     from otas_logs.config.preset import load_preset
     from otas_logs.errors import PipelineConfigError
 
     rng = np.random.default_rng(3)
     scales = np.geomspace(4.0, 0.05, 32)  # neighbouring variances 30% apart
-    x = torch.from_numpy((rng.normal(size=(2, 512, 32)) * scales).astype(np.float32))
+    rows = rng.normal(size=(2, 512, 32)) * scales
+    clump = np.arange(512) % 5  # five clumps, each far out along its own axis: no point near a tie,
+    rows[:, np.arange(512), clump] += 60.0 - 10.0 * clump  # so the labels do not hang on rounding
+    x = torch.from_numpy(rows.astype(np.float32))
     by_covariance = pca_reduce(x, 6)
     by_svd = pca_reduce(x, 6, solver="svd")
     assert torch.allclose(by_svd, by_covariance, atol=1e-4)
