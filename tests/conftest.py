@@ -29,6 +29,14 @@ def sample_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def sample_lidar_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same drive with the sample's spinning LiDAR and its per-point ground truth."""
+    path = tmp_path_factory.mktemp("sample") / "sample_lidar.mcap"
+    write_sample_bag(path, SampleOptions(**{**SMALL.__dict__, "lidar": True}))
+    return path
+
+
+@pytest.fixture(scope="session")
 def sample_bag_compressed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The same recording with JPEG CompressedImage colour frames."""
     path = tmp_path_factory.mktemp("sample") / "sample_jpeg.mcap"

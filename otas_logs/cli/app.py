@@ -26,6 +26,7 @@ from otas_logs.cli.models import (
     annotate,
     bench_annotate,
     bench_cameras,
+    bench_lidar,
     bench_precision,
     bench_prompt,
     features,
@@ -102,6 +103,12 @@ def info(bag: tuple[Path, ...], as_json: bool) -> None:
     help="2: also /camera_left, turned 55 degrees left (colour, depth, info, ground truth); "
     "3: and /camera_right.",
 )
+@click.option(
+    "--lidar",
+    is_flag=True,
+    help="Also a 16-ring spinning LiDAR on /velodyne_points (10 Hz, Velodyne's layout) and each "
+    "point's ground-truth class on /ground_truth/velodyne_points.",
+)
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists.")
 def sample(
     out: str,
@@ -111,6 +118,7 @@ def sample(
     seed: int,
     rate_hz: float,
     cameras: int,
+    lidar: bool,
     overwrite: bool,
 ) -> None:
     """Write the built-in sample recording: a rendered outdoor drive with ground truth.
@@ -129,6 +137,7 @@ def sample(
         seed=seed,
         rate_hz=rate_hz,
         cameras=cameras,
+        lidar=lidar,
     )
     with frame_progress(frames, "rendering") as advance:
         report = write_sample_bag(out, options, overwrite=overwrite, on_frame=lambda _i: advance())
@@ -296,6 +305,7 @@ bench.add_command(bench_prompt, "prompt")
 bench.add_command(bench_precision, "precision")
 bench.add_command(bench_annotate, "annotate")
 bench.add_command(bench_cameras, "cameras")
+bench.add_command(bench_lidar, "lidar")
 bench.add_command(bench_map, "map")
 
 

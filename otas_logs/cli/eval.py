@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
@@ -15,6 +16,10 @@ from otas_logs.cli.options import (
     window_override,
 )
 from otas_logs.errors import UsageError
+
+if TYPE_CHECKING:
+    from otas_logs.eval.report import EvalRun
+    from otas_logs.models.setup import ModelSetup
 
 __all__ = ["eval_command"]
 
@@ -45,6 +50,18 @@ _DEFAULT_PRESETS = {"orfd": "orfd", "rellis": "rellis", "log": "small"}
 @click.option(
     "--3d", "three_d", is_flag=True, help="--format log: map the log and score its voxels (OTAS Spatial)."
 )
+@click.option(
+    "--points",
+    is_flag=True,
+    help="--format log: label the LiDAR scans from the cameras and score their points.",
+)
+@click.option("--lidar", "lidar_topic", help="--points: the scan topic (default: the sample's).")
+@click.option(
+    "--lidar-truth", "lidar_truth", help="--points: per-point ground truth, a cloud with a 'label' field."
+)
+@click.option(
+    "--lidar-map", type=click.Path(path_type=Path), help="--points: label from this map of the log instead."
+)
 @window_option
 @click.option(
     "--report",
@@ -63,6 +80,10 @@ def eval_command(
     compare: str | None,
     max_frames: int | None,
     three_d: bool,
+    points: bool,
+    lidar_topic: str | None,
+    lidar_truth: str | None,
+    lidar_map: Path | None,
     window: int | None,
     report: Path | None,
     json_path: Path | None,
@@ -81,13 +102,16 @@ def eval_command(
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
     _check_arguments(dataset, fmt, compare=compare, preset=params["preset"], three_d=three_d, camera=camera)
+    lidar = _lidar_topics(dataset, fmt, points, three_d, lidar_topic, lidar_truth)
+    if lidar_map is not None and lidar is None:
+        raise UsageError("--lidar-map is for --points")
     if three_d and (len(gt_topics) > 1 or "=" in gt_topics[0]):
         raise UsageError("--3d scores one map against one --gt-topic TOPIC (CAMERA=TOPIC pairs cameras)")
     default = "spatial" if three_d else _DEFAULT_PRESETS[fmt]
     names = [n.strip() for n in compare.split(",") if n.strip()] if compare else [params["preset"] or default]
-    # the sweep's files go beside the report, or beside the JSON without one; 3D has no sweep
+    # the sweep's files go beside the report, or beside the JSON without one; 3D and points have none
     base = report or json_path
-    sweep_files = None if base is None or three_d else sweep_paths(base)
+    sweep_files = None if base is None or three_d or lidar is not None else sweep_paths(base)
     outputs = [report, json_path, *(sweep_files or ())]
     check_outputs([dataset], outputs, overwrite=overwrite, config=[*names, classes_path], what="dataset")
     runs = []
@@ -108,6 +132,9 @@ def eval_command(
                     max_frames=max_frames,
                 )
             )
+            continue
+        if lidar is not None:
+            runs.append(_points_run(dataset, setup, classes_path, lidar, camera, max_frames, lidar_map))
             continue
         if fmt == "orfd":
             protocol = datasets.orfd_protocol(dataset, split, setup.preset.prompts)
@@ -143,6 +170,53 @@ def eval_command(
         swept = [(r.config, r.sweep) for r in runs if r.sweep is not None]
         write_sweep(swept, *sweep_files, overwrite=overwrite)
         click.echo(f"wrote {sweep_files[0]} and {sweep_files[1]}", err=True)
+
+
+def _lidar_topics(
+    dataset: Path, fmt: str, points: bool, three_d: bool, lidar: str | None, truth: str | None
+) -> tuple[str, str] | None:
+    """--points: the scan topic and its ground truth, given or the sample's."""
+    from otas_logs.jobs.evaluate_points import lidar_truth_topics  # noqa: PLC0415
+
+    if not points:
+        if lidar or truth:
+            raise UsageError("--lidar and --lidar-truth are for --points")
+        return None
+    if fmt != "log" or three_d:
+        raise UsageError("--points needs --format log (a log with scans, cameras and poses), without --3d")
+    known = lidar_truth_topics(dataset)
+    lidar, truth = lidar or (known[0] if known else None), truth or (known[1] if known else None)
+    if lidar is None or truth is None:
+        raise UsageError(f"{dataset}: name the scan topic (--lidar) and its ground truth (--lidar-truth)")
+    return lidar, truth
+
+
+def _points_run(
+    dataset: Path,
+    setup: ModelSetup,
+    classes_path: str | None,
+    lidar: tuple[str, str],
+    camera: str | None,
+    max_frames: int | None,
+    lidar_map: Path | None,
+) -> EvalRun:
+    from otas_logs.eval import datasets  # noqa: PLC0415
+    from otas_logs.jobs.evaluate_points import evaluate_points  # noqa: PLC0415
+    from otas_logs.models.build import build_encoders  # noqa: PLC0415
+
+    prompts = setup.prompts(classes=classes_path) or datasets.log_classes(dataset, setup.preset.prompts)
+    encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
+    return evaluate_points(
+        dataset,
+        setup.preset,
+        encoders,
+        prompts,
+        lidar_topic=lidar[0],
+        truth_topic=lidar[1],
+        camera=camera,
+        max_frames=max_frames,
+        lidar_map=lidar_map,
+    )
 
 
 def _check_arguments(

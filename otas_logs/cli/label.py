@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli.options import FiniteFloat, model_options, model_setup
+from otas_logs.cli.options import FiniteFloat, lidar_from, lidar_options, model_options, model_setup
 from otas_logs.errors import JobFailedError, UsageError
 from otas_logs.terminal import printable
 
@@ -44,6 +44,7 @@ __all__ = ["label"]
 )
 @click.option("--ray-address", help="The Ray cluster to run on (implies --ray), e.g. ray://head:10001.")
 @click.option("--overwrite", is_flag=True, help="Relabel a dataset made with another configuration.")
+@lidar_options
 def label(
     inputs: tuple[str, ...],
     dataset: Path,
@@ -79,6 +80,7 @@ def label(
     if prompts is None:  # a classes file always has classes; kept for the type checker
         raise UsageError(f"{classes_path}: no classes")
     device = str(setup.runtime.device)
+    lidar, gap_ms = lidar_from(params)
     job = LabelJob(
         inputs,
         dataset,
@@ -91,6 +93,8 @@ def label(
         stride,
         overwrite,
         camera=camera,
+        lidar=lidar,
+        lidar_max_gap_ms=gap_ms,
     )
     if use_ray or ray_address:
         # a local instance takes --workers CPUs when given, else all of them

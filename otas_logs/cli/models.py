@@ -14,6 +14,8 @@ import click
 from otas_logs.cli.options import (
     bench_dir_option,
     check_outputs,
+    lidar_from,
+    lidar_options,
     log_argument,
     log_input_from,
     model_arguments,
@@ -35,6 +37,7 @@ __all__ = [
     "annotate",
     "bench_annotate",
     "bench_cameras",
+    "bench_lidar",
     "bench_precision",
     "bench_prompt",
     "features",
@@ -175,6 +178,12 @@ def _warm_typestore() -> None:
 )
 @click.option("--no-passthrough", is_flag=True, help="Write only the camera stream and the annotations.")
 @click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
+@lidar_options
+@click.option(
+    "--lidar-map",
+    type=click.Path(path_type=Path),
+    help="Label the scans from this `otas-logs map` of the log (one voxel, one label) instead of the frames.",
+)
 @reader_options
 def annotate(
     bag: tuple[Path, ...],
@@ -187,6 +196,7 @@ def annotate(
     batch_size: int | None,
     no_passthrough: bool,
     overwrite: bool,
+    lidar_map: Path | None,
     **params: object,
 ) -> None:
     """Annotate a log: OTAS masks, similarity maps, overlays and tokens as new /otas/ topics in an MCAP.
@@ -201,13 +211,19 @@ def annotate(
     from otas_logs.jobs.annotate import annotate as run_annotate  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
     from otas_logs.progress import frame_progress  # noqa: PLC0415
+    from otas_logs.stages.point_labels import PointLabelOptions  # noqa: PLC0415
 
     log = log_input_from(bag)
     outputs = [out, rrd, foxglove_layout]
-    check_outputs(log.parts, outputs, overwrite=overwrite, config=[params["preset"], classes_path])
+    config = [params["preset"], classes_path, lidar_map]
+    check_outputs(log.parts, outputs, overwrite=overwrite, config=config)
     setup = model_setup(params)
     prompts = setup.prompts(positive, negative, classes_path)
-    request = AnnotateRequest(log, out, rrd, not no_passthrough, overwrite, batch_size, foxglove_layout)
+    lidar, gap_ms = lidar_from(params)
+    request = AnnotateRequest(
+        log, out, rrd, not no_passthrough, overwrite, batch_size, foxglove_layout, lidar=lidar,
+        point_labels=PointLabelOptions(max_gap_ms=gap_ms), lidar_map=lidar_map,
+    )  # fmt: skip
     options = reader_options_from(params)
     opened = open_annotate_input(request, prompts, options)  # the input's errors before any model loads
     if prompts is None:
@@ -418,3 +434,25 @@ def bench_cameras(
         work_dir=work_dir,
     )
     click.echo(json.dumps(result.to_json_dict(), indent=2) if as_json else format_cameras_bench(result))
+
+
+@click.command("lidar")
+@click.option(
+    "--frames", type=click.IntRange(1, 100_000), default=20, show_default=True, help="Camera frames."
+)
+@click.option("--size", default="640x480", show_default=True, help="Frame size WIDTHxHEIGHT.")
+@click.option(
+    "--cameras", type=click.IntRange(1, 3), default=1, show_default=True, help="Cameras in the log."
+)
+@bench_dir_option("the generated log is")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def bench_lidar(frames: int, size: str, cameras: int, work_dir: Path, as_json: bool) -> None:
+    """LiDAR point labels: ms per scan to read and deskew, and to label from the cameras (no models).
+
+    Example: otas-logs bench lidar --frames 20 --size 640x480 --cameras 3
+    """
+    from otas_logs.bench.lidar_bench import format_lidar_bench, run_lidar_bench  # noqa: PLC0415
+
+    width, height = parse_size(size)
+    result = run_lidar_bench(frames=frames, width=width, height=height, cameras=cameras, work_dir=work_dir)
+    click.echo(json.dumps(result.to_json_dict(), indent=2) if as_json else format_lidar_bench(result))

@@ -23,6 +23,8 @@ __all__ = [
     "FiniteFloat",
     "bench_dir_option",
     "check_outputs",
+    "lidar_from",
+    "lidar_options",
     "log_argument",
     "log_input_from",
     "model_arguments",
@@ -272,3 +274,36 @@ def prompt_options(command: Callable[..., None]) -> Callable[..., None]:
     for option in reversed(options):
         command = option(command)
     return command
+
+
+def lidar_options(command: Callable[..., None]) -> Callable[..., None]:
+    """--lidar, --no-lidar and --lidar-max-gap-ms, for the commands that label LiDAR scans."""
+    options = [
+        click.option(
+            "--lidar",
+            "lidar_topics",
+            multiple=True,
+            help="Point cloud topic to label from the cameras (repeatable; default: every point cloud "
+            "without a 'label' field).",
+        ),
+        click.option("--no-lidar", is_flag=True, help="Label no LiDAR scan."),
+        click.option(
+            "--lidar-max-gap-ms",
+            type=FiniteFloat(0.0, 10_000.0),
+            default=75.0,
+            show_default=True,
+            help="A scan is labelled from camera frames at most this far from its stamp.",
+        ),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def lidar_from(params: Mapping[str, object]) -> tuple[tuple[str, ...] | None, float]:
+    """The scan topics asked for (None: every point cloud; (): none) and the largest frame gap."""
+    topics = tuple(str(t) for t in params.get("lidar_topics") or ())  # type: ignore[attr-defined]
+    if params.get("no_lidar") and topics:
+        raise click.UsageError("--no-lidar and --lidar exclude each other")
+    gap = float(params.get("lidar_max_gap_ms", 75.0))  # type: ignore[arg-type]
+    return ((), gap) if params.get("no_lidar") else (topics or None, gap)

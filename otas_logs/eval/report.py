@@ -44,6 +44,7 @@ class EvalRun:
     random_weights: bool
     sweep: SweepResult | None = None  # the threshold sweep, when asked for
     cameras: tuple[CameraMetrics, ...] = ()  # several cameras: each one's scores (metrics: all)
+    notes: tuple[str, ...] = ()  # what else the run counted (LiDAR: the points no camera saw)
 
     @property
     def frames_per_s(self) -> float:
@@ -61,6 +62,7 @@ class EvalRun:
             "classes": [m.to_json_dict() for m in self.metrics],
             **({} if self.sweep is None else {"best_thresholds": self.best_thresholds()}),
             **({"cameras": [c.to_json_dict() for c in self.cameras]} if self.cameras else {}),
+            **({"notes": list(self.notes)} if self.notes else {}),
         }
 
     def best_thresholds(self) -> dict[str, float | None]:
@@ -145,6 +147,9 @@ def markdown_report(runs: list[EvalRun], *, sweep_files: Sequence[str] = ()) -> 
     ]
     if any(r.protocol == "log-3d" for r in runs):
         lines.append("3D rows count voxels of the whole map against ground-truth voxels (majority vote).")
+    if any(r.protocol == "log-points" for r in runs):
+        lines.append("LiDAR rows count the scans' points a camera sees; frames/s counts scans.")
+    lines += [f"{r.config}: {note}" for r in runs for note in r.notes]
     if any(r.cameras for r in runs):
         lines += _camera_lines(runs)
     lines += ["", "| config | class | TP | FP | FN | frames with the class |", "|---|---|---|---|---|---|"]

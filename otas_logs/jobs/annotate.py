@@ -22,8 +22,11 @@ from otas_logs.errors import UsageError
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, size_groups, windows
 from otas_logs.frames.records import Frame, ReadReport
+from otas_logs.frames.scans import LidarTopics, resolve_lidar_topics
 from otas_logs.jobs.annotated_cameras import cameras_provenance
 from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metadata_record
+from otas_logs.jobs.query import map_provenance
+from otas_logs.jobs.scan_labels import ScanLabelling, ScanLabelReport, VoxelLabels, lidar_provenance
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
@@ -37,6 +40,7 @@ from otas_logs.sources.log_input import LogInput, LogLike
 from otas_logs.sources.raw_messages import iter_raw_messages
 from otas_logs.sources.summary import LogSummary
 from otas_logs.stages.pipeline import FrameSegmentation, Otas2D
+from otas_logs.stages.point_labels import LabelledScan, PointLabelOptions
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["AnnotateInput", "AnnotateReport", "AnnotateRequest", "annotate", "open_annotate_input"]
@@ -51,6 +55,9 @@ class AnnotateRequest:
     overwrite: bool = False
     batch_size: int | None = None  # None: the preset's runtime.batch_size
     foxglove_layout: Path | None = None  # also write a Foxglove layout for the output here
+    lidar: tuple[str, ...] | None = None  # scans to label: None every point cloud (frames.scans), () none
+    point_labels: PointLabelOptions = field(default_factory=PointLabelOptions)
+    lidar_map: Path | None = None  # label the scans from this map of the log (map-consistent labels)
 
 
 @dataclass
@@ -64,6 +71,7 @@ class AnnotateReport:
     read: ReadReport | None = None
     foxglove_layout: Path | None = None
     per_camera: dict[str, int] = field(default_factory=dict)  # frames annotated, by camera name
+    scans: ScanLabelReport | None = None  # None: no scan labelled
 
     def describe(self) -> str:
         fps = self.frames / self.seconds if self.seconds else 0.0
@@ -82,6 +90,8 @@ class AnnotateReport:
             lines.append(f"wrote {self.foxglove_layout} (Foxglove: Layouts > Import from file)")
         if self.read is not None:
             lines.append(f"frames read: {self.read.describe()}")
+        if self.scans is not None:
+            lines.append(self.scans.describe())
         return "\n".join(lines)
 
 
@@ -94,6 +104,7 @@ class AnnotateInput:
     summary: LogSummary
     reader: FrameReader
     topics: dict[str, AnnotationTopics]  # camera name -> its annotation topics
+    lidar: LidarTopics = field(default_factory=lambda: LidarTopics(()))
 
 
 def open_annotate_input(
@@ -108,7 +119,17 @@ def open_annotate_input(
     reader = FrameReader(log, reader_options, summary=summary)
     # one camera: /otas/...; several: /otas/<camera>/...
     topics = camera_topics(prompts, [c.camera for c in reader.cameras])
-    return AnnotateInput(request, log, summary, reader, topics)
+    lidar = resolve_lidar_topics(log, summary.topics, request.lidar)
+    if request.lidar_map is not None:
+        map_provenance(request.lidar_map)  # an --lidar-map that is no map is said before models load
+    if lidar.topics and prompts is None:
+        if request.lidar:
+            raise UsageError("--lidar labels scans with the classes: give --prompt or --classes")
+        lidar = LidarTopics(
+            (), (*lidar.warnings, *(f"point cloud {t} not labelled: no prompts" for t in lidar.topics))
+        )
+    reader.report.warnings.extend(lidar.warnings)
+    return AnnotateInput(request, log, summary, reader, topics, lidar)
 
 
 def annotate(
@@ -119,15 +140,18 @@ def annotate(
     reader_options: ReaderOptions | None = None,
     *,
     on_labels: Callable[[Frame, np.ndarray], None] | None = None,
+    on_scan: Callable[[LabelledScan], None] | None = None,
     progress: Progress | None = None,
     opened: AnnotateInput | None = None,
 ) -> AnnotateReport:
     """``on_labels(frame, labels)`` sees every labelled frame (``label --format mcap`` writes its
-    dataset from it, so the models run once); ``progress`` is told of every frame written;
-    ``opened``: the input already checked by :func:`open_annotate_input` (its reader is used up)."""
+    dataset from it, so the models run once), ``on_scan(labelled)`` every labelled scan;
+    ``progress`` is told of every frame written; ``opened``: the input already checked by
+    :func:`open_annotate_input` (its reader is used up)."""
     opened = opened or open_annotate_input(request, prompts, reader_options)
     log, summary, reader, topics = opened.log, opened.summary, opened.reader, opened.topics
     names = [c.camera for c in reader.cameras]
+    voxels = _voxel_labels(request, opened.lidar, prompts, encoders)
     extra: dict[str, Any] = {"cameras": cameras_provenance(reader.cameras, topics)}
     if len(names) == 1:  # what logs made before several cameras recorded, read by older consumers
         extra["reader_topics"] = reader.topics.sources.__dict__
@@ -138,7 +162,11 @@ def annotate(
         prompts=prompts,
         input_path=log,
         input_summary=summary.to_json_dict(),
-        extra={**extra, "passthrough": request.passthrough},
+        extra={
+            **extra,
+            "passthrough": request.passthrough,
+            **lidar_provenance(opened.lidar, request.point_labels, voxels),
+        },
     )
     camera_streams = {t for c in reader.cameras for t in (c.rgb, c.camera_info)}
     keep = (lambda _t: True) if request.passthrough else camera_streams.__contains__
@@ -176,19 +204,39 @@ def annotate(
             recording=recording,
             keep_topic=keep,
             on_frame=advance,
+            scan_topics=opened.lidar.topics,
         )
         stack.callback(writer.abort)  # on any failure: stop the writer; the temporaries are removed
+        world_frame = reader_options.world_frame if reader_options else None
+
+        def submit_scan(labelled: LabelledScan, log_time_ns: int) -> None:
+            writer.submit_scan(labelled, log_time_ns)
+            if on_scan is not None:
+                on_scan(labelled)
+
+        scan_labels = ScanLabelling.start(
+            log,
+            opened.lidar.topics,
+            names,
+            request.point_labels,
+            submit_scan,
+            world_frame=world_frame,
+            voxels=voxels,
+        )
+        report.scans = scan_labels.report
         pipeline = Otas2D(preset, encoders, prompts, full_similarity=True)
         # several cameras: frames of every camera batched together, one batch per image size;
         # a window of frames is written in read order, so the output stays in log-time order
         for window in windows(reader, batch_size * len(names)):
             for frame, annotation, seg in _annotated(pipeline, window, batch_size):
                 writer.submit(frame, annotation, None if seg is None else seg.similarity)
+                scan_labels.frame(frame, seg)
                 if on_labels is not None and seg is not None:
                     on_labels(frame, seg.labels)
                 report.per_camera[frame.camera] = report.per_camera.get(frame.camera, 0) + 1
                 camera_frames.setdefault(frame.camera, frame.frame_id)
             report.frames += len(window)
+        scan_labels.finish()
         report.model_seconds = sum(pipeline.times.seconds.values())
         report.counts = writer.close()
         if request.passthrough:
@@ -237,6 +285,18 @@ def _annotated(
             )
             out[i] = (frame, annotation, seg)
     return [o for o in out if o is not None]
+
+
+def _voxel_labels(
+    request: AnnotateRequest, lidar: LidarTopics, prompts: PromptSet | None, encoders: EncoderSet
+) -> VoxelLabels | None:
+    if request.lidar_map is None:
+        return None
+    if not lidar.topics or prompts is None:
+        raise UsageError(
+            f"--lidar-map {request.lidar_map}: the log has no LiDAR scans to label, or no prompts"
+        )
+    return VoxelLabels.from_map(request.lidar_map, prompts, encoders.text, encoders.language.model_id)
 
 
 def _check_topic_collisions(summary: LogSummary) -> None:

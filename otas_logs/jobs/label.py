@@ -55,6 +55,8 @@ class LabelJob:
     stride: int = 1
     overwrite: bool = False
     camera: str = "all"  # every camera of each log, or the one of this name
+    lidar: tuple[str, ...] | None = None  # scans to label (frames.scans): None every point cloud, () none
+    lidar_max_gap_ms: float = 75.0
 
     def config(self) -> dict:
         """What the dataset's content depends on (not where or how fast it runs)."""
@@ -67,6 +69,9 @@ class LabelJob:
             "every_s": self.every_s,
             "stride": self.stride,
             "camera": self.camera,  # which cameras, and so the folder layout (one or per camera)
+            # only when asked for: datasets made before scans were labelled keep their hash
+            **({"lidar": list(self.lidar)} if self.lidar is not None else {}),
+            **({"lidar_max_gap_ms": self.lidar_max_gap_ms} if self.lidar_max_gap_ms != 75.0 else {}),
         }
 
     def config_hash(self) -> str:
@@ -169,6 +174,8 @@ def _run(
                 job.every_s,
                 job.stride,
                 job.camera,
+                job.lidar,
+                job.lidar_max_gap_ms,
             )
         )
     _write_job(job.dataset, state)

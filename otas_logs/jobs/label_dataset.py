@@ -31,7 +31,7 @@ __all__ = [
 ]
 
 LOCK_NAME = ".label.lock"
-_KINDS = ("images", "masks", "coco", "annotated", "contact_sheets")
+_KINDS = ("images", "masks", "coco", "annotated", "contact_sheets", "lidar")
 # every name a label job writes at the top of its dataset (besides job.json and the lock)
 _NAMES = (*_KINDS, ".staging", ".job", "classes.json", "labelmap.txt", "manifest.jsonl")
 
@@ -84,6 +84,7 @@ def log_paths(stem: str) -> tuple[str, ...]:
         f"coco/{stem}.json",
         f"annotated/{stem}.mcap",
         f"contact_sheets/{stem}.png",
+        f"lidar/{stem}",
         f".job/manifest/{stem}.jsonl",
     )
 

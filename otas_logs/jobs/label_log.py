@@ -42,7 +42,10 @@ if TYPE_CHECKING:
     from otas_logs.frames.reader import FrameReader
     from otas_logs.frames.records import Frame
     from otas_logs.jobs.annotate import AnnotateInput
+    from otas_logs.jobs.scan_labels import ScanLabelling
     from otas_logs.models.build import EncoderSet
+    from otas_logs.sinks.semantic_kitti import SemanticKittiWriter
+    from otas_logs.stages.point_labels import LabelledScan, PointLabelOptions
 
 __all__ = ["LogResult", "LogStatus", "LogTask", "is_safe_stem", "label_log", "safe_stem"]
 
@@ -84,6 +87,8 @@ class LogTask:
     every_s: float | None = None
     stride: int = 1
     camera: str = "all"  # --camera: every camera, or the one so named
+    lidar: tuple[str, ...] | None = None  # scans to label (frames.scans): None every point cloud, () none
+    lidar_max_gap_ms: float = 75.0
 
     def __post_init__(self) -> None:
         # the stem names folders in the dataset: ".." or "a/b" would write (and delete) outside it
@@ -138,31 +143,65 @@ def _encoders_for(task: LogTask) -> EncoderSet:
     return _ENCODERS[key]
 
 
-def _reader_options(task: LogTask) -> ReaderOptions:
-    # every camera (or --camera's); colour only: depth and poses are not needed for 2D labels
-    return ReaderOptions(camera=task.camera, depth_topic="", with_pose=False, stride=task.stride)
+def _reader_options(task: LogTask, lidar: bool) -> ReaderOptions:
+    # every camera (or --camera's); colour only unless scans are labelled: 2D labels need no depth
+    # or poses, and a scan's points meet a frame through its pose, hidden ones found by its depth
+    depth = None if lidar else ""
+    return ReaderOptions(camera=task.camera, depth_topic=depth, with_pose=lidar, stride=task.stride)
 
 
 def _label(task: LogTask, encoders: EncoderSet, progress: Progress) -> tuple[int, tuple[str, ...]]:
     """Both paths run the models once per frame; with ``mcap`` the annotate job does it and hands
     each frame's labels over, so the annotated MCAP holds every frame the stride keeps."""
     from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
+    from otas_logs.frames.scans import resolve_lidar_topics  # noqa: PLC0415
     from otas_logs.jobs.annotate import AnnotateRequest, open_annotate_input  # noqa: PLC0415
+    from otas_logs.sources.inspect import inspect_log  # noqa: PLC0415
+    from otas_logs.stages.point_labels import PointLabelOptions  # noqa: PLC0415
 
     select = _Spacing(task.every_s)
+    summary = inspect_log(task.log)
+    lidar = resolve_lidar_topics(task.log, summary.topics, task.lidar)
+    options = _reader_options(task, bool(lidar.topics))
+    point_options = PointLabelOptions(max_gap_ms=task.lidar_max_gap_ms)
     if "mcap" in task.formats:  # annotate's own reader: the log is opened once
-        request = AnnotateRequest(task.log, task.staging / "annotated" / f"{task.stem}.mcap")
-        opened = open_annotate_input(request, task.prompts, _reader_options(task))
+        request = AnnotateRequest(
+            task.log,
+            task.staging / "annotated" / f"{task.stem}.mcap",
+            lidar=lidar.topics,
+            point_labels=point_options,
+        )
+        opened = open_annotate_input(request, task.prompts, options)
         out = _DatasetWriter(task, [c.camera for c in opened.reader.cameras])
         warnings = _annotated_mcap(
-            task, encoders, lambda f, labels: out.add(f, labels) if select(f) else None, progress, opened
+            task,
+            encoders,
+            lambda f, labels: out.add(f, labels) if select(f) else None,
+            progress,
+            opened,
+            on_scan=out.add_scan,
         )
     else:
-        reader = FrameReader(task.log, _reader_options(task))
+        reader = FrameReader(task.log, options, summary=summary)
+        reader.report.warnings.extend(lidar.warnings)
         out = _DatasetWriter(task, [c.camera for c in reader.cameras])
-        warnings = _label_frames(task, reader, encoders, out, select=select, progress=progress)
+        scans = _scan_labelling(task, lidar.topics, reader, point_options, out)
+        warnings = _label_frames(task, reader, encoders, out, select=select, progress=progress, scans=scans)
     out.finish()
     return len(out.rows), warnings
+
+
+def _scan_labelling(
+    task: LogTask,
+    topics: tuple[str, ...],
+    reader: FrameReader,
+    options: PointLabelOptions,
+    out: _DatasetWriter,
+) -> ScanLabelling:
+    from otas_logs.jobs.scan_labels import ScanLabelling  # noqa: PLC0415
+
+    cameras = [c.camera for c in reader.cameras]
+    return ScanLabelling.start(task.log, topics, cameras, options, lambda scan, _log_ns: out.add_scan(scan))
 
 
 def _label_frames(
@@ -173,6 +212,7 @@ def _label_frames(
     *,
     select: _Spacing,
     progress: Progress,
+    scans: ScanLabelling,
 ) -> tuple[str, ...]:
     from otas_logs.frames.reader import camera_batches  # noqa: PLC0415
     from otas_logs.stages.pipeline import Otas2D  # noqa: PLC0415
@@ -191,6 +231,8 @@ def _label_frames(
             result = pipeline.run([f.rgb for f in batch])
             for frame, seg in zip(batch, result.segmentations or [], strict=True):
                 out.add(frame, seg.labels)
+                scans.frame(frame, seg)
+        scans.finish()
     return tuple(reader.report.warnings)
 
 
@@ -225,12 +267,45 @@ class _DatasetWriter:
         self.coco = _Coco(task.prompts) if "coco" in task.formats else None
         self.rows: list[dict] = []
         self.names: set[str] = set()
+        self.selected: set[tuple[str, int]] = set()  # (camera, stamp) of the frames in the dataset
+        self.scan_rows: list[dict] = []
+        self._kitti: dict[str, SemanticKittiWriter] = {}
+
+    def add_scan(self, labelled: LabelledScan) -> None:
+        """A scan labelled from at least one of the dataset's frames, as a SemanticKITTI scan."""
+        from otas_logs.sinks.semantic_kitti import SemanticKittiWriter, lidar_folder_key  # noqa: PLC0415
+
+        if not any(view in self.selected for view in labelled.views):
+            return
+        scan = labelled.scan
+        folder = f"lidar/{self.task.stem}/{lidar_folder_key(scan.topic)}"
+        if scan.topic not in self._kitti:
+            self._kitti[scan.topic] = SemanticKittiWriter(self.task.staging / folder, self.task.prompts)
+        points, labels = self._kitti[scan.topic].add(labelled)
+        counts = np.bincount(labelled.labels.label, minlength=len(self.task.prompts.classes) + 1)
+        self.scan_rows.append(
+            {
+                "kind": "scan",
+                "log": self.task.stem,
+                "topic": scan.topic,
+                "stamp_ns": scan.stamp_ns,
+                "points": f"{folder}/{points}",
+                "labels": f"{folder}/{labels}",
+                "count": len(labelled.labels.label),
+                "seen": labelled.labels.seen,
+                "cameras": {camera: stamp for camera, stamp in labelled.views},
+                "points_per_class": {
+                    c.name: int(counts[i + 1]) for i, c in enumerate(self.task.prompts.classes)
+                },
+            }
+        )
 
     def add(self, frame: Frame, labels: np.ndarray) -> None:
         import cv2  # noqa: PLC0415
 
         labels = np.asarray(labels, dtype=np.uint8)
         stamp = frame.stamp_ns
+        self.selected.add((frame.camera, stamp))
         folder = "/".join(p for p in (self.task.stem, self.folders.get(frame.camera, "")) if p)
         name = self._name(f"{folder}/{stamp}")
         image_rel, mask_rel = f"images/{folder}/{name}.jpg", f"masks/{folder}/{name}.png"
@@ -275,8 +350,10 @@ class _DatasetWriter:
         if self.coco is not None:
             (staging / "coco").mkdir()
             (staging / "coco" / f"{self.task.stem}.json").write_text(json.dumps(self.coco.to_json()))
+        for writer in self._kitti.values():
+            writer.finish()
         with open(staging / "manifest.jsonl", "w", encoding="utf-8") as out:
-            out.writelines(json.dumps(r, sort_keys=True) + "\n" for r in self.rows)
+            out.writelines(json.dumps(r, sort_keys=True) + "\n" for r in [*self.rows, *self.scan_rows])
 
     def _contact_sheet(self) -> None:
         """From the frames already written (no frame is kept in memory for it)."""
@@ -310,6 +387,8 @@ def _annotated_mcap(
     on_labels: Callable[[Frame, np.ndarray], None],
     progress: Progress,
     opened: AnnotateInput,
+    *,
+    on_scan: Callable[[LabelledScan], None],
 ) -> tuple[str, ...]:
     from otas_logs.jobs.annotate import annotate  # noqa: PLC0415
 
@@ -319,6 +398,7 @@ def _annotated_mcap(
         encoders,
         task.prompts,
         on_labels=on_labels,
+        on_scan=on_scan,
         progress=progress,
         opened=opened,
     )

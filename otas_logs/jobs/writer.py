@@ -18,11 +18,13 @@ from otas_logs.errors import OtasError
 from otas_logs.frames.records import Frame
 from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sinks.annotations import AnnotationTopics, FrameAnnotation, frame_messages, overlay_message
+from otas_logs.sinks.labelled_scans import LABELLED_SCAN_TYPE, labelled_scan_msg, labelled_topic
 from otas_logs.sinks.mcap_file import VerbatimChunk
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.log_input import LogLike
 from otas_logs.sources.raw_messages import RawMessage, mcap_extras
+from otas_logs.stages.point_labels import LabelledScan
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["LANE_ANNOTATIONS", "LANE_INPUT", "LANE_TOKENS", "AnnotationWriter", "WriteCounts", "copy_extras"]
@@ -31,6 +33,12 @@ _DONE = object()
 # Copied input, annotations and tokens never share a chunk: re-prompting copies the input's chunks
 # whole, skips the old annotations' chunks without decompressing them and reads only the tokens.
 LANE_INPUT, LANE_ANNOTATIONS, LANE_TOKENS = "input", "annotations", "tokens"
+
+
+@dataclass(frozen=True)
+class _ScanItem:
+    labelled: LabelledScan
+    log_time_ns: int
 
 
 @dataclass
@@ -55,6 +63,7 @@ class AnnotationWriter:
         on_frame: Callable[[], None],
         queue_size: int = 8,
         write_tokens: bool = True,
+        scan_topics: tuple[str, ...] = (),
     ) -> None:
         # camera name -> its topics (FrameAnnotation.camera picks); one camera's take every frame
         self.topics = {"": topics} if isinstance(topics, AnnotationTopics) else dict(topics)
@@ -73,6 +82,8 @@ class AnnotationWriter:
         declared = [d for t in self.topics.values() for d in t.declarations(tokens=write_tokens)]
         self._types = dict(declared)
         self._tokens = {t.tokens for t in self.topics.values()}
+        declared += [(labelled_topic(t), LABELLED_SCAN_TYPE) for t in scan_topics]
+        self._types = dict(declared)
         for topic, type_name in declared:
             mcap.add_topic(topic, type_name)
         self._thread.start()
@@ -86,10 +97,17 @@ class AnnotationWriter:
     ) -> None:
         """Queue one frame. A ``chunk`` from :meth:`chunk_for`, made on the caller's thread, shares
         the work; without one the messages are built here."""
+        self._put((frame, annotation, similarity_dxd, chunk))
+
+    def submit_scan(self, labelled: LabelledScan, log_time_ns: int) -> None:
+        """Queue a labelled scan, written at ``log_time_ns`` (no earlier than what was submitted)."""
+        self._put(_ScanItem(labelled, log_time_ns))
+
+    def _put(self, item: object) -> None:
         self._raise_if_failed()
         while True:  # a bounded put that notices a writer failure instead of blocking forever
             try:
-                self._queue.put((frame, annotation, similarity_dxd, chunk), timeout=0.5)
+                self._queue.put(item, timeout=0.5)
                 return
             except queue.Full:
                 self._raise_if_failed()
@@ -126,7 +144,10 @@ class AnnotationWriter:
                     if not self._aborted:
                         self._copy_until(None)
                     return
-                self._write(*item)
+                if isinstance(item, _ScanItem):
+                    self._write_scan(item)
+                else:
+                    self._write(*item)
         except BaseException as err:  # handed to the model loop, which re-raises it
             self._error = err
             self._drain()  # unblock a producer waiting on a full queue
@@ -191,6 +212,18 @@ class AnnotationWriter:
         if self.recording is not None and frame is not None:
             self.recording.log_frame(frame, annotation.labels, similarity_dxd)
         self.on_frame()
+
+    def _write_scan(self, item: _ScanItem) -> None:
+        self._copy_until(item.log_time_ns)
+        scan = item.labelled.scan
+        topic = labelled_topic(scan.topic)
+        data = self._store.serialize_cdr(
+            labelled_scan_msg(scan.cloud, item.labelled.labels), LABELLED_SCAN_TYPE
+        )
+        self.mcap.write_raw(topic, data, log_time_ns=item.log_time_ns, lane=LANE_ANNOTATIONS)
+        self.counts.annotations[topic] = self.counts.annotations.get(topic, 0) + 1
+        if self.recording is not None:
+            self.recording.log_scan(item.labelled)
 
     def _copy_until(self, log_time_ns: int | None) -> None:
         """Copy input messages logged at or before ``log_time_ns`` (all of them for None)."""

@@ -19,6 +19,7 @@ __all__ = [
     "header_msg",
     "image_msg",
     "odometry_msg",
+    "point_cloud_msg",
     "stamp_msg",
     "tf_message_msg",
 ]
@@ -29,6 +30,13 @@ _IMAGE_CHANNELS = {
     "16UC1": (1, np.uint16),
     "32FC1": (1, np.float32),
 }
+
+
+# numpy types to sensor_msgs/PointField datatypes
+_POINT_FIELD = {
+    np.dtype("i1"): 1, np.dtype("u1"): 2, np.dtype("<i2"): 3, np.dtype("<u2"): 4,
+    np.dtype("<i4"): 5, np.dtype("<u4"): 6, np.dtype("<f4"): 7, np.dtype("<f8"): 8,
+}  # fmt: skip
 
 
 def _types() -> Any:
@@ -133,4 +141,28 @@ def odometry_msg(
         child_frame_id=child_frame_id,
         pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=pose_msg, covariance=covariance),
         twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist_msg, covariance=covariance.copy()),
+    )
+
+
+def point_cloud_msg(cloud: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
+    """A dense PointCloud2 (height 1) of a structured array, one field per column, its offsets kept."""
+    names, fields = cloud.dtype.names, cloud.dtype.fields
+    if names is None or fields is None:
+        raise TypeError(f"point_cloud_msg needs a structured array, not {cloud.dtype}")
+    t = _types()
+    return t["sensor_msgs/msg/PointCloud2"](
+        header=header_msg(stamp_ns, frame_id),
+        height=1,
+        width=len(cloud),
+        fields=[
+            t["sensor_msgs/msg/PointField"](
+                name=name, offset=fields[name][1], datatype=_POINT_FIELD[fields[name][0]], count=1
+            )
+            for name in names
+        ],
+        is_bigendian=False,
+        point_step=cloud.dtype.itemsize,
+        row_step=cloud.dtype.itemsize * len(cloud),
+        data=np.ascontiguousarray(cloud).view(np.uint8).reshape(-1),
+        is_dense=True,
     )

@@ -24,6 +24,7 @@ from otas_logs.ros import messages as msgs
 from otas_logs.sample import topics as T
 from otas_logs.sample.cameras import MAX_CAMERAS, SampleCamera, sample_cameras
 from otas_logs.sample.exact import transform
+from otas_logs.sample.lidar import LIDAR_FRAME, LIDAR_TOPIC, TRUTH_TOPIC, LidarScan, SampleLidar
 from otas_logs.sample.render import RenderedView, render_view
 from otas_logs.sample.scene import SEMANTIC_CLASSES, Scene, build_scene
 from otas_logs.sample.trajectory import (
@@ -50,6 +51,7 @@ class SampleOptions:
     max_depth_m: float = 20.0
     speed_mps: float = 1.5
     cameras: int = 1  # 2: also /camera_left (sample.cameras)
+    lidar: bool = False  # also a spinning LiDAR (sample.lidar) with per-point ground truth
 
     def __post_init__(self) -> None:
         if not 1 <= self.cameras <= MAX_CAMERAS:
@@ -85,6 +87,7 @@ class SampleRig:
     base_from_link: RigidTransform
     link_from_optical: RigidTransform
     cameras: tuple[SampleCamera, ...] = ()  # the first is the one base_from_link mounts
+    lidar: SampleLidar | None = None
 
     @classmethod
     def build(cls, options: SampleOptions) -> SampleRig:
@@ -97,8 +100,17 @@ class SampleRig:
         cameras = sample_cameras(options.cameras)
         intrinsics = sample_intrinsics(options.width, options.height)
         front = cameras[0]
+        lidar = SampleLidar() if options.lidar else None
         return cls(
-            options, scene, intrinsics, drive, series, front.base_from_link, front.link_from_optical, cameras
+            options,
+            scene,
+            intrinsics,
+            drive,
+            series,
+            front.base_from_link,
+            front.link_from_optical,
+            cameras,
+            lidar,
         )
 
     def color_stamp_ns(self, index: int) -> int:
@@ -107,6 +119,20 @@ class SampleRig:
     def depth_stamp_ns(self, index: int) -> int:
         jitter = int(np.random.default_rng([self.options.seed, index, 1]).integers(-400_000, 400_000))
         return self.color_stamp_ns(index) + T.DEPTH_OFFSET_NS + jitter
+
+    def scan_stamps_ns(self) -> list[int]:
+        """The LiDAR's revolutions: 23 ms after the first frame, every period, while the TF lasts
+        (each ends before the last frame's TF); none without a LiDAR."""
+        if self.lidar is None:
+            return []
+        first, period = self.color_stamp_ns(0) + T.LIDAR_OFFSET_NS, self.lidar.period_ns
+        count = max((self.color_stamp_ns(self.options.frames - 1) - first) // period + 1, 1)
+        return [first + k * period for k in range(count)]
+
+    def scan(self, index: int) -> LidarScan:
+        assert self.lidar is not None, "scans are asked for only with a LiDAR"
+        stamp = self.scan_stamps_ns()[index]
+        return self.lidar.scan(self.scene, self.odom_from_base, stamp, self.options.seed)
 
     def world_from_camera(self, stamp_ns: int, camera: int = 0) -> np.ndarray:
         """``odom <- optical`` of ``camera`` at a stamp, interpolated from the published TF (4x4)."""
@@ -140,7 +166,7 @@ def write_sample_bag(
     count, first, last = 0, None, 0
     with atomic_output(path, overwrite=overwrite) as tmp, open(tmp, "wb") as stream:
         writer = Ros2McapWriter(stream)
-        _declare_topics(writer, rig.cameras, compressed=options.compressed)
+        _declare_topics(writer, rig.cameras, compressed=options.compressed, lidar=options.lidar)
         for log_ns, topic, message in _messages(rig, on_frame):
             writer.write(topic, message, log_time_ns=log_ns)
             count += 1
@@ -151,7 +177,9 @@ def write_sample_bag(
     return SampleReport(Path(path), options.frames, count, first or 0, last)
 
 
-def _declare_topics(writer: Ros2McapWriter, cameras: tuple[SampleCamera, ...], *, compressed: bool) -> None:
+def _declare_topics(
+    writer: Ros2McapWriter, cameras: tuple[SampleCamera, ...], *, compressed: bool, lidar: bool
+) -> None:
     image_type = "sensor_msgs/msg/Image"
     writer.add_topic(T.TF_STATIC_TOPIC, "tf2_msgs/msg/TFMessage", qos=QOS_LATCHED)
     writer.add_topic(T.TF_TOPIC, "tf2_msgs/msg/TFMessage")
@@ -162,6 +190,9 @@ def _declare_topics(writer: Ros2McapWriter, cameras: tuple[SampleCamera, ...], *
         writer.add_topic(c.depth_topic, image_type)
         writer.add_topic(c.camera_info_topic, "sensor_msgs/msg/CameraInfo")
         writer.add_topic(c.semantic_topic, image_type)
+    if lidar:
+        writer.add_topic(LIDAR_TOPIC, "sensor_msgs/msg/PointCloud2")
+        writer.add_topic(TRUTH_TOPIC, "sensor_msgs/msg/PointCloud2")
 
 
 Event = tuple[int, int, str, int, int]  # (log_time_ns, tie-break order, kind, index, camera)
@@ -184,15 +215,25 @@ def _schedule(rig: SampleRig) -> list[Event]:
             events.append((color_log + 300_000, 5, "semantic", i, c))
             depth_log = rig.depth_stamp_ns(i) + int(draws.integers(10_000_000, 18_000_000))
             events.append((depth_log, 6, "depth", i, c))
+    lidar_draws = np.random.default_rng([rig.options.seed, 7, 99])  # the cameras' draws unchanged
+    for k, stamp in enumerate(rig.scan_stamps_ns()):
+        # published when the revolution is complete, as the driver does
+        scan_log = stamp + rig.lidar.period_ns + int(lidar_draws.integers(2_000_000, 6_000_000))  # type: ignore[union-attr]
+        events.append((scan_log, 7, "scan", k, 0))
+        events.append((scan_log + 100_000, 8, "scan_truth", k, 0))
     heapq.heapify(events)
     return [heapq.heappop(events) for _ in range(len(events))]
 
 
 def _messages(rig: SampleRig, on_frame: Callable[[int], None] | None) -> Iterator[tuple[int, str, object]]:
     color_views: dict[tuple[int, int], RenderedView] = {}  # rendered once, for colour and semantic
+    scans: dict[int, LidarScan] = {}  # cast once, for the scan and its ground truth
     for log_ns, _, kind, i, c in _schedule(rig):
         camera = rig.cameras[c]
-        if kind == "tf_static":
+        if kind in ("scan", "scan_truth"):
+            scan = scans.setdefault(i, rig.scan(i)) if kind == "scan" else scans.pop(i)
+            yield log_ns, *_scan_messages(scan, truth=kind == "scan_truth")
+        elif kind == "tf_static":
             yield log_ns, T.TF_STATIC_TOPIC, _tf_static(rig)
         elif kind == "tf":
             stamp = rig.odom_from_base.stamps_ns[i]
@@ -226,6 +267,7 @@ def _messages(rig: SampleRig, on_frame: Callable[[int], None] | None) -> Iterato
 
 
 def _tf_static(rig: SampleRig) -> object:
+    lidar = [(T.START_NS, BASE_FRAME, LIDAR_FRAME, rig.lidar.base_from_lidar)] if rig.lidar else []
     return msgs.tf_message_msg(
         [
             entry
@@ -235,7 +277,27 @@ def _tf_static(rig: SampleRig) -> object:
                 (T.START_NS, c.link_frame, c.optical_frame, c.link_from_optical),
             )
         ]
+        + lidar
     )
+
+
+# the ROS 2 velodyne_pointcloud driver's XYZIRT layout: packed, 22 bytes a point
+_VELODYNE = np.dtype(
+    {"names": ["x", "y", "z", "intensity", "ring", "time"],
+     "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "<f4"], "offsets": [0, 4, 8, 12, 16, 18], "itemsize": 22}
+)  # fmt: skip
+_TRUTH = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("label", "<u4")])
+
+
+def _scan_messages(scan: LidarScan, *, truth: bool) -> tuple[str, object]:
+    """The scan as the driver publishes it, or its ground truth: the same points with their class."""
+    cloud = np.zeros(len(scan.xyz_m), dtype=_TRUTH if truth else _VELODYNE)
+    cloud["x"], cloud["y"], cloud["z"] = scan.xyz_m.T
+    if truth:
+        cloud["label"] = scan.class_id
+    else:
+        cloud["intensity"], cloud["ring"], cloud["time"] = scan.intensity, scan.ring, scan.time_s
+    return (TRUTH_TOPIC if truth else LIDAR_TOPIC), msgs.point_cloud_msg(cloud, scan.stamp_ns, LIDAR_FRAME)
 
 
 def _color(rig: SampleRig, i: int, view: RenderedView, camera: SampleCamera) -> tuple[str, object]:
@@ -301,6 +363,7 @@ def _write_ground_truth(writer: Ros2McapWriter, rig: SampleRig, log_ns: int) -> 
                 else {}
             ),
             "depth_encoding": "16UC1 millimetres, 0 = invalid",
+            **({"lidar_topic": LIDAR_TOPIC, "lidar_truth_topic": TRUTH_TOPIC} if rig.lidar else {}),
             **{k: json.dumps(v) for k, v in asdict(rig.options).items()},
         },
     )

@@ -15,7 +15,7 @@ from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.sample.exact import dot, norm, transform
 from otas_logs.sample.scene import Scene
 
-__all__ = ["Hits", "Surface", "cast_rays"]
+__all__ = ["MAX_DISTANCE_M", "Hits", "Surface", "cast_rays"]
 
 MAX_DISTANCE_M = 2000.0  # ground hits beyond this count as sky (the horizon)
 _CULL_DISTANCE_M = 150.0  # primitives farther than this from the camera are skipped

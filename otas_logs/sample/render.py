@@ -16,7 +16,7 @@ from otas_logs.sample.noise import fbm
 from otas_logs.sample.raycast import Hits, Surface, cast_rays
 from otas_logs.sample.scene import GRASS, ROAD, ROCK, SKY, TREE, WATER, Scene
 
-__all__ = ["RenderedView", "render_view"]
+__all__ = ["RenderedView", "classify", "render_view"]
 
 _SUN = np.array([0.3, -0.4, 0.85]) / norm(np.array([0.3, -0.4, 0.85]))
 _HORIZON = np.array([0.80, 0.86, 0.92])
@@ -60,11 +60,16 @@ def road_edge_offset_m(scene: Scene, points: np.ndarray) -> np.ndarray:
 
 
 def _classify(scene: Scene, hits: Hits) -> np.ndarray:
-    class_id = np.full(hits.surface.shape, SKY, dtype=np.uint8)
-    class_id[(hits.surface == Surface.TRUNK) | (hits.surface == Surface.CANOPY)] = TREE
-    class_id[hits.surface == Surface.ROCK] = ROCK
-    ground = hits.surface == Surface.GROUND
-    p = hits.points_world[ground]
+    return classify(scene, hits.surface, hits.points_world)
+
+
+def classify(scene: Scene, surface: np.ndarray, points_world: np.ndarray) -> np.ndarray:
+    """Class ids of hits (any shape): their surface codes and world points (shape + (3,))."""
+    class_id = np.full(surface.shape, SKY, dtype=np.uint8)
+    class_id[(surface == Surface.TRUNK) | (surface == Surface.CANOPY)] = TREE
+    class_id[surface == Surface.ROCK] = ROCK
+    ground = surface == Surface.GROUND
+    p = points_world[ground]
     lateral = np.abs(scene.road.lateral_offset_m(p[:, 0], p[:, 1]))
     ground_class = np.where(lateral < road_edge_offset_m(scene, p), ROAD, GRASS).astype(np.uint8)
     for puddle in scene.puddles:

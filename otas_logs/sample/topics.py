@@ -25,4 +25,5 @@ ODOM_TOPIC = "/odom"
 START_NS = 1_750_000_000_000_000_000  # the simulated clock's first TF sample
 FIRST_FRAME_OFFSET_NS = 40_000_000
 DEPTH_OFFSET_NS = -3_000_000  # depth frames are stamped about 3 ms before colour
+LIDAR_OFFSET_NS = 23_000_000  # the LiDAR's revolutions start 23 ms after the frames (no common trigger)
 JPEG_FORMAT = "rgb8; jpeg compressed bgr8"  # what image_transport's compressed plugin writes

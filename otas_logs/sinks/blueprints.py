@@ -17,6 +17,7 @@ __all__ = [
     "COVERAGE",
     "DEPTH",
     "IMAGE",
+    "LIDAR",
     "MAP_LABELS",
     "MAP_PCA",
     "MAP_RGB",
@@ -31,6 +32,7 @@ __all__ = [
     "annotation_blueprint",
     "camera_entities",
     "coverage_path",
+    "lidar_path",
     "map_blueprint",
     "similarity_path",
 ]
@@ -52,6 +54,13 @@ PROVENANCE = "otas/provenance"
 
 # Tabs instead of a grid past this many classes: a grid of ten heat maps has no readable cell.
 _GRID_CLASSES = 4
+
+
+LIDAR = f"{WORLD}/lidar"  # labelled scans, in the world frame: world/lidar/<scan topic>
+
+
+def lidar_path(scan_topic: str) -> str:
+    return f"{LIDAR}/{scan_topic.strip('/')}"
 
 
 def similarity_path(name: str) -> str:

@@ -37,7 +37,9 @@ from otas_logs.sinks.blueprints import (
     CameraEntities,
     annotation_blueprint,
     camera_entities,
+    lidar_path,
 )
+from otas_logs.stages.point_labels import LabelledScan
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
@@ -164,6 +166,7 @@ class RerunRecording:
                 series = rr.SeriesLines(colors=[c.color], names=[paths.titled(c.name)])
                 self.rec.log(paths.coverage(c.name), series, static=True)
         self._intrinsics: dict[str, CameraIntrinsics] = {}
+        self._lidar_paths: set[str] = set()
         self._positions: dict[CameraEntities, list[np.ndarray]] = {p: [] for p in entities}
 
     def _paths_of(self, frame: Frame) -> CameraEntities:
@@ -192,6 +195,30 @@ class RerunRecording:
             heat = heat_map(similarity[i], height, width)
             rec.log(paths.similarity(c.name), rr.Image(heat, color_model="RGB").compress(jpeg_quality=85))
             rec.log(paths.coverage(c.name), rr.Scalars(100.0 * float(np.mean(labels == i + 1))))
+
+    def log_scan(self, labelled: LabelledScan) -> None:
+        """A labelled scan at ``world/lidar/<topic>``: its points where they were, coloured by class
+        (unlabelled grey), on the ``stamp`` timeline."""
+        rr, rec, scan = self._rr, self.rec, labelled.scan
+        path = lidar_path(scan.topic)
+        if path not in self._lidar_paths:
+            self._lidar_paths.add(path)
+            rec.log(path, rr.AnnotationContext(self._point_classes()), static=True)
+        rec.set_time("stamp", timestamp=np.datetime64(scan.stamp_ns, "ns"))
+        points = rr.Points3D(
+            scan.points_world_m.astype(np.float32),
+            class_ids=labelled.labels.label,
+            radii=rr.Radius.ui_points(2.0),
+        )
+        rec.log(path, points)
+
+    def _point_classes(self) -> list[Any]:
+        rr = self._rr
+        infos = [rr.AnnotationInfo(id=0, label="unlabelled", color=(150, 150, 150))]
+        classes = self.prompts.classes if self.prompts is not None else ()
+        return infos + [
+            rr.AnnotationInfo(id=i + 1, label=c.name, color=c.color) for i, c in enumerate(classes)
+        ]
 
     def close(self) -> None:
         rr = self._rr

@@ -32,7 +32,6 @@ __all__ = [
     "VOXELS_TOPIC",
     "VOXELS_TYPE",
     "cloud_array",
-    "point_cloud_msg",
     "trajectory_msg",
     "voxel_map_from_msg",
     "voxel_map_msg",
@@ -44,7 +43,6 @@ CLOUD_TOPIC = "/otas/map/cloud"
 VOXELS_TOPIC = "/otas/map/voxels"
 TRAJECTORY_TOPIC = "/otas/map/trajectory"
 VOXELS_TYPE = "otas_msgs/msg/VoxelMap"
-_POINT_FIELD = {np.dtype("<f4"): 7, np.dtype("<u4"): 6, np.dtype("u1"): 2}  # PointField datatypes
 
 
 def cloud_array(voxels: VoxelMap, scores: VoxelScores | None) -> np.ndarray:
@@ -73,31 +71,6 @@ def _structured(dtype: np.dtype) -> tuple[tuple[str, ...], MappingProxyType[str,
     names, fields = dtype.names, dtype.fields
     assert names is not None and fields is not None, f"not a structured dtype: {dtype}"
     return names, fields
-
-
-def point_cloud_msg(cloud: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
-    t = ros2_typestore().types
-    names, dtype_fields = _structured(cloud.dtype)
-    fields = [
-        t["sensor_msgs/msg/PointField"](
-            name=name,
-            offset=dtype_fields[name][1],
-            datatype=_POINT_FIELD[dtype_fields[name][0]],
-            count=1,
-        )
-        for name in names
-    ]
-    return t["sensor_msgs/msg/PointCloud2"](
-        header=msgs.header_msg(stamp_ns, frame_id),
-        height=1,
-        width=len(cloud),
-        fields=fields,
-        is_bigendian=False,
-        point_step=cloud.dtype.itemsize,
-        row_step=cloud.dtype.itemsize * len(cloud),
-        data=np.ascontiguousarray(cloud).view(np.uint8).reshape(-1),
-        is_dense=True,
-    )
 
 
 def voxel_map_msg(voxels: VoxelMap, stamp_ns: int, frame_id: str, language_model: str) -> Any:
@@ -218,7 +191,7 @@ def write_map_mcap(
     mcap.add_topic(CLOUD_TOPIC, "sensor_msgs/msg/PointCloud2", qos=QOS_LATCHED)
     mcap.add_topic(VOXELS_TOPIC, VOXELS_TYPE, qos=QOS_LATCHED)
     mcap.add_topic(TRAJECTORY_TOPIC, "nav_msgs/msg/Path", qos=QOS_LATCHED)
-    cloud = point_cloud_msg(cloud_array(voxels, scores), stamp_ns, world_frame)
+    cloud = msgs.point_cloud_msg(cloud_array(voxels, scores), stamp_ns, world_frame)
     mcap.write(CLOUD_TOPIC, cloud, log_time_ns=log_time_ns)
     mcap.write(
         VOXELS_TOPIC, voxel_map_msg(voxels, stamp_ns, world_frame, language_model), log_time_ns=log_time_ns

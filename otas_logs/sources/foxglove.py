@@ -2,7 +2,7 @@
 
 Logs written with the Foxglove SDK (no ROS) hold ``foxglove.RawImage``, ``foxglove.CompressedImage``,
 ``foxglove.CompressedVideo``, ``foxglove.CameraCalibration``, ``foxglove.FrameTransform(s)`` and
-``foxglove.PoseInFrame``, in protobuf or JSON; ROS 2 robots that record video write
+``foxglove.PoseInFrame``, ``foxglove.PointCloud``, in protobuf or JSON; ROS 2 robots that record video write
 ``foxglove_msgs/msg/CompressedVideo``. Each decoded message is given the shape of its ROS
 counterpart (``header.stamp``, ``header.frame_id``, CameraInfo's ``d k r p``, TFMessage's
 ``transforms``), so everything downstream reads one shape.
@@ -15,6 +15,8 @@ from collections.abc import Callable
 from types import SimpleNamespace
 from typing import Any
 
+from otas_logs.geometry.transforms import RigidTransform
+
 __all__ = ["ROS_EQUIVALENT", "VIDEO_TYPE", "as_ros", "is_static_transforms"]
 
 VIDEO_TYPE = "foxglove_msgs/CompressedVideo"
@@ -26,7 +28,10 @@ ROS_EQUIVALENT = {
     "foxglove.FrameTransforms": "tf2_msgs/TFMessage",
     "foxglove.PoseInFrame": "geometry_msgs/PoseStamped",
     "foxglove.CompressedVideo": VIDEO_TYPE,
+    "foxglove.PointCloud": "sensor_msgs/PointCloud2",
 }
+# foxglove.PackedElementField's numeric types to sensor_msgs/PointField's (both 1..8, other orders)
+_FOXGLOVE_FIELD_TYPES = {1: 2, 2: 1, 3: 4, 4: 3, 5: 6, 6: 5, 7: 7, 8: 8}
 
 
 def _get(msg: Any, name: str, default: Any = None) -> Any:
@@ -113,6 +118,47 @@ def _pose(msg: Any) -> SimpleNamespace:
     )
 
 
+def _point_cloud(msg: Any) -> SimpleNamespace:
+    """A PointCloud2 shape: one row of ``point_stride`` bytes per point; ``pose`` places the points
+    in ``frame_id`` (identity when absent)."""
+    data, stride = _bytes(_get(msg, "data")), int(_get(msg, "point_stride", 0) or 0)
+    fields = [
+        SimpleNamespace(
+            name=str(_get(f, "name", "")),
+            offset=int(_get(f, "offset", 0) or 0),
+            datatype=_FOXGLOVE_FIELD_TYPES.get(_field_type(_get(f, "type", 0)), 0),
+            count=1,
+        )
+        for f in _get(msg, "fields", []) or []
+    ]
+    pose = _get(msg, "pose")
+    position = _xyz(_get(pose, "position"), "x", "y", "z")
+    q = _xyz(_get(pose, "orientation"), "x", "y", "z", "w")
+    if pose is None or (q.x, q.y, q.z, q.w) == (0.0, 0.0, 0.0, 0.0):
+        q.w = 1.0  # an unset orientation is the identity
+    return SimpleNamespace(
+        header=_header(msg), height=1, width=len(data) // stride if stride > 0 else 0,
+        fields=fields, is_bigendian=False, point_step=stride, row_step=len(data), data=data,
+        is_dense=False,
+        pose=RigidTransform((position.x, position.y, position.z), (q.x, q.y, q.z, q.w)),
+    )  # fmt: skip
+
+
+def _field_type(value: Any) -> int:
+    """A protobuf enum arrives as its number, a JSON one as its number or its name."""
+    names = {
+        "UINT8": 1,
+        "INT8": 2,
+        "UINT16": 3,
+        "INT16": 4,
+        "UINT32": 5,
+        "INT32": 6,
+        "FLOAT32": 7,
+        "FLOAT64": 8,
+    }
+    return names.get(value, 0) if isinstance(value, str) else int(value or 0)
+
+
 _ADAPTERS: dict[str, Callable[[Any], SimpleNamespace]] = {
     "foxglove.RawImage": _raw_image,
     "foxglove.CompressedImage": _compressed,
@@ -120,6 +166,7 @@ _ADAPTERS: dict[str, Callable[[Any], SimpleNamespace]] = {
     "foxglove.FrameTransform": _transforms,
     "foxglove.FrameTransforms": _transforms,
     "foxglove.PoseInFrame": _pose,
+    "foxglove.PointCloud": _point_cloud,
     "foxglove.CompressedVideo": _compressed,
     "foxglove_msgs/msg/CompressedVideo": _compressed,
     "foxglove_msgs/CompressedVideo": _compressed,

@@ -1,0 +1,119 @@
+"""Labelled scans as a SemanticKITTI sequence folder, the layout LiDAR segmentation code reads.
+
+One folder per log and scan topic::
+
+    velodyne/000000.bin     float32 x y z intensity per point, the scan's own points in the LiDAR
+                            frame at the scan's stamp (deskewed: each point moved with the TF at
+                            its time), intensity as the driver gave it (SemanticKITTI's is 0..1)
+    labels/000000.label     uint32 per point: the class in the low 16 bits (0 unlabelled, 1..N
+                            the classes in the classes file's order), instance 0 in the high 16
+    poses.txt               per scan, the LiDAR pose in the first scan's LiDAR frame: 3x4, row-major
+    calib.txt               ``Tr``: identity (the poses are the LiDAR's own, not a camera's)
+    times.txt               seconds of each scan after the first
+    stamps.txt              each scan's header stamp, integer nanoseconds
+    semantic-kitti.yaml     the class map as semantic-kitti-api's config: labels, color_map (BGR),
+                            learning_map, learning_map_inv, learning_ignore (0 ignored)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from otas_logs.errors import SchemaError
+from otas_logs.stages.point_labels import LabelledScan
+from otas_logs.stages.prompting import PromptSet
+
+__all__ = ["SemanticKittiWriter", "lidar_folder_key", "read_label_file", "read_scan_file"]
+
+
+def lidar_folder_key(topic: str) -> str:
+    """A scan topic as one folder name: ``/ouster/points`` -> ``ouster_points``."""
+    key = "".join(c if c.isalnum() or c in "-_" else "_" for c in topic.strip("/"))
+    return key or "lidar"
+
+
+class SemanticKittiWriter:
+    """Append labelled scans of one topic to ``folder``; :meth:`finish` writes the text files."""
+
+    def __init__(self, folder: Path, prompts: PromptSet) -> None:
+        self.folder, self.prompts = folder, prompts
+        for sub in ("velodyne", "labels"):
+            (folder / sub).mkdir(parents=True, exist_ok=True)
+        self._poses: list[np.ndarray] = []
+        self._stamps: list[int] = []
+
+    @property
+    def count(self) -> int:
+        return len(self._stamps)
+
+    def add(self, labelled: LabelledScan) -> tuple[str, str]:
+        """Write one scan; returns its ``.bin`` and ``.label`` paths relative to ``folder``."""
+        scan, name = labelled.scan, f"{self.count:06d}"
+        lidar_from_world = np.linalg.inv(scan.world_from_lidar)
+        xyz = scan.points_world_m @ lidar_from_world[:3, :3].T + lidar_from_world[:3, 3]
+        points = np.zeros((len(xyz), 4), dtype=np.float32)
+        points[:, :3] = xyz
+        if scan.cloud.intensity is not None:
+            points[:, 3] = scan.cloud.intensity
+        bin_rel, label_rel = f"velodyne/{name}.bin", f"labels/{name}.label"
+        points.astype("<f4").tofile(self.folder / bin_rel)
+        labelled.labels.label.astype("<u4").tofile(self.folder / label_rel)
+        self._poses.append(scan.world_from_lidar)
+        self._stamps.append(scan.stamp_ns)
+        return bin_rel, label_rel
+
+    def finish(self) -> None:
+        first = np.linalg.inv(self._poses[0]) if self._poses else np.eye(4)
+        rows = [" ".join(f"{v:.9e}" for v in (first @ pose)[:3].reshape(-1)) for pose in self._poses]
+        _write(self.folder / "poses.txt", rows)
+        _write(self.folder / "calib.txt", ["Tr: " + " ".join(f"{v:.9e}" for v in np.eye(4)[:3].reshape(-1))])
+        start = self._stamps[0] if self._stamps else 0
+        _write(self.folder / "times.txt", [f"{(s - start) / 1e9:.9e}" for s in self._stamps])
+        _write(self.folder / "stamps.txt", [str(s) for s in self._stamps])
+        _write(self.folder / "semantic-kitti.yaml", self._config())
+
+    def _config(self) -> list[str]:
+        classes = [("unlabelled", (0, 0, 0))] + [(c.name, c.color) for c in self.prompts.classes]
+        lines = ["labels:"]
+        lines += [f"  {i}: {_quoted(name)}" for i, (name, _) in enumerate(classes)]
+        lines += ["color_map: # bgr"]
+        lines += [f"  {i}: [{b}, {g}, {r}]" for i, (_, (r, g, b)) in enumerate(classes)]
+        for key in ("learning_map", "learning_map_inv"):
+            lines += [f"{key}:"] + [f"  {i}: {i}" for i in range(len(classes))]
+        lines += ["learning_ignore:"] + [
+            f"  {i}: {'true' if i == 0 else 'false'}" for i in range(len(classes))
+        ]
+        return lines
+
+
+def _quoted(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _write(path: Path, lines: list[str]) -> None:
+    path.write_text("".join(line + "\n" for line in lines), encoding="utf-8")
+
+
+def read_scan_file(path: Path) -> np.ndarray:
+    """A ``.bin`` scan as (N, 4) float32 x y z intensity."""
+    data = _read(path, "<f4")
+    if data.size % 4:
+        raise SchemaError(f"{path}: {data.size} floats, not a multiple of 4 (x y z intensity)")
+    return data.reshape(-1, 4)
+
+
+def read_label_file(path: Path) -> np.ndarray:
+    """A ``.label`` file's semantic classes (the low 16 bits), (N,) uint16."""
+    return (_read(path, "<u4") & 0xFFFF).astype(np.uint16)
+
+
+def _read(path: Path, dtype: str) -> np.ndarray:
+    try:
+        size = path.stat().st_size
+        if size % np.dtype(dtype).itemsize:
+            raise SchemaError(f"{path}: {size} bytes, not whole {np.dtype(dtype).itemsize}-byte values")
+        return np.fromfile(path, dtype=dtype)
+    except OSError as err:
+        raise SchemaError(f"{path}: cannot read ({err.strerror or err})") from err

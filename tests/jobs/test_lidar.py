@@ -1,0 +1,296 @@
+"""LiDAR scans labelled from the cameras: annotate, label (SemanticKITTI) and eval --points."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from otas_logs.cli import main
+from otas_logs.frames.reader import FrameReader
+from otas_logs.frames.scans import ScanReader
+from otas_logs.jobs.scan_labels import ScanLabeller
+from otas_logs.sample.lidar import LIDAR_TOPIC, TRUTH_TOPIC
+from otas_logs.sinks.semantic_kitti import read_label_file, read_scan_file
+from otas_logs.stages.point_labels import PointLabelOptions
+from tests._bagdata import read_bag
+from tests.jobs._mcap import RANDOM, decoded, header_ns, metadata, raw
+
+LABELLED = "/otas/lidar/velodyne_points"
+CLASSES = '[[class]]\nname = "road"\nprompts = ["road"]\n[[class]]\nname = "tree"\nprompts = ["tree"]\n'
+
+
+@dataclasses.dataclass
+class _Seg:
+    """A segmentation double: the ground-truth classes as labels (class id + 1), sure everywhere."""
+
+    labels: np.ndarray
+    similarity_full: np.ndarray
+    similarity: None = None
+
+
+def _truth_seg(semantic: np.ndarray) -> _Seg:
+    return _Seg((semantic + 1).astype(np.uint8), np.ones((1, *semantic.shape), np.float32))
+
+
+def _point_truth(path: Path) -> dict[int, np.ndarray]:
+    from otas_logs.jobs.evaluate_points import point_truth_by_stamp
+
+    return point_truth_by_stamp(path, TRUTH_TOPIC, np.arange(256, dtype=np.uint8))
+
+
+def test_ground_truth_masks_label_the_points_they_project_to(sample_lidar_bag):
+    """With perfect masks, the projection, the time alignment and the occlusion test are all that
+    can go wrong: each class's points get their class."""
+    bag, truth = read_bag(sample_lidar_bag), _point_truth(sample_lidar_bag)
+    labeller = ScanLabeller(iter(ScanReader(sample_lidar_bag, [LIDAR_TOPIC])), ["/camera"])
+    out = []
+    for frame in FrameReader(sample_lidar_bag):
+        out += labeller.add(frame, _truth_seg(bag.semantic[frame.stamp_ns]))
+    out += labeller.finish()
+    assert len(out) == 11 and labeller.report.labelled[LIDAR_TOPIC] == 11
+    seen = correct = 0
+    for labelled in out:
+        gt, label = truth[labelled.scan.stamp_ns], labelled.labels.label
+        visible = labelled.labels.view >= 0
+        seen += visible.sum()
+        correct += (label[visible] == gt[visible] + 1).sum()
+        assert (label[~visible] == 0).all()
+        assert abs(labelled.views[0][1] - labelled.scan.stamp_ns) <= 50_000_000  # the nearest frame
+    assert 0.15 < seen / sum(len(t) for t in truth.values()) < 0.3  # a 70 degree camera of 360
+    assert correct / seen > 0.97, correct / seen
+
+
+def test_scans_without_a_camera_frame_near_enough_are_counted_not_labelled(sample_lidar_bag):
+    bag = read_bag(sample_lidar_bag)
+    labeller = ScanLabeller(
+        iter(ScanReader(sample_lidar_bag, [LIDAR_TOPIC])), ["/camera"], PointLabelOptions(max_gap_ms=10.0)
+    )
+    out = []
+    for frame in FrameReader(sample_lidar_bag):
+        out += labeller.add(frame, _truth_seg(bag.semantic[frame.stamp_ns]))
+    out += labeller.finish()
+    # scans start 23 ms after a frame and cameras run at 10 Hz: none is within 10 ms
+    assert out == [] and labeller.report.skipped == {f"{LIDAR_TOPIC}: no camera frame within 10 ms": 11}
+
+
+def test_the_labeller_holds_only_the_frames_a_scan_can_still_use(sample_lidar_bag):
+    bag = read_bag(sample_lidar_bag)
+    labeller = ScanLabeller(iter(ScanReader(sample_lidar_bag, [LIDAR_TOPIC])), ["/camera"])
+    held = []
+    for frame in FrameReader(sample_lidar_bag):
+        labeller.add(frame, _truth_seg(bag.semantic[frame.stamp_ns]))
+        held.append(len(labeller._views["/camera"]))
+    assert max(held) <= 3, held
+
+
+@pytest.fixture(scope="module")
+def annotated_lidar(sample_lidar_bag, tmp_path_factory):
+    out_dir = tmp_path_factory.mktemp("lidar")
+    classes = out_dir / "classes.toml"
+    classes.write_text(CLASSES)
+    out, rrd = out_dir / "run.otas.mcap", out_dir / "run.rrd"
+    args = ["annotate", str(sample_lidar_bag), "-o", str(out), "--rrd", str(rrd), "--classes", str(classes)]
+    assert main([*args, *RANDOM]) == 0
+    return out, rrd
+
+
+def test_annotate_publishes_each_scan_with_label_and_score_fields(sample_lidar_bag, annotated_lidar):
+    out, _ = annotated_lidar
+    scans = decoded(out, [LABELLED])
+    originals = {header_ns(m.header): m for _, _, _, m in decoded(sample_lidar_bag, [LIDAR_TOPIC])}
+    assert len(scans) == 11
+    for _, _, _, msg in scans:
+        assert [f.name for f in msg.fields] == ["x", "y", "z", "intensity", "label", "score"]
+        assert msg.header.frame_id == "velodyne" and msg.width == originals[header_ns(msg.header)].width
+        cloud = np.frombuffer(
+            bytes(msg.data), [("xyz", "<f4", 3), ("i", "<f4"), ("label", "<u2"), ("score", "<f4")]
+        )
+        assert set(np.unique(cloud["label"])) <= {0, 1, 2}
+        seen = ~np.isnan(cloud["score"])
+        assert 0.1 < seen.mean() < 0.35 and (cloud["label"][~seen] == 0).all()
+    times = [t for _, t, _, _ in raw(out)]
+    assert times == sorted(times)  # the labelled scans too are written in log-time order
+
+
+def test_annotate_records_the_lidar_in_provenance_and_the_recording(annotated_lidar):
+    out, rrd = annotated_lidar
+    lidar = json.loads(metadata(out)["otas_provenance"]["lidar"])
+    assert lidar["topics"] == {LIDAR_TOPIC: LABELLED}
+    assert lidar["options"]["max_gap_ms"] == 75.0
+    from tests.sinks.test_blueprints import _rows
+
+    rows = _rows(rrd, blueprint=False)
+    points = rows["/world/lidar/velodyne_points"]
+    assert len(points["Points3D:positions"]) == len(points["Points3D:class_ids"]) > 5000
+    assert set(points["Points3D:class_ids"]) <= {0, 1, 2}
+    context = (
+        rows["/world/lidar/velodyne_points"].get("AnnotationContext:context")
+        or rows["/world/lidar/velodyne_points"]
+    )
+    assert context
+
+
+def test_annotate_leaves_the_ground_truth_cloud_and_says_so(sample_lidar_bag, tmp_path, capsys):
+    out = tmp_path / "o.mcap"
+    assert (
+        main(
+            [
+                "annotate",
+                str(sample_lidar_bag),
+                "-o",
+                str(out),
+                "--prompt",
+                "road",
+                *RANDOM,
+                "--max-frames",
+                "2",
+            ]
+        )
+        == 0
+    )
+    err = capsys.readouterr().err
+    assert f"point cloud {TRUTH_TOPIC} not labelled: it has a 'label' field already" in err
+    assert not any(t == f"/otas/lidar{TRUTH_TOPIC}" for t, *_ in raw(out))
+
+
+def test_lidar_options_are_checked(sample_lidar_bag, tmp_path, capsys):
+    out = tmp_path / "o.mcap"
+    args = [
+        "annotate",
+        str(sample_lidar_bag),
+        "-o",
+        str(out),
+        "--prompt",
+        "road",
+        *RANDOM,
+        "--max-frames",
+        "2",
+    ]
+    assert main([*args, "--lidar", "/points"]) == 2
+    assert "--lidar /points: not a point cloud topic" in capsys.readouterr().err and not out.exists()
+    assert main([*args, "--lidar", LIDAR_TOPIC, "--no-lidar"]) == 2
+    assert main([*args, "--no-lidar"]) == 0
+    assert not any(t == LABELLED for t, *_ in raw(out))
+
+
+def test_label_writes_a_semantic_kitti_sequence_per_log(sample_lidar_bag, tmp_path):
+    classes = tmp_path / "classes.toml"
+    classes.write_text(CLASSES)
+    dataset = tmp_path / "ds"
+    args = ["label", str(sample_lidar_bag), "-o", str(dataset), "--classes", str(classes), "--every-s", "0.3"]
+    assert main([*args, *RANDOM]) == 0
+    folder = dataset / "lidar" / "sample_lidar" / "velodyne_points"
+    rows = [json.loads(line) for line in (dataset / "manifest.jsonl").read_text().splitlines()]
+    frames = [r for r in rows if "kind" not in r]
+    scans = [r for r in rows if r.get("kind") == "scan"]
+    assert len(frames) == 4 and len(scans) == 4  # one scan within 75 ms of each kept frame
+    bins, labels = sorted((folder / "velodyne").glob("*.bin")), sorted((folder / "labels").glob("*.label"))
+    assert (
+        [p.name for p in bins]
+        == [f"{i:06d}.bin" for i in range(4)]
+        == [p.with_suffix(".bin").name for p in labels]
+    )
+    truth = _point_truth(sample_lidar_bag)
+    for row, bin_path, label_path in zip(scans, bins, labels, strict=True):
+        points, label = read_scan_file(bin_path), read_label_file(label_path)
+        assert len(points) == len(label) == row["count"] == len(truth[row["stamp_ns"]])
+        assert row["points"] == f"lidar/sample_lidar/velodyne_points/velodyne/{bin_path.name}"
+        assert set(np.unique(label)) <= {0, 1, 2}
+        assert row["seen"] >= sum(row["points_per_class"].values())
+    poses = np.loadtxt(folder / "poses.txt").reshape(-1, 3, 4)
+    np.testing.assert_allclose(poses[0], np.eye(4)[:3], atol=1e-9)  # relative to the first scan
+    assert 0.2 < poses[-1][0, 3] < 2.0  # the rover drove on along x
+    assert len(np.loadtxt(folder / "times.txt")) == 4
+    config = yaml.safe_load((folder / "semantic-kitti.yaml").read_text())
+    assert config["labels"] == {0: "unlabelled", 1: "road", 2: "tree"}
+    assert config["learning_ignore"][0] is True and config["learning_map"] == {0: 0, 1: 1, 2: 2}
+    assert "Tr:" in (folder / "calib.txt").read_text()
+    job = json.loads((dataset / "job.json").read_text())
+    assert "lidar/sample_lidar" in job["logs"]["sample_lidar"]["outputs"]
+
+
+def test_eval_points_scores_the_scans_against_their_ground_truth(sample_lidar_bag, tmp_path, capsys):
+    report = tmp_path / "r.md"
+    args = [
+        "eval",
+        str(sample_lidar_bag),
+        "--format",
+        "log",
+        "--points",
+        "--max-frames",
+        "4",
+        "--report",
+        str(report),
+    ]
+    assert main([*args, *RANDOM]) == 0
+    text = report.read_text()
+    assert "small (LiDAR points)" in text and "seen by a camera and scored" in text
+    assert main(["eval", str(sample_lidar_bag), "--format", "orfd", "--points", *RANDOM]) == 2
+
+
+def test_oracle_point_labels_follow_the_ground_truth(sample_lidar_bag, cpu):
+    """Oracle encoders through OTAS 2D and the scan labelling: the classes' points IoU."""
+    from otas_logs.config import load_preset
+    from otas_logs.jobs.evaluate_points import evaluate_points
+    from otas_logs.stages.prompting import PromptClass, PromptSet
+    from tests.stages._oracle import oracle_encoders
+
+    encoders = oracle_encoders(read_bag(sample_lidar_bag), cpu)
+    preset = dataclasses.replace(load_preset("large", refine=False), alignment=load_preset("small").alignment)
+    names = ("road", "grass", "tree")
+    prompts = PromptSet(
+        tuple(PromptClass(n, (n,), ("sky",), 0.5, (0, 0, 0)) for n in names), multi_class=True
+    )
+    run = evaluate_points(
+        sample_lidar_bag, preset, encoders, prompts, lidar_topic=LIDAR_TOPIC, truth_topic=TRUTH_TOPIC
+    )
+    iou = {m.name: m.pooled["iou"] for m in run.metrics}
+    assert run.frames == 11 and iou["road"] > 0.6 and iou["grass"] > 0.75 and iou["tree"] > 0.65, iou
+
+
+def test_labels_from_a_map_give_every_voxel_one_label_across_scans(sample_lidar_bag, tmp_path):
+    import torch
+
+    from otas_logs.jobs.query import read_map
+    from otas_logs.stages.voxels import pack_voxel_keys
+
+    classes = tmp_path / "classes.toml"
+    classes.write_text(CLASSES)
+    built = tmp_path / "map.mcap"
+    assert main(["map", str(sample_lidar_bag), "-o", str(built), "--classes", str(classes), *RANDOM[:4]]) == 0
+    out = tmp_path / "o.mcap"
+    args = [
+        "annotate",
+        str(sample_lidar_bag),
+        "-o",
+        str(out),
+        "--classes",
+        str(classes),
+        "--lidar-map",
+        str(built),
+    ]
+    assert main([*args, *RANDOM]) == 0
+    voxels = read_map(built).voxels
+    stored = {int(k) for k in voxels.keys}
+    by_voxel: dict[int, set[int]] = {}
+    labelled = {header_ns(m.header): m for _, _, _, m in decoded(out, [LABELLED])}
+    assert len(labelled) == 11
+    layout = [("xyz", "<f4", 3), ("i", "<f4"), ("label", "<u2"), ("score", "<f4")]
+    for scan in ScanReader(sample_lidar_bag, [LIDAR_TOPIC]):
+        cloud = np.frombuffer(bytes(labelled[scan.stamp_ns].data), layout)
+        keys = pack_voxel_keys(torch.from_numpy(scan.points_world_m), voxels.voxel_size_m, voxels.origin_m)
+        for key, label, score in zip(
+            keys.tolist(), cloud["label"].tolist(), cloud["score"].tolist(), strict=True
+        ):
+            if key in stored:
+                by_voxel.setdefault(key, set()).add(label)
+            else:
+                assert label == 0 and np.isnan(score)
+    assert len(by_voxel) > 100 and all(len(labels) == 1 for labels in by_voxel.values())
+    provenance = json.loads(metadata(out)["otas_provenance"]["lidar"])
+    assert provenance["labels_from"] == "map" and provenance["map"] == str(built)
