@@ -29,7 +29,13 @@ _DEFAULT_PRESETS = {"orfd": "orfd", "rellis": "rellis", "log": "small"}
 
 @click.command("eval")
 @click.argument("dataset", type=click.Path(path_type=Path))
-@click.option("--format", "fmt", type=click.Choice(["orfd", "rellis", "log"]), required=True, help="Layout.")
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["orfd", "rellis", "log", "semantickitti"]),
+    required=True,
+    help="Layout (semantickitti: a `label` LiDAR folder against --truth label files).",
+)
 @model_options
 @click.option("--classes", "classes_path", help="TOML classes file (--format log: the classes to score).")
 @click.option("--split", default="testing", show_default=True, help="ORFD split folder or RELLIS .lst name.")
@@ -62,6 +68,21 @@ _DEFAULT_PRESETS = {"orfd": "orfd", "rellis": "rellis", "log": "small"}
 @click.option(
     "--lidar-map", type=click.Path(path_type=Path), help="--points: label from this map of the log instead."
 )
+@click.option(
+    "--truth", type=click.Path(path_type=Path), help="semantickitti: the ground-truth sequence folder."
+)
+@click.option(
+    "--ontology",
+    default="semantickitti",
+    show_default=True,
+    help="semantickitti: the ground truth's ids: semantickitti, rellis, or a semantic-kitti-api YAML.",
+)
+@click.option(
+    "--class-map",
+    "class_maps",
+    multiple=True,
+    help="semantickitti: NAME=ID[+ID...], a class's ground-truth ids (default: the id of its name).",
+)
 @window_option
 @click.option(
     "--report",
@@ -84,6 +105,9 @@ def eval_command(
     lidar_topic: str | None,
     lidar_truth: str | None,
     lidar_map: Path | None,
+    truth: Path | None,
+    ontology: str,
+    class_maps: tuple[str, ...],
     window: int | None,
     report: Path | None,
     json_path: Path | None,
@@ -101,10 +125,10 @@ def eval_command(
     from otas_logs.jobs.evaluate import evaluate, evaluate_map  # noqa: PLC0415
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
+    if _label_files(fmt, dataset, truth, ontology, class_maps, (report, json_path), overwrite=overwrite):
+        return
     _check_arguments(dataset, fmt, compare=compare, preset=params["preset"], three_d=three_d, camera=camera)
-    lidar = _lidar_topics(dataset, fmt, points, three_d, lidar_topic, lidar_truth)
-    if lidar_map is not None and lidar is None:
-        raise UsageError("--lidar-map is for --points")
+    lidar = _lidar_topics(dataset, fmt, points, three_d, (lidar_topic, lidar_truth, lidar_map))
     if three_d and (len(gt_topics) > 1 or "=" in gt_topics[0]):
         raise UsageError("--3d scores one map against one --gt-topic TOPIC (CAMERA=TOPIC pairs cameras)")
     default = "spatial" if three_d else _DEFAULT_PRESETS[fmt]
@@ -172,15 +196,53 @@ def eval_command(
         click.echo(f"wrote {sweep_files[0]} and {sweep_files[1]}", err=True)
 
 
+def _label_files(
+    fmt: str,
+    predicted: Path,
+    truth: Path | None,
+    ontology: str,
+    class_maps: tuple[str, ...],
+    outputs: tuple[Path | None, Path | None],
+    *,
+    overwrite: bool,
+) -> bool:
+    """--format semantickitti: files against files, no models; False for the other formats."""
+    from otas_logs.eval.report import markdown_report  # noqa: PLC0415
+    from otas_logs.jobs.evaluate_points import evaluate_label_files  # noqa: PLC0415
+
+    if fmt != "semantickitti":
+        if truth is not None or class_maps:
+            raise UsageError("--truth and --class-map are for --format semantickitti")
+        return False
+    report, json_path = outputs
+    if truth is None:
+        raise UsageError("--format semantickitti needs --truth GROUND_TRUTH_FOLDER")
+    check_outputs([predicted, truth], [report, json_path], overwrite=overwrite, what="label folder")
+    mapping: dict[str, list[int]] = {}
+    for item in class_maps:
+        name, _, ids = item.partition("=")
+        try:
+            mapping[name.strip()] = [int(i) for i in ids.split("+")]
+        except ValueError as err:
+            raise UsageError(f"--class-map {item!r}: NAME=ID or NAME=ID+ID+...") from err
+    run = evaluate_label_files(predicted, truth, ontology_name=ontology, class_map=mapping)
+    text = markdown_report([run])
+    click.echo(text)
+    _write_text(report, text, overwrite=overwrite)
+    _write_text(json_path, json.dumps([run.to_json_dict()], indent=2), overwrite=overwrite)
+    return True
+
+
 def _lidar_topics(
-    dataset: Path, fmt: str, points: bool, three_d: bool, lidar: str | None, truth: str | None
+    dataset: Path, fmt: str, points: bool, three_d: bool, given: tuple[str | None, str | None, Path | None]
 ) -> tuple[str, str] | None:
     """--points: the scan topic and its ground truth, given or the sample's."""
     from otas_logs.jobs.evaluate_points import lidar_truth_topics  # noqa: PLC0415
 
+    lidar, truth, lidar_map = given
     if not points:
-        if lidar or truth:
-            raise UsageError("--lidar and --lidar-truth are for --points")
+        if lidar or truth or lidar_map:
+            raise UsageError("--lidar, --lidar-truth and --lidar-map are for --points")
         return None
     if fmt != "log" or three_d:
         raise UsageError("--points needs --format log (a log with scans, cameras and poses), without --3d")

@@ -1,4 +1,5 @@
-"""``otas-logs eval --format log --points``: LiDAR point labels from the cameras, scored per point.
+"""``otas-logs eval --format log --points``: LiDAR point labels from the cameras, scored per point;
+``--format semantickitti``: ``label``'s LiDAR files against SemanticKITTI / RELLIS-3D label files.
 
 The log's frames go through OTAS 2D and its scans are labelled from them as ``annotate`` does
 (``jobs.scan_labels``); each labelled scan is scored against the ground-truth classes of its points
@@ -20,6 +21,7 @@ from otas_logs.config.preset import Preset
 from otas_logs.errors import InputLogError, UsageError
 from otas_logs.eval.datasets import log_class_lookup
 from otas_logs.eval.metrics import SegmentationScores
+from otas_logs.eval.point_files import class_lookup, label_pairs, ontology, predicted_classes, read_pairs
 from otas_logs.eval.report import EvalRun
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, camera_batches
@@ -32,7 +34,7 @@ from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.point_labels import LabelledScan, PointLabelOptions
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["evaluate_points", "lidar_truth_topics", "point_truth_by_stamp"]
+__all__ = ["evaluate_label_files", "evaluate_points", "lidar_truth_topics", "point_truth_by_stamp"]
 
 
 def lidar_truth_topics(path: Path) -> tuple[str, str] | None:
@@ -150,3 +152,37 @@ class _Coverage:
             f"{self.scans} scans, {self.points} points: {self.seen} ({share:.1f}%) {self.seen_by} and "
             f"scored; {self.points - self.seen} unlabelled, not scored"
         )
+
+
+def evaluate_label_files(
+    predicted: Path, truth: Path, *, ontology_name: str, class_map: dict[str, list[int]] | None = None
+) -> EvalRun:
+    """``eval --format semantickitti``: a ``label`` LiDAR folder against ground-truth label files."""
+    pairs = label_pairs(predicted, truth)
+    names = pairs.class_names
+    lookup = class_lookup(names, ontology(ontology_name), class_map or {})
+    scores = SegmentationScores((*names, "other"))
+    points = seen = 0
+    for _, ours, theirs in read_pairs(pairs):
+        predicted_ids = predicted_classes(ours, len(names))
+        unseen = predicted_ids == IGNORE_ID
+        scores.add(predicted_ids[None], np.where(unseen, IGNORE_ID, lookup[theirs])[None])
+        points += len(ours)
+        seen += int((~unseen).sum())
+    share = 100.0 * seen / points if points else 0.0
+    notes = [
+        f"{len(pairs.pairs)} scans, {points} points: {seen} ({share:.1f}%) labelled and scored; "
+        f"{points - seen} unlabelled (no camera saw them), not scored"
+    ]
+    if pairs.unmatched:
+        notes.append(f"{pairs.unmatched} predicted scans have no ground truth in {truth}")
+    return EvalRun(
+        "label files",
+        predicted.name,
+        f"semantickitti ({ontology_name})",
+        len(pairs.pairs),
+        0.0,
+        tuple(scores.result(names)),
+        False,
+        notes=tuple(notes),
+    )

@@ -5,8 +5,10 @@ One folder per log and scan topic::
     velodyne/000000.bin     float32 x y z intensity per point, the scan's own points in the LiDAR
                             frame at the scan's stamp (deskewed: each point moved with the TF at
                             its time), intensity as the driver gave it (SemanticKITTI's is 0..1)
-    labels/000000.label     uint32 per point: the class in the low 16 bits (0 unlabelled, 1..N
-                            the classes in the classes file's order), instance 0 in the high 16
+    labels/000000.label     uint32 per point: the class in the low 16 bits, instance 0 in the high
+                            16: 0 unlabelled (no camera saw the point: ignored in training), 1..N
+                            the classes in the classes file's order, N + 1 background (a camera
+                            saw it and no class passed there)
     poses.txt               per scan, the LiDAR pose in the first scan's LiDAR frame: 3x4, row-major
     calib.txt               ``Tr``: identity (the poses are the LiDAR's own, not a camera's)
     times.txt               seconds of each scan after the first
@@ -59,10 +61,20 @@ class SemanticKittiWriter:
             points[:, 3] = scan.cloud.intensity
         bin_rel, label_rel = f"velodyne/{name}.bin", f"labels/{name}.label"
         points.astype("<f4").tofile(self.folder / bin_rel)
-        labelled.labels.label.astype("<u4").tofile(self.folder / label_rel)
+        self.file_labels(labelled).astype("<u4").tofile(self.folder / label_rel)
         self._poses.append(scan.world_from_lidar)
         self._stamps.append(scan.stamp_ns)
         return bin_rel, label_rel
+
+    @property
+    def background_id(self) -> int:
+        return len(self.prompts.classes) + 1
+
+    def file_labels(self, labelled: LabelledScan) -> np.ndarray:
+        """0 where no camera saw the point, the class, or background where none passed."""
+        labels = labelled.labels
+        seen_background = (labels.view >= 0) & (labels.label == 0)
+        return np.where(seen_background, self.background_id, labels.label).astype(np.uint32)
 
     def finish(self) -> None:
         first = np.linalg.inv(self._poses[0]) if self._poses else np.eye(4)
@@ -76,6 +88,7 @@ class SemanticKittiWriter:
 
     def _config(self) -> list[str]:
         classes = [("unlabelled", (0, 0, 0))] + [(c.name, c.color) for c in self.prompts.classes]
+        classes.append(("background", (128, 128, 128)))
         lines = ["labels:"]
         lines += [f"  {i}: {_quoted(name)}" for i, (name, _) in enumerate(classes)]
         lines += ["color_map: # bgr"]

@@ -178,12 +178,19 @@ def test_lidar_options_are_checked(sample_lidar_bag, tmp_path, capsys):
     assert not any(t == LABELLED for t, *_ in raw(out))
 
 
-def test_label_writes_a_semantic_kitti_sequence_per_log(sample_lidar_bag, tmp_path):
-    classes = tmp_path / "classes.toml"
+@pytest.fixture(scope="module")
+def lidar_dataset(sample_lidar_bag, tmp_path_factory):
+    root = tmp_path_factory.mktemp("lidar-dataset")
+    classes = root / "classes.toml"
     classes.write_text(CLASSES)
-    dataset = tmp_path / "ds"
+    dataset = root / "ds"
     args = ["label", str(sample_lidar_bag), "-o", str(dataset), "--classes", str(classes), "--every-s", "0.3"]
     assert main([*args, *RANDOM]) == 0
+    return dataset
+
+
+def test_label_writes_a_semantic_kitti_sequence_per_log(sample_lidar_bag, lidar_dataset):
+    dataset = lidar_dataset
     folder = dataset / "lidar" / "sample_lidar" / "velodyne_points"
     rows = [json.loads(line) for line in (dataset / "manifest.jsonl").read_text().splitlines()]
     frames = [r for r in rows if "kind" not in r]
@@ -200,15 +207,17 @@ def test_label_writes_a_semantic_kitti_sequence_per_log(sample_lidar_bag, tmp_pa
         points, label = read_scan_file(bin_path), read_label_file(label_path)
         assert len(points) == len(label) == row["count"] == len(truth[row["stamp_ns"]])
         assert row["points"] == f"lidar/sample_lidar/velodyne_points/velodyne/{bin_path.name}"
-        assert set(np.unique(label)) <= {0, 1, 2}
-        assert row["seen"] >= sum(row["points_per_class"].values())
+        assert set(np.unique(label)) <= {0, 1, 2, 3}  # unlabelled, road, tree, background
+        assert (label > 0).sum() == row["seen"] >= sum(row["points_per_class"].values())
+        assert (label == 3).sum() == row["seen"] - sum(row["points_per_class"].values())
     poses = np.loadtxt(folder / "poses.txt").reshape(-1, 3, 4)
     np.testing.assert_allclose(poses[0], np.eye(4)[:3], atol=1e-9)  # relative to the first scan
     assert 0.2 < poses[-1][0, 3] < 2.0  # the rover drove on along x
     assert len(np.loadtxt(folder / "times.txt")) == 4
     config = yaml.safe_load((folder / "semantic-kitti.yaml").read_text())
-    assert config["labels"] == {0: "unlabelled", 1: "road", 2: "tree"}
-    assert config["learning_ignore"][0] is True and config["learning_map"] == {0: 0, 1: 1, 2: 2}
+    assert config["labels"] == {0: "unlabelled", 1: "road", 2: "tree", 3: "background"}
+    assert config["learning_ignore"] == {0: True, 1: False, 2: False, 3: False}
+    assert config["learning_map"] == {0: 0, 1: 1, 2: 2, 3: 3}
     assert "Tr:" in (folder / "calib.txt").read_text()
     job = json.loads((dataset / "job.json").read_text())
     assert "lidar/sample_lidar" in job["logs"]["sample_lidar"]["outputs"]
@@ -294,3 +303,118 @@ def test_labels_from_a_map_give_every_voxel_one_label_across_scans(sample_lidar_
     assert len(by_voxel) > 100 and all(len(labels) == 1 for labels in by_voxel.values())
     provenance = json.loads(metadata(out)["otas_provenance"]["lidar"])
     assert provenance["labels_from"] == "map" and provenance["map"] == str(built)
+
+
+def test_several_cameras_each_label_the_points_they_see(tmp_path):
+    """Three cameras, 55 degrees apart: more of each scan is seen, every camera decides some points,
+    and with ground-truth masks the points still get their own class."""
+    from otas_logs.frames.options import ReaderOptions
+    from otas_logs.sample import SampleOptions, write_sample_bag
+    from otas_logs.sample.cameras import sample_cameras
+    from otas_logs.sources import images
+    from otas_logs.sources.messages import open_message_stream
+
+    path = tmp_path / "rig.mcap"
+    write_sample_bag(path, SampleOptions(frames=4, width=160, height=120, seed=3, cameras=3, lidar=True))
+    cameras = sample_cameras(3)
+    semantic = {}
+    for message in open_message_stream(path, [c.semantic_topic for c in cameras]):
+        msg = message.decoded()
+        semantic[message.topic, header_ns(msg.header)] = images.image_to_rgb(msg)[..., 0]
+    topic_of = {c.namespace: c.semantic_topic for c in cameras}
+    reader = FrameReader(path, ReaderOptions(camera="all"))
+    labeller = ScanLabeller(iter(ScanReader(path, [LIDAR_TOPIC])), [c.camera for c in reader.cameras])
+    out = []
+    for frame in reader:
+        out += labeller.add(frame, _truth_seg(semantic[topic_of[frame.camera], frame.stamp_ns]))
+    out += labeller.finish()
+    truth = _point_truth(path)
+    assert len(out) == 3
+    for labelled in out:
+        assert {camera for camera, _ in labelled.views} == {"/camera", "/camera_left", "/camera_right"}
+        view = labelled.labels.view
+        assert set(np.unique(view[view >= 0])) == {0, 1, 2}
+        assert 0.4 < (view >= 0).mean() < 0.7  # three 70 degree cameras, overlapping
+        seen = view >= 0
+        gt = truth[labelled.scan.stamp_ns]
+        assert (labelled.labels.label[seen] == gt[seen] + 1).mean() > 0.95
+
+
+def _truth_folder(
+    sample_lidar_bag,
+    root: Path,
+    ids: dict[int, int],
+    *,
+    folder: str,
+    stamps: bool,
+    only: list[int] | None = None,
+) -> Path:
+    """The sample's per-point ground truth as label files of another ontology (sample id -> id),
+    of every scan or of the scans stamped ``only``."""
+    from otas_logs.jobs.evaluate_points import point_truth_by_stamp
+
+    truth = point_truth_by_stamp(sample_lidar_bag, TRUTH_TOPIC, np.arange(256, dtype=np.uint8))
+    (root / folder).mkdir(parents=True)
+    ordered = only if only is not None else sorted(truth)
+    table = np.zeros(256, np.uint32)
+    for sample_id, their_id in ids.items():
+        table[sample_id] = their_id
+    for i, stamp in enumerate(ordered):
+        table[truth[stamp]].astype("<u4").tofile(root / folder / f"{i:06d}.label")
+    if stamps:
+        (root / "stamps.txt").write_text("".join(f"{s}\n" for s in ordered))
+    return root
+
+
+def test_eval_scores_label_files_against_semantic_kitti_ground_truth(
+    sample_lidar_bag, lidar_dataset, tmp_path
+):
+    predicted = lidar_dataset / "lidar" / "sample_lidar" / "velodyne_points"
+    # road -> road (40), grass -> terrain (72), tree -> vegetation (70), rock -> other-object (99)
+    kitti = {1: 40, 2: 72, 3: 70, 4: 99, 5: 49}
+    truth = _truth_folder(sample_lidar_bag, tmp_path / "kitti", kitti, folder="labels", stamps=True)
+    out = tmp_path / "r.json"
+    args = ["eval", str(predicted), "--format", "semantickitti", "--truth", str(truth), "--json", str(out)]
+    assert main([*args, "--class-map", "tree=70+71"]) == 0
+    (run,) = json.loads(out.read_text())
+    # the same counts, computed from the files here: scored are the points a camera saw
+    stamps = [int(s) for s in (predicted / "stamps.txt").read_text().split()]
+    all_stamps = [int(s) for s in (truth / "stamps.txt").read_text().split()]
+    tp = fp = fn = 0
+    for i, stamp in enumerate(stamps):
+        ours = read_label_file(predicted / "labels" / f"{i:06d}.label")
+        theirs = read_label_file(truth / "labels" / f"{all_stamps.index(stamp):06d}.label")
+        seen = ours > 0
+        tp += int(((ours == 1) & (theirs == 40) & seen).sum())
+        fp += int(((ours == 1) & (theirs != 40) & seen).sum())
+        fn += int(((ours != 1) & (theirs == 40) & seen).sum())
+    road = next(c for c in run["classes"] if c["name"] == "road")
+    assert (road["tp"], road["fp"], road["fn"]) == (tp, fp, fn) and tp + fn > 0
+    assert run["protocol"] == "semantickitti (semantickitti)" and run["frames"] == 4
+    assert "unlabelled (no camera saw them), not scored" in run["notes"][0]
+
+
+def test_rellis_label_files_pair_by_name_and_unknown_classes_are_said(
+    sample_lidar_bag, lidar_dataset, tmp_path, capsys
+):
+    predicted = lidar_dataset / "lidar" / "sample_lidar" / "velodyne_points"
+    rellis = {1: 1, 2: 3, 3: 4, 4: 34, 5: 6}  # dirt, grass, tree, rubble, water
+    folder = "os1_cloud_node_semantickitti_label_id"
+    ours = [int(s) for s in (predicted / "stamps.txt").read_text().split()]
+    truth = _truth_folder(
+        sample_lidar_bag, tmp_path / "rellis", rellis, folder=folder, stamps=False, only=ours
+    )
+    args = [
+        "eval",
+        str(predicted),
+        "--format",
+        "semantickitti",
+        "--truth",
+        str(truth),
+        "--ontology",
+        "rellis",
+    ]
+    assert main(args) == 2
+    assert "class 'road' is not in the ground truth's classes" in capsys.readouterr().err
+    assert main([*args, "--class-map", "road=1"]) == 0  # files 000000.. paired by name
+    assert main([*args, "--class-map", "road=x"]) == 2
