@@ -70,20 +70,27 @@ def info(bag: tuple[Path, ...], as_json: bool) -> None:
     Example: otas-logs info run.mcap
     """
     from otas_logs.frames.cameras import find_cameras  # noqa: PLC0415
+    from otas_logs.frames.scans import resolve_lidar_topics  # noqa: PLC0415
     from otas_logs.sources.image_probe import probe_images  # noqa: PLC0415
     from otas_logs.sources.inspect import format_summary, inspect_log  # noqa: PLC0415
 
     log = log_input_from(bag)
     summary = inspect_log(log)
     cameras = find_cameras(summary.topics, probe_images(log, summary.topics))
+    lidar = resolve_lidar_topics(log, summary.topics, None)
+    clouds = {"lidar": {"labelled": list(lidar.topics), "not_labelled": list(lidar.warnings)}}
     if as_json:
-        click.echo(json.dumps({**summary.to_json_dict(), **cameras.to_json()}, indent=2))
+        click.echo(json.dumps({**summary.to_json_dict(), **cameras.to_json(), **clouds}, indent=2))
         for warning in summary.warnings:  # the report carries them; say them where people look
             click.echo(f"warning: {printable(warning)}", err=True)
     else:
         click.echo(format_summary(summary))
         click.echo("cameras:")
         click.echo("\n".join(printable(line) for line in cameras.lines()))
+        if lidar.topics or lidar.warnings:
+            click.echo("lidar (scans annotate and label label from the cameras):")
+            lines = [f"  {t}" for t in lidar.topics] + [f"  {w}" for w in lidar.warnings]
+            click.echo("\n".join(printable(line) for line in lines))
 
 
 @cli.command()

@@ -33,6 +33,7 @@ from otas_logs.progress import Progress, frames_to_expect, no_progress
 from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, FrameAnnotation, camera_topics
 from otas_logs.sinks.atomic import atomic_output, checked_log_input
 from otas_logs.sinks.foxglove_layout import LayoutTopics, layout_text
+from otas_logs.sinks.labelled_scans import labelled_topic
 from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.inspect import inspect_log
@@ -246,20 +247,27 @@ def annotate(
         if recording is not None:
             recording.close()
         if tmp_layout is not None:
-            layout = [
-                LayoutTopics(
-                    topics[c.camera],
-                    rgb=c.rgb,
-                    depth=c.depth if request.passthrough else None,  # else not copied
-                    camera_info=c.camera_info,
-                    camera_frame=camera_frames.get(c.camera),
-                    camera=c.camera,
-                )
-                for c in reader.cameras
-            ]
-            tmp_layout.write_text(layout_text(layout), encoding="utf-8")
+            tmp_layout.write_text(_layout(opened, camera_frames), encoding="utf-8")
     report.seconds = time.perf_counter() - start
     return report
+
+
+def _layout(opened: AnnotateInput, camera_frames: dict[str, str]) -> str:
+    """The Foxglove layout of a run: each camera's panels (the 3D one follows the first camera's
+    frame), the labelled scans in 3D."""
+    request = opened.request
+    layout = [
+        LayoutTopics(
+            opened.topics[c.camera],
+            rgb=c.rgb,
+            depth=c.depth if request.passthrough else None,  # else not copied
+            camera_info=c.camera_info,
+            camera_frame=camera_frames.get(c.camera),
+            camera=c.camera,
+        )
+        for c in opened.reader.cameras
+    ]
+    return layout_text(layout, [labelled_topic(t) for t in opened.lidar.topics])
 
 
 def _annotated(

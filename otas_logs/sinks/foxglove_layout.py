@@ -50,7 +50,7 @@ def _image_panel(defaults: dict[str, Any], topic: str, title: str, calibration: 
     return config
 
 
-def _three_d_panel(defaults: dict[str, Any], cameras: Sequence[LayoutTopics]) -> dict:
+def _three_d_panel(defaults: dict[str, Any], cameras: Sequence[LayoutTopics], scans: Sequence[str]) -> dict:
     config = copy.deepcopy(defaults)
     follow = cameras[0].camera_frame  # several cameras: the first one's frame
     if follow:
@@ -64,6 +64,9 @@ def _three_d_panel(defaults: dict[str, Any], cameras: Sequence[LayoutTopics]) ->
         if topics.camera_info:
             shown.append(topics.camera_info)
     config["topics"] = {t: {"visible": True} for t in shown}
+    for topic in scans:  # labelled scans coloured by their label field
+        config["topics"][topic] = {"visible": True, "colorField": "label", "colorMode": "colormap"}
+        config["topics"][topic] |= {"colorMap": "turbo", "pointSize": 3}
     config["title"] = "3D (camera frame)"
     return config
 
@@ -109,14 +112,17 @@ def _images(topics: LayoutTopics, several: bool) -> list[tuple[str, str, str | N
     ]
 
 
-def foxglove_layout(cameras: LayoutTopics | Sequence[LayoutTopics]) -> dict[str, Any]:
-    """The layout as a JSON-ready dict: 3D on the left, the image panels in a grid on the right
-    (with several cameras, one group of panels per camera)."""
+def foxglove_layout(
+    cameras: LayoutTopics | Sequence[LayoutTopics], scans: Sequence[str] = ()
+) -> dict[str, Any]:
+    """The layout as a JSON-ready dict: 3D on the left (with the labelled scans of ``scans``
+    coloured by class), the image panels in a grid on the right (with several cameras, one group of
+    panels per camera)."""
     cams = [cameras] if isinstance(cameras, LayoutTopics) else list(cameras)
     template = _template()
     image = template["panels"]["Image"]
     images = [panel for topics in cams for panel in _images(topics, len(cams) > 1)]
-    config: dict[str, Any] = {"3D!otas3d": _three_d_panel(template["panels"]["3D"], cams)}
+    config: dict[str, Any] = {"3D!otas3d": _three_d_panel(template["panels"]["3D"], cams, scans)}
     for i, (topic, title, calibration) in enumerate(images):
         config[f"Image!otas{i}"] = _image_panel(image, topic, title, calibration)
     image_ids = [k for k in config if k.startswith("Image!")]
@@ -135,5 +141,5 @@ def foxglove_layout(cameras: LayoutTopics | Sequence[LayoutTopics]) -> dict[str,
     }
 
 
-def layout_text(cameras: LayoutTopics | Sequence[LayoutTopics]) -> str:
-    return json.dumps(foxglove_layout(cameras), indent=2) + "\n"
+def layout_text(cameras: LayoutTopics | Sequence[LayoutTopics], scans: Sequence[str] = ()) -> str:
+    return json.dumps(foxglove_layout(cameras, scans), indent=2) + "\n"

@@ -95,7 +95,7 @@ def annotated_lidar(sample_lidar_bag, tmp_path_factory):
     classes.write_text(CLASSES)
     out, rrd = out_dir / "run.otas.mcap", out_dir / "run.rrd"
     args = ["annotate", str(sample_lidar_bag), "-o", str(out), "--rrd", str(rrd), "--classes", str(classes)]
-    assert main([*args, *RANDOM]) == 0
+    assert main([*args, *RANDOM, "--foxglove-layout", str(out_dir / "layout.json")]) == 0
     return out, rrd
 
 
@@ -133,6 +133,14 @@ def test_annotate_records_the_lidar_in_provenance_and_the_recording(annotated_li
         or rows["/world/lidar/velodyne_points"]
     )
     assert context
+
+
+def test_the_foxglove_layout_shows_the_labelled_scans_coloured_by_label(annotated_lidar):
+    layout = json.loads((annotated_lidar[0].parent / "layout.json").read_text())
+    topics = layout["configById"]["3D!otas3d"]["topics"]
+    assert topics[LABELLED] == {
+        "visible": True, "colorField": "label", "colorMode": "colormap", "colorMap": "turbo", "pointSize": 3,
+    }  # fmt: skip
 
 
 def test_annotate_leaves_the_ground_truth_cloud_and_says_so(sample_lidar_bag, tmp_path, capsys):
@@ -418,3 +426,12 @@ def test_rellis_label_files_pair_by_name_and_unknown_classes_are_said(
     assert "class 'road' is not in the ground truth's classes" in capsys.readouterr().err
     assert main([*args, "--class-map", "road=1"]) == 0  # files 000000.. paired by name
     assert main([*args, "--class-map", "road=x"]) == 2
+
+
+def test_info_says_which_point_clouds_are_labelled(sample_lidar_bag, capsys):
+    assert main(["info", str(sample_lidar_bag)]) == 0
+    text = capsys.readouterr().out
+    assert "lidar (scans annotate and label label from the cameras):\n  /velodyne_points\n" in text
+    assert main(["info", str(sample_lidar_bag), "--json"]) == 0
+    lidar = json.loads(capsys.readouterr().out)["lidar"]
+    assert lidar["labelled"] == [LIDAR_TOPIC] and TRUTH_TOPIC in lidar["not_labelled"][0]
