@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import click
 
 from otas_logs.cli.options import check_outputs, model_options, model_setup
-from otas_logs.errors import UsageError
+from otas_logs.errors import InputLogError, PipelineConfigError, UsageError
 
 if TYPE_CHECKING:
     from otas_logs.models.protocols import MaskRefiner
@@ -60,6 +60,7 @@ def tune(
     from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
     from otas_logs.tune.server import TuneServer, create_app  # noqa: PLC0415
     from otas_logs.tune.session import TuneSession, load_sample, require_tokens  # noqa: PLC0415
+    from otas_logs.tune.state import state_from_provenance  # noqa: PLC0415
 
     if not annotated.exists():
         raise UsageError(f"{annotated}: log not found")
@@ -82,7 +83,12 @@ def tune(
         if setup.weights.is_random
         else ""
     )
-    server = TuneServer(create_app(session, out=out, overwrite=overwrite, warning=warning), port)
+    try:  # the page starts from the classes the log was annotated with
+        initial = state_from_provenance(provenance.get("prompts"))
+    except PipelineConfigError as err:
+        raise InputLogError(f"{annotated}: provenance prompts: {err}") from err
+    app = create_app(session, out=out, overwrite=overwrite, warning=warning, initial=initial)
+    server = TuneServer(app, port)
     click.echo(f"{len(sample)} frames of {annotated.name} loaded; saving to {out}")
     logging.getLogger("werkzeug").setLevel(logging.WARNING)  # no line per request
     click.echo(f"open {server.url}   (Ctrl-C to stop)")

@@ -23,7 +23,7 @@ from otas_logs.errors import OtasError, UsageError
 from otas_logs.tune import guard
 from otas_logs.tune.images import composite_png, frame_jpeg
 from otas_logs.tune.session import TuneSession
-from otas_logs.tune.state import save_classes, state_from_json
+from otas_logs.tune.state import TuneState, save_classes, state_from_json, state_to_json
 
 if TYPE_CHECKING:
     from flask import Flask
@@ -36,12 +36,19 @@ TOKEN_KEY = "OTAS_TUNE_TOKEN"  # app.config: the session's token, for TuneServer
 
 
 def create_app(
-    session: TuneSession, *, out: Path, overwrite: bool = False, warning: str = "", token: str | None = None
+    session: TuneSession,
+    *,
+    out: Path,
+    overwrite: bool = False,
+    warning: str = "",
+    token: str | None = None,
+    initial: TuneState | None = None,
 ) -> Flask:
     """The page and its API over ``session``; saving writes ``out`` (replacing a file only with
     ``overwrite``, or one this app wrote itself). ``warning`` is shown as a banner over the page
     (random weights: the masks are not results). Requests must carry ``token`` (default: a new
-    random one, in ``app.config[TOKEN_KEY]``)."""
+    random one, in ``app.config[TOKEN_KEY]``); ``initial``: the classes the page opens with (the
+    annotated log's own; none: one empty class)."""
     from flask import Flask, Response, jsonify, request  # noqa: PLC0415
 
     app = Flask("otas_logs.tune", static_folder=str(STATIC), static_url_path="/static")
@@ -86,6 +93,7 @@ def create_app(
             refine=session.can_refine,
             refine_unavailable=session.refine_unavailable,
             out=str(out),
+            initial=state_to_json(initial or TuneState((), ())),
         )
 
     @app.get("/api/frame/<int:index>.jpg")

@@ -11,7 +11,14 @@ from pathlib import Path
 from otas_logs.config.preset import ClassSpec, Preset, validate_classes
 from otas_logs.errors import PipelineConfigError, UsageError
 
-__all__ = ["TuneState", "classes_toml", "save_classes", "state_from_json"]
+__all__ = [
+    "TuneState",
+    "classes_toml",
+    "save_classes",
+    "state_from_json",
+    "state_from_provenance",
+    "state_to_json",
+]
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,49 @@ def state_from_json(data: object) -> TuneState:
     if classes:  # the rules a --classes file is held to, so that what is saved loads
         validate_classes(tuple(classes), lambda _key: "the page's classes", "class")
     return TuneState(negatives, tuple(classes))
+
+
+def state_from_provenance(prompts: object) -> TuneState:
+    """The classes an annotated log was made with (its provenance's ``prompts``, a stored record:
+    checked as the page's JSON is); negatives every class has become the shared ones. None or a
+    record of another shape: no classes (the page starts with one empty class)."""
+    if not isinstance(prompts, dict) or not isinstance(prompts.get("classes"), list):
+        return TuneState((), ())
+    entries = [c for c in prompts["classes"] if isinstance(c, dict)]
+    negatives = [set(_strings(c.get("negative", []), "negative")) for c in entries]
+    shared = set.intersection(*negatives) if negatives else set()
+    first = _strings(entries[0].get("negative", []), "negative") if entries else ()
+    page = {
+        "negatives": [n for n in first if n in shared],
+        "classes": [
+            {
+                "name": c.get("name"),
+                "prompts": c.get("positive", []),
+                "negatives": [n for n in _strings(c.get("negative", []), "negative") if n not in shared],
+                "threshold": c.get("threshold"),
+                "color": c.get("color"),
+            }
+            for c in entries
+        ],
+    }
+    return state_from_json(page)
+
+
+def state_to_json(state: TuneState) -> dict[str, object]:
+    """The page's JSON of a state (what :func:`state_from_json` reads)."""
+    return {
+        "negatives": list(state.negatives),
+        "classes": [
+            {
+                "name": c.name,
+                "prompts": list(c.prompts),
+                "negatives": list(c.negatives),
+                "threshold": c.threshold,
+                "color": None if c.color is None else list(c.color),
+            }
+            for c in state.classes
+        ],
+    }
 
 
 def _strings(value: object, key: str) -> tuple[str, ...]:

@@ -214,3 +214,27 @@ def test_the_page_needs_the_printed_url_and_its_token(browser, session, tmp_path
     finally:
         page.close()
         server.stop()
+
+
+def test_the_page_opens_with_the_classes_the_log_was_annotated_with(browser, session, tmp_path):
+    from otas_logs.stages.prompting import PromptClass, PromptSet
+    from otas_logs.tune.state import state_from_provenance
+
+    road = PromptClass("road", ("road", "gravel"), ("sky", "grass"), 0.42, (200, 10, 10))
+    tree = PromptClass("woods", ("tree",), ("sky", "grass", "rock"), 0.6, (10, 150, 10))
+    initial = state_from_provenance(PromptSet((road, tree), multi_class=True).to_dict())
+    server = _serve(session, tmp_path / "c.toml", initial=initial)
+    page = _open(browser, server)
+    try:
+        assert page.locator("#negatives").input_value() == "sky, grass"
+        rows = page.locator(".class")
+        assert rows.count() == 2
+        assert rows.nth(0).locator(".name").input_value() == "road"
+        assert rows.nth(0).locator(".prompts").input_value() == "road, gravel"
+        assert rows.nth(1).locator(".class-negatives").input_value() == "rock"
+        assert rows.nth(0).locator(".color").input_value() == "#c80a0a"
+        assert float(rows.nth(1).locator(".threshold").input_value()) == pytest.approx(0.6)
+        page.wait_for_function(SHOWS, arg="tree")  # the masks of those classes, without typing
+    finally:
+        page.close()
+        server.stop()

@@ -182,3 +182,36 @@ def test_the_text_cache_refills_every_string_of_a_call_when_it_overflows(monkeyp
     assert text.encode_text(["a", "ccc"]).tolist() == [[1.0, 1.0], [3.0, 1.0]]
     assert calls == [["a", "bb"], ["a", "ccc"]]
     assert text.encode_text(["ccc"]).tolist() == [[3.0, 1.0]] and len(calls) == 2
+
+
+def test_the_page_starts_from_the_classes_in_the_provenance():
+    from otas_logs.errors import PipelineConfigError
+    from otas_logs.stages.prompting import PromptClass, PromptSet
+    from otas_logs.tune.state import state_from_provenance, state_to_json
+
+    road = PromptClass("road", ("road", "gravel"), ("sky", "grass"), 0.42, (200, 10, 10))
+    tree = PromptClass("woods", ("tree",), ("sky", "grass", "rock"), 0.6, (10, 150, 10))
+    state = state_from_provenance(PromptSet((road, tree), multi_class=True).to_dict())
+    assert state_to_json(state) == {
+        "negatives": ["sky", "grass"],
+        "classes": [
+            {
+                "name": "road",
+                "prompts": ["road", "gravel"],
+                "negatives": [],
+                "threshold": 0.42,
+                "color": [200, 10, 10],
+            },
+            {
+                "name": "woods",
+                "prompts": ["tree"],
+                "negatives": ["rock"],
+                "threshold": 0.6,
+                "color": [10, 150, 10],
+            },
+        ],
+    }
+    assert state_from_json(state_to_json(state)) == state  # what the page sends back reads the same
+    assert state_from_provenance(None).classes == ()  # tokens only: one empty class
+    with pytest.raises(PipelineConfigError, match="threshold"):
+        state_from_provenance({"classes": [{"name": "a", "positive": ["a"], "threshold": "high"}]})

@@ -177,8 +177,21 @@ async function start() {
   $("refine").addEventListener("change", changed);
   $("add-class").addEventListener("click", () => addClass().querySelector(".prompts").focus());
   $("save").addEventListener("click", save);
-  addClass();
+  // the classes the log was annotated with, or one empty class
+  const initial = info.initial || { negatives: [], classes: [] };
+  $("negatives").value = initial.negatives.join(", ");
+  initial.classes.forEach((c) => {
+    const row = addClass(c.name, c.prompts.join(", "));
+    row.querySelector(".class-negatives").value = c.negatives.join(", ");
+    if (c.color) row.querySelector(".color").value = hex(c.color);
+    if (c.threshold !== null) {
+      row.querySelector(".threshold").value = c.threshold;
+      row.querySelector(".threshold-value").textContent = Number(c.threshold).toFixed(3);
+    }
+  });
+  if (initial.classes.length === 0) addClass();
   select(0);
+  if (initial.classes.length > 0) changed();  // their masks at once
   document.body.dataset.ready = "1";
 }
 
