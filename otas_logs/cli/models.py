@@ -290,6 +290,8 @@ def prompt(
     report = reprompt(
         request, setup.preset, text, prompts, weights=weights, refiner=refiner, progress=frame_progress
     )
+    for warning in report.warnings:
+        click.echo(f"warning: {printable(warning)}", err=True)
     click.echo(report.describe())
     if rrd is not None:
         click.echo(f"open with: rerun {rrd}")

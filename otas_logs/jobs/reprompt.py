@@ -63,6 +63,7 @@ class PromptReport:
     camera_frames: int = 0  # recording entries with the reader's frame (depth, pose), the rest 2D only
     seconds: float = 0.0
     counts: WriteCounts = field(default_factory=WriteCounts)
+    warnings: list[str] = field(default_factory=list)
 
     def describe(self) -> str:
         fps = self.frames / self.seconds if self.seconds else 0.0
@@ -106,7 +107,7 @@ def reprompt(
     topics = {c.name: c.topics(prompts) for c in cameras}
     tokens = {c.tokens for c in cameras}
     keep = _keeper(cameras, passthrough=request.passthrough)
-    report = PromptReport(out=request.out, rrd=request.rrd)
+    report = PromptReport(out=request.out, rrd=request.rrd, warnings=_scan_warnings(source))
     start = time.perf_counter()
     source_log = AnnotatedInput(request.annotated, keep)
     check_token_topics(cameras, (ch.topic for ch in source_log.channels.values()), request.annotated)
@@ -184,6 +185,19 @@ def reprompt(
             report.camera_frames = sum(f.matched for f in frames.values())
     report.seconds = time.perf_counter() - start
     return report
+
+
+def _scan_warnings(source: dict[str, Any]) -> list[str]:
+    """The annotated log's labelled scans are not carried over (they hold the old classes): said."""
+    lidar = source.get("lidar")
+    topics = lidar.get("topics") if isinstance(lidar, dict) else None
+    if not isinstance(topics, dict) or not topics:
+        return []
+    labelled = ", ".join(str(t) for t in topics.values())
+    return [
+        f"the labelled scans ({labelled}) are left out: they hold the old classes and prompt does not "
+        "label scans; `otas-logs annotate` on the original log labels them with new classes"
+    ]
 
 
 def _camera_provenance(source: dict[str, Any], cameras: list[StoredCamera]) -> dict[str, Any]:

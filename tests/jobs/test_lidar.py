@@ -435,3 +435,10 @@ def test_info_says_which_point_clouds_are_labelled(sample_lidar_bag, capsys):
     assert main(["info", str(sample_lidar_bag), "--json"]) == 0
     lidar = json.loads(capsys.readouterr().out)["lidar"]
     assert lidar["labelled"] == [LIDAR_TOPIC] and TRUTH_TOPIC in lidar["not_labelled"][0]
+
+
+def test_prompt_says_it_leaves_the_labelled_scans_out(annotated_lidar, tmp_path, capsys):
+    out = tmp_path / "re.mcap"
+    assert main(["prompt", str(annotated_lidar[0]), "-o", str(out), "--prompt", "sky", *RANDOM[:4]]) == 0
+    assert f"the labelled scans ({LABELLED}) are left out" in capsys.readouterr().err
+    assert not any(t == LABELLED for t, *_ in raw(out))
