@@ -15,7 +15,6 @@ are test data, the same on every CPU.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +22,7 @@ import numpy as np
 from otas_logs.geometry.series import TransformSeries
 from otas_logs.geometry.transforms import RigidTransform
 from otas_logs.sample.exact import dot, transform
-from otas_logs.sample.raycast import MAX_DISTANCE_M, Surface
+from otas_logs.sample.raycast import MAX_DISTANCE_M, Surface, primitives
 from otas_logs.sample.render import classify
 from otas_logs.sample.scene import GRASS, ROAD, ROCK, TREE, WATER, Scene
 
@@ -34,7 +33,6 @@ TRUTH_TOPIC = "/ground_truth/velodyne_points"
 LIDAR_FRAME = "velodyne"
 _EPS = 1e-9
 _ROOF = RigidTransform((0.1, 0.0, 1.55), (0.0, 0.0, 0.0, 1.0))  # behind and above the front camera
-_RayTest = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (origins, dirs) -> ray parameter or inf
 # an intensity per class, as a scanner's reflectivity would tell them apart
 _INTENSITY = {ROAD: 38.0, GRASS: 21.0, TREE: 14.0, ROCK: 55.0, WATER: 3.0}
 
@@ -126,7 +124,7 @@ def _cast(
     t = np.where((t > 0) & (t < min(max_range_m, MAX_DISTANCE_M)), t, np.inf)
     surface = np.where(np.isfinite(t), Surface.GROUND, Surface.NONE).astype(np.uint8)
     centre = origin.mean(axis=0)
-    for lo, hi, code, test in _primitives(scene):
+    for lo, hi, code, test in primitives(scene, centre):
         mid, radius = (lo + hi) / 2.0, float(np.sqrt(dot(hi - lo, hi - lo))) / 2.0 + 0.5
         v = mid - centre
         distance = float(np.sqrt(dot(v, v)))
@@ -139,49 +137,9 @@ def _cast(
             rays = np.arange(n)
         if rays.size == 0:
             continue
-        hit_t = test(origin[rays], direction[rays])
+        hit_t, _ = test(origin[rays], direction[rays])
         closer = hit_t < t[rays]
         t[rays[closer]] = hit_t[closer]
         surface[rays[closer]] = code
     t = np.where(t <= max_range_m, t, np.inf)
     return t, surface
-
-
-def _primitives(scene: Scene) -> Iterator[tuple[np.ndarray, np.ndarray, int, _RayTest]]:
-    for tree in scene.trees:
-        r, top = tree.trunk_radius_m, tree.trunk_height_m
-        lo, hi = np.array([tree.x_m - r, tree.y_m - r, 0.0]), np.array([tree.x_m + r, tree.y_m + r, top])
-        yield lo, hi, Surface.TRUNK, _cylinder(tree.x_m, tree.y_m, r, top)
-        centre, c = np.array([tree.x_m, tree.y_m, top]), tree.canopy_radius_m
-        yield centre - c, centre + c, Surface.CANOPY, _ellipsoid(centre, np.full(3, c))
-    for rock in scene.rocks:
-        centre, radii = np.array(rock.centre_m), np.array(rock.radii_m)
-        yield centre - radii, centre + radii, Surface.ROCK, _ellipsoid(centre, radii)
-
-
-def _ellipsoid(centre: np.ndarray, radii: np.ndarray) -> _RayTest:
-    def test(origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        oc, d = (origin - centre) / radii, dirs / radii
-        a, b, c = dot(d, d), 2.0 * dot(d, oc), dot(oc, oc) - 1.0
-        disc = b * b - 4.0 * a * c
-        with np.errstate(invalid="ignore"):
-            t = (-b - np.sqrt(disc)) / (2.0 * a)
-        return np.where((disc > 0) & (t > _EPS), t, np.inf)
-
-    return test
-
-
-def _cylinder(x_m: float, y_m: float, radius_m: float, height_m: float) -> _RayTest:
-    def test(origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        ox, oy = origin[:, 0] - x_m, origin[:, 1] - y_m
-        dx, dy = dirs[:, 0], dirs[:, 1]
-        a = dx * dx + dy * dy
-        b = 2.0 * (ox * dx + oy * dy)
-        c = ox * ox + oy * oy - radius_m * radius_m
-        disc = b * b - 4.0 * a * c
-        with np.errstate(invalid="ignore", divide="ignore"):
-            t = (-b - np.sqrt(disc)) / (2.0 * a)
-        z = origin[:, 2] + t * dirs[:, 2]
-        return np.where((disc > 0) & (t > _EPS) & (z >= 0.0) & (z <= height_m), t, np.inf)
-
-    return test

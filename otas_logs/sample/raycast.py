@@ -15,14 +15,14 @@ from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.sample.exact import dot, norm, transform
 from otas_logs.sample.scene import Scene
 
-__all__ = ["MAX_DISTANCE_M", "Hits", "Surface", "cast_rays"]
+__all__ = ["MAX_DISTANCE_M", "Hits", "RayTest", "Surface", "cast_rays", "primitives"]
 
 MAX_DISTANCE_M = 2000.0  # ground hits beyond this count as sky (the horizon)
 _CULL_DISTANCE_M = 150.0  # primitives farther than this from the camera are skipped
 _EPS = 1e-9
 
 # A primitive's ray test: (origin, dirs) -> (ray parameter of the hit or inf, surface normal).
-_RayTest = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+RayTest = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 class Surface:
@@ -64,7 +64,7 @@ def cast_rays(
     normal[hit] = (0.0, 0.0, 1.0)
 
     camera_from_world = np.linalg.inv(world_from_camera)
-    for lo, hi, code, test in _primitives(scene, origin):
+    for lo, hi, code, test in primitives(scene, origin):
         rect = _screen_rect(lo, hi, camera_from_world, intrinsics)
         if rect is None:
             continue
@@ -78,7 +78,9 @@ def cast_rays(
     return Hits(depth, surface, normal, points)
 
 
-def _primitives(scene: Scene, origin: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray, int, _RayTest]]:
+def primitives(scene: Scene, origin: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray, int, RayTest]]:
+    """Each tree trunk, canopy and rock near ``origin``: its box corners, surface code and ray test
+    (a test takes one origin, or one per ray)."""
     for tree in scene.trees:
         if np.hypot(tree.x_m - origin[0], tree.y_m - origin[1]) > _CULL_DISTANCE_M:
             continue
@@ -99,13 +101,13 @@ def _primitives(scene: Scene, origin: np.ndarray) -> Iterator[tuple[np.ndarray, 
         yield centre - radii, centre + radii, Surface.ROCK, _ellipsoid_test(centre, radii)
 
 
-def _ellipsoid_test(centre: np.ndarray, radii: np.ndarray) -> _RayTest:
+def _ellipsoid_test(centre: np.ndarray, radii: np.ndarray) -> RayTest:
     def test(origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         oc = (origin - centre) / radii
         d = dirs / radii
         a = dot(d, d)
         b = 2.0 * dot(d, oc)
-        c = float(dot(oc, oc)) - 1.0
+        c = dot(oc, oc) - 1.0
         disc = b * b - 4.0 * a * c
         with np.errstate(invalid="ignore"):
             t = (-b - np.sqrt(disc)) / (2.0 * a)
@@ -118,9 +120,9 @@ def _ellipsoid_test(centre: np.ndarray, radii: np.ndarray) -> _RayTest:
     return test
 
 
-def _cylinder_test(x_m: float, y_m: float, radius_m: float, height_m: float) -> _RayTest:
+def _cylinder_test(x_m: float, y_m: float, radius_m: float, height_m: float) -> RayTest:
     def test(origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ox, oy = origin[0] - x_m, origin[1] - y_m
+        ox, oy = origin[..., 0] - x_m, origin[..., 1] - y_m
         dx, dy = dirs[..., 0], dirs[..., 1]
         a = dx * dx + dy * dy
         b = 2.0 * (ox * dx + oy * dy)
@@ -128,7 +130,7 @@ def _cylinder_test(x_m: float, y_m: float, radius_m: float, height_m: float) -> 
         disc = b * b - 4.0 * a * c
         with np.errstate(invalid="ignore", divide="ignore"):
             t = (-b - np.sqrt(disc)) / (2.0 * a)
-        z = origin[2] + t * dirs[..., 2]
+        z = origin[..., 2] + t * dirs[..., 2]
         t = np.where((disc > 0) & (t > _EPS) & (z >= 0.0) & (z <= height_m), t, np.inf)
         t_hit = np.where(np.isfinite(t), t, 0.0)
         n = np.zeros(dirs.shape)
