@@ -143,24 +143,13 @@ def test_the_foxglove_layout_shows_the_labelled_scans_coloured_by_label(annotate
     }  # fmt: skip
 
 
+def _two_frames(bag: Path, out: Path) -> list[str]:
+    return ["annotate", str(bag), "-o", str(out), "--prompt", "road", "--max-frames", "2", *RANDOM]
+
+
 def test_annotate_leaves_the_ground_truth_cloud_and_says_so(sample_lidar_bag, tmp_path, capsys):
     out = tmp_path / "o.mcap"
-    assert (
-        main(
-            [
-                "annotate",
-                str(sample_lidar_bag),
-                "-o",
-                str(out),
-                "--prompt",
-                "road",
-                *RANDOM,
-                "--max-frames",
-                "2",
-            ]
-        )
-        == 0
-    )
+    assert main(_two_frames(sample_lidar_bag, out)) == 0
     err = capsys.readouterr().err
     assert f"point cloud {TRUTH_TOPIC} not labelled: it has a 'label' field already" in err
     assert not any(t == f"/otas/lidar{TRUTH_TOPIC}" for t, *_ in raw(out))
@@ -168,17 +157,7 @@ def test_annotate_leaves_the_ground_truth_cloud_and_says_so(sample_lidar_bag, tm
 
 def test_lidar_options_are_checked(sample_lidar_bag, tmp_path, capsys):
     out = tmp_path / "o.mcap"
-    args = [
-        "annotate",
-        str(sample_lidar_bag),
-        "-o",
-        str(out),
-        "--prompt",
-        "road",
-        *RANDOM,
-        "--max-frames",
-        "2",
-    ]
+    args = _two_frames(sample_lidar_bag, out)
     assert main([*args, "--lidar", "/points"]) == 2
     assert "--lidar /points: not a point cloud topic" in capsys.readouterr().err and not out.exists()
     assert main([*args, "--lidar", LIDAR_TOPIC, "--no-lidar"]) == 2
