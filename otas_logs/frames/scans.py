@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from otas_logs.errors import InputLogError, SchemaError, UsageError
-from otas_logs.frames.buffers import stamp_of, transform_of
+from otas_logs.frames.buffers import pose_of, stamp_of, transform_of
 from otas_logs.frames.tf_buffer import TfBuffer, TfCycleError, TfLookupError
 from otas_logs.geometry.series import ExtrapolationError
 from otas_logs.sources.foxglove import is_static_transforms
@@ -27,7 +27,7 @@ from otas_logs.sources.messages import LogMessage, MessageStream
 from otas_logs.sources.pointcloud import PointCloud, decode_point_cloud, is_point_cloud_type
 from otas_logs.sources.summary import TopicSummary
 
-__all__ = ["LidarTopics", "Scan", "ScanReader", "ScanReport", "resolve_lidar_topics"]
+__all__ = ["LidarTopics", "PoseSource", "Scan", "ScanReader", "ScanReport", "resolve_lidar_topics"]
 
 _MS = 1_000_000
 TF_TOPICS = ("/tf", "/tf_static")
@@ -49,6 +49,16 @@ class Scan:
     @property
     def stamp_ns(self) -> int:
         return self.cloud.stamp_ns
+
+
+@dataclass(frozen=True)
+class PoseSource:
+    """A pose topic the frames are read with (``--pose-topic``): its type (normalised, e.g.
+    ``nav_msgs/Odometry``) and, for PoseStamped, the frame it places (``--pose-child-frame``)."""
+
+    topic: str
+    type_name: str
+    child_frame: str | None = None
 
 
 @dataclass
@@ -81,22 +91,28 @@ class ScanReader:
         world_frame: str | None = None,
         wait_s: float = 2.0,
         tf_topics: Sequence[str] = TF_TOPICS,
+        pose: PoseSource | None = None,
     ) -> None:
+        """``pose``: the frames' pose topic, which then replaces the dynamic TF for the scans too."""
         self.log = as_log_input(log)
         self.topics = tuple(topics)
         self.world_frame = world_frame
         self.wait_ns = round(wait_s * 1e9)
         self.tf_topics = tuple(tf_topics)
+        self.pose = pose
         self.tf = TfBuffer()
         self.report = ScanReport()
         self._index: Counter[str] = Counter()
         self._notes: set[str] = set()
 
     def __iter__(self) -> Iterator[Scan]:
-        stream = MessageStream(self.log, {*self.topics, *self.tf_topics})
+        pose_topics = {self.pose.topic} if self.pose is not None else set()
+        stream = MessageStream(self.log, {*self.topics, *self.tf_topics, *pose_topics})
         pending: deque[_Pending] = deque()
         for message in stream:
-            if message.topic in self.tf_topics:
+            if message.topic in pose_topics:
+                self._add_pose(message)
+            elif message.topic in self.tf_topics:
                 self._add_tf(message)
             else:
                 cloud = self._decode(message)
@@ -119,6 +135,8 @@ class ScanReader:
     def _add_tf(self, message: LogMessage) -> None:
         static = message.topic.endswith("tf_static") or is_static_transforms(message.topic, message.type_name)
         for t in message.decoded().transforms:
+            if self.pose is not None and not static:
+                continue  # the pose topic replaces the dynamic TF, as for the frames
             transform = transform_of(t.transform)
             parent, child = str(t.header.frame_id), str(t.child_frame_id)
             if transform.problem() is not None or parent.lstrip("/") == child.lstrip("/"):
@@ -127,6 +145,24 @@ class ScanReader:
                 self.tf.add(parent, child, stamp_of(t), transform, static=static)
             except TfCycleError as err:
                 raise TfCycleError(f"{message.topic}: {err}") from err
+
+    def _add_pose(self, message: LogMessage) -> None:
+        assert self.pose is not None, "only with a pose topic"
+        msg, kind = message.decoded(), self.pose.type_name
+        if kind == "geometry_msgs/TransformStamped":
+            child, transform = str(msg.child_frame_id), transform_of(msg.transform)
+        elif kind == "nav_msgs/Odometry":
+            child, transform = str(msg.child_frame_id), pose_of(msg.pose.pose)
+        else:  # PoseStamped / PoseWithCovarianceStamped: the frame they place is named by the user
+            pose = msg.pose.pose if kind == "geometry_msgs/PoseWithCovarianceStamped" else msg.pose
+            child, transform = self.pose.child_frame or "", pose_of(pose)
+        parent = str(msg.header.frame_id)
+        if not child or transform.problem() is not None or parent.lstrip("/") == child.lstrip("/"):
+            return
+        try:
+            self.tf.add(parent, child, stamp_of(msg), transform, static=False)
+        except TfCycleError as err:
+            raise TfCycleError(f"{message.topic}: {err}") from err
 
     def _world(self, frame: str) -> str | None:
         if self.world_frame is None and frame.lstrip("/") in self.tf.frames:

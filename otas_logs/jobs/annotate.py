@@ -26,7 +26,13 @@ from otas_logs.frames.scans import LidarTopics, resolve_lidar_topics
 from otas_logs.jobs.annotated_cameras import cameras_provenance
 from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metadata_record
 from otas_logs.jobs.query import map_provenance
-from otas_logs.jobs.scan_labels import ScanLabelling, ScanLabelReport, VoxelLabels, lidar_provenance
+from otas_logs.jobs.scan_labels import (
+    ScanLabelling,
+    ScanLabelReport,
+    VoxelLabels,
+    lidar_provenance,
+    pose_source,
+)
 from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
@@ -223,6 +229,7 @@ def annotate(
             submit_scan,
             world_frame=world_frame,
             voxels=voxels,
+            pose=pose_source(reader),
         )
         report.scans = scan_labels.report
         pipeline = Otas2D(preset, encoders, prompts, full_similarity=True)

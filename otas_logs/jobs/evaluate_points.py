@@ -26,7 +26,7 @@ from otas_logs.eval.report import EvalRun
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, camera_batches
 from otas_logs.frames.scans import ScanReader
-from otas_logs.jobs.scan_labels import ScanLabeller, VoxelLabels
+from otas_logs.jobs.scan_labels import ScanLabeller, VoxelLabels, pose_source
 from otas_logs.models.build import EncoderSet
 from otas_logs.sources.messages import open_message_stream
 from otas_logs.sources.pointcloud import decode_point_cloud
@@ -89,7 +89,8 @@ def evaluate_points(
     voxels = None
     if lidar_map is not None:
         voxels = VoxelLabels.from_map(lidar_map, prompts, encoders.text, encoders.language.model_id)
-    labeller = ScanLabeller(iter(ScanReader(path, [lidar_topic])), cameras, options, voxels)
+    scans = ScanReader(path, [lidar_topic], pose=pose_source(reader))
+    labeller = ScanLabeller(iter(scans), cameras, options, voxels)
     pipeline = Otas2D(preset, encoders, prompts, full_similarity=True)
     scores = SegmentationScores((*prompts.class_names, "other"))
     counted = _Coverage(labeller.report.seen_by)

@@ -201,7 +201,11 @@ def _scan_labelling(
     from otas_logs.jobs.scan_labels import ScanLabelling  # noqa: PLC0415
 
     cameras = [c.camera for c in reader.cameras]
-    return ScanLabelling.start(task.log, topics, cameras, options, lambda scan, _log_ns: out.add_scan(scan))
+    from otas_logs.jobs.scan_labels import pose_source  # noqa: PLC0415
+
+    return ScanLabelling.start(
+        task.log, topics, cameras, options, lambda scan, _log_ns: out.add_scan(scan), pose=pose_source(reader)
+    )
 
 
 def _label_frames(

@@ -20,8 +20,9 @@ from typing import Any
 import numpy as np
 
 from otas_logs.errors import InputLogError, UsageError
+from otas_logs.frames.reader import FrameReader
 from otas_logs.frames.records import Frame
-from otas_logs.frames.scans import LidarTopics, Scan, ScanReader
+from otas_logs.frames.scans import LidarTopics, PoseSource, Scan, ScanReader
 from otas_logs.models.protocols import TextEncoder
 from otas_logs.sinks.labelled_scans import labelled_topic
 from otas_logs.sources.log_input import LogLike
@@ -42,6 +43,7 @@ __all__ = [
     "VoxelLabels",
     "camera_view",
     "lidar_provenance",
+    "pose_source",
 ]
 
 
@@ -125,6 +127,14 @@ class VoxelLabels:
         return PointLabels(label, score, np.where(found, 0, -1).astype(np.int16))
 
 
+def pose_source(reader: FrameReader) -> PoseSource | None:
+    """The frames' pose topic (``--pose-topic``), for the scans to be placed with the same poses."""
+    t = reader.topics
+    if not t.pose or t.pose_type is None:
+        return None
+    return PoseSource(t.pose, t.pose_type, reader.options.pose_child_frame)
+
+
 def lidar_provenance(
     lidar: LidarTopics, options: PointLabelOptions, voxels: VoxelLabels | None = None
 ) -> dict[str, Any]:
@@ -165,6 +175,7 @@ def camera_view(frame: Frame, seg: FrameSegmentation) -> CameraView:
         frame.intrinsics,
         frame.world_from_camera,
         depth,
+        frame.world_frame,
     )
 
 
@@ -235,8 +246,13 @@ class ScanLabeller:
         if not chosen:
             self.report.skipped[f"{scan.topic}: no camera frame within {self.options.max_gap_ms:g} ms"] += 1
             return
-        if any(v.world_from_camera is None for v in chosen):
-            raise InputLogError("LiDAR labels need the cameras' poses")
+        for view in chosen:
+            if view.world_frame is not None and view.world_frame.lstrip("/") != scan.world_frame.lstrip("/"):
+                raise InputLogError(
+                    f"{scan.topic}: the scans are placed in {scan.world_frame!r}, the camera "
+                    f"{view.camera or 'frames'} in {view.world_frame!r}: no TF path joins them "
+                    "(--world-frame names one frame for both)"
+                )
         if self.voxels is not None:
             labels = self.voxels.label(scan)
         else:
@@ -279,10 +295,11 @@ class ScanLabelling:
         *,
         world_frame: str | None = None,
         voxels: VoxelLabels | None = None,
+        pose: PoseSource | None = None,
     ) -> ScanLabelling:
         if not topics:
             return cls(None, submit)
-        scans = ScanReader(log, topics, world_frame=world_frame)
+        scans = ScanReader(log, topics, world_frame=world_frame, pose=pose)
         return cls(ScanLabeller(iter(scans), cameras, options, voxels), submit)
 
     def frame(self, frame: Frame, seg: FrameSegmentation | None) -> None:

@@ -56,6 +56,7 @@ class CameraView:
     intrinsics: CameraIntrinsics  # of the labels' pixel grid
     world_from_camera: np.ndarray  # (4, 4) float64, optical frame
     depth_m: np.ndarray | None = None  # (H, W) float32, NaN where invalid
+    world_frame: str | None = None  # the frame world_from_camera is in, when known
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,11 @@ import pytest
 import yaml
 
 from otas_logs.cli import main
+from otas_logs.errors import InputLogError
+from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader
 from otas_logs.frames.scans import ScanReader
-from otas_logs.jobs.scan_labels import ScanLabeller
+from otas_logs.jobs.scan_labels import ScanLabeller, pose_source
 from otas_logs.sample.lidar import LIDAR_TOPIC, TRUTH_TOPIC
 from otas_logs.sinks.semantic_kitti import read_label_file, read_scan_file
 from otas_logs.stages.point_labels import PointLabelOptions
@@ -421,3 +423,30 @@ def test_prompt_says_it_leaves_the_labelled_scans_out(annotated_lidar, tmp_path,
     assert main(["prompt", str(annotated_lidar[0]), "-o", str(out), "--prompt", "sky", *RANDOM[:4]]) == 0
     assert f"the labelled scans ({LABELLED}) are left out" in capsys.readouterr().err
     assert not any(t == LABELLED for t, *_ in raw(out))
+
+
+def test_scans_follow_the_frames_pose_topic(sample_lidar_bag):
+    """With --pose-topic the frames take their poses from it, and so do the scans (the dynamic TF
+    set aside): the sample's odometry carries the TF's poses, so the points land in the same place."""
+    from otas_logs.frames.scans import PoseSource
+
+    by_tf = list(ScanReader(sample_lidar_bag, [LIDAR_TOPIC]))
+    by_odom = list(ScanReader(sample_lidar_bag, [LIDAR_TOPIC], pose=PoseSource("/odom", "nav_msgs/Odometry")))
+    assert len(by_tf) == len(by_odom) == 11
+    for a, b in zip(by_tf, by_odom, strict=True):
+        assert b.deskewed and b.world_frame == "odom"
+        np.testing.assert_allclose(a.points_world_m, b.points_world_m, atol=1e-6)
+    reader = FrameReader(sample_lidar_bag, ReaderOptions(pose_topic="/odom"))
+    assert pose_source(reader) == PoseSource("/odom", "nav_msgs/Odometry", None)
+    assert pose_source(FrameReader(sample_lidar_bag)) is None
+
+
+def test_scans_and_cameras_in_different_world_frames_are_refused(sample_lidar_bag):
+    bag = read_bag(sample_lidar_bag)
+    scans = iter(ScanReader(sample_lidar_bag, [LIDAR_TOPIC], world_frame="base_link"))
+    labeller = ScanLabeller(scans, ["/camera"])
+    with pytest.raises(
+        InputLogError, match="the scans are placed in 'base_link', the camera /camera in 'odom'"
+    ):
+        for frame in FrameReader(sample_lidar_bag):
+            labeller.add(frame, _truth_seg(bag.semantic[frame.stamp_ns]))
