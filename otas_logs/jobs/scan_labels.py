@@ -47,6 +47,9 @@ __all__ = [
 ]
 
 
+MAX_PENDING_SCANS = 32  # scans waiting for a camera to pass them, at most
+
+
 @dataclass
 class ScanLabelReport:
     labelled: Counter[str] = field(default_factory=Counter)  # scans, per topic
@@ -210,6 +213,9 @@ class ScanLabeller:
         horizon = min((v[-1].stamp_ns for v in self._views.values() if v), default=None)
         out: list[LabelledScan] = []
         while self._pending and horizon is not None and self._pending[0].stamp_ns + self.gap_ns <= horizon:
+            out.extend(self._label(self._pending.popleft()))
+        # a camera that stopped giving frames holds the horizon back: memory stays bounded
+        while len(self._pending) > MAX_PENDING_SCANS:
             out.extend(self._label(self._pending.popleft()))
         self._prune()
         return out

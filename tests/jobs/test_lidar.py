@@ -450,3 +450,20 @@ def test_scans_and_cameras_in_different_world_frames_are_refused(sample_lidar_ba
     ):
         for frame in FrameReader(sample_lidar_bag):
             labeller.add(frame, _truth_seg(bag.semantic[frame.stamp_ns]))
+
+
+def test_a_camera_that_stops_does_not_make_the_scans_wait_forever(sample_lidar_bag, monkeypatch):
+    from otas_logs.jobs import scan_labels
+
+    monkeypatch.setattr(scan_labels, "MAX_PENDING_SCANS", 2)
+    bag = read_bag(sample_lidar_bag)
+    # a second camera that gave one frame and stopped: the horizon never passes it
+    labeller = ScanLabeller(iter(ScanReader(sample_lidar_bag, [LIDAR_TOPIC])), ["/camera", "/stopped"])
+    frames = list(FrameReader(sample_lidar_bag))
+    stopped = dataclasses.replace(frames[0], camera="/stopped")
+    labeller.add(stopped, _truth_seg(bag.semantic[frames[0].stamp_ns]))
+    waiting = []
+    for frame in frames:
+        labeller.add(frame, _truth_seg(bag.semantic[frame.stamp_ns]))
+        waiting.append(len(labeller._pending))
+    assert max(waiting) <= 2 and len(labeller.finish()) <= 2
