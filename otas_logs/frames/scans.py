@@ -11,8 +11,10 @@ counted with the reason.
 
 from __future__ import annotations
 
+import queue
+import threading
 from collections import Counter, deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,7 +29,15 @@ from otas_logs.sources.messages import LogMessage, MessageStream
 from otas_logs.sources.pointcloud import PointCloud, decode_point_cloud, is_point_cloud_type
 from otas_logs.sources.summary import TopicSummary
 
-__all__ = ["LidarTopics", "PoseSource", "Scan", "ScanReader", "ScanReport", "resolve_lidar_topics"]
+__all__ = [
+    "LidarTopics",
+    "PoseSource",
+    "Scan",
+    "ScanReader",
+    "ScanReport",
+    "read_ahead",
+    "resolve_lidar_topics",
+]
 
 _MS = 1_000_000
 TF_TOPICS = ("/tf", "/tf_static")
@@ -223,6 +233,48 @@ class ScanReader:
 def _latest_offset(cloud: PointCloud) -> int:
     offsets = cloud.time_offset_ns
     return 0 if offsets is None or len(offsets) == 0 else max(int(offsets.max()), 0)
+
+
+_DONE = object()
+
+
+def read_ahead(items: Iterable[Scan], size: int = 4) -> Iterator[Scan]:
+    """``items`` produced on a thread of its own, at most ``size`` ahead of the consumer (a model
+    loop need not wait for a scan's decoding and deskewing); its error is raised here."""
+    ready: queue.Queue[object] = queue.Queue(maxsize=size)
+    stop = threading.Event()
+
+    def put(item: object) -> bool:
+        while not stop.is_set():
+            try:
+                ready.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce() -> None:
+        try:
+            for item in items:
+                if not put(item):
+                    return
+            put(_DONE)
+        except BaseException as err:  # handed to the consumer, which raises it
+            put(err)
+
+    worker = threading.Thread(target=produce, name="otas-scan-reader", daemon=True)
+    worker.start()
+    try:
+        while True:
+            item = ready.get()
+            if item is _DONE:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item  # type: ignore[misc]
+    finally:
+        stop.set()
+        worker.join(timeout=5.0)
 
 
 @dataclass(frozen=True)

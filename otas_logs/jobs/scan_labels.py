@@ -22,7 +22,7 @@ import numpy as np
 from otas_logs.errors import InputLogError, UsageError
 from otas_logs.frames.reader import FrameReader
 from otas_logs.frames.records import Frame
-from otas_logs.frames.scans import LidarTopics, PoseSource, Scan, ScanReader
+from otas_logs.frames.scans import LidarTopics, PoseSource, Scan, ScanReader, read_ahead
 from otas_logs.models.protocols import TextEncoder
 from otas_logs.sinks.labelled_scans import labelled_topic
 from otas_logs.sources.log_input import LogLike
@@ -305,8 +305,8 @@ class ScanLabelling:
     ) -> ScanLabelling:
         if not topics:
             return cls(None, submit)
-        scans = ScanReader(log, topics, world_frame=world_frame, pose=pose)
-        return cls(ScanLabeller(iter(scans), cameras, options, voxels), submit)
+        scans = read_ahead(ScanReader(log, topics, world_frame=world_frame, pose=pose))
+        return cls(ScanLabeller(scans, cameras, options, voxels), submit)
 
     def frame(self, frame: Frame, seg: FrameSegmentation | None) -> None:
         self._last_log_ns = max(self._last_log_ns, frame.rgb_log_time_ns)

@@ -467,3 +467,23 @@ def test_a_camera_that_stops_does_not_make_the_scans_wait_forever(sample_lidar_b
         labeller.add(frame, _truth_seg(bag.semantic[frame.stamp_ns]))
         waiting.append(len(labeller._pending))
     assert max(waiting) <= 2 and len(labeller.finish()) <= 2
+
+
+def test_scans_are_read_ahead_on_a_thread_and_its_errors_are_raised_here():
+    import threading
+
+    from otas_logs.frames.scans import read_ahead
+
+    def failing():
+        yield 1
+        yield 2
+        raise InputLogError("scan 3 is broken")
+
+    got = []
+    with pytest.raises(InputLogError, match="scan 3 is broken"):
+        got.extend(read_ahead(failing()))
+    assert got == [1, 2]
+    early = read_ahead(iter(range(100)), size=2)
+    assert next(early) == 0
+    early.close()  # the consumer stops: the reader thread ends too
+    assert not any(t.name == "otas-scan-reader" and t.is_alive() for t in threading.enumerate())
