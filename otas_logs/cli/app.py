@@ -70,7 +70,7 @@ def info(bag: tuple[Path, ...], as_json: bool) -> None:
     Example: otas-logs info run.mcap
     """
     from otas_logs.frames.cameras import find_cameras  # noqa: PLC0415
-    from otas_logs.frames.scans import resolve_lidar_topics  # noqa: PLC0415
+    from otas_logs.frames.lidar_topics import resolve_lidar_topics  # noqa: PLC0415
     from otas_logs.sources.image_probe import probe_images  # noqa: PLC0415
     from otas_logs.sources.inspect import format_summary, inspect_log  # noqa: PLC0415
 

@@ -19,17 +19,17 @@ import numpy as np
 
 from otas_logs.config.preset import Preset
 from otas_logs.errors import UsageError
+from otas_logs.frames.lidar_topics import LidarTopics, resolve_lidar_topics
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, size_groups, windows
 from otas_logs.frames.records import Frame, ReadReport
-from otas_logs.frames.scans import LidarTopics, resolve_lidar_topics
 from otas_logs.jobs.annotated_cameras import cameras_provenance
+from otas_logs.jobs.map_labels import VoxelLabels
 from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metadata_record
 from otas_logs.jobs.query import map_provenance
 from otas_logs.jobs.scan_labels import (
     ScanLabelling,
     ScanLabelReport,
-    VoxelLabels,
     lidar_provenance,
     pose_source,
 )

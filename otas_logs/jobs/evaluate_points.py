@@ -26,7 +26,8 @@ from otas_logs.eval.report import EvalRun
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, camera_batches
 from otas_logs.frames.scans import ScanReader
-from otas_logs.jobs.scan_labels import ScanLabeller, VoxelLabels, pose_source
+from otas_logs.jobs.map_labels import VoxelLabels
+from otas_logs.jobs.scan_labels import ScanLabeller, pose_source
 from otas_logs.models.build import EncoderSet
 from otas_logs.sources.messages import open_message_stream
 from otas_logs.sources.pointcloud import decode_point_cloud

@@ -153,8 +153,8 @@ def _reader_options(task: LogTask, lidar: bool) -> ReaderOptions:
 def _label(task: LogTask, encoders: EncoderSet, progress: Progress) -> tuple[int, tuple[str, ...]]:
     """Both paths run the models once per frame; with ``mcap`` the annotate job does it and hands
     each frame's labels over, so the annotated MCAP holds every frame the stride keeps."""
+    from otas_logs.frames.lidar_topics import resolve_lidar_topics  # noqa: PLC0415
     from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
-    from otas_logs.frames.scans import resolve_lidar_topics  # noqa: PLC0415
     from otas_logs.jobs.annotate import AnnotateRequest, open_annotate_input  # noqa: PLC0415
     from otas_logs.sources.inspect import inspect_log  # noqa: PLC0415
     from otas_logs.stages.point_labels import PointLabelOptions  # noqa: PLC0415

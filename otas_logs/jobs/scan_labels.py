@@ -14,16 +14,16 @@ from __future__ import annotations
 from collections import Counter, deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from otas_logs.errors import InputLogError, UsageError
+from otas_logs.errors import InputLogError
+from otas_logs.frames.lidar_topics import LidarTopics
 from otas_logs.frames.reader import FrameReader
 from otas_logs.frames.records import Frame
-from otas_logs.frames.scans import LidarTopics, PoseSource, Scan, ScanReader, read_ahead
-from otas_logs.models.protocols import TextEncoder
+from otas_logs.frames.scans import PoseSource, Scan, ScanReader, read_ahead
+from otas_logs.jobs.map_labels import VoxelLabels
 from otas_logs.sinks.labelled_scans import labelled_topic
 from otas_logs.sources.log_input import LogLike
 from otas_logs.stages.pipeline import FrameSegmentation
@@ -31,16 +31,13 @@ from otas_logs.stages.point_labels import (
     CameraView,
     LabelledScan,
     PointLabelOptions,
-    PointLabels,
     label_points,
 )
-from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
     "ScanLabelReport",
     "ScanLabeller",
     "ScanLabelling",
-    "VoxelLabels",
     "camera_view",
     "lidar_provenance",
     "pose_source",
@@ -71,63 +68,6 @@ class ScanLabelReport:
         ]
         parts += [f"{n} scans skipped: {why}" for why, n in sorted(self.skipped.items())]
         return "; ".join(parts)
-
-
-@dataclass(frozen=True)
-class VoxelLabels:
-    """An OTAS Spatial map of the log scored with the run's classes: a point takes the label of
-    the voxel it falls in (map-consistent labels: one voxel, one label, whenever it is scanned);
-    points in no voxel of the map are unlabelled."""
-
-    source: str  # the map file
-    world_frame: str
-    voxel_size_m: float
-    origin_m: tuple[float, float, float]
-    keys: np.ndarray  # (V,) int64, sorted
-    labels: np.ndarray  # (V,) uint8: 0 none, i + 1 class i
-    scores: np.ndarray  # (V,) float32: the best class's normalised similarity
-
-    @classmethod
-    def from_map(cls, path: Path, prompts: PromptSet, text: TextEncoder, language_model: str) -> VoxelLabels:
-        from otas_logs.jobs.query import read_map  # noqa: PLC0415
-        from otas_logs.stages.voxel_scores import score_voxels  # noqa: PLC0415
-
-        stored = read_map(path)
-        if stored.language_model != language_model:
-            raise UsageError(
-                f"{path}: the map's voxels are {stored.language_model} vectors, this run's text encoder is "
-                f"{language_model}: map the log with this run's preset"
-            )
-        voxels = stored.voxels
-        scores = score_voxels(voxels.features, prompts, text)
-        best = scores.similarity.max(dim=0).values if len(voxels) else scores.similarity.sum(dim=0)
-        return cls(
-            str(path),
-            stored.world_frame,
-            voxels.voxel_size_m,
-            voxels.origin_m,
-            voxels.keys.cpu().numpy(),
-            scores.labels.cpu().numpy().astype(np.uint8),
-            best.cpu().numpy().astype(np.float32),
-        )
-
-    def label(self, scan: Scan) -> PointLabels:
-        import torch  # noqa: PLC0415
-
-        from otas_logs.stages.voxels import pack_voxel_keys  # noqa: PLC0415
-
-        if scan.world_frame.lstrip("/") != self.world_frame.lstrip("/"):
-            raise InputLogError(
-                f"{self.source}: the map is in {self.world_frame!r}, the scans of {scan.topic} in "
-                f"{scan.world_frame!r}: map the same log in the same world frame (--world-frame)"
-            )
-        points = torch.from_numpy(scan.points_world_m)
-        keys = pack_voxel_keys(points, self.voxel_size_m, self.origin_m).numpy()
-        at = np.minimum(np.searchsorted(self.keys, keys), max(len(self.keys) - 1, 0))
-        found = self.keys[at] == keys if len(self.keys) else np.zeros(len(keys), dtype=bool)
-        label = np.where(found, self.labels[at] if len(self.keys) else 0, 0).astype(np.uint16)
-        score = np.where(found, self.scores[at] if len(self.keys) else 0.0, np.nan).astype(np.float32)
-        return PointLabels(label, score, np.where(found, 0, -1).astype(np.int16))
 
 
 def pose_source(reader: FrameReader) -> PoseSource | None:

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from otas_logs.errors import InputLogError, SchemaError
-from otas_logs.frames.scans import ScanReader, resolve_lidar_topics
+from otas_logs.frames.lidar_topics import resolve_lidar_topics
+from otas_logs.frames.scans import ScanReader
 from otas_logs.sources.foxglove import as_ros
 from otas_logs.sources.inspect import inspect_log
 from otas_logs.sources.messages import open_message_stream
