@@ -28,7 +28,11 @@ __all__ = ["label"]
 @click.option("--classes", "classes_path", required=True, help="TOML file of named classes.")
 @model_options
 @click.option(
-    "--format", "formats", default="png", show_default=True, help="Comma-separated: png, coco, mcap."
+    "--format",
+    "formats",
+    default="png",
+    show_default=True,
+    help="Comma-separated: png, coco, mcap, yolo (Ultralytics segmentation).",
 )
 @click.option("--every-s", type=FiniteFloat(min=0, min_open=True), help="At most one frame per this many s.")
 @click.option("--stride", type=click.IntRange(min=1), default=1, show_default=True, help="Every N-th frame.")

@@ -38,7 +38,7 @@ from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["FORMATS", "LabelJob", "LabelReport", "find_logs", "run_label_job"]
 
-FORMATS = ("png", "coco", "mcap")
+FORMATS = ("png", "coco", "mcap", "yolo")
 _LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 
 
@@ -180,6 +180,10 @@ def _run(
         )
     _write_job(job.dataset, state)
     _write_classes(job.dataset, job.prompts)
+    if "yolo" in job.formats:  # Ultralytics' dataset file, beside images/ and labels/
+        from otas_logs.sinks.yolo_seg import data_yaml  # noqa: PLC0415
+
+        write_atomic(job.dataset / "data.yaml", data_yaml(job.prompts.class_names))
     run = backend or (lambda ts: (label_log(t) for t in ts))
     for done, labelled in enumerate(run(tasks), start=1):
         entry = state["logs"][labelled.stem]

@@ -31,9 +31,9 @@ __all__ = [
 ]
 
 LOCK_NAME = ".label.lock"
-_KINDS = ("images", "masks", "coco", "annotated", "contact_sheets", "lidar")
+_KINDS = ("images", "masks", "coco", "annotated", "contact_sheets", "lidar", "labels")
 # every name a label job writes at the top of its dataset (besides job.json and the lock)
-_NAMES = (*_KINDS, ".staging", ".job", "classes.json", "labelmap.txt", "manifest.jsonl")
+_NAMES = (*_KINDS, ".staging", ".job", "classes.json", "labelmap.txt", "manifest.jsonl", "data.yaml")
 
 
 @contextlib.contextmanager
@@ -85,6 +85,7 @@ def log_paths(stem: str) -> tuple[str, ...]:
         f"annotated/{stem}.mcap",
         f"contact_sheets/{stem}.png",
         f"lidar/{stem}",
+        f"labels/{stem}",
         f".job/manifest/{stem}.jsonl",
     )
 

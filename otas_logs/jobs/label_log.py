@@ -265,7 +265,8 @@ class _DatasetWriter:
         self.task = task
         # one camera: its files straight in the log's folders; several: a folder per camera
         self.folders = {c: "" for c in cameras} if len(cameras) == 1 else camera_keys(cameras)
-        for kind in ("images", "masks"):
+        kinds = ("images", "masks", "labels") if "yolo" in task.formats else ("images", "masks")
+        for kind in kinds:
             for folder in self.folders.values() or [""]:
                 (task.staging / kind / task.stem / folder).mkdir(parents=True, exist_ok=True)
         self.coco = _Coco(task.prompts) if "coco" in task.formats else None
@@ -307,6 +308,8 @@ class _DatasetWriter:
     def add(self, frame: Frame, labels: np.ndarray) -> None:
         import cv2  # noqa: PLC0415
 
+        from otas_logs.sinks.yolo_seg import yolo_lines  # noqa: PLC0415
+
         labels = np.asarray(labels, dtype=np.uint8)
         stamp = frame.stamp_ns
         self.selected.add((frame.camera, stamp))
@@ -320,6 +323,9 @@ class _DatasetWriter:
             and cv2.imwrite(str(mask_path), labels)
         ):
             raise OSError(f"{image_path.parent}: cannot write the frame's image or mask (disk full?)")
+        if "yolo" in self.task.formats:  # Ultralytics: images/... -> labels/....txt
+            lines = yolo_lines(labels, len(self.task.prompts.classes))
+            (self.task.staging / f"labels/{folder}/{name}.txt").write_text("".join(f"{x}\n" for x in lines))
         counts = np.bincount(labels.reshape(-1), minlength=256)
         self.rows.append(
             {
