@@ -31,8 +31,16 @@ demo: $(STAMP)
 		--preset small --weights auto --overwrite \
 		--prompt "gravel road" --prompt "dirt path" --negative sky --negative grass --negative tree
 
-test: $(STAMP) browser
+test: $(STAMP) browser $(DATUMARO)/.installed
 	$(BIN)/python -m pytest -q
+
+# datumaro, which the tests read label's COCO and CVAT files back with as users do, pins OpenCV
+# below 5: it lives in a venv of its own and the tests run it as a subprocess.
+DATUMARO := .venv-datumaro
+$(DATUMARO)/.installed:
+	$(PYTHON) -m venv $(DATUMARO)
+	$(DATUMARO)/bin/python -m pip install --quiet "datumaro==1.13.12"
+	touch $@
 
 # The tune page's browser tests drive the system chromium (Playwright downloads no browser):
 # installed with apt-get when missing and we are root, else one line saying what to install.
@@ -53,4 +61,4 @@ lint: $(STAMP)
 	$(BIN)/python -m mypy otas_logs
 
 clean:
-	rm -rf $(VENV) $(DEMO)
+	rm -rf $(VENV) $(DATUMARO) $(DEMO)

@@ -38,7 +38,7 @@ from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["FORMATS", "LabelJob", "LabelReport", "find_logs", "run_label_job"]
 
-FORMATS = ("png", "coco", "mcap", "yolo")
+FORMATS = ("png", "coco", "mcap", "yolo", "cvat")
 _LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 
 

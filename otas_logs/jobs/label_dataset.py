@@ -31,7 +31,7 @@ __all__ = [
 ]
 
 LOCK_NAME = ".label.lock"
-_KINDS = ("images", "masks", "coco", "annotated", "contact_sheets", "lidar", "labels")
+_KINDS = ("images", "masks", "coco", "annotated", "contact_sheets", "lidar", "labels", "cvat")
 # every name a label job writes at the top of its dataset (besides job.json and the lock)
 _NAMES = (*_KINDS, ".staging", ".job", "classes.json", "labelmap.txt", "manifest.jsonl", "data.yaml")
 
@@ -86,6 +86,7 @@ def log_paths(stem: str) -> tuple[str, ...]:
         f"contact_sheets/{stem}.png",
         f"lidar/{stem}",
         f"labels/{stem}",
+        f"cvat/{stem}.xml",
         f".job/manifest/{stem}.jsonl",
     )
 

@@ -261,6 +261,7 @@ class _DatasetWriter:
 
     def __init__(self, task: LogTask, cameras: list[str]) -> None:
         from otas_logs.sinks.annotations import camera_keys  # noqa: PLC0415
+        from otas_logs.sinks.cvat_xml import CvatXml  # noqa: PLC0415
 
         self.task = task
         # one camera: its files straight in the log's folders; several: a folder per camera
@@ -270,6 +271,7 @@ class _DatasetWriter:
             for folder in self.folders.values() or [""]:
                 (task.staging / kind / task.stem / folder).mkdir(parents=True, exist_ok=True)
         self.coco = _Coco(task.prompts) if "coco" in task.formats else None
+        self.cvat = CvatXml(task.prompts, task.stem) if "cvat" in task.formats else None
         self.rows: list[dict] = []
         self.names: set[str] = set()
         self.selected: set[tuple[str, int]] = set()  # (camera, stamp) of the frames in the dataset
@@ -341,6 +343,8 @@ class _DatasetWriter:
         )
         if self.coco is not None:
             self.coco.add(self.rows[-1], labels)
+        if self.cvat is not None:
+            self.cvat.add(image_rel, labels)
 
     def _name(self, path: str) -> str:
         """``<folder>/<stamp>``'s file name: the stamp, or ``<stamp>-<n>`` for its n-th repeat in
@@ -360,6 +364,9 @@ class _DatasetWriter:
         if self.coco is not None:
             (staging / "coco").mkdir()
             (staging / "coco" / f"{self.task.stem}.json").write_text(json.dumps(self.coco.to_json()))
+        if self.cvat is not None:
+            (staging / "cvat").mkdir()
+            (staging / "cvat" / f"{self.task.stem}.xml").write_text(self.cvat.text(), encoding="utf-8")
         for writer in self._kitti.values():
             writer.finish()
         with open(staging / "manifest.jsonl", "w", encoding="utf-8") as out:
