@@ -32,7 +32,8 @@ __all__ = ["label"]
     "formats",
     default="png",
     show_default=True,
-    help="Comma-separated: png, coco, mcap, yolo (Ultralytics segmentation), cvat (CVAT for images 1.1).",
+    help="Comma-separated: png, coco, mcap, yolo (Ultralytics segmentation), cvat (CVAT for images 1.1), "
+    "labelstudio (Label Studio pre-annotations).",
 )
 @click.option("--every-s", type=FiniteFloat(min=0, min_open=True), help="At most one frame per this many s.")
 @click.option("--stride", type=click.IntRange(min=1), default=1, show_default=True, help="Every N-th frame.")

@@ -38,7 +38,7 @@ from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["FORMATS", "LabelJob", "LabelReport", "find_logs", "run_label_job"]
 
-FORMATS = ("png", "coco", "mcap", "yolo", "cvat")
+FORMATS = ("png", "coco", "mcap", "yolo", "cvat", "labelstudio")
 _LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 
 
@@ -184,6 +184,10 @@ def _run(
         from otas_logs.sinks.yolo_seg import data_yaml  # noqa: PLC0415
 
         write_atomic(job.dataset / "data.yaml", data_yaml(job.prompts.class_names))
+    if "labelstudio" in job.formats:  # the project's labeling config, for every log's tasks
+        from otas_logs.sinks.label_studio import labeling_config  # noqa: PLC0415
+
+        write_atomic(job.dataset / "label_studio.xml", labeling_config(job.prompts))
     run = backend or (lambda ts: (label_log(t) for t in ts))
     for done, labelled in enumerate(run(tasks), start=1):
         entry = state["logs"][labelled.stem]

@@ -31,9 +31,18 @@ __all__ = [
 ]
 
 LOCK_NAME = ".label.lock"
-_KINDS = ("images", "masks", "coco", "annotated", "contact_sheets", "lidar", "labels", "cvat")
+_KINDS = ("images", "masks", "coco", "annotated", "contact_sheets", "lidar", "labels", "cvat", "label_studio")
 # every name a label job writes at the top of its dataset (besides job.json and the lock)
-_NAMES = (*_KINDS, ".staging", ".job", "classes.json", "labelmap.txt", "manifest.jsonl", "data.yaml")
+_NAMES = (
+    *_KINDS,
+    ".staging",
+    ".job",
+    "classes.json",
+    "labelmap.txt",
+    "manifest.jsonl",
+    "data.yaml",
+    "label_studio.xml",
+)
 
 
 @contextlib.contextmanager
@@ -87,6 +96,7 @@ def log_paths(stem: str) -> tuple[str, ...]:
         f"lidar/{stem}",
         f"labels/{stem}",
         f"cvat/{stem}.xml",
+        f"label_studio/{stem}.json",
         f".job/manifest/{stem}.jsonl",
     )
 

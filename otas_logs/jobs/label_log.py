@@ -260,8 +260,10 @@ class _DatasetWriter:
     """A log's images, masks, manifest rows and COCO annotations, in its staging folder."""
 
     def __init__(self, task: LogTask, cameras: list[str]) -> None:
+        from otas_logs import __version__  # noqa: PLC0415
         from otas_logs.sinks.annotations import camera_keys  # noqa: PLC0415
         from otas_logs.sinks.cvat_xml import CvatXml  # noqa: PLC0415
+        from otas_logs.sinks.label_studio import LabelStudioTasks  # noqa: PLC0415
 
         self.task = task
         # one camera: its files straight in the log's folders; several: a folder per camera
@@ -272,6 +274,10 @@ class _DatasetWriter:
                 (task.staging / kind / task.stem / folder).mkdir(parents=True, exist_ok=True)
         self.coco = _Coco(task.prompts) if "coco" in task.formats else None
         self.cvat = CvatXml(task.prompts, task.stem) if "cvat" in task.formats else None
+        self.studio = None
+        if "labelstudio" in task.formats:
+            version = f"otas-logs {__version__}: {task.preset.name}, {task.weights.describe()} weights"
+            self.studio = LabelStudioTasks(task.prompts, version)
         self.rows: list[dict] = []
         self.names: set[str] = set()
         self.selected: set[tuple[str, int]] = set()  # (camera, stamp) of the frames in the dataset
@@ -345,6 +351,8 @@ class _DatasetWriter:
             self.coco.add(self.rows[-1], labels)
         if self.cvat is not None:
             self.cvat.add(image_rel, labels)
+        if self.studio is not None:
+            self.studio.add(image_rel, labels, stamp, frame.camera)
 
     def _name(self, path: str) -> str:
         """``<folder>/<stamp>``'s file name: the stamp, or ``<stamp>-<n>`` for its n-th repeat in
@@ -367,6 +375,11 @@ class _DatasetWriter:
         if self.cvat is not None:
             (staging / "cvat").mkdir()
             (staging / "cvat" / f"{self.task.stem}.xml").write_text(self.cvat.text(), encoding="utf-8")
+        if self.studio is not None:
+            (staging / "label_studio").mkdir()
+            (staging / "label_studio" / f"{self.task.stem}.json").write_text(
+                self.studio.text(), encoding="utf-8"
+            )
         for writer in self._kitti.values():
             writer.finish()
         with open(staging / "manifest.jsonl", "w", encoding="utf-8") as out:

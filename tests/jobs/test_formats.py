@@ -93,3 +93,44 @@ def test_cvat_rle_runs_start_with_background_over_the_bounding_box():
     edge = np.zeros((2, 2), bool)
     edge[0, 1] = edge[1, 0] = True
     assert mask_rle(edge) == ([1, 2, 1], (0, 0, 2, 2))
+
+
+def test_label_studio_tasks_decode_to_the_pngs_and_match_the_labeling_config(sample_bag, tmp_path):
+    from xml.etree import ElementTree
+
+    from label_studio_converter.brush import decode_rle
+
+    classes = tmp_path / "classes.toml"
+    classes.write_text(CLASSES)
+    out = tmp_path / "ds"
+    args = ["label", str(sample_bag), "-o", str(out), "--classes", str(classes), "--stride", "4"]
+    assert (
+        main([*args, "--format", "labelstudio", "--weights", "random", "--device", "cpu", "--no-refine"]) == 0
+    )
+    rows = [json.loads(line) for line in (out / "manifest.jsonl").read_text().splitlines()]
+    tasks = json.loads((out / "label_studio" / "sample.json").read_text())
+    assert len(tasks) == len(rows) == 3
+    config = ElementTree.fromstring((out / "label_studio.xml").read_text())
+    brush = config.find("BrushLabels")
+    assert brush is not None and [label.get("value") for label in brush] == list(NAMES)
+    image = config.find("Image")
+    assert image is not None and image.get("value") == "$image"
+    for task, row in zip(tasks, rows, strict=True):
+        assert (
+            task["data"]["image"] == "/data/local-files/?d=" + row["image"] and (out / row["image"]).is_file()
+        )
+        png = cv2.imread(str(out / row["mask"]), cv2.IMREAD_UNCHANGED)
+        (prediction,) = task["predictions"]
+        seen = set()
+        for result in prediction["result"]:
+            assert (result["from_name"], result["to_name"], result["type"]) == (
+                brush.get("name"),
+                image.get("name"),
+                "brushlabels",
+            )
+            (name,) = result["value"]["brushlabels"]
+            seen.add(name)
+            h, w = result["original_height"], result["original_width"]
+            rgba = np.reshape(decode_rle(result["value"]["rle"]), (h, w, 4))
+            assert np.array_equal(rgba[..., 3] > 0, png == NAMES.index(name) + 1), name
+        assert seen == {n for i, n in enumerate(NAMES) if (png == i + 1).any()}
