@@ -4,6 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO   := out
+DATUMARO := .venv-datumaro
 
 .PHONY: demo test lint install clean browser
 
@@ -35,8 +36,7 @@ test: $(STAMP) browser $(DATUMARO)/.installed
 	$(BIN)/python -m pytest -q
 
 # datumaro, which the tests read label's COCO and CVAT files back with as users do, pins OpenCV
-# below 5: it lives in a venv of its own and the tests run it as a subprocess.
-DATUMARO := .venv-datumaro
+# below 5: it lives in a venv of its own (DATUMARO) and the tests run it as a subprocess.
 $(DATUMARO)/.installed:
 	$(PYTHON) -m venv $(DATUMARO)
 	$(DATUMARO)/bin/python -m pip install --quiet "datumaro==1.13.12"
