@@ -20,7 +20,7 @@ from otas_logs.config.label_ids import IGNORE_ID, NO_CLASS_ID
 from otas_logs.config.preset import Preset
 from otas_logs.errors import InputLogError, UsageError
 from otas_logs.eval.datasets import log_class_lookup
-from otas_logs.eval.metrics import SegmentationScores
+from otas_logs.eval.metrics import ClassMetrics, SegmentationScores
 from otas_logs.eval.point_files import class_lookup, label_pairs, ontology, predicted_classes, read_pairs
 from otas_logs.eval.report import EvalRun
 from otas_logs.frames.options import ReaderOptions
@@ -35,7 +35,13 @@ from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.point_labels import LabelledScan, PointLabelOptions
 from otas_logs.stages.prompting import PromptSet
 
-__all__ = ["evaluate_label_files", "evaluate_points", "lidar_truth_topics", "point_truth_by_stamp"]
+__all__ = [
+    "evaluate_label_files",
+    "evaluate_points",
+    "lidar_truth_topics",
+    "mean_iou",
+    "point_truth_by_stamp",
+]
 
 
 def lidar_truth_topics(path: Path) -> tuple[str, str] | None:
@@ -107,6 +113,7 @@ def evaluate_points(
                 counted.score(labelled, truth, scores, path)
     for labelled in labeller.finish():
         counted.score(labelled, truth, scores, path)
+    metrics = tuple(scores.result(prompts.class_names))
     if counted.scans == 0:
         raise UsageError(
             f"{path}: no scan on {lidar_topic} had a camera frame within the gap and ground truth"
@@ -117,10 +124,20 @@ def evaluate_points(
         "log-points",
         counted.scans,
         model_seconds,
-        tuple(scores.result(prompts.class_names)),
+        metrics,
         encoders.weights.is_random,
-        notes=(counted.describe(),),
+        notes=(counted.describe(), mean_iou(metrics)),
     )
+
+
+def mean_iou(metrics: tuple[ClassMetrics, ...]) -> str:
+    """mIoU: the mean of the pooled IoU of the classes the ground truth has."""
+    present = [m for m in metrics if m.tp + m.fn > 0]
+    if not present:
+        return "mIoU: no class of the ground truth among the points scored"
+    value = 100.0 * sum(m.pooled["iou"] for m in present) / len(present)
+    names = ", ".join(m.name for m in present)
+    return f"mIoU {value:.2f}% over the {len(present)} classes the ground truth has ({names})"
 
 
 class _Coverage:
@@ -172,9 +189,11 @@ def evaluate_label_files(
         points += len(ours)
         seen += int((~unseen).sum())
     share = 100.0 * seen / points if points else 0.0
+    metrics = tuple(scores.result(names))
     notes = [
+        mean_iou(metrics),
         f"{len(pairs.pairs)} scans, {points} points: {seen} ({share:.1f}%) labelled and scored; "
-        f"{points - seen} unlabelled (no camera saw them), not scored"
+        f"{points - seen} unlabelled (no camera saw them), not scored",
     ]
     if pairs.unmatched:
         notes.append(f"{pairs.unmatched} predicted scans have no ground truth in {truth}")
@@ -184,7 +203,7 @@ def evaluate_label_files(
         f"semantickitti ({ontology_name})",
         len(pairs.pairs),
         0.0,
-        tuple(scores.result(names)),
+        metrics,
         False,
         notes=tuple(notes),
     )

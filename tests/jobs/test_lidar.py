@@ -228,6 +228,7 @@ def test_eval_points_scores_the_scans_against_their_ground_truth(sample_lidar_ba
     assert main([*args, *RANDOM]) == 0
     text = report.read_text()
     assert "small (LiDAR points)" in text and "seen by a camera and scored" in text
+    assert "mIoU " in text and "classes the ground truth has" in text
     assert main(["eval", str(sample_lidar_bag), "--format", "orfd", "--points", *RANDOM]) == 2
 
 
@@ -380,7 +381,10 @@ def test_eval_scores_label_files_against_semantic_kitti_ground_truth(
     road = next(c for c in run["classes"] if c["name"] == "road")
     assert (road["tp"], road["fp"], road["fn"]) == (tp, fp, fn) and tp + fn > 0
     assert run["protocol"] == "semantickitti (semantickitti)" and run["frames"] == 4
-    assert "unlabelled (no camera saw them), not scored" in run["notes"][0]
+    assert "unlabelled (no camera saw them), not scored" in run["notes"][1]
+    present = [c for c in run["classes"] if c["tp"] + c["fn"] > 0]
+    miou = 100 * sum(c["pooled"]["iou"] for c in present) / len(present)
+    assert run["notes"][0].startswith(f"mIoU {miou:.2f}% over the {len(present)} classes")
 
 
 def test_rellis_label_files_pair_by_name_and_unknown_classes_are_said(
