@@ -41,7 +41,7 @@ from otas_logs.geometry.series import ExtrapolationError
 from otas_logs.geometry.transforms import RigidTransform
 from otas_logs.sources import images
 from otas_logs.sources.foxglove import VIDEO_TYPE, is_static_transforms
-from otas_logs.sources.messages import LogMessage
+from otas_logs.sources.log_message import LogMessage
 from otas_logs.sources.video import VideoDecoder
 
 __all__ = ["FrameAssembler"]

@@ -25,7 +25,8 @@ from otas_logs.frames.tf_buffer import TfBuffer, TfCycleError, TfLookupError
 from otas_logs.geometry.series import ExtrapolationError
 from otas_logs.sources.foxglove import is_static_transforms
 from otas_logs.sources.log_input import LogLike, as_log_input
-from otas_logs.sources.messages import LogMessage, MessageStream
+from otas_logs.sources.log_message import LogMessage
+from otas_logs.sources.messages import MessageStream
 from otas_logs.sources.pointcloud import PointCloud, decode_point_cloud
 
 __all__ = [

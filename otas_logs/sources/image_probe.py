@@ -17,7 +17,8 @@ from otas_logs.errors import OtasError
 from otas_logs.ros.typestore import normalize_type_name
 from otas_logs.sources.foxglove import VIDEO_TYPE
 from otas_logs.sources.log_input import LogLike, as_log_input
-from otas_logs.sources.messages import LogMessage, MessageStream
+from otas_logs.sources.log_message import LogMessage
+from otas_logs.sources.messages import MessageStream
 from otas_logs.sources.summary import IMAGE_TYPES, TopicSummary
 
 __all__ = ["ImageProbe", "image_topics", "probe_images"]

@@ -15,8 +15,8 @@ from mcap.records import Channel, Schema
 
 from otas_logs.errors import OtasError, SchemaError, one_line
 from otas_logs.sources.foxglove import as_ros
+from otas_logs.sources.log_message import LogMessage
 from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream, mcap_errors
-from otas_logs.sources.messages import LogMessage
 
 __all__ = ["OpenedMcap", "iter_mcap", "open_mcap"]
 

@@ -9,39 +9,16 @@ The parts of a split recording are merged in log-time order (``sources.log_input
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from otas_logs.errors import SchemaError, one_line
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input, merge_parts
+from otas_logs.sources.log_message import LogMessage
+from otas_logs.sources.mcap_messages import iter_mcap
 from otas_logs.sources.rosbags_io import open_rosbags_reader, rosbags_messages
 
-__all__ = ["LogMessage", "MessageStream", "open_message_stream"]
-
-
-@dataclass(frozen=True)
-class LogMessage:
-    topic: str
-    type_name: str
-    log_time_ns: int
-    data: bytes
-    decode: Callable[[bytes], Any]
-
-    def decoded(self) -> Any:
-        """The decoded message, decoded once (several cameras read the same TF message)."""
-        cached = self.__dict__.get("_decoded")
-        if cached is not None:
-            return cached
-        try:
-            value = self.decode(self.data)
-        except Exception as err:  # decoders raise their own types on malformed data
-            raise SchemaError(
-                f"{self.topic}: cannot decode {self.type_name} message ({one_line(err)})"
-            ) from err
-        self.__dict__["_decoded"] = value  # frozen: the cache is not a field
-        return value
+__all__ = ["MessageStream", "open_message_stream"]
 
 
 class MessageStream:
@@ -61,8 +38,6 @@ class MessageStream:
 
     def _part(self, path: Path) -> Iterator[LogMessage]:
         if self.format is LogFormat.MCAP:
-            from otas_logs.sources.mcap_messages import iter_mcap  # noqa: PLC0415
-
             return iter_mcap(path, self.topics, self.warnings)
         return _iter_rosbags(path, self.format, self.topics)
 

@@ -19,7 +19,7 @@ from otas_logs.frames.topics import ResolvedTopics
 from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.geometry.transforms import RigidTransform
 from otas_logs.ros import messages as msgs
-from otas_logs.sources.messages import LogMessage
+from otas_logs.sources.log_message import LogMessage
 from tests.frames.conftest import rewrite_bag
 
 INFO = "/camera/color/camera_info"
