@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from otas_logs.errors import ImageSizeError, InputLogError, OtasError, SchemaError
-from otas_logs.frames.buffers import StampedBuffer, intrinsics_of, pose_of, stamp_of, transform_of
+from otas_logs.frames.buffers import StampedBuffer, intrinsics_of, pose_edge, stamp_of, transform_of
 from otas_logs.frames.clocks import clocks_apart, when
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, ReadReport
@@ -282,21 +282,14 @@ class FrameAssembler:
     def _add_pose(self, msg: Any, log_time_ns: int) -> None:
         stamp = self._stamp(msg, log_time_ns)
         self._saw_tf(stamp)
-        kind = self.topics.pose_type
-        if kind == "geometry_msgs/TransformStamped":
-            child, transform = msg.child_frame_id, transform_of(msg.transform)
-        elif kind == "nav_msgs/Odometry":
-            child, transform = msg.child_frame_id, pose_of(msg.pose.pose)
-        else:  # PoseStamped / PoseWithCovarianceStamped: the message names no child frame
-            pose = msg.pose.pose if kind == "geometry_msgs/PoseWithCovarianceStamped" else msg.pose
-            child, transform = self.pose_child, pose_of(pose)
-            if child is None:  # the camera's own pose, once the first image names its frame
-                if self._usable(str(self.topics.pose), msg.header.frame_id, transform):
-                    self._early_poses.append((msg.header.frame_id, stamp, transform))
-                    if len(self._early_poses) > 4 * self.max_pending:  # a long log with no image yet
-                        del self._early_poses[0]
-                        self.report.note(f"poses dropped on {self.topics.pose}: before any colour image")
-                return
+        child, transform = pose_edge(msg, str(self.topics.pose_type), self.pose_child)
+        if child is None:  # a PoseStamped's camera pose, once the first image names the camera's frame
+            if self._usable(str(self.topics.pose), msg.header.frame_id, transform):
+                self._early_poses.append((msg.header.frame_id, stamp, transform))
+                if len(self._early_poses) > 4 * self.max_pending:  # a long log with no image yet
+                    del self._early_poses[0]
+                    self.report.note(f"poses dropped on {self.topics.pose}: before any colour image")
+            return
         if self._usable(str(self.topics.pose), f"{msg.header.frame_id} -> {child}", transform):
             self._add_pose_edge(msg.header.frame_id, child, stamp, transform)
 

@@ -13,7 +13,7 @@ from typing import Any
 from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.geometry.transforms import RigidTransform
 
-__all__ = ["StampedBuffer", "intrinsics_of", "pose_of", "stamp_of", "transform_of"]
+__all__ = ["StampedBuffer", "intrinsics_of", "pose_edge", "pose_of", "stamp_of", "transform_of"]
 
 _SECOND = 1_000_000_000
 
@@ -46,6 +46,18 @@ def pose_of(p: Any) -> RigidTransform:
     return RigidTransform(
         (float(pos.x), float(pos.y), float(pos.z)), (float(q.x), float(q.y), float(q.z), float(q.w))
     )
+
+
+def pose_edge(msg: Any, kind: str, child_frame: str | None) -> tuple[str | None, RigidTransform]:
+    """A pose message's ``(child, parent_from_child)``, its parent the header's frame: Odometry and
+    TransformStamped name the child; PoseStamped and PoseWithCovarianceStamped do not, so it is
+    ``child_frame`` (None when not given). ``kind``: the normalised type name."""
+    if kind == "geometry_msgs/TransformStamped":
+        return str(msg.child_frame_id), transform_of(msg.transform)
+    if kind == "nav_msgs/Odometry":
+        return str(msg.child_frame_id), pose_of(msg.pose.pose)
+    pose = msg.pose.pose if kind == "geometry_msgs/PoseWithCovarianceStamped" else msg.pose
+    return child_frame, pose_of(pose)
 
 
 class StampedBuffer:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from otas_logs.errors import InputLogError, SchemaError
-from otas_logs.frames.buffers import pose_of, stamp_of, transform_of
+from otas_logs.frames.buffers import pose_edge, stamp_of, transform_of
 from otas_logs.frames.tf_buffer import TfBuffer, TfCycleError, TfLookupError
 from otas_logs.geometry.series import ExtrapolationError
 from otas_logs.sources.foxglove import is_static_transforms
@@ -156,14 +156,8 @@ class ScanReader:
 
     def _add_pose(self, message: LogMessage) -> None:
         assert self.pose is not None, "only with a pose topic"
-        msg, kind = message.decoded(), self.pose.type_name
-        if kind == "geometry_msgs/TransformStamped":
-            child, transform = str(msg.child_frame_id), transform_of(msg.transform)
-        elif kind == "nav_msgs/Odometry":
-            child, transform = str(msg.child_frame_id), pose_of(msg.pose.pose)
-        else:  # PoseStamped / PoseWithCovarianceStamped: the frame they place is named by the user
-            pose = msg.pose.pose if kind == "geometry_msgs/PoseWithCovarianceStamped" else msg.pose
-            child, transform = self.pose.child_frame or "", pose_of(pose)
+        msg = message.decoded()
+        child, transform = pose_edge(msg, self.pose.type_name, self.pose.child_frame)
         parent = str(msg.header.frame_id)
         if not child or transform.problem() is not None or parent.lstrip("/") == child.lstrip("/"):
             return
