@@ -115,13 +115,18 @@ class AnnotateInput:
 
 
 def open_annotate_input(
-    request: AnnotateRequest, prompts: PromptSet | None, reader_options: ReaderOptions | None = None
+    request: AnnotateRequest,
+    prompts: PromptSet | None,
+    reader_options: ReaderOptions | None = None,
+    *,
+    summary: LogSummary | None = None,
 ) -> AnnotateInput:
     """Everything about the input that can be wrong, checked without models (the CLI calls it
-    before loading them and hands the result to :func:`annotate`)."""
+    before loading them and hands the result to :func:`annotate`); ``summary``: the log's
+    ``inspect_log``, when the caller has it."""
     outputs = [request.out, request.rrd, request.foxglove_layout]
     log = checked_log_input(request.bag, outputs, overwrite=request.overwrite)
-    summary = inspect_log(log)
+    summary = summary or inspect_log(log)
     _check_topic_collisions(summary)
     reader = FrameReader(log, reader_options, summary=summary)
     # one camera: /otas/...; several: /otas/<camera>/...

@@ -171,7 +171,7 @@ def _label(task: LogTask, encoders: EncoderSet, progress: Progress) -> tuple[int
             lidar=lidar.topics,
             point_labels=point_options,
         )
-        opened = open_annotate_input(request, task.prompts, options)
+        opened = open_annotate_input(request, task.prompts, options, summary=summary)
         out = _DatasetWriter(task, [c.camera for c in opened.reader.cameras])
         warnings = _annotated_mcap(
             task,
