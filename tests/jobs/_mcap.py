@@ -6,6 +6,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 RANDOM = ["--weights", "random", "--device", "cpu", "--no-refine"]
+ROAD_TREE = '[[class]]\nname = "road"\nprompts = ["road"]\n[[class]]\nname = "tree"\nprompts = ["tree"]\n'
 CAMERA = "/camera/color/image_raw"
 
 
@@ -28,3 +29,20 @@ def raw(path):
 def metadata(path):
     with open(path, "rb") as stream:
         return {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
+
+
+def road_tree_classes(folder):
+    """A --classes file with the classes road and tree, in ``folder``."""
+    path = folder / "classes.toml"
+    path.write_text(ROAD_TREE)
+    return path
+
+
+def label_dataset(bag, folder, *args):
+    """``otas-logs label`` of one log into ``folder/ds`` with road and tree, random weights."""
+    from otas_logs.cli import main
+
+    out = folder / "ds"
+    classes = road_tree_classes(folder)
+    assert main(["label", str(bag), "-o", str(out), "--classes", str(classes), *args, *RANDOM]) == 0
+    return out

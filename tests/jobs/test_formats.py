@@ -14,25 +14,18 @@ import cv2
 import numpy as np
 import pytest
 
-from otas_logs.cli import main
 from otas_logs.sinks.cvat_xml import mask_rle
+from tests.jobs._mcap import label_dataset
 
 ROOT = Path(__file__).resolve().parents[2]
 DATUMARO = ROOT / ".venv-datumaro" / "bin" / "python"
-CLASSES = '[[class]]\nname = "road"\nprompts = ["road"]\n[[class]]\nname = "tree"\nprompts = ["tree"]\n'
 NAMES = ("road", "tree")
 
 
 @pytest.fixture(scope="module")
 def dataset(sample_bag, tmp_path_factory):
-    root = tmp_path_factory.mktemp("formats")
-    classes = root / "classes.toml"
-    classes.write_text(CLASSES)
-    out = root / "ds"
-    args = ["label", str(sample_bag), "-o", str(out), "--classes", str(classes), "--stride", "3"]
-    assert (
-        main([*args, "--format", "png,coco,cvat", "--weights", "random", "--device", "cpu", "--no-refine"])
-        == 0
+    out = label_dataset(
+        sample_bag, tmp_path_factory.mktemp("formats"), "--stride", "3", "--format", "png,coco,cvat"
     )
     rows = [json.loads(line) for line in (out / "manifest.jsonl").read_text().splitlines()]
     return out, rows
@@ -100,13 +93,7 @@ def test_label_studio_tasks_decode_to_the_pngs_and_match_the_labeling_config(sam
 
     from label_studio_converter.brush import decode_rle
 
-    classes = tmp_path / "classes.toml"
-    classes.write_text(CLASSES)
-    out = tmp_path / "ds"
-    args = ["label", str(sample_bag), "-o", str(out), "--classes", str(classes), "--stride", "4"]
-    assert (
-        main([*args, "--format", "labelstudio", "--weights", "random", "--device", "cpu", "--no-refine"]) == 0
-    )
+    out = label_dataset(sample_bag, tmp_path, "--stride", "4", "--format", "labelstudio")
     rows = [json.loads(line) for line in (out / "manifest.jsonl").read_text().splitlines()]
     tasks = json.loads((out / "label_studio" / "sample.json").read_text())
     assert len(tasks) == len(rows) == 3

@@ -20,10 +20,9 @@ from otas_logs.sample.lidar import LIDAR_TOPIC, TRUTH_TOPIC
 from otas_logs.sinks.semantic_kitti import read_label_file, read_scan_file
 from otas_logs.stages.point_labels import PointLabelOptions
 from tests._bagdata import read_bag
-from tests.jobs._mcap import RANDOM, decoded, header_ns, metadata, raw
+from tests.jobs._mcap import RANDOM, decoded, header_ns, label_dataset, metadata, raw, road_tree_classes
 
 LABELLED = "/otas/lidar/velodyne_points"
-CLASSES = '[[class]]\nname = "road"\nprompts = ["road"]\n[[class]]\nname = "tree"\nprompts = ["tree"]\n'
 
 
 @dataclasses.dataclass
@@ -93,8 +92,7 @@ def test_the_labeller_holds_only_the_frames_a_scan_can_still_use(sample_lidar_ba
 @pytest.fixture(scope="module")
 def annotated_lidar(sample_lidar_bag, tmp_path_factory):
     out_dir = tmp_path_factory.mktemp("lidar")
-    classes = out_dir / "classes.toml"
-    classes.write_text(CLASSES)
+    classes = road_tree_classes(out_dir)
     out, rrd = out_dir / "run.otas.mcap", out_dir / "run.rrd"
     args = ["annotate", str(sample_lidar_bag), "-o", str(out), "--rrd", str(rrd), "--classes", str(classes)]
     assert main([*args, *RANDOM, "--foxglove-layout", str(out_dir / "layout.json")]) == 0
@@ -169,13 +167,7 @@ def test_lidar_options_are_checked(sample_lidar_bag, tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def lidar_dataset(sample_lidar_bag, tmp_path_factory):
-    root = tmp_path_factory.mktemp("lidar-dataset")
-    classes = root / "classes.toml"
-    classes.write_text(CLASSES)
-    dataset = root / "ds"
-    args = ["label", str(sample_lidar_bag), "-o", str(dataset), "--classes", str(classes), "--every-s", "0.3"]
-    assert main([*args, *RANDOM]) == 0
-    return dataset
+    return label_dataset(sample_lidar_bag, tmp_path_factory.mktemp("lidar-dataset"), "--every-s", "0.3")
 
 
 def test_label_writes_a_semantic_kitti_sequence_per_log(sample_lidar_bag, lidar_dataset):
@@ -258,8 +250,7 @@ def test_labels_from_a_map_give_every_voxel_one_label_across_scans(sample_lidar_
     from otas_logs.jobs.query import read_map
     from otas_logs.stages.voxels import pack_voxel_keys
 
-    classes = tmp_path / "classes.toml"
-    classes.write_text(CLASSES)
+    classes = road_tree_classes(tmp_path)
     built = tmp_path / "map.mcap"
     assert main(["map", str(sample_lidar_bag), "-o", str(built), "--classes", str(classes), *RANDOM[:4]]) == 0
     out = tmp_path / "o.mcap"
