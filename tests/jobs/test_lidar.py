@@ -482,3 +482,18 @@ def test_scans_are_read_ahead_on_a_thread_and_its_errors_are_raised_here():
     assert next(early) == 0
     early.close()  # the consumer stops: the reader thread ends too
     assert not any(t.name == "otas-scan-reader" and t.is_alive() for t in threading.enumerate())
+
+
+def test_a_lidar_map_that_is_no_map_and_a_folder_without_its_class_map_are_refused(
+    sample_lidar_bag, sample_bag, tmp_path, capsys
+):
+    out = tmp_path / "o.mcap"
+    assert main([*_two_frames(sample_lidar_bag, out), "--lidar-map", str(sample_bag)]) == 1
+    assert f"{sample_bag}: no /otas/map/voxels topic: not an otas-logs map" in capsys.readouterr().err
+    assert not out.exists()
+    (tmp_path / "seq" / "labels").mkdir(parents=True)
+    args = ["eval", str(tmp_path / "seq"), "--format", "semantickitti", "--truth", str(tmp_path / "seq")]
+    assert main(args) == 2
+    assert "no semantic-kitti.yaml (not a `label` LiDAR folder)" in capsys.readouterr().err
+    assert main(args[:4]) == 2
+    assert "--format semantickitti needs --truth" in capsys.readouterr().err
