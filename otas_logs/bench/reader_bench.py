@@ -60,8 +60,8 @@ def write_bench_log(
     from otas_logs.ros import messages as msgs  # noqa: PLC0415
     from otas_logs.sample import SampleOptions, SampleRig  # noqa: PLC0415
     from otas_logs.sample.trajectory import OPTICAL_FRAME  # noqa: PLC0415
-    from otas_logs.sinks.atomic import atomic_output  # noqa: PLC0415
-    from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter  # noqa: PLC0415
+    from otas_logs.writers.atomic import atomic_output  # noqa: PLC0415
+    from otas_logs.writers.mcap_ros2 import QOS_LATCHED, Ros2McapWriter  # noqa: PLC0415
 
     rig = SampleRig.build(SampleOptions(frames=frames, width=width, height=height, rate_hz=rate_hz))
     views = [rig.render(rig.color_stamp_ns(i), with_color=True) for i in range(distinct)]

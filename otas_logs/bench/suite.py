@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING
 import torch
 
 from otas_logs.bench.reader_bench import peak_rss_mb
+from otas_logs.jobs.setup import ModelSetup, resolve_models
 from otas_logs.models.runtime import Runtime, bf16_supported
-from otas_logs.models.setup import ModelSetup, resolve_models
 
 if TYPE_CHECKING:
     from otas_logs.models.build import EncoderSet

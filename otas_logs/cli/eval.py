@@ -19,7 +19,7 @@ from otas_logs.errors import UsageError
 
 if TYPE_CHECKING:
     from otas_logs.eval.report import EvalRun
-    from otas_logs.models.setup import ModelSetup
+    from otas_logs.jobs.setup import ModelSetup
 
 __all__ = ["eval_command"]
 
@@ -123,7 +123,6 @@ def eval_command(
     from otas_logs.eval.report import markdown_report  # noqa: PLC0415
     from otas_logs.eval.sweep import sweep_paths, write_sweep  # noqa: PLC0415
     from otas_logs.jobs.evaluate import evaluate, evaluate_map  # noqa: PLC0415
-    from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
     if _label_files(fmt, dataset, truth, ontology, class_maps, (report, json_path), overwrite=overwrite):
         return
@@ -145,7 +144,7 @@ def eval_command(
             prompts = setup.prompts(classes=classes_path) or datasets.log_classes(
                 dataset, setup.preset.prompts
             )
-            encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
+            encoders = setup.build(refiner=False)
             runs.append(
                 evaluate_map(
                     dataset,
@@ -170,7 +169,7 @@ def eval_command(
         for note in protocol.notes:
             click.echo(f"warning: {note}", err=True)
         said = len(protocol.notes)
-        encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
+        encoders = setup.build()
         run = evaluate(
             protocol,
             setup.preset,
@@ -264,10 +263,9 @@ def _points_run(
 ) -> EvalRun:
     from otas_logs.eval import datasets  # noqa: PLC0415
     from otas_logs.jobs.evaluate_points import evaluate_points  # noqa: PLC0415
-    from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
     prompts = setup.prompts(classes=classes_path) or datasets.log_classes(dataset, setup.preset.prompts)
-    encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
+    encoders = setup.build()
     return evaluate_points(
         dataset,
         setup.preset,
@@ -297,7 +295,7 @@ def _check_arguments(
 
 
 def _write_text(path: Path | None, content: str, *, overwrite: bool) -> None:
-    from otas_logs.sinks.atomic import atomic_output  # noqa: PLC0415
+    from otas_logs.writers.atomic import atomic_output  # noqa: PLC0415
 
     if path is not None:
         with atomic_output(path, overwrite=overwrite) as temporary:

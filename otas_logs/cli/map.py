@@ -58,7 +58,6 @@ def map_command(
     Example: otas-logs map run.mcap -o run.map.mcap --rrd run.map.rrd --prompt tree --negative sky
     """
     from otas_logs.jobs.map import MapRequest, build_map  # noqa: PLC0415
-    from otas_logs.models.build import build_encoders  # noqa: PLC0415
     from otas_logs.progress import frame_progress, step_progress  # noqa: PLC0415
 
     log = log_input_from(bag)
@@ -69,7 +68,7 @@ def map_command(
     if setup.preset.refine.refiner != "none":
         click.echo(f"note: {setup.preset.name}: the map does not use the SAM 2.1 refiner", err=True)
     prompts = setup.prompts(positive, negative, classes_path)
-    encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
+    encoders = setup.build(refiner=False)
     request = MapRequest(log, out, rrd, overwrite=overwrite)
     options = reader_options_from(params)
     report = build_map(
@@ -117,22 +116,22 @@ def query(
 
     Example: otas-logs query run.map.mcap --prompt puddle --negative road --ply puddles.ply
     """
-    from otas_logs.jobs.query import QueryRequest, map_provenance, query_map  # noqa: PLC0415
-    from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
+    from otas_logs.formats.stored_map import map_provenance  # noqa: PLC0415
+    from otas_logs.jobs.query import QueryRequest, query_map  # noqa: PLC0415
 
     if not map_path.exists():
         raise UsageError(f"{map_path}: map not found")
     config = [params["preset"], classes_path]
     check_outputs([map_path], [out, rrd, ply], overwrite=overwrite, config=config, what="map")
     provenance = map_provenance(map_path)
-    setup = model_setup(params, made_with=(map_path, provenance))
+    setup = model_setup(params, made_with=provenance)
     prompts = setup.prompts(positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to query: give --prompt TEXT or --classes FILE")
     if threshold is not None:
         classes = tuple(dataclasses.replace(c, threshold=threshold) for c in prompts.classes)
         prompts = dataclasses.replace(prompts, classes=classes)
-    text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
+    text = setup.text_encoder()
     request = QueryRequest(map_path, out, rrd, ply, overwrite)
     report = query_map(request, setup.preset, text, prompts, weights=setup.weights.describe())
     click.echo(report.describe())
@@ -152,7 +151,6 @@ def bench_map(views: str, size: str, window: int | None, as_json: bool, **params
     Example: otas-logs bench map --weights random --device cpu --views 10,50
     """
     from otas_logs.bench.map_bench import format_map_bench, run_map_bench  # noqa: PLC0415
-    from otas_logs.models.build import build_encoders  # noqa: PLC0415
     from otas_logs.progress import step_progress  # noqa: PLC0415
 
     try:
@@ -163,7 +161,7 @@ def bench_map(views: str, size: str, window: int | None, as_json: bool, **params
         raise UsageError(f"--views {views!r}: give positive view counts")
     width, height = parse_size(size)
     setup = model_setup({**params, "preset": params["preset"] or "spatial"}, window_override(window))
-    encoders = build_encoders(setup.preset.without_refiner(), setup.weights, setup.runtime)
+    encoders = setup.build(refiner=False)
     results = run_map_bench(
         setup.preset,
         encoders,

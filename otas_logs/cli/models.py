@@ -74,7 +74,6 @@ def features(
     Example: otas-logs features frame.png --prompt road --negative sky -o frame.npz
     """
     from otas_logs.jobs.features import compute_features, describe, read_rgb_image, write_features  # noqa: PLC0415
-    from otas_logs.models.build import build_encoders  # noqa: PLC0415
 
     config = [params["preset"]]
     check_outputs([Path(image)], [Path(out)], overwrite=overwrite, config=config, what="input image")
@@ -82,7 +81,7 @@ def features(
     setup = model_setup(params, extra)
     rgb = read_rgb_image(image)
     prompts = setup.prompts(positive, negative)
-    encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
+    encoders = setup.build()
     result = compute_features(rgb, setup.preset, encoders, prompts, source=str(image))
     write_features(result, out, overwrite=overwrite)
     for line in describe(result):
@@ -209,7 +208,6 @@ def annotate(
     """
     from otas_logs.jobs.annotate import AnnotateRequest, open_annotate_input  # noqa: PLC0415
     from otas_logs.jobs.annotate import annotate as run_annotate  # noqa: PLC0415
-    from otas_logs.models.build import build_encoders  # noqa: PLC0415
     from otas_logs.progress import frame_progress  # noqa: PLC0415
     from otas_logs.stages.point_labels import PointLabelOptions  # noqa: PLC0415
 
@@ -228,7 +226,7 @@ def annotate(
     opened = open_annotate_input(request, prompts, options)  # the input's errors before any model loads
     if prompts is None:
         click.echo("no prompts: writing /otas/tokens only (prompt later: `otas-logs prompt`)", err=True)
-    encoders = build_encoders(setup.preset, setup.weights, setup.runtime)
+    encoders = setup.build()
     report = run_annotate(
         request, setup.preset, encoders, prompts, options, progress=frame_progress, opened=opened
     )
@@ -268,9 +266,8 @@ def prompt(
 
     Example: otas-logs prompt run.otas.mcap -o run.puddles.mcap --rrd run.puddles.rrd --prompt puddle
     """
-    from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
+    from otas_logs.formats.provenance import read_provenance  # noqa: PLC0415
     from otas_logs.jobs.reprompt import PromptRequest, reprompt  # noqa: PLC0415
-    from otas_logs.models.build import build_refiner, build_text_encoder  # noqa: PLC0415
     from otas_logs.progress import frame_progress  # noqa: PLC0415
 
     if not annotated.exists():
@@ -278,13 +275,13 @@ def prompt(
     check_outputs([annotated], [out, rrd], overwrite=overwrite, config=[params["preset"], classes_path])
     provenance = read_provenance(annotated)
     # the annotating preset and weights unless --preset / --weights
-    setup = model_setup(params, made_with=(annotated, provenance))
+    setup = model_setup(params, made_with=provenance)
     prompts = setup.prompts(positive, negative, classes_path)
     if prompts is None:
         raise UsageError("nothing to prompt for: give --prompt TEXT or --classes FILE")
     _warm_typestore()
-    text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
-    refiner = build_refiner(setup.preset, setup.weights, setup.runtime)
+    text = setup.text_encoder()
+    refiner = setup.refiner()
     request = PromptRequest(annotated, out, overwrite, passthrough=not no_passthrough, rrd=rrd)
     weights = setup.weights.describe()
     report = reprompt(
@@ -319,15 +316,14 @@ def bench_prompt(
     Example: otas-logs bench prompt run.otas.mcap --weights random --device cpu
     """
     from otas_logs.bench.prompt_bench import format_prompt_bench, run_prompt_bench  # noqa: PLC0415
-    from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
-    from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
+    from otas_logs.formats.provenance import read_provenance  # noqa: PLC0415
 
     provenance = read_provenance(annotated)
-    setup = model_setup(params, made_with=(annotated, provenance))
+    setup = model_setup(params, made_with=provenance)
     prompts = setup.prompts(positive, negative)
     if prompts is None:  # --prompt has a default, so never; kept for the type checker
         raise UsageError("nothing to prompt for: give --prompt TEXT")
-    text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
+    text = setup.text_encoder()
     result = run_prompt_bench(
         annotated,
         setup.preset,

@@ -15,8 +15,9 @@ import click
 from otas_logs.errors import UsageError
 
 if TYPE_CHECKING:
+    from otas_logs.formats.provenance import Provenance
     from otas_logs.frames import ReaderOptions
-    from otas_logs.models.setup import ModelSetup
+    from otas_logs.jobs.setup import ModelSetup
     from otas_logs.sources.log_input import LogInput
 
 __all__ = [
@@ -90,7 +91,7 @@ def check_outputs(
 ) -> None:
     """Before any model loads: no output may be an input (``inputs``, or a --preset / --classes
     file among ``config``) or another output, nor exist unless --overwrite."""
-    from otas_logs.sinks.atomic import check_job_outputs  # noqa: PLC0415
+    from otas_logs.writers.atomic import check_job_outputs  # noqa: PLC0415
 
     check_job_outputs(list(inputs), outputs, overwrite=overwrite, what=what)
     files = [Path(str(c)) for c in config if c and Path(str(c)).is_file()]  # a preset name is no file
@@ -216,11 +217,11 @@ def model_setup(
     params: Mapping[str, object],
     extra_overrides: tuple[str, ...] = (),
     *,
-    made_with: tuple[Path, Mapping[str, Any]] | None = None,  # an input and its provenance
+    made_with: Provenance | None = None,  # the provenance of a stored input
 ) -> ModelSetup:
     """The preset, weights and runtime a model command's options name; without --preset and
-    --weights, those that made ``made_with`` (see :func:`otas_logs.models.setup.resolve_models`)."""
-    from otas_logs.models.setup import resolve_models  # noqa: PLC0415
+    --weights, those that made ``made_with`` (see :func:`otas_logs.jobs.setup.resolve_models`)."""
+    from otas_logs.jobs.setup import resolve_models  # noqa: PLC0415
 
     given = params["overrides"]
     assert isinstance(given, tuple), "click passes a multiple option as a tuple"

@@ -14,8 +14,8 @@ from otas_logs.cli.options import check_outputs, model_options, model_setup
 from otas_logs.errors import InputLogError, PipelineConfigError, UsageError
 
 if TYPE_CHECKING:
+    from otas_logs.jobs.setup import ModelSetup
     from otas_logs.models.protocols import MaskRefiner
-    from otas_logs.models.setup import ModelSetup
 
 __all__ = ["tune"]
 
@@ -55,11 +55,11 @@ def tune(
 
     Example: otas-logs tune run.otas.mcap --frames 32 -o run.classes.toml
     """
-    from otas_logs.jobs.annotated_cameras import choose_camera, stored_cameras  # noqa: PLC0415
-    from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
-    from otas_logs.models.build import build_text_encoder  # noqa: PLC0415
+    from otas_logs.formats.annotated_cameras import choose_camera, stored_cameras  # noqa: PLC0415
+    from otas_logs.formats.annotated_log import require_tokens  # noqa: PLC0415
+    from otas_logs.formats.provenance import read_provenance  # noqa: PLC0415
     from otas_logs.tune.server import TuneServer, create_app  # noqa: PLC0415
-    from otas_logs.tune.session import TuneSession, load_sample, require_tokens  # noqa: PLC0415
+    from otas_logs.tune.session import TuneSession, load_sample  # noqa: PLC0415
     from otas_logs.tune.state import state_from_provenance  # noqa: PLC0415
 
     if not annotated.exists():
@@ -69,8 +69,8 @@ def tune(
     require_tokens(annotated)
     provenance = read_provenance(annotated)
     choose_camera(stored_cameras(provenance, annotated), camera, annotated)  # before any model loads
-    setup = model_setup(params, made_with=(annotated, provenance))  # the annotating preset and weights
-    text = build_text_encoder(setup.preset, setup.weights, setup.runtime)
+    setup = model_setup(params, made_with=provenance)  # the annotating preset and weights
+    text = setup.text_encoder()
     sample = load_sample(annotated, text, frames, camera)
     # built on the page's first refinement request: start-up stays fast
     refiner = functools.partial(_refiner, setup) if setup.preset.refine.refiner != "none" else None
@@ -100,9 +100,8 @@ def tune(
 
 
 def _refiner(setup: ModelSetup) -> MaskRefiner:
-    from otas_logs.models.build import build_refiner  # noqa: PLC0415
 
-    built = build_refiner(setup.preset, setup.weights, setup.runtime)
+    built = setup.refiner()
     if built is None:  # the preset named one when the page was made
         raise UsageError("the preset names no refiner")
     return built

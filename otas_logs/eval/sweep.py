@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from otas_logs.eval.metrics import SegmentationScores, ratios
-from otas_logs.sinks.atomic import atomic_output
+from otas_logs.writers.atomic import atomic_output
 
 if TYPE_CHECKING:  # both import torch; the report and the CSV do not need it
     from otas_logs.stages.pipeline import FrameSegmentation

@@ -39,8 +39,9 @@ from otas_logs.frames.topics import ResolvedTopics
 from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.geometry.series import ExtrapolationError
 from otas_logs.geometry.transforms import RigidTransform
+from otas_logs.ros.typestore import VIDEO_TYPE
 from otas_logs.sources import images
-from otas_logs.sources.foxglove import VIDEO_TYPE, is_static_transforms
+from otas_logs.sources.foxglove import is_static_transforms
 from otas_logs.sources.log_message import LogMessage
 from otas_logs.sources.video import VideoDecoder
 

@@ -19,28 +19,26 @@ import numpy as np
 
 from otas_logs.config.preset import Preset
 from otas_logs.errors import UsageError
+from otas_logs.formats.annotated import PREFIX, AnnotationTopics, FrameAnnotation, camera_topics
+from otas_logs.formats.annotated_cameras import cameras_provenance
+from otas_logs.formats.provenance import PROVENANCE_RECORD, build_provenance
+from otas_logs.formats.stored_map import map_provenance
 from otas_logs.frames.lidar_topics import LidarTopics, resolve_lidar_topics
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, size_groups, windows
 from otas_logs.frames.records import Frame, ReadReport
-from otas_logs.jobs.annotated_cameras import cameras_provenance
 from otas_logs.jobs.map_labels import VoxelLabels
-from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metadata_record
-from otas_logs.jobs.query import map_provenance
 from otas_logs.jobs.scan_labels import (
     ScanLabelling,
     ScanLabelReport,
     lidar_provenance,
     pose_source,
 )
-from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
-from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, FrameAnnotation, camera_topics
-from otas_logs.sinks.atomic import atomic_output, checked_log_input
+from otas_logs.sinks.annotation_writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.sinks.foxglove_layout import LayoutTopics, layout_text
 from otas_logs.sinks.labelled_scans import labelled_topic
-from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.inspect import inspect_log
 from otas_logs.sources.log_input import LogInput, LogLike
@@ -49,6 +47,8 @@ from otas_logs.sources.summary import LogSummary
 from otas_logs.stages.pipeline import FrameSegmentation, Otas2D
 from otas_logs.stages.point_labels import LabelledScan, PointLabelOptions
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.writers.atomic import atomic_output, checked_log_input
+from otas_logs.writers.mcap_ros2 import Ros2McapWriter
 
 __all__ = ["AnnotateInput", "AnnotateReport", "AnnotateRequest", "annotate", "open_annotate_input"]
 
@@ -254,7 +254,7 @@ def annotate(
         report.counts = writer.close()
         if request.passthrough:
             copy_extras(mcap, log)
-        mcap.add_metadata(PROVENANCE_RECORD, metadata_record(provenance))
+        mcap.add_metadata(PROVENANCE_RECORD, provenance.to_metadata())
         mcap.finish()
         if recording is not None:
             recording.close()

@@ -18,9 +18,9 @@ import numpy as np
 from otas_logs.config.preset import Preset
 from otas_logs.errors import InputLogError, InputNotFoundError
 from otas_logs.models.build import EncoderSet, software_version
-from otas_logs.sinks.atomic import atomic_output
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.writers.atomic import atomic_output
 
 __all__ = ["FeatureArrays", "compute_features", "describe", "read_rgb_image", "write_features"]
 

@@ -261,7 +261,7 @@ class _DatasetWriter:
 
     def __init__(self, task: LogTask, cameras: list[str]) -> None:
         from otas_logs import __version__  # noqa: PLC0415
-        from otas_logs.sinks.annotations import camera_keys  # noqa: PLC0415
+        from otas_logs.formats.annotated import camera_keys  # noqa: PLC0415
         from otas_logs.sinks.cvat_xml import CvatXml  # noqa: PLC0415
         from otas_logs.sinks.label_studio import LabelStudioTasks  # noqa: PLC0415
 

@@ -20,22 +20,22 @@ import numpy as np
 
 from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.errors import InputLogError, UsageError
+from otas_logs.formats.provenance import PROVENANCE_RECORD, build_provenance
+from otas_logs.formats.voxel_map import (
+    write_map_mcap,
+)
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, camera_batches
 from otas_logs.frames.records import Frame, ReadReport
-from otas_logs.jobs.provenance import PROVENANCE_RECORD, build_provenance, metadata_record
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
-from otas_logs.sinks.atomic import atomic_output, checked_log_input
 from otas_logs.sinks.map_recording import MapRecording
-from otas_logs.sinks.voxel_map import (
-    write_map_mcap,
-)
 from otas_logs.sources.inspect import inspect_log
 from otas_logs.sources.log_input import LogLike
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.stages.spatial import OtasSpatial, SpatialTimes
 from otas_logs.stages.voxel_scores import VoxelScores, score_voxels
+from otas_logs.writers.atomic import atomic_output, checked_log_input
 
 __all__ = ["MapReport", "MapRequest", "build_map"]
 
@@ -160,20 +160,22 @@ def build_map(
             raise _nothing_mapped(log, reader, with_depth, keyframes_read, spatial)
         scores = score_voxels(voxels.features, prompts, encoders.text) if prompts is not None else None
         world = last.world_frame or "world"
-        provenance["map"] = {
-            "voxels": len(voxels),
-            "keyframes": keyframes_read,
-            "voxel_size_m": spatial.voxel_size_m,
-            "voxel_origin_m": list(voxels.origin_m),
-            "window": spatial.window,
-        }
+        provenance = provenance.with_fields(
+            map={
+                "voxels": len(voxels),
+                "keyframes": keyframes_read,
+                "voxel_size_m": spatial.voxel_size_m,
+                "voxel_origin_m": list(voxels.origin_m),
+                "window": spatial.window,
+            }
+        )
         with open(tmp_mcap, "wb") as stream:
             write_map_mcap(
                 stream,
                 voxels,
                 scores,
                 poses=poses,
-                metadata={PROVENANCE_RECORD: metadata_record(provenance)},
+                metadata={PROVENANCE_RECORD: provenance.to_metadata()},
                 language_model=encoders.language.model_id,
                 stamp_ns=last.stamp_ns,
                 log_time_ns=last.rgb_log_time_ns,

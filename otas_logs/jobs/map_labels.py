@@ -33,7 +33,7 @@ class VoxelLabels:
 
     @classmethod
     def from_map(cls, path: Path, prompts: PromptSet, text: TextEncoder, language_model: str) -> VoxelLabels:
-        from otas_logs.jobs.query import read_map  # noqa: PLC0415
+        from otas_logs.formats.stored_map import read_map  # noqa: PLC0415
         from otas_logs.stages.voxel_scores import score_voxels  # noqa: PLC0415
 
         stored = read_map(path)

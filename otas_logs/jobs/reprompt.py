@@ -22,25 +22,25 @@ import torch
 
 from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.errors import InputLogError, InputNotFoundError
-from otas_logs.jobs.annotated_cameras import StoredCamera, check_token_topics, stored_cameras
-from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed, TokenFrame, same_shape_groups
-from otas_logs.jobs.provenance import (
+from otas_logs.formats.annotated import PREFIX, FrameAnnotation
+from otas_logs.formats.annotated_cameras import StoredCamera, check_token_topics, stored_cameras
+from otas_logs.formats.annotated_frames import RecordingFrames
+from otas_logs.formats.annotated_log import AnnotatedInput, CopyFeed, TokenFrame, same_shape_groups
+from otas_logs.formats.provenance import (
     PROVENANCE_RECORD,
-    metadata_record,
+    Provenance,
     read_provenance,
     run_provenance,
 )
-from otas_logs.jobs.reprompt_frames import RecordingFrames
-from otas_logs.jobs.writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.models.preprocess import to_image_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
 from otas_logs.progress import Progress, no_progress
-from otas_logs.sinks.annotations import PREFIX, FrameAnnotation
-from otas_logs.sinks.atomic import atomic_output, check_job_outputs
-from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
+from otas_logs.sinks.annotation_writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.stages.pipeline import ScoredBatch, score_alignment
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.writers.atomic import atomic_output, check_job_outputs
+from otas_logs.writers.mcap_ros2 import Ros2McapWriter
 
 __all__ = ["PromptReport", "PromptRequest", "reprompt"]
 
@@ -94,16 +94,18 @@ def reprompt(
     source = read_provenance(request.annotated)
     cameras = stored_cameras(source, request.annotated)  # every camera is re-prompted
     random = weights == "random"
-    provenance = {
-        **run_provenance(command="prompt", preset=preset, prompts=prompts, random_weights=random),
-        "language_model": text.model_id,
-        "refiner_model": refiner.model_id if refiner is not None else "none",
-        "weights": weights,
-        "random_weights": random,
-        "input_file": request.annotated.name,
-        **_camera_provenance(source, cameras),
-        "source_provenance": source,
-    }
+    provenance = Provenance(
+        {
+            **run_provenance(command="prompt", preset=preset, prompts=prompts, random_weights=random),
+            "language_model": text.model_id,
+            "refiner_model": refiner.model_id if refiner is not None else "none",
+            "weights": weights,
+            "random_weights": random,
+            "input_file": request.annotated.name,
+            **_camera_provenance(source, cameras),
+            "source_provenance": source.as_dict(),
+        }
+    )
     topics = {c.name: c.topics(prompts) for c in cameras}
     tokens = {c.tokens for c in cameras}
     keep = _keeper(cameras, passthrough=request.passthrough)
@@ -178,7 +180,7 @@ def reprompt(
         feed.close()
         report.counts = writer.close()
         copy_extras(mcap, request.annotated, skip=frozenset({PROVENANCE_RECORD}))
-        mcap.add_metadata(PROVENANCE_RECORD, metadata_record(provenance))
+        mcap.add_metadata(PROVENANCE_RECORD, provenance.to_metadata())
         mcap.finish()
         if recording is not None:  # made together with the readers for --rrd
             recording.close()
@@ -187,7 +189,7 @@ def reprompt(
     return report
 
 
-def _scan_warnings(source: dict[str, Any]) -> list[str]:
+def _scan_warnings(source: Provenance) -> list[str]:
     """The annotated log's labelled scans are not carried over (they hold the old classes): said."""
     lidar = source.get("lidar")
     topics = lidar.get("topics") if isinstance(lidar, dict) else None
@@ -200,7 +202,7 @@ def _scan_warnings(source: dict[str, Any]) -> list[str]:
     ]
 
 
-def _camera_provenance(source: dict[str, Any], cameras: list[StoredCamera]) -> dict[str, Any]:
+def _camera_provenance(source: Provenance, cameras: list[StoredCamera]) -> dict[str, Any]:
     """The cameras the output holds: the source's (their topics stay what they were)."""
     out: dict[str, Any] = {}
     if source.get("cameras") is not None:

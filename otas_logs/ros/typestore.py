@@ -13,7 +13,28 @@ if TYPE_CHECKING:
 
     from rosbags.typesys.store import Typestore
 
-__all__ = ["decode_stored", "message_definitions", "normalize_type_name", "ros2_typestore", "schemas_dir"]
+__all__ = [
+    "ROS_EQUIVALENT",
+    "VIDEO_TYPE",
+    "decode_stored",
+    "message_definitions",
+    "normalize_type_name",
+    "ros2_typestore",
+    "schemas_dir",
+]
+
+VIDEO_TYPE = "foxglove_msgs/CompressedVideo"
+# the Foxglove schemas read as ROS messages (sources/foxglove.py), and the ROS type each is read as
+ROS_EQUIVALENT = {
+    "foxglove.RawImage": "sensor_msgs/Image",
+    "foxglove.CompressedImage": "sensor_msgs/CompressedImage",
+    "foxglove.CameraCalibration": "sensor_msgs/CameraInfo",
+    "foxglove.FrameTransform": "tf2_msgs/TFMessage",
+    "foxglove.FrameTransforms": "tf2_msgs/TFMessage",
+    "foxglove.PoseInFrame": "geometry_msgs/PoseStamped",
+    "foxglove.CompressedVideo": VIDEO_TYPE,
+    "foxglove.PointCloud": "sensor_msgs/PointCloud2",
+}
 
 
 def schemas_dir() -> Traversable:
@@ -63,8 +84,6 @@ def decode_stored(data: bytes, kind: str, where: str) -> Any:
 def normalize_type_name(name: str) -> str:
     """``sensor_msgs/msg/Image`` and ``sensor_msgs/Image`` both become ``sensor_msgs/Image``; a
     Foxglove schema becomes the ROS type it is read as (``foxglove.RawImage``: ``sensor_msgs/Image``)."""
-    from otas_logs.sources.foxglove import ROS_EQUIVALENT  # noqa: PLC0415
-
     if name in ROS_EQUIVALENT:
         return ROS_EQUIVALENT[name]
     parts = name.split("/")

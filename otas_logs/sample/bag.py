@@ -33,8 +33,8 @@ from otas_logs.sample.trajectory import (
     WORLD_FRAME,
     Drive,
 )
-from otas_logs.sinks.atomic import atomic_output
-from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
+from otas_logs.writers.atomic import atomic_output
+from otas_logs.writers.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
 
 __all__ = ["SampleOptions", "SampleReport", "SampleRig", "write_sample_bag"]
 

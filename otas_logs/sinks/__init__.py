@@ -1,8 +1,1 @@
-"""Outputs: atomically written files and ROS 2 MCAP logs."""
-
-from __future__ import annotations
-
-from otas_logs.sinks.atomic import atomic_output as atomic_output
-from otas_logs.sinks.mcap_ros2 import Ros2McapWriter as Ros2McapWriter
-
-__all__ = ["Ros2McapWriter", "atomic_output"]
+"""Outputs: the annotated log's writer thread, Rerun recordings, dataset label files and layouts."""

@@ -121,7 +121,7 @@ class CameraEntities:
 def camera_entities(cameras: Sequence[str]) -> dict[str, CameraEntities]:
     """Each camera's paths: one camera the plain ones, several a unique key each
     (``annotations.camera_keys``: one path component, so no camera nests in another)."""
-    from otas_logs.sinks.annotations import camera_keys  # noqa: PLC0415
+    from otas_logs.formats.annotated import camera_keys  # noqa: PLC0415
 
     if len(cameras) <= 1:
         return {name: CameraEntities(name) for name in cameras}

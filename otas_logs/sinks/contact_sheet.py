@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from otas_logs.sinks.overlay import overlay_labels
+from otas_logs.formats.overlay import overlay_labels
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = [

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
-from otas_logs.sinks.annotations import AnnotationTopics
+from otas_logs.formats.annotated import AnnotationTopics
 
 __all__ = ["LayoutTopics", "foxglove_layout", "layout_text", "mosaic_leaves"]
 

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 
+from otas_logs.formats.provenance import Provenance
 from otas_logs.frames.records import Frame
 from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.sinks.blueprints import (
@@ -56,7 +56,7 @@ class MapRecording:
         path: Path,
         *,
         recording_id: str,
-        provenance: dict[str, Any],
+        provenance: Provenance,
         keyframes: bool = True,
         cameras: Sequence[str] = (),
     ) -> None:

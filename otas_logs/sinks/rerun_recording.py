@@ -29,6 +29,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from otas_logs.formats.provenance import Provenance
 from otas_logs.frames.records import Frame
 from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.sinks.blueprints import (
@@ -59,7 +60,7 @@ def open_stream(
     *,
     recording_id: str,
     title: str,
-    provenance: dict[str, Any],
+    provenance: Provenance,
     warning: str,
     blueprint: Any = None,
 ) -> Any:
@@ -72,8 +73,8 @@ def open_stream(
     rec.set_log_time_enabled(False)  # log time, never the wall clock
     # save's default_blueprint writes a Blueprint store into the file; send_blueprint after save does not
     rec.save(str(path), default_blueprint=blueprint)
-    heading = f"# {title}\n\n" + (f"**{warning}**\n\n" if provenance.get("random_weights") else "")
-    text = heading + "```json\n" + json.dumps(provenance, indent=2, default=str) + "\n```\n"
+    heading = f"# {title}\n\n" + (f"**{warning}**\n\n" if provenance.random_weights else "")
+    text = heading + "```json\n" + json.dumps(provenance.as_dict(), indent=2) + "\n```\n"
     rec.log(PROVENANCE, rr.TextDocument(text, media_type="text/markdown"), static=True)
     rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     return rec
@@ -135,7 +136,7 @@ class RerunRecording:
         *,
         recording_id: str,
         prompts: PromptSet | None,
-        provenance: dict[str, Any],
+        provenance: Provenance,
         cameras: Sequence[str] = (),
     ):
         import rerun as rr  # noqa: PLC0415

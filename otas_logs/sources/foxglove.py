@@ -17,19 +17,8 @@ from typing import Any
 
 from otas_logs.geometry.transforms import RigidTransform
 
-__all__ = ["ROS_EQUIVALENT", "VIDEO_TYPE", "as_ros", "is_static_transforms"]
+__all__ = ["as_ros", "is_static_transforms"]
 
-VIDEO_TYPE = "foxglove_msgs/CompressedVideo"
-ROS_EQUIVALENT = {
-    "foxglove.RawImage": "sensor_msgs/Image",
-    "foxglove.CompressedImage": "sensor_msgs/CompressedImage",
-    "foxglove.CameraCalibration": "sensor_msgs/CameraInfo",
-    "foxglove.FrameTransform": "tf2_msgs/TFMessage",
-    "foxglove.FrameTransforms": "tf2_msgs/TFMessage",
-    "foxglove.PoseInFrame": "geometry_msgs/PoseStamped",
-    "foxglove.CompressedVideo": VIDEO_TYPE,
-    "foxglove.PointCloud": "sensor_msgs/PointCloud2",
-}
 # foxglove.PackedElementField's numeric types to sensor_msgs/PointField's (both 1..8, other orders)
 _FOXGLOVE_FIELD_TYPES = {1: 2, 2: 1, 3: 4, 4: 3, 5: 6, 6: 5, 7: 7, 8: 8}
 

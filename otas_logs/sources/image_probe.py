@@ -14,8 +14,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from otas_logs.errors import OtasError
-from otas_logs.ros.typestore import normalize_type_name
-from otas_logs.sources.foxglove import VIDEO_TYPE
+from otas_logs.ros.typestore import VIDEO_TYPE, normalize_type_name
 from otas_logs.sources.log_input import LogLike, as_log_input
 from otas_logs.sources.log_message import LogMessage
 from otas_logs.sources.messages import MessageStream

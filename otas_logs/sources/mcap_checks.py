@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 import struct
+import zlib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -19,7 +20,7 @@ from typing import IO, Any
 
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Channel, Schema
+from mcap.records import Channel, Chunk, Schema
 from mcap.stream_reader import CRCValidationError
 
 from otas_logs.errors import InputLogError, OtasError, one_line
@@ -31,6 +32,9 @@ __all__ = [
     "check_indexed",
     "check_same_channel",
     "check_stream",
+    "chunk_data",
+    "chunk_record",
+    "decompressed_chunk",
     "describe",
     "mcap_errors",
 ]
@@ -157,8 +161,6 @@ def _complete_definitions(path: Path, stream: IO[bytes], summary: Any) -> None:
 
     if not missing():
         return
-    from otas_logs.sources.mcap_chunks import chunk_data  # noqa: PLC0415
-
     definitions = _Definitions(path)
     for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
         data = chunk_data(path, stream, index.chunk_start_offset, index.chunk_length)
@@ -337,3 +339,58 @@ def _decompression_error(err: BaseException) -> bool:
         pass
     # lz4 has no error type: "LZ4F_decompress failed ...", "Frame incomplete. LZ4F_decompress returned ..."
     return isinstance(err, RuntimeError) and "LZ4F_" in str(err)
+
+
+def chunk_record(path: Path, offset: int, body: bytes) -> Chunk:
+    """The chunk record ``body`` (at byte ``offset``), its declared sizes checked first; its data
+    a view into ``body``."""
+    check_chunk(path, offset, body[:160], len(body))  # the sizes it declares, before decompressing
+    try:
+        start, end, size, crc, name_length = struct.unpack_from("<QQQII", body, 0)
+        name = body[32 : 32 + name_length].decode()
+        (data_length,) = struct.unpack_from("<Q", body, 32 + name_length)
+    except (struct.error, UnicodeDecodeError) as err:
+        raise InputLogError(f"{path}: a damaged chunk record ({err})") from err
+    data = memoryview(body)[40 + name_length : 40 + name_length + data_length]  # no copy
+    return Chunk(
+        compression=name,
+        data=data,  # type: ignore[arg-type]  # a memoryview into the record, not a copy; read as bytes
+        message_start_time=start,
+        message_end_time=end,
+        uncompressed_crc=crc,
+        uncompressed_size=size,
+    )
+
+
+def _decompress(path: Path, chunk: Chunk) -> bytes:
+    compression, data = chunk.compression, chunk.data
+    try:
+        if compression == "lz4":
+            import lz4.frame  # noqa: PLC0415
+
+            return lz4.frame.decompress(data)
+        if compression == "zstd":
+            import zstandard  # noqa: PLC0415
+
+            return zstandard.decompress(data, chunk.uncompressed_size)
+    except Exception as err:  # lz4 and zstandard have their own error types for bad data
+        raise InputLogError(
+            f"{path}: a chunk does not decompress ({type(err).__name__}: {one_line(err)})"
+        ) from err
+    return data  # check_chunk refused other compressions
+
+
+def chunk_data(path: Path, stream: IO[bytes], offset: int, length: int) -> bytes:
+    """The records of the chunk record at ``offset`` (``length`` bytes, header included; the
+    caller has checked both against the file), decompressed and CRC-checked."""
+    stream.seek(offset + 9)
+    return decompressed_chunk(path, chunk_record(path, offset, stream.read(length - 9)), validate_crc=True)
+
+
+def decompressed_chunk(path: Path, chunk: Chunk, *, validate_crc: bool) -> bytes:
+    """The records of ``chunk``, decompressed (and CRC-checked when ``validate_crc``)."""
+    data = _decompress(path, chunk)
+    crc = chunk.uncompressed_crc
+    if validate_crc and crc and zlib.crc32(data) != crc:
+        raise InputLogError(f"{path}: CRC check failed, the file is corrupt (a chunk)")
+    return data

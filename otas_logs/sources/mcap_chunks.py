@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import io
 import struct
-import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import IO, TYPE_CHECKING, TypeVar
 
 from otas_logs.errors import InputLogError, one_line
 from otas_logs.sources.detect import require_log_path
+from otas_logs.sources.mcap_checks import check_same_channel, chunk_record, decompressed_chunk
 
 if TYPE_CHECKING:
     from mcap.records import Attachment, Channel, Chunk, Metadata, Schema
@@ -26,7 +26,6 @@ __all__ = [
     "InputChunk",
     "OpenedChunk",
     "SummaryRecords",
-    "chunk_data",
     "iter_chunks",
     "read_summary",
     "require_summary",
@@ -79,7 +78,7 @@ class InputChunk:
     channel_ids: frozenset[int] | None  # from the message indexes; None when the file has none
 
     def open(self, *, validate_crc: bool) -> OpenedChunk:
-        return _walk(self.path, _decompressed(self.path, self.chunk, validate_crc=validate_crc))
+        return _walk(self.path, decompressed_chunk(self.path, self.chunk, validate_crc=validate_crc))
 
 
 def iter_chunks(path: str | Path) -> Iterator[InputChunk]:
@@ -116,7 +115,7 @@ def iter_chunks(path: str | Path) -> Iterator[InputChunk]:
                 yield InputChunk(path, pending[0], frozenset(pending[1]) or None)
                 pending = None
             if opcode == _OP_CHUNK:
-                pending = (_chunk(path, offset, stream.read(length)), set())
+                pending = (chunk_record(path, offset, stream.read(length)), set())
             elif opcode in (_OP_DATA_END, _OP_FOOTER):
                 return
             else:
@@ -148,8 +147,6 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
         Schema,
         Statistics,
     )
-
-    from otas_logs.sources.mcap_checks import check_same_channel  # noqa: PLC0415
 
     path = Path(path)
     with open(path, "rb") as stream:
@@ -219,62 +216,6 @@ def _record_at(stream: IO[bytes], size: int, offset: int, record_type: type[_Rec
     if offset + 9 + length > size:  # an index pointing past the end: struct.error below, not a huge read
         raise struct.error(f"the {record_type.__name__.lower()} record at byte {offset} runs past the end")
     return record_type.read(ReadDataStream(io.BytesIO(stream.read(length))))
-
-
-def _chunk(path: Path, offset: int, body: bytes) -> Chunk:
-    from mcap.records import Chunk  # noqa: PLC0415
-
-    from otas_logs.sources.mcap_checks import check_chunk  # noqa: PLC0415
-
-    check_chunk(path, offset, body[:160], len(body))  # the sizes it declares, before decompressing
-    try:
-        start, end, size, crc, name_length = struct.unpack_from("<QQQII", body, 0)
-        name = body[32 : 32 + name_length].decode()
-        (data_length,) = struct.unpack_from("<Q", body, 32 + name_length)
-    except (struct.error, UnicodeDecodeError) as err:
-        raise InputLogError(f"{path}: a damaged chunk record ({err})") from err
-    data = memoryview(body)[40 + name_length : 40 + name_length + data_length]  # no copy
-    return Chunk(
-        compression=name,
-        data=data,  # type: ignore[arg-type]  # a memoryview into the record, not a copy; read as bytes
-        message_start_time=start,
-        message_end_time=end,
-        uncompressed_crc=crc,
-        uncompressed_size=size,
-    )
-
-
-def _decompress(path: Path, chunk: Chunk) -> bytes:
-    compression, data = chunk.compression, chunk.data
-    try:
-        if compression == "lz4":
-            import lz4.frame  # noqa: PLC0415
-
-            return lz4.frame.decompress(data)
-        if compression == "zstd":
-            import zstandard  # noqa: PLC0415
-
-            return zstandard.decompress(data, chunk.uncompressed_size)
-    except Exception as err:  # lz4 and zstandard have their own error types for bad data
-        raise InputLogError(
-            f"{path}: a chunk does not decompress ({type(err).__name__}: {one_line(err)})"
-        ) from err
-    return data  # check_chunk refused other compressions
-
-
-def chunk_data(path: Path, stream: IO[bytes], offset: int, length: int) -> bytes:
-    """The records of the chunk record at ``offset`` (``length`` bytes, header included; the
-    caller has checked both against the file), decompressed and CRC-checked."""
-    stream.seek(offset + 9)
-    return _decompressed(path, _chunk(path, offset, stream.read(length - 9)), validate_crc=True)
-
-
-def _decompressed(path: Path, chunk: Chunk, *, validate_crc: bool) -> bytes:
-    data = _decompress(path, chunk)
-    crc = chunk.uncompressed_crc
-    if validate_crc and crc and zlib.crc32(data) != crc:
-        raise InputLogError(f"{path}: CRC check failed, the file is corrupt (a chunk)")
-    return data
 
 
 def _walk(path: Path, data: bytes) -> OpenedChunk:

@@ -12,7 +12,7 @@ import numpy as np
 from otas_logs.errors import PipelineConfigError
 
 if TYPE_CHECKING:
-    from otas_logs.jobs.annotated_input import TokenFrame
+    from otas_logs.formats.annotated_log import TokenFrame
 
 __all__ = ["DISPLAY_WIDTH", "composite_png", "display_size", "frame_jpeg"]
 

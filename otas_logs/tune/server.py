@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from otas_logs.errors import OtasError, UsageError
+from otas_logs.stages.prompting import PALETTE
 from otas_logs.tune import guard
 from otas_logs.tune.images import composite_png, frame_jpeg
 from otas_logs.tune.session import TuneSession
@@ -76,7 +77,6 @@ def create_app(
 
     @app.get("/api/info")
     def _info() -> Any:
-        from otas_logs.stages.prompting import PALETTE  # noqa: PLC0415
 
         p = session.preset.prompts
         return jsonify(

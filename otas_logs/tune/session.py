@@ -14,30 +14,35 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
+import torch
 
 from otas_logs.config.classes import ClassesFile
 from otas_logs.config.preset import Preset
 from otas_logs.errors import NotAnnotatedError, UsageError
-from otas_logs.sinks.annotations import TOKENS_TOPIC, is_tokens_topic
+from otas_logs.formats.annotated_cameras import choose_camera
+from otas_logs.formats.annotated_log import (
+    AnnotatedLog,
+    CopyFeed,
+    TokenFrame,
+    require_tokens,
+    same_shape_groups,
+)
+from otas_logs.models.preprocess import to_image_batch
+from otas_logs.models.protocols import MaskRefiner, TextEncoder
+from otas_logs.stages.pipeline import score_alignment
+from otas_logs.stages.prompting import PromptSet
+from otas_logs.stages.refine import refine_labels
 from otas_logs.tune.images import display_size
 from otas_logs.tune.state import TuneState
-
-if TYPE_CHECKING:
-    import torch
-
-    from otas_logs.jobs.annotated_input import TokenFrame
-    from otas_logs.models.protocols import MaskRefiner, TextEncoder
-    from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
     "DEFAULT_FRAMES",
     "MaskResult",
     "TuneSession",
     "load_sample",
-    "require_tokens",
     "spread_indices",
 ]
 
@@ -66,23 +71,14 @@ def load_sample(
 ) -> list[TokenFrame]:
     """Up to ``frames`` token frames (with their colour images) spread over an annotated MCAP: over
     every camera's frames in log order, or the frames of ``camera`` (its name, or its topic segment)."""
-    from otas_logs.jobs.annotated_cameras import (  # noqa: PLC0415
-        check_token_topics,
-        choose_camera,
-        stored_cameras,
-    )
-    from otas_logs.jobs.annotated_input import AnnotatedInput, CopyFeed  # noqa: PLC0415
-    from otas_logs.jobs.provenance import read_provenance  # noqa: PLC0415
-
     if frames < 1:
         raise UsageError(f"--frames {frames}: at least 1")
     require_tokens(path)  # a log never annotated says so, rather than that it has no provenance
-    source = AnnotatedInput(path, lambda _topic: False)  # nothing is copied: the feed stays empty
-    every = stored_cameras(read_provenance(path), path)
-    check_token_topics(every, (ch.topic for ch in source.channels.values()), path)
-    cameras = choose_camera(every, camera, path)
+    log = AnnotatedLog.open(path)
+    source = log.reader(lambda _topic: False)  # nothing is copied: the feed stays empty
+    cameras = choose_camera(log.cameras, camera, path)
     tokens = ", ".join(c.tokens for c in cameras)
-    counts = [_message_count(path, c.tokens) for c in cameras]
+    counts = [log.message_count(c.tokens) for c in cameras]
     total = None if None in counts else sum(n for n in counts if n is not None)
     wanted = set(spread_indices(total, frames)) if total is not None else None
     kept: list[TokenFrame] = []
@@ -97,30 +93,9 @@ def load_sample(
     return kept
 
 
-def require_tokens(path: Path) -> None:
-    """Refuse a file that is no MCAP, or one without a camera's ``/otas/.../tokens``, before any
-    model loads."""
-    from otas_logs.sources.mcap_chunks import require_summary  # noqa: PLC0415
-
-    channels = require_summary(path).channels.values()
-    if not any(is_tokens_topic(ch.topic) for ch in channels):
-        raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} topic (run otas-logs annotate first)")
-
-
 def _token_frames(source: Any, feed: Any, cameras: Sequence[Any], expected: tuple[str, int]) -> Any:
     for batch in source.token_batches(feed, cameras, 1, expected):
         yield from batch
-
-
-def _message_count(path: Path, topic: str) -> int | None:
-    """Messages on ``topic`` from the summary's statistics record; None when the file has none."""
-    from otas_logs.sources.mcap_chunks import require_summary  # noqa: PLC0415
-
-    summary = require_summary(path)
-    if summary.message_counts is None:
-        return None
-    ids = [cid for cid, ch in summary.channels.items() if ch.topic == topic]
-    return sum(summary.message_counts.get(cid, 0) for cid in ids) if ids else None
 
 
 class _CachedText:
@@ -132,7 +107,6 @@ class _CachedText:
         self._vectors: dict[str, torch.Tensor] = {}
 
     def encode_text(self, prompts: Sequence[str]) -> torch.Tensor:
-        import torch  # noqa: PLC0415
 
         new = [p for p in dict.fromkeys(prompts) if p not in self._vectors]
         if new and len(self._vectors) + len(new) > _TEXT_CACHE:
@@ -192,7 +166,6 @@ class TuneSession:
 
     def prompt_set(self, state: TuneState) -> PromptSet | None:
         """The state as ``prompt --classes`` would read it: the preset's template and normalisation."""
-        from otas_logs.stages.prompting import PromptSet  # noqa: PLC0415
 
         if not state.classes:
             return None
@@ -217,7 +190,6 @@ class TuneSession:
             return MaskResult(tuple(labels), colors, coverage, elapsed, refine)
 
     def _score(self, prompts: PromptSet, refine: int | None) -> list[np.ndarray]:
-        from otas_logs.stages.pipeline import score_alignment  # noqa: PLC0415
 
         out: list[np.ndarray | None] = [None] * len(self.frames)
         for group in self._groups:
@@ -231,9 +203,6 @@ class TuneSession:
         return [o if o is not None else np.zeros((1, 1), np.uint8) for o in out]
 
     def _refined(self, prompts: PromptSet, group: _Group, j: int, index: int) -> np.ndarray:
-        from otas_logs.models.preprocess import to_image_batch  # noqa: PLC0415
-        from otas_logs.stages.pipeline import score_alignment  # noqa: PLC0415
-        from otas_logs.stages.refine import refine_labels  # noqa: PLC0415
 
         frame = self.frames[index]
         if self._make_refiner is None:
@@ -271,10 +240,6 @@ def _resized(labels: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 
 
 def _groups(frames: Sequence[TokenFrame]) -> tuple[_Group, ...]:
-    import torch  # noqa: PLC0415
-
-    from otas_logs.jobs.annotated_input import same_shape_groups  # noqa: PLC0415
-
     groups = []
     for size, index in same_shape_groups(frames):
         labels = np.stack([frames[i].alignment.labels for i in index]).astype(np.int64)

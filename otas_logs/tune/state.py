@@ -10,6 +10,8 @@ from pathlib import Path
 
 from otas_logs.config.preset import ClassSpec, Preset, validate_classes
 from otas_logs.errors import PipelineConfigError, UsageError
+from otas_logs.stages.prompting import PALETTE
+from otas_logs.writers.atomic import atomic_output, check_job_outputs
 
 __all__ = [
     "TuneState",
@@ -118,7 +120,6 @@ def _strings(value: object, key: str) -> tuple[str, ...]:
 def classes_toml(state: TuneState, preset: Preset) -> str:
     """``state`` as a ``--classes`` file (docs/annotate.md "Classes"); thresholds written out, so the
     file means the same under another preset."""
-    from otas_logs.stages.prompting import PALETTE  # noqa: PLC0415
 
     if not state.classes:
         raise UsageError("nothing to save: add a class with at least one prompt")
@@ -151,7 +152,6 @@ def save_classes(
     state: TuneState, preset: Preset, out: Path, *, inputs: Sequence[Path] = (), overwrite: bool = False
 ) -> Path:
     """Write ``state`` to ``out`` as a ``--classes`` file, atomically; never over one of ``inputs``."""
-    from otas_logs.sinks.atomic import atomic_output, check_job_outputs  # noqa: PLC0415
 
     text = classes_toml(state, preset)
     check_job_outputs(list(inputs), [out], overwrite=overwrite)

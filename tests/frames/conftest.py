@@ -15,7 +15,7 @@ from otas_logs.ros import messages as msgs
 from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sample import SampleRig
 from otas_logs.sample.render import render_view
-from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
+from otas_logs.writers.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
 from tests.conftest import SMALL
 
 DEPTH2_TOPIC = "/depth_cam/depth/image_rect_raw"

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from otas_logs.cli import main
-from otas_logs.jobs.provenance import read_provenance
+from otas_logs.formats.provenance import read_provenance
 from otas_logs.sources.mcap_chunks import require_summary
 from tests._drivers import write_driver_log
 from tests.jobs._mcap import RANDOM, decoded, header_ns

@@ -333,7 +333,7 @@ def test_in_process_labelling_tells_the_callers_progress_of_each_frame(logs, tmp
 
 def test_each_log_has_a_contact_sheet_of_its_frames_and_masks(dataset):
     from otas_logs.sinks.contact_sheet import LEGEND_HEIGHT, cell_size, grid_shape, sample_indices
-    from otas_logs.sinks.overlay import overlay_labels
+    from otas_logs.formats.overlay import overlay_labels
 
     job = json.loads((dataset / "job.json").read_text())
     rows = [json.loads(line) for line in (dataset / "manifest.jsonl").read_text().splitlines()]
@@ -392,7 +392,7 @@ def test_a_relative_dataset_is_written_by_workers_running_in_another_folder(
 
     from otas_logs.jobs.label import LabelJob, run_label_job
     from otas_logs.jobs.label_log import label_log
-    from otas_logs.models.setup import resolve_models
+    from otas_logs.jobs.setup import resolve_models
 
     setup = resolve_models("small", refine=False, weights="random", device="cpu")
     job = LabelJob(

@@ -247,7 +247,7 @@ def test_oracle_point_labels_follow_the_ground_truth(sample_lidar_bag, cpu):
 def test_labels_from_a_map_give_every_voxel_one_label_across_scans(sample_lidar_bag, tmp_path):
     import torch
 
-    from otas_logs.jobs.query import read_map
+    from otas_logs.formats.stored_map import read_map
     from otas_logs.stages.voxels import pack_voxel_keys
 
     classes = road_tree_classes(tmp_path)

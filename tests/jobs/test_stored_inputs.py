@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from otas_logs.cli import main
-from otas_logs.sinks.annotations import TOKENS_TOPIC, TOKENS_TYPE
-from otas_logs.sinks.voxel_map import VOXELS_TOPIC, VOXELS_TYPE
+from otas_logs.formats.annotated import TOKENS_TOPIC, TOKENS_TYPE
+from otas_logs.formats.voxel_map import VOXELS_TOPIC, VOXELS_TYPE
 from otas_logs.sources.mcap_chunks import require_summary
 from tests._stored import edit_fields, edit_provenance, replace_bytes, rewrite_mcap
 from tests.jobs._mcap import RANDOM

@@ -166,12 +166,14 @@ _ORIGINAL = hashlib.sha256(b"the checkpoint that made it").hexdigest()
 
 
 def _made_with(tmp_path, **record):
-    return (tmp_path / "made.otas.mcap", record)
+    from otas_logs.formats.provenance import Provenance
+
+    return Provenance(record, tmp_path / "made.otas.mcap")
 
 
 def _resolve(made_with, **options):
     """``resolve_models`` as ``prompt`` calls it for ``made_with`` (nothing is loaded)."""
-    from otas_logs.models.setup import resolve_models
+    from otas_logs.jobs.setup import resolve_models
 
     return resolve_models(None, **{"refine": False, "device": "cpu", "made_with": made_with, **options})
 
@@ -195,7 +197,7 @@ def test_a_folder_named_in_provenance_is_never_followed(folder, tmp_path, monkey
     made_with = _made_with(tmp_path, weights=folder, weights_files={"ViT-B-16.pt": _ORIGINAL})
     with pytest.raises(ModelLoadError) as info:
         _resolve(made_with)
-    message = _one_line_error(info, made_with[0])
+    message = _one_line_error(info, made_with.source)
     assert "was made with a folder of checkpoints" in message and "--weights DIR" in message
     assert f"ViT-B-16.pt (SHA-256 {_ORIGINAL[:12]}...)" in message and "--weights hub" in message
     assert opened == []
@@ -205,7 +207,7 @@ def test_the_folder_error_names_every_file_needed_and_what_is_not_recorded(tmp_p
     made_with = _made_with(tmp_path, weights="dir:/w", weights_files=None)
     with pytest.raises(ModelLoadError) as info:
         _resolve(made_with, refine=True)  # small: CLIP and SAM 2.1 Hiera-T
-    message = _one_line_error(info, made_with[0])
+    message = _one_line_error(info, made_with.source)
     assert "ViT-B-16.pt (no SHA-256 recorded), sam2.1_hiera_tiny.pt (no SHA-256 recorded)" in message
 
 
@@ -245,7 +247,7 @@ def test_a_stored_seed_out_of_range_is_one_line(seed, tmp_path):
     made_with = _made_with(tmp_path, weights="random", weights_seed=seed)
     with pytest.raises(InputLogError) as info:
         _resolve(made_with)
-    message = _one_line_error(info, made_with[0])
+    message = _one_line_error(info, made_with.source)
     assert f"'weights_seed' is {seed!r}, not an integer in [0, 2**63-1]" in message
 
 
@@ -264,7 +266,7 @@ def test_an_unknown_weights_kind_in_provenance_is_one_line(kind, tmp_path):
     made_with = _made_with(tmp_path, weights=kind)
     with pytest.raises(InputLogError) as info:
         _resolve(made_with)
-    assert f"provenance 'weights' is {kind!r}, not 'hub', 'random'" in _one_line_error(info, made_with[0])
+    assert f"provenance 'weights' is {kind!r}, not 'hub', 'random'" in _one_line_error(info, made_with.source)
 
 
 def _folder(tmp_path, content):
@@ -283,7 +285,7 @@ def test_an_explicit_folder_is_checked_against_the_recorded_digests_before_loadi
     )
     with pytest.raises(ModelLoadError) as info:
         _resolve(made_with, weights=str(folder))
-    message = _one_line_error(info, made_with[0])
+    message = _one_line_error(info, made_with.source)
     actual = hashlib.sha256(b"another checkpoint").hexdigest()
     assert (
         f"was made with ViT-B-16.pt of SHA-256 {_ORIGINAL[:12]}..., but {folder / 'ViT-B-16.pt'}" in message
@@ -307,7 +309,7 @@ def test_an_explicit_folder_without_recorded_digests_loads_with_a_warning(tmp_pa
         setup = _resolve(made_with, weights=str(folder))
     assert setup.weights.directory == folder
     unchecked = f"its provenance records no SHA-256 of ViT-B-16.pt: loading them from {folder} unchecked"
-    assert [r.getMessage() for r in caplog.records] == [f"{made_with[0]}: {unchecked}"]
+    assert [r.getMessage() for r in caplog.records] == [f"{made_with.source}: {unchecked}"]
 
 
 def test_malformed_recorded_digests_are_one_line(tmp_path):
@@ -316,7 +318,7 @@ def test_malformed_recorded_digests_are_one_line(tmp_path):
     made_with = _made_with(tmp_path, weights="dir:/w", weights_files={"ViT-B-16.pt": "abc\n"})
     with pytest.raises(InputLogError) as info:
         _resolve(made_with, weights=str(_folder(tmp_path, b"x")))
-    assert "'weights_files' must map file names to SHA-256 digests" in _one_line_error(info, made_with[0])
+    assert "'weights_files' must map file names to SHA-256 digests" in _one_line_error(info, made_with.source)
 
 
 # The same through `otas-logs prompt`, on an annotated log whose provenance was rewritten.

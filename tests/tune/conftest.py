@@ -7,8 +7,8 @@ import torch
 
 from otas_logs.config import load_preset
 from otas_logs.jobs.annotate import AnnotateRequest, annotate
-from otas_logs.jobs.provenance import read_provenance
-from otas_logs.models.setup import resolve_models
+from otas_logs.formats.provenance import read_provenance
+from otas_logs.jobs.setup import resolve_models
 from otas_logs.tune.session import TuneSession, load_sample
 from tests._bagdata import read_bag
 from tests.stages._oracle import CLASS_NAMES, oracle_encoders
@@ -43,5 +43,5 @@ def oracle_annotated(sample_bag, tmp_path_factory, cpu):
 def session(oracle_annotated):
     path, _, text = oracle_annotated
     # the preset the log was annotated with, as the CLI resolves it (no model is built)
-    setup = resolve_models(None, weights="random", made_with=(path, read_provenance(path)))
+    setup = resolve_models(None, weights="random", made_with=read_provenance(path))
     return TuneSession(load_sample(path, text), setup.preset, text, source=path)

@@ -1,4 +1,6 @@
-"""One pass over an annotated MCAP for ``prompt``: its token frames, and its chunks for the copy.
+"""Reading an annotated MCAP back: :class:`AnnotatedLog` opens and checks it (provenance, cameras,
+token topics); :class:`AnnotatedInput` makes one pass over it for ``prompt`` and ``tune``: its token
+frames, and its chunks for the copy.
 
 The chunks are read once, in file order. A chunk of dropped topics only (the old annotations) is
 skipped without decompressing it; a chunk of kept topics only is handed to the writer verbatim; a
@@ -9,25 +11,26 @@ images and tokens are decoded from the chunks on the way.
 from __future__ import annotations
 
 import queue
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from otas_logs.errors import InputLogError, shown
+from otas_logs.errors import InputLogError, InputNotFoundError, NotAnnotatedError, shown
+from otas_logs.formats.annotated import TOKENS_TOPIC, TOKENS_TYPE, alignment_from_tokens, is_tokens_topic
+from otas_logs.formats.annotated_cameras import StoredCamera, check_token_topics, stored_cameras
+from otas_logs.formats.provenance import Provenance, read_provenance
 from otas_logs.frames.buffers import stamp_of
-from otas_logs.jobs.annotated_cameras import StoredCamera
 from otas_logs.ros.typestore import decode_stored
-from otas_logs.sinks.annotations import TOKENS_TYPE, alignment_from_tokens
-from otas_logs.sinks.mcap_file import VerbatimChunk
 from otas_logs.sources import images
 from otas_logs.sources.mcap_chunks import ChunkMessage, iter_chunks, require_summary
 from otas_logs.sources.raw_messages import RawChannel, RawMessage
 from otas_logs.stages.alignment import FrameAlignment
+from otas_logs.writers.mcap_file import VerbatimChunk
 
-__all__ = ["AnnotatedInput", "CopyFeed", "TokenFrame", "same_shape_groups"]
+__all__ = ["AnnotatedInput", "AnnotatedLog", "CopyFeed", "TokenFrame", "require_tokens", "same_shape_groups"]
 
 _END = object()
 
@@ -76,12 +79,65 @@ class CopyFeed:
             yield item
 
 
+@dataclass(frozen=True)
+class AnnotatedLog:
+    """An annotated MCAP, opened: its provenance, its cameras (as the provenance lists them, each
+    with its token topic in the log) and its channels."""
+
+    path: Path
+    provenance: Provenance
+    cameras: tuple[StoredCamera, ...]
+    channels: Mapping[int, RawChannel]
+
+    @classmethod
+    def open(cls, path: Path) -> AnnotatedLog:
+        """Open ``path``: one-line errors for a missing file, one that is not an annotated MCAP, and
+        a provenance that does not describe the log."""
+        if not path.exists():
+            raise InputNotFoundError(f"{path}: log not found")
+        provenance = read_provenance(path)
+        cameras = tuple(stored_cameras(provenance, path))
+        channels = _channels(path)
+        check_token_topics(cameras, (ch.topic for ch in channels.values()), path)
+        return cls(path, provenance, cameras, channels)
+
+    @property
+    def topics(self) -> set[str]:
+        return {ch.topic for ch in self.channels.values()}
+
+    def reader(self, keep_topic: Callable[[str], bool]) -> AnnotatedInput:
+        """One pass over the log, copying the topics ``keep_topic`` accepts."""
+        return AnnotatedInput(self.path, keep_topic, channels=self.channels)
+
+    def message_count(self, topic: str) -> int | None:
+        """Messages on ``topic`` from the summary's statistics record; None when the file has none."""
+        summary = require_summary(self.path)
+        if summary.message_counts is None:
+            return None
+        ids = [cid for cid, ch in summary.channels.items() if ch.topic == topic]
+        return sum(summary.message_counts.get(cid, 0) for cid in ids) if ids else None
+
+
+def require_tokens(path: Path) -> None:
+    """Refuse a file that is no MCAP, or one without a camera's ``/otas/.../tokens``, before any
+    model loads."""
+    channels = require_summary(path).channels.values()
+    if not any(is_tokens_topic(ch.topic) for ch in channels):
+        raise NotAnnotatedError(f"{path}: no {TOKENS_TOPIC} topic (run otas-logs annotate first)")
+
+
 class AnnotatedInput:
     """The channels of an annotated MCAP (from its summary) and which of them are copied."""
 
-    def __init__(self, path: Path, keep_topic: Callable[[str], bool]) -> None:
+    def __init__(
+        self,
+        path: Path,
+        keep_topic: Callable[[str], bool],
+        *,
+        channels: Mapping[int, RawChannel] | None = None,
+    ) -> None:
         self.path = path
-        self.channels = _channels(path)
+        self.channels = dict(channels) if channels is not None else _channels(path)
         self.kept = frozenset(cid for cid, ch in self.channels.items() if keep_topic(ch.topic))
         self._ids = {ch.topic: cid for cid, ch in self.channels.items()}
         self._decode = _SchemaDecoders()

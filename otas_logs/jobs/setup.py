@@ -10,17 +10,26 @@ digests its provenance records before anything loads.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
-if TYPE_CHECKING:
-    from otas_logs.config.preset import Preset
-    from otas_logs.models.build import EncoderSet
-    from otas_logs.models.runtime import Runtime
-    from otas_logs.models.weights import WeightsSource
-    from otas_logs.stages.prompting import PromptSet
+from otas_logs.config.classes import load_classes
+from otas_logs.config.preset import Preset, load_preset, preset_from_table
+from otas_logs.errors import InputLogError, UsageError, described
+from otas_logs.formats.provenance import Provenance
+from otas_logs.models.build import EncoderSet, build_encoders, build_refiner, build_text_encoder
+from otas_logs.models.catalog import models_for
+from otas_logs.models.protocols import MaskRefiner, TextEncoder
+from otas_logs.models.runtime import Runtime, resolve_device
+from otas_logs.models.weights import (
+    WeightsSource,
+    check_stored_files,
+    parse_weights,
+    resolve_auto,
+    stored_weights,
+)
+from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["ModelSetup", "resolve_models"]
 
@@ -35,10 +44,16 @@ class ModelSetup:
 
     def build(self, *, refiner: bool = True, warn: bool = True) -> EncoderSet:
         """The preset's encoders (and its SAM 2.1 refiner unless ``refiner`` is False)."""
-        from otas_logs.models.build import build_encoders  # noqa: PLC0415
-
         preset = self.preset if refiner else self.preset.without_refiner()
         return build_encoders(preset, self.weights, self.runtime, warn=warn)
+
+    def text_encoder(self, *, warn: bool = True) -> TextEncoder:
+        """The preset's text encoder alone (re-prompting, queries)."""
+        return build_text_encoder(self.preset, self.weights, self.runtime, warn=warn)
+
+    def refiner(self) -> MaskRefiner | None:
+        """The preset's SAM 2.1 refiner, or None when it refines nothing."""
+        return build_refiner(self.preset, self.weights, self.runtime)
 
     def prompts(
         self,
@@ -48,10 +63,6 @@ class ModelSetup:
     ) -> PromptSet | None:
         """The run's prompts: ``positive`` (one class) or a ``classes`` TOML file (named classes),
         over the preset's own; ``negative`` replaces the shared negatives. None: nothing to prompt."""
-        from otas_logs.config.classes import load_classes  # noqa: PLC0415
-        from otas_logs.errors import UsageError  # noqa: PLC0415
-        from otas_logs.stages.prompting import PromptSet  # noqa: PLC0415
-
         if positive and classes:
             raise UsageError("--prompt and --classes exclude each other: one positive set, or named classes")
         named = load_classes(str(classes)) if classes else None
@@ -70,7 +81,7 @@ def resolve_models(
     refine: bool = True,
     weights: str | WeightsSource | None = None,
     device: str = "auto",
-    made_with: tuple[Path, Mapping[str, Any]] | None = None,
+    made_with: Provenance | None = None,
 ) -> ModelSetup:
     """Resolve a run's models.
 
@@ -80,12 +91,10 @@ def resolve_models(
       None: the weights that made ``made_with`` if they are random or the hub (a folder is never
       taken from a file: :class:`~otas_logs.errors.ModelLoadError` names the files it needs), else
       the hub. A folder given with ``made_with`` must hold the files it recorded (SHA-256).
-    - ``made_with``: ``(path, provenance)`` of a stored output (an annotated log, a map) that this
+    - ``made_with``: the provenance of a stored output (an annotated log, a map) that this
       run re-prompts or queries.
     """
     source = _preset(preset, overrides, refine=refine, made_with=made_with)
-    from otas_logs.models.runtime import Runtime, resolve_device  # noqa: PLC0415
-
     weights_source = _weights(source, weights, made_with)
     return ModelSetup(
         source, weights_source, Runtime(resolve_device(_device(device)), source.runtime.precision)
@@ -97,15 +106,12 @@ def _preset(
     overrides: Sequence[str],
     *,
     refine: bool,
-    made_with: tuple[Path, Mapping[str, Any]] | None,
+    made_with: Provenance | None,
 ) -> Preset:
-    from otas_logs.config.preset import Preset, load_preset, preset_from_table  # noqa: PLC0415
-    from otas_logs.errors import InputLogError, described  # noqa: PLC0415
-
     if isinstance(preset, Preset):
         return preset_from_table(preset.to_dict(), overrides, source=f"preset {preset.name!r}", refine=refine)
-    if preset is None and made_with is not None and "preset_config" in made_with[1]:
-        path, stored = made_with[0], made_with[1]["preset_config"]
+    if preset is None and made_with is not None and "preset_config" in made_with:
+        path, stored = made_with.where, made_with["preset_config"]
         if not isinstance(stored, dict):  # another preset would answer with other settings
             raise InputLogError(
                 f"{path}: provenance 'preset_config' must be a preset table, got {described(stored)}"
@@ -115,25 +121,16 @@ def _preset(
 
 
 def _weights(
-    preset: Preset, weights: str | WeightsSource | None, made_with: tuple[Path, Mapping[str, Any]] | None
+    preset: Preset, weights: str | WeightsSource | None, made_with: Provenance | None
 ) -> WeightsSource:
-    from otas_logs.models.catalog import models_for  # noqa: PLC0415
-    from otas_logs.models.weights import (  # noqa: PLC0415
-        WeightsSource,
-        check_stored_files,
-        parse_weights,
-        resolve_auto,
-        stored_weights,
-    )
-
     e = preset.encoders
     specs = models_for(e.vision, e.language, preset.refine.refiner)
     if weights is None and made_with is not None:
-        return stored_weights(made_with[1], made_with[0], specs[1:])  # the text model and refiner
+        return stored_weights(made_with, Path(made_with.where), specs[1:])  # the text model and refiner
     source = weights if isinstance(weights, WeightsSource) else parse_weights(weights or "hub")
     if made_with is not None and source.kind == "dir" and source.directory is not None:
         # before anything loads: the user's folder must hold the files that made the input
-        check_stored_files(made_with[1], made_with[0], source.directory, specs[1:])
+        check_stored_files(made_with, Path(made_with.where), source.directory, specs[1:])
     return resolve_auto(source, specs) if source.kind == "auto" else source
 
 

@@ -23,9 +23,9 @@ import numpy as np
 
 from otas_logs.config.preset import MAX_CLUSTERS, MAX_GRID_SIZE
 from otas_logs.errors import InputLogError, UsageError
+from otas_logs.formats.overlay import overlay_jpeg
 from otas_logs.ros import messages as msgs
 from otas_logs.ros.typestore import ros2_typestore
-from otas_logs.sinks.overlay import overlay_jpeg
 from otas_logs.sources.images import MAX_IMAGE_PIXELS
 from otas_logs.stages.alignment import FrameAlignment
 from otas_logs.stages.prompting import PromptSet

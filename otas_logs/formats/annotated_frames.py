@@ -16,11 +16,11 @@ from pathlib import Path
 from typing import Any
 
 from otas_logs.errors import InputLogError, OtasError
+from otas_logs.formats.annotated_log import TokenFrame
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader
 from otas_logs.frames.records import Frame, SourceTopics
 from otas_logs.geometry.camera import CameraIntrinsics
-from otas_logs.jobs.annotated_input import TokenFrame
 
 __all__ = ["RecordingFrames", "recorded_reader_options"]
 

@@ -16,7 +16,7 @@ from otas_logs import __version__
 from otas_logs.errors import SchemaError
 from otas_logs.ros.msgdef import rosbag2_message_definition
 from otas_logs.ros.typestore import ros2_typestore
-from otas_logs.sinks.mcap_file import McapFileWriter, VerbatimChunk, encode_chunk
+from otas_logs.writers.mcap_file import McapFileWriter, VerbatimChunk, encode_chunk
 
 __all__ = ["QOS_DEFAULT", "QOS_LATCHED", "Ros2McapWriter"]
 

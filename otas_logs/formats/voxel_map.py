@@ -11,20 +11,17 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 from types import MappingProxyType
 from typing import IO, Any
 
 import numpy as np
-import torch
 
-from otas_logs.errors import InputLogError
 from otas_logs.geometry.transforms import RigidTransform
 from otas_logs.ros import messages as msgs
 from otas_logs.ros.typestore import ros2_typestore
-from otas_logs.sinks.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
 from otas_logs.stages.voxel_scores import VoxelScores
-from otas_logs.stages.voxels import VoxelMap, pack_voxel_keys
+from otas_logs.stages.voxels import VoxelMap
+from otas_logs.writers.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
 
 __all__ = [
     "CLOUD_TOPIC",
@@ -33,7 +30,6 @@ __all__ = [
     "VOXELS_TYPE",
     "cloud_array",
     "trajectory_msg",
-    "voxel_map_from_msg",
     "voxel_map_msg",
     "write_map_mcap",
     "write_ply",
@@ -87,54 +83,6 @@ def voxel_map_msg(voxels: VoxelMap, stamp_ns: int, frame_id: str, language_model
         counts=voxels.counts.cpu().numpy().astype(np.uint32),
         language_model=language_model,
     )
-
-
-def voxel_map_from_msg(
-    msg: Any, source: Path, origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-) -> VoxelMap:
-    """The map back from a decoded VoxelMap message (keys recomputed from the voxels' points and
-    the grid's origin, which the map's provenance records)."""
-    where = f"{source}: {VOXELS_TOPIC}"
-    v, e = int(msg.voxels), int(msg.embed_dim)
-    centers = np.asarray(msg.centers, dtype=np.float32)
-    features = np.asarray(msg.features, dtype=np.float32)
-    if centers.size != 3 * v or features.size != v * e or len(msg.colors) != 3 * v or len(msg.counts) != v:
-        raise InputLogError(f"{where}: array sizes do not match {v} voxels of {e} values")
-    size = float(msg.voxel_size_m)
-    problem = _map_problem(size, e, centers, features, origin_m)
-    if problem is not None:
-        raise InputLogError(f"{where}: {problem}")
-    points = torch.from_numpy(centers.reshape(v, 3).copy())
-    try:
-        keys = pack_voxel_keys(points, size, origin_m)
-    except ValueError as err:  # beyond the key range: a voxel size tiny for the map's extent
-        raise InputLogError(f"{where}: voxel size {size} m: {err}") from err
-    return VoxelMap(
-        voxel_size_m=size,
-        origin_m=origin_m,
-        keys=keys,
-        points_m=points,
-        features=torch.from_numpy(features.reshape(v, e).copy()),
-        colors_rgb=torch.from_numpy(np.asarray(msg.colors, dtype=np.uint8).reshape(v, 3).copy()),
-        counts=torch.from_numpy(np.asarray(msg.counts, dtype=np.int64)),
-    )
-
-
-def _map_problem(
-    size_m: float, embed_dim: int, centers: np.ndarray, features: np.ndarray, origin_m: tuple[float, ...]
-) -> str | None:
-    """What is wrong with a stored map's values, or None (a stored record is input)."""
-    if not (np.isfinite(size_m) and size_m > 0):
-        return f"voxel size {size_m} m is not a positive finite size"
-    if embed_dim < 1:
-        return "embed_dim is 0"
-    if not np.isfinite(centers).all():
-        return "voxel points that are not finite"
-    if not np.isfinite(features).all():
-        return "voxel vectors that are not finite"
-    if not all(np.isfinite(origin_m)):
-        return f"grid origin {list(origin_m)} (its provenance) is not finite"
-    return None
 
 
 def trajectory_msg(poses: list[tuple[int, np.ndarray]], stamp_ns: int, frame_id: str) -> Any:

@@ -7,7 +7,7 @@ import pytest
 
 def test_camera_topic_names_are_ros_names_and_never_collide():
     from otas_logs.errors import UsageError
-    from otas_logs.sinks.annotations import camera_keys, camera_segment, camera_topics
+    from otas_logs.formats.annotated import camera_keys, camera_segment, camera_topics
     from otas_logs.stages.prompting import PromptClass, PromptSet
 
     assert camera_segment("/zed/zed_node") == "zed/zed_node"

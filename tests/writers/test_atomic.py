@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from otas_logs.errors import InputLogError, OutputError, OutputExistsError, UsageError
-from otas_logs.sinks.atomic import atomic_output, check_job_outputs
+from otas_logs.writers.atomic import atomic_output, check_job_outputs
 
 
 def test_output_appears_only_when_complete(tmp_path):

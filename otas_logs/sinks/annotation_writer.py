@@ -15,17 +15,17 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from otas_logs.errors import OtasError
+from otas_logs.formats.annotated import AnnotationTopics, FrameAnnotation, frame_messages, overlay_message
 from otas_logs.frames.records import Frame
 from otas_logs.ros.typestore import ros2_typestore
-from otas_logs.sinks.annotations import AnnotationTopics, FrameAnnotation, frame_messages, overlay_message
 from otas_logs.sinks.labelled_scans import LABELLED_SCAN_TYPE, labelled_scan_msg, labelled_topic
-from otas_logs.sinks.mcap_file import VerbatimChunk
-from otas_logs.sinks.mcap_ros2 import Ros2McapWriter
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.log_input import LogLike
 from otas_logs.sources.raw_messages import RawMessage, mcap_extras
 from otas_logs.stages.point_labels import LabelledScan
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.writers.mcap_file import VerbatimChunk
+from otas_logs.writers.mcap_ros2 import Ros2McapWriter
 
 __all__ = ["LANE_ANNOTATIONS", "LANE_INPUT", "LANE_TOKENS", "AnnotationWriter", "WriteCounts", "copy_extras"]
 

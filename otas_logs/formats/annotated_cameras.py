@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from otas_logs.errors import InputLogError, UsageError, described
-from otas_logs.jobs.provenance import stored_reader_topics, topic_roles
-from otas_logs.sinks.annotations import PREFIX, AnnotationTopics, camera_segment, is_tokens_topic
+from otas_logs.formats.annotated import PREFIX, AnnotationTopics, camera_segment, is_tokens_topic
+from otas_logs.formats.provenance import stored_reader_topics, topic_roles
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = [

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from otas_logs.errors import ShapeError
-from otas_logs.sinks.overlay import encode_jpeg, overlay_jpeg, overlay_labels
+from otas_logs.formats.overlay import encode_jpeg, overlay_jpeg, overlay_labels
 
 
 def test_overlay_blends_class_pixels_only():
