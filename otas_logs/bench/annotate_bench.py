@@ -14,8 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
+from otas_logs.bench.reader_bench import peak_rss_mb, write_bench_log
 from otas_logs.config.preset import Preset
+from otas_logs.frames.reader import FrameReader
+from otas_logs.jobs.annotate import AnnotateRequest, annotate
 from otas_logs.models.build import EncoderSet
+from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["E2E_TARGET", "AnnotateBench", "format_annotate_bench", "run_annotate_bench"]
@@ -57,10 +61,6 @@ def run_annotate_bench(
     work_dir: Path,
 ) -> AnnotateBench:
     """Generate a JPEG log of ``frames`` frames in ``work_dir``, then time both runs on it."""
-    from otas_logs.bench.reader_bench import peak_rss_mb, write_bench_log  # noqa: PLC0415
-    from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
-    from otas_logs.jobs.annotate import AnnotateRequest, annotate  # noqa: PLC0415
-    from otas_logs.stages.pipeline import Otas2D  # noqa: PLC0415
 
     work_dir.mkdir(parents=True, exist_ok=True)
     log, out = work_dir / "bench-annotate.mcap", work_dir / "bench-annotate.otas.mcap"

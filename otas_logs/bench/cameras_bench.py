@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from otas_logs.errors import OtasError
+from otas_logs.sample import SampleOptions, write_sample_bag
+from otas_logs.sample.cameras import sample_cameras
 
 __all__ = [
     "BENCH_PROMPT",
@@ -69,8 +71,6 @@ def run_cameras_bench(
 ) -> CamerasBench:
     """Write the sample with ``cameras`` cameras of ``frames`` frames in ``work_dir``, then time
     ``otas-logs annotate`` over all of them and over each one (``model_args``: --preset, ...)."""
-    from otas_logs.sample import SampleOptions, write_sample_bag  # noqa: PLC0415
-    from otas_logs.sample.cameras import sample_cameras  # noqa: PLC0415
 
     work_dir.mkdir(parents=True, exist_ok=True)
     log, out = work_dir / "bench-cameras.mcap", work_dir / "bench-cameras.otas.mcap"

@@ -20,6 +20,7 @@ from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.frames.records import Frame, SourceTopics
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress
+from otas_logs.sample import SampleOptions, SampleRig
 from otas_logs.stages.spatial import OtasSpatial
 
 __all__ = ["MapBenchResult", "bench_views", "format_map_bench", "run_map_bench"]
@@ -43,7 +44,6 @@ class MapBenchResult:
 
 
 def bench_views(count: int, width: int, height: int, *, distinct: int = 4) -> list[Frame]:
-    from otas_logs.sample import SampleOptions, SampleRig  # noqa: PLC0415
 
     frames_in_drive = max(count, distinct)
     rig = SampleRig.build(SampleOptions(frames=frames_in_drive, width=width, height=height))

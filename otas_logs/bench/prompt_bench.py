@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from otas_logs.config.preset import Preset
+from otas_logs.jobs.reprompt import PromptRequest, reprompt
 from otas_logs.models.protocols import TextEncoder
 from otas_logs.stages.prompting import PromptSet
 
@@ -56,7 +57,6 @@ def run_prompt_bench(
     repeat: int,
     work_dir: Path,
 ) -> PromptBench:
-    from otas_logs.jobs.reprompt import PromptRequest, reprompt  # noqa: PLC0415
 
     work_dir.mkdir(parents=True, exist_ok=True)
     out = work_dir / f"{annotated.stem}.bench-prompt.mcap"

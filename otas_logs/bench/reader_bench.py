@@ -17,6 +17,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from otas_logs.frames import FrameReader
+from otas_logs.ros import messages as msgs
+from otas_logs.sample import SampleOptions, SampleRig
+from otas_logs.sample.trajectory import OPTICAL_FRAME
+from otas_logs.writers.atomic import atomic_output
+from otas_logs.writers.mcap_ros2 import QOS_LATCHED, Ros2McapWriter
+
 if TYPE_CHECKING:
     from otas_logs.geometry.transforms import RigidTransform
 
@@ -56,12 +63,6 @@ def write_bench_log(
     """A sample-bag-like log of ``frames`` frames made from ``distinct`` rendered views, the camera
     at ``rate_hz`` and TF at 50 Hz (a low rate: a long log whose images are sparse)."""
     import cv2  # noqa: PLC0415
-
-    from otas_logs.ros import messages as msgs  # noqa: PLC0415
-    from otas_logs.sample import SampleOptions, SampleRig  # noqa: PLC0415
-    from otas_logs.sample.trajectory import OPTICAL_FRAME  # noqa: PLC0415
-    from otas_logs.writers.atomic import atomic_output  # noqa: PLC0415
-    from otas_logs.writers.mcap_ros2 import QOS_LATCHED, Ros2McapWriter  # noqa: PLC0415
 
     rig = SampleRig.build(SampleOptions(frames=frames, width=width, height=height, rate_hz=rate_hz))
     views = [rig.render(rig.color_stamp_ns(i), with_color=True) for i in range(distinct)]
@@ -149,7 +150,6 @@ def _baseline(path: Path) -> int:
 
 
 def _reader(path: Path) -> int:
-    from otas_logs.frames import FrameReader  # noqa: PLC0415
 
     return sum(1 for _ in FrameReader(path))
 

@@ -17,7 +17,11 @@ from typing import TYPE_CHECKING
 
 import torch
 
+from otas_logs.bench.annotate_bench import E2E_TARGET, run_annotate_bench
+from otas_logs.bench.map_bench import run_map_bench
+from otas_logs.bench.model_bench import BENCH_PROMPTS, bench_encoders
 from otas_logs.bench.reader_bench import peak_rss_mb
+from otas_logs.config.preset import load_preset, preset_names
 from otas_logs.jobs.setup import ModelSetup, resolve_models
 from otas_logs.models.runtime import Runtime, bf16_supported
 
@@ -64,7 +68,6 @@ class _Plan:
 
 
 def _plan(device: torch.device, quick: bool) -> _Plan:
-    from otas_logs.config.preset import load_preset, preset_names  # noqa: PLC0415
 
     if quick:
         return _Plan(
@@ -152,7 +155,6 @@ def _peak(runtime: Runtime) -> float:
 
 
 def _model_rows(plan: _Plan, device: str, warned: list[bool]) -> Iterator[SuiteRow]:
-    from otas_logs.bench.model_bench import bench_encoders  # noqa: PLC0415
 
     size = f"{plan.width}x{plan.height}"
     for name in plan.presets:
@@ -191,7 +193,6 @@ def _model_rows(plan: _Plan, device: str, warned: list[bool]) -> Iterator[SuiteR
 
 
 def _map_rows(plan: _Plan, device: str, warned: list[bool]) -> Iterator[SuiteRow]:
-    from otas_logs.bench.map_bench import run_map_bench  # noqa: PLC0415
 
     setup = _setup("spatial", plan.map_overrides, device)
     encoders = _build(setup, warned, refine=False)
@@ -214,8 +215,6 @@ def _map_rows(plan: _Plan, device: str, warned: list[bool]) -> Iterator[SuiteRow
 
 
 def _annotate_row(plan: _Plan, device: str, tmp: Path, warned: list[bool]) -> SuiteRow:
-    from otas_logs.bench.annotate_bench import E2E_TARGET, run_annotate_bench  # noqa: PLC0415
-    from otas_logs.bench.model_bench import BENCH_PROMPTS  # noqa: PLC0415
 
     refine = plan.annotate_refine
     setup = _setup("small", (), device, refine=refine)

@@ -12,6 +12,7 @@ import click
 
 from otas_logs.cli.options import FiniteFloat, lidar_from, lidar_options, model_options, model_setup
 from otas_logs.errors import JobFailedError, UsageError
+from otas_logs.progress import frame_progress
 from otas_logs.terminal import printable
 
 if TYPE_CHECKING:
@@ -107,8 +108,6 @@ def label(
     elif workers > 1:
         backend = worker_processes(workers, _cuda_count() if device.startswith("cuda") else 0)
     else:
-        from otas_logs.progress import frame_progress  # noqa: PLC0415
-
         backend = functools.partial(in_process, progress=frame_progress)
     if setup.weights.is_random:
         from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING  # noqa: PLC0415

@@ -13,6 +13,9 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from otas_logs.errors import UsageError
+from otas_logs.frames import ReaderOptions
+from otas_logs.sources.log_input import as_log_input
+from otas_logs.writers.atomic import check_job_outputs
 
 if TYPE_CHECKING:
     from otas_logs.formats.provenance import Provenance
@@ -76,7 +79,6 @@ def log_argument(command: Callable[..., None]) -> Callable[..., None]:
 def log_input_from(parts: tuple[Path, ...]) -> LogInput:
     """The log the command reads: every part exists and all share a format (checked before any
     model loads)."""
-    from otas_logs.sources.log_input import as_log_input  # noqa: PLC0415
 
     return as_log_input(parts)
 
@@ -91,7 +93,6 @@ def check_outputs(
 ) -> None:
     """Before any model loads: no output may be an input (``inputs``, or a --preset / --classes
     file among ``config``) or another output, nor exist unless --overwrite."""
-    from otas_logs.writers.atomic import check_job_outputs  # noqa: PLC0415
 
     check_job_outputs(list(inputs), outputs, overwrite=overwrite, what=what)
     files = [Path(str(c)) for c in config if c and Path(str(c)).is_file()]  # a preset name is no file
@@ -154,7 +155,6 @@ def reader_options(command: Callable[..., None]) -> Callable[..., None]:
 
 
 def reader_options_from(params: dict[str, object]) -> ReaderOptions:
-    from otas_logs.frames import ReaderOptions  # noqa: PLC0415
 
     names = {f for f in ReaderOptions.__dataclass_fields__}
     values: dict[str, Any] = {k: v for k, v in params.items() if k in names}  # click checked their types

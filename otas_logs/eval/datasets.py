@@ -26,6 +26,11 @@ import numpy as np
 from otas_logs.config.label_ids import IGNORE_ID, NO_CLASS_ID
 from otas_logs.config.preset import PromptConfig
 from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
+from otas_logs.frames.options import ReaderOptions
+from otas_logs.frames.reader import FrameReader
+from otas_logs.sources import images
+from otas_logs.sources.messages import open_message_stream
+from otas_logs.sources.raw_messages import mcap_extras
 from otas_logs.stages.prompting import PALETTE, PromptClass, PromptSet, topic_safe
 
 __all__ = [
@@ -204,8 +209,6 @@ def log_protocol(
     """``prompts`` None: every class of the log's metadata (see :func:`log_classes`). ``camera``:
     the reader's ``--camera`` (``all``: every camera, each scored against its own ground-truth
     topic, see :func:`pair_ground_truth`)."""
-    from otas_logs.frames.options import ReaderOptions  # noqa: PLC0415
-    from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
 
     if prompts is None:
         prompts = log_classes(path, config)
@@ -295,7 +298,6 @@ def log_classes(path: Path, config: PromptConfig | None = None) -> PromptSet:
 
 
 def _semantic_classes(path: Path) -> dict[str, str]:
-    from otas_logs.sources.raw_messages import mcap_extras  # noqa: PLC0415
 
     metadata = {m.name: dict(m.metadata) for m in mcap_extras(path)[0]}
     if "semantic_classes" not in metadata:
@@ -321,8 +323,6 @@ def ground_truth_by_stamp(
 ) -> dict[int, np.ndarray]:
     """Every ground-truth image of a log by header stamp, ids mapped through ``lookup``; the
     images' frame ids are added to ``frame_ids`` when given."""
-    from otas_logs.sources import images  # noqa: PLC0415
-    from otas_logs.sources.messages import open_message_stream  # noqa: PLC0415
 
     truth: dict[int, np.ndarray] = {}
     for message in open_message_stream(path, [gt_topic]):

@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from otas_logs.eval.metrics import SegmentationScores, ratios
+from otas_logs.stages.prompting import assign_classes
+from otas_logs.stages.refine import upsample_labels
 from otas_logs.writers.atomic import atomic_output
 
 if TYPE_CHECKING:  # both import torch; the report and the CSV do not need it
@@ -95,9 +97,6 @@ class ThresholdSweep:
 
     def add(self, seg: FrameSegmentation, truth: np.ndarray) -> None:
         import torch  # noqa: PLC0415
-
-        from otas_logs.stages.prompting import assign_classes  # noqa: PLC0415
-        from otas_logs.stages.refine import upsample_labels  # noqa: PLC0415
 
         self.refined = self.refined or seg.refined
         height, width = truth.shape

@@ -27,7 +27,9 @@ from otas_logs.frames.topics import resolve_cameras
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.image_probe import probe_images
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
+from otas_logs.sources.mcap_scan import scan_mcap
 from otas_logs.sources.messages import MessageStream
+from otas_logs.sources.rosbags_io import open_rosbags_reader
 from otas_logs.sources.summary import LogSummary, TopicSummary, merge_summaries
 
 __all__ = [
@@ -62,10 +64,7 @@ def _topic_list(log: LogInput) -> tuple[tuple[TopicSummary, ...], int | None]:
 
 def _part_topic_list(path: Path, fmt: LogFormat) -> LogSummary:
     if fmt is LogFormat.MCAP:
-        from otas_logs.sources.mcap_scan import scan_mcap  # noqa: PLC0415
-
         return scan_mcap(path)
-    from otas_logs.sources.rosbags_io import open_rosbags_reader  # noqa: PLC0415
 
     reader = open_rosbags_reader(path, fmt)
     try:

@@ -13,14 +13,18 @@ import numpy as np
 from otas_logs.config.label_ids import NO_CLASS_ID
 from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.errors import InputLogError
-from otas_logs.eval.datasets import EvalProtocol
+from otas_logs.eval.datasets import EvalProtocol, ground_truth_by_stamp, log_class_lookup
 from otas_logs.eval.metrics import SegmentationScores
 from otas_logs.eval.report import CameraMetrics, EvalRun
 from otas_logs.eval.sweep import ThresholdSweep
+from otas_logs.eval.voxel_truth import VoxelVotes
+from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, camera_batches, same_size_batches
 from otas_logs.models.build import EncoderSet
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.stages.spatial import OtasSpatial
+from otas_logs.stages.voxel_scores import score_voxels
 
 __all__ = ["evaluate", "evaluate_map"]
 
@@ -91,11 +95,6 @@ def evaluate_map(
     max_frames: int | None = None,
 ) -> EvalRun:
     """``--3d``: map the log (OTAS Spatial) and score its voxel labels against ground-truth voxels."""
-    from otas_logs.eval.datasets import ground_truth_by_stamp, log_class_lookup  # noqa: PLC0415
-    from otas_logs.eval.voxel_truth import VoxelVotes  # noqa: PLC0415
-    from otas_logs.frames.options import ReaderOptions  # noqa: PLC0415
-    from otas_logs.stages.spatial import OtasSpatial  # noqa: PLC0415
-    from otas_logs.stages.voxel_scores import score_voxels  # noqa: PLC0415
 
     truth = ground_truth_by_stamp(path, gt_topic, log_class_lookup(path, prompts))
     spatial = preset.spatial or SpatialConfig()

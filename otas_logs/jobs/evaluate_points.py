@@ -31,6 +31,7 @@ from otas_logs.jobs.scan_labels import ScanLabeller, pose_source
 from otas_logs.models.build import EncoderSet
 from otas_logs.sources.messages import open_message_stream
 from otas_logs.sources.pointcloud import decode_point_cloud
+from otas_logs.sources.raw_messages import mcap_extras
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.point_labels import LabelledScan, PointLabelOptions
 from otas_logs.stages.prompting import PromptSet
@@ -46,7 +47,6 @@ __all__ = [
 
 def lidar_truth_topics(path: Path) -> tuple[str, str] | None:
     """The sample's scan topic and its per-point ground truth, from its ``otas_sample`` metadata."""
-    from otas_logs.sources.raw_messages import mcap_extras  # noqa: PLC0415
 
     try:
         metadata, _ = mcap_extras(path)

@@ -34,6 +34,8 @@ from otas_logs.jobs.label_dataset import (
 from otas_logs.jobs.label_log import LogResult, LogTask, label_log, safe_stem
 from otas_logs.models.build import software_version
 from otas_logs.models.weights import WeightsSource
+from otas_logs.sinks.label_studio import labeling_config
+from otas_logs.sinks.yolo_seg import data_yaml
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["FORMATS", "LabelJob", "LabelReport", "find_logs", "run_label_job"]
@@ -181,12 +183,8 @@ def _run(
     _write_job(job.dataset, state)
     _write_classes(job.dataset, job.prompts)
     if "yolo" in job.formats:  # Ultralytics' dataset file, beside images/ and labels/
-        from otas_logs.sinks.yolo_seg import data_yaml  # noqa: PLC0415
-
         write_atomic(job.dataset / "data.yaml", data_yaml(job.prompts.class_names))
     if "labelstudio" in job.formats:  # the project's labeling config, for every log's tasks
-        from otas_logs.sinks.label_studio import labeling_config  # noqa: PLC0415
-
         write_atomic(job.dataset / "label_studio.xml", labeling_config(job.prompts))
     run = backend or (lambda ts: (label_log(t) for t in ts))
     for done, labelled in enumerate(run(tasks), start=1):

@@ -31,11 +31,27 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from otas_logs import __version__
 from otas_logs.config.preset import Preset
-from otas_logs.errors import UsageError
+from otas_logs.errors import OtasError, UsageError
+from otas_logs.formats.annotated import camera_keys
+from otas_logs.frames.lidar_topics import resolve_lidar_topics
 from otas_logs.frames.options import ReaderOptions
+from otas_logs.frames.reader import FrameReader, camera_batches
+from otas_logs.jobs.annotate import AnnotateRequest, annotate, open_annotate_input
+from otas_logs.jobs.scan_labels import ScanLabelling, pose_source
+from otas_logs.models.build import build_encoders
+from otas_logs.models.runtime import Runtime, resolve_device
 from otas_logs.models.weights import WeightsSource
 from otas_logs.progress import Progress, no_progress
+from otas_logs.sinks.contact_sheet import contact_sheet, sample_indices
+from otas_logs.sinks.cvat_xml import CvatXml
+from otas_logs.sinks.label_studio import LabelStudioTasks
+from otas_logs.sinks.semantic_kitti import SemanticKittiWriter, lidar_folder_key
+from otas_logs.sinks.yolo_seg import yolo_lines
+from otas_logs.sources.inspect import inspect_log
+from otas_logs.stages.pipeline import Otas2D
+from otas_logs.stages.point_labels import PointLabelOptions
 from otas_logs.stages.prompting import PromptSet
 
 if TYPE_CHECKING:
@@ -126,14 +142,11 @@ def label_log(
 
 
 def _is_expected(err: Exception) -> bool:
-    from otas_logs.errors import OtasError  # noqa: PLC0415
 
     return isinstance(err, OtasError)
 
 
 def _encoders_for(task: LogTask) -> EncoderSet:
-    from otas_logs.models.build import build_encoders  # noqa: PLC0415
-    from otas_logs.models.runtime import Runtime, resolve_device  # noqa: PLC0415
 
     key = (json.dumps(task.preset.to_dict(), sort_keys=True), task.weights, task.device)
     if key not in _ENCODERS:
@@ -153,11 +166,6 @@ def _reader_options(task: LogTask, lidar: bool) -> ReaderOptions:
 def _label(task: LogTask, encoders: EncoderSet, progress: Progress) -> tuple[int, tuple[str, ...]]:
     """Both paths run the models once per frame; with ``mcap`` the annotate job does it and hands
     each frame's labels over, so the annotated MCAP holds every frame the stride keeps."""
-    from otas_logs.frames.lidar_topics import resolve_lidar_topics  # noqa: PLC0415
-    from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
-    from otas_logs.jobs.annotate import AnnotateRequest, open_annotate_input  # noqa: PLC0415
-    from otas_logs.sources.inspect import inspect_log  # noqa: PLC0415
-    from otas_logs.stages.point_labels import PointLabelOptions  # noqa: PLC0415
 
     select = _Spacing(task.every_s)
     summary = inspect_log(task.log)
@@ -198,10 +206,8 @@ def _scan_labelling(
     options: PointLabelOptions,
     out: _DatasetWriter,
 ) -> ScanLabelling:
-    from otas_logs.jobs.scan_labels import ScanLabelling  # noqa: PLC0415
 
     cameras = [c.camera for c in reader.cameras]
-    from otas_logs.jobs.scan_labels import pose_source  # noqa: PLC0415
 
     return ScanLabelling.start(
         task.log, topics, cameras, options, lambda scan, _log_ns: out.add_scan(scan), pose=pose_source(reader)
@@ -218,8 +224,6 @@ def _label_frames(
     progress: Progress,
     scans: ScanLabelling,
 ) -> tuple[str, ...]:
-    from otas_logs.frames.reader import camera_batches  # noqa: PLC0415
-    from otas_logs.stages.pipeline import Otas2D  # noqa: PLC0415
 
     pipeline = Otas2D(task.preset, encoders, task.prompts)
     with progress(None, f"label {task.stem}") as advance:
@@ -260,10 +264,6 @@ class _DatasetWriter:
     """A log's images, masks, manifest rows and COCO annotations, in its staging folder."""
 
     def __init__(self, task: LogTask, cameras: list[str]) -> None:
-        from otas_logs import __version__  # noqa: PLC0415
-        from otas_logs.formats.annotated import camera_keys  # noqa: PLC0415
-        from otas_logs.sinks.cvat_xml import CvatXml  # noqa: PLC0415
-        from otas_logs.sinks.label_studio import LabelStudioTasks  # noqa: PLC0415
 
         self.task = task
         # one camera: its files straight in the log's folders; several: a folder per camera
@@ -286,7 +286,6 @@ class _DatasetWriter:
 
     def add_scan(self, labelled: LabelledScan) -> None:
         """A scan labelled from at least one of the dataset's frames, as a SemanticKITTI scan."""
-        from otas_logs.sinks.semantic_kitti import SemanticKittiWriter, lidar_folder_key  # noqa: PLC0415
 
         if not any(view in self.selected for view in labelled.views):
             return
@@ -315,8 +314,6 @@ class _DatasetWriter:
 
     def add(self, frame: Frame, labels: np.ndarray) -> None:
         import cv2  # noqa: PLC0415
-
-        from otas_logs.sinks.yolo_seg import yolo_lines  # noqa: PLC0415
 
         labels = np.asarray(labels, dtype=np.uint8)
         stamp = frame.stamp_ns
@@ -389,8 +386,6 @@ class _DatasetWriter:
         """From the frames already written (no frame is kept in memory for it)."""
         import cv2  # noqa: PLC0415
 
-        from otas_logs.sinks.contact_sheet import contact_sheet, sample_indices  # noqa: PLC0415
-
         rows = [self.rows[i] for i in sample_indices(len(self.rows))]
         staging = self.task.staging
         rgbs = [cv2.cvtColor(_read(staging / r["image"], cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB) for r in rows]
@@ -420,7 +415,6 @@ def _annotated_mcap(
     *,
     on_scan: Callable[[LabelledScan], None],
 ) -> tuple[str, ...]:
-    from otas_logs.jobs.annotate import annotate  # noqa: PLC0415
 
     report = annotate(
         opened.request,

@@ -9,10 +9,13 @@ from pathlib import Path
 import numpy as np
 
 from otas_logs.errors import InputLogError, UsageError
+from otas_logs.formats.stored_map import read_map
 from otas_logs.frames.scans import Scan
 from otas_logs.models.protocols import TextEncoder
 from otas_logs.stages.point_labels import PointLabels
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.stages.voxel_scores import score_voxels
+from otas_logs.stages.voxels import pack_voxel_keys
 
 __all__ = ["VoxelLabels"]
 
@@ -33,8 +36,6 @@ class VoxelLabels:
 
     @classmethod
     def from_map(cls, path: Path, prompts: PromptSet, text: TextEncoder, language_model: str) -> VoxelLabels:
-        from otas_logs.formats.stored_map import read_map  # noqa: PLC0415
-        from otas_logs.stages.voxel_scores import score_voxels  # noqa: PLC0415
 
         stored = read_map(path)
         if stored.language_model != language_model:
@@ -57,8 +58,6 @@ class VoxelLabels:
 
     def label(self, scan: Scan) -> PointLabels:
         import torch  # noqa: PLC0415
-
-        from otas_logs.stages.voxels import pack_voxel_keys  # noqa: PLC0415
 
         if scan.world_frame.lstrip("/") != self.world_frame.lstrip("/"):
             raise InputLogError(

@@ -31,6 +31,7 @@ from otas_logs.models.preprocess import (
     short_side_size,
 )
 from otas_logs.models.runtime import Runtime
+from otas_logs.models.torchscript import is_torchscript_archive, read_torchscript_tensors
 from otas_logs.models.vit_blocks import clip_block
 from otas_logs.models.weights import WeightsSource, from_hub, local_checkpoint, read_checkpoint, seeded
 
@@ -206,7 +207,6 @@ def read_openai_checkpoint(path: Path) -> dict[str, torch.Tensor]:
     """OpenAI's ``ViT-B-16.pt`` (a TorchScript archive) or a state dict saved with ``torch.save``,
     read without running code: the archive's tensors through :mod:`otas_logs.models.torchscript`
     (``torch.jit.load`` would run its TorchScript), a state dict with ``weights_only=True``."""
-    from otas_logs.models.torchscript import is_torchscript_archive, read_torchscript_tensors  # noqa: PLC0415
 
     state = read_torchscript_tensors(path) if is_torchscript_archive(path) else read_checkpoint(path)
     if isinstance(state, dict) and isinstance(state.get("state_dict"), dict):

@@ -15,6 +15,8 @@ import struct
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+from otas_logs.ros.typestore import normalize_type_name
+
 __all__ = ["checked", "decode_tf_message", "for_type"]
 
 
@@ -115,7 +117,6 @@ def _same(fast: TFMessage, generic: Any) -> bool:
 
 def for_type(type_name: str, generic: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
     """The decoder of a CDR channel of ``type_name``: :func:`checked` for TFMessage, else ``generic``."""
-    from otas_logs.ros.typestore import normalize_type_name  # noqa: PLC0415
 
     return checked(generic) if normalize_type_name(type_name) == "tf2_msgs/TFMessage" else generic
 

@@ -12,6 +12,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from otas_logs.formats.annotated import camera_keys
+
 __all__ = [
     "CAMERA",
     "COVERAGE",
@@ -121,7 +123,6 @@ class CameraEntities:
 def camera_entities(cameras: Sequence[str]) -> dict[str, CameraEntities]:
     """Each camera's paths: one camera the plain ones, several a unique key each
     (``annotations.camera_keys``: one path component, so no camera nests in another)."""
-    from otas_logs.formats.annotated import camera_keys  # noqa: PLC0415
 
     if len(cameras) <= 1:
         return {name: CameraEntities(name) for name in cameras}

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from otas_logs.errors import ImageSizeError, SchemaError
+from otas_logs.sources.rvl import decode_rvl
 
 __all__ = [
     "COLOUR_ENCODINGS",
@@ -198,7 +199,6 @@ def compressed_to_depth_m(msg: Any, *, max_depth_m: float | None = None) -> np.n
 
 def _rvl_values(payload: np.ndarray, fmt: str) -> np.ndarray:
     """The 16-bit values of an RVL payload: width and height (uint32 each), then the RVL stream."""
-    from otas_logs.sources.rvl import decode_rvl  # noqa: PLC0415
 
     if payload.size < 8:
         raise SchemaError(f"compressedDepth ({fmt!r}): {payload.size} bytes, too short for its size")

@@ -20,6 +20,8 @@ from typing import TypeVar, Union
 
 from otas_logs.errors import InputLogError, UsageError
 from otas_logs.sources.detect import LogFormat, detect_log_format
+from otas_logs.sources.mcap_chunks import read_summary
+from otas_logs.sources.rosbags_io import open_rosbags_reader
 
 __all__ = ["LogInput", "LogLike", "as_log_input", "merge_in_time", "merge_parts", "part_start_ns"]
 
@@ -86,14 +88,11 @@ def as_log_input(log: LogLike) -> LogInput:
 def part_start_ns(path: Path, fmt: LogFormat) -> int | None:
     """The first log time of one part, from its index (no message is read); None when unknown."""
     if fmt is LogFormat.MCAP:
-        from otas_logs.sources.mcap_chunks import read_summary  # noqa: PLC0415
-
         try:
             summary = read_summary(path)
         except (OSError, ValueError, InputLogError):
             return None  # damaged: the reader says so when it opens the part
         return None if summary is None else summary.start_ns
-    from otas_logs.sources.rosbags_io import open_rosbags_reader  # noqa: PLC0415
 
     reader = open_rosbags_reader(path, fmt)
     try:

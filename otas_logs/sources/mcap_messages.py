@@ -14,6 +14,9 @@ from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Channel, Schema
 
 from otas_logs.errors import OtasError, SchemaError, one_line
+from otas_logs.ros.fast_tf import for_type
+from otas_logs.ros.idl import ros2idl_store_from_schema
+from otas_logs.ros.ros1_to_ros2 import ros1_store_from_schema
 from otas_logs.sources.foxglove import as_ros
 from otas_logs.sources.log_message import LogMessage
 from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream, mcap_errors
@@ -127,8 +130,6 @@ class _Decoders:
 
             decoder = DecoderFactory().decoder_for(channel.message_encoding, schema)
             if decoder is not None:
-                from otas_logs.ros.fast_tf import for_type  # noqa: PLC0415
-
                 return for_type(schema.name, decoder)
         if channel.message_encoding == "protobuf" and schema.encoding == "protobuf":
             from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders  # noqa: PLC0415
@@ -150,14 +151,12 @@ class _Decoders:
 
 
 def _ros2idl_decoder(schema: Schema) -> Callable[[bytes], Any]:
-    from otas_logs.ros.idl import ros2idl_store_from_schema  # noqa: PLC0415
 
     store, name = ros2idl_store_from_schema(schema.name, schema.data.decode())
     return lambda raw: store.deserialize_cdr(raw, name)
 
 
 def _ros1_decoder(schema: Schema) -> Callable[[bytes], Any]:
-    from otas_logs.ros.ros1_to_ros2 import ros1_store_from_schema  # noqa: PLC0415
 
     store, name = ros1_store_from_schema(schema.name, schema.data.decode())
     return lambda raw: store.deserialize_ros1(raw, name)

@@ -12,7 +12,9 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
+from otas_logs.ros.fast_tf import for_type
 from otas_logs.sources.detect import LogFormat
+from otas_logs.sources.foxglove import as_ros
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input, merge_parts
 from otas_logs.sources.log_message import LogMessage
 from otas_logs.sources.mcap_messages import iter_mcap
@@ -59,8 +61,6 @@ def _iter_rosbags(path: Path, fmt: LogFormat, topics: frozenset[str]) -> Iterato
 
 
 def _rosbags_decoder(reader: Any, msgtype: str, fmt: LogFormat) -> Callable[[bytes], Any]:
-    from otas_logs.ros.fast_tf import for_type  # noqa: PLC0415
-    from otas_logs.sources.foxglove import as_ros  # noqa: PLC0415
 
     def generic(raw: bytes) -> Any:
         return reader.deserialize(raw, msgtype)

@@ -16,8 +16,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from otas_logs.errors import InputLogError, SchemaError, one_line
+from otas_logs.ros.msgdef import rosbag2_message_definition
+from otas_logs.ros.ros1_to_ros2 import Ros1ToRos2, ros1_store_from_schema
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogLike, as_log_input, merge_parts
+from otas_logs.sources.mcap_checks import check_same_channel, describe
+from otas_logs.sources.mcap_chunks import read_summary
+from otas_logs.sources.mcap_messages import open_mcap
+from otas_logs.sources.rosbags_io import open_rosbags_reader, rosbags_messages
 
 if TYPE_CHECKING:
     from mcap.reader import McapReader
@@ -74,8 +80,6 @@ def iter_raw_messages(log: LogLike) -> Iterator[RawMessage]:
 
 
 def _iter_mcap(path: Path) -> Iterator[RawMessage]:
-    from otas_logs.sources.mcap_checks import check_same_channel  # noqa: PLC0415
-    from otas_logs.sources.mcap_messages import open_mcap  # noqa: PLC0415
 
     channels: dict[int, tuple[Channel, RawChannel, Callable[[bytes], bytes]]] = {}
     with open(path, "rb") as stream:
@@ -100,8 +104,6 @@ def _records(
     """mcap's (schema, channel, message) tuples; what it raises on damaged data as one line."""
     from mcap.exceptions import McapError  # noqa: PLC0415
 
-    from otas_logs.sources.mcap_checks import describe  # noqa: PLC0415
-
     try:
         # file order without an index: log-time order would load the whole file first
         yield from reader.iter_messages(log_time_order=indexed)
@@ -125,7 +127,6 @@ def _mcap_channel(
     """The channel as copied, and what its messages go through: nothing, or ROS 1 to ROS 2."""
     if not (channel.message_encoding == "ros1" and schema is not None and schema.encoding == "ros1msg"):
         return RawChannel.from_mcap(channel, schema), _unchanged
-    from otas_logs.ros.ros1_to_ros2 import Ros1ToRos2, ros1_store_from_schema  # noqa: PLC0415
 
     try:
         store, msgtype = ros1_store_from_schema(schema.name, schema.data.decode())
@@ -145,9 +146,6 @@ def _unchanged(data: bytes) -> bytes:
 
 
 def _iter_rosbags(path: Path, fmt: LogFormat) -> Iterator[RawMessage]:
-    from otas_logs.ros.msgdef import rosbag2_message_definition  # noqa: PLC0415
-    from otas_logs.ros.ros1_to_ros2 import Ros1ToRos2  # noqa: PLC0415
-    from otas_logs.sources.rosbags_io import open_rosbags_reader, rosbags_messages  # noqa: PLC0415
 
     reader = open_rosbags_reader(path, fmt, decode=True)
     ros1 = Ros1ToRos2(reader.typestore) if fmt is LogFormat.ROSBAG1 else None
@@ -198,8 +196,6 @@ def mcap_extras(log: LogLike) -> tuple[list, list]:
 
 def _part_extras(path: Path) -> tuple[list, list]:
     from mcap.reader import make_reader  # noqa: PLC0415
-
-    from otas_logs.sources.mcap_chunks import read_summary  # noqa: PLC0415
 
     try:
         summary = read_summary(path)  # from the summary's indexes: no scan of the chunk indexes

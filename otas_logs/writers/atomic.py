@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from otas_logs.errors import OtasError, OutputError, OutputExistsError, UsageError
+from otas_logs.sources.log_input import as_log_input
 
 if TYPE_CHECKING:
     from otas_logs.sources.log_input import LogInput, LogLike
@@ -68,7 +69,6 @@ def check_job_outputs(
 def checked_log_input(log: LogLike, outputs: Sequence[Path | None], *, overwrite: bool) -> LogInput:
     """The input log of a job writing ``outputs`` (None: not asked for), once every part exists (a
     missing one is an ``InputNotFoundError`` naming it) and no output would overwrite one."""
-    from otas_logs.sources.log_input import as_log_input  # noqa: PLC0415
 
     checked = as_log_input(log)
     check_job_outputs(list(checked.parts), outputs, overwrite=overwrite)
