@@ -59,6 +59,7 @@ browser:
 lint: $(STAMP)
 	$(BIN)/ruff check otas_logs tests
 	$(BIN)/python -m mypy otas_logs
+	$(BIN)/lint-imports
 
 clean:
 	rm -rf $(VENV) $(DATUMARO) $(DEMO)

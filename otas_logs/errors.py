@@ -1,9 +1,10 @@
 """The one exception hierarchy of otas-logs.
 
-Every error a user can cause derives from :class:`OtasError`. The CLI prints ``error: <message>``
-and exits with :attr:`OtasError.exit_code`: 2 for usage errors (bad arguments, missing paths,
-refused overwrites), 1 for runtime failures (unreadable logs, failed decoding, model problems).
-Messages name the file, topic or value involved.
+Every error a user can cause derives from :class:`OtasError`. Messages name the file, topic or
+value involved, and a setting to change by its argument or field name (:func:`option`: ``stride``,
+``camera='all'``); the CLI prints ``error: <message>`` with those names as its flags, and exits with
+2 for a :class:`UsageError` (bad arguments, missing paths, refused overwrites) and 1 for the others
+(unreadable logs, failed decoding, model problems).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ __all__ = [
     "UsageError",
     "described",
     "one_line",
+    "option",
     "shown",
 ]
 
@@ -32,13 +34,9 @@ __all__ = [
 class OtasError(Exception):
     """Base of every error otas-logs raises on purpose."""
 
-    exit_code: int = 1
-
 
 class UsageError(OtasError):
-    """A command was called with arguments that cannot work (exit code 2)."""
-
-    exit_code = 2
+    """A command was called with arguments that cannot work (the CLI exits with 2)."""
 
 
 class OutputExistsError(UsageError):
@@ -80,6 +78,23 @@ def shown(value: object, limit: int = 80) -> str:
     terminal controls), cut short (a damaged record may hold megabytes)."""
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def option(name: str, *value: object) -> str:
+    """A setting named in a message: an argument or option field of the library, as ``name`` or
+    ``name=value`` between backticks (``option("camera", "all")``: ```camera='all'```). The CLI shows
+    it as its flag (``--camera all``), so a message tells each reader what to change in their terms.
+
+    Args:
+        name: The argument or field name (``ReaderOptions.stride``: ``stride``).
+        value: At most one value it is named with.
+
+    Returns:
+        The marked name.
+    """
+    if not value:
+        return f"`{name}`"
+    return f"`{name}={value[0]!r}`"
 
 
 def described(value: object, limit: int = 60) -> str:

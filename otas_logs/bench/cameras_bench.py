@@ -100,7 +100,7 @@ def _run(log: Path, out: Path, camera: str, model_args: tuple[str, ...]) -> RunC
         said, errors = stdout.read(), stderr.read()
     if code != 0:
         last = (errors.strip().splitlines() or ["no message"])[-1]
-        raise OtasError(f"bench cameras: annotate --camera {camera} failed (exit {code}): {last}")
+        raise OtasError(f"bench cameras: annotating camera {camera} failed (exit {code}): {last}")
     done = re.search(r"annotated (\d+) frames", said)
     return RunCost(camera, int(done.group(1)) if done else 0, seconds, usage.ru_maxrss / 1024)
 

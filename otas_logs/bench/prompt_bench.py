@@ -14,6 +14,7 @@ from pathlib import Path
 from otas_logs.config.preset import Preset
 from otas_logs.jobs.reprompt import PromptRequest, reprompt
 from otas_logs.models.protocols import TextEncoder
+from otas_logs.models.weights import WeightsSource
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = ["PromptBench", "format_prompt_bench", "run_prompt_bench"]
@@ -53,7 +54,7 @@ def run_prompt_bench(
     text: TextEncoder,
     prompts: PromptSet,
     *,
-    weights: str,
+    weights: WeightsSource,
     repeat: int,
     work_dir: Path,
 ) -> PromptBench:

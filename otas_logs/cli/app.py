@@ -21,6 +21,7 @@ import click
 from otas_logs import __version__
 from otas_logs.bench.reader_bench import run_reader_bench, write_bench_log
 from otas_logs.cli.eval import eval_command
+from otas_logs.cli.flags import as_flags, exit_code
 from otas_logs.cli.label import label
 from otas_logs.cli.map import bench_map, map_command, query
 from otas_logs.cli.models import (
@@ -36,19 +37,19 @@ from otas_logs.cli.models import (
 )
 from otas_logs.cli.options import (
     FiniteFloat,
+    ModelChoice,
     log_argument,
     log_input_from,
     model_options,
-    model_setup,
     parse_size,
     reader_options,
-    reader_options_from,
 )
 from otas_logs.cli.tune import tune
 from otas_logs.errors import OtasError, UsageError
 from otas_logs.frames import FrameReader
 from otas_logs.frames.cameras import find_cameras
 from otas_logs.frames.lidar_topics import resolve_lidar_topics
+from otas_logs.frames.options import ReaderOptions
 from otas_logs.progress import frame_progress
 from otas_logs.sample import SampleOptions, write_sample_bag
 from otas_logs.sources.image_probe import probe_images
@@ -86,15 +87,15 @@ def info(bag: tuple[Path, ...], as_json: bool) -> None:
     if as_json:
         click.echo(json.dumps({**summary.to_json_dict(), **cameras.to_json(), **clouds}, indent=2))
         for warning in summary.warnings:  # the report carries them; say them where people look
-            click.echo(f"warning: {printable(warning)}", err=True)
+            click.echo(f"warning: {printable(as_flags(warning))}", err=True)
     else:
         click.echo(format_summary(summary))
         click.echo("cameras:")
-        click.echo("\n".join(printable(line) for line in cameras.lines()))
+        click.echo("\n".join(printable(as_flags(line)) for line in cameras.lines()))
         if lidar.topics or lidar.warnings:
             click.echo("lidar (scans annotate and label label from the cameras):")
             lines = [f"  {t}" for t in lidar.topics] + [f"  {w}" for w in lidar.warnings]
-            click.echo("\n".join(printable(line) for line in lines))
+            click.echo("\n".join(printable(as_flags(line)) for line in lines))
 
 
 @cli.command()
@@ -160,7 +161,7 @@ def sample(
 @log_argument
 @reader_options
 @click.option("--jsonl", is_flag=True, help="One JSON object per frame instead of a table.")
-def frames(bag: tuple[Path, ...], jsonl: bool, **params: object) -> None:
+def frames(bag: tuple[Path, ...], jsonl: bool, reader_options: ReaderOptions) -> None:
     """List the synchronised frames of a log: stamps, size, valid depth, pose.
 
     LOG...: a log, or all parts of one split recording, read as one in time order.
@@ -168,7 +169,7 @@ def frames(bag: tuple[Path, ...], jsonl: bool, **params: object) -> None:
     Example: otas-logs frames run.mcap --jsonl
     """
 
-    reader = FrameReader(log_input_from(bag), reader_options_from(params))
+    reader = FrameReader(log_input_from(bag), reader_options)
     several = len(reader.cameras) > 1
     width = max(len(printable(c.camera)) for c in reader.cameras) if several else 0
     camera_head = f"{'camera':<{width}}  " if several else ""
@@ -201,12 +202,12 @@ def frames(bag: tuple[Path, ...], jsonl: bool, **params: object) -> None:
             f"{camera}{frame.stamp_ns:>20}  {dt:>11}  {size:>9}  {frame.valid_depth_fraction:6.1%}  {where}"
         )
     for warning in reader.report.warnings:
-        click.echo(f"warning: {printable(warning)}", err=True)
+        click.echo(f"warning: {printable(as_flags(warning))}", err=True)
     topics = "; ".join(
         (f"{c.camera}: " if several else "") + f"rgb {c.rgb}, depth {c.depth or '-'}, info {c.camera_info}"
         for c in reader.cameras
     )
-    click.echo(f"{reader.report.describe()} ({printable(topics)})", err=True)
+    click.echo(f"{as_flags(reader.report.describe())} ({printable(topics)})", err=True)
 
 
 @cli.group(invoke_without_command=True)
@@ -215,7 +216,7 @@ def frames(bag: tuple[Path, ...], jsonl: bool, **params: object) -> None:
 @click.option("--frames", "model_frames", type=click.IntRange(1, 100_000), default=8, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 @click.pass_context
-def bench(ctx: click.Context, model_size: str, model_frames: int, as_json: bool, **params: object) -> None:
+def bench(ctx: click.Context, model_size: str, model_frames: int, as_json: bool, models: ModelChoice) -> None:
     """Benchmarks (speed and memory targets are measured here, not in tests).
 
     Without a subcommand: OTAS 2D per-stage time, frames/s and peak memory for a preset.
@@ -228,7 +229,7 @@ def bench(ctx: click.Context, model_size: str, model_frames: int, as_json: bool,
     from otas_logs.bench.model_bench import format_bench, run_model_bench  # noqa: PLC0415
 
     width, height = parse_size(model_size)
-    setup = model_setup(params)
+    setup = models.setup()
     result = run_model_bench(
         setup.preset, setup.weights, setup.runtime, width=width, height=height, frames=model_frames
     )
@@ -389,7 +390,7 @@ class _StderrLines(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         prefix = "warning: " if record.levelno >= logging.WARNING else ""
-        click.echo(f"{prefix}{printable(record.getMessage())}", err=True)
+        click.echo(f"{prefix}{printable(as_flags(record.getMessage()))}", err=True)
 
 
 @contextlib.contextmanager
@@ -411,7 +412,7 @@ def _library_messages() -> Iterator[None]:
 def _describe(err: BaseException) -> tuple[int, str]:
     """Exit code and one-line message for an error that ended a command."""
     if isinstance(err, OtasError):
-        return err.exit_code, str(err)
+        return exit_code(err), as_flags(str(err))
     if isinstance(err, click.ClickException):
         return err.exit_code, err.format_message()
     if isinstance(err, (KeyboardInterrupt, click.exceptions.Abort)):

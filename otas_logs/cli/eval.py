@@ -3,18 +3,14 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli.options import (
-    check_outputs,
-    model_options,
-    model_setup,
-    window_option,
-    window_override,
-)
+from otas_logs.cli.flags import as_flags
+from otas_logs.cli.options import ModelChoice, check_outputs, model_options, window_option, window_override
 from otas_logs.errors import UsageError
 from otas_logs.eval.report import markdown_report
 from otas_logs.writers.atomic import atomic_output
@@ -114,7 +110,7 @@ def eval_command(
     report: Path | None,
     json_path: Path | None,
     overwrite: bool,
-    **params: object,
+    models: ModelChoice,
 ) -> None:
     """Evaluate OTAS against ground truth: IoU, F-score, precision, recall per class, pooled over all
     frames and averaged over frames, with TP/FP/FN counts and frames/s.
@@ -127,12 +123,12 @@ def eval_command(
 
     if _label_files(fmt, dataset, truth, ontology, class_maps, (report, json_path), overwrite=overwrite):
         return
-    _check_arguments(dataset, fmt, compare=compare, preset=params["preset"], three_d=three_d, camera=camera)
+    _check_arguments(dataset, fmt, compare=compare, preset=models.preset, three_d=three_d, camera=camera)
     lidar = _lidar_topics(dataset, fmt, points, three_d, (lidar_topic, lidar_truth, lidar_map))
     if three_d and (len(gt_topics) > 1 or "=" in gt_topics[0]):
         raise UsageError("--3d scores one map against one --gt-topic TOPIC (CAMERA=TOPIC pairs cameras)")
     default = "spatial" if three_d else _DEFAULT_PRESETS[fmt]
-    names = [n.strip() for n in compare.split(",") if n.strip()] if compare else [params["preset"] or default]
+    names = [n.strip() for n in compare.split(",") if n.strip()] if compare else [models.preset or default]
     # the sweep's files go beside the report, or beside the JSON without one; 3D and points have none
     base = report or json_path
     sweep_files = None if base is None or three_d or lidar is not None else sweep_paths(base)
@@ -140,7 +136,7 @@ def eval_command(
     check_outputs([dataset], outputs, overwrite=overwrite, config=[*names, classes_path], what="dataset")
     runs = []
     for name in names:
-        setup = model_setup({**params, "preset": name}, window_override(window) if three_d else ())
+        setup = replace(models, preset=name).setup(window_override(window) if three_d else ())
         if three_d:
             prompts = setup.prompts(classes=classes_path) or datasets.log_classes(
                 dataset, setup.preset.prompts
@@ -168,7 +164,7 @@ def eval_command(
             given = setup.prompts(classes=classes_path)  # None: every class the log names
             protocol = datasets.log_protocol(dataset, given, gt_topics, setup.preset.prompts, camera)
         for note in protocol.notes:
-            click.echo(f"warning: {note}", err=True)
+            click.echo(f"warning: {as_flags(note)}", err=True)
         said = len(protocol.notes)
         encoders = setup.build()
         run = evaluate(
@@ -181,7 +177,7 @@ def eval_command(
             sweep=sweep_files is not None,
         )
         for note in protocol.notes[said:]:  # what the frames told on the way
-            click.echo(f"warning: {note}", err=True)
+            click.echo(f"warning: {as_flags(note)}", err=True)
         if run.frames == 0:
             raise UsageError(f"{dataset}: no frame with ground truth was read")
         runs.append(run)

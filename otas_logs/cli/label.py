@@ -10,7 +10,8 @@ from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli.options import FiniteFloat, lidar_from, lidar_options, model_options, model_setup
+from otas_logs.cli.flags import as_flags
+from otas_logs.cli.options import FiniteFloat, LidarChoice, ModelChoice, lidar_options, model_options
 from otas_logs.errors import JobFailedError, UsageError
 from otas_logs.progress import frame_progress
 from otas_logs.terminal import printable
@@ -63,7 +64,8 @@ def label(
     use_ray: bool,
     ray_address: str | None,
     overwrite: bool,
-    **params: object,
+    lidar: LidarChoice,
+    models: ModelChoice,
 ) -> None:
     """Label logs into a training dataset: images, index masks, COCO RLE, manifest; resumable.
 
@@ -80,13 +82,12 @@ def label(
         raise UsageError(f"--format {formats!r}: choose from {', '.join(FORMATS)}")
     if every_s is not None and stride != 1:
         raise UsageError("--every-s and --stride exclude each other")
-    _check_dataset_path(dataset, inputs, [params["preset"], classes_path])
-    setup = model_setup(params)
+    _check_dataset_path(dataset, inputs, [models.preset, classes_path])
+    setup = models.setup()
     prompts = setup.prompts(classes=classes_path)
     if prompts is None:  # a classes file always has classes; kept for the type checker
         raise UsageError(f"{classes_path}: no classes")
     device = str(setup.runtime.device)
-    lidar, gap_ms = lidar_from(params)
     job = LabelJob(
         inputs,
         dataset,
@@ -99,8 +100,8 @@ def label(
         stride,
         overwrite,
         camera=camera,
-        lidar=lidar,
-        lidar_max_gap_ms=gap_ms,
+        lidar=lidar.topics,
+        lidar_max_gap_ms=lidar.max_gap_ms,
     )
     if use_ray or ray_address:
         # a local instance takes --workers CPUs when given, else all of them
@@ -112,7 +113,7 @@ def label(
     if setup.weights.is_random:
         from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING  # noqa: PLC0415
 
-        click.echo(RANDOM_WEIGHTS_WARNING, err=True)
+        click.echo(as_flags(RANDOM_WEIGHTS_WARNING), err=True)
 
     started = time.perf_counter()
 
@@ -121,7 +122,8 @@ def label(
         elapsed = time.perf_counter() - started
         eta = elapsed / done * (total - done)
         head = f"[{done}/{total} logs, {elapsed:.0f} s, ETA {eta:.0f} s]"
-        click.echo(f"{head} {printable(f'{r.stem}: {r.status}')}, {r.frames} frames{rate}", err=True)
+        status = printable(as_flags(f"{r.stem}: {r.status}"))
+        click.echo(f"{head} {status}, {r.frames} frames{rate}", err=True)
 
     report = run_label_job(job, backend=backend, on_result=progress)
     click.echo(report.table())

@@ -8,21 +8,23 @@ from pathlib import Path
 
 import click
 
+from otas_logs.cli.flags import as_flags
 from otas_logs.cli.options import (
     FiniteFloat,
+    ModelChoice,
+    PromptChoice,
     check_outputs,
     log_argument,
     log_input_from,
     model_options,
-    model_setup,
     parse_size,
     prompt_options,
     reader_options,
-    reader_options_from,
     window_option,
     window_override,
 )
 from otas_logs.errors import UsageError
+from otas_logs.frames.options import ReaderOptions
 from otas_logs.progress import frame_progress, step_progress
 from otas_logs.terminal import printable
 
@@ -43,13 +45,12 @@ def map_command(
     bag: tuple[Path, ...],
     out: Path,
     rrd: Path | None,
-    positive: tuple[str, ...],
-    negative: tuple[str, ...],
-    classes_path: str | None,
     voxel_m: float | None,
     window: int | None,
     overwrite: bool,
-    **params: object,
+    prompt: PromptChoice,
+    reader_options: ReaderOptions,
+    models: ModelChoice,
 ) -> None:
     """Build a language-queryable 3D voxel map from a log with depth and poses (OTAS Spatial).
 
@@ -61,29 +62,28 @@ def map_command(
     from otas_logs.jobs.map import MapRequest, build_map  # noqa: PLC0415
 
     log = log_input_from(bag)
-    check_outputs(log.parts, [out, rrd], overwrite=overwrite, config=[params["preset"], classes_path])
-    params = {**params, "preset": params["preset"] or "spatial"}
+    check_outputs(log.parts, [out, rrd], overwrite=overwrite, config=[models.preset, prompt.classes])
+    models = models.or_preset("spatial")
     extra = (f"spatial.voxel_size_m={voxel_m}",) if voxel_m is not None else ()
-    setup = model_setup(params, extra + window_override(window))
+    setup = models.setup(extra + window_override(window))
     if setup.preset.refine.refiner != "none":
         click.echo(f"note: {setup.preset.name}: the map does not use the SAM 2.1 refiner", err=True)
-    prompts = setup.prompts(positive, negative, classes_path)
+    prompts = prompt.prompts(setup)
     encoders = setup.build(refiner=False)
     request = MapRequest(log, out, rrd, overwrite=overwrite)
-    options = reader_options_from(params)
     report = build_map(
         request,
         setup.preset,
         encoders,
         prompts,
-        options,
+        reader_options,
         progress=frame_progress,
         pass_progress=step_progress,
-        notify=lambda line: click.echo(line, err=True),
+        notify=lambda line: click.echo(as_flags(line), err=True),
     )
     for warning in report.read.warnings if report.read else ():
-        click.echo(f"warning: {printable(warning)}", err=True)
-    click.echo(report.describe())
+        click.echo(f"warning: {printable(as_flags(warning))}", err=True)
+    click.echo(as_flags(report.describe()))
     if setup.weights.is_random:
         click.echo("RANDOM WEIGHTS: the map checks the pipeline, its labels are not results", err=True)
     click.echo(f"open with: rerun {rrd or out}")
@@ -105,12 +105,10 @@ def query(
     out: Path | None,
     rrd: Path | None,
     ply: Path | None,
-    positive: tuple[str, ...],
-    negative: tuple[str, ...],
-    classes_path: str | None,
     threshold: float | None,
     overwrite: bool,
-    **params: object,
+    prompt: PromptChoice,
+    models: ModelChoice,
 ) -> None:
     """Answer new prompts on a saved voxel map with the text encoder alone.
 
@@ -121,11 +119,11 @@ def query(
 
     if not map_path.exists():
         raise UsageError(f"{map_path}: map not found")
-    config = [params["preset"], classes_path]
+    config = [models.preset, prompt.classes]
     check_outputs([map_path], [out, rrd, ply], overwrite=overwrite, config=config, what="map")
     provenance = map_provenance(map_path)
-    setup = model_setup(params, made_with=provenance)
-    prompts = setup.prompts(positive, negative, classes_path)
+    setup = models.setup(made_with=provenance)
+    prompts = prompt.prompts(setup)
     if prompts is None:
         raise UsageError("nothing to query: give --prompt TEXT or --classes FILE")
     if threshold is not None:
@@ -133,8 +131,8 @@ def query(
         prompts = dataclasses.replace(prompts, classes=classes)
     text = setup.text_encoder()
     request = QueryRequest(map_path, out, rrd, ply, overwrite)
-    report = query_map(request, setup.preset, text, prompts, weights=setup.weights.describe())
-    click.echo(report.describe())
+    report = query_map(request, setup.preset, text, prompts, weights=setup.weights)
+    click.echo(as_flags(report.describe()))
 
 
 @click.command("map")
@@ -143,7 +141,7 @@ def query(
 @click.option("--size", default="640x480", show_default=True, help="Frame size WIDTHxHEIGHT.")
 @window_option
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
-def bench_map(views: str, size: str, window: int | None, as_json: bool, **params: object) -> None:
+def bench_map(views: str, size: str, window: int | None, as_json: bool, models: ModelChoice) -> None:
     """OTAS Spatial on generated views: time split per stage, peak memory, keyframes spilled.
 
     Keyframes past runtime.keyframe_memory_mb (--set) spill to the system's temporary folder.
@@ -159,7 +157,7 @@ def bench_map(views: str, size: str, window: int | None, as_json: bool, **params
     if not counts or min(counts) < 1:
         raise UsageError(f"--views {views!r}: give positive view counts")
     width, height = parse_size(size)
-    setup = model_setup({**params, "preset": params["preset"] or "spatial"}, window_override(window))
+    setup = models.or_preset("spatial").setup(window_override(window))
     encoders = setup.build(refiner=False)
     results = run_map_bench(
         setup.preset,
@@ -168,7 +166,7 @@ def bench_map(views: str, size: str, window: int | None, as_json: bool, **params
         width=width,
         height=height,
         progress=step_progress,
-        notify=lambda line: click.echo(line, err=True),
+        notify=lambda line: click.echo(as_flags(line), err=True),
     )
     if as_json:
         click.echo(json.dumps([r.to_json_dict() for r in results], indent=2))

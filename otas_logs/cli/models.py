@@ -6,6 +6,7 @@ Like ``cli.py`` this imports only click at start-up; the model libraries load wh
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -13,24 +14,25 @@ import click
 
 from otas_logs.bench.cameras_bench import format_cameras_bench, run_cameras_bench
 from otas_logs.bench.lidar_bench import format_lidar_bench, run_lidar_bench
+from otas_logs.cli.flags import as_flags
 from otas_logs.cli.options import (
+    LidarChoice,
+    ModelChoice,
+    PromptChoice,
     bench_dir_option,
     check_outputs,
-    lidar_from,
     lidar_options,
     log_argument,
     log_input_from,
-    model_arguments,
     model_options,
-    model_setup,
     parse_size,
     prompt_options,
     reader_options,
-    reader_options_from,
 )
 from otas_logs.config.preset import load_preset, preset_names
 from otas_logs.errors import ModelLoadError, UsageError
 from otas_logs.frames import FrameReader
+from otas_logs.frames.options import ReaderOptions
 from otas_logs.models.catalog import models_for
 from otas_logs.progress import frame_progress
 from otas_logs.ros.typestore import ros2_typestore
@@ -75,7 +77,7 @@ def features(
     negative: tuple[str, ...],
     clip_normalization: str | None,
     overwrite: bool,
-    **params: object,
+    models: ModelChoice,
 ) -> None:
     """Run the OTAS stages on one image and save the intermediate arrays as .npz.
 
@@ -83,10 +85,10 @@ def features(
     """
     from otas_logs.jobs.features import compute_features, describe, read_rgb_image, write_features  # noqa: PLC0415
 
-    config = [params["preset"]]
+    config = [models.preset]
     check_outputs([Path(image)], [Path(out)], overwrite=overwrite, config=config, what="input image")
     extra = (f"encoders.clip_normalization={clip_normalization}",) if clip_normalization else ()
-    setup = model_setup(params, extra)
+    setup = models.setup(extra)
     rgb = read_rgb_image(image)
     prompts = setup.prompts(positive, negative)
     encoders = setup.build()
@@ -147,7 +149,7 @@ def weights_check(directory: Path | None, presets: tuple[str, ...], as_json: boo
         click.echo(json.dumps(rows, indent=2))
     else:
         for status in statuses:
-            click.echo(status.describe())
+            click.echo(as_flags(status.describe()))
     missing = [s.spec.name for s in statuses if not s.present]
     if missing:
         where = directory if directory is not None else "the hub caches"
@@ -192,14 +194,14 @@ def annotate(
     out: Path,
     rrd: Path | None,
     foxglove_layout: Path | None,
-    positive: tuple[str, ...],
-    negative: tuple[str, ...],
-    classes_path: str | None,
     batch_size: int | None,
     no_passthrough: bool,
     overwrite: bool,
     lidar_map: Path | None,
-    **params: object,
+    prompt: PromptChoice,
+    lidar: LidarChoice,
+    reader_options: ReaderOptions,
+    models: ModelChoice,
 ) -> None:
     """Annotate a log: OTAS masks, similarity maps, overlays and tokens as new /otas/ topics in an MCAP.
 
@@ -214,26 +216,26 @@ def annotate(
 
     log = log_input_from(bag)
     outputs = [out, rrd, foxglove_layout]
-    config = [params["preset"], classes_path, lidar_map]
+    config = [models.preset, prompt.classes, lidar_map]
     check_outputs(log.parts, outputs, overwrite=overwrite, config=config)
-    setup = model_setup(params)
-    prompts = setup.prompts(positive, negative, classes_path)
-    lidar, gap_ms = lidar_from(params)
+    setup = models.setup()
+    prompts = prompt.prompts(setup)
     request = AnnotateRequest(
-        log, out, rrd, not no_passthrough, overwrite, batch_size, foxglove_layout, lidar=lidar,
-        point_labels=PointLabelOptions(max_gap_ms=gap_ms), lidar_map=lidar_map,
+        log, out, rrd, not no_passthrough, overwrite, batch_size, foxglove_layout, lidar=lidar.topics,
+        point_labels=PointLabelOptions(max_gap_ms=lidar.max_gap_ms), lidar_map=lidar_map,
     )  # fmt: skip
-    options = reader_options_from(params)
-    opened = open_annotate_input(request, prompts, options)  # the input's errors before any model loads
+    opened = open_annotate_input(
+        request, prompts, reader_options
+    )  # the input's errors before any model loads
     if prompts is None:
         click.echo("no prompts: writing /otas/tokens only (prompt later: `otas-logs prompt`)", err=True)
     encoders = setup.build()
     report = run_annotate(
-        request, setup.preset, encoders, prompts, options, progress=frame_progress, opened=opened
+        request, setup.preset, encoders, prompts, reader_options, progress=frame_progress, opened=opened
     )
     for warning in report.read.warnings if report.read else ():
-        click.echo(f"warning: {printable(warning)}", err=True)
-    click.echo(report.describe())
+        click.echo(f"warning: {printable(as_flags(warning))}", err=True)
+    click.echo(as_flags(report.describe()))
     if setup.weights.is_random:
         click.echo("RANDOM WEIGHTS: the masks check the pipeline, they are not results", err=True)
     open_with = f"rerun {rrd}" if rrd else f"rerun {out}"
@@ -256,12 +258,10 @@ def prompt(
     annotated: Path,
     out: Path,
     rrd: Path | None,
-    positive: tuple[str, ...],
-    negative: tuple[str, ...],
-    classes_path: str | None,
     no_passthrough: bool,
     overwrite: bool,
-    **params: object,
+    prompt: PromptChoice,
+    models: ModelChoice,
 ) -> None:
     """Answer new prompts over an annotated log from its /otas/tokens: text encoder only, no image pass.
 
@@ -272,24 +272,23 @@ def prompt(
 
     if not annotated.exists():
         raise UsageError(f"{annotated}: log not found")
-    check_outputs([annotated], [out, rrd], overwrite=overwrite, config=[params["preset"], classes_path])
+    check_outputs([annotated], [out, rrd], overwrite=overwrite, config=[models.preset, prompt.classes])
     provenance = read_provenance(annotated)
     # the annotating preset and weights unless --preset / --weights
-    setup = model_setup(params, made_with=provenance)
-    prompts = setup.prompts(positive, negative, classes_path)
+    setup = models.setup(made_with=provenance)
+    prompts = prompt.prompts(setup)
     if prompts is None:
         raise UsageError("nothing to prompt for: give --prompt TEXT or --classes FILE")
     _warm_typestore()
     text = setup.text_encoder()
     refiner = setup.refiner()
     request = PromptRequest(annotated, out, overwrite, passthrough=not no_passthrough, rrd=rrd)
-    weights = setup.weights.describe()
     report = reprompt(
-        request, setup.preset, text, prompts, weights=weights, refiner=refiner, progress=frame_progress
+        request, setup.preset, text, prompts, weights=setup.weights, refiner=refiner, progress=frame_progress
     )
     for warning in report.warnings:
-        click.echo(f"warning: {printable(warning)}", err=True)
-    click.echo(report.describe())
+        click.echo(f"warning: {printable(as_flags(warning))}", err=True)
+    click.echo(as_flags(report.describe()))
     if rrd is not None:
         click.echo(f"open with: rerun {rrd}")
 
@@ -309,7 +308,7 @@ def bench_prompt(
     repeat: int,
     work_dir: Path,
     as_json: bool,
-    **params: object,
+    models: ModelChoice,
 ) -> None:
     """Re-prompting an annotated log without refinement: frames/s per repeat, peak RSS.
 
@@ -319,7 +318,7 @@ def bench_prompt(
     from otas_logs.formats.provenance import read_provenance  # noqa: PLC0415
 
     provenance = read_provenance(annotated)
-    setup = model_setup(params, made_with=provenance)
+    setup = models.setup(made_with=provenance)
     prompts = setup.prompts(positive, negative)
     if prompts is None:  # --prompt has a default, so never; kept for the type checker
         raise UsageError("nothing to prompt for: give --prompt TEXT")
@@ -329,7 +328,7 @@ def bench_prompt(
         setup.preset,
         text,
         prompts,
-        weights=setup.weights.describe(),
+        weights=setup.weights,
         repeat=repeat,
         work_dir=work_dir,
     )
@@ -348,7 +347,8 @@ def bench_precision(
     positive: tuple[str, ...],
     negative: tuple[str, ...],
     as_json: bool,
-    **params: object,
+    reader_options: ReaderOptions,
+    models: ModelChoice,
 ) -> None:
     """bf16 against fp32 on a log's frames: mask pixel agreement, token error, s/frame of each.
 
@@ -360,10 +360,10 @@ def bench_precision(
     from otas_logs.models.build import build_encoders  # noqa: PLC0415
     from otas_logs.models.runtime import Runtime  # noqa: PLC0415
 
-    if params.get("max_frames") is None:
-        params = {**params, "max_frames": 8}
-    reader = FrameReader(log_input_from(bag), reader_options_from(params))
-    setup = model_setup(params)
+    if reader_options.max_frames is None:
+        reader_options = replace(reader_options, max_frames=8)
+    reader = FrameReader(log_input_from(bag), reader_options)
+    setup = models.setup()
     prompts = setup.prompts(positive, negative)
     if prompts is None:  # --prompt has a default, so never; kept for the type checker
         raise UsageError("nothing to prompt for: give --prompt TEXT")
@@ -385,7 +385,7 @@ def bench_precision(
 @click.option("--size", default="640x480", show_default=True, help="Frame size WIDTHxHEIGHT.")
 @bench_dir_option("the generated log and its annotation are")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
-def bench_annotate(frames: int, size: str, work_dir: Path, as_json: bool, **params: object) -> None:
+def bench_annotate(frames: int, size: str, work_dir: Path, as_json: bool, models: ModelChoice) -> None:
     """annotate end to end against the models alone on a generated JPEG log: the I/O overhead ratio.
 
     Example: otas-logs bench annotate --no-refine --weights random --device cpu --frames 200
@@ -394,7 +394,7 @@ def bench_annotate(frames: int, size: str, work_dir: Path, as_json: bool, **para
     from otas_logs.bench.model_bench import BENCH_PROMPTS  # noqa: PLC0415
 
     width, height = parse_size(size)
-    setup = model_setup(params)
+    setup = models.setup()
     encoders = setup.build()
     result = run_annotate_bench(
         setup.preset, encoders, BENCH_PROMPTS, frames=frames, width=width, height=height, work_dir=work_dir
@@ -412,7 +412,7 @@ def bench_annotate(frames: int, size: str, work_dir: Path, as_json: bool, **para
 @bench_dir_option("the generated log and its annotations are")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def bench_cameras(
-    cameras: int, frames: int, size: str, work_dir: Path, as_json: bool, **params: object
+    cameras: int, frames: int, size: str, work_dir: Path, as_json: bool, models: ModelChoice
 ) -> None:
     """annotate --camera all against one run per camera, on the sample with several cameras.
 
@@ -420,9 +420,9 @@ def bench_cameras(
     """
 
     width, height = parse_size(size)
-    model_setup(params)  # a bad --preset, --set or --weights is said here, not by each run
+    models.setup()  # a bad --preset, --set or --weights is said here, not by each run
     result = run_cameras_bench(
-        model_arguments(params),
+        models.arguments(),
         cameras=cameras,
         frames=frames,
         width=width,

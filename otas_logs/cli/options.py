@@ -5,8 +5,10 @@ Only click is imported at start-up; each helper imports the library when a comma
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -19,25 +21,24 @@ from otas_logs.writers.atomic import check_job_outputs
 
 if TYPE_CHECKING:
     from otas_logs.formats.provenance import Provenance
-    from otas_logs.frames import ReaderOptions
     from otas_logs.jobs.setup import ModelSetup
     from otas_logs.sources.log_input import LogInput
+    from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
     "FiniteFloat",
+    "LidarChoice",
+    "ModelChoice",
+    "PromptChoice",
     "bench_dir_option",
     "check_outputs",
-    "lidar_from",
     "lidar_options",
     "log_argument",
     "log_input_from",
-    "model_arguments",
     "model_options",
-    "model_setup",
     "parse_size",
     "prompt_options",
     "reader_options",
-    "reader_options_from",
     "window_option",
     "window_override",
 ]
@@ -99,10 +100,30 @@ def check_outputs(
     check_job_outputs(files, outputs, overwrite=overwrite, what="preset or classes file")
 
 
-def reader_options(command: Callable[..., None]) -> Callable[..., None]:
-    """The topic, pose and selection options shared by every command that reads frames."""
+def _grouped(
+    name: str, options: Sequence[Callable[[Any], Any]], build: Callable[[dict[str, Any]], object]
+) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """A decorator adding ``options`` to a command, which receives them as one typed argument
+    ``name`` (``build`` of the options' values by parameter name) instead of one each."""
+
+    def decorate(command: Callable[..., None]) -> Callable[..., None]:
+        @functools.wraps(command)
+        def run(*args: Any, **kwargs: Any) -> None:
+            values = {key: kwargs.pop(key) for key in keys}
+            command(*args, **kwargs, **{name: build(values)})
+
+        before = len(getattr(run, "__click_params__", []))
+        for option in reversed(options):
+            option(run)
+        keys = [param.name for param in run.__click_params__[before:]]  # type: ignore[attr-defined]
+        return run
+
+    return decorate
+
+
+def _reader_options_list() -> list[Callable[[Any], Any]]:
     finite = FiniteFloat()
-    options = [
+    return [
         click.option(
             "--camera",
             help="Camera to read by the name `info` prints, or 'all' (every camera).",
@@ -149,29 +170,66 @@ def reader_options(command: Callable[..., None]) -> Callable[..., None]:
         click.option("--min-translation-m", type=finite, default=0.0, help="Keyframes: minimum motion."),
         click.option("--min-rotation-deg", type=finite, default=0.0, help="Keyframes: minimum rotation."),
     ]
-    for option in reversed(options):
-        command = option(command)
-    return command
 
 
-def reader_options_from(params: dict[str, object]) -> ReaderOptions:
-
-    names = {f for f in ReaderOptions.__dataclass_fields__}
-    values: dict[str, Any] = {k: v for k, v in params.items() if k in names}  # click checked their types
-    given = params.get("rgb_topic")
-    rgb: tuple[str, ...] = (
-        tuple(given) if isinstance(given, (tuple, list)) else ((str(given),) if given else ())
-    )
+def _reader_from(values: dict[str, Any]) -> ReaderOptions:
+    rgb = tuple(values.pop("rgb_topic") or ())
     # several: the cameras of those streams, read together (never one kept silently)
     values["rgb_topic"] = rgb[0] if len(rgb) == 1 else None
     values["rgb_topics"] = rgb if len(rgb) > 1 else ()
-    values["with_pose"] = not params.get("no_pose", False)
+    values["with_pose"] = not values.pop("no_pose")
     return ReaderOptions(**values)
 
 
-def model_options(command: Callable[..., None]) -> Callable[..., None]:
-    """--preset, --set, --no-refine, --weights, --device: shared by every command that runs models."""
-    options = [
+# the topic, pose and selection options of every command that reads frames: ``reader_options``
+reader_options = _grouped("reader_options", _reader_options_list(), _reader_from)
+
+
+@dataclass(frozen=True)
+class ModelChoice:
+    """The model options as given: ``--preset`` (None: the input's, else small), ``--set``,
+    ``--no-refine``, ``--weights`` (None: the input's, else hub), ``--device``."""
+
+    preset: str | None = None
+    overrides: tuple[str, ...] = ()
+    refine: bool = True
+    weights: str | None = None
+    device: str = "auto"
+
+    def or_preset(self, default: str) -> ModelChoice:
+        """These options with ``default`` as the preset when none was given."""
+        return replace(self, preset=self.preset or default)
+
+    def setup(
+        self, extra_overrides: tuple[str, ...] = (), *, made_with: Provenance | None = None
+    ) -> ModelSetup:
+        """The preset, weights and runtime they name; without --preset and --weights, those that
+        made ``made_with`` (see :func:`otas_logs.jobs.setup.resolve_models`)."""
+        from otas_logs.jobs.setup import resolve_models  # noqa: PLC0415  # loads torch
+
+        return resolve_models(
+            None if self.preset is None else (self.preset or "small"),
+            overrides=self.overrides + extra_overrides,
+            refine=self.refine,
+            weights=self.weights,
+            device=self.device,
+            made_with=made_with,
+        )
+
+    def arguments(self) -> tuple[str, ...]:
+        """The options as given, as arguments for another otas-logs command (a benchmark's runs)."""
+        out: list[str] = ["--preset", self.preset] if self.preset else []
+        for override in self.overrides:
+            out += ["--set", override]
+        if not self.refine:
+            out.append("--no-refine")
+        if self.weights:
+            out += ["--weights", self.weights]
+        return (*out, "--device", self.device)
+
+
+def _model_options_list() -> list[Callable[[Any], Any]]:
+    return [
         click.option(
             "--preset",
             help="Preset name or .toml file (default: small; map: spatial; eval: the format's; "
@@ -194,47 +252,20 @@ def model_options(command: Callable[..., None]) -> Callable[..., None]:
         ),
         click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda or cuda:N."),
     ]
-    for option in reversed(options):
-        command = option(command)
-    return command
 
 
-def model_arguments(params: Mapping[str, object]) -> tuple[str, ...]:
-    """The model options as given, as arguments for another otas-logs command (a benchmark's runs)."""
-    out: list[str] = []
-    if params.get("preset"):
-        out += ["--preset", str(params["preset"])]
-    for override in params.get("overrides") or ():  # type: ignore[attr-defined]
-        out += ["--set", str(override)]
-    if params.get("no_refine"):
-        out.append("--no-refine")
-    if params.get("weights_text"):
-        out += ["--weights", str(params["weights_text"])]
-    return (*out, "--device", str(params.get("device") or "auto"))
-
-
-def model_setup(
-    params: Mapping[str, object],
-    extra_overrides: tuple[str, ...] = (),
-    *,
-    made_with: Provenance | None = None,  # the provenance of a stored input
-) -> ModelSetup:
-    """The preset, weights and runtime a model command's options name; without --preset and
-    --weights, those that made ``made_with`` (see :func:`otas_logs.jobs.setup.resolve_models`)."""
-    from otas_logs.jobs.setup import resolve_models  # noqa: PLC0415
-
-    given = params["overrides"]
-    assert isinstance(given, tuple), "click passes a multiple option as a tuple"
-    overrides = tuple(str(o) for o in given) + extra_overrides
-    preset = params["preset"]
-    return resolve_models(
-        None if preset is None else str(preset or "small"),  # None: the input's preset, else small
-        overrides=overrides,
-        refine=not params["no_refine"],
-        weights=None if params["weights_text"] is None else str(params["weights_text"]),
-        device=str(params["device"]),
-        made_with=made_with,
+def _models_from(values: dict[str, Any]) -> ModelChoice:
+    return ModelChoice(
+        preset=values["preset"],
+        overrides=tuple(values["overrides"]),
+        refine=not values["no_refine"],
+        weights=values["weights_text"],
+        device=values["device"],
     )
+
+
+# --preset, --set, --no-refine, --weights, --device of every command that runs models: ``models``
+model_options = _grouped("models", _model_options_list(), _models_from)
 
 
 def bench_dir_option(what: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
@@ -263,23 +294,54 @@ def window_override(window: int | None) -> tuple[str, ...]:
     return () if window is None else (f"spatial.window={window}",)
 
 
-def prompt_options(command: Callable[..., None]) -> Callable[..., None]:
-    """--prompt, --negative and --classes, for the commands that take prompts (see ModelSetup.prompts)."""
-    options = [
+@dataclass(frozen=True)
+class PromptChoice:
+    """--prompt (one class), --negative (replacing the shared negatives) and --classes (a TOML
+    file of named classes) as given."""
+
+    positive: tuple[str, ...] = ()
+    negative: tuple[str, ...] = ()
+    classes: str | None = None
+
+    def prompts(self, setup: ModelSetup) -> PromptSet | None:
+        """The run's prompts over the preset's own; None: nothing to prompt."""
+        return setup.prompts(self.positive, self.negative, self.classes)
+
+
+# --prompt, --negative and --classes of the commands that take prompts: ``prompt: PromptChoice``
+prompt_options = _grouped(
+    "prompt",
+    [
         click.option("--prompt", "positive", multiple=True, help="Positive prompt (repeatable)."),
         click.option(
             "--negative", multiple=True, help="Negative prompt (repeatable; shared by all classes)."
         ),
         click.option("--classes", "classes_path", help="TOML file of named classes (multi-class labels)."),
-    ]
-    for option in reversed(options):
-        command = option(command)
-    return command
+    ],
+    lambda v: PromptChoice(tuple(v["positive"]), tuple(v["negative"]), v["classes_path"]),
+)
 
 
-def lidar_options(command: Callable[..., None]) -> Callable[..., None]:
-    """--lidar, --no-lidar and --lidar-max-gap-ms, for the commands that label LiDAR scans."""
-    options = [
+@dataclass(frozen=True)
+class LidarChoice:
+    """The scans to label: ``topics`` None every point cloud, () none; ``max_gap_ms``: the
+    largest gap to a camera frame a scan is labelled from."""
+
+    topics: tuple[str, ...] | None = None
+    max_gap_ms: float = 75.0
+
+
+def _lidar_from(values: dict[str, Any]) -> LidarChoice:
+    topics = tuple(values["lidar_topics"])
+    if values["no_lidar"] and topics:
+        raise click.UsageError("--no-lidar and --lidar exclude each other")
+    return LidarChoice(() if values["no_lidar"] else (topics or None), float(values["lidar_max_gap_ms"]))
+
+
+# --lidar, --no-lidar and --lidar-max-gap-ms of the commands that label scans: ``lidar: LidarChoice``
+lidar_options = _grouped(
+    "lidar",
+    [
         click.option(
             "--lidar",
             "lidar_topics",
@@ -295,16 +357,6 @@ def lidar_options(command: Callable[..., None]) -> Callable[..., None]:
             show_default=True,
             help="A scan is labelled from camera frames at most this far from its stamp.",
         ),
-    ]
-    for option in reversed(options):
-        command = option(command)
-    return command
-
-
-def lidar_from(params: Mapping[str, object]) -> tuple[tuple[str, ...] | None, float]:
-    """The scan topics asked for (None: every point cloud; (): none) and the largest frame gap."""
-    topics = tuple(str(t) for t in params.get("lidar_topics") or ())  # type: ignore[attr-defined]
-    if params.get("no_lidar") and topics:
-        raise click.UsageError("--no-lidar and --lidar exclude each other")
-    gap = float(params.get("lidar_max_gap_ms", 75.0))  # type: ignore[arg-type]
-    return ((), gap) if params.get("no_lidar") else (topics or None, gap)
+    ],
+    _lidar_from,
+)

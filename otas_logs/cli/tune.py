@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli.options import check_outputs, model_options, model_setup
+from otas_logs.cli.options import ModelChoice, check_outputs, model_options
 from otas_logs.errors import InputLogError, PipelineConfigError, UsageError
 
 if TYPE_CHECKING:
@@ -47,7 +47,7 @@ def tune(
     port: int,
     camera: str | None,
     overwrite: bool,
-    **params: object,
+    models: ModelChoice,
 ) -> None:
     """Choose prompts on a local web page: masks over a sample of an annotated log update as you type.
 
@@ -65,16 +65,16 @@ def tune(
     if not annotated.exists():
         raise UsageError(f"{annotated}: log not found")
     out = out or annotated.with_name(annotated.name.removesuffix(".mcap") + ".classes.toml")
-    check_outputs([annotated], [out], overwrite=overwrite, config=[params["preset"]])
+    check_outputs([annotated], [out], overwrite=overwrite, config=[models.preset])
     require_tokens(annotated)
     provenance = read_provenance(annotated)
     choose_camera(stored_cameras(provenance, annotated), camera, annotated)  # before any model loads
-    setup = model_setup(params, made_with=provenance)  # the annotating preset and weights
+    setup = models.setup(made_with=provenance)  # the annotating preset and weights
     text = setup.text_encoder()
     sample = load_sample(annotated, text, frames, camera)
     # built on the page's first refinement request: start-up stays fast
     refiner = functools.partial(_refiner, setup) if setup.preset.refine.refiner != "none" else None
-    why = "--no-refine was given" if params["no_refine"] else _no_refiner_reason()
+    why = "--no-refine was given" if not models.refine else _no_refiner_reason()
     session = TuneSession(
         sample, setup.preset, text, refiner=refiner, refine_unavailable=why, source=annotated
     )

@@ -238,7 +238,7 @@ def preset_from_table(
     def origin(dotted: str) -> str:
         for key, text in set_keys.items():
             if dotted == key or dotted.startswith(key + ".") or dotted.startswith(key + "["):
-                return f"--set {text}"
+                return f"`overrides` {text}"
         return source
 
     preset = from_table(Preset, table, origin)
@@ -254,13 +254,13 @@ def apply_overrides(table: Mapping[str, Any], overrides: Sequence[str]) -> tuple
         key, sep, raw = text.partition("=")
         key = key.strip()
         if not sep or not key:
-            raise PipelineConfigError(f"--set {text!r}: expected KEY=VALUE, e.g. alignment.clusters=8")
+            raise PipelineConfigError(f"`overrides` {text!r}: expected KEY=VALUE, e.g. alignment.clusters=8")
         node = out
         parts = key.split(".")
         for part in parts[:-1]:
             child = node.setdefault(part, {})
             if not isinstance(child, dict):
-                raise PipelineConfigError(f"--set {text}: {part!r} is not a table")
+                raise PipelineConfigError(f"`overrides` {text}: {part!r} is not a table")
             node = child
         node[parts[-1]] = _parse_value(raw.strip(), text)
         set_keys[key] = text
@@ -269,7 +269,7 @@ def apply_overrides(table: Mapping[str, Any], overrides: Sequence[str]) -> tuple
 
 def _parse_value(raw: str, text: str) -> Any:
     try:
-        return parse_toml(f"v = {raw}", f"--set {text}")["v"]
+        return parse_toml(f"v = {raw}", f"`overrides` {text}")["v"]
     except PipelineConfigError as err:
         if isinstance(err.__cause__, tomllib.TOMLDecodeError):
             return raw  # bare words: --set prompts.template=photo

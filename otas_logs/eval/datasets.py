@@ -251,7 +251,7 @@ def _frame_mismatch(
         return []
     return [
         f"ground truth {paired[camera]} is in frame {', '.join(sorted(theirs))}, camera {camera}'s images "
-        f"in {frame_id}: are they its labels? (--gt-topic CAMERA=TOPIC pairs them)"
+        f"in {frame_id}: are they its labels? (`gt_topics` CAMERA=TOPIC pairs them)"
     ]
 
 
@@ -271,16 +271,16 @@ def pair_ground_truth(
         if not owners:
             listed = ", ".join(cameras)
             raise UsageError(
-                f"{path}: --gt-topic {given}: {named!r} is not a camera of the log (cameras: {listed})"
+                f"{path}: `gt_topics` {given}: {named!r} is not a camera of the log (cameras: {listed})"
                 if named
                 else f"{path}: ground-truth topic {topic!r} is under no camera's namespace (cameras: "
-                f"{listed}); pair it with its camera as --gt-topic CAMERA={topic}"
+                f"{listed}); pair it with its camera as `gt_topics` CAMERA={topic}"
             )
         owner = max(owners, key=len)
         if owner in paired:
             raise UsageError(f"{path}: camera {owner} has two ground-truth topics ({paired[owner]}, {topic})")
         paired[owner] = topic
-    notes = [f"camera {c} has no --gt-topic: its frames are not scored" for c in cameras if c not in paired]
+    notes = [f"camera {c} has no `gt_topics`: its frames are not scored" for c in cameras if c not in paired]
     return paired, notes
 
 

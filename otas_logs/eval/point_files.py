@@ -75,7 +75,7 @@ def ontology(name: str) -> dict[int, str]:
         return dict(RELLIS_ONTOLOGY)
     path = Path(name)
     if not path.is_file():
-        raise UsageError(f"--ontology {name}: not semantickitti, rellis, or a YAML file")
+        raise UsageError(f"`ontology` {name}: not semantickitti, rellis, or a YAML file")
     labels = _yaml(path)["labels"]
     try:
         return {int(k): str(v) for k, v in labels.items() if int(k) != 0}
@@ -142,7 +142,7 @@ def class_lookup(
                 known = ", ".join(sorted(set(ids.values())))
                 raise UsageError(
                     f"class {name!r} is not in the ground truth's classes ({known}): map it with "
-                    f"--class-map {name}=ID"
+                    f"`class_map` {name}=ID"
                 )
             mapped = [by_name[name.lower()]]
         for i in mapped:

@@ -144,7 +144,7 @@ def camera_topics(prompts: PromptSet | None, cameras: Iterable[str]) -> dict[str
             if topic in owner:
                 raise UsageError(
                     f"cameras {owner[topic]} and {name} would both write {topic}: "
-                    "annotate them in separate runs with --camera NAME"
+                    "annotate them in separate runs with `camera` NAME"
                 )
             owner[topic] = name
     return out

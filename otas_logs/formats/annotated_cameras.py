@@ -133,6 +133,6 @@ def choose_camera(cameras: Sequence[StoredCamera], camera: str | None, path: Pat
     if not chosen:
         listed = ", ".join(c.label() for c in cameras)
         raise UsageError(
-            f"{path}: --camera {camera!r} is not a camera of the annotated log (cameras: {listed})"
+            f"{path}: `camera` {camera!r} is not a camera of the annotated log (cameras: {listed})"
         )
     return chosen

@@ -58,11 +58,11 @@ class RecordingFrames:
         for role in ("rgb", "camera_info"):  # said here: the reader's hints name annotate's flags
             topic = (reader_topics or {}).get(role)
             if isinstance(topic, str) and topic not in present:
-                raise InputLogError(f"{path}: --rrd needs the camera topic {topic!r}, which the log lacks")
+                raise InputLogError(f"{path}: `rrd` needs the camera topic {topic!r}, which the log lacks")
         try:
             self.reader = FrameReader(path, options)
         except OtasError as err:  # before any work: the recording cannot have its camera
-            raise InputLogError(f"--rrd needs the log's camera stream: {err}") from err
+            raise InputLogError(f"`rrd` needs the log's camera stream: {err}") from err
         self._frames: Iterator[Frame] | None = iter(self.reader)
         self._next: Frame | None = None
         self._intrinsics: CameraIntrinsics | None = None

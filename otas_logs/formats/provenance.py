@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -65,35 +65,34 @@ class Provenance(Mapping[str, Any]):
     ``source`` is the file a record was read from (None for one being written): messages about the
     record name it."""
 
-    record: Mapping[str, Any]
+    record: Mapping[str, Any]  # held as a read-only copy
     source: Path | None = None
-    _frozen: Mapping[str, Any] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "_frozen", MappingProxyType(dict(self.record)))
+        object.__setattr__(self, "record", MappingProxyType(dict(self.record)))
         self._check_types()
 
     def __getitem__(self, key: str) -> Any:
-        return self._frozen[key]
+        return self.record[key]
 
     def __iter__(self) -> Iterator[str]:
-        return iter(self._frozen)
+        return iter(self.record)
 
     def __len__(self) -> int:
-        return len(self._frozen)
+        return len(self.record)
 
     @property
     def version(self) -> int:
-        return int(self._frozen.get("provenance_version", 0))
+        return int(self.record.get("provenance_version", 0))
 
     @property
     def command(self) -> str | None:
-        return self._frozen.get("command")
+        return self.record.get("command")
 
     @property
     def random_weights(self) -> bool:
         """Whether random weights made the output (or any output it was made from)."""
-        return bool(self._frozen.get("random_weights"))
+        return bool(self.record.get("random_weights"))
 
     @property
     def where(self) -> str:
@@ -101,17 +100,17 @@ class Provenance(Mapping[str, Any]):
 
     def with_fields(self, **values: Any) -> Provenance:
         """This record with ``values`` added or replaced."""
-        return Provenance({**self._frozen, **values}, self.source)
+        return Provenance({**self.record, **values}, self.source)
 
     def as_dict(self) -> dict[str, Any]:
         """A plain copy, nested records included (for JSON)."""
-        return json.loads(json.dumps(dict(self._frozen), default=_json_default))
+        return json.loads(json.dumps(dict(self.record), default=_json_default))
 
     def to_metadata(self) -> dict[str, str]:
         """The MCAP metadata record: values must be strings, so scalars as text, the rest as JSON."""
         return {
             k: v if isinstance(v, str) else json.dumps(v, default=_json_default, sort_keys=True)
-            for k, v in self._frozen.items()
+            for k, v in self.record.items()
         }
 
     @classmethod
@@ -121,7 +120,7 @@ class Provenance(Mapping[str, Any]):
         return cls({k: _maybe_json(v, f"{source}: provenance {k!r}") for k, v in values.items()}, source)
 
     def _check_types(self) -> None:
-        version = self._frozen.get("provenance_version", 0)
+        version = self.record.get("provenance_version", 0)
         if not isinstance(version, int) or isinstance(version, bool) or version < 0:
             raise InputLogError(
                 f"{self.where}: provenance 'provenance_version' must be a count, got {described(version)}"
@@ -132,10 +131,10 @@ class Provenance(Mapping[str, Any]):
                 f"({PROVENANCE_VERSION}): update otas-logs"
             )
         for key in _TEXT_KEYS:
-            value = self._frozen.get(key)
+            value = self.record.get(key)
             if value is not None and not isinstance(value, str):
                 raise InputLogError(f"{self.where}: provenance {key!r} must be text, got {described(value)}")
-        flag = self._frozen.get("random_weights")
+        flag = self.record.get("random_weights")
         if flag is not None and not isinstance(flag, bool):
             raise InputLogError(
                 f"{self.where}: provenance 'random_weights' must be true or false, got {described(flag)}"

@@ -242,12 +242,12 @@ class FrameAssembler:
             return None
         if stamp == newest:
             detail = f"{self.topics.rgb!r} has several images stamped {when(stamp)}: the driver's "
-            return "repeated colour stamp", detail + "stamps repeat; --clock log synchronises on log time"
+            return "repeated colour stamp", detail + "stamps repeat; `clock='log'` synchronises on log time"
         self._jumped_from_ns = max(self._jumped_from_ns, newest)
         return "colour stamp went back", (
             f"the header stamps on {self.topics.rgb!r} went back {(newest - stamp) / _SECOND:.3f} s "
             f"(to {when(stamp)}) at log time {when(log_time_ns)}: the camera's clock jumped; "
-            "--clock log synchronises on log time"
+            "`clock='log'` synchronises on log time"
         )
 
     def _add_tf(self, topic: str, msg: Any, log_time_ns: int, *, static: bool) -> None:
@@ -404,14 +404,15 @@ class FrameAssembler:
             self._skip(
                 "no camera frame",
                 f"images on {self.topics.rgb!r} have an empty frame_id, so their pose cannot be looked "
-                "up: name the camera's optical frame with --camera-frame, or read without poses (--no-pose)",
+                "up: name the camera's optical frame with `camera_frame`, or read without poses "
+                "(`with_pose=False`)",
             )
             return None
         world = self._world(frame_id)
         try:
             if world is None:
                 raise TfLookupError(
-                    f"camera frame {frame_id!r} is not in the TF tree and no --world-frame was given"
+                    f"camera frame {frame_id!r} is not in the TF tree and no `world_frame` was given"
                 )
             pose = self.tf.lookup(world, frame_id, head.stamp_ns).matrix()
         except TfLookupError as err:

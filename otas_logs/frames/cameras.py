@@ -201,7 +201,9 @@ def find_cameras(
         why = [f"camera info {info} (longest namespace prefix)"]
         for other in group[1:]:
             same = "same optical frame" if other.frame_id and other.frame_id == head.frame_id else "same info"
-            unused.append((other.topic, f"another stream of camera {head.topic} ({same}); --rgb uses it"))
+            unused.append(
+                (other.topic, f"another stream of camera {head.topic} ({same}); `rgb_topic` uses it")
+            )
         chosen.append((head, info, why))
     depths = [s for s in streams if (s.kind == "depth" or s.topic == depth) and s.topic != rgb]
     paired = _pair_depth(depths, [c[0] for c in chosen], depth, unused)
@@ -210,7 +212,7 @@ def find_cameras(
         mine = sorted(paired.get(head.topic, []), key=lambda s: _depth_rank(s, head.frame_id, depth))
         depth_stream = mine[0] if mine else None
         for other in mine[1:]:
-            unused.append((other.topic, f"another depth of camera {head.topic}; --depth uses it"))
+            unused.append((other.topic, f"another depth of camera {head.topic}; `depth_topic` uses it"))
         depth_info = None
         if depth_stream is not None:
             how = _registered_phrase(depth_stream, head.frame_id)
@@ -250,7 +252,7 @@ def _colour_groups(
         info = info_for(stream.topic, infos)
         if info is None:
             unused.append(
-                (stream.topic, "colour with no camera info in its namespace; --camera-info names one")
+                (stream.topic, "colour with no camera info in its namespace; `camera_info_topic` names one")
             )
             continue
         by_info.setdefault(info, []).append(stream)
@@ -282,7 +284,7 @@ def _pair_depth(
         best = max(scores.values())
         closest = [t for t, s in scores.items() if s == best]
         if len(closest) > 1 and d.topic != forced:
-            unused.append((d.topic, f"depth as close to {' and '.join(closest)}; --depth pairs it"))
+            unused.append((d.topic, f"depth as close to {' and '.join(closest)}; `depth_topic` pairs it"))
             continue
         paired.setdefault(closest[0], []).append(d)
     return paired

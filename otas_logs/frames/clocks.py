@@ -33,7 +33,7 @@ def when(stamp_ns: int) -> str:
 
 def check_clock(option: str) -> None:
     if option not in CLOCKS:
-        raise UsageError(f"--clock {option!r}: expected one of {', '.join(CLOCKS)}")
+        raise UsageError(f"`clock` {option!r}: expected one of {', '.join(CLOCKS)}")
 
 
 def choose_clock(option: str, topic: str, stamps_ns: tuple[int, ...]) -> tuple[str, str | None]:
@@ -52,7 +52,7 @@ def choose_clock(option: str, topic: str, stamps_ns: tuple[int, ...]) -> tuple[s
         why += " an earlier one)" if repeats else "; they go back)"
     else:
         return "header", None
-    return "log", f"{why}: frames are synchronised on log time (--clock header keeps the stamps)"
+    return "log", f"{why}: frames are synchronised on log time (`clock='header'` keeps the stamps)"
 
 
 def clocks_apart(what: str, stamp_ns: int, other: str, first_ns: int, last_ns: int) -> str | None:
@@ -64,5 +64,5 @@ def clocks_apart(what: str, stamp_ns: int, other: str, first_ns: int, last_ns: i
     return (
         f"{what} at {when(stamp_ns)}, but {other} from {when(first_ns)} to {when(last_ns)}: "
         f"{gap / _SECOND / 3600:.1f} h apart, so the two are on different clocks; "
-        "--clock log synchronises on log time"
+        "`clock='log'` synchronises on log time"
     )

@@ -33,7 +33,7 @@ def resolve_lidar_topics(
             if topic not in clouds:
                 listed = ", ".join(clouds) or "none"
                 raise UsageError(
-                    f"--lidar {topic}: not a point cloud topic of {log} (point clouds: {listed})"
+                    f"`lidar_topics` {topic}: not a point cloud topic of {log} (point clouds: {listed})"
                 )
         return LidarTopics(
             tuple(asked),
@@ -47,7 +47,7 @@ def resolve_lidar_topics(
         if "label" in fields.get(topic, ()):
             warnings.append(
                 f"point cloud {topic} not labelled: it has a 'label' field already "
-                f"(--lidar {topic} labels it)"
+                f"(`lidar_topics` {topic} labels it)"
             )
         else:
             chosen.append(topic)

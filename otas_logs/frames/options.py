@@ -43,32 +43,32 @@ class ReaderOptions:
     def __post_init__(self) -> None:
         if self.camera is not None and (self.rgb_topic or self.depth_topic or self.camera_info_topic):
             raise UsageError(
-                f"--camera {self.camera} names the camera whose own topics are read: without --rgb, --depth "
-                "and --camera-info"
+                f"`camera` {self.camera} names the camera whose own topics are read: without `rgb_topic`, "
+                "`depth_topic` and `camera_info_topic`"
             )
         if self.rgb_topics and (
             self.camera is not None or self.rgb_topic or self.depth_topic or self.camera_info_topic
         ):
             raise UsageError(
-                f"--rgb given {len(self.rgb_topics)} times reads those cameras, each with its own depth and "
-                "camera info: without --camera, --depth and --camera-info"
+                f"`rgb_topics` given {len(self.rgb_topics)} times reads those cameras, each with its own "
+                "depth and camera info: without `camera`, `depth_topic` and `camera_info_topic`"
             )
         check_clock(self.clock)
         if self.stride < 1:
-            raise UsageError(f"--stride {self.stride}: must be at least 1")
+            raise UsageError(f"`stride` {self.stride}: must be at least 1")
         if self.max_frames is not None and self.max_frames < 1:
-            raise UsageError(f"--max-frames {self.max_frames}: must be at least 1")
+            raise UsageError(f"`max_frames` {self.max_frames}: must be at least 1")
         if self.max_pending is not None and self.max_pending < 1:
-            raise UsageError(f"max_pending {self.max_pending}: must be at least 1")
+            raise UsageError(f"`max_pending` {self.max_pending}: must be at least 1")
         for name in ("slop_ms", "max_depth_m", "min_translation_m", "min_rotation_deg", "tf_tolerance_ms"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0):
-                raise UsageError(f"--{name.replace('_', '-')} {value}: must be a finite number, not negative")
+                raise UsageError(f"`{name}` {value}: must be a finite number, not negative")
         if self.max_depth_m == 0:  # every depth pixel would be invalid
-            raise UsageError("--max-depth-m 0: must be positive")
+            raise UsageError("`max_depth_m` 0: must be positive")
         for name in ("start_s", "end_s", "wait_s"):
             value = getattr(self, name)
             if value is not None and not math.isfinite(value):
-                raise UsageError(f"--{name.removesuffix('_s')} {value}: must be a finite number")
+                raise UsageError(f"`{name}` {value}: must be a finite number")
         if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
-            raise UsageError(f"--end {self.end_s} must be after --start {self.start_s}")
+            raise UsageError(f"`end_s` {self.end_s} must be after `start_s` {self.start_s}")

@@ -238,8 +238,8 @@ class FrameReader:
         asked = " and ".join(
             f"{flag} {seconds:g} ({when(ns)})"
             for flag, seconds, ns in (
-                ("--start", self.options.start_s, start),
-                ("--end", self.options.end_s, end),
+                ("`start_s`", self.options.start_s, start),
+                ("`end_s`", self.options.end_s, end),
             )
             if seconds is not None and ns is not None
         )
@@ -247,7 +247,7 @@ class FrameReader:
         lasts = [t.last_ns for t in self._summary if t.last_ns is not None]
         runs = f"; the log runs from {when(min(firsts))} to {when(max(lasts))}" if firsts and lasts else ""
         return (
-            f"no colour image on {assembler.topics.rgb!r} in the range {asked}{runs}: --start and --end "
+            f"no colour image on {assembler.topics.rgb!r} in the range {asked}{runs}: `start_s` and `end_s` "
             "are log time, in seconds from the log's start or as epoch seconds above 1e9"
         )
 

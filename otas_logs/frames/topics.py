@@ -74,21 +74,21 @@ def _choose(path: str | Path, layout: CameraLayout, rgb: str | None, infos: list
     if pool:
         listed = "; ".join(f"{c.name}: {c.rgb}" + (f" + {c.depth}" if c.depth else "") for c in pool)
         raise UsageError(
-            f"{path}: several cameras ({listed}); choose one with --camera NAME (or --rgb TOPIC), "
-            "or read every one with --camera all"
+            f"{path}: several cameras ({listed}); choose one with `camera` NAME (or `rgb_topic` TOPIC), "
+            "or read every one with `camera='all'`"
         )
     colour = [s.topic for s in layout.streams if s.kind == "colour" and info_for(s.topic, infos) is None]
     if colour:
         raise _no_camera_info(path, colour[0], infos)
     images = ", ".join(f"{s.topic} ({s.kind}: {s.why})" for s in layout.streams)
     found = f" (image topics: {images})" if images else ""
-    raise InputLogError(f"{path}: no colour image topic found{found}; name it with --rgb")
+    raise InputLogError(f"{path}: no colour image topic found{found}; name it with `rgb_topic`")
 
 
 def _no_camera_info(path: str | Path, rgb: str, infos: list[str]) -> InputLogError:
     listed = ", ".join(infos) or "none"
     return InputLogError(
-        f"{path}: no camera info for {rgb!r} (camera info topics: {listed}); use --camera-info"
+        f"{path}: no camera info for {rgb!r} (camera info topics: {listed}); use `camera_info_topic`"
     )
 
 
@@ -97,7 +97,7 @@ def _unused_warnings(layout: CameraLayout, used: set[str], read: set[str], *, wa
     (depth streams not when --depth '' asked for none); ``used``: the topics read, ``read``: the
     colour topics of the cameras read."""
     lines = [
-        f"camera {c.name} ({c.rgb}) is not read: --rgb {c.rgb} reads it"
+        f"camera {c.name} ({c.rgb}) is not read: `rgb_topic` {c.rgb} reads it"
         for c in layout.cameras
         if c.rgb not in read
     ]
@@ -143,9 +143,11 @@ def resolve_topics(
     """The topics to read for one camera; ``probes`` (each image topic's first message) tell
     colour from depth. See :func:`resolve_cameras` for ``--camera``."""
     log = _Log.of(path, summary, start_ns, probes)
-    rgb_given = _require(path, log.by_name, options.rgb_topic, "--rgb", IMAGE_TYPES)
-    depth_given = _require(path, log.by_name, options.depth_topic, "--depth", IMAGE_TYPES)
-    info_given = _require(path, log.by_name, options.camera_info_topic, "--camera-info", CAMERA_INFO_TYPES)
+    rgb_given = _require(path, log.by_name, options.rgb_topic, "`rgb_topic`", IMAGE_TYPES)
+    depth_given = _require(path, log.by_name, options.depth_topic, "`depth_topic`", IMAGE_TYPES)
+    info_given = _require(
+        path, log.by_name, options.camera_info_topic, "`camera_info_topic`", CAMERA_INFO_TYPES
+    )
     layout = find_cameras(summary, log.probes, rgb=rgb_given, depth=depth_given or None)
     camera = _choose(path, layout, rgb_given, log.infos)
     if camera is None:  # --rgb names a stream with no camera info of its own
@@ -182,7 +184,7 @@ def resolve_cameras(
         if named is None:
             listed = ", ".join(c.name for c in layout.cameras) or "none"
             raise UsageError(
-                f"{path}: --camera {options.camera!r} is not a camera of the log (cameras: {listed})"
+                f"{path}: `camera` {options.camera!r} is not a camera of the log (cameras: {listed})"
             )
         chosen = replace(options, camera=None, rgb_topic=named.rgb)
         return (resolve_topics(path, summary, chosen, start_ns, probes),)
@@ -203,16 +205,16 @@ def resolve_cameras(
 def _named_cameras(path: str | Path, log: _Log, layout: CameraLayout, rgb: tuple[str, ...]) -> CameraLayout:
     """The layout less the cameras no ``--rgb`` names; a topic that is no camera's colour is an error."""
     for topic in rgb:
-        _require(path, log.by_name, topic, "--rgb", IMAGE_TYPES)
+        _require(path, log.by_name, topic, "`rgb_topic`", IMAGE_TYPES)
     if len(set(rgb)) != len(rgb):
-        raise UsageError(f"{path}: --rgb names one topic twice ({', '.join(rgb)})")
+        raise UsageError(f"{path}: `rgb_topic` names one topic twice ({', '.join(rgb)})")
     by_rgb = {c.rgb: c for c in layout.cameras}
     for topic in rgb:
         if topic not in by_rgb:
             listed = ", ".join(f"{c.name}: {c.rgb}" for c in layout.cameras) or "none"
             raise UsageError(
-                f"{path}: --rgb {topic!r} is not the colour stream of a camera (cameras: {listed}); "
-                "one --rgb alone reads any colour stream"
+                f"{path}: `rgb_topic` {topic!r} is not the colour stream of a camera (cameras: {listed}); "
+                "one `rgb_topic` alone reads any colour stream"
             )
     return replace(layout, cameras=tuple(c for c in layout.cameras if c.rgb in rgb))
 
@@ -226,13 +228,13 @@ def _one_pose_per_camera(
         return
     if options.camera_frame:
         raise UsageError(
-            f"{path}: --camera-frame names one camera's frame; --camera all reads {len(cameras)}"
+            f"{path}: `camera_frame` names one camera's frame; `camera='all'` reads {len(cameras)}"
         )
     stamped = ("geometry_msgs/PoseStamped", "geometry_msgs/PoseWithCovarianceStamped")
     if cameras[0].pose_type in stamped and options.pose_child_frame is None:
         raise UsageError(
-            f"{path}: --pose-topic {cameras[0].pose} names no child frame, so it would be every camera's "
-            "pose: give --pose-child-frame (e.g. base_link) with --camera all"
+            f"{path}: `pose_topic` {cameras[0].pose} names no child frame, so it would be every camera's "
+            "pose: give `pose_child_frame` (e.g. base_link) with `camera='all'`"
         )
 
 
@@ -243,7 +245,7 @@ def _resolved(
     by_name = log.by_name
     depth_info = info_for(depth, log.infos) if depth else None
     pose = _require(
-        log.path, by_name, options.pose_topic, "--pose-topic", POSE_TYPES - {"tf2_msgs/TFMessage"}
+        log.path, by_name, options.pose_topic, "`pose_topic`", POSE_TYPES - {"tf2_msgs/TFMessage"}
     )
     probe = log.probes.get(camera.rgb)
     clock, clock_note = choose_clock(options.clock, camera.rgb, probe.stamps_ns if probe else ())

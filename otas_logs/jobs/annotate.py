@@ -7,9 +7,7 @@ Outputs are written under temporary names and renamed when complete.
 
 from __future__ import annotations
 
-import contextlib
 import time
-import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +19,7 @@ from otas_logs.config.preset import Preset
 from otas_logs.errors import UsageError
 from otas_logs.formats.annotated import PREFIX, AnnotationTopics, FrameAnnotation, camera_topics
 from otas_logs.formats.annotated_cameras import cameras_provenance
-from otas_logs.formats.provenance import PROVENANCE_RECORD, build_provenance
+from otas_logs.formats.provenance import build_provenance
 from otas_logs.formats.stored_map import map_provenance
 from otas_logs.frames.lidar_topics import LidarTopics, resolve_lidar_topics
 from otas_logs.frames.options import ReaderOptions
@@ -35,9 +33,10 @@ from otas_logs.jobs.scan_labels import (
     pose_source,
 )
 from otas_logs.models.build import EncoderSet
-from otas_logs.progress import Progress, frames_to_expect, no_progress
+from otas_logs.progress import Progress, frames_to_expect
 from otas_logs.sinks.annotation_writer import AnnotationWriter, WriteCounts, copy_extras
 from otas_logs.sinks.foxglove_layout import LayoutTopics, layout_text
+from otas_logs.sinks.job_outputs import JobOutputs
 from otas_logs.sinks.labelled_scans import labelled_topic
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.sources.inspect import inspect_log
@@ -47,7 +46,7 @@ from otas_logs.sources.summary import LogSummary
 from otas_logs.stages.pipeline import FrameSegmentation, Otas2D
 from otas_logs.stages.point_labels import LabelledScan, PointLabelOptions
 from otas_logs.stages.prompting import PromptSet
-from otas_logs.writers.atomic import atomic_output, checked_log_input
+from otas_logs.writers.atomic import checked_log_input
 from otas_logs.writers.mcap_ros2 import Ros2McapWriter
 
 __all__ = ["AnnotateInput", "AnnotateReport", "AnnotateRequest", "annotate", "open_annotate_input"]
@@ -136,7 +135,7 @@ def open_annotate_input(
         map_provenance(request.lidar_map)  # an --lidar-map that is no map is said before models load
     if lidar.topics and prompts is None:
         if request.lidar:
-            raise UsageError("--lidar labels scans with the classes: give --prompt or --classes")
+            raise UsageError("`lidar_topics` labels scans with the classes: give `positive` or `classes`")
         lidar = LidarTopics(
             (), (*lidar.warnings, *(f"point cloud {t} not labelled: no prompts" for t in lidar.topics))
         )
@@ -191,21 +190,11 @@ def annotate(
     camera_frames: dict[str, str] = {}  # each camera's first frame_id: its layout panel follows it
     batch_size = request.batch_size or preset.runtime.batch_size
     start = time.perf_counter()
-    with contextlib.ExitStack() as stack:
-        tmp_mcap = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
-        stream = stack.enter_context(open(tmp_mcap, "wb"))
-        tmp_layout = None
-        if request.foxglove_layout is not None:
-            tmp_layout = stack.enter_context(
-                atomic_output(request.foxglove_layout, overwrite=request.overwrite)
-            )
-        recording = None
-        if request.rrd is not None:
-            tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
-            recording = RerunRecording(
-                tmp_rrd, recording_id=str(uuid.uuid4()), prompts=prompts, provenance=provenance, cameras=names
-            )
-        advance = stack.enter_context((progress or no_progress)(total, "annotate"))
+    with JobOutputs(provenance, overwrite=request.overwrite, progress=progress) as outputs:
+        stream = outputs.open(request.out)
+        tmp_layout = None if request.foxglove_layout is None else outputs.temporary(request.foxglove_layout)
+        recording = outputs.recording(request.rrd, RerunRecording, prompts=prompts, cameras=names)
+        advance = outputs.progress(total, "annotate")
         mcap = Ros2McapWriter(stream)
         writer = AnnotationWriter(
             mcap,
@@ -218,7 +207,7 @@ def annotate(
             on_frame=advance,
             scan_topics=opened.lidar.topics,
         )
-        stack.callback(writer.abort)  # on any failure: stop the writer; the temporaries are removed
+        outputs.callback(writer.abort)  # on any failure: stop the writer; the temporaries are removed
         world_frame = reader_options.world_frame if reader_options else None
 
         def submit_scan(labelled: LabelledScan, log_time_ns: int) -> None:
@@ -254,7 +243,8 @@ def annotate(
         report.counts = writer.close()
         if request.passthrough:
             copy_extras(mcap, log)
-        mcap.add_metadata(PROVENANCE_RECORD, provenance.to_metadata())
+        for name, record in outputs.metadata().items():
+            mcap.add_metadata(name, record)
         mcap.finish()
         if recording is not None:
             recording.close()
@@ -314,7 +304,7 @@ def _voxel_labels(
         return None
     if not lidar.topics or prompts is None:
         raise UsageError(
-            f"--lidar-map {request.lidar_map}: the log has no LiDAR scans to label, or no prompts"
+            f"`lidar_map` {request.lidar_map}: the log has no LiDAR scans to label, or no prompts"
         )
     return VoxelLabels.from_map(request.lidar_map, prompts, encoders.text, encoders.language.model_id)
 
@@ -324,6 +314,6 @@ def _check_topic_collisions(summary: LogSummary) -> None:
     if existing:
         raise UsageError(
             f"input already has {PREFIX}/ topics ({existing[0]}, ...): it is an annotated output. Annotate "
-            "the original log (--camera all annotates every camera into one output); `otas-logs prompt` "
+            "the original log (`camera='all'` annotates every camera into one output); `otas-logs prompt` "
             "changes the prompts of the cameras it has"
         )

@@ -237,16 +237,16 @@ def _open_job(job: LabelJob) -> dict:
         state = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as err:
         raise UsageError(
-            f"{path}: not a readable job file ({err}); move the dataset away or use another -o"
+            f"{path}: not a readable job file ({err}); move the dataset away or use another `dataset`"
         ) from err
     if not isinstance(state, dict) or not isinstance(state.get("logs"), dict):
-        raise UsageError(f"{path}: not a label job file; move the dataset away or use another -o")
+        raise UsageError(f"{path}: not a label job file; move the dataset away or use another `dataset`")
     if state.get("config_hash") == job.config_hash():
         return state
     if not job.overwrite:
         raise UsageError(
             f"{path}: the dataset was made with another configuration (hash {state.get('config_hash')}, "
-            f"now {job.config_hash()}); use --overwrite to relabel it, or another -o"
+            f"now {job.config_hash()}); use `overwrite` to relabel it, or another `dataset`"
         )
     # --overwrite removes what job.json records as the job's own, never the whole folder's names:
     # the dataset may sit in a folder with the user's files (-o .)

@@ -38,7 +38,7 @@ def in_process(tasks: list[LogTask], progress: Progress = no_progress) -> Iterat
 def worker_processes(workers: int, gpus: int = 0) -> Backend:
     """``workers`` spawned processes; worker i sees GPU i % gpus only (when there are GPUs)."""
     if workers < 1:
-        raise UsageError(f"--workers {workers}: must be at least 1")
+        raise UsageError(f"`workers` {workers}: must be at least 1")
 
     def run(tasks: list[LogTask]) -> Iterator[LogResult]:
         context = multiprocessing.get_context("spawn")
@@ -88,7 +88,7 @@ def ray_tasks(address: str | None, *, num_cpus: int | None = None, retries: int 
         import ray  # noqa: PLC0415
     except ImportError as err:
         raise UsageError(
-            "--ray needs Ray: pip install 'otas-logs[ray]' (or pip install 'ray[default]')"
+            "`use_ray` needs Ray: pip install 'otas-logs[ray]' (or pip install 'ray[default]')"
         ) from err
 
     def run(tasks: list[LogTask]) -> Iterator[LogResult]:

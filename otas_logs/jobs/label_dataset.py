@@ -65,7 +65,7 @@ def dataset_lock(dataset: Path) -> Iterator[None]:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError as err:
             raise UsageError(
-                f"{dataset}: another label run is writing this dataset; wait for it or use another -o"
+                f"{dataset}: another label run is writing this dataset; wait for it or use another `dataset`"
             ) from err
         except OSError as err:
             raise UsageError(f"{dataset}: cannot lock the dataset ({err.strerror})") from err
@@ -81,7 +81,7 @@ def check_new_dataset(dataset: Path) -> None:
         if os.path.lexists(dataset / name):
             raise OutputExistsError(
                 f"{dataset / name}: exists, and {dataset} has no job.json (not a label dataset); "
-                "move it away or use another -o"
+                "move it away or use another `dataset`"
             )
 
 

@@ -9,9 +9,7 @@ recording; both written under temporary names.
 
 from __future__ import annotations
 
-import contextlib
 import time
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +18,7 @@ import numpy as np
 
 from otas_logs.config.preset import Preset, SpatialConfig
 from otas_logs.errors import InputLogError, UsageError
-from otas_logs.formats.provenance import PROVENANCE_RECORD, build_provenance
+from otas_logs.formats.provenance import build_provenance
 from otas_logs.formats.voxel_map import (
     write_map_mcap,
 )
@@ -29,13 +27,14 @@ from otas_logs.frames.reader import FrameReader, camera_batches
 from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.models.build import EncoderSet
 from otas_logs.progress import Progress, frames_to_expect, no_progress
+from otas_logs.sinks.job_outputs import JobOutputs
 from otas_logs.sinks.map_recording import MapRecording
 from otas_logs.sources.inspect import inspect_log
 from otas_logs.sources.log_input import LogLike
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.stages.spatial import OtasSpatial, SpatialTimes
 from otas_logs.stages.voxel_scores import VoxelScores, score_voxels
-from otas_logs.writers.atomic import atomic_output, checked_log_input
+from otas_logs.writers.atomic import checked_log_input
 
 __all__ = ["MapReport", "MapRequest", "build_map"]
 
@@ -109,18 +108,11 @@ def build_map(
     )
     report = MapReport(out=request.out, rrd=request.rrd, read=reader.report)
     start = time.perf_counter()
-    with contextlib.ExitStack() as stack:
-        tmp_mcap = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
-        recording = None
-        if request.rrd is not None:
-            tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
-            recording = MapRecording(
-                tmp_rrd,
-                recording_id=str(uuid.uuid4()),
-                provenance=provenance,
-                cameras=[c.camera for c in reader.cameras if c.depth],  # those that give keyframes
-            )
-            stack.callback(recording.close)  # also on failure, before the temporary is removed
+    with JobOutputs(provenance, overwrite=request.overwrite, progress=progress) as outputs:
+        tmp_mcap = outputs.temporary(request.out)
+        recording = outputs.recording(
+            request.rrd, MapRecording, cameras=[c.camera for c in reader.cameras if c.depth]
+        )  # the cameras that give keyframes
         counts = [frames_to_expect(summary, c.rgb, options) for c in reader.cameras if c.depth]
         expected = None if None in counts else sum(c for c in counts if c is not None)
         pipeline = OtasSpatial(
@@ -131,7 +123,7 @@ def build_map(
             progress=pass_progress,
             notify=notify,
         )
-        stack.callback(pipeline.close)  # spilled keyframes go on every exit
+        outputs.callback(pipeline.close)  # spilled keyframes go on every exit
         poses: list[tuple[int, np.ndarray]] = []  # the path of the first camera with depth
         path_camera = next(c.camera for c in reader.cameras if c.depth)
         keyframes_read = 0
@@ -160,7 +152,7 @@ def build_map(
             raise _nothing_mapped(log, reader, with_depth, keyframes_read, spatial)
         scores = score_voxels(voxels.features, prompts, encoders.text) if prompts is not None else None
         world = last.world_frame or "world"
-        provenance = provenance.with_fields(
+        outputs.add_provenance(
             map={
                 "voxels": len(voxels),
                 "keyframes": keyframes_read,
@@ -175,7 +167,7 @@ def build_map(
                 voxels,
                 scores,
                 poses=poses,
-                metadata={PROVENANCE_RECORD: provenance.to_metadata()},
+                metadata=outputs.metadata(),
                 language_model=encoders.language.model_id,
                 stamp_ns=last.stamp_ns,
                 log_time_ns=last.rgb_log_time_ns,
@@ -195,7 +187,7 @@ def _check_depth_cameras(log: object, reader: FrameReader) -> None:
     """Refuse a log without depth; a colour-only camera of several is left out with a warning."""
     without = [c for c in reader.cameras if c.depth is None]
     if len(without) == len(reader.cameras):
-        raise InputLogError(f"{log}: no depth topic found; a map needs depth (name it with --depth)")
+        raise InputLogError(f"{log}: no depth topic found; a map needs depth (name it with `depth_topic`)")
     if without:  # --camera all: a colour-only camera has nothing to put in the map
         reader.report.warnings.extend(
             f"camera {c.camera} ({c.rgb}) has no depth: not mapped" for c in without

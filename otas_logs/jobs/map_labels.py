@@ -62,7 +62,7 @@ class VoxelLabels:
         if scan.world_frame.lstrip("/") != self.world_frame.lstrip("/"):
             raise InputLogError(
                 f"{self.source}: the map is in {self.world_frame!r}, the scans of {scan.topic} in "
-                f"{scan.world_frame!r}: map the same log in the same world frame (--world-frame)"
+                f"{scan.world_frame!r}: map the same log in the same world frame (`world_frame`)"
             )
         points = torch.from_numpy(scan.points_world_m)
         keys = pack_voxel_keys(points, self.voxel_size_m, self.origin_m).numpy()

@@ -8,9 +8,7 @@ recording, a PLY) are written under temporary names.
 
 from __future__ import annotations
 
-import contextlib
 import time
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,7 +16,7 @@ import numpy as np
 
 from otas_logs.config.preset import Preset
 from otas_logs.errors import InputLogError
-from otas_logs.formats.provenance import PROVENANCE_RECORD, Provenance, run_provenance
+from otas_logs.formats.provenance import Provenance, run_provenance
 from otas_logs.formats.stored_map import read_map
 from otas_logs.formats.voxel_map import (
     cloud_array,
@@ -26,10 +24,12 @@ from otas_logs.formats.voxel_map import (
     write_ply,
 )
 from otas_logs.models.protocols import TextEncoder
+from otas_logs.models.weights import WeightsSource
+from otas_logs.sinks.job_outputs import JobOutputs
 from otas_logs.sinks.map_recording import MapRecording
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.stages.voxel_scores import VoxelScores, score_voxels
-from otas_logs.writers.atomic import atomic_output, check_job_outputs
+from otas_logs.writers.atomic import check_job_outputs
 
 __all__ = ["QueryReport", "QueryRequest", "query_map"]
 
@@ -58,8 +58,25 @@ class QueryReport:
 
 
 def query_map(
-    request: QueryRequest, preset: Preset, text: TextEncoder, prompts: PromptSet, *, weights: str
+    request: QueryRequest, preset: Preset, text: TextEncoder, prompts: PromptSet, *, weights: WeightsSource
 ) -> QueryReport:
+    """New prompts on a stored voxel map, with ``text`` alone.
+
+    Args:
+        request: The map and the outputs (any of an MCAP, a recording, a PLY).
+        preset: The preset the scores follow.
+        text: The text encoder; it must be the one that mapped.
+        prompts: The classes to score.
+        weights: Where ``text`` took its weights from (recorded; random says so).
+
+    Returns:
+        Voxels scored, per class, and what was written.
+
+    Raises:
+        InputNotFoundError: The map does not exist.
+        InputLogError: It is not a map of this text encoder, or is damaged.
+        OutputExistsError: An output exists and ``request.overwrite`` is False.
+    """
     outputs = [p for p in (request.out, request.rrd, request.ply) if p is not None]
     check_job_outputs(request.map_path, outputs, overwrite=request.overwrite, what="map")
     start = time.perf_counter()
@@ -71,45 +88,38 @@ def query_map(
             f"{stored.language_model!r}; the text encoder is {model!r} ({dim}-d): use the encoder that mapped"
         )
     scores = score_voxels(stored.voxels.features, prompts, text)
-    random = weights == "random"
+    random = weights.is_random
     provenance = Provenance(
         {
             **run_provenance(command="query", preset=preset, prompts=prompts, random_weights=random),
             "language_model": model,
-            "weights": weights,
+            "weights": weights.describe(),
             "random_weights": random or stored.provenance.random_weights,
             "input_file": request.map_path.name,
             "source_provenance": stored.provenance.as_dict(),
         }
     )
     report = QueryReport(voxels=len(stored.voxels), labelled=_labelled(scores))
-    with contextlib.ExitStack() as stack:
+    with JobOutputs(provenance, overwrite=request.overwrite) as files:
         if request.out is not None:
-            tmp = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
-            with open(tmp, "wb") as stream:
-                write_map_mcap(
-                    stream,
-                    stored.voxels,
-                    scores,
-                    poses=stored.poses,
-                    metadata={PROVENANCE_RECORD: provenance.to_metadata()},
-                    language_model=stored.language_model,
-                    stamp_ns=stored.stamp_ns,
-                    log_time_ns=stored.log_time_ns,
-                    world_frame=stored.world_frame,
-                )
-        if request.rrd is not None:
-            tmp = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
-            recording = MapRecording(
-                tmp, recording_id=str(uuid.uuid4()), provenance=provenance, keyframes=False
+            write_map_mcap(
+                files.open(request.out),
+                stored.voxels,
+                scores,
+                poses=stored.poses,
+                metadata=files.metadata(),
+                language_model=stored.language_model,
+                stamp_ns=stored.stamp_ns,
+                log_time_ns=stored.log_time_ns,
+                world_frame=stored.world_frame,
             )
+        recording = files.recording(request.rrd, MapRecording, keyframes=False)
+        if recording is not None:
             trajectory = np.array([p[:3, 3] for _, p in stored.poses]).reshape(-1, 3)
             recording.log_map(stored.voxels, scores, [c.color for c in prompts.classes], trajectory)
             recording.close()
         if request.ply is not None:
-            tmp = stack.enter_context(atomic_output(request.ply, overwrite=request.overwrite))
-            with open(tmp, "wb") as stream:
-                write_ply(stream, cloud_array(stored.voxels, scores))
+            write_ply(files.open(request.ply), cloud_array(stored.voxels, scores))
     report.written = outputs
     report.seconds = time.perf_counter() - start
     return report

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import time
-import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,23 +22,29 @@ import torch
 from otas_logs.config.preset import Preset, RefineConfig
 from otas_logs.errors import InputLogError, InputNotFoundError
 from otas_logs.formats.annotated import PREFIX, FrameAnnotation
-from otas_logs.formats.annotated_cameras import StoredCamera, check_token_topics, stored_cameras
+from otas_logs.formats.annotated_cameras import StoredCamera
 from otas_logs.formats.annotated_frames import RecordingFrames
-from otas_logs.formats.annotated_log import AnnotatedInput, CopyFeed, TokenFrame, same_shape_groups
+from otas_logs.formats.annotated_log import (
+    AnnotatedLog,
+    CopyFeed,
+    TokenFrame,
+    same_shape_groups,
+)
 from otas_logs.formats.provenance import (
     PROVENANCE_RECORD,
     Provenance,
-    read_provenance,
     run_provenance,
 )
 from otas_logs.models.preprocess import to_image_batch
 from otas_logs.models.protocols import MaskRefiner, TextEncoder
-from otas_logs.progress import Progress, no_progress
+from otas_logs.models.weights import WeightsSource
+from otas_logs.progress import Progress
 from otas_logs.sinks.annotation_writer import AnnotationWriter, WriteCounts, copy_extras
+from otas_logs.sinks.job_outputs import JobOutputs
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.stages.pipeline import ScoredBatch, score_alignment
 from otas_logs.stages.prompting import PromptSet
-from otas_logs.writers.atomic import atomic_output, check_job_outputs
+from otas_logs.writers.atomic import check_job_outputs
 from otas_logs.writers.mcap_ros2 import Ros2McapWriter
 
 __all__ = ["PromptReport", "PromptRequest", "reprompt"]
@@ -84,22 +89,41 @@ def reprompt(
     text: TextEncoder,
     prompts: PromptSet,
     *,
-    weights: str,
+    weights: WeightsSource,
     refiner: MaskRefiner | None = None,
     progress: Progress | None = None,
 ) -> PromptReport:
+    """New prompts on an annotated log's stored tokens, with ``text`` (and ``refiner``) alone.
+
+    Args:
+        request: The annotated log and the outputs.
+        preset: The preset the scores follow (the annotating one, as :func:`resolve_models` gives).
+        text: The text encoder; it must be the one that annotated.
+        prompts: The new classes.
+        weights: Where ``text`` and ``refiner`` took their weights from (recorded; random says so).
+        refiner: SAM 2.1 refinement of the new masks, or None.
+        progress: Where frames done are reported.
+
+    Returns:
+        What was written, frames and counts.
+
+    Raises:
+        InputNotFoundError: The log does not exist.
+        InputLogError: It is not an annotated log of this text encoder, or is damaged.
+        OutputExistsError: An output exists and ``request.overwrite`` is False.
+    """
     if not request.annotated.exists():
         raise InputNotFoundError(f"{request.annotated}: log not found")
     check_job_outputs(request.annotated, [request.out, request.rrd], overwrite=request.overwrite)
-    source = read_provenance(request.annotated)
-    cameras = stored_cameras(source, request.annotated)  # every camera is re-prompted
-    random = weights == "random"
+    log = AnnotatedLog.open(request.annotated)
+    source, cameras = log.provenance, list(log.cameras)  # every camera is re-prompted
+    random = weights.is_random
     provenance = Provenance(
         {
             **run_provenance(command="prompt", preset=preset, prompts=prompts, random_weights=random),
             "language_model": text.model_id,
             "refiner_model": refiner.model_id if refiner is not None else "none",
-            "weights": weights,
+            "weights": weights.describe(),
             "random_weights": random,
             "input_file": request.annotated.name,
             **_camera_provenance(source, cameras),
@@ -111,28 +135,20 @@ def reprompt(
     keep = _keeper(cameras, passthrough=request.passthrough)
     report = PromptReport(out=request.out, rrd=request.rrd, warnings=_scan_warnings(source))
     start = time.perf_counter()
-    source_log = AnnotatedInput(request.annotated, keep)
-    check_token_topics(cameras, (ch.topic for ch in source_log.channels.values()), request.annotated)
-    with contextlib.ExitStack() as stack:
+    source_log = log.reader(keep)
+    with JobOutputs(provenance, overwrite=request.overwrite, progress=progress) as outputs:
         frames: dict[str, RecordingFrames] = {}
-        recording = None
         if request.rrd is not None:  # the readers are built first: a log without a camera fails at once
-            present = {ch.topic for ch in source_log.channels.values()}
             for c in cameras:  # one reader per camera, each matched to its camera's tokens
-                frames[c.name] = RecordingFrames(request.annotated, c.reader_topics, present, camera=c.name)
-                stack.callback(frames[c.name].close)
-        tmp = stack.enter_context(atomic_output(request.out, overwrite=request.overwrite))
-        stream = stack.enter_context(open(tmp, "wb"))
-        if request.rrd is not None:
-            tmp_rrd = stack.enter_context(atomic_output(request.rrd, overwrite=request.overwrite))
-            recording = RerunRecording(
-                tmp_rrd,
-                recording_id=str(uuid.uuid4()),
-                prompts=prompts,
-                provenance=provenance,
-                cameras=[c.name for c in cameras],
-            )
-        advance = stack.enter_context((progress or no_progress)(None, "prompt"))
+                frames[c.name] = RecordingFrames(
+                    request.annotated, c.reader_topics, log.topics, camera=c.name
+                )
+                outputs.callback(frames[c.name].close)
+        stream = outputs.open(request.out)
+        recording = outputs.recording(
+            request.rrd, RerunRecording, prompts=prompts, cameras=[c.name for c in cameras]
+        )
+        advance = outputs.progress(None, "prompt")
         mcap = Ros2McapWriter(stream)
         for cid in sorted(source_log.kept):  # the input's ids, which its copied chunks refer to
             mcap.add_foreign_topic(source_log.channels[cid], channel_id=cid)
@@ -149,11 +165,11 @@ def reprompt(
             write_tokens=False,
             queue_size=2 * request.batch_size,  # the writer works through one batch while the next is read
         )
-        stack.callback(writer.abort)
-        stack.callback(feed.close)  # before the abort: a writer waiting on the feed is released
+        outputs.callback(writer.abort)
+        outputs.callback(feed.close)  # before the abort: a writer waiting on the feed is released
         expected = (text.model_id, text.embed_dim)
         if refiner is None:  # small tensors: the second core is the writer's
-            stack.enter_context(_intra_op_threads(1))
+            outputs.enter_context(_intra_op_threads(1))
         for batch in source_log.token_batches(
             feed, cameras, request.batch_size, expected, check_rgb=refiner is not None
         ):
@@ -180,7 +196,8 @@ def reprompt(
         feed.close()
         report.counts = writer.close()
         copy_extras(mcap, request.annotated, skip=frozenset({PROVENANCE_RECORD}))
-        mcap.add_metadata(PROVENANCE_RECORD, provenance.to_metadata())
+        for name, record in outputs.metadata().items():
+            mcap.add_metadata(name, record)
         mcap.finish()
         if recording is not None:  # made together with the readers for --rrd
             recording.close()

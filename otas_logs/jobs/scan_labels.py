@@ -197,7 +197,7 @@ class ScanLabeller:
                 raise InputLogError(
                     f"{scan.topic}: the scans are placed in {scan.world_frame!r}, the camera "
                     f"{view.camera or 'frames'} in {view.world_frame!r}: no TF path joins them "
-                    "(--world-frame names one frame for both)"
+                    "(`world_frame` names one frame for both)"
                 )
         if self.voxels is not None:
             labels = self.voxels.label(scan)

@@ -64,13 +64,15 @@ class ModelSetup:
         """The run's prompts: ``positive`` (one class) or a ``classes`` TOML file (named classes),
         over the preset's own; ``negative`` replaces the shared negatives. None: nothing to prompt."""
         if positive and classes:
-            raise UsageError("--prompt and --classes exclude each other: one positive set, or named classes")
+            raise UsageError(
+                "`positive` and `classes` exclude each other: one positive set, or named classes"
+            )
         named = load_classes(str(classes)) if classes else None
         prompts = PromptSet.from_config(
             self.preset.prompts, positive=tuple(positive), negative=tuple(negative), classes_file=named
         )
         if prompts is None and negative:
-            raise UsageError("--negative needs positive prompts: add --prompt TEXT or --classes FILE")
+            raise UsageError("`negative` needs positive prompts: add `positive` TEXT or `classes` FILE")
         return prompts
 
 

@@ -32,11 +32,11 @@ def resolve_device(text: str) -> torch.device:
     try:
         device = torch.device(text)
     except RuntimeError as err:
-        raise UsageError(f"--device {text}: not a torch device name (cpu, cuda, cuda:1)") from err
+        raise UsageError(f"`device` {text}: not a torch device name (cpu, cuda, cuda:1)") from err
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise UsageError(f"--device {text}: CUDA is not available on this machine")
+        raise UsageError(f"`device` {text}: CUDA is not available on this machine")
     if device.type not in ("cpu", "cuda"):
-        raise UsageError(f"--device {text}: only cpu and cuda are supported")
+        raise UsageError(f"`device` {text}: only cpu and cuda are supported")
     return device
 
 

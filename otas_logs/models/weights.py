@@ -54,7 +54,7 @@ SEED_MAX = 2**63 - 1  # torch.manual_seed packs a seed into a signed 64-bit inte
 SEEDS = "[0, 2**63-1]"
 
 RANDOM_WEIGHTS_WARNING = (
-    "warning: --weights random: the models have seeded random weights; outputs check the pipeline "
+    "warning: `weights='random'`: the models have seeded random weights; outputs check the pipeline "
     "and its speed, they are not segmentation results"
 )
 
@@ -80,7 +80,7 @@ def parse_weights(text: str, *, seed: int = 0) -> WeightsSource:
         return WeightsSource(kind=named[text], seed=seed)
     directory = Path(text)
     if not directory.is_dir():
-        raise InputNotFoundError(f"--weights {text}: not 'hub', 'random', 'auto' or an existing folder")
+        raise InputNotFoundError(f"`weights` {text}: not 'hub', 'random', 'auto' or an existing folder")
     return WeightsSource(kind="dir", directory=directory, seed=seed)
 
 
@@ -92,7 +92,7 @@ def resolve_auto(
         return source
     if all(hub_cached(spec) is not None for spec in specs) or _hub_reachable(probe_s):
         return WeightsSource(kind="hub", seed=source.seed)
-    _log.warning("--weights auto: no cached weights and the hub is unreachable: using RANDOM weights")
+    _log.warning("`weights='auto'`: no cached weights and the hub is unreachable: using RANDOM weights")
     return WeightsSource(kind="random", seed=source.seed)
 
 
@@ -161,12 +161,12 @@ def stored_weights(provenance: Mapping[str, Any], source: Path, specs: Sequence[
         needs = ", ".join(_described(spec.local_file, digests.get(spec.local_file)) for spec in specs)
         raise ModelLoadError(
             f"{source}: was made with a folder of checkpoints ({shown(text)}), which is never loaded "
-            f"from where a file says: pass --weights DIR with {needs} (or --weights hub)"
+            f"from where a file says: pass `weights` DIR with {needs} (or `weights='hub'`)"
         )
     # an unknown kind is refused rather than read as the hub: other weights would answer otherwise
     raise InputLogError(
         f"{source}: provenance 'weights' is {shown(text)}, not 'hub', 'random' or 'dir:...'; "
-        "pass --weights hub, random or DIR"
+        "pass `weights='hub'`, random or DIR"
     )
 
 
@@ -195,7 +195,7 @@ def check_stored_files(
         if actual != expected:
             raise ModelLoadError(
                 f"{source}: was made with {spec.local_file} of SHA-256 {expected[:12]}..., but {path} "
-                f"has {actual[:12]}...; pass --weights with the checkpoints that made it"
+                f"has {actual[:12]}...; pass `weights` with the checkpoints that made it"
             )
     if unchecked and made_with_folder:
         _log.warning(
@@ -339,8 +339,8 @@ def missing_weights_error(spec: ModelSpec, source: WeightsSource, detail: str) -
     what = f"{spec.local_file}" if source.kind == "dir" else f"hub id {spec.hub_id} ({spec.hub_repo})"
     return ModelLoadError(
         f"{spec.name}: weights not available: {what}: {detail}; remedies: run "
-        f"`otas-logs weights fetch DIR` on a machine with internet and pass --weights DIR, "
-        f"or use --weights random for pipeline checks only"
+        f"`otas-logs weights fetch DIR` on a machine with internet and pass `weights` DIR, "
+        f"or use `weights='random'` for pipeline checks only"
     )
 
 

@@ -55,7 +55,7 @@ class SampleOptions:
 
     def __post_init__(self) -> None:
         if not 1 <= self.cameras <= MAX_CAMERAS:
-            raise UsageError(f"--cameras {self.cameras}: the sample has 1 to {MAX_CAMERAS} cameras")
+            raise UsageError(f"`cameras` {self.cameras}: the sample has 1 to {MAX_CAMERAS} cameras")
 
 
 @dataclass(frozen=True)

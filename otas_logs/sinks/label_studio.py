@@ -31,7 +31,7 @@ def _mask2rle() -> Callable[[np.ndarray], list[int]]:
         from label_studio_converter.brush import mask2rle  # noqa: PLC0415
     except ImportError as err:
         raise UsageError(
-            "--format labelstudio needs label-studio-converter: pip install 'otas-logs[labelstudio]'"
+            "`formats` labelstudio needs label-studio-converter: pip install 'otas-logs[labelstudio]'"
         ) from err
     return mask2rle
 

@@ -169,6 +169,7 @@ class RerunRecording:
         self._intrinsics: dict[str, CameraIntrinsics] = {}
         self._lidar_paths: set[str] = set()
         self._positions: dict[CameraEntities, list[np.ndarray]] = {p: [] for p in entities}
+        self._closed = False
 
     def _paths_of(self, frame: Frame) -> CameraEntities:
         if not self._paths:
@@ -222,6 +223,10 @@ class RerunRecording:
         ]
 
     def close(self) -> None:
+        """Log the trajectories, flush and detach the file (idempotent: also run on failure)."""
+        if self._closed:
+            return
+        self._closed = True
         rr = self._rr
         for paths, positions in self._positions.items():
             if len(positions) > 1:  # one static line: cheap, and the whole path shows at any time

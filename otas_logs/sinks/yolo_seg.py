@@ -82,7 +82,7 @@ def yolo_lines(labels: np.ndarray, classes: int, min_area_px: float = MIN_AREA_P
 
 def data_yaml(class_names: Sequence[str]) -> str:
     """The dataset's ``data.yaml``: every image for training and validation (split as you need)."""
-    lines = ["# written by otas-logs label --format yolo: split train/val as you need", "train: images"]
+    lines = ["# written by otas-logs label, YOLO format: split train/val as you need", "train: images"]
     lines += ["val: images", "names:"]
     lines += [f"  {i}: {_quoted(name)}" for i, name in enumerate(class_names)]
     return "\n".join(lines) + "\n"

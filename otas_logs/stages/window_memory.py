@@ -118,8 +118,8 @@ class WindowMemory:
         raise ResourceError(
             f"OTAS Spatial: clustering {keyframes} keyframes jointly needs about {need / 2**30:.2f} GiB "
             f"on {device} even with their encoder grids spilled to disk, {free / 2**30:.2f} GiB are "
-            f"free; cluster in windows (--window N, about {fit} keyframes fit) or keep fewer "
-            "keyframes (--min-translation-m, --min-rotation-deg, --stride)"
+            f"free; cluster in windows (`spatial.window` N, about {fit} keyframes fit) or keep fewer "
+            "keyframes (`min_translation_m`, `min_rotation_deg`, `stride`)"
         )
 
     @staticmethod
@@ -130,8 +130,8 @@ class WindowMemory:
         if need > free:
             raise ResourceError(
                 f"OTAS Spatial: the voxel map would hold {voxels} voxels, about {need / 2**30:.2f} GiB on "
-                f"{device}, {free / 2**30:.2f} GiB are free; use larger voxels (--voxel-m) or keep fewer "
-                "keyframes (--min-translation-m, --min-rotation-deg, --stride)"
+                f"{device}, {free / 2**30:.2f} GiB are free; use larger voxels (`spatial.voxel_size_m`) or "
+                "keep fewer keyframes (`min_translation_m`, `min_rotation_deg`, `stride`)"
             )
 
     def budget(self, requested_bytes: int, keyframes: int, device: torch.device) -> int:

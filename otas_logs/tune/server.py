@@ -150,7 +150,7 @@ class TuneServer:
             self._server = make_server(HOST, port, app, threaded=True)
         except OSError as err:  # in use, or a privileged port
             raise UsageError(
-                f"--port {port}: cannot listen on {HOST}:{port} ({err.strerror or err})"
+                f"`port` {port}: cannot listen on {HOST}:{port} ({err.strerror or err})"
             ) from err
         self.port = int(self._server.server_port)
         self._token = str(app.config[TOKEN_KEY])

@@ -72,7 +72,7 @@ def load_sample(
     """Up to ``frames`` token frames (with their colour images) spread over an annotated MCAP: over
     every camera's frames in log order, or the frames of ``camera`` (its name, or its topic segment)."""
     if frames < 1:
-        raise UsageError(f"--frames {frames}: at least 1")
+        raise UsageError(f"`frames` {frames}: at least 1")
     require_tokens(path)  # a log never annotated says so, rather than that it has no provenance
     log = AnnotatedLog.open(path)
     source = log.reader(lambda _topic: False)  # nothing is copied: the feed stays empty

@@ -43,7 +43,7 @@ def check_output_path(path: Path, *, overwrite: bool) -> None:
     if path.is_dir():
         raise UsageError(f"{path}: output path is a directory")
     if path.exists() and not overwrite:
-        raise OutputExistsError(f"{path}: output exists (use --overwrite to replace it)")
+        raise OutputExistsError(f"{path}: output exists (use `overwrite` to replace it)")
 
 
 def check_job_outputs(

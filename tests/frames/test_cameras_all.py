@@ -11,8 +11,8 @@ import pytest
 
 from otas_logs.cli import main
 from otas_logs.errors import InputLogError, UsageError
-from otas_logs.frames import FrameReader, ReaderOptions
 from otas_logs.formats.provenance import read_provenance
+from otas_logs.frames import FrameReader, ReaderOptions
 from tests._drivers import write_driver_log
 
 FRONT, LEFT = "/robot/cam_front", "/robot/cam_left"

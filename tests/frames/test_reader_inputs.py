@@ -16,8 +16,8 @@ from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.ros import messages as msgs
 from otas_logs.ros.typestore import ros2_typestore
 from otas_logs.sample import SampleRig
-from otas_logs.writers.mcap_ros2 import Ros2McapWriter
 from otas_logs.sources.summary import TopicSummary
+from otas_logs.writers.mcap_ros2 import Ros2McapWriter
 from tests._bagdata import copy_channels
 from tests.conftest import SMALL
 

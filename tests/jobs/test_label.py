@@ -332,8 +332,8 @@ def test_in_process_labelling_tells_the_callers_progress_of_each_frame(logs, tmp
 
 
 def test_each_log_has_a_contact_sheet_of_its_frames_and_masks(dataset):
-    from otas_logs.sinks.contact_sheet import LEGEND_HEIGHT, cell_size, grid_shape, sample_indices
     from otas_logs.formats.overlay import overlay_labels
+    from otas_logs.sinks.contact_sheet import LEGEND_HEIGHT, cell_size, grid_shape, sample_indices
 
     job = json.loads((dataset / "job.json").read_text())
     rows = [json.loads(line) for line in (dataset / "manifest.jsonl").read_text().splitlines()]

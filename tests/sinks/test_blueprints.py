@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from otas_logs.formats.provenance import Provenance
 from otas_logs.frames.records import Frame, SourceTopics
 from otas_logs.geometry.camera import CameraIntrinsics
 from otas_logs.sinks.map_recording import MapRecording
@@ -72,7 +73,7 @@ def _similarity() -> np.ndarray:
 @pytest.fixture(scope="module")
 def annotation_rrd(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("blueprints") / "annotate.rrd"
-    recording = RerunRecording(path, recording_id="test", prompts=PROMPTS, provenance={})
+    recording = RerunRecording(path, recording_id="test", prompts=PROMPTS, provenance=Provenance({}))
     labels = np.zeros((H, W), np.uint8)
     labels[:, : W // 2] = 1
     for i in range(3):
@@ -95,7 +96,7 @@ def _map_rrd(path: Path, *, keyframes: bool) -> Path:
     scores = VoxelScores(
         class_names=("tree",), raw=torch.rand(1, n), similarity=torch.rand(1, n), labels=torch.ones(n)
     )
-    recording = MapRecording(path, recording_id="test", provenance={}, keyframes=keyframes)
+    recording = MapRecording(path, recording_id="test", provenance=Provenance({}), keyframes=keyframes)
     if keyframes:
         recording.log_keyframe(_frame(0))
     recording.log_map(voxels, scores, [TREE], np.array([[0.0, 0, 0], [1, 0, 0]]))

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from otas_logs.config import load_preset
-from otas_logs.jobs.annotate import AnnotateRequest, annotate
 from otas_logs.formats.provenance import read_provenance
+from otas_logs.jobs.annotate import AnnotateRequest, annotate
 from otas_logs.jobs.setup import resolve_models
 from otas_logs.tune.session import TuneSession, load_sample
 from tests._bagdata import read_bag

@@ -9,6 +9,7 @@ import torch
 from otas_logs.config.classes import load_classes
 from otas_logs.errors import NotAnnotatedError, OutputExistsError, PipelineConfigError, UsageError
 from otas_logs.jobs.reprompt import PromptRequest, reprompt
+from otas_logs.models.weights import parse_weights
 from otas_logs.sample.scene import SKY, TREE
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.tune.images import composite_png
@@ -68,7 +69,7 @@ def test_masks_equal_what_prompt_writes_with_the_saved_file(session, oracle_anno
     assert named.classes[1].negatives == ("rock",) and named.classes[0].color == (0, 200, 0)
     prompts = PromptSet.from_config(session.preset.prompts, classes_file=named)
     out = tmp_path / "reprompted.mcap"
-    reprompt(PromptRequest(path, out), session.preset, text, prompts, weights="random")
+    reprompt(PromptRequest(path, out), session.preset, text, prompts, weights=parse_weights("random"))
     ours = {f.stamp_ns: lab for f, lab in zip(session.frames, session.masks(state).labels, strict=True)}
     written = {header_ns(m.header): m for _, _, _, m in decoded(out, ["/otas/labels"])}
     assert set(written) == set(ours)

@@ -10,8 +10,8 @@ from mcap.records import Chunk
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType
 
-from otas_logs.writers.mcap_file import McapFileWriter, VerbatimChunk
 from otas_logs.sources.mcap_chunks import iter_chunks
+from otas_logs.writers.mcap_file import McapFileWriter, VerbatimChunk
 
 
 def _writer(stream, **kwargs):
