@@ -41,3 +41,36 @@ def test_unknown_names_are_attribute_errors():
 
 def test_all_lists_exactly_the_exports():
     assert sorted(otas_logs.__all__) == sorted(["__version__", *otas_logs._EXPORTS])
+
+
+# each subpackage's public names: its own modules', exported lazily where they load torch
+SUBPACKAGES = ("bench", "config", "eval", "frames", "geometry", "jobs", "models", "ros", "sources", "writers")
+
+
+def test_every_subpackage_exports_its_modules_own_names():
+    for package in SUBPACKAGES:
+        module = importlib.import_module(f"otas_logs.{package}")
+        assert module.__all__, package
+        for name in module.__all__:
+            value = getattr(module, name)
+            defining = importlib.import_module(getattr(value, "__module__", module.__name__))
+            assert getattr(defining, name) is value, f"otas_logs.{package}.{name}"
+            assert name in defining.__all__, f"{defining.__name__}.__all__ misses {name}"
+
+
+def test_the_top_level_holds_no_benchmark_formatter_or_backend():
+    """What a user of the README's commands needs; the rest is its subpackage's."""
+    moved = {"format_bench", "run_model_bench", "format_summary", "in_process", "ray_tasks", "log_protocol"}
+    assert not moved & set(otas_logs.__all__)
+    assert not [n for n in otas_logs.__all__ if n.startswith("format_")]
+    assert otas_logs.bench.run_reader_bench.__module__ == "otas_logs.bench.reader_bench"
+    assert otas_logs.jobs.ray_tasks.__module__ == "otas_logs.jobs.label_backends"
+
+
+def test_subpackages_that_load_torch_export_lazily():
+    code = (
+        "import sys, otas_logs.bench, otas_logs.eval, otas_logs.jobs, otas_logs.models\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in " + repr(HEAVY) + "))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["[]"]
