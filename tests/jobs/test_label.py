@@ -324,7 +324,9 @@ def test_in_process_labelling_tells_the_callers_progress_of_each_frame(logs, tmp
         weights=setup.weights,
         stride=3,
     )
-    report = otas_logs.run_label_job(job, backend=functools.partial(otas_logs.jobs.in_process, progress=progress))
+    report = otas_logs.run_label_job(
+        job, backend=functools.partial(otas_logs.jobs.in_process, progress=progress)
+    )
     assert not report.failed
     assert calls == ["label fine", "frame", "frame", "frame", "frame"]  # 12 frames, stride 3
     assert len((tmp_path / "ds" / "manifest.jsonl").read_text().splitlines()) == 4
