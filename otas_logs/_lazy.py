@@ -11,7 +11,7 @@ from collections.abc import Callable, Mapping
 from importlib import import_module
 from typing import Any
 
-__all__ = ["lazy_exports"]
+__all__ = ["lazy_exports", "lazy_package"]
 
 
 def lazy_exports(
@@ -39,3 +39,19 @@ def lazy_exports(
         return sorted(exports)
 
     return __getattr__, __dir__
+
+
+def lazy_package(
+    package: str, modules: Mapping[str, tuple[str, ...]]
+) -> tuple[list[str], Callable[[str], Any], Callable[[], list[str]]]:
+    """The ``__all__``, ``__getattr__`` and ``__dir__`` of a subpackage that exports lazily.
+
+    Args:
+        package: The package's ``__name__``.
+        modules: Each module (relative to ``package``) and the public names it defines.
+
+    Returns:
+        The package's public names and its two module functions.
+    """
+    exports = {name: f"{package}.{module}" for module, names in modules.items() for name in names}
+    return sorted(exports), *lazy_exports(package, exports)

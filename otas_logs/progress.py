@@ -22,12 +22,28 @@ Progress = Callable[[int | None, str], AbstractContextManager[Callable[[], None]
 
 @contextlib.contextmanager
 def no_progress(total: int | None, description: str) -> Iterator[Callable[[], None]]:
-    """The library's default: progress goes nowhere."""
+    """The library's default: progress goes nowhere.
+
+    Args:
+        total: The frames expected, or None (unused).
+        description: What is being done (unused).
+
+    Yields:
+        A function that marks one more frame done, and does nothing.
+    """
     yield lambda: None
 
 
 def frame_progress(total: int | None, description: str) -> AbstractContextManager[Callable[[], None]]:
-    """Yield a function that marks one more frame done; the bar hides itself when not a terminal."""
+    """Show a tqdm bar of frames done on stderr; the bar hides itself when not a terminal.
+
+    Args:
+        total: The frames expected, or None when unknown.
+        description: What is being done, shown before the bar.
+
+    Returns:
+        A context manager that yields a function marking one more frame done.
+    """
     return _bar(total, description, "frame", " frames")
 
 

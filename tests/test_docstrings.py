@@ -16,7 +16,19 @@ import pytest
 import otas_logs
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("", "bench", "config", "eval", "frames", "geometry", "jobs", "models", "ros", "sources", "writers")
+PACKAGES = (
+    "",
+    "bench",
+    "config",
+    "eval",
+    "frames",
+    "geometry",
+    "jobs",
+    "models",
+    "ros",
+    "sources",
+    "writers",
+)
 # ruff's pydocstyle rules for the sections that are there (google convention, pyproject.toml)
 RUFF_RULES = "D410,D411,D412,D414,D416,D417"
 
@@ -37,7 +49,7 @@ def _public() -> dict[str, object]:
 
 
 def _node(value: object) -> ast.FunctionDef | ast.ClassDef:
-    source = Path(inspect.getfile(value)).read_text()  # type: ignore[arg-type]
+    source = Path(inspect.getfile(inspect.unwrap(value))).read_text()  # type: ignore[arg-type]
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and node.name == value.__name__:  # type: ignore[attr-defined]
             return node
@@ -77,13 +89,14 @@ def test_every_exported_function_and_class_has_a_google_docstring(qualified):
 
 
 def test_ruff_pydocstyle_passes_on_the_public_modules():
-    files = sorted({inspect.getfile(v) for v in _public().values()})  # type: ignore[arg-type]
+    files = sorted({inspect.getfile(inspect.unwrap(v)) for v in _public().values()})  # type: ignore[arg-type]
     ruff = Path(sys.executable).with_name("ruff")
     out = subprocess.run(
         [str(ruff), "check", "--select", RUFF_RULES, "--no-cache", *files],
         capture_output=True,
         text=True,
         cwd=ROOT,
+        check=False,
     )
     assert out.returncode == 0, out.stdout[-4000:]
 

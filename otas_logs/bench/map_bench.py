@@ -87,8 +87,24 @@ def run_map_bench(
     progress: Progress | None = None,
     notify: Callable[[str], None] | None = None,
 ) -> list[MapBenchResult]:
-    """Each count in ascending order (so the process's peak RSS is each count's own); keyframes
-    past ``runtime.keyframe_memory_mb`` spill to ``spill_dir`` (None: the system's temporary folder)."""
+    """Time OTAS Spatial from keyframe encoding to the finished voxel map, once per view count.
+
+    Each count runs in ascending order (so the process's peak RSS is each count's own), after one
+    uncounted warm-up batch; keyframes past ``runtime.keyframe_memory_mb`` spill to ``spill_dir``.
+
+    Args:
+        preset: The spatial preset (its batch size, window and grid size are used).
+        encoders: The loaded models, on the device that is measured.
+        counts: The numbers of views to map, one run each.
+        width: Width of the rendered views, in pixels.
+        height: Height of the rendered views, in pixels.
+        spill_dir: Where spilled keyframes go (None: the system's temporary folder).
+        progress: Where keyframes done are reported, or None.
+        notify: Told of each run's memory plan (a line of text), or None.
+
+    Returns:
+        One result per count, in ascending order of views.
+    """
     device = encoders.runtime.device
     frames = bench_views(max(counts), width, height)
     batch = preset.runtime.batch_size
@@ -130,6 +146,15 @@ def run_map_bench(
 
 
 def format_map_bench(results: list[MapBenchResult]) -> str:
+    """Format map benchmark results as a table for the terminal.
+
+    Args:
+        results: At least one result, as :func:`run_map_bench` returns them.
+
+    Returns:
+        One line per result (seconds, views/s, stage split, voxels, peak RSS and CUDA MB, spilled
+        keyframes) under a header, and a closing line with the grid size, window and device.
+    """
     lines = [
         f"{'views':>6} {'s':>8} {'views/s':>8}  split (s)                                        "
         f"{'voxels':>8} {'RSS MB':>7} {'CUDA MB':>8} {'spilled':>7}"

@@ -68,6 +68,19 @@ def synthetic_frames(count: int, width: int, height: int, seed: int = 0) -> np.n
 def run_model_bench(
     preset: Preset, weights: WeightsSource, runtime: Runtime, *, width: int, height: int, frames: int
 ) -> ModelBenchResult:
+    """Load the preset's models and time OTAS 2D on synthetic frames (see :func:`bench_encoders`).
+
+    Args:
+        preset: The preset whose models, batch size and refiner are measured.
+        weights: Where the weights come from (random unless told otherwise).
+        runtime: The device and precision to run on.
+        width: Width of the synthetic frames, in pixels.
+        height: Height of the synthetic frames, in pixels.
+        frames: How many frames are timed, after one warm-up batch that is not counted.
+
+    Returns:
+        Per-stage ms per frame, frames/s and peak memory of the run.
+    """
     encoders = build_encoders(preset, weights, runtime)
     return bench_encoders(preset, encoders, width=width, height=height, frames=frames)
 
@@ -116,6 +129,14 @@ def bench_encoders(
 
 
 def format_bench(r: ModelBenchResult) -> str:
+    """Format a model benchmark result for the terminal.
+
+    Args:
+        r: The result of :func:`run_model_bench` or :func:`bench_encoders`.
+
+    Returns:
+        Three lines: the setup, the ms per frame of each stage, and frames/s with peak memory.
+    """
     stages = "  ".join(f"{k} {v:.1f}" for k, v in r.stage_ms_per_frame.items())
     cuda = "" if r.peak_cuda_mb is None else f", peak CUDA {r.peak_cuda_mb:.0f} MB"
     return (

@@ -70,7 +70,22 @@ def compare_precisions(
     images: Sequence[np.ndarray],
     prompts: PromptSet,
 ) -> PrecisionBench:
-    """OTAS 2D on ``images`` ((H, W, 3) uint8 of one size) with ``build("fp32")`` and ``build("bf16")``."""
+    """Run OTAS 2D on ``images`` with ``build("fp32")`` and then ``build("bf16")``, and compare.
+
+    Only one model set is in memory at a time: the fp32 one is released before bf16 is built.
+
+    Args:
+        preset: The preset to run (its batch size groups the frames; one warm-up batch each).
+        build: Builds the models for a precision, ``"fp32"`` or ``"bf16"``.
+        images: The frames, (H, W, 3) uint8, all of one size.
+        prompts: The classes the masks are made for.
+
+    Returns:
+        Mask pixel agreement (overall and worst frame), token errors and seconds per frame of each.
+
+    Raises:
+        UsageError: There are no frames, or frames of several sizes.
+    """
     if len(images) == 0:
         raise UsageError("bench precision: no frames to compare")
     if len({im.shape for im in images}) != 1:
@@ -129,6 +144,15 @@ def _relative_error(got: torch.Tensor, expected: torch.Tensor) -> float:
 
 
 def format_precision_bench(r: PrecisionBench) -> str:
+    """Format a precision comparison for the terminal.
+
+    Args:
+        r: The result of :func:`compare_precisions`.
+
+    Returns:
+        Lines with the setup, seconds per frame and speedup, pixel agreement, token errors, and
+        whether bf16 could be the default (at least ``AGREEMENT_FOR_DEFAULT`` on every frame).
+    """
     verdict = (
         "yes" if r.bf16_could_be_default else f"no (needs >= {AGREEMENT_FOR_DEFAULT:.1%} on every frame)"
     )

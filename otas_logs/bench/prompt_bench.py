@@ -58,7 +58,24 @@ def run_prompt_bench(
     repeat: int,
     work_dir: Path,
 ) -> PromptBench:
+    """Re-prompt an annotated log ``repeat`` times, each a full output written and deleted again.
 
+    Args:
+        annotated: The annotated MCAP (an ``otas-logs annotate`` output).
+        preset: The preset the scores follow.
+        text: The text encoder that annotated the log.
+        prompts: The new classes.
+        weights: Where ``text`` took its weights from.
+        repeat: How many timed runs.
+        work_dir: Where each run's output is written (created if missing); it is removed afterwards.
+
+    Returns:
+        The log's size in MB, the frames re-prompted, the seconds of each run and the peak RSS.
+
+    Raises:
+        InputNotFoundError: The log does not exist.
+        InputLogError: It is not an annotated log of this text encoder, or is damaged.
+    """
     work_dir.mkdir(parents=True, exist_ok=True)
     out = work_dir / f"{annotated.stem}.bench-prompt.mcap"
     seconds, frames = [], 0
@@ -77,6 +94,14 @@ def run_prompt_bench(
 
 
 def format_prompt_bench(result: PromptBench) -> str:
+    """Format a re-prompting benchmark for the terminal.
+
+    Args:
+        result: The result of :func:`run_prompt_bench`.
+
+    Returns:
+        Lines with the log and frames, the seconds of each run, best and median frames/s, and peak RSS.
+    """
     runs = ", ".join(f"{s:.2f}" for s in result.seconds)
     return (
         f"{result.log} ({result.log_mb:.0f} MB): {result.frames} frames re-prompted\n"

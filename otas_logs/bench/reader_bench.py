@@ -60,8 +60,25 @@ def write_bench_log(
     distinct: int = 4,
     rate_hz: float = 10.0,
 ) -> None:
-    """A sample-bag-like log of ``frames`` frames made from ``distinct`` rendered views, the camera
-    at ``rate_hz`` and TF at 50 Hz (a low rate: a long log whose images are sparse)."""
+    """Write a sample-bag-like log of ``frames`` frames made from ``distinct`` rendered views.
+
+    The camera runs at ``rate_hz`` and TF at 50 Hz (a low rate: a long log whose images are sparse).
+    The log is written atomically, so an interrupted run leaves no partial log to reuse.
+
+    Args:
+        path: The MCAP to write; it must not exist.
+        frames: How many colour frames (each with depth and camera info).
+        width: Width of the images, in pixels.
+        height: Height of the images, in pixels.
+        compressed: Write JPEG ``CompressedImage`` colour instead of raw ``Image``.
+        distinct: How many different views are rendered and cycled.
+        rate_hz: The camera's frame rate, in Hz.
+
+    Raises:
+        OutputExistsError: ``path`` exists.
+        UsageError: ``path`` is a directory.
+        OutputError: The system refuses the write (permissions, a full disk, a file-size limit).
+    """
     import cv2  # noqa: PLC0415
 
     rig = SampleRig.build(SampleOptions(frames=frames, width=width, height=height, rate_hz=rate_hz))
@@ -188,7 +205,16 @@ def _measure_in_subprocess(kind: str, path: Path) -> BenchResult:
 
 
 def run_reader_bench(path: Path) -> tuple[BenchResult, BenchResult]:
-    """(baseline, reader) on one log; the page cache is warmed first so both read from memory alike."""
+    """Time bare MCAP iteration with image decoding, then :class:`FrameReader`, on one log.
+
+    The page cache is warmed first so both read from memory alike; each runs in its own process.
+
+    Args:
+        path: The log to read.
+
+    Returns:
+        The baseline's result and the reader's, in that order.
+    """
     with open(path, "rb") as stream:
         while stream.read(64 << 20):
             pass

@@ -112,8 +112,22 @@ def run_bench_suite(
     work_dir: str | Path | None = None,
     progress: Callable[[SuiteRow], None] | None = None,
 ) -> list[SuiteRow]:
-    """Run every benchmark; ``progress`` sees each row as it is measured. The generated logs go to a
-    temporary folder (under ``work_dir`` if given) that is removed afterwards."""
+    """Run every benchmark (model, map, annotate) with seeded random weights.
+
+    The generated logs go to a temporary folder (under ``work_dir`` if given) that is removed afterwards.
+
+    Args:
+        device: ``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA if available).
+        quick: Run the tiny version that checks the suite on a CPU in about a minute.
+        work_dir: Where the temporary folder is made (None: the system's temporary folder).
+        progress: Sees each row as it is measured, or None.
+
+    Returns:
+        The rows in the order measured: model rows, map rows, then the annotate row.
+
+    Raises:
+        UsageError: ``device`` is not a torch device, or is CUDA where none is available.
+    """
     report = progress or (lambda _row: None)
     probe = resolve_models("small", weights="random", device=device)
     plan = _plan(probe.runtime.device, quick)
@@ -263,7 +277,14 @@ def _cells(row: SuiteRow) -> list[str]:
 
 
 def format_suite(rows: list[SuiteRow]) -> str:
-    """One aligned table; the note column is last and not padded (it is free text)."""
+    """Format suite rows as one aligned table; the note column is last and not padded (free text).
+
+    Args:
+        rows: The rows of :func:`run_bench_suite`.
+
+    Returns:
+        A header line and one line per row; names left-aligned, numbers right-aligned.
+    """
     table = [list(_COLUMNS)] + [_cells(r) for r in rows]
     widths = [max(len(line[i]) for line in table) for i in range(len(_COLUMNS))]
     notes = ["note"] + [r.note for r in rows]

@@ -33,6 +33,21 @@ class ClassesFile:
 
 
 def load_classes(path: str | Path) -> ClassesFile:
+    """Read a classes file (the TOML format above) strictly: unknown keys and bad values are errors.
+
+    Args:
+        path: The classes file (TOML).
+
+    Returns:
+        The shared negatives and the classes, in file order.
+
+    Raises:
+        InputNotFoundError: When ``path`` is not a file.
+        PipelineConfigError: When the file is too large or not TOML, has an unknown key or a value of
+            the wrong type, has no ``[[class]]`` table, or its classes are invalid (empty or duplicate
+            names, no prompts, a non-finite threshold, a colour that is not RGB, more than
+            ``MAX_CLASSES`` classes or ``MAX_PROMPTS`` distinct prompts).
+    """
     path = Path(path)
     table = parse_toml(read_config_text(path, "classes file"), str(path))
 

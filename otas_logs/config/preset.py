@@ -107,6 +107,22 @@ RefinePrecision = Literal["fp32", "runtime"]
 
 @dataclass(frozen=True)
 class EncoderConfig:
+    """The encoders and how their inputs are made (a preset's ``[encoders]`` table).
+
+    Attributes:
+        vision: Vision encoder, one of ``VISION_ENCODERS`` (DINOv2 ViT-S/14 with four registers).
+        vision_size_px: DINO input side s in pixels: a frame is resized to s x s (a multiple of 14).
+        language: Dense language encoder, one of ``LANGUAGE_ENCODERS`` (CLIP ViT-B/16, MaskCLIP-style).
+        language_short_side_px: CLIP input short side in pixels (a multiple of 16); aspect ratio kept.
+        resize: Antialiased resize kernel of both inputs.
+        dino_pos_embed: DINO positional-embedding resize: bicubic with ``(n + 0.1) / 37`` ("offset",
+            the reference's) or Meta's hub rule ("exact").
+        clip_grid: CLIP input long side: ``int(s L / S)``, the patch remainder dropped ("floor"), or
+            rounded to whole 16 px patches ("round").
+        clip_normalization: CLIP input mean/std: ImageNet's (the reference's) or CLIP's own.
+        clip_weights: CLIP weights in fp32, or in fp16 as OpenAI's ``clip.load`` converts them on CUDA.
+    """
+
     vision: str = "dinov2_vits14_reg4"
     vision_size_px: int = 224  # s: DINO input is resized to s x s
     language: str = "clip_vitb16_openai"
@@ -122,6 +138,23 @@ class EncoderConfig:
 
 @dataclass(frozen=True)
 class AlignmentConfig:
+    """Token alignment: grid, PCA and k-means (a preset's ``[alignment]`` table).
+
+    Attributes:
+        grid_size: d: the label and similarity maps are d x d cells.
+        clusters: k: k-means clusters per image (at most d squared; labels are uint8).
+        pca_components: C_r: PCA components the DINO tokens are reduced to before clustering.
+        clip_lookup: CLIP grid to d x d: cell i reads CLIP cell ``floor(i h / d)`` ("floor"), or the
+            cell under its centre ("nearest-exact").
+        pca_solver: PCA by eigh of the covariance, or by SVD of the rows ("svd", the reference's).
+        token_normalization: DINO tokens L2-normalised at the encoder's grid, then resampled to d x d
+            ("native", the reference), or resampled first ("resampled", the paper's order).
+        kmeans: k-means in torch (scikit-learn's algorithm), or scikit-learn itself.
+        kmeans_iterations: Most Lloyd iterations.
+        kmeans_tolerance: Stop when the centre shift falls below this, relative to the data's mean variance.
+        seed: numpy ``RandomState`` seed of the k-means++ draws (scikit-learn's ``random_state``).
+    """
+
     grid_size: int  # d: the label and similarity maps are d x d
     clusters: int  # k
     pca_components: int  # C_r
@@ -149,6 +182,20 @@ class ClassSpec:
 
 @dataclass(frozen=True)
 class PromptConfig:
+    """Prompts, normalisation and thresholds (a preset's ``[prompts]`` table).
+
+    Attributes:
+        positive: Prompts of the single class (not combined with ``classes``).
+        negative: Negative prompts, shared by every class in multi-class mode.
+        classes: Named classes for multi-class labels.
+        template: Format string each prompt is put into; one plain ``{}``.
+        normalization: Per-image min-max of the score S ("minmax", the paper's), or S itself ("absolute").
+        threshold: Threshold on the min-max normalised score.
+        absolute_threshold: Threshold on S in "absolute" mode: above 0 is nearer the positives.
+        min_range: Floor of the min-max denominator (positive).
+        mask_upsampling: Masks thresholded at d x d, then upsampled nearest, or from bilinear scores.
+    """
+
     positive: tuple[str, ...] = ()
     negative: tuple[str, ...] = ()  # shared by every class in multi-class mode
     classes: tuple[ClassSpec, ...] = ()
@@ -166,6 +213,17 @@ class PromptConfig:
 
 @dataclass(frozen=True)
 class RefineConfig:
+    """The mask refiner (a preset's ``[refine]`` table).
+
+    Attributes:
+        refiner: One of ``REFINERS``: "none", or a SAM 2.1 model.
+        mask_prompt: What SAM 2.1's mask prompt is made from: the continuous score (the paper's), the
+            score binarised at d x d ("binary_cells"), or the image-sized mask ("binary_mask").
+        mask_logit: The prompt in [0, 1] becomes logits in [-mask_logit, mask_logit] (positive).
+        precision: SAM 2.1 in fp32 outside any autocast (the reference's), or ``runtime.precision``'s
+            ("runtime").
+    """
+
     refiner: str = "none"
     mask_prompt: MaskPrompt = "continuous"  # what SAM 2.1's mask prompt is made from
     mask_logit: float = 10.0  # the prompt in [0, 1] becomes logits in [-mask_logit, mask_logit]
@@ -176,6 +234,20 @@ class RefineConfig:
 
 @dataclass(frozen=True)
 class SpatialConfig:
+    """OTAS Spatial: clustering across keyframes and the voxel map (a preset's ``[spatial]`` table).
+
+    Attributes:
+        voxel_size_m: Voxel edge in metres.
+        max_depth_m: Depths beyond this (metres) are invalid.
+        position_weight: Scale of the positional term appended to the visual tokens (0: none).
+        position_mode: Positional term: the unit vector of the world point (the reference's), or "xyz".
+        window: Keyframes clustered jointly; 0: all keyframes of the log (the reference's).
+        voxel_position: A voxel's point: its members' centroid, or the voxel's centre.
+        voxel_origin: Voxel grid corner: the first window's minimum, or the world origin.
+        cell_depth: A cell's depth: the median valid depth of the cell (the paper's), or the
+            reference code's one-pixel rule ("reference").
+    """
+
     voxel_size_m: float = 0.5
     max_depth_m: float = 100.0  # the reference's spatial_max_depth
     position_weight: float = 1.0  # scale of the positional term appended to the visual tokens
@@ -190,6 +262,15 @@ class SpatialConfig:
 
 @dataclass(frozen=True)
 class RuntimeConfig:
+    """How models run (a preset's ``[runtime]`` table).
+
+    Attributes:
+        batch_size: Frames per encoder batch.
+        precision: "auto": bf16 autocast on CUDA, fp32 on CPU; "fp32"; or "bf16": autocast on either.
+        keyframe_memory_mb: OTAS Spatial holds keyframes in memory up to this many MB, then spills
+            them (0: spill every keyframe).
+    """
+
     batch_size: int = 4
     precision: Precision = "auto"  # auto: bf16 autocast on CUDA, fp32 on CPU
     keyframe_memory_mb: int = 256  # OTAS Spatial: keyframes held in memory up to this, then spilled
@@ -197,6 +278,19 @@ class RuntimeConfig:
 
 @dataclass(frozen=True)
 class Preset:
+    """A pipeline preset: every setting of a run, one table of the TOML file each.
+
+    Attributes:
+        name: The preset's name.
+        alignment: Grid, PCA and k-means sizes (d, k, C_r); required.
+        description: What the preset is, for people.
+        encoders: The vision and language encoders and their inputs.
+        prompts: Prompts, normalisation and thresholds.
+        refine: The mask refiner.
+        spatial: OTAS Spatial settings; None for per-frame (2D) presets.
+        runtime: Batch size, precision and keyframe memory.
+    """
+
     name: str
     alignment: AlignmentConfig
     description: str = ""
@@ -219,11 +313,29 @@ def preset_dir() -> Traversable:
 
 
 def preset_names() -> list[str]:
+    """The names of the shipped presets (the ``.toml`` files of :func:`preset_dir`).
+
+    Returns:
+        The names without ``.toml``, sorted.
+    """
     return sorted(p.name.removesuffix(".toml") for p in preset_dir().iterdir() if p.name.endswith(".toml"))
 
 
 def load_preset(name_or_path: str, overrides: Sequence[str] = (), *, refine: bool = True) -> Preset:
-    """Load a preset by name (``small``) or path, apply ``--set`` overrides, validate every field."""
+    """Load a preset by name (``small``) or path, apply ``--set`` overrides, validate every field.
+
+    Args:
+        name_or_path: A shipped preset's name (see :func:`preset_names`) or a ``.toml`` file.
+        overrides: ``KEY=VALUE`` strings applied in order (VALUE parsed as TOML, else a bare string).
+        refine: False sets ``refine.refiner`` to "none" (as ``--no-refine``).
+
+    Returns:
+        The validated preset.
+
+    Raises:
+        InputNotFoundError: When the ``.toml`` file does not exist, or the path is a folder.
+        PipelineConfigError: When the name is no preset, or the file, an override or a field is invalid.
+    """
     path = _preset_path(name_or_path)
     text = read_config_text(path, "preset file") if isinstance(path, Path) else path.read_text("utf-8")
     return preset_from_table(parse_toml(text, str(path)), overrides, source=str(path), refine=refine)

@@ -100,6 +100,26 @@ class EvalProtocol:
 
 
 def orfd_protocol(root: Path, split: str, config: PromptConfig | None = None) -> EvalProtocol:
+    """The ORFD protocol: one class, traversable, against the rest, with the paper's prompts.
+
+    Ground truth is traversable where its blue channel exceeds 200 (ORFD's own loader); the
+    samples are read as they are iterated.
+
+    Args:
+        root: The dataset's root folder, holding ``<split>/<seq>/image_data/<t>.png``.
+        split: The split's folder name under ``root``.
+        config: The preset's prompt settings: only normalisation and mask upsampling are taken
+            (the protocol fixes prompts and thresholds); None: the prompt set's defaults.
+
+    Returns:
+        The protocol, classes ``rest`` and ``traversable``.
+
+    Raises:
+        InputNotFoundError: When ``root/split`` is not a folder.
+        InputLogError: When an image has no ground truth or the split has no images; while the
+            samples are iterated, when a file is not a readable image or its ground truth's size
+            differs from the image's.
+    """
     folder = root / split
     if not folder.is_dir():
         raise InputNotFoundError(
@@ -134,6 +154,28 @@ def orfd_protocol(root: Path, split: str, config: PromptConfig | None = None) ->
 
 
 def rellis_protocol(root: Path, split: str, config: PromptConfig | None = None) -> EvalProtocol:
+    """The RELLIS-3D protocol of the paper's ablation: every ontology class prompted by its name.
+
+    Images and id masks are resized to ``RELLIS_INPUT_PX`` squared (area, nearest) and scored
+    there; void is ignored; the traversability classes are reported. The samples are read as they
+    are iterated.
+
+    Args:
+        root: The dataset's root folder, holding ``<seq>/pylon_camera_node/*.jpg`` and
+            ``<seq>/pylon_camera_node_label_id/*.png``.
+        split: The split whose ``<split>.lst`` (in ``root`` or its ``split/`` folder) lists the
+            image and label pairs; without one, every image under ``root`` is read.
+        config: The preset's prompt settings: only normalisation and mask upsampling are taken
+            (the protocol fixes prompts and thresholds); None: the prompt set's defaults.
+
+    Returns:
+        The protocol, one class per ``RELLIS_ONTOLOGY`` entry.
+
+    Raises:
+        InputLogError: When the list file has a malformed line, there are no images, or a listed
+            file is missing; while the samples are iterated, when a file is not a readable image,
+            an id mask is not single-channel, or its size differs from the image's.
+    """
     pairs = _rellis_pairs(root, split)
     names = tuple(RELLIS_ONTOLOGY.values())
     lookup = np.full(256, IGNORE_ID, dtype=np.uint8)
@@ -206,9 +248,30 @@ def log_protocol(
     config: PromptConfig | None = None,
     camera: str | None = None,
 ) -> EvalProtocol:
-    """``prompts`` None: every class of the log's metadata (see :func:`log_classes`). ``camera``:
-    the reader's ``--camera`` (``all``: every camera, each scored against its own ground-truth
-    topic, see :func:`pair_ground_truth`)."""
+    """The protocol of a log with a ground-truth semantic image topic (mono8 class ids).
+
+    A frame is scored when a ground-truth image has its header stamp; ids are mapped to classes
+    through the log's ``semantic_classes`` metadata, and ids no prompt class names to ``other``.
+
+    Args:
+        path: The log.
+        prompts: The classes to prompt and score; None: every class of the log's metadata (see
+            :func:`log_classes`).
+        gt_topics: The ground-truth topic, or several (one per camera, ``CAMERA=TOPIC`` pairs
+            them by name, see :func:`pair_ground_truth`).
+        config: The preset's prompt settings, used when ``prompts`` is None.
+        camera: The reader's ``camera`` option (``all``: every camera, each scored against its
+            own ground-truth topic); None: the one camera picked.
+
+    Returns:
+        The protocol: the prompts' classes and ``other``, the prompts' classes reported.
+
+    Raises:
+        UsageError: When a ground-truth topic belongs to no camera or a camera has two, or a
+            prompt class is not in the metadata (raised by the functions it calls).
+        InputLogError: When the log has no ``semantic_classes`` metadata, or no message on a
+            ground-truth topic (raised by the functions it calls).
+    """
 
     if prompts is None:
         prompts = log_classes(path, config)
@@ -286,7 +349,20 @@ def pair_ground_truth(
 
 def log_classes(path: Path, config: PromptConfig | None = None) -> PromptSet:
     """Every class the log's ``semantic_classes`` metadata names, prompted by its name (multi-class,
-    the preset's threshold and normalisation), in id order."""
+    the preset's threshold and normalisation), in id order.
+
+    Args:
+        path: The log whose metadata names the ground-truth ids (only MCAP logs carry it).
+        config: The preset's prompt settings (threshold, normalisation); None: threshold 0.5 and
+            the prompt set's defaults.
+
+    Returns:
+        The prompt set, one class per metadata entry, without negative prompts.
+
+    Raises:
+        InputLogError: When the log has no ``semantic_classes`` metadata, or an id in it is not an
+            integer 0..254 or names two classes (raised by the functions it calls).
+    """
     ids = _class_ids(path, _semantic_classes(path))
     threshold = config.mode_threshold if config is not None else 0.5
     names = sorted(ids, key=ids.__getitem__)

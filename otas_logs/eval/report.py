@@ -125,8 +125,19 @@ def _sweep_lines(runs: Sequence[EvalRun], files: Sequence[str]) -> list[str]:
 
 
 def markdown_report(runs: list[EvalRun], *, sweep_files: Sequence[str] = ()) -> str:
-    """Per class: pooled IoU / F / precision / recall, the per-frame mean IoU, fps; then the counts,
-    and the threshold sweep's best thresholds when the runs have one (``sweep_files``: its files)."""
+    """The runs' scores as markdown, in the paper's layout.
+
+    Per class: pooled IoU / F / precision / recall, the per-frame mean IoU, fps; then the counts,
+    and the threshold sweep's best thresholds when the runs have one. Random weights are flagged
+    in bold; several cameras add a table of each camera's scores.
+
+    Args:
+        runs: The runs, at least one (the title names the first one's dataset and protocol).
+        sweep_files: The files holding every threshold of the sweep, named under its table.
+
+    Returns:
+        The report, ending with a newline.
+    """
     lines = [f"# otas-logs eval: {runs[0].dataset} ({runs[0].protocol})", ""]
     if any(r.random_weights for r in runs):
         lines += ["**RANDOM WEIGHTS: these numbers check the harness; they are not results.**", ""]

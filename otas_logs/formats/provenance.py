@@ -198,8 +198,22 @@ def _input_names(log: Path | LogInput) -> dict[str, Any]:
 
 def read_provenance(path: Path) -> Provenance:
     """The ``otas_provenance`` record of an otas-logs MCAP (see :meth:`Provenance.from_metadata`).
+
     What a command relies on is read through typed accessors, which name the key when its value has
-    the wrong shape."""
+    the wrong shape.
+
+    Args:
+        path: The MCAP (an annotated log, a map).
+
+    Returns:
+        The record, with ``path`` as its source.
+
+    Raises:
+        InputNotFoundError: ``path`` does not exist.
+        InputLogError: It cannot be read, has no summary section or no ``otas_provenance`` record,
+            or a plain key of the record has the wrong type or its version is newer than this
+            otas-logs reads.
+    """
     for record in require_summary(path).metadata:
         if record.name == PROVENANCE_RECORD:
             return Provenance.from_metadata(record.metadata, path)

@@ -39,7 +39,19 @@ class StoredMap:
 
 
 def map_provenance(path: Path) -> Provenance:
-    """The provenance of a ``map`` output; one-line errors for anything else."""
+    """The provenance of a ``map`` output; one-line errors for anything else.
+
+    Args:
+        path: The map MCAP.
+
+    Returns:
+        Its provenance record.
+
+    Raises:
+        InputNotFoundError: ``path`` does not exist.
+        InputLogError: It is no otas-logs map (no ``/otas/map/voxels`` topic), cannot be read, or
+            its provenance record is missing or damaged.
+    """
     if not path.exists():
         raise InputNotFoundError(f"{path}: map not found")
     if VOXELS_TOPIC not in {c.topic for c in require_summary(path).channels.values()}:

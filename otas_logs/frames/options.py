@@ -13,6 +13,48 @@ __all__ = ["ReaderOptions"]
 
 @dataclass(frozen=True)
 class ReaderOptions:
+    """What to read from a log and how frames are assembled; topics left None are auto-detected.
+
+    The values are checked when the options are made: a conflicting or invalid one is a
+    :class:`~otas_logs.errors.UsageError` naming the field.
+
+    Attributes:
+        camera: None: the one camera picked; ``"all"``: every camera, read together; or a camera's
+            name (``info`` prints them). Not with ``rgb_topic``, ``depth_topic`` or
+            ``camera_info_topic``.
+        rgb_topic: The colour image topic.
+        rgb_topics: Several colour topics: the cameras of those streams, read together, each with
+            its own depth and camera info.
+        depth_topic: The depth image topic; None: auto-detect; ``""``: read no depth.
+        camera_info_topic: The colour camera's ``CameraInfo`` topic.
+        pose_topic: A pose topic (odometry, pose or transform messages); None: poses from ``/tf``.
+        pose_child_frame: The frame a ``PoseStamped`` topic's poses are of, since its messages name
+            no child frame; None: the camera frame.
+        world_frame: The frame poses are given in; None: the root of the camera frame's TF tree.
+        camera_frame: The colour camera's optical frame, instead of its images' ``frame_id``.
+        with_pose: Look up each frame's pose (a frame without one is skipped); False: no poses.
+        slop_ms: The most a depth image's stamp may differ from its colour image's, in ms; None:
+            from the colour rate (half its period, at most 50 ms).
+        max_depth_m: Depth beyond it is invalid (NaN), in metres; None: no limit.
+        undistort: Undistort the colour (and depth) images with the camera info's distortion.
+        clock: ``"header"``, ``"log"`` or ``"auto"``: what frames are synchronised on
+            (:mod:`otas_logs.frames.clocks`).
+        start_s: Log time to start at: seconds from the log start, or absolute when above 1e9;
+            None: the log start.
+        end_s: Log time to stop before, as ``start_s``; None: the log end.
+        stride: Keep one in every ``stride`` frames that could be assembled.
+        max_frames: Stop after this many frames of each camera; None: no limit.
+        min_translation_m: Keyframes (with poses): keep a frame only when the camera moved this
+            far, in metres, or turned ``min_rotation_deg`` since the last one kept; 0: no such gate.
+        min_rotation_deg: Keyframes: the turn, in degrees, that also keeps a frame; 0: no such gate.
+        tf_tolerance_ms: How far before or after a TF edge's samples its nearest sample is used,
+            in ms (transforms are never extrapolated).
+        wait_s: How far (log time) to look ahead for a frame's depth, info and pose, in seconds.
+        queue_size: How many frames are decoded ahead of the consumer.
+        max_pending: Colour images waiting for their partners at most; None: twice the wait window
+            at the colour rate, 16..256. Bounds memory when log times never advance.
+    """
+
     camera: str | None = None  # None: the one camera picked; "all"; or a camera's name (info prints them)
     rgb_topic: str | None = None
     rgb_topics: tuple[str, ...] = ()  # several --rgb: the cameras of those colour streams, read together

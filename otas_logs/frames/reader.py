@@ -270,12 +270,36 @@ class _LogTimeOrder:
 
 
 def read_frames(log: LogLike, options: ReaderOptions | None = None) -> Iterator[Frame]:
+    """Synchronised frames from a log, decoded ahead of the consumer in a thread.
+
+    A shorthand for iterating a :class:`FrameReader`, whose :attr:`~FrameReader.report` (what was
+    used and skipped) it does not give.
+
+    Args:
+        log: A path, or the parts of one split recording (read as one log, in time order).
+        options: What to read and how; None: the defaults of :class:`ReaderOptions`.
+
+    Yields:
+        Each frame as it is assembled (of several cameras: in colour log-time order).
+
+    Raises:
+        UsageError: When the options name topics or cameras the log does not have.
+        InputLogError: When the log cannot be read or no frame could be assembled.
+    """
     yield from FrameReader(log, options)
 
 
 def same_size_batches(items: Iterable[T], size: int) -> Iterator[list[T]]:
     """Consecutive items (frames, or anything with ``.rgb``) in groups of at most ``size``; a change
-    of image size starts a new group, since encoders take one size per batch."""
+    of image size starts a new group, since encoders take one size per batch.
+
+    Args:
+        items: The items, in order.
+        size: The most items in one group.
+
+    Yields:
+        Each group, in order; none is empty.
+    """
     batch: list[T] = []
     for item in items:
         if batch and item.rgb.shape != batch[0].rgb.shape:

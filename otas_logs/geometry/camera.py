@@ -65,7 +65,19 @@ def pixel_rays(intrinsics: CameraIntrinsics) -> np.ndarray:
 
 
 def backproject_depth(depth_m: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
-    """Points in the camera frame (H, W, 3) from z-depth (H, W) in metres; NaN stays NaN."""
+    """Points in the camera frame (H, W, 3) from z-depth (H, W) in metres; NaN stays NaN.
+
+    Args:
+        depth_m: Z-depth (H, W) in metres, in the camera's optical frame.
+        intrinsics: The camera's intrinsics, of the same size as ``depth_m``; no distortion is
+            applied.
+
+    Returns:
+        The points (H, W, 3) float64 in metres, in the optical frame (x right, y down, z forward).
+
+    Raises:
+        ShapeError: When ``depth_m`` is not (height, width) of ``intrinsics``.
+    """
     expected = (intrinsics.height, intrinsics.width)
     if depth_m.shape != expected:
         raise ShapeError("depth_m", f"(H, W) = {expected}", depth_m.shape)

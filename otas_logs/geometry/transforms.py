@@ -26,7 +26,14 @@ Quat = tuple[float, float, float, float]
 
 
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3) of a quaternion (x, y, z, w); the quaternion is normalised first."""
+    """Rotation matrix (3, 3) of a quaternion (x, y, z, w); the quaternion is normalised first.
+
+    Args:
+        quat_xyzw: The quaternion (4,) in x, y, z, w order, not necessarily of unit length.
+
+    Returns:
+        The rotation matrix (3, 3) float64.
+    """
     q = np.asarray(quat_xyzw, dtype=np.float64)
     # summed in one order, not by BLAS (whose kernels differ by CPU): the sample's poses are test data
     x, y, z, w = q / np.float64(math.sqrt(float(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)))
@@ -74,7 +81,16 @@ def quat_multiply(a_xyzw: np.ndarray, b_xyzw: np.ndarray) -> np.ndarray:
 
 
 def quat_from_rpy(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
-    """Quaternion of ROS fixed-axis roll, pitch, yaw: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
+    """Quaternion of ROS fixed-axis roll, pitch, yaw: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
+
+    Args:
+        roll_rad: Rotation about x, in radians.
+        pitch_rad: Rotation about y, in radians.
+        yaw_rad: Rotation about z, in radians.
+
+    Returns:
+        The unit quaternion (4,) in x, y, z, w order.
+    """
     cr, sr = np.cos(roll_rad / 2), np.sin(roll_rad / 2)
     cp, sp = np.cos(pitch_rad / 2), np.sin(pitch_rad / 2)
     cy, sy = np.cos(yaw_rad / 2), np.sin(yaw_rad / 2)
@@ -89,7 +105,16 @@ def quat_from_rpy(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarr
 
 
 def slerp(q0_xyzw: np.ndarray, q1_xyzw: np.ndarray, alpha: float) -> np.ndarray:
-    """Spherical linear interpolation along the shorter arc; ``alpha`` in [0, 1]."""
+    """Spherical linear interpolation along the shorter arc; ``alpha`` in [0, 1].
+
+    Args:
+        q0_xyzw: The quaternion at ``alpha`` 0, x, y, z, w order (normalised first).
+        q1_xyzw: The quaternion at ``alpha`` 1, x, y, z, w order (normalised first).
+        alpha: Where between them, 0 to 1.
+
+    Returns:
+        The unit quaternion (4,) in x, y, z, w order.
+    """
     q0 = np.asarray(q0_xyzw, dtype=np.float64) / np.linalg.norm(q0_xyzw)
     q1 = np.asarray(q1_xyzw, dtype=np.float64) / np.linalg.norm(q1_xyzw)
     dot = float(np.dot(q0, q1))
@@ -151,7 +176,16 @@ class RigidTransform:
 
 
 def interpolate_transform(a: RigidTransform, b: RigidTransform, alpha: float) -> RigidTransform:
-    """Linear interpolation of translation and slerp of rotation, ``alpha`` in [0, 1]."""
+    """Linear interpolation of translation and slerp of rotation, ``alpha`` in [0, 1].
+
+    Args:
+        a: The transform at ``alpha`` 0.
+        b: The transform at ``alpha`` 1, between the same parent and child frames as ``a``.
+        alpha: Where between them, 0 to 1.
+
+    Returns:
+        The interpolated transform.
+    """
     ta, tb = np.asarray(a.translation_m), np.asarray(b.translation_m)
     translation = ta + alpha * (tb - ta)
     quat = slerp(np.asarray(a.rotation_xyzw), np.asarray(b.rotation_xyzw), alpha)

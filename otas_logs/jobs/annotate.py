@@ -54,6 +54,24 @@ __all__ = ["AnnotateInput", "AnnotateReport", "AnnotateRequest", "annotate", "op
 
 @dataclass(frozen=True)
 class AnnotateRequest:
+    """What :func:`annotate` reads and writes (``otas-logs annotate``).
+
+    Attributes:
+        bag: The log: a path, or the parts of one split recording, read as one.
+        out: The annotated MCAP to write.
+        rrd: Also a Rerun recording here; None: none.
+        passthrough: Copy every input message into ``out``; False: only the camera streams (colour
+            images and camera info) besides the annotations.
+        overwrite: Whether existing outputs may be replaced.
+        batch_size: Frames per model batch; None: the preset's ``runtime.batch_size``.
+        foxglove_layout: Also a Foxglove layout for ``out`` here; None: none.
+        lidar: The point-cloud topics to label: None every point cloud (but those with a ``label``
+            field already, and ``/otas/`` outputs), ``()`` none.
+        point_labels: How scans are labelled from the camera frames.
+        lidar_map: Label the scans from this ``otas-logs map`` of the log (map-consistent labels)
+            instead of the frames; None: from the frames.
+    """
+
     bag: LogLike  # a path, or the parts of one split recording
     out: Path
     rrd: Path | None = None
@@ -68,6 +86,21 @@ class AnnotateRequest:
 
 @dataclass
 class AnnotateReport:
+    """What :func:`annotate` did; :meth:`describe` says it in lines.
+
+    Attributes:
+        out: The annotated MCAP written.
+        rrd: The Rerun recording written, or None.
+        frames: Frames annotated.
+        seconds: Wall time of the run.
+        model_seconds: The models' share of it.
+        counts: Input messages copied, and annotation messages per topic.
+        read: The frame reader's report: what it used and skipped, its warnings.
+        foxglove_layout: The Foxglove layout written, or None.
+        per_camera: Frames annotated, by camera name.
+        scans: What the scans' labelling did; None: no scan labelled.
+    """
+
     out: Path
     rrd: Path | None
     frames: int = 0
@@ -155,10 +188,37 @@ def annotate(
     progress: Progress | None = None,
     opened: AnnotateInput | None = None,
 ) -> AnnotateReport:
-    """``on_labels(frame, labels)`` sees every labelled frame (``label --format mcap`` writes its
-    dataset from it, so the models run once), ``on_scan(labelled)`` every labelled scan;
-    ``progress`` is told of every frame written; ``opened``: the input already checked by
-    :func:`open_annotate_input` (its reader is used up)."""
+    """Annotate a log: OTAS masks, similarity maps, overlays and tokens as new ``/otas/`` topics.
+
+    The outputs are written under temporary names and renamed when complete.
+
+    Args:
+        request: The log and the outputs.
+        preset: The preset the models and scores follow.
+        encoders: The models (:meth:`ModelSetup.build`).
+        prompts: The classes; None: only the ``/otas/tokens`` are written (prompt later with
+            ``otas-logs prompt``).
+        reader_options: How the frames are read (None: the defaults); those ``opened`` was made
+            with, when given.
+        on_labels: Sees ``(frame, labels)`` for every labelled frame (``label --format mcap`` writes
+            its dataset from it, so the models run once).
+        on_scan: Sees every labelled scan.
+        progress: Told of every frame written.
+        opened: The input already checked by :func:`open_annotate_input` (its reader is used up);
+            None: it is checked here.
+
+    Returns:
+        What was written, with frame and message counts and the reader's report.
+
+    Raises:
+        InputNotFoundError: A part of the log does not exist.
+        InputLogError: The log cannot be read, or ``request.lidar_map`` is not an otas-logs map.
+        OutputExistsError: An output exists and ``request.overwrite`` is False.
+        UsageError: An output would overwrite the log, the log is an annotated output already,
+            ``request.lidar`` names no point cloud of the log or scans without prompts, or
+            ``request.lidar_map`` has nothing to label (no scans, no prompts, another text encoder's map).
+        OutputError: An output cannot be written.
+    """
     opened = opened or open_annotate_input(request, prompts, reader_options)
     log, summary, reader, topics = opened.log, opened.summary, opened.reader, opened.topics
     names = [c.camera for c in reader.cameras]

@@ -40,8 +40,23 @@ def evaluate(
     on_frame: Callable[[], None] | None = None,
     sweep: bool = False,
 ) -> EvalRun:
-    """Score every sample of ``protocol`` (up to ``max_frames``) with ``preset``; ``sweep``: also
-    score the masks of every threshold of :data:`SWEEP_THRESHOLDS` from the same similarity maps."""
+    """Score every sample of ``protocol`` (up to ``max_frames``) with ``preset``.
+
+    Args:
+        protocol: The dataset's samples with their ground truth, its classes and prompts.
+        preset: The preset the masks follow; its ``runtime.batch_size`` frames make a batch.
+        encoders: The models.
+        config: The run's name in the report (the preset's name).
+        dataset: The dataset's name in the report.
+        max_frames: At most this many samples; None: all.
+        on_frame: Called after each sample is scored.
+        sweep: Also score the masks of every threshold of :data:`SWEEP_THRESHOLDS` from the same
+            similarity maps.
+
+    Returns:
+        The scores per class (pooled, and per camera with several), frames and model seconds, and
+        the sweep when asked for.
+    """
     prompts = protocol.prompts
     bilinear = prompts.upsampling != "nearest"  # its sweep thresholds the image-sized maps
     pipeline = Otas2D(preset, encoders, prompts, full_similarity=sweep and bilinear)
@@ -94,7 +109,28 @@ def evaluate_map(
     gt_topic: str,
     max_frames: int | None = None,
 ) -> EvalRun:
-    """``--3d``: map the log (OTAS Spatial) and score its voxel labels against ground-truth voxels."""
+    """``--3d``: map the log (OTAS Spatial) and score its voxel labels against ground-truth voxels.
+
+    A voxel's ground truth is the class most of the ground-truth cells that land in it voted for.
+
+    Args:
+        path: The log, with depth, poses and ground-truth label images.
+        preset: The preset the map follows (its ``spatial`` settings, the defaults without them).
+        encoders: The models.
+        prompts: The classes, named as the log's ``semantic_classes`` metadata names them.
+        gt_topic: The topic of the ground-truth label images.
+        max_frames: At most this many frames mapped (of those with ground truth, depth and a pose);
+            None: all.
+
+    Returns:
+        The map's scores per class (the whole map as one frame, ``other`` the voxels of no class),
+        frames mapped and the mapping seconds.
+
+    Raises:
+        InputLogError: No frame has ground truth, depth and a pose, or the log names no
+            ``semantic_classes``.
+        UsageError: A class of ``prompts`` is not in the log's ``semantic_classes``.
+    """
 
     truth = ground_truth_by_stamp(path, gt_topic, log_class_lookup(path, prompts))
     spatial = preset.spatial or SpatialConfig()

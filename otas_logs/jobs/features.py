@@ -32,7 +32,18 @@ class FeatureArrays:
 
 
 def read_rgb_image(path: str | Path) -> np.ndarray:
-    """An image file (PNG, JPEG, ...) as (H, W, 3) uint8 RGB."""
+    """An image file (PNG, JPEG, ...) as (H, W, 3) uint8 RGB.
+
+    Args:
+        path: The image file.
+
+    Returns:
+        Its pixels, RGB (OpenCV reads BGR: the channels are reversed).
+
+    Raises:
+        InputNotFoundError: ``path`` is not a file.
+        InputLogError: OpenCV cannot read it as an image.
+    """
     import cv2  # noqa: PLC0415
 
     path = Path(path)
@@ -47,6 +58,20 @@ def read_rgb_image(path: str | Path) -> np.ndarray:
 def compute_features(
     rgb: np.ndarray, preset: Preset, encoders: EncoderSet, prompts: PromptSet | None, *, source: str = ""
 ) -> FeatureArrays:
+    """Run the OTAS stages on one image and keep every intermediate array (``otas-logs features``).
+
+    Args:
+        rgb: The image, (H, W, 3) uint8 RGB (:func:`read_rgb_image`).
+        preset: The preset the stages follow.
+        encoders: The models.
+        prompts: The classes; None: ``text`` is empty and no similarity, scores or mask are computed.
+        source: Where the image came from, for the provenance.
+
+    Returns:
+        The arrays by name (``dino_tokens``, ``clip_dense``, ``labels``, ``pooled``, ``text``,
+        ``prompts``; with prompts also ``similarity``, ``scores``, ``mask``, ``class_names``) and the
+        run's provenance.
+    """
     pipeline = Otas2D(preset, encoders, prompts)
     result = pipeline.run(rgb[None], keep_features=True)
     encoded, alignment = result.encoded, result.alignments[0]
@@ -81,7 +106,23 @@ def compute_features(
 
 
 def write_features(features: FeatureArrays, out: str | Path, *, overwrite: bool = False) -> Path:
-    """Save as .npz (no pickles: strings are unicode arrays, provenance is a JSON string)."""
+    """Save as .npz (no pickles: strings are unicode arrays, provenance is a JSON string).
+
+    The file is written under a temporary name and renamed when complete.
+
+    Args:
+        features: What :func:`compute_features` returned.
+        out: The .npz file to write.
+        overwrite: Whether an existing ``out`` may be replaced.
+
+    Returns:
+        ``out``, as a path.
+
+    Raises:
+        OutputExistsError: ``out`` exists and ``overwrite`` is False.
+        UsageError: ``out`` is a directory.
+        OutputError: ``out`` cannot be written.
+    """
     out = Path(out)
     payload = dict(features.arrays)
     payload["provenance"] = np.array(json.dumps(features.provenance))

@@ -46,6 +46,25 @@ _LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 
 @dataclass(frozen=True)
 class LabelJob:
+    """An ``otas-logs label`` job: the logs, the dataset folder and what goes into it.
+
+    Attributes:
+        inputs: Log files, folders (searched for logs) or globs.
+        dataset: The dataset folder.
+        preset: The preset the models follow.
+        prompts: The classes (mask value i + 1 is class i).
+        weights: Where the models' weights come from.
+        device: The torch device the logs are labelled on.
+        formats: What is written, of :data:`FORMATS`.
+        every_s: At most one frame per this many seconds of header stamps, per camera; None: every
+            frame ``stride`` keeps.
+        stride: Every N-th frame.
+        overwrite: Whether a dataset made with another configuration may be relabelled.
+        camera: ``all`` cameras of each log, or the one of this name.
+        lidar: The point-cloud topics to label: None every point cloud, ``()`` none.
+        lidar_max_gap_ms: A scan is labelled from camera frames at most this far from its stamp.
+    """
+
     inputs: tuple[str, ...]
     dataset: Path
     preset: Preset
@@ -137,7 +156,26 @@ def run_label_job(
 ) -> LabelReport:
     """Label every log not yet done; ``backend`` maps tasks to results (default: in-process).
 
-    The dataset is locked for the whole run: a second run on it is refused at once."""
+    The dataset is locked for the whole run: a second run on it is refused at once.
+
+    Args:
+        job: The logs, the dataset and its configuration.
+        backend: Runs the logs' tasks and yields their results (:func:`in_process`,
+            :func:`worker_processes`, :func:`ray_tasks`); None: one after the other in this process.
+        on_result: Told ``(result, done, total)`` after each log: its result, the logs done so far
+            and the logs this run labels.
+
+    Returns:
+        Each labelled log's result (a failed log is a result, not an error) and the logs skipped,
+        labelled already.
+
+    Raises:
+        InputNotFoundError: An input matches no log, or no log is found.
+        UsageError: Two logs share a name in the dataset; the dataset is not a folder, is locked by
+            another run or has an unreadable ``job.json``; or it was made with another configuration
+            and ``job.overwrite`` is False.
+        OutputExistsError: A folder that is no dataset yet holds a name the job would write.
+    """
     logs = find_logs(job.inputs, exclude=job.dataset)
     stems = _stems(logs)
     with dataset_lock(job.dataset):

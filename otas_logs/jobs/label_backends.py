@@ -30,13 +30,35 @@ Backend = Callable[[list[LogTask]], Iterator[LogResult]]
 
 def in_process(tasks: list[LogTask], progress: Progress = no_progress) -> Iterator[LogResult]:
     """One log after the other in this process; ``progress`` is told of each log's frames (the
-    other backends report per log only: bars from several workers would interleave)."""
+    other backends report per log only: bars from several workers would interleave).
+
+    Args:
+        tasks: The logs to label.
+        progress: Told of each frame the models see.
+
+    Yields:
+        Each log's result, in the order of ``tasks``.
+    """
     for task in tasks:
         yield label_log(task, progress=progress)
 
 
 def worker_processes(workers: int, gpus: int = 0) -> Backend:
-    """``workers`` spawned processes; worker i sees GPU i % gpus only (when there are GPUs)."""
+    """``workers`` spawned processes; worker i sees GPU i % gpus only (when there are GPUs).
+
+    Each worker builds the models once and gets its share of the CPU threads; a worker that dies
+    fails its log, not the job.
+
+    Args:
+        workers: How many processes.
+        gpus: The GPUs to spread them over; 0: ``CUDA_VISIBLE_DEVICES`` is left as it is.
+
+    Returns:
+        The backend: it maps a list of tasks to their results, in completion order.
+
+    Raises:
+        UsageError: ``workers`` is less than 1.
+    """
     if workers < 1:
         raise UsageError(f"`workers` {workers}: must be at least 1")
 
@@ -83,7 +105,22 @@ def _init_worker(slots: Queue[int], gpus: int, threads: int) -> None:
 
 
 def ray_tasks(address: str | None, *, num_cpus: int | None = None, retries: int = 2) -> Backend:
-    """Ray tasks on the cluster at ``address`` (None: start a local instance with ``num_cpus``)."""
+    """Ray tasks on the cluster at ``address`` (None: start a local instance with ``num_cpus``).
+
+    Each log is a task of one CPU (and one GPU when the cluster has GPUs); every node must see the
+    dataset folder. Unless Ray is running already, the backend starts it and shuts it down after.
+
+    Args:
+        address: The Ray cluster, e.g. ``ray://head:10001``; None: a local instance.
+        num_cpus: The CPUs of a local instance; None: all of them.
+        retries: How many times a task whose worker died is retried.
+
+    Returns:
+        The backend: it maps a list of tasks to their results, in completion order.
+
+    Raises:
+        UsageError: Ray is not installed.
+    """
     try:
         import ray  # noqa: PLC0415
     except ImportError as err:

@@ -114,6 +114,17 @@ class LogTask:
 
 @dataclass(frozen=True)
 class LogResult:
+    """One log's outcome in a label job.
+
+    Attributes:
+        stem: The log's name in the dataset.
+        status: ``done``, or ``failed`` (``error`` says why).
+        frames: Frames labelled into the dataset.
+        seconds: The time the log took.
+        error: A failed log's one-line error; None when done.
+        warnings: What the frame reader warned of.
+    """
+
     stem: str
     status: LogStatus
     frames: int = 0

@@ -41,6 +41,15 @@ __all__ = ["MapReport", "MapRequest", "build_map"]
 
 @dataclass(frozen=True)
 class MapRequest:
+    """What :func:`build_map` reads and writes (``otas-logs map``).
+
+    Attributes:
+        bag: The log, with depth and poses: a path, or the parts of one split recording.
+        out: The map MCAP to write.
+        rrd: Also a Rerun recording here; None: none.
+        overwrite: Whether existing outputs may be replaced.
+    """
+
     bag: LogLike  # a path, or the parts of one split recording
     out: Path
     rrd: Path | None = None
@@ -83,8 +92,33 @@ def build_map(
     pass_progress: Progress | None = None,
     notify: Callable[[str], None] | None = None,
 ) -> MapReport:
-    """``progress``: the keyframes read; ``pass_progress``: the joint passes over them (see
-    :class:`OtasSpatial`); ``notify``: told of the memory plan before the first keyframe is encoded."""
+    """Map a log with depth and poses into a language-queryable voxel map (OTAS Spatial).
+
+    The outputs are written under temporary names and renamed when complete.
+
+    Args:
+        request: The log and the outputs.
+        preset: The preset the map follows (its ``spatial`` settings, the defaults without them).
+        encoders: The models.
+        prompts: The classes the voxels are scored on; None: the voxels are not scored.
+        reader_options: How the frames are read (cameras, keyframe gating); None: the defaults.
+            Depth and poses must stay on.
+        progress: Told of the keyframes read.
+        pass_progress: Told of the joint passes over them (see :class:`OtasSpatial`).
+        notify: Told of the memory plan before the first keyframe is encoded.
+
+    Returns:
+        What was written: voxels, voxels per class, the stages' times and the reader's report.
+
+    Raises:
+        InputNotFoundError: A part of the log does not exist.
+        InputLogError: The log cannot be read, has no depth topic, or gives no keyframe with depth
+            and pose or no valid depth to map.
+        OutputExistsError: An output exists and ``request.overwrite`` is False.
+        UsageError: An output would overwrite the log, or ``reader_options`` switch depth or poses off.
+        ResourceError: The keyframes or the map would not fit the device's memory.
+        OutputError: An output cannot be written.
+    """
     log = checked_log_input(request.bag, [request.out, request.rrd], overwrite=request.overwrite)
     summary = inspect_log(log)
     options = reader_options or ReaderOptions()

@@ -36,6 +36,16 @@ __all__ = ["QueryReport", "QueryRequest", "query_map"]
 
 @dataclass(frozen=True)
 class QueryRequest:
+    """What :func:`query_map` reads and writes (``otas-logs query``).
+
+    Attributes:
+        map_path: The map MCAP, an ``otas-logs map`` output.
+        out: Also an MCAP with the scored cloud and the map's voxels and trajectory here; None: none.
+        rrd: Also a Rerun recording of the scored map here; None: none.
+        ply: Also the scored voxels as a PLY point cloud here; None: none.
+        overwrite: Whether existing outputs may be replaced.
+    """
+
     map_path: Path
     out: Path | None = None
     rrd: Path | None = None

@@ -52,6 +52,18 @@ __all__ = ["PromptReport", "PromptRequest", "reprompt"]
 
 @dataclass(frozen=True)
 class PromptRequest:
+    """What :func:`reprompt` reads and writes (``otas-logs prompt``).
+
+    Attributes:
+        annotated: The annotated MCAP, an ``otas-logs annotate`` output with ``/otas/tokens``.
+        out: The re-prompted MCAP to write.
+        overwrite: Whether existing outputs may be replaced.
+        batch_size: Frames per batch; small batches keep the writer thread busy from the first frames on.
+        passthrough: Copy every message of the log but its old annotations; False: only the cameras'
+            colour, camera info and tokens besides the new annotations.
+        rrd: Also a Rerun recording of the new annotations here; None: none.
+    """
+
     annotated: Path
     out: Path
     overwrite: bool = False

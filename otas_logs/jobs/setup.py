@@ -85,16 +85,31 @@ def resolve_models(
     device: str = "auto",
     made_with: Provenance | None = None,
 ) -> ModelSetup:
-    """Resolve a run's models.
+    """Resolve a run's models: the preset, the weights source and the runtime (nothing loads yet).
 
-    - ``preset``: a name, a .toml path or a :class:`Preset`, with ``--set``-style ``overrides``;
-      None: the preset that made ``made_with``, if it recorded one, else ``small``.
-    - ``weights``: ``hub``, ``random``, ``auto``, a checkpoint folder or a :class:`WeightsSource`;
-      None: the weights that made ``made_with`` if they are random or the hub (a folder is never
-      taken from a file: :class:`~otas_logs.errors.ModelLoadError` names the files it needs), else
-      the hub. A folder given with ``made_with`` must hold the files it recorded (SHA-256).
-    - ``made_with``: the provenance of a stored output (an annotated log, a map) that this
-      run re-prompts or queries.
+    Args:
+        preset: A name, a .toml path or a :class:`Preset`; None: the preset that made ``made_with``,
+            if it recorded one, else ``small``.
+        overrides: ``--set``-style ``KEY=VALUE`` overrides of the preset.
+        refine: False: the preset without its SAM 2.1 refiner.
+        weights: ``hub``, ``random``, ``auto``, a checkpoint folder or a :class:`WeightsSource`;
+            None: the weights that made ``made_with`` if they are random or the hub (a folder is never
+            taken from a file: :class:`~otas_logs.errors.ModelLoadError` names the files it needs),
+            else the hub. A folder given with ``made_with`` must hold the files it recorded (SHA-256).
+        device: ``auto`` (CUDA when available, else the CPU), ``cpu``, ``cuda`` or ``cuda:N``.
+        made_with: The provenance of a stored output (an annotated log, a map) that this run
+            re-prompts or queries.
+
+    Returns:
+        The run's setup; :meth:`ModelSetup.build` loads the models.
+
+    Raises:
+        InputNotFoundError: The preset file or the weights folder does not exist.
+        PipelineConfigError: The preset is unknown or invalid, or an override is.
+        InputLogError: ``made_with`` records a preset or weights that cannot be read.
+        ModelLoadError: ``made_with`` was made with a checkpoint folder and ``weights`` is None, or
+            a folder given holds other checkpoints than those it recorded (SHA-256).
+        UsageError: ``device`` is not a device name, or CUDA is not available.
     """
     source = _preset(preset, overrides, refine=refine, made_with=made_with)
     weights_source = _weights(source, weights, made_with)

@@ -22,6 +22,18 @@ _log = logging.getLogger("otas_logs")  # the CLI shows these on stderr; a librar
 
 @dataclass(frozen=True)
 class EncoderSet:
+    """The models of one preset, loaded on one runtime (see :func:`build_encoders`).
+
+    Attributes:
+        vision: The DINOv2 patch-token encoder (E_v).
+        language: The dense CLIP encoder (E_vl).
+        text: The CLIP text encoder (E_text); the same CLIP model as ``language``.
+        refiner: The SAM 2.1 refiner, or None when the preset names none.
+        runtime: The device and precision the models run with.
+        weights: Where the weights came from.
+        model_names: Catalog names of the loaded models (for the checkpoint files' hashes).
+    """
+
     vision: VisionEncoder
     language: DenseLanguageEncoder
     text: TextEncoder
@@ -63,7 +75,22 @@ def _file_hashes(weights: WeightsSource, names: tuple[str, ...]) -> dict[str, st
 def build_encoders(
     preset: Preset, weights: WeightsSource, runtime: Runtime, *, warn: bool = True
 ) -> EncoderSet:
-    """Load every model of ``preset``; with random weights, print the warning once."""
+    """Load every model of ``preset``; with random weights, print the warning once.
+
+    On a CPU it first makes glibc keep freed memory (:func:`~otas_logs.models.runtime.keep_freed_cpu_memory`).
+
+    Args:
+        preset: The preset naming the encoders and the refiner.
+        weights: Where the weights come from (hub, a folder, or seeded random).
+        runtime: The device and precision to run on.
+        warn: Log the random-weights warning when ``weights`` is random.
+
+    Returns:
+        The vision, language and text encoders and the refiner (or None).
+
+    Raises:
+        ModelLoadError: When a model's weights are not available or do not load.
+    """
     from otas_logs.models.dino import build_dinov2  # noqa: PLC0415  (pulls in a heavy library)
 
     enc = preset.encoders
@@ -90,7 +117,20 @@ def build_encoders(
 def build_text_encoder(
     preset: Preset, weights: WeightsSource, runtime: Runtime, *, warn: bool = True
 ) -> TextEncoder:
-    """Only the CLIP model (for re-prompting stored tokens): no DINO, no refiner."""
+    """Only the CLIP model (for re-prompting stored tokens): no DINO, no refiner.
+
+    Args:
+        preset: The preset naming the language encoder and its settings.
+        weights: Where the weights come from (hub, a folder, or seeded random).
+        runtime: The device and precision to run on.
+        warn: Log the random-weights warning when ``weights`` is random.
+
+    Returns:
+        The CLIP text encoder.
+
+    Raises:
+        ModelLoadError: When the CLIP weights are not available or do not load.
+    """
     if weights.is_random and warn:
         warn_random_weights()
     _log.info("models: %s text encoder on %s", preset.name, runtime.describe())
@@ -99,7 +139,22 @@ def build_text_encoder(
 
 
 def build_refiner(preset: Preset, weights: WeightsSource, runtime: Runtime) -> MaskRefiner | None:
-    """The preset's SAM 2.1 refiner, or None when it names none."""
+    """The preset's SAM 2.1 refiner, or None when it names none.
+
+    With ``refine.precision = "fp32"`` it runs in fp32 on ``runtime``'s device, whatever
+    ``runtime``'s precision.
+
+    Args:
+        preset: The preset naming the refiner (``refine.refiner``) and its precision.
+        weights: Where the weights come from (hub, a folder, or seeded random).
+        runtime: The device and precision of the encoders.
+
+    Returns:
+        The refiner, or None when ``refine.refiner`` is "none".
+
+    Raises:
+        ModelLoadError: When the SAM 2.1 weights are not available or do not load.
+    """
     if preset.refine.refiner == "none":
         return None
     import_torch_dynamo()

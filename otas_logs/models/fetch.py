@@ -29,7 +29,17 @@ class WeightStatus:
 
 
 def check_weights(specs: Iterable[ModelSpec], directory: Path | None = None) -> list[WeightStatus]:
-    """What is present: ``directory``'s original files, or (without one) the libraries' hub caches."""
+    """What is present: ``directory``'s original files, or (without one) the libraries' hub caches.
+
+    A file in ``directory`` counts as present when it exists and is not empty.
+
+    Args:
+        specs: The models to look for.
+        directory: The folder of original checkpoint files; None: the hub caches.
+
+    Returns:
+        One status per model, in ``specs`` order.
+    """
     statuses = []
     for spec in specs:
         if directory is not None:
@@ -59,6 +69,19 @@ def fetch_weights(
 
     ``urls`` replaces the download address of named models (mirrors, tests); ``progress`` lets torch
     draw its download bar on stderr (the CLI's choice; the library is quiet by default).
+
+    Args:
+        specs: The models to fetch.
+        directory: The folder to write into (made when missing).
+        urls: Model name to download address, replacing the catalog's.
+        progress: Let torch draw its download bar on stderr.
+        on_file: Called with one message per model (already present, or downloading).
+
+    Returns:
+        The paths of the files written (not those already present).
+
+    Raises:
+        ModelLoadError: When a download fails or its SHA-256 does not match.
     """
     import torch.hub  # noqa: PLC0415
 

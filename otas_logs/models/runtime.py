@@ -42,6 +42,14 @@ def resolve_device(text: str) -> torch.device:
 
 @dataclass(frozen=True)
 class Runtime:
+    """Where and in what precision the models run: ``inference()`` is the context they run in.
+
+    Attributes:
+        device: The torch device (cpu or cuda; see :func:`resolve_device`).
+        precision: "auto": bf16 autocast on CUDA, fp32 on CPU; "fp32": no autocast; "bf16": bf16
+            autocast on either device (on a CPU without native bf16 only slower, see :func:`bf16_supported`).
+    """
+
     device: torch.device
     precision: Precision = "auto"
 

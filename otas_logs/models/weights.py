@@ -61,6 +61,16 @@ RANDOM_WEIGHTS_WARNING = (
 
 @dataclass(frozen=True)
 class WeightsSource:
+    """Where model weights come from (see :func:`parse_weights`).
+
+    Attributes:
+        kind: "hub" (the libraries' hub caches), "dir" (a folder of original checkpoint files),
+            "random" (seeded random init) or "auto" (resolved to hub or random before use, see
+            :func:`resolve_auto`).
+        directory: The checkpoint folder for kind "dir"; else None.
+        seed: The torch seed of the random init (kind "random"), in [0, 2**63-1].
+    """
+
     kind: WeightsKind
     directory: Path | None = None
     seed: int = 0

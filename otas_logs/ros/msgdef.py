@@ -35,7 +35,18 @@ def split_message_definition(text: str) -> tuple[str, dict[str, str]]:
 
 
 def rosbag2_message_definition(type_name: str, typestore: Typestore | None = None) -> str:
-    """The full definition text of ``type_name`` (e.g. ``sensor_msgs/msg/Image``) for a schema."""
+    """The full definition text of ``type_name`` for an MCAP schema, concatenated as rosbag2 does.
+
+    Args:
+        type_name: The ROS 2 type, e.g. ``sensor_msgs/msg/Image``.
+        typestore: The type store to read it from (None: :func:`ros2_typestore`).
+
+    Returns:
+        The top-level definition, then each dependency once, depth first, after a separator line.
+
+    Raises:
+        SchemaError: The type is unknown to the store, or its generated definition is malformed.
+    """
     store = typestore if typestore is not None else ros2_typestore()
     try:
         generated, _ = store.generate_msgdef(type_name, ros_version=2)

@@ -82,8 +82,17 @@ def decode_stored(data: bytes, kind: str, where: str) -> Any:
 
 
 def normalize_type_name(name: str) -> str:
-    """``sensor_msgs/msg/Image`` and ``sensor_msgs/Image`` both become ``sensor_msgs/Image``; a
-    Foxglove schema becomes the ROS type it is read as (``foxglove.RawImage``: ``sensor_msgs/Image``)."""
+    """Normalize a message type name to ``pkg/Type``.
+
+    ``sensor_msgs/msg/Image`` and ``sensor_msgs/Image`` both become ``sensor_msgs/Image``; a
+    Foxglove schema becomes the ROS type it is read as (``foxglove.RawImage``: ``sensor_msgs/Image``).
+
+    Args:
+        name: A ROS type name (``pkg/Type``, or with ``msg``, ``srv`` or ``action``) or a Foxglove schema.
+
+    Returns:
+        The name without its middle part, or the Foxglove schema's ROS type; other names unchanged.
+    """
     if name in ROS_EQUIVALENT:
         return ROS_EQUIVALENT[name]
     parts = name.split("/")

@@ -41,6 +41,23 @@ __all__ = ["SampleOptions", "SampleReport", "SampleRig", "write_sample_bag"]
 
 @dataclass(frozen=True)
 class SampleOptions:
+    """What the sample recording holds and how it is rendered.
+
+    Attributes:
+        frames: Colour frames per camera (each with depth, camera info and ground truth).
+        width: Image width, in pixels.
+        height: Image height, in pixels.
+        compressed: JPEG ``CompressedImage`` colour instead of raw ``Image``.
+        seed: Seed of the scene, the sensor noise and the transport latencies.
+        rate_hz: Camera frame rate, in Hz.
+        tf_rate_hz: Rate of the published TF and odometry, in Hz.
+        max_depth_m: Depth beyond this (in metres) is written as 0, invalid.
+        speed_mps: Driving speed, in m/s.
+        cameras: Number of cameras, 1 to ``MAX_CAMERAS`` (2: also ``/camera_left``); any other
+            number is a ``UsageError``.
+        lidar: Also a spinning LiDAR with per-point ground truth.
+    """
+
     frames: int = 60
     width: int = 640
     height: int = 480
@@ -161,7 +178,23 @@ def write_sample_bag(
     overwrite: bool = False,
     on_frame: Callable[[int], None] | None = None,
 ) -> SampleReport:
-    """Render and write the sample recording to ``path`` (atomically)."""
+    """Render and write the sample recording to ``path`` (atomically).
+
+    Args:
+        path: The MCAP to write.
+        options: What the recording holds.
+        overwrite: Replace ``path`` if it exists.
+        on_frame: Called with each frame's index once the first camera's colour image is written.
+
+    Returns:
+        The path, the frames, the number of messages and the first and last log times (ns).
+
+    Raises:
+        OutputExistsError: ``path`` exists and ``overwrite`` is False.
+        UsageError: ``path`` is a directory.
+        OutputError: The system refuses the write (permissions, a full disk, a file-size limit).
+        RuntimeError: OpenCV fails to encode a JPEG frame (``compressed``).
+    """
     rig = SampleRig.build(options)
     count, first, last = 0, None, 0
     with atomic_output(path, overwrite=overwrite) as tmp, open(tmp, "wb") as stream:

@@ -18,6 +18,15 @@ SQLITE_MAGIC = b"SQLite format 3\x00"
 
 
 class LogFormat(str, enum.Enum):
+    """A log's container format; the value is its name in summaries (``LogSummary.format``).
+
+    Attributes:
+        MCAP: An MCAP file.
+        ROSBAG1: A ROS 1 bag (``#ROSBAG V2.0``).
+        ROSBAG2_SQLITE: A bare rosbag2 ``.db3`` (SQLite) file.
+        ROSBAG2_FOLDER: A rosbag2 bag folder with ``metadata.yaml`` (sqlite3 or mcap storage).
+    """
+
     MCAP = "mcap"
     ROSBAG1 = "rosbag1"
     ROSBAG2_SQLITE = "rosbag2-sqlite3"  # a bare .db3 file
@@ -51,7 +60,21 @@ def require_log_path(path: Path) -> int:
 
 
 def detect_log_format(path: Path) -> LogFormat:
-    """The format of ``path``, or a one-line error naming the path and what is wrong."""
+    """The format of ``path``, or a one-line error naming the path and what is wrong.
+
+    A file is told by its first bytes, a folder by its ``metadata.yaml``.
+
+    Args:
+        path: A log file or rosbag2 bag folder (symlinks are followed).
+
+    Returns:
+        The container format.
+
+    Raises:
+        InputNotFoundError: When ``path`` does not exist or is a broken symlink.
+        InputLogError: When it cannot be read, is not a regular file or folder, is empty or
+            truncated, or is not a log of a known format.
+    """
     mode = require_log_path(path)
     if stat.S_ISDIR(mode):
         if (path / "metadata.yaml").is_file():

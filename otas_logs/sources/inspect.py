@@ -14,7 +14,20 @@ __all__ = ["format_summary", "inspect_log"]
 
 
 def inspect_log(log: LogLike) -> LogSummary:
-    """Summarise a log (MCAP, ROS 1 bag, ROS 2 bag folder or .db3), or the parts of a split one."""
+    """Summarise a log (MCAP, ROS 1 bag, ROS 2 bag folder or .db3), or the parts of a split one.
+
+    Args:
+        log: A path, or the parts of one split recording (merged into one summary).
+
+    Returns:
+        The summary: topics with types, counts and rates, the log's time span.
+
+    Raises:
+        UsageError: When no path is given or a part is named twice (see :func:`as_log_input`).
+        InputNotFoundError: When a path does not exist.
+        InputLogError: When a log cannot be read or the parts differ in format.
+        SchemaError: When a topic has different types in two parts.
+    """
     source = as_log_input(log)
     summaries = [_inspect_part(p, source.format) for p in source.parts]
     return summaries[0] if not source.is_split else merge_summaries(str(source), summaries)
@@ -37,7 +50,14 @@ def _utc(stamp_ns: int) -> str:
 
 def format_summary(summary: LogSummary) -> str:
     """A human-readable multi-line report; names from the log have their control characters escaped
-    (an escape sequence in a topic name must not reach the terminal)."""
+    (an escape sequence in a topic name must not reach the terminal).
+
+    Args:
+        summary: The log's summary (from :func:`inspect_log`).
+
+    Returns:
+        The report, without a final newline.
+    """
     profile = f"profile {summary.profile or '(none)'}"
     details = ", ".join(
         x for x in (profile, summary.library, "indexed" if summary.indexed else "not indexed") if x

@@ -59,7 +59,19 @@ LogLike = Union[str, "os.PathLike[str]", Sequence[Union[str, "os.PathLike[str]"]
 
 def as_log_input(log: LogLike) -> LogInput:
     """A :class:`LogInput` from a path, several paths (the parts of one recording, in any order) or
-    a LogInput."""
+    a LogInput.
+
+    Args:
+        log: A path, several paths, or a LogInput (returned as it is).
+
+    Returns:
+        The log, its parts sorted by their first log time (parts whose start is unknown last).
+
+    Raises:
+        UsageError: When no path is given or one file is named twice.
+        InputNotFoundError: When a path does not exist.
+        InputLogError: When a path is not a readable log, or the parts differ in format.
+    """
     if isinstance(log, LogInput):
         return log
     paths = [Path(log)] if isinstance(log, (str, os.PathLike)) else [Path(p) for p in log]

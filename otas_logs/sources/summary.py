@@ -60,6 +60,17 @@ class TopicStats:
 
 @dataclass(frozen=True)
 class TopicSummary:
+    """One topic of a log: its type, message count and log-time span.
+
+    Attributes:
+        topic: The topic name.
+        type: The message type as stored in the log (``""`` for schemaless channels).
+        count: How many messages it has.
+        first_ns: Log time of its first message, in ns (None: no message).
+        last_ns: Log time of its last message, in ns (None: no message).
+        message_encoding: How its messages are serialised (``cdr``, ``ros1``, ...).
+    """
+
     topic: str
     type: str  # as stored in the log ("" for schemaless channels)
     count: int
@@ -87,6 +98,25 @@ class Candidates:
 
 @dataclass(frozen=True)
 class LogSummary:
+    """What ``otas-logs info`` reports about a log (:func:`inspect_log`).
+
+    Attributes:
+        path: The log, as named (a split recording: its parts, ``a + b``).
+        format: The container format, a :class:`LogFormat` value (``mcap``, ``rosbag1``, ...).
+        profile: The MCAP profile, ``ros1`` or ``ros2`` for bags; None when the log names none.
+        library: The MCAP writer library, or a rosbag2 bag's storage; None when unknown.
+        indexed: Whether the counts come from the log's index (False: an MCAP read by streaming).
+        message_count: How many messages the log has.
+        start_ns: Log time of the first message, in ns (None: no message).
+        end_ns: Log time of the last message, in ns (None: no message).
+        topics: Every topic of the log.
+        attachments: The names of the MCAP attachments.
+        metadata: The names of the MCAP metadata records.
+        warnings: What the scan found wrong (a missing index, a truncated file).
+        parts: The files of a split recording (from :func:`inspect_log`: in time order); ``()`` for
+            one file.
+    """
+
     path: str
     format: str
     profile: str | None

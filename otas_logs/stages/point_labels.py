@@ -37,6 +37,20 @@ __all__ = [
 
 @dataclass(frozen=True)
 class PointLabelOptions:
+    """When a point is labelled from a view: time gap, depth limits and the occlusion tolerances.
+
+    Attributes:
+        max_gap_ms: A scan is labelled from camera frames at most this far from its stamp (ms).
+        min_depth_m: Points nearer the camera than this (metres, along its optical axis) are not seen.
+        depth_tolerance_m: Occlusion slack in metres, added to both tests.
+        depth_tolerance_fraction: Hidden behind the view's depth image: farther than that depth by
+            more than this fraction of it plus ``depth_tolerance_m``.
+        zbuffer_cell_px: Side of the cells (pixels) of the scan's own depth buffer, used where the
+            view has no valid depth.
+        zbuffer_tolerance_fraction: Hidden behind the scan: farther than its cell's nearest point by
+            more than this fraction of it plus ``depth_tolerance_m``.
+    """
+
     max_gap_ms: float = 75.0  # a scan is labelled from camera frames at most this far from its stamp
     min_depth_m: float = 0.3
     depth_tolerance_m: float = 0.25
@@ -84,7 +98,22 @@ class LabelledScan:
 def label_points(
     points_world_m: np.ndarray, views: Sequence[CameraView], options: PointLabelOptions | None = None
 ) -> PointLabels:
-    """Labels of world points (N, 3) from camera views, fused by the highest score."""
+    """Labels of world points (N, 3) from camera views, fused by the highest score.
+
+    Args:
+        points_world_m: (N, 3) points in the views' world frame, metres.
+        views: The camera views; a point takes the label of the view with the highest confidence
+            among those that see it.
+        options: Depth and occlusion limits; None: the defaults.
+
+    Returns:
+        Per point: its label (0 where unlabelled or unseen), the deciding view's score (NaN where no
+        view sees it) and that view's index (-1 where none).
+
+    Raises:
+        ShapeError: When ``points_world_m`` is not (N, 3), or a view's labels, confidence or depth
+            do not match its intrinsics' size.
+    """
     options = options or PointLabelOptions()
     if points_world_m.ndim != 2 or points_world_m.shape[1] != 3:
         raise ShapeError("points_world_m", "(N, 3)", tuple(points_world_m.shape))

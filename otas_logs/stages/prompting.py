@@ -73,6 +73,20 @@ class PromptClass:
 
 @dataclass(frozen=True)
 class PromptSet:
+    """The classes to score and how their scores become masks or labels.
+
+    Made with :meth:`single` (one positive set) or :meth:`from_config` (preset, CLI prompts or a
+    classes file). Every class's threshold must be finite, and the distinct prompt texts at most
+    ``MAX_PROMPTS``; else construction raises ``PipelineConfigError``.
+
+    Attributes:
+        classes: The classes, in label order (class i gets label i + 1).
+        normalization: Per-image min-max of the scores ("minmax"), or the raw score ("absolute").
+        min_range: Floor of the min-max denominator.
+        multi_class: True: named classes and a label map; False: one positive set.
+        upsampling: Masks from the d x d cells (nearest), or from bilinearly upsampled scores.
+    """
+
     classes: tuple[PromptClass, ...]
     normalization: Normalization = "minmax"
     min_range: float = 0.05

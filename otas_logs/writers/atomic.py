@@ -87,7 +87,22 @@ def _same_file(a: Path, b: Path) -> bool:
 
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it to ``path`` when the block succeeds."""
+    """Yield a temporary path beside ``path``; rename it to ``path`` when the block succeeds.
+
+    The temporary file is removed in any case; on failure nothing is left under ``path``.
+
+    Args:
+        path: The final output.
+        overwrite: Replace ``path`` if it exists.
+
+    Yields:
+        The temporary path to write to (its folder exists).
+
+    Raises:
+        UsageError: ``path`` is a directory.
+        OutputExistsError: ``path`` exists and ``overwrite`` is False.
+        OutputError: The system refuses the write (permissions, a full disk, a file-size limit).
+    """
     final = Path(path)
     check_output_path(final, overwrite=overwrite)
     temporary = final.with_name(f".{final.name}.partial-{os.getpid()}")

@@ -25,7 +25,7 @@ def test_a_run_is_a_real_annotate_process_with_its_own_peak_memory(tmp_path) -> 
     assert cost.camera == "/camera_left" and cost.frames == 2 and cost.seconds > 0
     assert cost.peak_rss_mb > 100  # a process that loaded torch and the models, not this one's share
     assert (tmp_path / "out.mcap").exists()
-    with pytest.raises(Exception, match=r"annotate --camera /nowhere failed \(exit 2\): error: .*/nowhere"):
+    with pytest.raises(Exception, match=r"annotating camera /nowhere failed \(exit 2\): error: .*/nowhere"):
         _run(log, tmp_path / "out.mcap", "/nowhere", MODELS)
 
 
