@@ -97,7 +97,7 @@ def test_the_alternatives_are_named_options_and_others_are_refused():
     assert (s.voxel_position, s.voxel_origin) == ("centre", "world")
     with pytest.raises(
         PipelineConfigError,
-        match=r"--set refine\.mask_prompt=points: refine\.mask_prompt must be "
+        match=r"`overrides` refine\.mask_prompt=points: refine\.mask_prompt must be "
         r"'continuous', 'binary_cells' or 'binary_mask', got 'points'",
     ):
         load_preset("small", ["refine.mask_prompt=points"])
@@ -166,10 +166,10 @@ def test_set_overrides_every_field_and_names_itself_in_errors():
     assert p.prompts.template == "a {}"
     assert load_preset("small", ["prompts.threshold=1"]).prompts.threshold == 1.0  # ints are numbers
     with pytest.raises(
-        PipelineConfigError, match=r"--set alignment\.clusters=many: alignment\.clusters must be"
+        PipelineConfigError, match=r"`overrides` alignment\.clusters=many: alignment\.clusters must be"
     ):
         load_preset("small", ["alignment.clusters=many"])
-    with pytest.raises(PipelineConfigError, match=r"--set alignment\.clusterz=3: unknown key"):
+    with pytest.raises(PipelineConfigError, match=r"`overrides` alignment\.clusterz=3: unknown key"):
         load_preset("small", ["alignment.clusterz=3"])
     with pytest.raises(PipelineConfigError, match="expected KEY=VALUE"):
         load_preset("small", ["alignment.clusters"])
@@ -218,7 +218,7 @@ def test_unknown_preset_names_the_known_ones():
 )
 def test_non_finite_and_out_of_range_values_name_the_key_and_the_value(setting, message):
     """Before: NaN and inf thresholds and logits were accepted, and range errors gave no value."""
-    with pytest.raises(PipelineConfigError, match=rf"^--set {setting}: {message}$"):
+    with pytest.raises(PipelineConfigError, match=rf"^`overrides` {setting}: {message}$"):
         load_preset("spatial", [setting])
 
 
@@ -243,7 +243,9 @@ def test_a_preset_that_is_not_utf8_is_a_config_error(tmp_path):
 
 @pytest.mark.parametrize("template", ["{}{}", "{}{", "a {} {name}", "{} }", "{{}}", "{:{}}"])
 def test_prompt_templates_that_cannot_be_filled_are_refused(template):
-    with pytest.raises(PipelineConfigError, match=r"--set prompts\.template=.*: prompts\.template must"):
+    with pytest.raises(
+        PipelineConfigError, match=r"`overrides` prompts\.template=.*: prompts\.template must"
+    ):
         load_preset("small", [f"prompts.template={template}"])
 
 
@@ -263,7 +265,9 @@ def test_values_nested_too_deep_are_one_config_error(tmp_path, depth):
     path.write_text(f'name = "x"\n[alignment]\ngrid_size = 8\nclusters = 4\npca_components = 4\nx = {nested}')
     with pytest.raises(PipelineConfigError, match=r"deep\.toml: nested more than 32 levels deep$"):
         load_preset(str(path))
-    with pytest.raises(PipelineConfigError, match=r"^--set prompts\.positive=\[+.*: nested more than 32"):
+    with pytest.raises(
+        PipelineConfigError, match=r"^`overrides` prompts\.positive=\[+.*: nested more than 32"
+    ):
         load_preset("small", [f"prompts.positive={nested}"])
 
 
@@ -288,7 +292,7 @@ def test_a_preset_file_over_the_size_bound_is_refused_before_it_is_parsed(tmp_pa
 )
 def test_sizes_of_the_models_inputs_have_a_stated_range(setting, message):
     """Before: values needing tens of GB were accepted, and the run was killed by memory."""
-    with pytest.raises(PipelineConfigError, match=rf"^--set {setting}: {message}"):
+    with pytest.raises(PipelineConfigError, match=rf"^`overrides` {setting}: {message}"):
         load_preset("small", [setting])
 
 

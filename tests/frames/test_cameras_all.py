@@ -43,10 +43,10 @@ def test_a_camera_is_chosen_by_its_name(rig):
     reader = FrameReader(rig, ReaderOptions(camera=LEFT))
     assert [c.camera for c in reader.cameras] == [LEFT] and reader.topics.rgb == f"{LEFT}/color/image_raw"
     with pytest.raises(
-        UsageError, match=r"--camera '/robot/cam_back' is not a camera of the log \(cameras: "
+        UsageError, match=r"`camera` '/robot/cam_back' is not a camera of the log \(cameras: "
     ):
         FrameReader(rig, ReaderOptions(camera="/robot/cam_back"))
-    with pytest.raises(UsageError, match="without --rgb, --depth and --camera-info"):
+    with pytest.raises(UsageError, match="without `rgb_topic`, `depth_topic` and `camera_info_topic`"):
         ReaderOptions(camera="all", rgb_topic=f"{LEFT}/color/image_raw")
 
 
@@ -115,7 +115,7 @@ def test_max_frames_per_camera_and_a_finished_camera_buffers_nothing(rig):
 
 
 def test_one_pose_for_every_camera_is_refused(rig):
-    with pytest.raises(UsageError, match="--camera-frame names one camera's frame; --camera all reads 2"):
+    with pytest.raises(UsageError, match="`camera_frame` names one camera's frame; `camera='all'` reads 2"):
         FrameReader(rig, ReaderOptions(camera="all", camera_frame="base_link"))
 
 

@@ -49,11 +49,11 @@ def test_a_range_that_selects_nothing_says_when_the_images_were_logged(tmp_path)
         list(FrameReader(log, ReaderOptions(start_s=30, end_s=40)))
     message = str(caught.value)
     assert (
-        "no colour image on '/oak/rgb/image_raw' in the range --start 30 (2025-12-17 19:33:49.900 UTC)"
+        "no colour image on '/oak/rgb/image_raw' in the range `start_s` 30 (2025-12-17 19:33:49.900 UTC)"
         in message
     )
     assert "the log runs from 2025-12-17 19:33:19.900 UTC to 2025-12-17 19:33:22" in message
-    assert "--start and --end are log time" in message
+    assert "`start_s` and `end_s` are log time" in message
 
 
 def test_stamps_that_never_advance_are_synchronised_on_log_time(tmp_path):
@@ -89,7 +89,7 @@ def test_only_frames_after_a_jump_is_an_error_naming_the_jump(tmp_path):
     log = _log(tmp_path, camera_ns=stamps, tf_ns=stamps)
     with pytest.raises(
         InputLogError,
-        match=r"went back 5\.800 s \(to .*\) at log time .*: the camera's clock jumped; --clock log",
+        match=r"went back 5\.800 s \(to .*\) at log time .*: the camera's clock jumped; `clock='log'`",
     ):
         list(FrameReader(log, ReaderOptions(start_s=1.15)))  # only frames after the jump
 
@@ -101,7 +101,7 @@ def test_tf_on_another_clock_says_the_clocks_disagree_in_dates(tmp_path):
     message = str(caught.value)
     assert "the colour images on '/oak/rgb/image_raw' are stamped at 2025-12-17 19:33:20.000 UTC" in message
     assert "the TF are stamped from 11.900 s to 14.000 s" in message
-    assert "different clocks; --clock log" in message and "1766000000" not in message
+    assert "different clocks; `clock='log'`" in message and "1766000000" not in message
     assert len(list(FrameReader(log, ReaderOptions(clock="log")))) == 20
 
 
@@ -112,9 +112,9 @@ def test_choose_clock_and_when():
     assert clock == "log" and "all 0" in note
     assert choose_clock("auto", "/c", (3, 2, 4))[0] == "log"
     assert choose_clock("header", "/c", (0, 0)) == ("header", None)
-    with pytest.raises(UsageError, match="--clock 'wall'"):
+    with pytest.raises(UsageError, match="`clock` 'wall'"):
         choose_clock("wall", "/c", ())
-    with pytest.raises(UsageError, match="--clock 'wall'"):
+    with pytest.raises(UsageError, match="`clock` 'wall'"):
         ReaderOptions(clock="wall")
     assert when(12_345_000_000) == "12.345 s"
     assert when(START_NS) == "2025-12-17 19:33:20.000 UTC"

@@ -55,21 +55,25 @@ def test_depth_is_told_by_its_encoding_not_its_name(tmp_path):
 
 def test_a_rig_under_one_prefix_pairs_each_camera_with_its_own_depth(tmp_path):
     log = write_driver_log(tmp_path / "rig", "rig")
-    with pytest.raises(UsageError, match=r"several cameras \(/robot/cam_front: .*; /robot/cam_left: .*--rgb"):
+    with pytest.raises(
+        UsageError, match=r"several cameras \(/robot/cam_front: .*; /robot/cam_left: .*`rgb_topic`"
+    ):
         FrameReader(log)
     for cam in ("cam_front", "cam_left"):
         reader = FrameReader(log, ReaderOptions(rgb_topic=f"/robot/{cam}/color/image_raw"))
         assert reader.topics.depth == f"/robot/{cam}/aligned_depth_to_color/image_raw"
         assert reader.topics.camera_info == f"/robot/{cam}/color/camera_info"
         other = "cam_left" if cam == "cam_front" else "cam_front"
-        assert any(f"--rgb /robot/{other}/color/image_raw reads it" in w for w in reader.report.warnings)
+        assert any(
+            f"`rgb_topic` /robot/{other}/color/image_raw reads it" in w for w in reader.report.warnings
+        )
 
 
 def test_a_zed_keeps_its_rgb_stream_and_says_left_and_right_are_not_read(tmp_path):
     reader = FrameReader(write_driver_log(tmp_path / "zed", "zed"))
     warned = "\n".join(reader.report.warnings)
     assert "/zed/zed_node/left/image_rect_color is not read: another stream of camera" in warned
-    assert "--rgb /zed/zed_node/right/image_rect_color reads it" in warned
+    assert "`rgb_topic` /zed/zed_node/right/image_rect_color reads it" in warned
     left = FrameReader(
         write_driver_log(tmp_path / "zed2", "zed"),
         ReaderOptions(rgb_topic="/zed/zed_node/left/image_rect_color"),
@@ -89,9 +93,9 @@ def test_images_with_an_empty_frame_id_say_so_and_camera_frame_reads_them(tmp_pa
     """The TF tree still has the optical frame; the images' headers leave it out."""
     layout = without_frame_ids("oakd")
     log = write_driver_log(tmp_path / "oak", layout, ros1=False)
-    with pytest.raises(InputLogError, match=r"empty frame_id.*--camera-frame"):
+    with pytest.raises(InputLogError, match=r"empty frame_id.*`camera_frame`"):
         list(FrameReader(log))
-    with pytest.raises(InputLogError, match=r"empty frame_id.*--camera-frame"):
+    with pytest.raises(InputLogError, match=r"empty frame_id.*`camera_frame`"):
         list(FrameReader(log, ReaderOptions(world_frame="odom")))
     frames = list(FrameReader(log, ReaderOptions(camera_frame="base_link")))
     assert len(frames) == 5 and frames[0].frame_id == "base_link"

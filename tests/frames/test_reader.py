@@ -145,7 +145,7 @@ def test_bad_inputs_are_clear_errors(tmp_path, sample_bag, capsys):
     with pytest.raises(OtasError, match="unsupported colour image encoding 'nv21'"):
         _frames(path, rgb_topic="/camera/color/image_raw")
     with pytest.raises(
-        UsageError, match=r"--depth '/nope' is not in the log \(topics: .*/camera/color/image_raw"
+        UsageError, match=r"`depth_topic` '/nope' is not in the log \(topics: .*/camera/color/image_raw"
     ):
         _frames(sample_bag, depth_topic="/nope")
     no_static = tmp_path / "no_static.mcap"

@@ -66,7 +66,7 @@ def test_empty_log_and_ambiguous_topics(tmp_path, sample_bag):
     images = tuple(TopicSummary(t, "sensor_msgs/msg/Image", 1, 0, 1) for t in ("/a/image", "/b/image"))
     infos = tuple(TopicSummary(f"/{c}/camera_info", "sensor_msgs/msg/CameraInfo", 1, 0, 1) for c in "ab")
     with pytest.raises(
-        UsageError, match=r"several cameras \(/a: /a/image; /b: /b/image\); choose one with --camera NAME"
+        UsageError, match=r"several cameras \(/a: /a/image; /b: /b/image\); choose one with `camera` NAME"
     ):
         resolve_topics(tmp_path, images + infos, ReaderOptions(), 0)
     with pytest.raises(InputLogError, match=r"no camera info for '/a/image' \(camera info topics: none\)"):

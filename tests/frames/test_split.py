@@ -42,5 +42,7 @@ def test_a_rosbag2_folder_with_several_storage_files_is_one_log(fixture, sample_
 def test_errors_about_a_split_log_name_its_parts(split_mcaps):
     from otas_logs.errors import UsageError
 
-    with pytest.raises(UsageError, match=r"run_0\.mcap \+ .*run_1\.mcap \+ .*run_2\.mcap: --rgb '/nope'"):
+    with pytest.raises(
+        UsageError, match=r"run_0\.mcap \+ .*run_1\.mcap \+ .*run_2\.mcap: `rgb_topic` '/nope'"
+    ):
         FrameReader(split_mcaps, ReaderOptions(rgb_topic="/nope"))

@@ -203,7 +203,7 @@ def test_buffers_stay_bounded_when_log_times_never_advance_and_there_is_no_tf(st
 @pytest.mark.parametrize("value", ["nan", "inf", "0"])
 def test_a_max_depth_that_leaves_no_depth_is_a_usage_error(sample_bag, capsys, value):
     """Before: NaN and 0 were accepted, and every depth pixel became invalid."""
-    with pytest.raises(UsageError, match=f"--max-depth-m {float(value)!r}|--max-depth-m 0"):
+    with pytest.raises(UsageError, match=f"`max_depth_m` {float(value)!r}|`max_depth_m` 0"):
         ReaderOptions(max_depth_m=float(value))
     assert main(["frames", str(sample_bag), "--max-depth-m", value]) == 2
     err = capsys.readouterr().err.splitlines()

@@ -211,7 +211,7 @@ def test_tune_samples_every_camera_or_the_one_named(annotated):
     assert [f.camera for f in left] == [LEFT] * 3
     assert [f.frame_id for f in left] == ["cam_left_color_optical_frame"] * 3
     assert [f.camera for f in load_sample(path, text, frames=2, camera="robot/cam_front")] == [FRONT] * 2
-    with pytest.raises(UsageError, match=r"--camera '/robot/cam_back' is not a camera of the annotated log"):
+    with pytest.raises(UsageError, match=r"`camera` '/robot/cam_back' is not a camera of the annotated log"):
         load_sample(path, text, camera="/robot/cam_back")
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from otas_logs.cli import main
+from otas_logs.cli.flags import as_flags
 from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING
 from otas_logs.sample import SampleOptions
 from otas_logs.sample.bag import SampleRig
@@ -30,7 +31,7 @@ def test_features_saves_the_intermediate_arrays(image, tmp_path, capsys):
     args = ["features", str(image), "-o", str(out), "--weights", "random", "--device", "cpu", "--no-refine"]
     assert main([*args, "--prompt", "road", "--prompt", "gravel", "--negative", "sky"]) == 0
     captured = capsys.readouterr()
-    assert RANDOM_WEIGHTS_WARNING in captured.err
+    assert as_flags(RANDOM_WEIGHTS_WARNING) in captured.err  # the CLI's words: --weights random
     with np.load(out) as data:
         assert data["dino_tokens"].shape == (16, 16, 384)
         assert data["clip_dense"].shape == (14, 18, 512)  # 150 x 200 -> 224 x 298 px, 18 whole patches

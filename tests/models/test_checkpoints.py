@@ -69,7 +69,7 @@ def test_a_missing_checkpoint_names_the_file_and_both_remedies(tmp_path, cpu):
         build_dinov2(CATALOG["dinov2_vits14_reg4"], WeightsSource("dir", tmp_path), cpu, input_size_px=224)
     message = str(info.value)
     assert "dinov2_vits14_reg4_pretrain.pth" in message
-    assert "weights fetch" in message and "--weights random" in message
+    assert "weights fetch" in message and "`weights='random'`" in message
 
 
 def test_a_wrong_checkpoint_is_a_clear_error(tmp_path, cpu):

@@ -93,7 +93,10 @@ def test_random_weights_are_announced_as_a_library_warning(caplog, capsys, cpu):
     assert capsys.readouterr().err == ""
     with _library_messages():
         warn_random_weights()
-    assert capsys.readouterr().err == RANDOM_WEIGHTS_WARNING + "\n"
+    assert (
+        capsys.readouterr().err
+        == "warning: --weights random" + RANDOM_WEIGHTS_WARNING.split("`", 2)[2] + "\n"
+    )
 
 
 def test_auto_weights_fall_back_to_random_loudly_when_offline(monkeypatch, caplog):
@@ -136,7 +139,7 @@ def test_an_unreachable_hub_fails_at_once_when_nothing_is_cached(dead_hub, cpu):
     with pytest.raises(ModelLoadError, match="not in the hub cache, and the hub is unreachable") as info:
         build_encoders(load_preset("small", refine=False), WeightsSource("hub"), cpu)
     assert time.perf_counter() - start < 5.0
-    assert "weights fetch" in str(info.value) and "--weights random" in str(info.value)
+    assert "weights fetch" in str(info.value) and "`weights='random'`" in str(info.value)
 
 
 def test_cached_hub_weights_load_without_the_network(dead_hub, cpu):
@@ -198,8 +201,8 @@ def test_a_folder_named_in_provenance_is_never_followed(folder, tmp_path, monkey
     with pytest.raises(ModelLoadError) as info:
         _resolve(made_with)
     message = _one_line_error(info, made_with.source)
-    assert "was made with a folder of checkpoints" in message and "--weights DIR" in message
-    assert f"ViT-B-16.pt (SHA-256 {_ORIGINAL[:12]}...)" in message and "--weights hub" in message
+    assert "was made with a folder of checkpoints" in message and "`weights` DIR" in message
+    assert f"ViT-B-16.pt (SHA-256 {_ORIGINAL[:12]}...)" in message and "`weights='hub'`" in message
     assert opened == []
 
 

@@ -250,7 +250,7 @@ def test_a_second_camera_sees_the_scene_from_its_own_mount(tmp_path):
         ground = interior((semantic == ROAD) | (semantic == GRASS)) & np.isfinite(depth)
         assert ground.sum() > 100 and np.abs(points[ground][:, 2]).max() < 0.01
     assert truth.types["/camera_left/ground_truth/semantic"] == "sensor_msgs/msg/Image"
-    with pytest.raises(UsageError, match="--cameras 4: the sample has 1 to 3 cameras"):
+    with pytest.raises(UsageError, match="`cameras` 4: the sample has 1 to 3 cameras"):
         SampleOptions(cameras=4)
 
 

@@ -91,8 +91,8 @@ def test_a_window_that_cannot_fit_is_refused_before_encoding(monkeypatch, cpu, s
     message = str(info.value)
     assert "clustering 250 keyframes jointly" in message
     assert "even with their encoder grids spilled" in message
-    assert "--window N, about 100 keyframes fit" in message
-    assert "--min-translation-m" in message and "\n" not in message
+    assert "`spatial.window` N, about 100 keyframes fit" in message
+    assert "`min_translation_m`" in message and "\n" not in message
     windowed = load_preset("spatial", ["spatial.window=50"])
     with pytest.raises(AssertionError, match="encoded although"):  # 50 fit: the check passes
         OtasSpatial(windowed, encoders, expected_keyframes=250).add(sample_frames)
@@ -123,7 +123,7 @@ def test_a_voxel_map_that_cannot_be_held_is_refused_in_one_line(monkeypatch):
         WindowMemory.check_voxels(1_000_000, 512, torch.device("cpu"))
     message = str(info.value)
     assert message.startswith("OTAS Spatial: the voxel map would hold 1000000 voxels, about 1.97 GiB")
-    assert "--voxel-m" in message and "\n" not in message
+    assert "`spatial.voxel_size_m`" in message and "\n" not in message
 
 
 def test_the_plan_says_what_is_held_and_what_is_spilled(tmp_path):

@@ -30,7 +30,7 @@ def test_failure_leaves_nothing(tmp_path):
 def test_existing_output_is_refused_unless_overwriting(tmp_path):
     final = tmp_path / "out.mcap"
     final.write_bytes(b"old")
-    with pytest.raises(OutputExistsError, match="--overwrite"), atomic_output(final):
+    with pytest.raises(OutputExistsError, match="`overwrite`"), atomic_output(final):
         pass
     assert final.read_bytes() == b"old"
     with atomic_output(final, overwrite=True) as tmp:
