@@ -108,3 +108,19 @@ def test_a_library_error_names_the_field_and_the_cli_its_flag(tmp_path, capsys):
     log.write_bytes(b"\x89MCAP0\r\n")
     assert main(["frames", str(log), "--stride", "0"]) == 2
     assert capsys.readouterr().err.strip().endswith("error: --stride 0: must be at least 1")
+
+
+STORED = re.compile(r"otas_msgs/msg/|otas_provenance|/otas/map/|/tokens\b")
+
+
+def test_only_the_formats_package_spells_the_stored_formats():
+    """The annotated log and the voxel map are written and read in formats/ only: elsewhere their
+    types, topics and records are the formats' names, never their own strings."""
+    found = [
+        f"{path.relative_to(PACKAGE)}:{line}: {text[:80]}"
+        for path in _library_modules()
+        if path.relative_to(PACKAGE).parts[0] != "formats"
+        for line, text in _message_strings(path)
+        if STORED.search(text)
+    ]
+    assert not found, "\n".join(found)

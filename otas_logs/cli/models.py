@@ -36,6 +36,7 @@ from otas_logs.frames.options import ReaderOptions
 from otas_logs.models.catalog import models_for
 from otas_logs.progress import frame_progress
 from otas_logs.ros.typestore import ros2_typestore
+from otas_logs.sources.images import read_rgb_image
 from otas_logs.stages.point_labels import PointLabelOptions
 from otas_logs.terminal import printable
 
@@ -83,7 +84,7 @@ def features(
 
     Example: otas-logs features frame.png --prompt road --negative sky -o frame.npz
     """
-    from otas_logs.jobs.features import compute_features, describe, read_rgb_image, write_features  # noqa: PLC0415
+    from otas_logs.jobs.features import compute_features, describe, write_features  # noqa: PLC0415
 
     config = [models.preset]
     check_outputs([Path(image)], [Path(out)], overwrite=overwrite, config=config, what="input image")
@@ -357,8 +358,6 @@ def bench_precision(
     Example: otas-logs bench precision out/sample.mcap --no-refine --weights random --device cpu
     """
     from otas_logs.bench.precision_bench import compare_precisions, format_precision_bench  # noqa: PLC0415
-    from otas_logs.models.build import build_encoders  # noqa: PLC0415
-    from otas_logs.models.runtime import Runtime  # noqa: PLC0415
 
     if reader_options.max_frames is None:
         reader_options = replace(reader_options, max_frames=8)
@@ -372,8 +371,7 @@ def bench_precision(
 
     def build(precision: Precision) -> EncoderSet:
         warned.append(precision)
-        runtime = Runtime(setup.runtime.device, precision)
-        return build_encoders(setup.preset, setup.weights, runtime, warn=len(warned) == 1)
+        return setup.with_precision(precision).build(warn=len(warned) == 1)
 
     result = compare_precisions(setup.preset, build, images, prompts)
     click.echo(json.dumps(result.to_json_dict(), indent=2) if as_json else format_precision_bench(result))

@@ -22,7 +22,7 @@ import numpy as np
 from otas_logs.config.label_ids import IGNORE_ID, NO_CLASS_ID
 from otas_logs.errors import InputLogError, InputNotFoundError, UsageError
 from otas_logs.eval.datasets import RELLIS_ONTOLOGY
-from otas_logs.sinks.semantic_kitti import read_label_file
+from otas_logs.formats.semantic_kitti import read_label_file
 
 __all__ = [
     "SEMANTIC_KITTI_ONTOLOGY",

@@ -12,6 +12,5 @@ __all__, __getattr__, __dir__ = lazy_package(
     __name__,
     {
         "label_backends": ("in_process", "ray_tasks", "worker_processes"),
-        "features": ("read_rgb_image",),
     },
 )

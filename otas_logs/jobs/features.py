@@ -16,13 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from otas_logs.config.preset import Preset
-from otas_logs.errors import InputLogError, InputNotFoundError
 from otas_logs.models.build import EncoderSet, software_version
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.writers.atomic import atomic_output
 
-__all__ = ["FeatureArrays", "compute_features", "describe", "read_rgb_image", "write_features"]
+__all__ = ["FeatureArrays", "compute_features", "describe", "write_features"]
 
 
 @dataclass(frozen=True)
@@ -31,37 +30,13 @@ class FeatureArrays:
     provenance: dict[str, object]
 
 
-def read_rgb_image(path: str | Path) -> np.ndarray:
-    """An image file (PNG, JPEG, ...) as (H, W, 3) uint8 RGB.
-
-    Args:
-        path: The image file.
-
-    Returns:
-        Its pixels, RGB (OpenCV reads BGR: the channels are reversed).
-
-    Raises:
-        InputNotFoundError: ``path`` is not a file.
-        InputLogError: OpenCV cannot read it as an image.
-    """
-    import cv2  # noqa: PLC0415
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputNotFoundError(f"{path}: image file not found")
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise InputLogError(f"{path}: not an image file OpenCV can read")
-    return np.ascontiguousarray(bgr[:, :, ::-1])
-
-
 def compute_features(
     rgb: np.ndarray, preset: Preset, encoders: EncoderSet, prompts: PromptSet | None, *, source: str = ""
 ) -> FeatureArrays:
     """Run the OTAS stages on one image and keep every intermediate array (``otas-logs features``).
 
     Args:
-        rgb: The image, (H, W, 3) uint8 RGB (:func:`read_rgb_image`).
+        rgb: The image, (H, W, 3) uint8 RGB (:func:`otas_logs.sources.images.read_rgb_image`).
         preset: The preset the stages follow.
         encoders: The models.
         prompts: The classes; None: ``text`` is empty and no similarity, scores or mask are computed.

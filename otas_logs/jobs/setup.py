@@ -11,11 +11,11 @@ digests its provenance records before anything loads.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from otas_logs.config.classes import load_classes
-from otas_logs.config.preset import Preset, load_preset, preset_from_table
+from otas_logs.config.preset import Precision, Preset, load_preset, preset_from_table
 from otas_logs.errors import InputLogError, UsageError, described
 from otas_logs.formats.provenance import Provenance
 from otas_logs.models.build import EncoderSet, build_encoders, build_refiner, build_text_encoder
@@ -46,6 +46,10 @@ class ModelSetup:
         """The preset's encoders (and its SAM 2.1 refiner unless ``refiner`` is False)."""
         preset = self.preset if refiner else self.preset.without_refiner()
         return build_encoders(preset, self.weights, self.runtime, warn=warn)
+
+    def with_precision(self, precision: Precision) -> ModelSetup:
+        """This setup on the same device at another ``precision`` (``bench precision``)."""
+        return replace(self, runtime=Runtime(self.runtime.device, precision))
 
     def text_encoder(self, *, warn: bool = True) -> TextEncoder:
         """The preset's text encoder alone (re-prompting, queries)."""

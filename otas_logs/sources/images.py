@@ -1,4 +1,4 @@
-"""Decoding ROS image messages into numpy arrays.
+"""Decoding ROS image messages (and image files: ``features``) into numpy arrays.
 
 Colour comes out as RGB uint8 (H, W, 3); depth as float32 metres (H, W) with NaN where invalid.
 Works on messages decoded by either mcap_ros2 (``data`` as bytes) or rosbags (numpy arrays).
@@ -7,11 +7,12 @@ Works on messages decoded by either mcap_ros2 (``data`` as bytes) or rosbags (nu
 from __future__ import annotations
 
 import struct
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from otas_logs.errors import ImageSizeError, SchemaError
+from otas_logs.errors import ImageSizeError, InputLogError, InputNotFoundError, SchemaError
 from otas_logs.sources.rvl import decode_rvl
 
 __all__ = [
@@ -23,6 +24,7 @@ __all__ = [
     "compressed_to_rgb",
     "image_to_depth_m",
     "image_to_rgb",
+    "read_rgb_image",
 ]
 
 # The most pixels a compressed image may declare (an 8K frame has 33 M). A tiny PNG can declare
@@ -281,3 +283,27 @@ def _jpeg_size(head: bytes) -> tuple[int, int] | None:
             return None
         pos += 2 + length
     return None
+
+
+def read_rgb_image(path: str | Path) -> np.ndarray:
+    """An image file (PNG, JPEG, ...) as (H, W, 3) uint8 RGB.
+
+    Args:
+        path: The image file.
+
+    Returns:
+        Its pixels, RGB (OpenCV reads BGR: the channels are reversed).
+
+    Raises:
+        InputNotFoundError: ``path`` is not a file.
+        InputLogError: OpenCV cannot read it as an image.
+    """
+    import cv2  # noqa: PLC0415
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputNotFoundError(f"{path}: image file not found")
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise InputLogError(f"{path}: not an image file OpenCV can read")
+    return np.ascontiguousarray(bgr[:, :, ::-1])

@@ -12,12 +12,12 @@ import yaml
 
 from otas_logs.cli import main
 from otas_logs.errors import InputLogError
+from otas_logs.formats.semantic_kitti import read_label_file, read_scan_file
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader
 from otas_logs.frames.scans import ScanReader
 from otas_logs.jobs.scan_labels import ScanLabeller, pose_source
 from otas_logs.sample.lidar import LIDAR_TOPIC, TRUTH_TOPIC
-from otas_logs.sinks.semantic_kitti import read_label_file, read_scan_file
 from otas_logs.stages.point_labels import PointLabelOptions
 from tests._bagdata import read_bag
 from tests.jobs._mcap import RANDOM, decoded, header_ns, label_dataset, metadata, raw, road_tree_classes
