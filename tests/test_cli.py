@@ -257,12 +257,12 @@ def test_error_messages_escape_control_characters(tmp_path, capsys):
 
 
 def test_an_unexpected_file_error_names_the_file_and_handlers_are_restored(sample_bag, monkeypatch, capsys):
-    from otas_logs.cli import app
+    from otas_logs.sources import inspect
 
     def refuse(_log):
         raise PermissionError(13, "Permission denied", "/data/run.mcap")
 
-    monkeypatch.setattr(app, "inspect_log", refuse)  # info's reading of the log
+    monkeypatch.setattr(inspect, "inspect_log", refuse)
     before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGHUP, signal.SIGXFSZ)}
     assert main(["info", str(sample_bag)]) == 1
     assert capsys.readouterr().err == "error: /data/run.mcap: Permission denied\n"

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from otas_logs.frames import FrameReader
+from otas_logs.frames.reader import FrameReader
 from otas_logs.ros import messages as msgs
 from otas_logs.sample import SampleOptions, SampleRig
 from otas_logs.sample.trajectory import OPTICAL_FRAME

@@ -19,7 +19,6 @@ from pathlib import Path
 import click
 
 from otas_logs import __version__
-from otas_logs.bench.reader_bench import run_reader_bench, write_bench_log
 from otas_logs.cli.eval import eval_command
 from otas_logs.cli.flags import as_flags, exit_code
 from otas_logs.cli.label import label
@@ -46,14 +45,8 @@ from otas_logs.cli.options import (
 )
 from otas_logs.cli.tune import tune
 from otas_logs.errors import OtasError, UsageError
-from otas_logs.frames import FrameReader
-from otas_logs.frames.cameras import find_cameras
-from otas_logs.frames.lidar_topics import resolve_lidar_topics
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.progress import frame_progress
-from otas_logs.sample import SampleOptions, write_sample_bag
-from otas_logs.sources.image_probe import probe_images
-from otas_logs.sources.inspect import format_summary, inspect_log
 from otas_logs.terminal import printable
 
 __all__ = ["cli", "main"]
@@ -78,6 +71,10 @@ def info(bag: tuple[Path, ...], as_json: bool) -> None:
 
     Example: otas-logs info run.mcap
     """
+    from otas_logs.frames.cameras import find_cameras  # noqa: PLC0415
+    from otas_logs.frames.lidar_topics import resolve_lidar_topics  # noqa: PLC0415
+    from otas_logs.sources.image_probe import probe_images  # noqa: PLC0415
+    from otas_logs.sources.inspect import format_summary, inspect_log  # noqa: PLC0415
 
     log = log_input_from(bag)
     summary = inspect_log(log)
@@ -137,6 +134,8 @@ def sample(
 
     Example: otas-logs sample sample.mcap --frames 60 --size 640x480
     """
+    from otas_logs.sample import SampleOptions, write_sample_bag  # noqa: PLC0415
+
     width, height = parse_size(size)
 
     options = SampleOptions(
@@ -168,6 +167,7 @@ def frames(bag: tuple[Path, ...], jsonl: bool, reader_options: ReaderOptions) ->
 
     Example: otas-logs frames run.mcap --jsonl
     """
+    from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
 
     reader = FrameReader(log_input_from(bag), reader_options)
     several = len(reader.cameras) > 1
@@ -266,6 +266,8 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str, rate_hz: f
     Example: otas-logs bench reader --frames 200 --size 1280x720
     """
     from pathlib import Path  # noqa: PLC0415
+
+    from otas_logs.bench.reader_bench import run_reader_bench, write_bench_log  # noqa: PLC0415
 
     width, height = parse_size(size)
     kinds = ["raw", "jpeg"] if formats == "both" else [formats]

@@ -12,8 +12,6 @@ import click
 from otas_logs.cli.flags import as_flags
 from otas_logs.cli.options import ModelChoice, check_outputs, model_options, window_option, window_override
 from otas_logs.errors import UsageError
-from otas_logs.eval.report import markdown_report
-from otas_logs.writers.atomic import atomic_output
 
 if TYPE_CHECKING:
     from otas_logs.eval.report import EvalRun
@@ -118,6 +116,7 @@ def eval_command(
     Example: otas-logs eval ORFD --format orfd --preset small --report orfd.md
     """
     from otas_logs.eval import datasets  # noqa: PLC0415
+    from otas_logs.eval.report import markdown_report  # noqa: PLC0415
     from otas_logs.eval.sweep import sweep_paths, write_sweep  # noqa: PLC0415
     from otas_logs.jobs.evaluate import evaluate, evaluate_map  # noqa: PLC0415
 
@@ -203,6 +202,7 @@ def _label_files(
     overwrite: bool,
 ) -> bool:
     """--format semantickitti: files against files, no models; False for the other formats."""
+    from otas_logs.eval.report import markdown_report  # noqa: PLC0415
     from otas_logs.jobs.evaluate_points import evaluate_label_files  # noqa: PLC0415
 
     if fmt != "semantickitti":
@@ -291,6 +291,8 @@ def _check_arguments(
 
 
 def _write_text(path: Path | None, content: str, *, overwrite: bool) -> None:
+
+    from otas_logs.writers.atomic import atomic_output  # noqa: PLC0415
 
     if path is not None:
         with atomic_output(path, overwrite=overwrite) as temporary:

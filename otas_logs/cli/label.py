@@ -13,7 +13,6 @@ import click
 from otas_logs.cli.flags import as_flags
 from otas_logs.cli.options import FiniteFloat, LidarChoice, ModelChoice, lidar_options, model_options
 from otas_logs.errors import JobFailedError, UsageError
-from otas_logs.progress import frame_progress
 from otas_logs.terminal import printable
 
 if TYPE_CHECKING:
@@ -75,6 +74,7 @@ def label(
     """
     from otas_logs.jobs.label import FORMATS, LabelJob, run_label_job  # noqa: PLC0415
     from otas_logs.jobs.label_backends import in_process, ray_tasks, worker_processes  # noqa: PLC0415
+    from otas_logs.progress import frame_progress  # noqa: PLC0415
 
     chosen = frozenset(f.strip() for f in formats.split(",") if f.strip())
     unknown = sorted(chosen - set(FORMATS))

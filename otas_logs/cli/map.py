@@ -25,7 +25,6 @@ from otas_logs.cli.options import (
 )
 from otas_logs.errors import UsageError
 from otas_logs.frames.options import ReaderOptions
-from otas_logs.progress import frame_progress, step_progress
 from otas_logs.terminal import printable
 
 __all__ = ["bench_map", "map_command", "query"]
@@ -60,6 +59,7 @@ def map_command(
     Example: otas-logs map run.mcap -o run.map.mcap --rrd run.map.rrd --prompt tree --negative sky
     """
     from otas_logs.jobs.map import MapRequest, build_map  # noqa: PLC0415
+    from otas_logs.progress import frame_progress, step_progress  # noqa: PLC0415
 
     log = log_input_from(bag)
     check_outputs(log.parts, [out, rrd], overwrite=overwrite, config=[models.preset, prompt.classes])
@@ -149,6 +149,7 @@ def bench_map(views: str, size: str, window: int | None, as_json: bool, models: 
     Example: otas-logs bench map --weights random --device cpu --views 10,50
     """
     from otas_logs.bench.map_bench import format_map_bench, run_map_bench  # noqa: PLC0415
+    from otas_logs.progress import step_progress  # noqa: PLC0415
 
     try:
         counts = [int(v) for v in views.split(",") if v.strip()]

@@ -12,8 +12,6 @@ from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.bench.cameras_bench import format_cameras_bench, run_cameras_bench
-from otas_logs.bench.lidar_bench import format_lidar_bench, run_lidar_bench
 from otas_logs.cli.flags import as_flags
 from otas_logs.cli.options import (
     LidarChoice,
@@ -29,15 +27,8 @@ from otas_logs.cli.options import (
     prompt_options,
     reader_options,
 )
-from otas_logs.config.preset import load_preset, preset_names
 from otas_logs.errors import ModelLoadError, UsageError
-from otas_logs.frames import FrameReader
 from otas_logs.frames.options import ReaderOptions
-from otas_logs.models.catalog import models_for
-from otas_logs.progress import frame_progress
-from otas_logs.ros.typestore import ros2_typestore
-from otas_logs.sources.images import read_rgb_image
-from otas_logs.stages.point_labels import PointLabelOptions
 from otas_logs.terminal import printable
 
 if TYPE_CHECKING:
@@ -85,6 +76,7 @@ def features(
     Example: otas-logs features frame.png --prompt road --negative sky -o frame.npz
     """
     from otas_logs.jobs.features import compute_features, describe, write_features  # noqa: PLC0415
+    from otas_logs.sources.images import read_rgb_image  # noqa: PLC0415
 
     config = [models.preset]
     check_outputs([Path(image)], [Path(out)], overwrite=overwrite, config=config, what="input image")
@@ -108,6 +100,9 @@ def weights() -> None:
 
 
 def _specs(presets: tuple[str, ...]) -> list:
+
+    from otas_logs.config.preset import load_preset, preset_names  # noqa: PLC0415
+    from otas_logs.models.catalog import models_for  # noqa: PLC0415
 
     specs: dict[str, object] = {}
     for name in presets or tuple(preset_names()):
@@ -164,6 +159,8 @@ def _warm_typestore() -> None:
     """Build the ROS type store (~0.3 s of imports) while the models load; re-prompting needs it."""
     import threading  # noqa: PLC0415
 
+    from otas_logs.ros.typestore import ros2_typestore  # noqa: PLC0415
+
     threading.Thread(target=ros2_typestore, name="otas-typestore", daemon=True).start()
 
 
@@ -214,6 +211,8 @@ def annotate(
     """
     from otas_logs.jobs.annotate import AnnotateRequest, open_annotate_input  # noqa: PLC0415
     from otas_logs.jobs.annotate import annotate as run_annotate  # noqa: PLC0415
+    from otas_logs.progress import frame_progress  # noqa: PLC0415
+    from otas_logs.stages.point_labels import PointLabelOptions  # noqa: PLC0415
 
     log = log_input_from(bag)
     outputs = [out, rrd, foxglove_layout]
@@ -270,6 +269,7 @@ def prompt(
     """
     from otas_logs.formats.provenance import read_provenance  # noqa: PLC0415
     from otas_logs.jobs.reprompt import PromptRequest, reprompt  # noqa: PLC0415
+    from otas_logs.progress import frame_progress  # noqa: PLC0415
 
     if not annotated.exists():
         raise UsageError(f"{annotated}: log not found")
@@ -358,6 +358,7 @@ def bench_precision(
     Example: otas-logs bench precision out/sample.mcap --no-refine --weights random --device cpu
     """
     from otas_logs.bench.precision_bench import compare_precisions, format_precision_bench  # noqa: PLC0415
+    from otas_logs.frames.reader import FrameReader  # noqa: PLC0415
 
     if reader_options.max_frames is None:
         reader_options = replace(reader_options, max_frames=8)
@@ -416,6 +417,7 @@ def bench_cameras(
 
     Example: otas-logs bench cameras --no-refine --weights random --device cpu --cameras 3 --frames 20
     """
+    from otas_logs.bench.cameras_bench import format_cameras_bench, run_cameras_bench  # noqa: PLC0415
 
     width, height = parse_size(size)
     models.setup()  # a bad --preset, --set or --weights is said here, not by each run
@@ -445,6 +447,7 @@ def bench_lidar(frames: int, size: str, cameras: int, work_dir: Path, as_json: b
 
     Example: otas-logs bench lidar --frames 20 --size 640x480 --cameras 3
     """
+    from otas_logs.bench.lidar_bench import format_lidar_bench, run_lidar_bench  # noqa: PLC0415
 
     width, height = parse_size(size)
     result = run_lidar_bench(frames=frames, width=width, height=height, cameras=cameras, work_dir=work_dir)

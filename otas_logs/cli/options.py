@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from otas_logs.errors import UsageError
-from otas_logs.frames import ReaderOptions
+from otas_logs.frames.options import ReaderOptions
 from otas_logs.sources.log_input import as_log_input
 from otas_logs.writers.atomic import check_job_outputs
 

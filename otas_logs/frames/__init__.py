@@ -2,18 +2,14 @@
 
 from __future__ import annotations
 
-from otas_logs.frames.options import ReaderOptions as ReaderOptions
-from otas_logs.frames.reader import FrameReader as FrameReader
-from otas_logs.frames.reader import read_frames as read_frames
-from otas_logs.frames.reader import same_size_batches as same_size_batches
-from otas_logs.frames.records import Frame as Frame
-from otas_logs.frames.records import ReadReport as ReadReport
+from otas_logs._lazy import lazy_package
 
-__all__ = [
-    "Frame",
-    "FrameReader",
-    "ReadReport",
-    "ReaderOptions",
-    "read_frames",
-    "same_size_batches",
-]
+# each module and the names it exports, imported on first use (start-up reads no frames)
+__all__, __getattr__, __dir__ = lazy_package(
+    __name__,
+    {
+        "options": ("ReaderOptions",),
+        "reader": ("FrameReader", "read_frames", "same_size_batches"),
+        "records": ("Frame", "ReadReport"),
+    },
+)

@@ -1,12 +1,15 @@
-"""Log sources: format detection and log summaries (the frame reader lands here too)."""
+"""Log sources: format detection, log summaries and the readers of every container."""
 
 from __future__ import annotations
 
-from otas_logs.sources.detect import LogFormat as LogFormat
-from otas_logs.sources.detect import detect_log_format as detect_log_format
-from otas_logs.sources.inspect import format_summary as format_summary
-from otas_logs.sources.inspect import inspect_log as inspect_log
-from otas_logs.sources.summary import LogSummary as LogSummary
-from otas_logs.sources.summary import TopicSummary as TopicSummary
+from otas_logs._lazy import lazy_package
 
-__all__ = ["LogFormat", "LogSummary", "TopicSummary", "detect_log_format", "format_summary", "inspect_log"]
+# each module and the names it exports, imported on first use (start-up reads no log)
+__all__, __getattr__, __dir__ = lazy_package(
+    __name__,
+    {
+        "detect": ("LogFormat", "detect_log_format"),
+        "inspect": ("format_summary", "inspect_log"),
+        "summary": ("LogSummary", "TopicSummary"),
+    },
+)
