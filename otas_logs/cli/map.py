@@ -12,11 +12,13 @@ from otas_logs.cli.flags import as_flags
 from otas_logs.cli.options import (
     FiniteFloat,
     ModelChoice,
+    OutputChoice,
     PromptChoice,
     check_outputs,
     log_argument,
     log_input_from,
     model_options,
+    output_options,
     parse_size,
     prompt_options,
     reader_options,
@@ -32,21 +34,17 @@ __all__ = ["bench_map", "map_command", "query"]
 
 @click.command("map")
 @log_argument
-@click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output map MCAP file.")
-@click.option("--rrd", type=click.Path(path_type=Path), help="Also write a Rerun recording here.")
+@output_options("Output map MCAP file.", "Also write a Rerun recording here.")
 @model_options
 @prompt_options
 @click.option("--voxel-m", type=FiniteFloat(min=0.01), help="Voxel size in metres (default: the preset's).")
 @window_option
-@click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 @reader_options
 def map_command(
     bag: tuple[Path, ...],
-    out: Path,
-    rrd: Path | None,
     voxel_m: float | None,
     window: int | None,
-    overwrite: bool,
+    outputs: OutputChoice,
     prompt: PromptChoice,
     reader_options: ReaderOptions,
     models: ModelChoice,
@@ -62,7 +60,8 @@ def map_command(
     from otas_logs.progress import frame_progress, step_progress  # noqa: PLC0415
 
     log = log_input_from(bag)
-    check_outputs(log.parts, [out, rrd], overwrite=overwrite, config=[models.preset, prompt.classes])
+    out, rrd, overwrite = outputs.out, outputs.rrd, outputs.overwrite
+    check_outputs(log.parts, outputs.paths, overwrite=overwrite, config=[models.preset, prompt.classes])
     models = models.or_preset("spatial")
     extra = (f"spatial.voxel_size_m={voxel_m}",) if voxel_m is not None else ()
     setup = models.setup(extra + window_override(window))

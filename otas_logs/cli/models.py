@@ -16,6 +16,7 @@ from otas_logs.cli.flags import as_flags
 from otas_logs.cli.options import (
     LidarChoice,
     ModelChoice,
+    OutputChoice,
     PromptChoice,
     bench_dir_option,
     check_outputs,
@@ -23,6 +24,7 @@ from otas_logs.cli.options import (
     log_argument,
     log_input_from,
     model_options,
+    output_options,
     parse_size,
     prompt_options,
     reader_options,
@@ -166,8 +168,7 @@ def _warm_typestore() -> None:
 
 @click.command()
 @log_argument
-@click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output MCAP file.")
-@click.option("--rrd", type=click.Path(path_type=Path), help="Also write a Rerun recording here.")
+@output_options("Output MCAP file.", "Also write a Rerun recording here.")
 @click.option(
     "--foxglove-layout",
     type=click.Path(path_type=Path),
@@ -179,7 +180,6 @@ def _warm_typestore() -> None:
     "--batch-size", type=click.IntRange(1, 256), help="Frames per model batch (default: the preset's)."
 )
 @click.option("--no-passthrough", is_flag=True, help="Write only the camera stream and the annotations.")
-@click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 @lidar_options
 @click.option(
     "--lidar-map",
@@ -189,13 +189,11 @@ def _warm_typestore() -> None:
 @reader_options
 def annotate(
     bag: tuple[Path, ...],
-    out: Path,
-    rrd: Path | None,
     foxglove_layout: Path | None,
     batch_size: int | None,
     no_passthrough: bool,
-    overwrite: bool,
     lidar_map: Path | None,
+    outputs: OutputChoice,
     prompt: PromptChoice,
     lidar: LidarChoice,
     reader_options: ReaderOptions,
@@ -215,18 +213,17 @@ def annotate(
     from otas_logs.stages.point_labels import PointLabelOptions  # noqa: PLC0415
 
     log = log_input_from(bag)
-    outputs = [out, rrd, foxglove_layout]
+    out, rrd, overwrite = outputs.out, outputs.rrd, outputs.overwrite
     config = [models.preset, prompt.classes, lidar_map]
-    check_outputs(log.parts, outputs, overwrite=overwrite, config=config)
+    check_outputs(log.parts, [*outputs.paths, foxglove_layout], overwrite=overwrite, config=config)
     setup = models.setup()
     prompts = prompt.prompts(setup)
     request = AnnotateRequest(
         log, out, rrd, not no_passthrough, overwrite, batch_size, foxglove_layout, lidar=lidar.topics,
         point_labels=PointLabelOptions(max_gap_ms=lidar.max_gap_ms), lidar_map=lidar_map,
     )  # fmt: skip
-    opened = open_annotate_input(
-        request, prompts, reader_options
-    )  # the input's errors before any model loads
+    # the input's errors before any model loads
+    opened = open_annotate_input(request, prompts, reader_options)
     if prompts is None:
         click.echo("no prompts: writing /otas/tokens only (prompt later: `otas-logs prompt`)", err=True)
     encoders = setup.build()
@@ -244,22 +241,17 @@ def annotate(
 
 @click.command()
 @click.argument("annotated", type=click.Path(path_type=Path))
-@click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output MCAP file.")
-@click.option(
-    "--rrd",
-    type=click.Path(path_type=Path),
-    help="Also write a Rerun recording of the new annotations here (reads the log's camera frames).",
+@output_options(
+    "Output MCAP file.",
+    "Also write a Rerun recording of the new annotations here (reads the log's camera frames).",
 )
 @model_options
 @prompt_options
 @click.option("--no-passthrough", is_flag=True, help="Copy only the camera stream and the tokens.")
-@click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 def prompt(
     annotated: Path,
-    out: Path,
-    rrd: Path | None,
     no_passthrough: bool,
-    overwrite: bool,
+    outputs: OutputChoice,
     prompt: PromptChoice,
     models: ModelChoice,
 ) -> None:
@@ -273,7 +265,8 @@ def prompt(
 
     if not annotated.exists():
         raise UsageError(f"{annotated}: log not found")
-    check_outputs([annotated], [out, rrd], overwrite=overwrite, config=[models.preset, prompt.classes])
+    out, rrd, overwrite = outputs.out, outputs.rrd, outputs.overwrite
+    check_outputs([annotated], outputs.paths, overwrite=overwrite, config=[models.preset, prompt.classes])
     provenance = read_provenance(annotated)
     # the annotating preset and weights unless --preset / --weights
     setup = models.setup(made_with=provenance)

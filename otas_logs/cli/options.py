@@ -29,6 +29,7 @@ __all__ = [
     "FiniteFloat",
     "LidarChoice",
     "ModelChoice",
+    "OutputChoice",
     "PromptChoice",
     "bench_dir_option",
     "check_outputs",
@@ -36,6 +37,7 @@ __all__ = [
     "log_argument",
     "log_input_from",
     "model_options",
+    "output_options",
     "parse_size",
     "prompt_options",
     "reader_options",
@@ -292,6 +294,33 @@ def window_option(command: Callable[..., None]) -> Callable[..., None]:
 def window_override(window: int | None) -> tuple[str, ...]:
     """The ``--set`` override a --window value stands for."""
     return () if window is None else (f"spatial.window={window}",)
+
+
+@dataclass(frozen=True)
+class OutputChoice:
+    """-o/--out (the output MCAP), --rrd (also a Rerun recording) and --overwrite as given."""
+
+    out: Path
+    rrd: Path | None = None
+    overwrite: bool = False
+
+    @property
+    def paths(self) -> list[Path | None]:
+        return [self.out, self.rrd]
+
+
+def output_options(out_help: str, rrd_help: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """-o/--out, --rrd and --overwrite of a command that writes an MCAP and a recording:
+    ``outputs: OutputChoice``."""
+    return _grouped(
+        "outputs",
+        [
+            click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help=out_help),
+            click.option("--rrd", type=click.Path(path_type=Path), help=rrd_help),
+            click.option("--overwrite", is_flag=True, help="Replace existing outputs."),
+        ],
+        lambda v: OutputChoice(v["out"], v["rrd"], v["overwrite"]),
+    )
 
 
 @dataclass(frozen=True)
