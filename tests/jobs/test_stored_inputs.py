@@ -215,3 +215,24 @@ def test_a_provenance_that_does_not_describe_the_log_is_one_line(stored, tmp_pat
     line = _one_line(["prompt", str(without), *args], capsys)
     assert line.endswith("with tokens /otas/tokens, which the log does not have"), line
     assert not (tmp_path / "out.mcap").exists()
+
+
+def test_an_annotated_log_opens_with_its_provenance_cameras_and_channels(annotated, sample_bag, tmp_path):
+    from otas_logs.errors import InputLogError, InputNotFoundError
+    from otas_logs.formats.annotated_log import AnnotatedLog, CopyFeed
+
+    log = AnnotatedLog.open(annotated[0])
+    assert log.provenance.command == "annotate" and log.provenance.source == annotated[0]
+    assert [(c.name, c.prefix) for c in log.cameras] == [("/camera", "/otas")]
+    assert TOKENS_TOPIC in log.topics and "/camera/color/image_raw" in log.topics
+    frames = log.message_count(TOKENS_TOPIC)
+    assert frames == 12  # the sample's frames, one token message each
+    source = log.reader(lambda _topic: False)  # copies nothing
+    assert source.channels == dict(log.channels) and not source.kept
+    batches = source.token_batches(CopyFeed(), log.cameras, 1, (log.provenance["language_model"], 512))
+    first = next(iter(batches))[0]
+    assert first.alignment.pooled.shape[1] == 512 and first.camera == "/camera"
+    with pytest.raises(InputNotFoundError, match=r"missing\.otas\.mcap: log not found"):
+        AnnotatedLog.open(tmp_path / "missing.otas.mcap")
+    with pytest.raises(InputLogError, match="not an otas-logs annotated MCAP"):
+        AnnotatedLog.open(sample_bag)
