@@ -55,9 +55,8 @@ def tune(
 
     Example: otas-logs tune run.otas.mcap --frames 32 -o run.classes.toml
     """
-    from otas_logs.formats.annotated_cameras import choose_camera, stored_cameras  # noqa: PLC0415
-    from otas_logs.formats.annotated_log import require_tokens  # noqa: PLC0415
-    from otas_logs.formats.provenance import read_provenance  # noqa: PLC0415
+    from otas_logs.formats.annotated_cameras import choose_camera  # noqa: PLC0415
+    from otas_logs.formats.annotated_log import AnnotatedLog, require_tokens  # noqa: PLC0415
     from otas_logs.tune.server import TuneServer, create_app  # noqa: PLC0415
     from otas_logs.tune.session import TuneSession, load_sample  # noqa: PLC0415
     from otas_logs.tune.state import state_from_provenance  # noqa: PLC0415
@@ -67,11 +66,12 @@ def tune(
     out = out or annotated.with_name(annotated.name.removesuffix(".mcap") + ".classes.toml")
     check_outputs([annotated], [out], overwrite=overwrite, config=[models.preset])
     require_tokens(annotated)
-    provenance = read_provenance(annotated)
-    choose_camera(stored_cameras(provenance, annotated), camera, annotated)  # before any model loads
+    log = AnnotatedLog.open(annotated)  # its provenance, cameras and tokens checked once
+    choose_camera(log.cameras, camera, annotated)  # before any model loads
+    provenance = log.provenance
     setup = models.setup(made_with=provenance)  # the annotating preset and weights
     text = setup.text_encoder()
-    sample = load_sample(annotated, text, frames, camera)
+    sample = load_sample(log, text, frames, camera)
     # built on the page's first refinement request: start-up stays fast
     refiner = functools.partial(_refiner, setup) if setup.preset.refine.refiner != "none" else None
     why = "--no-refine was given" if not models.refine else _no_refiner_reason()

@@ -25,7 +25,7 @@ from otas_logs.formats.provenance import Provenance, read_provenance
 from otas_logs.frames.buffers import stamp_of
 from otas_logs.ros.typestore import decode_stored
 from otas_logs.sources import images
-from otas_logs.sources.mcap_chunks import ChunkMessage, iter_chunks, require_summary
+from otas_logs.sources.mcap_chunks import ChunkMessage, SummaryRecords, iter_chunks, require_summary
 from otas_logs.sources.raw_messages import RawChannel, RawMessage
 from otas_logs.stages.alignment import FrameAlignment
 from otas_logs.writers.mcap_file import VerbatimChunk
@@ -88,6 +88,7 @@ class AnnotatedLog:
     provenance: Provenance
     cameras: tuple[StoredCamera, ...]
     channels: Mapping[int, RawChannel]
+    message_counts: Mapping[int, int] | None  # per channel id, from the statistics record (if any)
 
     @classmethod
     def open(cls, path: Path) -> AnnotatedLog:
@@ -95,11 +96,12 @@ class AnnotatedLog:
         a provenance that does not describe the log."""
         if not path.exists():
             raise InputNotFoundError(f"{path}: log not found")
-        provenance = read_provenance(path)
+        summary = require_summary(path)  # read once: provenance, channels and counts are all in it
+        provenance = read_provenance(path, summary=summary)
         cameras = tuple(stored_cameras(provenance, path))
-        channels = _channels(path)
+        channels = _channels(summary)
         check_token_topics(cameras, (ch.topic for ch in channels.values()), path)
-        return cls(path, provenance, cameras, channels)
+        return cls(path, provenance, cameras, channels, summary.message_counts)
 
     @property
     def topics(self) -> set[str]:
@@ -111,11 +113,10 @@ class AnnotatedLog:
 
     def message_count(self, topic: str) -> int | None:
         """Messages on ``topic`` from the summary's statistics record; None when the file has none."""
-        summary = require_summary(self.path)
-        if summary.message_counts is None:
+        if self.message_counts is None:
             return None
-        ids = [cid for cid, ch in summary.channels.items() if ch.topic == topic]
-        return sum(summary.message_counts.get(cid, 0) for cid in ids) if ids else None
+        ids = [cid for cid, ch in self.channels.items() if ch.topic == topic]
+        return sum(self.message_counts.get(cid, 0) for cid in ids) if ids else None
 
 
 def require_tokens(path: Path) -> None:
@@ -137,7 +138,7 @@ class AnnotatedInput:
         channels: Mapping[int, RawChannel] | None = None,
     ) -> None:
         self.path = path
-        self.channels = dict(channels) if channels is not None else _channels(path)
+        self.channels = dict(channels) if channels is not None else _channels(require_summary(path))
         self.kept = frozenset(cid for cid, ch in self.channels.items() if keep_topic(ch.topic))
         self._ids = {ch.topic: cid for cid, ch in self.channels.items()}
         self._decode = _SchemaDecoders()
@@ -225,8 +226,7 @@ class AnnotatedInput:
         return TokenFrame(stamp, m.log_time_ns, msg.header.frame_id, alignment, size, rgb, camera.name)
 
 
-def _channels(path: Path) -> dict[int, RawChannel]:
-    summary = require_summary(path)
+def _channels(summary: SummaryRecords) -> dict[int, RawChannel]:
     return {
         cid: RawChannel.from_mcap(ch, summary.schemas.get(ch.schema_id))
         for cid, ch in summary.channels.items()

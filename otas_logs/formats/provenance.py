@@ -22,7 +22,7 @@ from otas_logs.errors import InputLogError, described
 from otas_logs.models.build import EncoderSet, software_version
 from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING
 from otas_logs.sources.log_input import LogInput
-from otas_logs.sources.mcap_chunks import require_summary
+from otas_logs.sources.mcap_chunks import SummaryRecords, require_summary
 from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
@@ -196,7 +196,7 @@ def _input_names(log: Path | LogInput) -> dict[str, Any]:
     return names
 
 
-def read_provenance(path: Path) -> Provenance:
+def read_provenance(path: Path, *, summary: SummaryRecords | None = None) -> Provenance:
     """The ``otas_provenance`` record of an otas-logs MCAP (see :meth:`Provenance.from_metadata`).
 
     What a command relies on is read through typed accessors, which name the key when its value has
@@ -204,6 +204,7 @@ def read_provenance(path: Path) -> Provenance:
 
     Args:
         path: The MCAP (an annotated log, a map).
+        summary: Its summary when the caller has read it already (else it is read here).
 
     Returns:
         The record, with ``path`` as its source.
@@ -214,7 +215,7 @@ def read_provenance(path: Path) -> Provenance:
             or a plain key of the record has the wrong type or its version is newer than this
             otas-logs reads.
     """
-    for record in require_summary(path).metadata:
+    for record in (summary or require_summary(path)).metadata:
         if record.name == PROVENANCE_RECORD:
             return Provenance.from_metadata(record.metadata, path)
     raise InputLogError(f"{path}: not an otas-logs annotated MCAP (no {PROVENANCE_RECORD} metadata)")

@@ -54,11 +54,12 @@ def map_provenance(path: Path) -> Provenance:
     """
     if not path.exists():
         raise InputNotFoundError(f"{path}: map not found")
-    if VOXELS_TOPIC not in {c.topic for c in require_summary(path).channels.values()}:
+    summary = require_summary(path)
+    if VOXELS_TOPIC not in {c.topic for c in summary.channels.values()}:
         raise InputLogError(
             f"{path}: no {VOXELS_TOPIC} topic: not an otas-logs map (make one with `otas-logs map`)"
         )
-    return read_provenance(path)
+    return read_provenance(path, summary=summary)
 
 
 def read_map(path: Path) -> StoredMap:

@@ -67,15 +67,20 @@ def spread_indices(total: int, count: int) -> list[int]:
 
 
 def load_sample(
-    path: Path, text: TextEncoder, frames: int = DEFAULT_FRAMES, camera: str | None = None
+    source: Path | AnnotatedLog, text: TextEncoder, frames: int = DEFAULT_FRAMES, camera: str | None = None
 ) -> list[TokenFrame]:
     """Up to ``frames`` token frames (with their colour images) spread over an annotated MCAP: over
-    every camera's frames in log order, or the frames of ``camera`` (its name, or its topic segment)."""
+    every camera's frames in log order, or the frames of ``camera`` (its name, or its topic segment).
+    ``source``: the log's path, or the log already opened (and checked) by the caller."""
     if frames < 1:
         raise UsageError(f"`frames` {frames}: at least 1")
-    require_tokens(path)  # a log never annotated says so, rather than that it has no provenance
-    log = AnnotatedLog.open(path)
-    source = log.reader(lambda _topic: False)  # nothing is copied: the feed stays empty
+    if isinstance(source, AnnotatedLog):  # opened (and checked) by the caller
+        log = source
+    else:
+        require_tokens(source)  # a log never annotated says so, rather than that it has no provenance
+        log = AnnotatedLog.open(source)
+    path = log.path
+    reader = log.reader(lambda _topic: False)  # nothing is copied: the feed stays empty
     cameras = choose_camera(log.cameras, camera, path)
     tokens = ", ".join(c.tokens for c in cameras)
     counts = [log.message_count(c.tokens) for c in cameras]
@@ -83,7 +88,7 @@ def load_sample(
     wanted = set(spread_indices(total, frames)) if total is not None else None
     kept: list[TokenFrame] = []
     expected = (text.model_id, text.embed_dim)
-    for i, frame in enumerate(_token_frames(source, CopyFeed(), cameras, expected)):
+    for i, frame in enumerate(_token_frames(reader, CopyFeed(), cameras, expected)):
         if wanted is None or i in wanted:
             kept.append(frame)
     if not kept:
