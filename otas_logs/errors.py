@@ -1,8 +1,9 @@
 """The one exception hierarchy of otas-logs.
 
 Every error a user can cause derives from :class:`OtasError`. Messages name the file, topic or
-value involved, and a setting to change by its argument or field name (:func:`option`: ``stride``,
-``camera='all'``); the CLI prints ``error: <message>`` with those names as its flags, and exits with
+value involved, and a setting to change by its argument or field name between backticks
+(```stride``` 0, ```camera='all'```); the CLI prints ``error: <message>`` with those names as its
+flags (``--stride 0``, :mod:`otas_logs.cli.flags`), and exits with
 2 for a :class:`UsageError` (bad arguments, missing paths, refused overwrites) and 1 for the others
 (unreadable logs, failed decoding, model problems).
 """
@@ -26,7 +27,6 @@ __all__ = [
     "UsageError",
     "described",
     "one_line",
-    "option",
     "shown",
 ]
 
@@ -78,23 +78,6 @@ def shown(value: object, limit: int = 80) -> str:
     terminal controls), cut short (a damaged record may hold megabytes)."""
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def option(name: str, *value: object) -> str:
-    """A setting named in a message: an argument or option field of the library, as ``name`` or
-    ``name=value`` between backticks (``option("camera", "all")``: ```camera='all'```). The CLI shows
-    it as its flag (``--camera all``), so a message tells each reader what to change in their terms.
-
-    Args:
-        name: The argument or field name (``ReaderOptions.stride``: ``stride``).
-        value: At most one value it is named with.
-
-    Returns:
-        The marked name.
-    """
-    if not value:
-        return f"`{name}`"
-    return f"`{name}={value[0]!r}`"
 
 
 def described(value: object, limit: int = 60) -> str:

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from otas_logs.cli.flags import FIELD_FLAGS, as_flags, exit_code
-from otas_logs.errors import InputLogError, OutputExistsError, UsageError, option
+from otas_logs.errors import InputLogError, OutputExistsError, UsageError
 
 PACKAGE = Path(__file__).resolve().parents[1] / "otas_logs"
 FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
@@ -71,9 +71,9 @@ def test_every_setting_a_message_names_is_a_flag_or_an_api_setting():
 @pytest.mark.parametrize(
     ("message", "shown"),
     [
-        (f"{option('stride', 0)}: must be at least 1", "--stride 0: must be at least 1"),
-        (f"read every one with {option('camera', 'all')}", "read every one with --camera all"),
-        (f"or read without poses ({option('with_pose', False)})", "or read without poses (--no-pose)"),
+        ("`stride` 0: must be at least 1", "--stride 0: must be at least 1"),
+        ("read every one with `camera='all'`", "read every one with --camera all"),
+        ("or read without poses (`with_pose=False`)", "or read without poses (--no-pose)"),
         ("`rgb_topic` '/cam/image' is not in the log", "--rgb '/cam/image' is not in the log"),
         ("`start_s` and `end_s` are log time", "--start and --end are log time"),
         ("use larger voxels (`spatial.voxel_size_m`)", "use larger voxels (--voxel-m)"),
@@ -86,10 +86,9 @@ def test_the_cli_shows_settings_as_flags(message, shown):
     assert as_flags(message) == shown
 
 
-def test_option_marks_a_name_and_its_value():
-    assert option("stride") == "`stride`"
-    assert option("camera", "/zed/zed_node") == "`camera='/zed/zed_node'`"
-    assert as_flags(option("camera", "/zed/zed_node")) == "--camera /zed/zed_node"
+def test_a_marked_value_is_shown_as_typed_on_the_command_line():
+    assert as_flags("`camera='/zed/zed_node'`") == "--camera /zed/zed_node"
+    assert as_flags("`stride`") == "--stride"
 
 
 def test_exit_codes_are_the_clis():

@@ -1,8 +1,9 @@
 """The library's words for settings, as the command line's flags.
 
-The library names a setting by its argument or field name (:func:`otas_logs.errors.option`:
-```stride=0```, ```camera='all'```); every message the CLI prints (errors, warnings, reports) shows
-it as the flag that sets it (``--stride 0``, ``--camera all``). A name no flag sets stays as it is.
+The library names a setting by its argument or field name between backticks, with its value after
+it or inside (```stride``` 0, ```camera='all'```); every message the CLI prints (errors, warnings,
+reports) shows it as the flag that sets it (``--stride 0``, ``--camera all``). A name no flag sets
+stays as it is.
 """
 
 from __future__ import annotations
