@@ -4,6 +4,7 @@ per test session into a temporary folder."""
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -16,6 +17,7 @@ from rosbags.typesys import Stores, get_typestore
 from otas_logs.cli import main
 from otas_logs.sample import SampleOptions, write_sample_bag
 from tests._model_cache import shared_random_models  # noqa: F401 - an autouse session fixture
+from tests._s3 import S3Store, run_store
 
 SMALL = SampleOptions(frames=12, width=160, height=120, seed=3)
 
@@ -209,3 +211,9 @@ def local_ray():
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
+
+
+@pytest.fixture(scope="session")
+def s3_store(tmp_path_factory: pytest.TempPathFactory) -> Iterator[S3Store]:
+    """A real S3-compatible server (moto) on 127.0.0.1, the AWS variables pointing at it."""
+    yield from run_store(tmp_path_factory.mktemp("moto") / "server.log")

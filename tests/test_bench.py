@@ -182,3 +182,22 @@ def test_gpu_bench_script_tees_the_table_of_bench_all_into_the_callers_folder(tm
     (saved,) = caller.glob("bench-all-*.txt")
     assert saved.read_text() == done.stdout and f"table saved in {saved}" in done.stderr
     assert "progress" in done.stderr and sorted(p.name for p in caller.iterdir()) == [saved.name]
+
+
+def test_storage_bench_counts_what_each_read_fetches(s3_store, sample_bag, capsys):
+    from otas_logs.bench.storage_bench import run_storage_bench
+    from otas_logs.storage.urls import ObjectUrl
+
+    url = ObjectUrl(s3_store.put(sample_bag, f"s3://{s3_store.bucket()}/logs/sample.mcap"))
+    rows = {(r.what, r.where): r for r in run_storage_bench(url, sample_bag, slice_fraction=0.25)}
+    size = sample_bag.stat().st_size
+    assert rows["download", "remote"].fetched_bytes == 0  # a plain download, not a range read
+    assert rows["info", "remote"].requests == 2  # the two ends: the summary is in the tail
+    assert rows["full", "remote"].fetched_bytes >= size
+    assert rows["full", "remote"].frames == rows["full", "local"].frames == 12
+    assert 0 < rows["slice", "remote"].frames == rows["slice", "local"].frames < 12
+    assert all(r.requests == r.fetched_bytes == 0 for (_, where), r in rows.items() if where == "local")
+    assert main(["bench", "storage", str(url), "--local", str(sample_bag)]) == 0
+    table = capsys.readouterr().out
+    assert "download" in table and "slice" in table and "% of log" in table
+    assert main(["bench", "storage", str(sample_bag)]) == 2  # a local path is no object

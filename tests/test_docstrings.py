@@ -27,6 +27,7 @@ PACKAGES = (
     "models",
     "ros",
     "sources",
+    "storage",
     "writers",
 )
 # ruff's pydocstyle rules for the sections that are there (google convention, pyproject.toml)

@@ -14,5 +14,6 @@ __all__, __getattr__, __dir__ = lazy_package(
         "reader_bench": ("run_reader_bench", "write_bench_log"),
         "precision_bench": ("compare_precisions", "format_precision_bench"),
         "suite": ("run_bench_suite", "format_suite"),
+        "storage_bench": ("run_storage_bench", "format_storage_bench"),
     },
 )

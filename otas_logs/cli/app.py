@@ -35,6 +35,7 @@ from otas_logs.cli.models import (
     weights,
 )
 from otas_logs.cli.options import (
+    LOCATION,
     FiniteFloat,
     ModelChoice,
     log_argument,
@@ -47,6 +48,8 @@ from otas_logs.cli.tune import tune
 from otas_logs.errors import OtasError, UsageError
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.progress import frame_progress
+from otas_logs.storage.staging import release_staged
+from otas_logs.storage.urls import Location
 from otas_logs.terminal import printable
 
 __all__ = ["cli", "main"]
@@ -290,6 +293,25 @@ def bench_reader(frames: int, size: str, work_dir: str, formats: str, rate_hz: f
         click.echo(f"{kind:>6} reader / baseline time: {reader.seconds / baseline.seconds:.2f}x")
 
 
+@bench.command("storage")
+@click.argument("url", type=LOCATION)
+@click.option(
+    "--local", type=click.Path(path_type=Path, exists=True, dir_okay=False), help="The same log on disk."
+)
+@click.option("--slice", "slice_fraction", type=FiniteFloat(0.001, 1.0), default=0.1, show_default=True)
+def bench_storage(url: Location, local: Path | None, slice_fraction: float) -> None:
+    """A log in object storage: requests and bytes fetched by info, a time slice and a full read.
+
+    Example: otas-logs bench storage s3://bucket/drive.mcap --local drive.mcap
+    """
+    from otas_logs.bench.storage_bench import format_storage_bench, run_storage_bench  # noqa: PLC0415
+    from otas_logs.storage.urls import ObjectUrl  # noqa: PLC0415
+
+    if not isinstance(url, ObjectUrl):
+        raise UsageError(f"{url}: bench storage measures a log in object storage (an s3:// or gs:// URL)")
+    click.echo(format_storage_bench(run_storage_bench(url, local, slice_fraction=slice_fraction)))
+
+
 @bench.command("all")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--quick", is_flag=True, help="A tiny version (about a minute on a 2-core CPU).")
@@ -374,7 +396,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal N: 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP)."""
     args = list(sys.argv[1:] if argv is None else argv) or ["--help"]
     try:
-        with _signals_as_exceptions(), _library_messages():
+        with _signals_as_exceptions(), _library_messages(), _staged_copies_removed():
             cli.main(args=args, prog_name="otas-logs", standalone_mode=False)
     except click.exceptions.Exit as err:
         return err.exit_code
@@ -385,6 +407,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         click.echo(f"error: {printable(message)}", err=True)  # one line, whatever a file name holds
         return code
     return 0
+
+
+@contextlib.contextmanager
+def _staged_copies_removed() -> Iterator[None]:
+    """Remote ROS bags copied for the command are removed when it ends, however it ends."""
+    try:
+        yield
+    finally:
+        release_staged()
 
 
 class _StderrLines(logging.Handler):

@@ -10,8 +10,17 @@ from typing import TYPE_CHECKING
 import click
 
 from otas_logs.cli.flags import as_flags
-from otas_logs.cli.options import ModelChoice, check_outputs, model_options, window_option, window_override
+from otas_logs.cli.options import (
+    LOCATION,
+    ModelChoice,
+    check_outputs,
+    model_options,
+    window_option,
+    window_override,
+)
 from otas_logs.errors import UsageError
+from otas_logs.storage.objects import exists
+from otas_logs.storage.urls import Location, ObjectUrl, local_path
 
 if TYPE_CHECKING:
     from otas_logs.eval.report import EvalRun
@@ -24,7 +33,7 @@ _DEFAULT_PRESETS = {"orfd": "orfd", "rellis": "rellis", "log": "small"}
 
 
 @click.command("eval")
-@click.argument("dataset", type=click.Path(path_type=Path))
+@click.argument("dataset", type=LOCATION)
 @click.option(
     "--format",
     "fmt",
@@ -193,7 +202,7 @@ def eval_command(
 
 def _label_files(
     fmt: str,
-    predicted: Path,
+    predicted: Location,
     truth: Path | None,
     ontology: str,
     class_maps: tuple[str, ...],
@@ -202,6 +211,8 @@ def _label_files(
     overwrite: bool,
 ) -> bool:
     """--format semantickitti: files against files, no models; False for the other formats."""
+    if isinstance(predicted, ObjectUrl) and fmt != "log":
+        raise UsageError(f"{predicted}: --format {fmt} reads a dataset folder on disk (a URL: --format log)")
     from otas_logs.eval.report import markdown_report  # noqa: PLC0415
     from otas_logs.jobs.evaluate_points import evaluate_label_files  # noqa: PLC0415
 
@@ -220,7 +231,7 @@ def _label_files(
             mapping[name.strip()] = [int(i) for i in ids.split("+")]
         except ValueError as err:
             raise UsageError(f"--class-map {item!r}: NAME=ID or NAME=ID+ID+...") from err
-    run = evaluate_label_files(predicted, truth, ontology_name=ontology, class_map=mapping)
+    run = evaluate_label_files(local_path(predicted), truth, ontology_name=ontology, class_map=mapping)
     text = markdown_report([run])
     click.echo(text)
     _write_text(report, text, overwrite=overwrite)
@@ -278,7 +289,7 @@ def _points_run(
 def _check_arguments(
     dataset: Path, fmt: str, *, compare: str | None, preset: object, three_d: bool, camera: str | None
 ) -> None:
-    if not dataset.exists():
+    if not exists(dataset):
         raise UsageError(f"{dataset}: dataset not found")
     if compare and preset:
         raise UsageError("--compare and --preset exclude each other")

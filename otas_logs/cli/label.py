@@ -11,8 +11,16 @@ from typing import TYPE_CHECKING
 import click
 
 from otas_logs.cli.flags import as_flags
-from otas_logs.cli.options import FiniteFloat, LidarChoice, ModelChoice, lidar_options, model_options
+from otas_logs.cli.options import (
+    LOCATION,
+    FiniteFloat,
+    LidarChoice,
+    ModelChoice,
+    lidar_options,
+    model_options,
+)
 from otas_logs.errors import JobFailedError, UsageError
+from otas_logs.storage.urls import Location, ObjectUrl, as_location
 from otas_logs.terminal import printable
 
 if TYPE_CHECKING:
@@ -24,7 +32,12 @@ __all__ = ["label"]
 @click.command()
 @click.argument("inputs", nargs=-1, required=True)
 @click.option(
-    "-o", "--out", "dataset", required=True, type=click.Path(path_type=Path), help="Dataset folder."
+    "-o",
+    "--out",
+    "dataset",
+    required=True,
+    type=LOCATION,
+    help="Dataset folder, or an s3:// or gs:// prefix.",
 )
 @click.option("--classes", "classes_path", required=True, help="TOML file of named classes.")
 @model_options
@@ -48,12 +61,20 @@ __all__ = ["label"]
 @click.option(
     "--ray", "use_ray", is_flag=True, help="Run each log as a Ray task (a local instance by default)."
 )
+@click.option(
+    "--backend",
+    "backend_name",
+    type=click.Choice(["local", "ray"]),
+    default="local",
+    show_default=True,
+    help="ray: as --ray (on RAY_ADDRESS's cluster when it is set).",
+)
 @click.option("--ray-address", help="The Ray cluster to run on (implies --ray), e.g. ray://head:10001.")
 @click.option("--overwrite", is_flag=True, help="Relabel a dataset made with another configuration.")
 @lidar_options
 def label(
     inputs: tuple[str, ...],
-    dataset: Path,
+    dataset: Location,
     classes_path: str,
     formats: str,
     every_s: float | None,
@@ -61,6 +82,7 @@ def label(
     camera: str,
     workers: int,
     use_ray: bool,
+    backend_name: str,
     ray_address: str | None,
     overwrite: bool,
     lidar: LidarChoice,
@@ -103,9 +125,13 @@ def label(
         lidar=lidar.topics,
         lidar_max_gap_ms=lidar.max_gap_ms,
     )
-    if use_ray or ray_address:
+    if use_ray or ray_address or backend_name == "ray":
         # a local instance takes --workers CPUs when given, else all of them
-        backend = ray_tasks(ray_address, num_cpus=workers if workers > 1 else None)
+        backend = ray_tasks(
+            ray_address,
+            num_cpus=workers if workers > 1 else None,
+            gpus_per_task=setup.preset.runtime.gpus_per_task,
+        )
     elif workers > 1:
         backend = worker_processes(workers, _cuda_count() if device.startswith("cuda") else 0)
     else:
@@ -134,9 +160,16 @@ def label(
         )
 
 
-def _check_dataset_path(dataset: Path, inputs: tuple[str, ...], config: list[object]) -> None:
+def _check_dataset_path(dataset: Location, inputs: tuple[str, ...], config: list[object]) -> None:
     """-o names a folder of its own: not an input nor a --classes / --preset file, and no log
     input inside it (--overwrite empties its subfolders, and the logs under it are not searched)."""
+    if isinstance(dataset, ObjectUrl):
+        prefix = dataset.fs_path.rstrip("/") + "/"
+        for item in inputs:
+            location = as_location(item)
+            if isinstance(location, ObjectUrl) and (location.fs_path.rstrip("/") + "/").startswith(prefix):
+                raise UsageError(f"{item}: an input inside the dataset prefix {dataset} (-o names another)")
+        return
     root = Path(os.path.realpath(dataset))
     for item, is_log in [*((i, True) for i in inputs), *((str(c), False) for c in config if c)]:
         if not Path(item).exists():  # globs and preset names: the job expands them, and skips the dataset

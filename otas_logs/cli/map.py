@@ -10,6 +10,7 @@ import click
 
 from otas_logs.cli.flags import as_flags
 from otas_logs.cli.options import (
+    LOCATION,
     FiniteFloat,
     ModelChoice,
     OutputChoice,
@@ -27,6 +28,7 @@ from otas_logs.cli.options import (
 )
 from otas_logs.errors import UsageError
 from otas_logs.frames.options import ReaderOptions
+from otas_logs.storage.objects import exists
 from otas_logs.terminal import printable
 
 __all__ = ["bench_map", "map_command", "query"]
@@ -89,10 +91,10 @@ def map_command(
 
 
 @click.command()
-@click.argument("map_path", metavar="MAP", type=click.Path(path_type=Path))
-@click.option("-o", "--out", type=click.Path(path_type=Path), help="Write the scored map as MCAP here.")
-@click.option("--rrd", type=click.Path(path_type=Path), help="Write a Rerun recording of the scored map.")
-@click.option("--ply", type=click.Path(path_type=Path), help="Write the scored voxels as a PLY point cloud.")
+@click.argument("map_path", metavar="MAP", type=LOCATION)
+@click.option("-o", "--out", type=LOCATION, help="Write the scored map as MCAP here.")
+@click.option("--rrd", type=LOCATION, help="Write a Rerun recording of the scored map.")
+@click.option("--ply", type=LOCATION, help="Write the scored voxels as a PLY point cloud.")
 @model_options
 @prompt_options
 @click.option(
@@ -116,7 +118,7 @@ def query(
     from otas_logs.formats.stored_map import map_provenance  # noqa: PLC0415
     from otas_logs.jobs.query import QueryRequest, query_map  # noqa: PLC0415
 
-    if not map_path.exists():
+    if not exists(map_path):
         raise UsageError(f"{map_path}: map not found")
     config = [models.preset, prompt.classes]
     check_outputs([map_path], [out, rrd, ply], overwrite=overwrite, config=config, what="map")

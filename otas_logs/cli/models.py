@@ -14,6 +14,7 @@ import click
 
 from otas_logs.cli.flags import as_flags
 from otas_logs.cli.options import (
+    LOCATION,
     LidarChoice,
     ModelChoice,
     OutputChoice,
@@ -31,6 +32,7 @@ from otas_logs.cli.options import (
 )
 from otas_logs.errors import ModelLoadError, UsageError
 from otas_logs.frames.options import ReaderOptions
+from otas_logs.storage.objects import exists
 from otas_logs.terminal import printable
 
 if TYPE_CHECKING:
@@ -240,7 +242,7 @@ def annotate(
 
 
 @click.command()
-@click.argument("annotated", type=click.Path(path_type=Path))
+@click.argument("annotated", type=LOCATION)
 @output_options(
     "Output MCAP file.",
     "Also write a Rerun recording of the new annotations here (reads the log's camera frames).",
@@ -263,7 +265,7 @@ def prompt(
     from otas_logs.jobs.reprompt import PromptRequest, reprompt  # noqa: PLC0415
     from otas_logs.progress import frame_progress  # noqa: PLC0415
 
-    if not annotated.exists():
+    if not exists(annotated):
         raise UsageError(f"{annotated}: log not found")
     out, rrd, overwrite = outputs.out, outputs.rrd, outputs.overwrite
     check_outputs([annotated], outputs.paths, overwrite=overwrite, config=[models.preset, prompt.classes])

@@ -17,6 +17,7 @@ import click
 from otas_logs.errors import UsageError
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.sources.log_input import as_log_input
+from otas_logs.storage.urls import Location, ObjectUrl, as_location
 from otas_logs.writers.atomic import check_job_outputs
 
 if TYPE_CHECKING:
@@ -26,8 +27,10 @@ if TYPE_CHECKING:
     from otas_logs.stages.prompting import PromptSet
 
 __all__ = [
+    "LOCATION",
     "FiniteFloat",
     "LidarChoice",
+    "LocationType",
     "ModelChoice",
     "OutputChoice",
     "PromptChoice",
@@ -72,14 +75,27 @@ def parse_size(value: str) -> tuple[int, int]:
     return width, height
 
 
+class LocationType(click.ParamType):
+    """A local path, or an ``s3://``, ``gs://`` or ``http(s)://`` URL (an :class:`ObjectUrl`)."""
+
+    name = "path or URL"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Location:
+        try:
+            return as_location(value if isinstance(value, (Path, ObjectUrl)) else str(value))
+        except UsageError as err:
+            self.fail(str(err), param, ctx)
+
+
+LOCATION = LocationType()
+
+
 def log_argument(command: Callable[..., None]) -> Callable[..., None]:
     """``LOG...``: a log, or every part of one split recording (read as one log, in time order)."""
-    return click.argument("bag", metavar="LOG...", nargs=-1, required=True, type=click.Path(path_type=Path))(
-        command
-    )
+    return click.argument("bag", metavar="LOG...", nargs=-1, required=True, type=LOCATION)(command)
 
 
-def log_input_from(parts: tuple[Path, ...]) -> LogInput:
+def log_input_from(parts: tuple[Location, ...]) -> LogInput:
     """The log the command reads: every part exists and all share a format (checked before any
     model loads)."""
 
@@ -87,8 +103,8 @@ def log_input_from(parts: tuple[Path, ...]) -> LogInput:
 
 
 def check_outputs(
-    inputs: Sequence[Path],
-    outputs: Sequence[Path | None],
+    inputs: Sequence[Location],
+    outputs: Sequence[Location | None],
     *,
     overwrite: bool,
     config: Sequence[object] = (),
@@ -315,8 +331,8 @@ def output_options(out_help: str, rrd_help: str) -> Callable[[Callable[..., None
     return _grouped(
         "outputs",
         [
-            click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help=out_help),
-            click.option("--rrd", type=click.Path(path_type=Path), help=rrd_help),
+            click.option("-o", "--out", required=True, type=LOCATION, help=out_help),
+            click.option("--rrd", type=LOCATION, help=rrd_help),
             click.option("--overwrite", is_flag=True, help="Replace existing outputs."),
         ],
         lambda v: OutputChoice(v["out"], v["rrd"], v["overwrite"]),

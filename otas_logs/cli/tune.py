@@ -10,8 +10,9 @@ from typing import TYPE_CHECKING
 
 import click
 
-from otas_logs.cli.options import ModelChoice, check_outputs, model_options
+from otas_logs.cli.options import LOCATION, ModelChoice, check_outputs, model_options
 from otas_logs.errors import InputLogError, PipelineConfigError, UsageError
+from otas_logs.storage.objects import exists
 
 if TYPE_CHECKING:
     from otas_logs.jobs.setup import ModelSetup
@@ -21,7 +22,7 @@ __all__ = ["tune"]
 
 
 @click.command()
-@click.argument("annotated", type=click.Path(path_type=Path))
+@click.argument("annotated", type=LOCATION)
 @click.option(
     "-o",
     "--out",
@@ -61,7 +62,7 @@ def tune(
     from otas_logs.tune.session import TuneSession, load_sample  # noqa: PLC0415
     from otas_logs.tune.state import state_from_provenance  # noqa: PLC0415
 
-    if not annotated.exists():
+    if not exists(annotated):
         raise UsageError(f"{annotated}: log not found")
     out = out or annotated.with_name(annotated.name.removesuffix(".mcap") + ".classes.toml")
     check_outputs([annotated], [out], overwrite=overwrite, config=[models.preset])

@@ -269,11 +269,14 @@ class RuntimeConfig:
         precision: "auto": bf16 autocast on CUDA, fp32 on CPU; "fp32"; or "bf16": autocast on either.
         keyframe_memory_mb: OTAS Spatial holds keyframes in memory up to this many MB, then spills
             them (0: spill every keyframe).
+        gpus_per_task: The GPUs one log's task asks for when ``label`` runs on a Ray cluster with
+            GPUs (0.5: two logs share a GPU; 0: CPU only).
     """
 
     batch_size: int = 4
     precision: Precision = "auto"  # auto: bf16 autocast on CUDA, fp32 on CPU
     keyframe_memory_mb: int = 256  # OTAS Spatial: keyframes held in memory up to this, then spilled
+    gpus_per_task: float = 1.0  # label on Ray: the GPUs of one log's task, on a cluster with GPUs
 
 
 @dataclass(frozen=True)
@@ -496,6 +499,7 @@ def _validate(p: Preset, origin: Origin) -> None:
         ("refine.mask_logit", lambda v: v > 0, "must be positive"),
         ("runtime.batch_size", lambda v: 1 <= v <= MAX_BATCH_SIZE, f"must be in 1..{MAX_BATCH_SIZE}"),
         ("runtime.keyframe_memory_mb", lambda v: v >= 0, "must not be negative (0: spill every keyframe)"),
+        ("runtime.gpus_per_task", lambda v: 0 <= v <= 8, "must be in 0..8"),
     ]
     if p.spatial is not None:
         checks += [

@@ -14,13 +14,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from otas_logs.errors import InputLogError, UsageError, described
 from otas_logs.formats.annotated import PREFIX, AnnotationTopics, camera_segment, is_tokens_topic
 from otas_logs.formats.provenance import stored_reader_topics, topic_roles
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.storage.urls import Location
 
 __all__ = [
     "MAX_CAMERAS",
@@ -69,7 +69,7 @@ def cameras_provenance(
     ]
 
 
-def stored_cameras(provenance: Mapping[str, Any], path: Path) -> list[StoredCamera]:
+def stored_cameras(provenance: Mapping[str, Any], path: Location) -> list[StoredCamera]:
     """The cameras an annotated log holds, in the order annotate listed them."""
     value = provenance.get("cameras")
     reader_topics = stored_reader_topics(provenance, path)  # checked even beside the cameras
@@ -91,7 +91,7 @@ def stored_cameras(provenance: Mapping[str, Any], path: Path) -> list[StoredCame
     return out
 
 
-def _camera(entry: object, i: int, path: Path) -> StoredCamera:
+def _camera(entry: object, i: int, path: Location) -> StoredCamera:
     where = f"{path}: provenance 'cameras'[{i}]"
     if not isinstance(entry, dict) or not {"camera", "annotations"} <= set(entry):
         raise InputLogError(f"{where} must name its camera and annotations, got {described(entry)}")
@@ -105,7 +105,7 @@ def _camera(entry: object, i: int, path: Path) -> StoredCamera:
     return StoredCamera(name, prefix, topic_roles(roles, path, f"'cameras'[{i}]"))
 
 
-def check_token_topics(cameras: Sequence[StoredCamera], topics: Iterable[str], path: Path) -> None:
+def check_token_topics(cameras: Sequence[StoredCamera], topics: Iterable[str], path: Location) -> None:
     """The log's token topics are its cameras': a tokens topic that no camera of the provenance
     names would be dropped unseen, and a camera whose tokens are missing would be skipped."""
     present = {t for t in topics if is_tokens_topic(t)}
@@ -125,7 +125,7 @@ def check_token_topics(cameras: Sequence[StoredCamera], topics: Iterable[str], p
             )
 
 
-def choose_camera(cameras: Sequence[StoredCamera], camera: str | None, path: Path) -> list[StoredCamera]:
+def choose_camera(cameras: Sequence[StoredCamera], camera: str | None, path: Location) -> list[StoredCamera]:
     """The cameras a consumer works on: ``None`` or ``all`` every one, else the one named."""
     if camera is None or camera == "all":
         return list(cameras)

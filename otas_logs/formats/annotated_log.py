@@ -28,6 +28,7 @@ from otas_logs.sources import images
 from otas_logs.sources.mcap_chunks import ChunkMessage, SummaryRecords, iter_chunks, require_summary
 from otas_logs.sources.raw_messages import RawChannel, RawMessage
 from otas_logs.stages.alignment import FrameAlignment
+from otas_logs.storage.urls import Location
 from otas_logs.writers.mcap_file import VerbatimChunk
 
 __all__ = ["AnnotatedInput", "AnnotatedLog", "CopyFeed", "TokenFrame", "require_tokens", "same_shape_groups"]
@@ -84,17 +85,17 @@ class AnnotatedLog:
     """An annotated MCAP, opened: its provenance, its cameras (as the provenance lists them, each
     with its token topic in the log) and its channels."""
 
-    path: Path
+    path: Location
     provenance: Provenance
     cameras: tuple[StoredCamera, ...]
     channels: Mapping[int, RawChannel]
     message_counts: Mapping[int, int] | None  # per channel id, from the statistics record (if any)
 
     @classmethod
-    def open(cls, path: Path) -> AnnotatedLog:
+    def open(cls, path: Location) -> AnnotatedLog:
         """Open ``path``: one-line errors for a missing file, one that is not an annotated MCAP, and
         a provenance that does not describe the log."""
-        if not path.exists():
+        if isinstance(path, Path) and not path.exists():  # a missing object: the summary's read says so
             raise InputNotFoundError(f"{path}: log not found")
         summary = require_summary(path)  # read once: provenance, channels and counts are all in it
         provenance = read_provenance(path, summary=summary)
@@ -119,7 +120,7 @@ class AnnotatedLog:
         return sum(self.message_counts.get(cid, 0) for cid in ids) if ids else None
 
 
-def require_tokens(path: Path) -> None:
+def require_tokens(path: Location) -> None:
     """Refuse a file that is no MCAP, or one without a camera's ``/otas/.../tokens``, before any
     model loads."""
     channels = require_summary(path).channels.values()
@@ -132,7 +133,7 @@ class AnnotatedInput:
 
     def __init__(
         self,
-        path: Path,
+        path: Location,
         keep_topic: Callable[[str], bool],
         *,
         channels: Mapping[int, RawChannel] | None = None,

@@ -24,6 +24,7 @@ from otas_logs.models.weights import RANDOM_WEIGHTS_WARNING
 from otas_logs.sources.log_input import LogInput
 from otas_logs.sources.mcap_chunks import SummaryRecords, require_summary
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.storage.urls import Location
 
 __all__ = [
     "PROVENANCE_RECORD",
@@ -66,7 +67,7 @@ class Provenance(Mapping[str, Any]):
     record name it."""
 
     record: Mapping[str, Any]  # held as a read-only copy
-    source: Path | None = None
+    source: Location | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "record", MappingProxyType(dict(self.record)))
@@ -114,7 +115,7 @@ class Provenance(Mapping[str, Any]):
         }
 
     @classmethod
-    def from_metadata(cls, values: Mapping[str, str], source: Path) -> Provenance:
+    def from_metadata(cls, values: Mapping[str, str], source: Location) -> Provenance:
         """A record read back from MCAP metadata: JSON values decoded (bounded in size and depth; a
         text that is not JSON stays a string), the plain keys' types checked."""
         return cls({k: _maybe_json(v, f"{source}: provenance {k!r}") for k, v in values.items()}, source)
@@ -196,7 +197,7 @@ def _input_names(log: Path | LogInput) -> dict[str, Any]:
     return names
 
 
-def read_provenance(path: Path, *, summary: SummaryRecords | None = None) -> Provenance:
+def read_provenance(path: Location, *, summary: SummaryRecords | None = None) -> Provenance:
     """The ``otas_provenance`` record of an otas-logs MCAP (see :meth:`Provenance.from_metadata`).
 
     What a command relies on is read through typed accessors, which name the key when its value has
@@ -228,12 +229,12 @@ def _maybe_json(value: str, source: str) -> object:
         return value
 
 
-def stored_reader_topics(provenance: Mapping[str, Any], path: Path) -> dict[str, str | None]:
+def stored_reader_topics(provenance: Mapping[str, Any], path: Location) -> dict[str, str | None]:
     """The topics the run that made ``path`` read (``reader_topics``: role -> topic or null)."""
     return topic_roles(provenance.get("reader_topics"), path, "'reader_topics'")
 
 
-def topic_roles(value: object, path: Path, where: str) -> dict[str, str | None]:
+def topic_roles(value: object, path: Location, where: str) -> dict[str, str | None]:
     """A provenance record of roles and the topics read for them (``where``: the record, for
     the error); None is no record."""
     if value is None:

@@ -23,6 +23,8 @@ from otas_logs.sources.mcap_checks import mcap_errors
 from otas_logs.sources.mcap_chunks import require_summary
 from otas_logs.sources.mcap_messages import open_mcap
 from otas_logs.stages.voxels import VoxelMap, pack_voxel_keys
+from otas_logs.storage.objects import open_bytes
+from otas_logs.storage.urls import Location
 
 __all__ = ["StoredMap", "map_provenance", "read_map", "voxel_map_from_msg"]
 
@@ -38,7 +40,7 @@ class StoredMap:
     provenance: Provenance
 
 
-def map_provenance(path: Path) -> Provenance:
+def map_provenance(path: Location) -> Provenance:
     """The provenance of a ``map`` output; one-line errors for anything else.
 
     Args:
@@ -52,7 +54,7 @@ def map_provenance(path: Path) -> Provenance:
         InputLogError: It is no otas-logs map (no ``/otas/map/voxels`` topic), cannot be read, or
             its provenance record is missing or damaged.
     """
-    if not path.exists():
+    if isinstance(path, Path) and not path.exists():  # a missing object: the summary's read says so
         raise InputNotFoundError(f"{path}: map not found")
     summary = require_summary(path)
     if VOXELS_TOPIC not in {c.topic for c in summary.channels.values()}:
@@ -62,11 +64,11 @@ def map_provenance(path: Path) -> Provenance:
     return read_provenance(path, summary=summary)
 
 
-def read_map(path: Path) -> StoredMap:
+def read_map(path: Location) -> StoredMap:
     """The voxel map and trajectory of a ``map`` output."""
     provenance = map_provenance(path)
     found: dict[str, Any] = {}
-    with open(path, "rb") as stream:
+    with open_bytes(path) as stream:
         opened = open_mcap(path, stream)  # checks the records before mcap trusts what they declare
         with mcap_errors(path):
             for _, channel, message in opened.reader.iter_messages(topics=[VOXELS_TOPIC, TRAJECTORY_TOPIC]):
@@ -96,7 +98,7 @@ def read_map(path: Path) -> StoredMap:
 
 
 def voxel_map_from_msg(
-    msg: Any, source: Path, origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    msg: Any, source: Location, origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 ) -> VoxelMap:
     """The map back from a decoded VoxelMap message (keys recomputed from the voxels' points and
     the grid's origin, which the map's provenance records)."""
@@ -143,7 +145,7 @@ def _map_problem(
     return None
 
 
-def _origin(provenance: Provenance, path: Path) -> tuple[float, float, float]:
+def _origin(provenance: Provenance, path: Location) -> tuple[float, float, float]:
     """The grid origin a map's provenance records (older maps: the world origin)."""
     record = provenance.get("map")
     stored = record.get("voxel_origin_m") if isinstance(record, dict) else None

@@ -108,21 +108,18 @@ class FrameAssembler:
         self.selected = 0  # colour images in the --start/--end range
         self._jumped_from_ns = -1  # the newest colour stamp before the clock went back
         self._tf_span: tuple[int, int] | None = None  # the dynamic TF (or pose) stamps seen
-        start = topics.start_ns or 0
-        self._start_ns = self._bound(options.start_s, start)
-        self._end_ns = self._bound(options.end_s, start)
-
-    @staticmethod
-    def _bound(seconds: float | None, log_start_ns: int) -> int | None:
-        if seconds is None:
-            return None
-        return round(seconds * _SECOND) if seconds > 1e9 else log_start_ns + round(seconds * _SECOND)
+        self._start_ns, self._end_ns = options.selection_ns(topics.start_ns or 0)
 
     @property
     def waiting_since_ns(self) -> int | None:
         """The earliest log time of a colour image still waiting for its partners (None: none):
         no later frame of this camera can have an earlier colour log time."""
         return min((p.log_time_ns for p in self._pending), default=None)
+
+    @property
+    def video(self) -> bool:
+        """Whether the colour topic is a video stream (decoded from its keyframes on)."""
+        return self._video is not None
 
     @property
     def selection_ns(self) -> tuple[int | None, int | None]:

@@ -82,6 +82,11 @@ class ReaderOptions:
     # rate, 16..256. Bounds memory when log times never advance (the wait never ends).
     max_pending: int | None = None
 
+    def selection_ns(self, log_start_ns: int) -> tuple[int | None, int | None]:
+        """``start_s`` and ``end_s`` in log time (None: an open end): seconds from the log's start,
+        or absolute seconds when above 1e9."""
+        return _log_time(self.start_s, log_start_ns), _log_time(self.end_s, log_start_ns)
+
     def __post_init__(self) -> None:
         if self.camera is not None and (self.rgb_topic or self.depth_topic or self.camera_info_topic):
             raise UsageError(
@@ -114,3 +119,9 @@ class ReaderOptions:
                 raise UsageError(f"`{name}` {value}: must be a finite number")
         if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
             raise UsageError(f"`end_s` {self.end_s} must be after `start_s` {self.start_s}")
+
+
+def _log_time(seconds: float | None, log_start_ns: int) -> int | None:
+    if seconds is None:
+        return None
+    return round(seconds * 1e9) if seconds > 1e9 else log_start_ns + round(seconds * 1e9)

@@ -12,7 +12,6 @@ import itertools
 import queue
 import threading
 from collections.abc import Iterable, Iterator, Sequence
-from pathlib import Path
 from typing import Protocol, TypeVar
 
 import numpy as np
@@ -24,13 +23,16 @@ from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.frames.tf_buffer import TfCycleError
 from otas_logs.frames.topics import resolve_cameras
+from otas_logs.ros.typestore import ROS_EQUIVALENT, VIDEO_TYPE
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.image_probe import probe_images
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
 from otas_logs.sources.mcap_scan import scan_mcap
 from otas_logs.sources.messages import MessageStream
+from otas_logs.sources.read_window import ReadWindow
 from otas_logs.sources.rosbags_io import open_rosbags_reader
 from otas_logs.sources.summary import LogSummary, TopicSummary, merge_summaries
+from otas_logs.storage.urls import Location, local_path
 
 __all__ = [
     "FrameReader",
@@ -62,11 +64,11 @@ def _topic_list(log: LogInput) -> tuple[tuple[TopicSummary, ...], int | None]:
     return merged.topics, merged.start_ns
 
 
-def _part_topic_list(path: Path, fmt: LogFormat) -> LogSummary:
+def _part_topic_list(path: Location, fmt: LogFormat) -> LogSummary:
     if fmt is LogFormat.MCAP:
         return scan_mcap(path)
 
-    reader = open_rosbags_reader(path, fmt)
+    reader = open_rosbags_reader(local_path(path), fmt)
     try:
         start, duration = reader.start_time, max(reader.duration, 1)
         topics = tuple(
@@ -96,7 +98,10 @@ class FrameReader:
         else:
             topics, start_ns = _topic_list(self.log)
         self._summary = topics
-        probes = probe_images(self.log, topics)
+        # a video topic is read from the start (see _window), and so probed there
+        video = any(VIDEO_TYPE in (t.type, ROS_EQUIVALENT.get(t.type)) for t in topics)
+        selection = ReadWindow(*self.options.selection_ns(start_ns or 0))
+        probes = probe_images(self.log, topics, None if video else selection)
         # one camera, or with --camera all every camera: read together, in one pass over the log
         self.cameras = resolve_cameras(str(self.log), topics, self.options, start_ns, probes)
         self.topics = self.cameras[0]
@@ -140,7 +145,9 @@ class FrameReader:
                 FrameAssembler(c, self.options, self.report, source=source, label=c.camera if several else "")
                 for c in self.cameras
             ]
-            stream = MessageStream(self.log, {t for a in assemblers for t in a.topics.all})
+            stream = MessageStream(
+                self.log, {t for a in assemblers for t in a.topics.all}, _window(assemblers)
+            )
             retired: set[FrameAssembler] = set()  # cameras stopped by an error of their own
             for frame in self._assembled(stream, assemblers, retired, stop):
                 if not put(frame):
@@ -323,6 +330,16 @@ def size_groups(items: Sequence[_HasRgb], size: int) -> list[list[int]]:
             groups.append([])
         groups[-1].append(i)
     return [group for groups in by_shape.values() for group in groups]
+
+
+def _window(assemblers: list[FrameAssembler]) -> ReadWindow | None:
+    """The log times the cameras' --start/--end selection reads (None: the whole log). A video
+    topic is read from the start: a frame may need the packets since an earlier keyframe."""
+    selections = {a.selection_ns for a in assemblers}
+    if len(selections) != 1 or any(a.video for a in assemblers):
+        return None
+    start, end = selections.pop()
+    return ReadWindow(start, end)
 
 
 def windows(items: Iterable[T], size: int) -> Iterator[list[T]]:

@@ -10,7 +10,6 @@ job resumes by redoing only the logs not marked done, and a changed configuratio
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import glob
 import hashlib
@@ -23,20 +22,19 @@ from pathlib import Path
 from otas_logs.config.label_ids import BACKGROUND_ID, IGNORE_ID
 from otas_logs.config.preset import Preset
 from otas_logs.errors import InputNotFoundError, OutputExistsError, UsageError
-from otas_logs.jobs.label_dataset import (
-    check_new_dataset,
-    dataset_lock,
-    owned,
-    publish,
-    reset,
-    write_atomic,
-)
-from otas_logs.jobs.label_log import LogResult, LogTask, label_log, safe_stem
+from otas_logs.jobs.label_dataset import LocalDataset, owned, safe_stem
+from otas_logs.jobs.label_log import LogResult, LogTask, label_log
+from otas_logs.jobs.label_objects import ObjectDataset
 from otas_logs.models.build import software_version
 from otas_logs.models.weights import WeightsSource
 from otas_logs.sinks.label_studio import labeling_config
 from otas_logs.sinks.yolo_seg import data_yaml
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.storage.objects import is_folder, list_prefix
+from otas_logs.storage.urls import Location, ObjectUrl, as_location
+
+# what a label run reads and writes its dataset through: a folder, or a prefix in object storage
+DatasetStore = LocalDataset | ObjectDataset
 
 __all__ = ["FORMATS", "LabelJob", "LabelReport", "find_logs", "run_label_job"]
 
@@ -66,7 +64,7 @@ class LabelJob:
     """
 
     inputs: tuple[str, ...]
-    dataset: Path
+    dataset: Location
     preset: Preset
     prompts: PromptSet
     weights: WeightsSource
@@ -117,11 +115,16 @@ class LabelReport:
         return "\n".join(lines)
 
 
-def find_logs(inputs: Sequence[str], *, exclude: Path | None = None) -> list[Path]:
+def find_logs(inputs: Sequence[str], *, exclude: Location | None = None) -> list[Location]:
     """Files as given, folders searched for logs (MCAP, ROS 1 bags, .db3, rosbag2 folders), globs;
-    nothing under ``exclude`` (the dataset being written, which holds annotated MCAPs)."""
-    found: list[Path] = []
+    URLs of objects and prefixes in object storage (searched alike); nothing under ``exclude``
+    (the dataset being written, which holds annotated MCAPs)."""
+    found: list[Location] = []
     for item in inputs:
+        location = as_location(item)
+        if isinstance(location, ObjectUrl):
+            found += _objects_in(location, exclude)
+            continue
         matches = [Path(m) for m in sorted(glob.glob(item))] if glob.has_magic(item) else [Path(item)]
         if not matches:
             raise InputNotFoundError(f"{item}: no file matches")
@@ -130,12 +133,28 @@ def find_logs(inputs: Sequence[str], *, exclude: Path | None = None) -> list[Pat
                 raise InputNotFoundError(f"{path}: log not found")
             found += _logs_in(path) if path.is_dir() and not (path / "metadata.yaml").exists() else [path]
     # realpath, unlike Path.resolve, does not raise on a symlink loop (the lock says what it is)
-    skip = Path(os.path.realpath(exclude)) if exclude is not None else None
-    resolved = dict.fromkeys(Path(os.path.realpath(p)) for p in found)
-    unique = [p for p in resolved if skip is None or not p.is_relative_to(skip)]
+    skip = Path(os.path.realpath(exclude)) if isinstance(exclude, Path) else None
+    resolved = dict.fromkeys(p if isinstance(p, ObjectUrl) else Path(os.path.realpath(p)) for p in found)
+    unique = [p for p in resolved if skip is None or isinstance(p, ObjectUrl) or not p.is_relative_to(skip)]
     if not unique:
         raise InputNotFoundError(f"no logs found in {', '.join(inputs)}")
     return unique
+
+
+def _objects_in(url: ObjectUrl, exclude: Location | None) -> list[Location]:
+    """An object as given; under a prefix, its logs: MCAP, .bag and .db3 objects, and rosbag2
+    folders (a prefix with a ``metadata.yaml``), none under the dataset's own prefix."""
+    if not is_folder(url):
+        return [url]
+    skip = exclude.fs_path.rstrip("/") + "/" if isinstance(exclude, ObjectUrl) else None
+    keys = [u for u, _ in list_prefix(url) if skip is None or not u.fs_path.startswith(skip)]
+    bags = {k.parent.url for k in keys if k.name == "metadata.yaml"}
+    logs: list[Location] = [ObjectUrl(b) for b in sorted(bags)]
+    for key in keys:
+        inside_bag = any(key.url.startswith(b) for b in bags)
+        if key.suffix in _LOG_SUFFIXES and not inside_bag:
+            logs.append(key)
+    return logs
 
 
 def _logs_in(folder: Path) -> list[Path]:
@@ -178,18 +197,23 @@ def run_label_job(
     """
     logs = find_logs(job.inputs, exclude=job.dataset)
     stems = _stems(logs)
-    with dataset_lock(job.dataset):
-        return _run(job, logs, stems, backend, on_result)
+    store: DatasetStore = (
+        ObjectDataset(job.dataset) if isinstance(job.dataset, ObjectUrl) else LocalDataset(job.dataset)
+    )
+    with store.lock():
+        return _run(job, store, logs, stems, backend=backend, on_result=on_result)
 
 
 def _run(
     job: LabelJob,
-    logs: list[Path],
+    store: DatasetStore,
+    logs: list[Location],
     stems: list[str],
+    *,
     backend: Callable[[list[LogTask]], Iterator[LogResult]] | None,
     on_result: Callable[[LogResult, int, int], None] | None,
 ) -> LabelReport:
-    state = _open_job(job)
+    state = _open_job(job, store)
     report = LabelReport()
     tasks = []
     for log, stem in zip(logs, stems, strict=True):
@@ -204,8 +228,7 @@ def _run(
             LogTask(
                 log,
                 stem,
-                # absolute: a worker process (or Ray's) may run in another folder than ours
-                Path(os.path.abspath(job.dataset)) / ".staging" / stem,
+                store.staging(stem),
                 job.preset,
                 job.prompts,
                 job.weights,
@@ -216,18 +239,21 @@ def _run(
                 job.camera,
                 job.lidar,
                 job.lidar_max_gap_ms,
+                dataset_url=store.dataset_url,
             )
         )
-    _write_job(job.dataset, state)
-    _write_classes(job.dataset, job.prompts)
+    _write_job(store, state)
+    _write_classes(store, job.prompts)
     if "yolo" in job.formats:  # Ultralytics' dataset file, beside images/ and labels/
-        write_atomic(job.dataset / "data.yaml", data_yaml(job.prompts.class_names))
+        store.write_text("data.yaml", data_yaml(job.prompts.class_names))
     if "labelstudio" in job.formats:  # the project's labeling config, for every log's tasks
-        write_atomic(job.dataset / "label_studio.xml", labeling_config(job.prompts))
+        store.write_text("label_studio.xml", labeling_config(job.prompts))
     run = backend or (lambda ts: (label_log(t) for t in ts))
     for done, labelled in enumerate(run(tasks), start=1):
         entry = state["logs"][labelled.stem]
-        result = _publish(job.dataset, labelled, entry, lambda: _write_job(job.dataset, state))
+        if entry["status"] == "done":  # a result told twice (a retried task): recorded once
+            continue
+        result = _publish(store, labelled, entry, lambda: _write_job(store, state))
         entry.update(
             status=result.status,
             frames=result.frames,
@@ -235,21 +261,20 @@ def _run(
             error=result.error,
             warnings=list(result.warnings),
         )
-        _write_job(job.dataset, state)
+        _write_job(store, state)
         report.results[result.stem] = result
         if on_result is not None:
             on_result(result, done, len(tasks))
-    _write_manifest(job.dataset, state)
-    with contextlib.suppress(OSError):
-        (job.dataset / ".staging").rmdir()
+    _write_manifest(store, state)
+    store.finish()
     return report
 
 
-def _stems(logs: list[Path]) -> list[str]:
+def _stems(logs: list[Location]) -> list[str]:
     """Each log's name in the dataset: a safe file-name component, unique even where the file
     system ignores case (``Run`` and ``run`` would share a folder there)."""
-    stems = [safe_stem(p.name.removesuffix(p.suffix) if p.is_file() else p.name) for p in logs]
-    seen: dict[str, Path] = {}
+    stems = [safe_stem(p.name.removesuffix(p.suffix) if _is_file(p) else p.name) for p in logs]
+    seen: dict[str, Location] = {}
     for log, stem in zip(logs, stems, strict=True):
         other = seen.setdefault(stem.casefold(), log)
         if other != log:
@@ -260,20 +285,25 @@ def _stems(logs: list[Path]) -> list[str]:
     return stems
 
 
-def _open_job(job: LabelJob) -> dict:
-    path = job.dataset / "job.json"
+def _is_file(log: Location) -> bool:
+    return not log.is_prefix if isinstance(log, ObjectUrl) else log.is_file()
+
+
+def _open_job(job: LabelJob, store: DatasetStore) -> dict:
+    path = f"{str(job.dataset).rstrip('/')}/job.json"
     fresh = {
         "software_version": software_version(),
         "config_hash": job.config_hash(),
         "config": job.config(),
         "logs": {},
     }
-    if not path.exists():
-        check_new_dataset(job.dataset)
+    text = store.read_text("job.json")
+    if text is None:
+        store.check_new()
         return fresh
     try:
-        state = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as err:
+        state = json.loads(text)
+    except ValueError as err:
         raise UsageError(
             f"{path}: not a readable job file ({err}); move the dataset away or use another `dataset`"
         ) from err
@@ -288,35 +318,35 @@ def _open_job(job: LabelJob) -> dict:
         )
     # --overwrite removes what job.json records as the job's own, never the whole folder's names:
     # the dataset may sit in a folder with the user's files (-o .)
-    reset(job.dataset, state["logs"])
+    store.reset(state["logs"])
     return fresh
 
 
-def _publish(dataset: Path, result: LogResult, entry: dict, save: Callable[[], None]) -> LogResult:
+def _publish(store: DatasetStore, result: LogResult, entry: dict, save: Callable[[], None]) -> LogResult:
     """Move a finished log into place; a target the job did not write fails the log, not the job."""
     if result.status != "done":
         return result
     try:
-        publish(dataset, result.stem, entry, save)
+        store.publish(result.stem, entry, result.outputs, save)
     except OutputExistsError as err:
         return dataclasses.replace(result, status="failed", error=str(err))
     return result
 
 
-def _write_job(dataset: Path, state: dict) -> None:
-    write_atomic(dataset / "job.json", json.dumps(state, indent=2, sort_keys=True))
+def _write_job(store: DatasetStore, state: dict) -> None:
+    store.write_text("job.json", json.dumps(state, indent=2, sort_keys=True))
 
 
-def _write_manifest(dataset: Path, state: dict) -> None:
+def _write_manifest(store: DatasetStore, state: dict) -> None:
     rows = []
     for stem in sorted(s for s, e in state["logs"].items() if e["status"] == "done"):
-        part = dataset / ".job" / "manifest" / f"{stem}.jsonl"
-        if part.exists():
-            rows += part.read_text(encoding="utf-8").splitlines()
-    write_atomic(dataset / "manifest.jsonl", "".join(r + "\n" for r in rows))
+        part = store.read_text(f".job/manifest/{stem}.jsonl")
+        if part is not None:
+            rows += part.splitlines()
+    store.write_text("manifest.jsonl", "".join(r + "\n" for r in rows))
 
 
-def _write_classes(dataset: Path, prompts: PromptSet) -> None:
+def _write_classes(store: DatasetStore, prompts: PromptSet) -> None:
     classes = [
         {
             "id": i + 1,
@@ -329,7 +359,7 @@ def _write_classes(dataset: Path, prompts: PromptSet) -> None:
         for i, c in enumerate(prompts.classes)
     ]
     doc = {"background_id": BACKGROUND_ID, "ignore_id": IGNORE_ID, "classes": classes}
-    write_atomic(dataset / "classes.json", json.dumps(doc, indent=2))
+    store.write_text("classes.json", json.dumps(doc, indent=2))
     lines = ["# label:color_rgb:parts:actions", "background:0,0,0::"]
     lines += [f"{c.name}:{','.join(map(str, c.color))}::" for c in prompts.classes]
-    write_atomic(dataset / "labelmap.txt", "\n".join(lines) + "\n")
+    store.write_text("labelmap.txt", "\n".join(lines) + "\n")

@@ -104,16 +104,24 @@ def _init_worker(slots: Queue[int], gpus: int, threads: int) -> None:
     torch.set_num_threads(threads)
 
 
-def ray_tasks(address: str | None, *, num_cpus: int | None = None, retries: int = 2) -> Backend:
-    """Ray tasks on the cluster at ``address`` (None: start a local instance with ``num_cpus``).
+def ray_tasks(
+    address: str | None, *, num_cpus: int | None = None, retries: int = 2, gpus_per_task: float = 1.0
+) -> Backend:
+    """Ray tasks on the cluster at ``address`` (None: ``RAY_ADDRESS``, else a local instance
+    with ``num_cpus``).
 
-    Each log is a task of one CPU (and one GPU when the cluster has GPUs); every node must see the
-    dataset folder. Unless Ray is running already, the backend starts it and shuts it down after.
+    Each log is a task of one CPU (and ``gpus_per_task`` GPUs when the cluster has GPUs), placed
+    by Ray on any node: none is pinned, so a task whose node is removed runs on another. Every
+    node must see the dataset folder, or the dataset and the logs are in object storage. Unless
+    Ray is running already, the backend starts (or connects to) it and shuts it down after.
 
     Args:
-        address: The Ray cluster, e.g. ``ray://head:10001``; None: a local instance.
+        address: The Ray cluster, e.g. ``ray://head:10001`` or ``head:6379``; None: ``RAY_ADDRESS``
+            when set, else a local instance.
         num_cpus: The CPUs of a local instance; None: all of them.
-        retries: How many times a task whose worker died is retried.
+        retries: How many times a task whose worker process or node died is retried.
+        gpus_per_task: The GPUs a task asks for on a cluster with GPUs (the preset's
+            ``runtime.gpus_per_task``).
 
     Returns:
         The backend: it maps a list of tasks to their results, in completion order.
@@ -131,11 +139,12 @@ def ray_tasks(address: str | None, *, num_cpus: int | None = None, retries: int 
     def run(tasks: list[LogTask]) -> Iterator[LogResult]:
         started = not ray.is_initialized()
         if started:
-            kwargs = {"address": address} if address else {"num_cpus": num_cpus}
+            cluster = address or os.environ.get("RAY_ADDRESS")
+            kwargs = {"address": cluster, "runtime_env": _worker_env()} if cluster else {"num_cpus": num_cpus}
             ray.init(**kwargs, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
         try:
-            gpus = ray.cluster_resources().get("GPU", 0)
-            remote = ray.remote(label_log).options(num_cpus=1, num_gpus=1 if gpus else 0, max_retries=retries)
+            gpus = gpus_per_task if ray.cluster_resources().get("GPU", 0) else 0
+            remote = ray.remote(label_log).options(num_cpus=1, num_gpus=gpus, max_retries=retries)
             refs = {remote.remote(t): t for t in tasks}
             pending = list(refs)
             while pending:
@@ -151,3 +160,13 @@ def ray_tasks(address: str | None, *, num_cpus: int | None = None, retries: int 
                 ray.shutdown()
 
     return run
+
+
+# where an S3-compatible store is, passed on to the workers (never a credential: each node finds
+# its own in the environment, a profile or its instance role)
+_FORWARDED = ("AWS_ENDPOINT_URL", "AWS_DEFAULT_REGION", "AWS_REGION")
+
+
+def _worker_env() -> dict:
+    forwarded = {k: os.environ[k] for k in _FORWARDED if k in os.environ}
+    return {"env_vars": forwarded} if forwarded else {}

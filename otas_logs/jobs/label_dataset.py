@@ -10,30 +10,55 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import os
 import secrets
 import shutil
+import unicodedata
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from otas_logs.errors import OtasError, OutputExistsError, UsageError
-from otas_logs.jobs.label_log import is_safe_stem
 
 __all__ = [
+    "DATASET_NAMES",
     "LOCK_NAME",
+    "LocalDataset",
     "check_new_dataset",
     "dataset_lock",
+    "is_safe_stem",
     "log_paths",
     "owned",
     "publish",
     "reset",
+    "safe_stem",
     "write_atomic",
 ]
+
+_UNSAFE = set('/\\:*?"<>|')  # path separators and what Windows file systems refuse
+_MAX_STEM_BYTES = 200  # room for the suffixes (".jsonl") under the usual 255-byte name limit
+
+
+def safe_stem(name: str) -> str:
+    """A log's name as one portable file-name component: unsafe and control characters and leading
+    dots (``.``, ``..``, hidden names) become ``_``; a long name is cut and given a hash."""
+    stem = "".join("_" if c in _UNSAFE or unicodedata.category(c)[0] == "C" else c for c in name)
+    dots = len(stem) - len(stem.lstrip("."))
+    stem = "_" * dots + stem[dots:] or "_"
+    if len(stem.encode("utf-8")) > _MAX_STEM_BYTES:
+        digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:12]
+        stem = stem.encode("utf-8")[: _MAX_STEM_BYTES - 13].decode("utf-8", "ignore") + "-" + digest
+    return stem
+
+
+def is_safe_stem(stem: str) -> bool:
+    return safe_stem(stem) == stem
+
 
 LOCK_NAME = ".label.lock"
 _KINDS = ("images", "masks", "coco", "annotated", "contact_sheets", "lidar", "labels", "cvat", "label_studio")
 # every name a label job writes at the top of its dataset (besides job.json and the lock)
-_NAMES = (
+DATASET_NAMES = (
     *_KINDS,
     ".staging",
     ".job",
@@ -77,7 +102,7 @@ def dataset_lock(dataset: Path) -> Iterator[None]:
 def check_new_dataset(dataset: Path) -> None:
     """A folder without ``job.json`` is not a dataset yet: refuse it if it holds a name the job
     would write (a user's ``images/`` or ``classes.json``, a dataset whose job.json was removed)."""
-    for name in _NAMES:
+    for name in DATASET_NAMES:
         if os.path.lexists(dataset / name):
             raise OutputExistsError(
                 f"{dataset / name}: exists, and {dataset} has no job.json (not a label dataset); "
@@ -154,6 +179,53 @@ def publish(dataset: Path, stem: str, entry: dict, save: Callable[[], None]) -> 
             os.replace(target, replaced / str(i))
         os.replace(source, target)
     shutil.rmtree(staging)
+
+
+class LocalDataset:
+    """The dataset folder on disk: what ``label.py`` reads and writes, as ``ObjectDataset`` has it."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+
+    def __str__(self) -> str:
+        return str(self.folder)
+
+    dataset_url: str | None = None
+
+    def lock(self) -> contextlib.AbstractContextManager[None]:
+        return dataset_lock(self.folder)
+
+    def read_text(self, rel: str) -> str | None:
+        path = self.folder / rel
+        if not path.exists():
+            return None
+        try:
+            return path.read_text(encoding="utf-8")
+        except (OSError, ValueError) as err:
+            raise UsageError(
+                f"{path}: not a readable job file ({err}); move the dataset away or use another `dataset`"
+            ) from err
+
+    def write_text(self, rel: str, text: str) -> None:
+        write_atomic(self.folder / rel, text)
+
+    def check_new(self) -> None:
+        check_new_dataset(self.folder)
+
+    def reset(self, logs: dict) -> None:
+        reset(self.folder, logs)
+
+    def staging(self, stem: str) -> Path:
+        # absolute: a worker process (or Ray's) may run in another folder than ours
+        return Path(os.path.abspath(self.folder)) / ".staging" / stem
+
+    def publish(self, stem: str, entry: dict, outputs: tuple[str, ...], save: Callable[[], None]) -> None:
+        del outputs  # what the staging folder holds is what is moved
+        publish(self.folder, stem, entry, save)
+
+    def finish(self) -> None:
+        with contextlib.suppress(OSError):
+            (self.folder / ".staging").rmdir()
 
 
 def write_atomic(path: Path, text: str) -> None:

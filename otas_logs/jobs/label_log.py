@@ -18,12 +18,12 @@ The caller moves a finished staging folder into the dataset, so a crash leaves n
 
 from __future__ import annotations
 
-import hashlib
+import dataclasses
 import json
 import shutil
+import tempfile
 import time
 import traceback
-import unicodedata
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +39,8 @@ from otas_logs.frames.lidar_topics import resolve_lidar_topics
 from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.reader import FrameReader, camera_batches
 from otas_logs.jobs.annotate import AnnotateRequest, annotate, open_annotate_input
+from otas_logs.jobs.label_dataset import is_safe_stem, log_paths
+from otas_logs.jobs.label_objects import upload_staged_log
 from otas_logs.jobs.scan_labels import ScanLabelling, pose_source
 from otas_logs.models.build import build_encoders
 from otas_logs.models.runtime import Runtime, resolve_device
@@ -53,6 +55,7 @@ from otas_logs.sources.inspect import inspect_log
 from otas_logs.stages.pipeline import Otas2D
 from otas_logs.stages.point_labels import PointLabelOptions
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.storage.urls import Location
 
 if TYPE_CHECKING:
     from otas_logs.frames.reader import FrameReader
@@ -63,38 +66,18 @@ if TYPE_CHECKING:
     from otas_logs.sinks.semantic_kitti import SemanticKittiWriter
     from otas_logs.stages.point_labels import LabelledScan, PointLabelOptions
 
-__all__ = ["LogResult", "LogStatus", "LogTask", "is_safe_stem", "label_log", "safe_stem"]
+__all__ = ["LogResult", "LogStatus", "LogTask", "label_log"]
 
 LogStatus = Literal["done", "failed"]
-
-_UNSAFE = set('/\\:*?"<>|')  # path separators and what Windows file systems refuse
-_MAX_STEM_BYTES = 200  # room for the suffixes (".jsonl") under the usual 255-byte name limit
-
-
-def safe_stem(name: str) -> str:
-    """A log's name as one portable file-name component: unsafe and control characters and leading
-    dots (``.``, ``..``, hidden names) become ``_``; a long name is cut and given a hash."""
-    stem = "".join("_" if c in _UNSAFE or unicodedata.category(c)[0] == "C" else c for c in name)
-    dots = len(stem) - len(stem.lstrip("."))
-    stem = "_" * dots + stem[dots:] or "_"
-    if len(stem.encode("utf-8")) > _MAX_STEM_BYTES:
-        digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:12]
-        stem = stem.encode("utf-8")[: _MAX_STEM_BYTES - 13].decode("utf-8", "ignore") + "-" + digest
-    return stem
-
-
-def is_safe_stem(stem: str) -> bool:
-    return safe_stem(stem) == stem
-
 
 _ENCODERS: dict[tuple, EncoderSet] = {}  # per process: built once, reused for every log of the job
 
 
 @dataclass(frozen=True)
 class LogTask:
-    log: Path
+    log: Location
     stem: str
-    staging: Path  # this log's folder; emptied first
+    staging: Path  # this log's folder; emptied first (with dataset_url, a temporary one is made)
     preset: Preset
     prompts: PromptSet
     weights: WeightsSource
@@ -105,6 +88,7 @@ class LogTask:
     camera: str = "all"  # --camera: every camera, or the one so named
     lidar: tuple[str, ...] | None = None  # scans to label (frames.scans): None every point cloud, () none
     lidar_max_gap_ms: float = 75.0
+    dataset_url: str | None = None  # a dataset in object storage: the worker uploads the log there
 
     def __post_init__(self) -> None:
         # the stem names folders in the dataset: ".." or "a/b" would write (and delete) outside it
@@ -131,6 +115,7 @@ class LogResult:
     seconds: float = 0.0
     error: str | None = None
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    outputs: tuple[str, ...] = ()  # uploaded to a dataset in object storage: the layout paths written
 
 
 def label_log(
@@ -139,17 +124,27 @@ def label_log(
     """Label one log; any failure is returned as a ``failed`` result with its one-line error.
     ``progress`` is told of each frame the models see (``otas_logs.progress``)."""
     start = time.perf_counter()
+    local = None
+    if task.dataset_url is not None:  # labelled here, uploaded from here: the nodes share no folder
+        local = Path(tempfile.mkdtemp(prefix="otas-label-"))
+        task = dataclasses.replace(task, staging=local / task.stem)
+    outputs: tuple[str, ...] = ()
     try:
         if task.staging.exists():
             shutil.rmtree(task.staging)
         frames, warnings = _label(task, encoders or _encoders_for(task), progress)
+        if task.dataset_url is not None:
+            outputs = upload_staged_log(task.dataset_url, task.stem, task.staging, log_paths(task.stem))
     except Exception as err:  # a failing log must not stop the others: record it
-        shutil.rmtree(task.staging, ignore_errors=True)  # its own folder: no half log left behind
+        shutil.rmtree(local or task.staging, ignore_errors=True)  # its own folder: no half log left behind
         message = f"{type(err).__name__}: {err}".splitlines()[0] if str(err) else type(err).__name__
         if not _is_expected(err):
             message += f" ({traceback.extract_tb(err.__traceback__)[-1].name})"
         return LogResult(task.stem, "failed", seconds=time.perf_counter() - start, error=message)
-    return LogResult(task.stem, "done", frames, time.perf_counter() - start, None, warnings)
+    finally:
+        if local is not None:
+            shutil.rmtree(local, ignore_errors=True)
+    return LogResult(task.stem, "done", frames, time.perf_counter() - start, None, warnings, outputs)
 
 
 def _is_expected(err: Exception) -> bool:

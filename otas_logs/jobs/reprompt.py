@@ -44,6 +44,7 @@ from otas_logs.sinks.job_outputs import JobOutputs
 from otas_logs.sinks.rerun_recording import RerunRecording
 from otas_logs.stages.pipeline import ScoredBatch, score_alignment
 from otas_logs.stages.prompting import PromptSet
+from otas_logs.storage.objects import exists
 from otas_logs.writers.atomic import check_job_outputs
 from otas_logs.writers.mcap_ros2 import Ros2McapWriter
 
@@ -124,7 +125,7 @@ def reprompt(
         InputLogError: It is not an annotated log of this text encoder, or is damaged.
         OutputExistsError: An output exists and ``request.overwrite`` is False.
     """
-    if not request.annotated.exists():
+    if not exists(request.annotated):
         raise InputNotFoundError(f"{request.annotated}: log not found")
     check_job_outputs(request.annotated, [request.out, request.rrd], overwrite=request.overwrite)
     log = AnnotatedLog.open(request.annotated)

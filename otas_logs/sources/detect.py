@@ -9,6 +9,8 @@ import stat
 from pathlib import Path
 
 from otas_logs.errors import InputLogError, InputNotFoundError
+from otas_logs.storage.objects import exists, is_folder, read_head, size_of
+from otas_logs.storage.urls import Location, ObjectUrl
 
 __all__ = ["LogFormat", "detect_log_format", "require_log_path"]
 
@@ -59,13 +61,14 @@ def require_log_path(path: Path) -> int:
     return mode
 
 
-def detect_log_format(path: Path) -> LogFormat:
+def detect_log_format(path: Location) -> LogFormat:
     """The format of ``path``, or a one-line error naming the path and what is wrong.
 
     A file is told by its first bytes, a folder by its ``metadata.yaml``.
 
     Args:
-        path: A log file or rosbag2 bag folder (symlinks are followed).
+        path: A log file or rosbag2 bag folder (symlinks are followed), or one in object
+            storage (a prefix for a folder).
 
     Returns:
         The container format.
@@ -75,6 +78,8 @@ def detect_log_format(path: Path) -> LogFormat:
         InputLogError: When it cannot be read, is not a regular file or folder, is empty or
             truncated, or is not a log of a known format.
     """
+    if isinstance(path, ObjectUrl):
+        return _remote_format(path)
     mode = require_log_path(path)
     if stat.S_ISDIR(mode):
         if (path / "metadata.yaml").is_file():
@@ -85,6 +90,19 @@ def detect_log_format(path: Path) -> LogFormat:
             head = stream.read(len(SQLITE_MAGIC))
     except OSError as err:
         raise InputLogError(f"{path}: cannot be read ({err.strerror})") from err
+    return _format_of_head(path, head)
+
+
+def _remote_format(url: ObjectUrl) -> LogFormat:
+    if is_folder(url):
+        if exists(url / "metadata.yaml"):
+            return LogFormat.ROSBAG2_FOLDER
+        raise InputLogError(f"{url}: a prefix, but not a rosbag2 bag (no metadata.yaml under it)")
+    size = size_of(url)
+    return _format_of_head(url, read_head(url, min(size, len(SQLITE_MAGIC))) if size else b"")
+
+
+def _format_of_head(path: Location, head: bytes) -> LogFormat:
     if not head:
         raise InputLogError(f"{path}: empty file")
     if head.startswith(MCAP_MAGIC):

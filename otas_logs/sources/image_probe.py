@@ -18,6 +18,7 @@ from otas_logs.ros.typestore import VIDEO_TYPE, normalize_type_name
 from otas_logs.sources.log_input import LogLike, as_log_input
 from otas_logs.sources.log_message import LogMessage
 from otas_logs.sources.messages import MessageStream
+from otas_logs.sources.read_window import ReadWindow
 from otas_logs.sources.summary import IMAGE_TYPES, TopicSummary
 
 __all__ = ["ImageProbe", "image_topics", "probe_images"]
@@ -46,15 +47,18 @@ def image_topics(topics: Iterable[TopicSummary]) -> list[str]:
     ]
 
 
-def probe_images(log: LogLike, topics: Iterable[TopicSummary]) -> dict[str, ImageProbe]:
-    """What the first message of each image topic of ``log`` says; a topic whose first message
-    could not be read or decoded is left out (the reader reports it when it reads the topic)."""
+def probe_images(
+    log: LogLike, topics: Iterable[TopicSummary], window: ReadWindow | None = None
+) -> dict[str, ImageProbe]:
+    """What the first message of each image topic of ``log`` says (with ``window``, the first
+    around it: what that read will see, and no more of a remote log fetched); a topic whose first
+    message could not be read or decoded is left out (the reader reports it when it reads it)."""
     wanted = image_topics(topics)
     if not wanted:
         return {}
     probes: dict[str, ImageProbe] = {}
     stamps: dict[str, list[int]] = {}
-    stream = iter(MessageStream(as_log_input(log), wanted))
+    stream = iter(MessageStream(as_log_input(log), wanted, window))
     try:
         for read, message in enumerate(stream):
             topic = message.topic

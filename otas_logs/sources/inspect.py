@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import datetime as dt
-from pathlib import Path
 
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.log_input import LogLike, as_log_input
 from otas_logs.sources.summary import LogSummary, merge_summaries
+from otas_logs.storage.urls import Location, local_path
 from otas_logs.terminal import printable
 
 __all__ = ["format_summary", "inspect_log"]
@@ -33,14 +33,14 @@ def inspect_log(log: LogLike) -> LogSummary:
     return summaries[0] if not source.is_split else merge_summaries(str(source), summaries)
 
 
-def _inspect_part(path: Path, fmt: LogFormat) -> LogSummary:
+def _inspect_part(path: Location, fmt: LogFormat) -> LogSummary:
     if fmt is LogFormat.MCAP:
         from otas_logs.sources.mcap_scan import scan_mcap  # noqa: PLC0415 - import only what is read
 
         return scan_mcap(path)
     from otas_logs.sources.rosbags_scan import scan_rosbags  # noqa: PLC0415
 
-    return scan_rosbags(path, fmt)
+    return scan_rosbags(local_path(path), fmt)
 
 
 def _utc(stamp_ns: int) -> str:

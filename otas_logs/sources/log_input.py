@@ -12,6 +12,7 @@ a hundred files holds one or two of them open at a time.
 from __future__ import annotations
 
 import heapq
+import logging
 import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -22,9 +23,14 @@ from otas_logs.errors import InputLogError, UsageError
 from otas_logs.sources.detect import LogFormat, detect_log_format
 from otas_logs.sources.mcap_chunks import read_summary
 from otas_logs.sources.rosbags_io import open_rosbags_reader
+from otas_logs.storage.objects import is_folder, list_prefix
+from otas_logs.storage.staging import stage
+from otas_logs.storage.urls import Location, ObjectUrl, as_location
 
 __all__ = ["LogInput", "LogLike", "as_log_input", "merge_in_time", "merge_parts", "part_start_ns"]
 
+_log = logging.getLogger("otas_logs")  # the CLI shows these on stderr
+_PART_SUFFIXES = (".mcap", ".bag", ".db3")
 T = TypeVar("T")
 P = TypeVar("P")
 
@@ -34,13 +40,13 @@ class LogInput:
     """The parts of one log (one part for an unsplit log), all of one container format; from
     :func:`as_log_input`, the parts are in time order (by their first message)."""
 
-    parts: tuple[Path, ...]
+    parts: tuple[Location, ...]
     format: LogFormat
     # each part's first log time (None: unknown), read once from the indexes; () when not read yet
     starts_ns: tuple[int | None, ...] = ()
 
     @property
-    def path(self) -> Path:
+    def path(self) -> Location:
         """The first part as named: what single-file messages and output names refer to."""
         return self.parts[0]
 
@@ -54,7 +60,9 @@ class LogInput:
         return f"{self.parts[0]} + {len(self.parts) - 1} more parts"
 
 
-LogLike = Union[str, "os.PathLike[str]", Sequence[Union[str, "os.PathLike[str]"]], LogInput]
+LogLike = Union[
+    str, "os.PathLike[str]", ObjectUrl, Sequence[Union[str, "os.PathLike[str]", ObjectUrl]], LogInput
+]
 
 
 def as_log_input(log: LogLike) -> LogInput:
@@ -74,16 +82,23 @@ def as_log_input(log: LogLike) -> LogInput:
     """
     if isinstance(log, LogInput):
         return log
-    paths = [Path(log)] if isinstance(log, (str, os.PathLike)) else [Path(p) for p in log]
+    named = [log] if isinstance(log, (str, os.PathLike, ObjectUrl)) else list(log)
+    paths = [
+        p
+        for item in named
+        for p in _expanded(as_location(os.fspath(item) if isinstance(item, os.PathLike) else item))
+    ]
     if not paths:
         raise UsageError("no log given")
-    seen: dict[Path, Path] = {}
+    seen: dict[object, Location] = {}
     for path in paths:
-        key = Path(os.path.realpath(path))  # unlike resolve(), no error on a symlink loop
+        # realpath, unlike resolve(), raises no error on a symlink loop
+        key = path.url if isinstance(path, ObjectUrl) else Path(os.path.realpath(path))
         if key in seen:
             raise UsageError(f"{path}: named twice among the parts of one log")
         seen[key] = path
     formats = [detect_log_format(p) for p in paths]
+    paths = [_readable(p, fmt) for p, fmt in zip(paths, formats, strict=True)]
     for path, fmt in zip(paths, formats, strict=True):
         if fmt is not formats[0]:
             raise InputLogError(
@@ -97,7 +112,31 @@ def as_log_input(log: LogLike) -> LogInput:
     return LogInput(tuple(paths[i] for i in order), formats[0], tuple(starts[i] for i in order))
 
 
-def part_start_ns(path: Path, fmt: LogFormat) -> int | None:
+def _expanded(location: Location) -> list[Location]:
+    """A prefix in object storage that is not a rosbag2 bag: the log files under it, as the
+    parts of one split recording."""
+    if not isinstance(location, ObjectUrl) or not is_folder(location):
+        return [location]
+    found = [url for url, _ in list_prefix(location)]
+    if any(url.name == "metadata.yaml" for url in found):
+        return [location]  # a rosbag2 bag folder
+    parts: list[Location] = [url for url in found if url.suffix in _PART_SUFFIXES]
+    if not parts:
+        raise InputLogError(f"{location}: no log files ({', '.join(_PART_SUFFIXES)}) under the prefix")
+    return parts
+
+
+def _readable(location: Location, fmt: LogFormat) -> Location:
+    """``location`` as the readers open it: an MCAP in object storage is read by range; a ROS
+    bag there is copied to a temporary local file first (rosbags opens files by path)."""
+    if not isinstance(location, ObjectUrl) or fmt is LogFormat.MCAP:
+        return location
+    local = stage(location, folder=fmt is LogFormat.ROSBAG2_FOLDER)
+    _log.info(f"{location}: a {fmt.value} log is not read by range: copied to a temporary local file")
+    return local
+
+
+def part_start_ns(path: Location, fmt: LogFormat) -> int | None:
     """The first log time of one part, from its index (no message is read); None when unknown."""
     if fmt is LogFormat.MCAP:
         try:
@@ -106,6 +145,8 @@ def part_start_ns(path: Path, fmt: LogFormat) -> int | None:
             return None  # damaged: the reader says so when it opens the part
         return None if summary is None else summary.start_ns
 
+    if isinstance(path, ObjectUrl):
+        raise InputLogError(f"{path}: a {fmt.value} log in object storage is read from a local copy")
     reader = open_rosbags_reader(path, fmt)
     try:
         return reader.start_time if reader.message_count else None
@@ -114,7 +155,7 @@ def part_start_ns(path: Path, fmt: LogFormat) -> int | None:
 
 
 def merge_parts(
-    log: LogInput, open_part: Callable[[Path], Iterator[T]], time_ns: Callable[[T], int]
+    log: LogInput, open_part: Callable[[Location], Iterator[T]], time_ns: Callable[[T], int]
 ) -> Iterator[T]:
     """The items of every part of ``log`` in ``time_ns`` order; see :func:`merge_in_time`."""
     if not log.is_split:

@@ -15,7 +15,6 @@ import struct
 import zlib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from pathlib import Path
 from typing import IO, Any
 
 from mcap.data_stream import ReadDataStream
@@ -24,6 +23,8 @@ from mcap.records import Channel, Chunk, Schema
 from mcap.stream_reader import CRCValidationError
 
 from otas_logs.errors import InputLogError, OtasError, one_line
+from otas_logs.storage.ranged import is_ranged
+from otas_logs.storage.urls import Location
 
 __all__ = [
     "MAX_CHUNK_BYTES",
@@ -60,7 +61,7 @@ _CHUNK_HEAD_BYTES = 160  # the chunk's fields, a sane compression name and the f
 READ_ERRORS = (McapError, ValueError, KeyError, struct.error, OverflowError)
 
 
-def check_chunk(path: Path, offset: int, head: bytes, record_length: int) -> None:
+def check_chunk(path: Location, offset: int, head: bytes, record_length: int) -> None:
     """Refuse a chunk record (``head``: the first bytes of its body) whose compression is unknown or
     whose declared sizes cannot be true, before it is read whole or decompressed."""
     where = f"{path}: the chunk at byte {offset}"
@@ -114,7 +115,7 @@ def _frame_size(compression: str, frame: bytes) -> int | None:
         return None
 
 
-def check_indexed(path: Path, stream: IO[bytes], summary: Any) -> None:
+def check_indexed(path: Location, stream: IO[bytes], summary: Any) -> None:
     """Check what an indexed read trusts: channel ids defined once, schema ids that exist, chunk
     indexes inside the file, and each chunk's header."""
     size = _size(stream)
@@ -126,6 +127,8 @@ def check_indexed(path: Path, stream: IO[bytes], summary: Any) -> None:
                 f"{path}: a chunk index points at bytes {index.chunk_start_offset}..{end}, "
                 f"past the end of the file ({size} bytes; truncated or damaged)"
             )
+        if is_ranged(stream):
+            continue  # a request per chunk: a remote chunk's head is checked by mcap when it is read
         stream.seek(index.chunk_start_offset)
         head = stream.read(_HEAD.size)
         opcode, length = _HEAD.unpack(head) if len(head) == _HEAD.size else (None, 0)
@@ -146,7 +149,7 @@ def check_indexed(path: Path, stream: IO[bytes], summary: Any) -> None:
         _check_index_channels(path, index, summary.channels)
 
 
-def _complete_definitions(path: Path, stream: IO[bytes], summary: Any) -> None:
+def _complete_definitions(path: Location, stream: IO[bytes], summary: Any) -> None:
     """Add to ``summary`` (in place: mcap's indexed reader looks every id up there) the schemas
     and channels it leaves out, from the chunks: a writer need not repeat them in the summary
     (the conformance corpus's variants without ``rch``/``rsh``). Chunks are read only when an id
@@ -180,7 +183,7 @@ def _complete_definitions(path: Path, stream: IO[bytes], summary: Any) -> None:
             return
 
 
-def _check_index_channels(path: Path, index: Any, channels: dict[int, Any]) -> None:
+def _check_index_channels(path: Location, index: Any, channels: dict[int, Any]) -> None:
     for channel_id in index.message_index_offsets:
         if channel_id not in channels:  # mcap looks each one up to filter chunks by topic
             raise InputLogError(
@@ -189,7 +192,7 @@ def _check_index_channels(path: Path, index: Any, channels: dict[int, Any]) -> N
             )
 
 
-def check_stream(path: Path, stream: IO[bytes]) -> None:
+def check_stream(path: Location, stream: IO[bytes]) -> None:
     """Check the chunks and channel definitions of the data section, record head by record head
     (a truncated tail ends the check; the reader reports it). Leaves the stream at the start."""
     size = _size(stream)
@@ -213,7 +216,7 @@ def check_stream(path: Path, stream: IO[bytes]) -> None:
 class _Definitions:
     """Schema and channel records by id: the same id twice must define the same thing."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Location) -> None:
         self._path = path
         self._seen: dict[tuple[int, int], Any] = {}
 
@@ -241,7 +244,7 @@ class _Definitions:
         )
 
 
-def check_same_channel(path: Path, known: Any, channel: Any) -> None:
+def check_same_channel(path: Location, known: Any, channel: Any) -> None:
     """Refuse a second channel record with a known id that defines another channel (mcap would keep
     one of the two, and a topic would vanish or take the other's messages)."""
     if known is not channel and known != channel:
@@ -251,7 +254,7 @@ def check_same_channel(path: Path, known: Any, channel: Any) -> None:
         )
 
 
-def _check_summary_definitions(path: Path, stream: IO[bytes], size: int) -> None:
+def _check_summary_definitions(path: Location, stream: IO[bytes], size: int) -> None:
     """mcap's summary keeps the last of two channel records with one id: find such conflicts."""
     if size < _MAGIC_SIZE * 2 + _FOOTER.size:
         return
@@ -284,7 +287,7 @@ def _size(stream: IO[bytes]) -> int:
 
 
 @contextmanager
-def mcap_errors(path: Path) -> Iterator[None]:
+def mcap_errors(path: Location) -> Iterator[None]:
     """Turn what mcap's reader (and the decompressors under it) raise on damaged data into one
     specific line naming the file; errors of otas-logs itself pass through."""
     try:
@@ -317,7 +320,7 @@ _MESSAGES: tuple[tuple[type[BaseException], Callable[[Any], str]], ...] = (
 )
 
 
-def describe(path: Path, err: BaseException) -> InputLogError | None:
+def describe(path: Location, err: BaseException) -> InputLogError | None:
     """The message for a read error; None for an error that is not about the file (a bug)."""
     for kind, text in _MESSAGES:
         if isinstance(err, kind):
@@ -341,7 +344,7 @@ def _decompression_error(err: BaseException) -> bool:
     return isinstance(err, RuntimeError) and "LZ4F_" in str(err)
 
 
-def chunk_record(path: Path, offset: int, body: bytes) -> Chunk:
+def chunk_record(path: Location, offset: int, body: bytes) -> Chunk:
     """The chunk record ``body`` (at byte ``offset``), its declared sizes checked first; its data
     a view into ``body``."""
     check_chunk(path, offset, body[:160], len(body))  # the sizes it declares, before decompressing
@@ -362,7 +365,7 @@ def chunk_record(path: Path, offset: int, body: bytes) -> Chunk:
     )
 
 
-def _decompress(path: Path, chunk: Chunk) -> bytes:
+def _decompress(path: Location, chunk: Chunk) -> bytes:
     compression, data = chunk.compression, chunk.data
     try:
         if compression == "lz4":
@@ -380,14 +383,14 @@ def _decompress(path: Path, chunk: Chunk) -> bytes:
     return data  # check_chunk refused other compressions
 
 
-def chunk_data(path: Path, stream: IO[bytes], offset: int, length: int) -> bytes:
+def chunk_data(path: Location, stream: IO[bytes], offset: int, length: int) -> bytes:
     """The records of the chunk record at ``offset`` (``length`` bytes, header included; the
     caller has checked both against the file), decompressed and CRC-checked."""
     stream.seek(offset + 9)
     return decompressed_chunk(path, chunk_record(path, offset, stream.read(length - 9)), validate_crc=True)
 
 
-def decompressed_chunk(path: Path, chunk: Chunk, *, validate_crc: bool) -> bytes:
+def decompressed_chunk(path: Location, chunk: Chunk, *, validate_crc: bool) -> bytes:
     """The records of ``chunk``, decompressed (and CRC-checked when ``validate_crc``)."""
     data = _decompress(path, chunk)
     crc = chunk.uncompressed_crc

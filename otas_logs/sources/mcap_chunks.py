@@ -17,6 +17,8 @@ from typing import IO, TYPE_CHECKING, TypeVar
 from otas_logs.errors import InputLogError, one_line
 from otas_logs.sources.detect import require_log_path
 from otas_logs.sources.mcap_checks import check_same_channel, chunk_record, decompressed_chunk
+from otas_logs.storage.objects import open_bytes, size_of
+from otas_logs.storage.urls import Location, as_location
 
 if TYPE_CHECKING:
     from mcap.records import Attachment, Channel, Chunk, Metadata, Schema
@@ -73,7 +75,7 @@ class OpenedChunk:
 
 @dataclass(frozen=True)
 class InputChunk:
-    path: Path
+    path: Location
     chunk: Chunk  # still compressed
     channel_ids: frozenset[int] | None  # from the message indexes; None when the file has none
 
@@ -81,19 +83,19 @@ class InputChunk:
         return _walk(self.path, decompressed_chunk(self.path, self.chunk, validate_crc=validate_crc))
 
 
-def iter_chunks(path: str | Path) -> Iterator[InputChunk]:
+def iter_chunks(path: str | Location) -> Iterator[InputChunk]:
     """The chunks of an MCAP file in file order (records outside chunks are the caller's: the
     summary names the channels, metadata and attachments are copied separately).
 
     One read per record: mcap's StreamReader parses every message index entry field by field,
     which costs more than the rest of a re-prompting pass."""
 
-    path = Path(path)
+    path = as_location(path)
     pending: tuple[Chunk, set[int]] | None = None
-    with open(path, "rb") as stream:
+    with open_bytes(path) as stream:
         if stream.read(8) != _MAGIC:
             raise InputLogError(f"{path}: not an MCAP file")
-        size = path.stat().st_size
+        size = size_of(path)
         while True:
             offset = stream.tell()
             head = stream.read(9)
@@ -134,7 +136,7 @@ class SummaryRecords:
     message_counts: dict[int, int] | None = None  # per channel id, from it; None: no statistics record
 
 
-def read_summary(path: str | Path) -> SummaryRecords | None:
+def read_summary(path: str | Location) -> SummaryRecords | None:
     """Schemas, channels, metadata and attachments of an MCAP file from its summary; None when the
     file has no summary section (incomplete)."""
     from mcap.data_stream import ReadDataStream  # noqa: PLC0415
@@ -148,8 +150,8 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
         Statistics,
     )
 
-    path = Path(path)
-    with open(path, "rb") as stream:
+    path = as_location(path)
+    with open_bytes(path) as stream:
         if stream.read(8) != _MAGIC:
             raise InputLogError(f"{path}: not an MCAP file")
         stream.seek(0, 2)
@@ -194,11 +196,13 @@ def read_summary(path: str | Path) -> SummaryRecords | None:
     return SummaryRecords(schemas, channels, metadata, attachments, start_ns, message_counts)
 
 
-def require_summary(path: str | Path) -> SummaryRecords:
+def require_summary(path: str | Location) -> SummaryRecords:
     """:func:`read_summary`, with one-line errors for a damaged or incomplete file."""
     from mcap.exceptions import McapError  # noqa: PLC0415
 
-    require_log_path(Path(path))  # a missing file, a FIFO, a symlink loop: say so, never wait
+    location = as_location(path)
+    if isinstance(location, Path):
+        require_log_path(location)  # a missing file, a FIFO, a symlink loop: say so, never wait
     try:
         summary = read_summary(path)
     except (OSError, ValueError, OverflowError, struct.error, McapError) as err:  # mcap's readers raise these
@@ -218,7 +222,7 @@ def _record_at(stream: IO[bytes], size: int, offset: int, record_type: type[_Rec
     return record_type.read(ReadDataStream(io.BytesIO(stream.read(length))))
 
 
-def _walk(path: Path, data: bytes) -> OpenedChunk:
+def _walk(path: Location, data: bytes) -> OpenedChunk:
     view = memoryview(data)
     messages, only_messages, pos = [], True, 0
     while pos < len(data):

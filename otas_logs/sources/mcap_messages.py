@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+import heapq
 import json
 import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import IO, Any
 
 from mcap.exceptions import EndOfFile, McapError
@@ -20,6 +20,10 @@ from otas_logs.ros.ros1_to_ros2 import ros1_store_from_schema
 from otas_logs.sources.foxglove import as_ros
 from otas_logs.sources.log_message import LogMessage
 from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream, mcap_errors
+from otas_logs.sources.read_window import ReadWindow, chunks_in_order, topic_windows
+from otas_logs.storage.objects import open_bytes
+from otas_logs.storage.ranged import plan_reads
+from otas_logs.storage.urls import Location
 
 __all__ = ["OpenedMcap", "iter_mcap", "open_mcap"]
 
@@ -33,7 +37,7 @@ class OpenedMcap:
     reason: str  # why it is streamed, when it is
 
 
-def open_mcap(path: Path, stream: IO[bytes]) -> OpenedMcap:
+def open_mcap(path: Location, stream: IO[bytes]) -> OpenedMcap:
     """The one way messages are read from an MCAP file (frames and passthrough copies alike): the
     summary when it has chunk indexes, else a stream from the start. Either way the file's records
     are checked first, before mcap allocates what the file declares or looks up ids it never checks."""
@@ -52,15 +56,19 @@ def open_mcap(path: Path, stream: IO[bytes]) -> OpenedMcap:
     return OpenedMcap(NonSeekingReader(stream, validate_crcs=True), False, reason)
 
 
-def iter_mcap(path: Path, topics: frozenset[str], warnings: list[str]) -> Iterator[LogMessage]:
+def iter_mcap(
+    path: Location, topics: frozenset[str], warnings: list[str], window: ReadWindow | None = None
+) -> Iterator[LogMessage]:
+    """The messages of ``topics`` in log-time order; with ``window``, an indexed file is read only
+    around it (``sources.read_window``), an unindexed one from the start."""
     decoders = _Decoders(path)
-    with open(path, "rb") as stream:
+    with open_bytes(path) as stream:
         opened = open_mcap(path, stream)
         with mcap_errors(path):
             if opened.indexed:
-                # log_time_order=True streams chunk by chunk; False would load every message first
-                for schema, channel, message in opened.reader.iter_messages(
-                    topics=topics, log_time_order=True
+                assert isinstance(opened.reader, SeekingReader)  # indexed: open_mcap made it seeking
+                for schema, channel, message in _indexed(
+                    opened.reader, stream, topics, window or ReadWindow()
                 ):
                     yield decoders.message(schema, channel, message.log_time, message.data)
                 return
@@ -69,8 +77,36 @@ def iter_mcap(path: Path, topics: frozenset[str], warnings: list[str]) -> Iterat
             )
 
 
+def _indexed(
+    reader: SeekingReader, stream: IO[bytes], topics: frozenset[str], window: ReadWindow
+) -> Iterator[tuple[Schema | None, Channel, Any]]:
+    summary = reader.get_summary()
+    split = topic_windows(summary, topics, window)
+    # log_time_order=True streams chunk by chunk; False would load every message first
+    runs = []
+    spans: list[tuple[int, int]] = []
+    if split.dense:
+        runs.append(
+            reader.iter_messages(
+                topics=split.dense,
+                starting_at=split.start_ns,
+                ending_before=split.end_ns,
+                log_time_order=True,
+            )
+        )
+        spans += chunks_in_order(summary, split.dense, split.start_ns, split.end_ns)
+    if split.sparse:
+        runs.append(reader.iter_messages(topics=split.sparse, log_time_order=True))
+        spans += chunks_in_order(summary, split.sparse, None, None)
+    plan_reads(stream, sorted(set(spans)))
+    if len(runs) == 1:
+        yield from runs[0]
+        return
+    yield from heapq.merge(*runs, key=lambda item: item[2].log_time)
+
+
 def _stream(
-    path: Path,
+    path: Location,
     reader: SeekingReader | NonSeekingReader,
     *,
     topics: frozenset[str],
@@ -97,7 +133,7 @@ def _stream(
 class _Decoders:
     """One decoder per channel: mcap_ros2 for cdr + ros2msg, rosbags for ros1 + ros1msg."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Location) -> None:
         self._path = path
         self._by_channel: dict[int, tuple[Channel, Callable[[bytes], Any]]] = {}
 

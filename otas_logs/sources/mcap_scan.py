@@ -11,7 +11,6 @@ from __future__ import annotations
 import io
 import struct
 from collections.abc import Iterator
-from pathlib import Path
 from typing import IO
 
 from mcap.data_stream import ReadDataStream
@@ -34,12 +33,15 @@ from mcap.summary import Summary
 from otas_logs.errors import InputLogError, one_line
 from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream, mcap_errors
 from otas_logs.sources.summary import LogSummary, TopicStats, TopicSummary
+from otas_logs.storage.objects import open_bytes
+from otas_logs.storage.ranged import is_ranged
+from otas_logs.storage.urls import Location
 
 __all__ = ["scan_mcap"]
 
 
-def scan_mcap(path: Path) -> LogSummary:
-    with open(path, "rb") as stream:
+def scan_mcap(path: Location) -> LogSummary:
+    with open_bytes(path) as stream:
         try:
             reader = SeekingReader(stream)
             header = reader.get_header()
@@ -76,10 +78,18 @@ def _all_chunks_indexed(summary: Summary) -> bool:
 
 
 def _from_index(
-    path: Path, stream: IO[bytes], header: Header, summary: Summary, stats: Statistics
+    path: Location, stream: IO[bytes], header: Header, summary: Summary, stats: Statistics
 ) -> LogSummary:
     per_channel = {cid: TopicStats() for cid in summary.channels}
-    for chunk_index in summary.chunk_indexes:
+    if is_ranged(stream):
+        # in object storage the summary alone (a request per chunk's message index would cost
+        # minutes on a long log): a topic's first and last times are those of its chunks
+        for index in summary.chunk_indexes:
+            for cid in index.message_index_offsets:
+                per_channel.setdefault(cid, TopicStats()).add_span(
+                    index.message_start_time, index.message_end_time, 0
+                )
+    for chunk_index in [] if is_ranged(stream) else summary.chunk_indexes:
         stream.seek(chunk_index.chunk_start_offset + chunk_index.chunk_length)
         block = stream.read(chunk_index.message_index_length)  # check_indexed: inside the file
         for record in _message_indexes(path, chunk_index.chunk_start_offset, block):
@@ -109,7 +119,7 @@ def _from_index(
     )
 
 
-def _message_indexes(path: Path, chunk_at: int, block: bytes) -> Iterator[MessageIndex]:
+def _message_indexes(path: Location, chunk_at: int, block: bytes) -> Iterator[MessageIndex]:
     """The MessageIndex records of the block that follows a chunk (opcode, length, body each)."""
     data = ReadDataStream(io.BytesIO(block))
     while data.count < len(block):
@@ -140,7 +150,7 @@ def _topic(channel: Channel, schemas: dict[int, Schema], stats: TopicStats, coun
     )
 
 
-def _from_stream(path: Path, stream: IO[bytes], problem: str) -> LogSummary:
+def _from_stream(path: Location, stream: IO[bytes], problem: str) -> LogSummary:
     """One pass over the records; stops cleanly at a truncated or corrupt tail."""
     header: Header | None = None
     schemas: dict[int, Schema] = {}

@@ -18,7 +18,9 @@ from otas_logs.sources.foxglove import as_ros
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input, merge_parts
 from otas_logs.sources.log_message import LogMessage
 from otas_logs.sources.mcap_messages import iter_mcap
+from otas_logs.sources.read_window import ReadWindow
 from otas_logs.sources.rosbags_io import open_rosbags_reader, rosbags_messages
+from otas_logs.storage.urls import Location, local_path
 
 __all__ = ["MessageStream", "open_message_stream"]
 
@@ -26,9 +28,10 @@ __all__ = ["MessageStream", "open_message_stream"]
 class MessageStream:
     """Iterate once over the messages of ``topics``; ``warnings`` fills in while iterating."""
 
-    def __init__(self, log: LogInput, topics: Iterable[str]) -> None:
+    def __init__(self, log: LogInput, topics: Iterable[str], window: ReadWindow | None = None) -> None:
         self.log = log
         self.topics = frozenset(topics)
+        self.window = window or ReadWindow()
         self.warnings: list[str] = []
 
     @property
@@ -36,12 +39,13 @@ class MessageStream:
         return self.log.format
 
     def __iter__(self) -> Iterator[LogMessage]:
+        """Every message of the topics (with a window, at least those an MCAP holds around it)."""
         return merge_parts(self.log, self._part, lambda m: m.log_time_ns)
 
-    def _part(self, path: Path) -> Iterator[LogMessage]:
+    def _part(self, path: Location) -> Iterator[LogMessage]:
         if self.format is LogFormat.MCAP:
-            return iter_mcap(path, self.topics, self.warnings)
-        return _iter_rosbags(path, self.format, self.topics)
+            return iter_mcap(path, self.topics, self.warnings, self.window)
+        return _iter_rosbags(local_path(path), self.format, self.topics)
 
 
 def open_message_stream(log: LogLike, topics: Iterable[str]) -> MessageStream:

@@ -24,6 +24,8 @@ from otas_logs.sources.mcap_checks import check_same_channel, describe
 from otas_logs.sources.mcap_chunks import read_summary
 from otas_logs.sources.mcap_messages import open_mcap
 from otas_logs.sources.rosbags_io import open_rosbags_reader, rosbags_messages
+from otas_logs.storage.objects import open_bytes
+from otas_logs.storage.urls import Location, local_path
 
 if TYPE_CHECKING:
     from mcap.reader import McapReader
@@ -71,7 +73,9 @@ def iter_raw_messages(log: LogLike) -> Iterator[RawMessage]:
     if source.format is LogFormat.MCAP:
         yield from merge_parts(source, _iter_mcap, lambda m: m.log_time_ns)
         return
-    merged = merge_parts(source, lambda p: _iter_rosbags(p, source.format), lambda m: m.log_time_ns)
+    merged = merge_parts(
+        source, lambda p: _iter_rosbags(local_path(p), source.format), lambda m: m.log_time_ns
+    )
     if not source.is_split:
         yield from merged
         return
@@ -79,10 +83,10 @@ def iter_raw_messages(log: LogLike) -> Iterator[RawMessage]:
         yield dataclasses.replace(message, sequence=sequence)
 
 
-def _iter_mcap(path: Path) -> Iterator[RawMessage]:
+def _iter_mcap(path: Location) -> Iterator[RawMessage]:
 
     channels: dict[int, tuple[Channel, RawChannel, Callable[[bytes], bytes]]] = {}
-    with open(path, "rb") as stream:
+    with open_bytes(path) as stream:
         opened = open_mcap(path, stream)
         reader, indexed = opened.reader, opened.indexed
         for schema, channel, message in _records(path, reader, indexed=indexed):
@@ -99,7 +103,7 @@ def _iter_mcap(path: Path) -> Iterator[RawMessage]:
 
 
 def _records(
-    path: Path, reader: McapReader, *, indexed: bool
+    path: Location, reader: McapReader, *, indexed: bool
 ) -> Iterator[tuple[Schema | None, Channel, Message]]:
     """mcap's (schema, channel, message) tuples; what it raises on damaged data as one line."""
     from mcap.exceptions import McapError  # noqa: PLC0415
@@ -122,7 +126,7 @@ def _records(
 
 
 def _mcap_channel(
-    path: Path, channel: Channel, schema: Schema | None
+    path: Location, channel: Channel, schema: Schema | None
 ) -> tuple[RawChannel, Callable[[bytes], bytes]]:
     """The channel as copied, and what its messages go through: nothing, or ROS 1 to ROS 2."""
     if not (channel.message_encoding == "ros1" and schema is not None and schema.encoding == "ros1msg"):
@@ -194,14 +198,14 @@ def mcap_extras(log: LogLike) -> tuple[list, list]:
     return list(metadata.values()), list(attachments.values())
 
 
-def _part_extras(path: Path) -> tuple[list, list]:
+def _part_extras(path: Location) -> tuple[list, list]:
     from mcap.reader import make_reader  # noqa: PLC0415
 
     try:
         summary = read_summary(path)  # from the summary's indexes: no scan of the chunk indexes
         if summary is not None:
             return list(summary.metadata), list(summary.attachments)
-        with open(path, "rb") as stream:  # no summary: mcap scans the data section
+        with open_bytes(path) as stream:  # no summary: mcap scans the data section
             reader = make_reader(stream)
             return list(reader.iter_metadata()), list(reader.iter_attachments())
     except Exception:

@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING
 
 from otas_logs.errors import OtasError, OutputError, OutputExistsError, UsageError
 from otas_logs.sources.log_input import as_log_input
+from otas_logs.storage.upload import check_remote_output, remote_output
+from otas_logs.storage.urls import Location, ObjectUrl, as_location
 
 if TYPE_CHECKING:
     from otas_logs.sources.log_input import LogInput, LogLike
@@ -38,8 +40,11 @@ _WRITE_ERRNOS = frozenset(
 )
 
 
-def check_output_path(path: Path, *, overwrite: bool) -> None:
-    """Refuse an existing output (unless ``overwrite``) or one that is a directory."""
+def check_output_path(path: Location, *, overwrite: bool) -> None:
+    """Refuse an existing output (unless ``overwrite``) or one that is a directory (a prefix)."""
+    if isinstance(path, ObjectUrl):
+        check_remote_output(path, overwrite=overwrite)
+        return
     if path.is_dir():
         raise UsageError(f"{path}: output path is a directory")
     if path.exists() and not overwrite:
@@ -47,15 +52,15 @@ def check_output_path(path: Path, *, overwrite: bool) -> None:
 
 
 def check_job_outputs(
-    source: Path | Sequence[Path],
-    outputs: Sequence[Path | None],
+    source: Location | Sequence[Location],
+    outputs: Sequence[Location | None],
     *,
     overwrite: bool,
     what: str = "input log",
 ) -> None:
     """Before any work: no output may be an input (any part of a split log; by name, symlink or
     hard link) or another output, nor exist unless ``overwrite``. None: an output not asked for."""
-    inputs = [source] if isinstance(source, Path) else list(source)
+    inputs = [source] if isinstance(source, (Path, ObjectUrl)) else list(source)
     named = [p for p in outputs if p is not None]
     for out in named:
         if any(_same_file(out, p) for p in inputs):
@@ -66,7 +71,7 @@ def check_job_outputs(
             raise UsageError(f"the outputs {', '.join(map(str, named))} must name different files")
 
 
-def checked_log_input(log: LogLike, outputs: Sequence[Path | None], *, overwrite: bool) -> LogInput:
+def checked_log_input(log: LogLike, outputs: Sequence[Location | None], *, overwrite: bool) -> LogInput:
     """The input log of a job writing ``outputs`` (None: not asked for), once every part exists (a
     missing one is an ``InputNotFoundError`` naming it) and no output would overwrite one."""
 
@@ -75,7 +80,9 @@ def checked_log_input(log: LogLike, outputs: Sequence[Path | None], *, overwrite
     return checked
 
 
-def _same_file(a: Path, b: Path) -> bool:
+def _same_file(a: Location, b: Location) -> bool:
+    if isinstance(a, ObjectUrl) or isinstance(b, ObjectUrl):
+        return isinstance(a, ObjectUrl) and isinstance(b, ObjectUrl) and a.fs_path == b.fs_path
     # realpath, unlike Path.resolve, does not raise on a symlink loop
     if os.path.realpath(a) == os.path.realpath(b):
         return True
@@ -86,10 +93,12 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 @contextlib.contextmanager
-def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False) -> Iterator[Path]:
+def atomic_output(path: str | os.PathLike[str] | ObjectUrl, *, overwrite: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it to ``path`` when the block succeeds.
 
-    The temporary file is removed in any case; on failure nothing is left under ``path``.
+    The temporary file is removed in any case; on failure nothing is left under ``path``. For
+    an object-storage URL the temporary is local and is uploaded whole at the end (see
+    :func:`~otas_logs.storage.upload.remote_output`).
 
     Args:
         path: The final output.
@@ -103,7 +112,12 @@ def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False) -> I
         OutputExistsError: ``path`` exists and ``overwrite`` is False.
         OutputError: The system refuses the write (permissions, a full disk, a file-size limit).
     """
-    final = Path(path)
+    # a URL given as text, too, is one: never a local folder named 's3:'
+    final = as_location(path) if isinstance(path, (str, ObjectUrl)) else Path(path)
+    if isinstance(final, ObjectUrl):
+        with remote_output(final, overwrite=overwrite) as temporary:
+            yield temporary
+        return
     check_output_path(final, overwrite=overwrite)
     temporary = final.with_name(f".{final.name}.partial-{os.getpid()}")
     try:

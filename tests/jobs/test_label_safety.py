@@ -69,8 +69,8 @@ def test_dot_names_cannot_delete_the_dataset_or_the_current_folder(
 def test_log_names_are_safe_file_names_and_unique(tmp_path):
     from otas_logs.errors import UsageError
     from otas_logs.jobs.label import _stems
-    from otas_logs.jobs.label_dataset import owned
-    from otas_logs.jobs.label_log import LogTask, safe_stem
+    from otas_logs.jobs.label_dataset import owned, safe_stem
+    from otas_logs.jobs.label_log import LogTask
 
     names = (".", "..", "...", ".hidden", "", "run 1.v2", "a\\b", "c:d", "\x1b[1m")
     assert [safe_stem(n) for n in names] == [
