@@ -13,7 +13,9 @@ Object storage has no rename and no lock, so:
   run was killed) takes it over. Lease times are wall-clock time: they are about the job, not
   the log.
 - **Nothing outside the job's keys is deleted**: only the layout keys of the dataset's own logs
-  (``images/<stem>/...``, the lock, ``job.json``), never another key under the prefix.
+  (``images/<stem>/...``, the lock, ``job.json``), never another key under the prefix. Uploads
+  to the layout's keys that a run killed outright (SIGKILL) began and never completed are
+  aborted when the next run takes the lock.
 """
 
 from __future__ import annotations
@@ -119,6 +121,7 @@ class ObjectDataset:
         """The dataset's lease for the whole run (see the module)."""
         token = secrets.token_hex(8)
         self._take(token)
+        self._abort_orphaned_uploads()
         stop = threading.Event()
         renewer = threading.Thread(
             target=self._renew, args=(token, stop), name="otas-label-lease", daemon=True
@@ -132,6 +135,26 @@ class ObjectDataset:
             with contextlib.suppress(Exception):
                 if self._holder() == token:
                     self._fs.rm(self.path(LOCK_NAME))
+
+    def _abort_orphaned_uploads(self) -> None:
+        """Multipart uploads to the layout's keys that an earlier run, killed outright, began and
+        never finished (only the lease holder writes here, so none is in flight)."""
+        if self.url.protocol != "s3":
+            return  # gs:// has no multipart uploads to leave behind
+        bucket, _, prefix = self.path("").partition("/")
+        with storage_errors(self.url, writing=True):
+            uploads = self._fs.call_s3("list_multipart_uploads", Bucket=bucket, Prefix=prefix).get(
+                "Uploads", []
+            )
+            for upload in uploads:
+                rel = upload["Key"][len(prefix) :]
+                if rel.split("/", 1)[0] in DATASET_NAMES or rel in ("job.json", LOCK_NAME):
+                    self._fs.call_s3(
+                        "abort_multipart_upload",
+                        Bucket=bucket,
+                        Key=upload["Key"],
+                        UploadId=upload["UploadId"],
+                    )
 
     def _lease(self, token: str) -> bytes:
         host, pid, expires = socket.gethostname(), os.getpid(), time.time() + LEASE_S

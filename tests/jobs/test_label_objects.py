@@ -137,3 +137,16 @@ def test_the_dataset_prefix_inside_the_input_prefix_is_not_searched_for_logs(
     state = json.loads(s3_store.fs.cat_file(f"{bucket}/logs/ds/job.json"))
     assert sorted(state["logs"]) == ["drive_a", "drive_b"]
     assert "logs/ds/annotated/drive_a.mcap" in s3_store.keys(bucket)
+
+
+def test_uploads_a_killed_run_left_unfinished_are_aborted_under_the_layout_only(
+    s3_store, bucket_with_logs, classes
+):
+    import boto3
+
+    bucket = bucket_with_logs
+    client = boto3.client("s3", endpoint_url=s3_store.endpoint)
+    for key in ("ds/images/drive_a/half.png", "ds/notes/users-own-upload.bin"):  # as SIGKILL leaves them
+        client.create_multipart_upload(Bucket=bucket, Key=key)
+    assert _remote_label(bucket, classes) == 0
+    assert [u["Key"] for u in s3_store.pending_uploads(bucket)] == ["ds/notes/users-own-upload.bin"]
