@@ -204,3 +204,14 @@ def test_a_remote_ros1_bag_is_staged_and_released(remote, s3_store, sample_ros1_
     assert len(made) == 1 and not made[0].exists()
     assert _temp_folders("otas-logs-staged-") <= before
     assert main(["frames", bag, "--max-frames", "1"]) == 0  # staged again, not a removed copy reused
+
+
+def test_the_viewer_hint_of_a_bucket_output_says_to_download_it():
+    from pathlib import Path
+
+    from otas_logs.cli.options import viewer_command
+    from otas_logs.storage.urls import ObjectUrl
+
+    assert viewer_command(Path("out/run.rrd")) == "rerun out/run.rrd"
+    assert viewer_command(ObjectUrl("https://host/run.rrd")) == "rerun https://host/run.rrd"
+    assert "download" in viewer_command(ObjectUrl("s3://b/run.rrd"))

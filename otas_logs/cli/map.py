@@ -23,6 +23,7 @@ from otas_logs.cli.options import (
     parse_size,
     prompt_options,
     reader_options,
+    viewer_command,
     window_option,
     window_override,
 )
@@ -87,7 +88,7 @@ def map_command(
     click.echo(as_flags(report.describe()))
     if setup.weights.is_random:
         click.echo("RANDOM WEIGHTS: the map checks the pipeline, its labels are not results", err=True)
-    click.echo(f"open with: rerun {rrd or out}")
+    click.echo(f"open with: {viewer_command(rrd or out)}")
 
 
 @click.command()

@@ -29,6 +29,7 @@ from otas_logs.cli.options import (
     parse_size,
     prompt_options,
     reader_options,
+    viewer_command,
 )
 from otas_logs.errors import ModelLoadError, UsageError
 from otas_logs.frames.options import ReaderOptions
@@ -237,8 +238,7 @@ def annotate(
     click.echo(as_flags(report.describe()))
     if setup.weights.is_random:
         click.echo("RANDOM WEIGHTS: the masks check the pipeline, they are not results", err=True)
-    open_with = f"rerun {rrd}" if rrd else f"rerun {out}"
-    click.echo(f"open with: {open_with}   (or open {out} in Foxglove)")
+    click.echo(f"open with: {viewer_command(rrd or out)}   (or open {out} in Foxglove)")
 
 
 @click.command()
@@ -286,7 +286,7 @@ def prompt(
         click.echo(f"warning: {printable(as_flags(warning))}", err=True)
     click.echo(as_flags(report.describe()))
     if rrd is not None:
-        click.echo(f"open with: rerun {rrd}")
+        click.echo(f"open with: {viewer_command(rrd)}")
 
 
 @click.command("prompt")

@@ -44,6 +44,7 @@ __all__ = [
     "parse_size",
     "prompt_options",
     "reader_options",
+    "viewer_command",
     "window_option",
     "window_override",
 ]
@@ -88,6 +89,13 @@ class LocationType(click.ParamType):
 
 
 LOCATION = LocationType()
+
+
+def viewer_command(output: Location) -> str:
+    """How to open ``output`` in the Rerun viewer: it reads files (and http URLs), not buckets."""
+    if isinstance(output, ObjectUrl) and output.protocol not in ("http", "https"):
+        return f"rerun FILE (a download of {output})"
+    return f"rerun {output}"
 
 
 def log_argument(command: Callable[..., None]) -> Callable[..., None]:
