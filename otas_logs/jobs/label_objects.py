@@ -75,11 +75,13 @@ class ObjectDataset:
         with storage_errors(self.url / rel):
             self._fs.invalidate_cache()
             found = self._fs.find(self.path(rel)) if rel else self._fs.find(root)
-        return sorted(k[len(root) :] for k in found if k.startswith(root))
+        keys = (k[len(root) :] for k in found if k.startswith(root))
+        # `rel` as a path: images/run holds images/run/..., never images/run2/...
+        return sorted(k for k in keys if not rel or k == rel or k.startswith(rel.rstrip("/") + "/"))
 
     def remove(self, rels: Iterable[str]) -> None:
         """Delete the keys ``rels`` name, each a key or a prefix (a folder of the layout)."""
-        keys = [k for rel in rels for k in self.keys(rel) if k == rel or k.startswith(rel.rstrip("/") + "/")]
+        keys = [k for rel in rels for k in self.keys(rel)]
         if keys:
             with storage_errors(self.url, writing=True):
                 self._fs.rm([self.path(k) for k in keys])

@@ -150,3 +150,22 @@ def test_uploads_a_killed_run_left_unfinished_are_aborted_under_the_layout_only(
         client.create_multipart_upload(Bucket=bucket, Key=key)
     assert _remote_label(bucket, classes) == 0
     assert [u["Key"] for u in s3_store.pending_uploads(bucket)] == ["ds/notes/users-own-upload.bin"]
+
+
+def test_a_logs_upload_replaces_its_own_keys_and_no_other_logs(s3_store, tmp_path):
+    from otas_logs.jobs.label_dataset import log_paths
+    from otas_logs.jobs.label_objects import upload_staged_log
+
+    bucket = s3_store.bucket()
+    dataset = ObjectDataset(ObjectUrl(f"s3://{bucket}/ds/"))
+    for rel in ("images/run/old.png", "images/run2/theirs.png", "coco/run2.json"):
+        dataset.write_text(rel, "x")
+    staging = tmp_path / "run"
+    (staging / "images" / "run").mkdir(parents=True)
+    (staging / "images" / "run" / "new.png").write_bytes(b"png")
+    (staging / "manifest.jsonl").write_text('{"image": "images/run/new.png"}\n')
+    written = upload_staged_log(dataset.url.url, "run", staging, log_paths("run"))
+    assert written == ("images/run", ".job/manifest/run.jsonl")
+    assert dataset.keys() == [
+        ".job/manifest/run.jsonl", "coco/run2.json", "images/run/new.png", "images/run2/theirs.png"
+    ]  # fmt: skip
