@@ -165,8 +165,7 @@ def _map_on_threads(fn: Callable[[T], R], items: Sequence[T], threads: int) -> l
         for k in range(1, width):
             done = _thread.allocate_lock()
             done.acquire()
-            _thread.start_new_thread(share, (k, done))
-            started.append(done)
+            _start(share, k, done, started)
         for i in range(0, len(items), width):
             results[i] = fn(items[i])
     finally:  # the workers' shares are a few frames: waiting keeps them from outliving the call
@@ -175,6 +174,24 @@ def _map_on_threads(fn: Callable[[T], R], items: Sequence[T], threads: int) -> l
     if errors:
         raise errors[min(errors)]
     return [results[i] for i in range(len(items))]
+
+
+def _start(share: Callable[..., None], k: int, done: _thread.LockType, started: list) -> None:
+    """Start worker ``k`` and add its lock to ``started`` (what the caller waits for).
+
+    A signal's exception comes once the C call has returned, so the thread runs: it is waited for
+    too, or the process could exit while it is inside a C library (``terminate called without an
+    active exception``). A RuntimeError is the system refusing the thread: none to wait for.
+    """
+    try:
+        _thread.start_new_thread(share, (k, done))
+        started.append(done)
+    except RuntimeError:
+        raise
+    except BaseException:
+        if not started or started[-1] is not done:
+            started.append(done)
+        raise
 
 
 def resize_float(images: torch.Tensor, height: int, width: int) -> torch.Tensor:
