@@ -164,10 +164,9 @@ def _check_dataset_path(dataset: Location, inputs: tuple[str, ...], config: list
     """-o names a folder of its own: not an input nor a --classes / --preset file, and no log
     input inside it (--overwrite empties its subfolders, and the logs under it are not searched)."""
     if isinstance(dataset, ObjectUrl):
-        prefix = dataset.fs_path.rstrip("/") + "/"
         for item in inputs:
             location = as_location(item)
-            if isinstance(location, ObjectUrl) and (location.fs_path.rstrip("/") + "/").startswith(prefix):
+            if isinstance(location, ObjectUrl) and location.within(dataset):
                 raise UsageError(f"{item}: an input inside the dataset prefix {dataset} (-o names another)")
         return
     root = Path(os.path.realpath(dataset))

@@ -23,7 +23,7 @@ from otas_logs.frames.options import ReaderOptions
 from otas_logs.frames.records import Frame, ReadReport
 from otas_logs.frames.tf_buffer import TfCycleError
 from otas_logs.frames.topics import resolve_cameras
-from otas_logs.ros.typestore import ROS_EQUIVALENT, VIDEO_TYPE
+from otas_logs.ros.typestore import VIDEO_TYPE, normalize_type_name
 from otas_logs.sources.detect import LogFormat
 from otas_logs.sources.image_probe import probe_images
 from otas_logs.sources.log_input import LogInput, LogLike, as_log_input
@@ -98,10 +98,10 @@ class FrameReader:
         else:
             topics, start_ns = _topic_list(self.log)
         self._summary = topics
-        # a video topic is read from the start (see _window), and so probed there
-        video = any(VIDEO_TYPE in (t.type, ROS_EQUIVALENT.get(t.type)) for t in topics)
-        selection = ReadWindow(*self.options.selection_ns(start_ns or 0))
-        probes = probe_images(self.log, topics, None if video else selection)
+        # a video topic is read from the start (see _produce), and so probed there
+        video = any(normalize_type_name(t.type) == VIDEO_TYPE for t in topics)
+        self._selection = ReadWindow(*self.options.selection_ns(start_ns or 0))
+        probes = probe_images(self.log, topics, None if video else self._selection)
         # one camera, or with --camera all every camera: read together, in one pass over the log
         self.cameras = resolve_cameras(str(self.log), topics, self.options, start_ns, probes)
         self.topics = self.cameras[0]
@@ -145,9 +145,10 @@ class FrameReader:
                 FrameAssembler(c, self.options, self.report, source=source, label=c.camera if several else "")
                 for c in self.cameras
             ]
-            stream = MessageStream(
-                self.log, {t for a in assemblers for t in a.topics.all}, _window(assemblers)
-            )
+            # a video colour topic is read from the start: a frame may need the packets since an
+            # earlier keyframe
+            window = None if any(a.video for a in assemblers) else self._selection
+            stream = MessageStream(self.log, {t for a in assemblers for t in a.topics.all}, window)
             retired: set[FrameAssembler] = set()  # cameras stopped by an error of their own
             for frame in self._assembled(stream, assemblers, retired, stop):
                 if not put(frame):
@@ -330,16 +331,6 @@ def size_groups(items: Sequence[_HasRgb], size: int) -> list[list[int]]:
             groups.append([])
         groups[-1].append(i)
     return [group for groups in by_shape.values() for group in groups]
-
-
-def _window(assemblers: list[FrameAssembler]) -> ReadWindow | None:
-    """The log times the cameras' --start/--end selection reads (None: the whole log). A video
-    topic is read from the start: a frame may need the packets since an earlier keyframe."""
-    selections = {a.selection_ns for a in assemblers}
-    if len(selections) != 1 or any(a.video for a in assemblers):
-        return None
-    start, end = selections.pop()
-    return ReadWindow(start, end)
 
 
 def windows(items: Iterable[T], size: int) -> Iterator[list[T]]:

@@ -29,6 +29,7 @@ from otas_logs.models.build import software_version
 from otas_logs.models.weights import WeightsSource
 from otas_logs.sinks.label_studio import labeling_config
 from otas_logs.sinks.yolo_seg import data_yaml
+from otas_logs.sources.log_input import LOG_SUFFIXES
 from otas_logs.stages.prompting import PromptSet
 from otas_logs.storage.objects import is_folder, list_prefix
 from otas_logs.storage.urls import Location, ObjectUrl, as_location
@@ -39,7 +40,6 @@ DatasetStore = LocalDataset | ObjectDataset
 __all__ = ["FORMATS", "LabelJob", "LabelReport", "find_logs", "run_label_job"]
 
 FORMATS = ("png", "coco", "mcap", "yolo", "cvat", "labelstudio")
-_LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 
 
 @dataclass(frozen=True)
@@ -146,13 +146,13 @@ def _objects_in(url: ObjectUrl, exclude: Location | None) -> list[Location]:
     folders (a prefix with a ``metadata.yaml``), none under the dataset's own prefix."""
     if not is_folder(url):
         return [url]
-    skip = exclude.fs_path.rstrip("/") + "/" if isinstance(exclude, ObjectUrl) else None
-    keys = [u for u, _ in list_prefix(url) if skip is None or not u.fs_path.startswith(skip)]
+    skip = exclude if isinstance(exclude, ObjectUrl) else None
+    keys = [u for u, _ in list_prefix(url) if skip is None or not u.within(skip)]
     bags = {k.parent.url for k in keys if k.name == "metadata.yaml"}
     logs: list[Location] = [ObjectUrl(b) for b in sorted(bags)]
     for key in keys:
         inside_bag = any(key.url.startswith(b) for b in bags)
-        if key.suffix in _LOG_SUFFIXES and not inside_bag:
+        if key.suffix in LOG_SUFFIXES and not inside_bag:
             logs.append(key)
     return logs
 
@@ -162,7 +162,7 @@ def _logs_in(folder: Path) -> list[Path]:
     for path in sorted(folder.rglob("*")):
         if path.is_dir() and (path / "metadata.yaml").exists():
             logs.append(path)
-        elif path.is_file() and path.suffix in _LOG_SUFFIXES and not any(p in logs for p in path.parents):
+        elif path.is_file() and path.suffix in LOG_SUFFIXES and not any(p in logs for p in path.parents):
             logs.append(path)
     return logs
 
@@ -251,8 +251,6 @@ def _run(
     run = backend or (lambda ts: (label_log(t) for t in ts))
     for done, labelled in enumerate(run(tasks), start=1):
         entry = state["logs"][labelled.stem]
-        if entry["status"] == "done":  # a result told twice (a retried task): recorded once
-            continue
         result = _publish(store, labelled, entry, lambda: _write_job(store, state))
         entry.update(
             status=result.status,

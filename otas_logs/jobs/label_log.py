@@ -136,7 +136,7 @@ def label_log(
         if task.dataset_url is not None:
             outputs = upload_staged_log(task.dataset_url, task.stem, task.staging, log_paths(task.stem))
     except Exception as err:  # a failing log must not stop the others: record it
-        shutil.rmtree(local or task.staging, ignore_errors=True)  # its own folder: no half log left behind
+        shutil.rmtree(task.staging, ignore_errors=True)  # its own folder: no half log left behind
         message = f"{type(err).__name__}: {err}".splitlines()[0] if str(err) else type(err).__name__
         if not _is_expected(err):
             message += f" ({traceback.extract_tb(err.__traceback__)[-1].name})"

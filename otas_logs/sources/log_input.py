@@ -27,10 +27,18 @@ from otas_logs.storage.objects import is_folder, list_prefix
 from otas_logs.storage.staging import stage
 from otas_logs.storage.urls import Location, ObjectUrl, as_location
 
-__all__ = ["LogInput", "LogLike", "as_log_input", "merge_in_time", "merge_parts", "part_start_ns"]
+__all__ = [
+    "LOG_SUFFIXES",
+    "LogInput",
+    "LogLike",
+    "as_log_input",
+    "merge_in_time",
+    "merge_parts",
+    "part_start_ns",
+]
 
 _log = logging.getLogger("otas_logs")  # the CLI shows these on stderr
-_PART_SUFFIXES = (".mcap", ".bag", ".db3")
+LOG_SUFFIXES = (".mcap", ".bag", ".db3")  # the files a folder or prefix is searched for
 T = TypeVar("T")
 P = TypeVar("P")
 
@@ -120,9 +128,9 @@ def _expanded(location: Location) -> list[Location]:
     found = [url for url, _ in list_prefix(location)]
     if any(url.name == "metadata.yaml" for url in found):
         return [location]  # a rosbag2 bag folder
-    parts: list[Location] = [url for url in found if url.suffix in _PART_SUFFIXES]
+    parts: list[Location] = [url for url in found if url.suffix in LOG_SUFFIXES]
     if not parts:
-        raise InputLogError(f"{location}: no log files ({', '.join(_PART_SUFFIXES)}) under the prefix")
+        raise InputLogError(f"{location}: no log files ({', '.join(LOG_SUFFIXES)}) under the prefix")
     return parts
 
 

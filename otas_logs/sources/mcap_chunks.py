@@ -17,7 +17,7 @@ from typing import IO, TYPE_CHECKING, TypeVar
 from otas_logs.errors import InputLogError, one_line
 from otas_logs.sources.detect import require_log_path
 from otas_logs.sources.mcap_checks import check_same_channel, chunk_record, decompressed_chunk
-from otas_logs.storage.objects import open_bytes, size_of
+from otas_logs.storage.objects import open_bytes
 from otas_logs.storage.urls import Location, as_location
 
 if TYPE_CHECKING:
@@ -95,7 +95,8 @@ def iter_chunks(path: str | Location) -> Iterator[InputChunk]:
     with open_bytes(path) as stream:
         if stream.read(8) != _MAGIC:
             raise InputLogError(f"{path}: not an MCAP file")
-        size = size_of(path)
+        size = stream.seek(0, 2)  # from the open file: no second stat, no second request
+        stream.seek(8)
         while True:
             offset = stream.tell()
             head = stream.read(9)

@@ -20,7 +20,7 @@ from otas_logs.ros.ros1_to_ros2 import ros1_store_from_schema
 from otas_logs.sources.foxglove import as_ros
 from otas_logs.sources.log_message import LogMessage
 from otas_logs.sources.mcap_checks import check_indexed, check_same_channel, check_stream, mcap_errors
-from otas_logs.sources.read_window import ReadWindow, chunks_in_order, topic_windows
+from otas_logs.sources.read_window import ReadWindow, planned_chunks, topic_windows
 from otas_logs.storage.objects import open_bytes
 from otas_logs.storage.ranged import plan_reads
 from otas_logs.storage.urls import Location
@@ -84,7 +84,6 @@ def _indexed(
     split = topic_windows(summary, topics, window)
     # log_time_order=True streams chunk by chunk; False would load every message first
     runs = []
-    spans: list[tuple[int, int]] = []
     if split.dense:
         runs.append(
             reader.iter_messages(
@@ -94,11 +93,9 @@ def _indexed(
                 log_time_order=True,
             )
         )
-        spans += chunks_in_order(summary, split.dense, split.start_ns, split.end_ns)
     if split.sparse:
         runs.append(reader.iter_messages(topics=split.sparse, log_time_order=True))
-        spans += chunks_in_order(summary, split.sparse, None, None)
-    plan_reads(stream, sorted(set(spans)))
+    plan_reads(stream, planned_chunks(summary, split))
     if len(runs) == 1:
         yield from runs[0]
         return

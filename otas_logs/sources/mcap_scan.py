@@ -82,21 +82,9 @@ def _from_index(
 ) -> LogSummary:
     per_channel = {cid: TopicStats() for cid in summary.channels}
     if is_ranged(stream):
-        # in object storage the summary alone (a request per chunk's message index would cost
-        # minutes on a long log): a topic's first and last times are those of its chunks
-        for index in summary.chunk_indexes:
-            for cid in index.message_index_offsets:
-                per_channel.setdefault(cid, TopicStats()).add_span(
-                    index.message_start_time, index.message_end_time, 0
-                )
-    for chunk_index in [] if is_ranged(stream) else summary.chunk_indexes:
-        stream.seek(chunk_index.chunk_start_offset + chunk_index.chunk_length)
-        block = stream.read(chunk_index.message_index_length)  # check_indexed: inside the file
-        for record in _message_indexes(path, chunk_index.chunk_start_offset, block):
-            if record.records:
-                times = [t for t, _ in record.records]
-                entry = per_channel.setdefault(record.channel_id, TopicStats())
-                entry.add_span(min(times), max(times), len(times))
+        _spans_from_chunk_indexes(summary, per_channel)
+    else:
+        _spans_from_message_indexes(path, stream, summary, per_channel)
     topics = tuple(
         _topic(
             summary.channels[cid], summary.schemas, per_channel[cid], stats.channel_message_counts.get(cid, 0)
@@ -117,6 +105,29 @@ def _from_index(
         attachments=tuple(a.name for a in summary.attachment_indexes),
         metadata=tuple(m.name for m in summary.metadata_indexes),
     )
+
+
+def _spans_from_chunk_indexes(summary: Summary, per_channel: dict[int, TopicStats]) -> None:
+    """In object storage, the summary alone (a request per chunk's message index would cost
+    minutes on a long log): a topic's first and last times are those of its chunks."""
+    for index in summary.chunk_indexes:
+        for cid in index.message_index_offsets:
+            per_channel.setdefault(cid, TopicStats()).add_span(
+                index.message_start_time, index.message_end_time, 0
+            )
+
+
+def _spans_from_message_indexes(
+    path: Location, stream: IO[bytes], summary: Summary, per_channel: dict[int, TopicStats]
+) -> None:
+    for chunk_index in summary.chunk_indexes:
+        stream.seek(chunk_index.chunk_start_offset + chunk_index.chunk_length)
+        block = stream.read(chunk_index.message_index_length)  # check_indexed: inside the file
+        for record in _message_indexes(path, chunk_index.chunk_start_offset, block):
+            if record.records:
+                times = [t for t, _ in record.records]
+                entry = per_channel.setdefault(record.channel_id, TopicStats())
+                entry.add_span(min(times), max(times), len(times))
 
 
 def _message_indexes(path: Location, chunk_at: int, block: bytes) -> Iterator[MessageIndex]:

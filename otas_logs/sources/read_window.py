@@ -13,11 +13,11 @@ With every topic in every chunk, this is what lets a remote log's 10% slice fetc
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ReadWindow", "TopicWindows", "chunks_in_order", "topic_windows"]
+__all__ = ["ReadWindow", "TopicWindows", "planned_chunks", "topic_windows"]
 
 _SECOND = 1_000_000_000
 _SPARSE_COUNT = 16
@@ -67,18 +67,30 @@ def topic_windows(summary: Any, topics: frozenset[str], window: ReadWindow) -> T
     return TopicWindows(dense, topics - dense, start, end)
 
 
-def chunks_in_order(
-    summary: Any, topics: frozenset[str], start_ns: int | None, end_ns: int | None
-) -> Sequence[tuple[int, int]]:
-    """The byte ranges of the chunks mcap's indexed reader reads for ``topics`` over
-    ``[start_ns, end_ns)``, in the order it reads them (by first message time)."""
+def planned_chunks(summary: Any, split: TopicWindows) -> Sequence[tuple[int, int]]:
+    """The chunks a read split as ``split`` reads (the dense topics' window and the sparse
+    topics' whole log), each once, in the order mcap reads them."""
+    chosen = _chosen(summary, split.dense, split.start_ns, split.end_ns) if split.dense else []
+    if split.sparse:
+        chosen += _chosen(summary, split.sparse, None, None)
+    unique = {c.chunk_start_offset: c for c in chosen}
+    return [_span(c) for c in _in_order(unique.values())]
+
+
+def _chosen(summary: Any, topics: frozenset[str], start_ns: int | None, end_ns: int | None) -> list[Any]:
     ids = {cid for cid, c in summary.channels.items() if c.topic in topics}
-    chosen = [
+    return [
         c
         for c in summary.chunk_indexes
         if (start_ns is None or c.message_end_time >= start_ns)
         and (end_ns is None or c.message_start_time < end_ns)
         and (not c.message_index_offsets or not ids.isdisjoint(c.message_index_offsets))
     ]
-    chosen.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
-    return [(c.chunk_start_offset, c.chunk_start_offset + c.chunk_length) for c in chosen]
+
+
+def _in_order(chunks: Iterable[Any]) -> list[Any]:
+    return sorted(chunks, key=lambda c: (c.message_start_time, c.chunk_start_offset))
+
+
+def _span(chunk: Any) -> tuple[int, int]:
+    return chunk.chunk_start_offset, chunk.chunk_start_offset + chunk.chunk_length

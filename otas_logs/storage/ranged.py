@@ -194,14 +194,11 @@ class RangedObject(io.IOBase):
 
     def _keep(self, start: int, data: bytes, *, pinned: bool = False) -> None:
         with self._lock:
-            self._keep_locked(start, data, pinned=pinned)
-
-    def _keep_locked(self, start: int, data: bytes, *, pinned: bool) -> None:
-        if start not in self._spans:
-            bisect.insort(self._starts, start)
-        self._spans[start] = data
-        if pinned:
-            self._pinned.add(start)
+            if start not in self._spans:
+                bisect.insort(self._starts, start)
+            self._spans[start] = data
+            if pinned:
+                self._pinned.add(start)
 
     def _drop(self, start: int) -> None:
         with self._lock:

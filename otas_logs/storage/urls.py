@@ -77,6 +77,11 @@ class ObjectUrl:
         """Named as a folder (ends with ``/``)."""
         return self.key.endswith("/") or not self.key.strip("/")
 
+    def within(self, prefix: ObjectUrl) -> bool:
+        """Whether this is ``prefix`` or under it, as a folder (``b/run`` holds ``b/run/x``,
+        never ``b/run2``)."""
+        return (self.fs_path.rstrip("/") + "/").startswith(prefix.fs_path.rstrip("/") + "/")
+
     def __truediv__(self, name: str) -> ObjectUrl:
         parts = urllib.parse.urlsplit(self.url)
         joined = parts.path.rstrip("/") + "/" + name.lstrip("/")

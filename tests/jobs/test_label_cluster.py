@@ -13,10 +13,10 @@ from collections import Counter
 import pytest
 
 from tests._ray_cluster import RayCluster, environment, start_cluster
+from tests.jobs._mcap import RANDOM, road_tree_classes
 
 pytest.importorskip("ray")
 
-CLASSES = '[[class]]\nname = "road"\nprompts = ["road"]\n'
 LOGS = ("drive_0", "drive_1", "drive_2")
 
 
@@ -36,11 +36,10 @@ def bucket(s3_store, sample_bag, tmp_path):
 
 
 def _start_label(cluster: RayCluster, bucket: str, tmp_path) -> subprocess.Popen:
-    classes = tmp_path / "classes.toml"
-    classes.write_text(CLASSES)
+    classes = road_tree_classes(tmp_path)
     argv = [
         sys.executable, "-m", "otas_logs", "label", f"s3://{bucket}/logs/", "-o", f"s3://{bucket}/ds/",
-        "--classes", str(classes), "--weights", "random", "--device", "cpu", "--no-refine", "--stride", "4",
+        "--classes", str(classes), *RANDOM, "--stride", "4",
         "--backend", "ray", "--ray-address", cluster.address,
     ]  # fmt: skip
     log = open(tmp_path / "label.log", "w")

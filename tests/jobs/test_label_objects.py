@@ -11,16 +11,14 @@ from otas_logs.cli import main
 from otas_logs.errors import UsageError
 from otas_logs.jobs.label_objects import LOCK_NAME, ObjectDataset
 from otas_logs.storage.urls import ObjectUrl
+from tests.jobs._mcap import RANDOM, road_tree_classes
 
-MODELS = ["--weights", "random", "--device", "cpu", "--no-refine"]
-CLASSES = '[[class]]\nname = "road"\nprompts = ["road"]\n[[class]]\nname = "tree"\nprompts = ["tree"]\n'
+MODELS = RANDOM
 
 
 @pytest.fixture(scope="module")
 def classes(tmp_path_factory):
-    path = tmp_path_factory.mktemp("classes") / "classes.toml"
-    path.write_text(CLASSES)
-    return path
+    return road_tree_classes(tmp_path_factory.mktemp("classes"))
 
 
 @pytest.fixture(scope="module")

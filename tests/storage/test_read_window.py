@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from otas_logs.sources.read_window import ReadWindow, TopicWindows, chunks_in_order, topic_windows
+from otas_logs.sources.read_window import ReadWindow, TopicWindows, planned_chunks, topic_windows
 
 S = 1_000_000_000
 T0 = 1_700_000_000 * S  # absolute log times, as recorders write them
@@ -127,6 +127,11 @@ def _chunk(offset: int, start_s: float, end_s: float, channels: tuple[int, ...])
     )
 
 
+def chunks_in_order(log, topics, start_ns, end_ns):
+    """The chunks of one set of topics over a window: a split without sparse topics."""
+    return planned_chunks(log, TopicWindows(topics, frozenset(), start_ns, end_ns))
+
+
 def test_chunks_in_order_near_the_times_and_of_the_topics():
     chunks = [
         _chunk(5000, 4.0, 5.0, (1, 2)),
@@ -154,3 +159,17 @@ def test_chunks_in_order_near_the_times_and_of_the_topics():
         SimpleNamespace(**{**vars(_chunk(6000, 2.2, 2.4, ())), "message_index_offsets": {}})
     )
     assert (6000, 7000) in chunks_in_order(log, dense, T0 + 2 * S, T0 + 3 * S)
+
+
+def test_the_planned_chunks_are_the_windows_and_the_sparse_topics_each_once_in_time_order():
+    chunks = [
+        _chunk(2000, 2.0, 3.0, (1,)),
+        _chunk(0, 0.0, 1.0, (1, 4)),  # /tf_static with the first images
+        _chunk(1000, 1.0, 2.0, (1, 4)),  # and again, in the window
+        _chunk(3000, 3.0, 4.0, (1,)),
+    ]
+    log = _summary({1: ("/camera/image", 100), 4: ("/tf_static", 2)}, chunks=chunks)
+    images, static = frozenset({"/camera/image"}), frozenset({"/tf_static"})
+    split = TopicWindows(images, static, T0 + round(1.5 * S), T0 + round(2.5 * S))
+    # the first chunk for /tf_static alone, the second for both (fetched once), the third in the window
+    assert planned_chunks(log, split) == [(0, 1000), (1000, 2000), (2000, 3000)]

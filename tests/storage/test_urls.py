@@ -162,3 +162,11 @@ def test_local_path_refuses_a_url_without_showing_its_query():
 def test_a_bare_query_token_is_hidden_too():
     url = as_location("https://host/x.mcap?sometokenvalue")
     assert "sometokenvalue" not in str(url)
+
+
+def test_within_a_prefix_is_as_a_folder():
+    run = ObjectUrl("s3://b/ds/run/")
+    assert ObjectUrl("s3://b/ds/run/images/x.png").within(run)
+    assert ObjectUrl("s3://b/ds/run").within(run)
+    assert not ObjectUrl("s3://b/ds/run2/x.png").within(run)
+    assert not ObjectUrl("s3://c/ds/run/x.png").within(run)
