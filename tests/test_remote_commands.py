@@ -215,3 +215,11 @@ def test_the_viewer_hint_of_a_bucket_output_says_to_download_it():
     assert viewer_command(Path("out/run.rrd")) == "rerun out/run.rrd"
     assert viewer_command(ObjectUrl("https://host/run.rrd")) == "rerun https://host/run.rrd"
     assert "download" in viewer_command(ObjectUrl("s3://b/run.rrd"))
+
+
+def test_eval_of_a_dataset_folder_given_as_a_url_is_one_line_and_exit_2(capsys):
+    assert main(["eval", "s3://bucket/orfd/", "--format", "orfd", "--weights", "random"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert (
+        err.count("\n") == 0 and "s3://bucket/orfd/" in err and "--format orfd reads a dataset folder" in err
+    )
